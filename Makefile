@@ -1,0 +1,32 @@
+# usm-dyn developer entry points. The README's quickstart is `make demo` and `make test`.
+PYTHON ?= python3.11
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: install demo test urdf bench clean
+
+install: $(STAMP)
+
+# Reinstall when the dependency list changes; the package itself is editable.
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	@touch $(STAMP)
+
+demo: install
+	$(VENV)/bin/usm simulate passive --t-final 10 --save out/passive.npz --plot out
+
+test: install
+	$(PY) -m pytest
+
+# Regenerate the committed URDF files from their generator (the source of truth).
+urdf: install
+	$(VENV)/bin/usm urdf --out urdf
+
+bench: install
+	$(PY) benchmarks/bench_eom.py
+
+clean:
+	rm -rf $(VENV) out .pytest_cache build *.egg-info

@@ -1,0 +1,49 @@
+"""usm-dyn: model, simulate and control underwater swimming manipulators.
+
+Quick start::
+
+    import usm_dyn
+    usm = usm_dyn.load("thesis")
+    result = usm_dyn.simulate(usm, x0, t_final=10.0)
+
+Conventions (state layout, quaternion order, frames, signs) are in the README
+and in ``shared/spec/usm-model.md``, which this package implements.
+Heavy optional parts (meshcat viewer, plotting) are imported on use only.
+"""
+
+from usm_dyn.errors import (
+    ModelError,
+    NonFiniteError,
+    ParameterError,
+    ResultFileError,
+    StateError,
+    UsmError,
+    VariantError,
+)
+from usm_dyn.model import UsmModel, load, variants
+from usm_dyn.parameters import THETA_NAMES, ChainSpec, HydroParams, load_parameters
+from usm_dyn.simulation import SimulationResult, load_result, simulate
+from usm_dyn.state import StateLayout
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ChainSpec",
+    "HydroParams",
+    "ModelError",
+    "NonFiniteError",
+    "ParameterError",
+    "ResultFileError",
+    "SimulationResult",
+    "StateError",
+    "StateLayout",
+    "THETA_NAMES",
+    "UsmError",
+    "UsmModel",
+    "VariantError",
+    "load",
+    "load_parameters",
+    "load_result",
+    "simulate",
+    "variants",
+]

@@ -1,0 +1,51 @@
+"""The usm-dyn exception family.
+
+Every error the toolkit raises on bad input or a failed computation derives
+from :class:`UsmError`, so callers can catch one type. Messages say what was
+expected and what was received.
+"""
+
+from __future__ import annotations
+
+
+class UsmError(Exception):
+    """Root of every usm-dyn error."""
+
+
+class ParameterError(UsmError, ValueError):
+    """A parameter, gain or option is out of its valid range or malformed."""
+
+
+class StateError(UsmError, ValueError):
+    """A state or input vector has the wrong length, a non-finite entry, or a
+    quaternion that is not of unit norm."""
+
+
+class VariantError(UsmError, KeyError):
+    """An unknown robot variant or scenario name."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class ModelError(UsmError):
+    """A URDF or parameter file is missing, unreadable, or inconsistent with
+    the other (e.g. the URDF lacks a link the parameters name)."""
+
+
+class NonFiniteError(UsmError, FloatingPointError):
+    """A simulation produced a non-finite value.
+
+    Attributes:
+        t: Simulation time [s] at which it was detected.
+        term: Name of the term that went bad (e.g. ``"damping"``).
+    """
+
+    def __init__(self, message: str, t: float | None = None, term: str | None = None):
+        super().__init__(message)
+        self.t = t
+        self.term = term
+
+
+class ResultFileError(UsmError):
+    """A saved run is missing, corrupt, or not a usm-dyn result file."""

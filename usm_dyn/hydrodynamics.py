@@ -1,0 +1,233 @@
+"""Per-link hydrodynamic wrenches: drag (linear in theta) and added mass.
+
+Every function here works on K links at once: velocities are ``(K, 6)``
+arrays of link twists ``nu = [u, v, w, p, q, r]`` in each link's own frame
+[m/s, rad/s], and the returned wrenches ``[f; m]`` (about the link frame
+origin, in the link frame) [N, N m] enter the **left-hand side** of the
+equations of motion (spec §1, §3). The model maps them to generalized
+forces with ``J_i^T``.
+
+Drag is linear in ``theta = [C_d1, C_d4, C_dC, C_dL]`` (thesis 4.17): each
+:class:`DragTerm` gives its regressor column, the wrench per unit
+coefficient, so ``D(q, zeta) zeta_r = phi(q, zeta, zeta_r) theta``
+(thesis 4.18-4.21) holds by construction, not by a second implementation.
+Magnitudes ``|.|`` come from ``nu_mag`` (the link velocity relative to the
+water) and everything else from ``nu_r`` (spec §3).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from usm_dyn.parameters import THETA_NAMES, HydroParams
+
+
+class DragTerm(ABC):
+    """One drag contribution, multiplied by one entry of ``theta``.
+
+    Args:
+        lengths: Link lengths l [m], shape (K,).
+        radii: Link radii r [m], shape (K,).
+        rho: Water density [kg/m^3].
+        hydro: Coefficients other than theta (v_ref, ratios, quadrature).
+    """
+
+    #: Entry of ``theta`` this term is proportional to.
+    theta_index: int
+
+    def __init__(self, lengths: np.ndarray, radii: np.ndarray, rho: float, hydro: HydroParams):
+        self.lengths = np.asarray(lengths, dtype=float)
+        self.radii = np.asarray(radii, dtype=float)
+        self.rho = float(rho)
+        self.hydro = hydro
+
+    @property
+    def coefficient(self) -> str:
+        return THETA_NAMES[self.theta_index]
+
+    @abstractmethod
+    def regressor(self, nu_mag: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
+        """Wrench per unit coefficient, shape (K, 6) [N, N m per unit C]."""
+
+    def wrench(self, theta: np.ndarray, nu_mag: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
+        """This term's drag wrench for coefficients ``theta`` (4,), shape (K, 6)."""
+        return theta[self.theta_index] * self.regressor(nu_mag, nu_r)
+
+
+class SurgeDrag(DragTerm):
+    """Nonlinear surge drag ``1/2 rho pi r^2 C_d1 |u| u`` (thesis 2.36, spec §3)."""
+
+    theta_index = 0
+
+    def regressor(self, nu_mag, nu_r):
+        out = np.zeros_like(nu_r)
+        out[:, 0] = 0.5 * self.rho * np.pi * self.radii**2 * np.abs(nu_mag[:, 0]) * nu_r[:, 0]
+        return out
+
+
+class RollDrag(DragTerm):
+    """Nonlinear roll drag ``1/2 rho pi r^4 l C_d4 |p| p`` (thesis 2.37, spec §3)."""
+
+    theta_index = 1
+
+    def regressor(self, nu_mag, nu_r):
+        out = np.zeros_like(nu_r)
+        k = 0.5 * self.rho * np.pi * self.radii**4 * self.lengths
+        out[:, 3] = k * np.abs(nu_mag[:, 3]) * nu_r[:, 3]
+        return out
+
+
+class CrossflowDrag(DragTerm):
+    """Nonlinear crossflow drag by strip theory (spec §3, McMillan et al. 1995).
+
+    The normal velocity at station ``x in [0, l]`` is
+    ``w_n(x) = (v + x r, w - x q)`` and the force per length is
+    ``rho r C_dC |w_n| w_n``; the integrals over the link use Gauss-Legendre
+    quadrature with ``hydro.quadrature_nodes`` nodes.
+    """
+
+    theta_index = 2
+
+    def __init__(self, lengths, radii, rho, hydro):
+        super().__init__(lengths, radii, rho, hydro)
+        nodes, weights = np.polynomial.legendre.leggauss(hydro.quadrature_nodes)
+        half = self.lengths[:, None] / 2
+        self.stations = half * (nodes[None, :] + 1.0)  # (K, N) [m]
+        self.weights = half * weights[None, :]  # (K, N) [m]
+
+    @staticmethod
+    def _normal_velocity(nu: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        wy = nu[:, 1:2] + x * nu[:, 5:6]
+        wz = nu[:, 2:3] - x * nu[:, 4:5]
+        return wy, wz
+
+    def regressor(self, nu_mag, nu_r):
+        x = self.stations
+        my, mz = self._normal_velocity(nu_mag, x)
+        ry, rz = self._normal_velocity(nu_r, x)
+        speed_w = np.hypot(my, mz) * self.weights  # |w_n| times quadrature weight
+        k = (self.rho * self.radii)[:, None]
+        out = np.zeros_like(nu_r)
+        out[:, 1] = np.sum(k * speed_w * ry, axis=1)
+        out[:, 2] = np.sum(k * speed_w * rz, axis=1)
+        out[:, 4] = -np.sum(k * speed_w * x * rz, axis=1)
+        out[:, 5] = np.sum(k * speed_w * x * ry, axis=1)
+        return out
+
+
+class LinearDrag(DragTerm):
+    """Linear drag ``D_L nu`` with ``D_L`` of thesis (2.35), spec §3."""
+
+    theta_index = 3
+
+    def __init__(self, lengths, radii, rho, hydro):
+        super().__init__(lengths, radii, rho, hydro)
+        l, r = self.lengths, self.radii
+        D = np.zeros((l.size, 6, 6))
+        D[:, 0, 0] = hydro.alpha_L
+        D[:, 1, 1] = D[:, 2, 2] = 1.0
+        D[:, 3, 3] = hydro.gamma_L * r**2
+        D[:, 1, 5] = D[:, 5, 1] = l / 2
+        D[:, 2, 4] = D[:, 4, 2] = -l / 2
+        D[:, 4, 4] = D[:, 5, 5] = l**2 / 3
+        self.matrix = (rho * np.pi * r * l * hydro.v_ref)[:, None, None] * D  # per unit C_dL
+
+    def regressor(self, nu_mag, nu_r):
+        return (self.matrix @ nu_r[:, :, None])[:, :, 0]
+
+
+class LinkDrag:
+    """All drag terms of the hydrodynamic links, stacked as a regressor."""
+
+    TERMS = (SurgeDrag, RollDrag, CrossflowDrag, LinearDrag)
+
+    def __init__(self, lengths, radii, rho: float, hydro: HydroParams):
+        self.terms = [cls(lengths, radii, rho, hydro) for cls in self.TERMS]
+        assert sorted(t.theta_index for t in self.terms) == list(range(len(THETA_NAMES)))
+
+    def regressor(self, nu_mag: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
+        """Per-link regressor, shape (K, 6, 4): column k is the wrench per unit theta_k."""
+        phi = np.empty(nu_r.shape + (len(THETA_NAMES),))
+        for term in self.terms:
+            phi[:, :, term.theta_index] = term.regressor(nu_mag, nu_r)
+        return phi
+
+    def wrench(self, theta: np.ndarray, nu_mag: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
+        """Drag wrench of every link, shape (K, 6)."""
+        return sum(term.wrench(theta, nu_mag, nu_r) for term in self.terms)
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (K, 3) arrays (``np.cross`` costs ~30 us a call)."""
+    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=1)
+
+
+def spatial_cross_force(nu: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Dual spatial cross product ``nu x* f`` for (K, 6) twists and wrenches:
+    ``[w x f_lin; v x f_lin + w x f_ang]`` with ``nu = [v; w]``."""
+    v, w = nu[:, :3], nu[:, 3:]
+    fl, fa = f[:, :3], f[:, 3:]
+    return np.concatenate([cross(w, fl), cross(v, fl) + cross(w, fa)], axis=1)
+
+
+def skew(a: np.ndarray) -> np.ndarray:
+    """Batched skew-symmetric matrices S(a) with ``S(a) b = a x b`` (thesis 2.16), (K, 3, 3)."""
+    S = np.zeros(a.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -a[..., 2], a[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = a[..., 2], -a[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -a[..., 1], a[..., 0]
+    return S
+
+
+class AddedMass:
+    """Slender-body added mass about the link frame origin (spec §3).
+
+    ``M_A = rho pi r^2 C_a [[alpha_A l, 0, 0, 0, 0, 0], [0, l, 0, 0, 0, l^2/2],
+    [0, 0, l, 0, -l^2/2, 0], [0]*6, [0, 0, -l^2/2, 0, l^3/3, 0],
+    [0, l^2/2, 0, 0, 0, l^3/3]]``. Its wrench has the Kirchhoff form of a
+    rigid body, ``M_A a + nu x* (M_A nu)`` (Fossen's C_A(nu), with the Munk
+    moment).
+
+    Args:
+        lengths: Link lengths l [m], shape (K,).
+        radii: Link radii r [m], shape (K,).
+        rho: Water density [kg/m^3].
+        C_a: Added mass coefficient of the cross-section [-].
+        alpha_A: Added mass ratio in surge [-].
+    """
+
+    def __init__(self, lengths, radii, rho: float, C_a: float, alpha_A: float):
+        l = np.asarray(lengths, dtype=float)
+        r = np.asarray(radii, dtype=float)
+        A = np.zeros((l.size, 6, 6))
+        A[:, 0, 0] = alpha_A * l
+        A[:, 1, 1] = A[:, 2, 2] = l
+        A[:, 1, 5] = A[:, 5, 1] = l**2 / 2
+        A[:, 2, 4] = A[:, 4, 2] = -(l**2) / 2
+        A[:, 4, 4] = A[:, 5, 5] = l**3 / 3
+        self.matrices = (rho * np.pi * r**2 * C_a)[:, None, None] * A  # (K, 6, 6) [kg, kg m, kg m^2]
+
+    def momentum(self, nu: np.ndarray) -> np.ndarray:
+        """Added-mass momentum ``M_A nu`` of every link, (K, 6)."""
+        return (self.matrices @ nu[:, :, None])[:, :, 0]
+
+    def bias_wrench(self, nu: np.ndarray, a_bias: np.ndarray) -> np.ndarray:
+        """``M_A a_bias + nu x* (M_A nu)``: the velocity-dependent part of the
+        added-mass wrench, with ``a_bias = J_dot zeta`` the link's acceleration
+        at ``zeta_dot = 0``. Shape (K, 6)."""
+        return self.momentum(a_bias) + spatial_cross_force(nu, self.momentum(nu))
+
+    def coriolis_matrices(self, nu: np.ndarray) -> np.ndarray:
+        """Skew-symmetric ``C_A(nu)`` per link with ``C_A(nu) nu = nu x* (M_A nu)``
+        (Fossen 2011, eq. 6.43), shape (K, 6, 6)."""
+        h = self.momentum(nu)
+        S_lin, S_ang = skew(h[:, :3]), skew(h[:, 3:])
+        C = np.zeros(nu.shape[:1] + (6, 6))
+        C[:, :3, 3:] = -S_lin
+        C[:, 3:, :3] = -S_lin
+        C[:, 3:, 3:] = -S_ang
+        return C

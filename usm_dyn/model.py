@@ -1,0 +1,557 @@
+"""The USM model: equations of motion on Pinocchio with per-link hydrodynamics.
+
+``M(q) zeta_dot + C(q,zeta) zeta + D(q,zeta) zeta + g(q,R)
+= B(q) u_T + [0_6; u_J] - J_w(q,R)^T h_ee``  (thesis 2.27, 2.48; spec §1).
+
+Pinocchio supplies every rigid-body quantity (CRBA, nonLinearEffects,
+generalized gravity, the Coriolis matrix, LOCAL joint Jacobians and their time
+variation). Added mass, drag and buoyancy are per-link wrenches in the link
+frame, mapped to generalized forces with ``J_i^T`` (spec §2-3). No rigid-body
+algorithm is written here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import yourdfpy
+
+from usm_dyn.errors import ModelError, NonFiniteError, StateError, VariantError
+from usm_dyn.hydrodynamics import AddedMass, LinkDrag
+from usm_dyn.parameters import ChainSpec, LinkKind, UsmParameters, data_dir, load_parameters, param_vector
+from usm_dyn.state import StateLayout, as_vector, euler_xyz, quaternion_rate
+from usm_dyn.urdf import EE_FRAME, link_name, urdf_xml
+
+#: Default gain gamma of the quaternion norm feedback, thesis (2.19) [1/s].
+QUATERNION_GAIN = 1.0
+
+
+@dataclass(frozen=True)
+class _Terms:
+    """Pinocchio results at one state, copied out of ``pin.Data``."""
+
+    q_pin: np.ndarray
+    v: np.ndarray
+    M_rb: np.ndarray  # rigid-body mass matrix, CRBA
+    nle: np.ndarray  # rigid C zeta + weight, nonLinearEffects
+    g_weight: np.ndarray  # generalized gravity (weight only)
+    g_buoy: np.ndarray  # generalized buoyancy, from the buoyancy model
+    J: np.ndarray  # (L, 6, nv) LOCAL body Jacobians of every link
+    nu: np.ndarray  # (L, 6) link twists in their own frames, J zeta
+    a_bias: np.ndarray  # (K, 6) accelerations of the hydrodynamic links at zeta_dot = 0 (J_dot zeta)
+    R_hydro: np.ndarray | None  # (K, 3, 3) link -> inertial rotations, only when there is a current
+
+
+class UsmModel:
+    """An underwater swimming manipulator: a free-floating chain of cylinders.
+
+    Create one with :func:`load` (a named variant) or :meth:`from_chain` (any
+    chain of link kinds). Every method takes the public state
+    ``x = [eta1, p, q, zeta]`` (spec §1; see :mod:`usm_dyn.state`) and returns
+    float64 arrays. Generalized forces are in the ``zeta`` coordinates:
+    [N] for base forces, [N m] for base moments and joint torques.
+
+    Attributes:
+        variant: Variant name, or ``"custom"``.
+        chain: Link kinds and joint axes.
+        n_joints: Number of joints n.
+        n_links: Number of links n + 1.
+        nv: Number of generalized velocities 6 + n.
+        n_thrusters: Number of thrusters m.
+        layout: Index layout of the state.
+        params: Parameter set in use.
+        pin_model: The Pinocchio model (free-flyer root) built from the URDF.
+    """
+
+    def __init__(
+        self,
+        urdf_text: str,
+        chain: ChainSpec,
+        params: UsmParameters,
+        *,
+        theta=None,
+        current=None,
+        variant: str = "custom",
+        urdf_source: str = "<generated>",
+    ):
+        self.variant = variant
+        self.chain = chain
+        self.params = params
+        self.urdf_text = urdf_text
+        self.urdf_source = urdf_source
+        self.kinds: list[LinkKind] = params.kinds_of(chain)
+        hydro = params.hydro if theta is None else params.hydro.with_theta(theta)
+        self.hydro = hydro
+        self._theta = hydro.theta
+        self._current = np.zeros(3) if current is None else np.array(param_vector("current", current, 3))
+        self.n_joints = chain.n_joints
+        self.n_links = len(self.kinds)
+        self.layout = StateLayout(self.n_joints)
+        self.nv = self.layout.nv
+
+        self.pin_model = self._build_pinocchio(urdf_text, urdf_source)
+        self.pin_model.gravity = pin.Motion(np.array(params.environment.gravity), np.zeros(3))
+        self._data = self.pin_model.createData()
+        self._data_aux = self.pin_model.createData()
+        self._check_against_urdf(urdf_text, urdf_source)
+        self._joint_ids = np.array([self._link_joint_id(i) for i in range(self.n_links)])
+        self._ee_frame = self.pin_model.getFrameId(EE_FRAME, pin.FrameType.BODY)
+
+        rho = params.environment.rho
+        hyd = np.array([k.hydrodynamic for k in self.kinds])
+        self._hydro_links = np.flatnonzero(hyd)
+        lengths = np.array([k.length for k in self.kinds])
+        radii = np.array([k.radius for k in self.kinds])
+        self._drag = LinkDrag(lengths[hyd], radii[hyd], rho, hydro)
+        self._added = AddedMass(lengths[hyd], radii[hyd], rho, hydro.C_a, hydro.alpha_A)
+
+        self._buoyancy_model = self._build_buoyancy_model(rho)
+        self._buoyancy_data = self._buoyancy_model.createData()
+
+        thr = [(i, t) for i, k in enumerate(self.kinds) for t in k.thrusters]
+        self.n_thrusters = len(thr)
+        self._thruster_links = np.array([i for i, _ in thr], dtype=int)
+        self._thruster_wrench = np.array([t.wrench for _, t in thr]).reshape(-1, 6)
+
+        self._cache_key: bytes | None = None
+        self._cache: _Terms | None = None
+
+    # ------------------------------------------------------------------ build
+    @classmethod
+    def from_chain(cls, chain: ChainSpec | tuple[str, str], *, theta=None, current=None, params=None) -> "UsmModel":
+        """A model of any chain, e.g. ``UsmModel.from_chain(("L", ""))`` for one L link.
+
+        Args:
+            chain: :class:`ChainSpec`, or ``(links, joint_axes)`` strings.
+            theta: True drag coefficients ``[C_d1, C_d4, C_dC, C_dL]``; default
+                from the parameter file.
+            current: Constant water velocity in the inertial frame [m/s].
+            params: Parameter set; default the repository's.
+        """
+        chain = chain if isinstance(chain, ChainSpec) else ChainSpec(*chain)
+        params = params or load_parameters()
+        return cls(urdf_xml(chain, params), chain, params, theta=theta, current=current)
+
+    def replace(self, *, theta=None, current=None) -> "UsmModel":
+        """A copy with other drag coefficients or current (``None`` keeps them)."""
+        return UsmModel(
+            self.urdf_text,
+            self.chain,
+            self.params,
+            theta=self._theta if theta is None else theta,
+            current=self._current if current is None else current,
+            variant=self.variant,
+            urdf_source=self.urdf_source,
+        )
+
+    @staticmethod
+    def _build_pinocchio(urdf_text: str, source: str) -> pin.Model:
+        try:
+            return pin.buildModelFromXML(urdf_text, pin.JointModelFreeFlyer())
+        except (RuntimeError, ValueError) as exc:
+            raise ModelError(f"Pinocchio cannot load URDF {source}: {exc}") from exc
+
+    def _check_against_urdf(self, urdf_text: str, source: str) -> None:
+        """The URDF must hold the links the parameters name, with their mass
+        and length, joints in chain order, and the end-effector frame."""
+        try:
+            robot = yourdfpy.URDF.load(io.BytesIO(urdf_text.encode()), load_meshes=False, build_scene_graph=False)
+        except Exception as exc:  # yourdfpy raises assorted types on bad XML
+            raise ModelError(f"yourdfpy cannot parse URDF {source}: {exc}") from exc
+        names = [link_name(i) for i in range(self.n_links)] + [EE_FRAME]
+        missing = [n for n in names if n not in robot.link_map]
+        if missing:
+            raise ModelError(
+                f"URDF {source} lacks links {missing} that the parameters name "
+                f"(chain {self.chain.links!r} needs link_0..link_{self.n_links - 1} and {EE_FRAME!r})"
+            )
+        if self.pin_model.nv != self.nv:
+            raise ModelError(
+                f"URDF {source} has {self.pin_model.nv - 6} joints, chain {self.chain.links!r} needs {self.n_joints}"
+            )
+        for i, kind in enumerate(self.kinds):
+            link = robot.link_map[link_name(i)]
+            mass = link.inertial.mass if link.inertial is not None else 0.0
+            cyl = link.visuals[0].geometry.cylinder if link.visuals and link.visuals[0].geometry.cylinder else None
+            if not np.isclose(mass, kind.mass, rtol=1e-9) or cyl is None or not np.isclose(cyl.length, kind.length):
+                raise ModelError(
+                    f"URDF {source}: {link_name(i)} should be a kind-{kind.name} link "
+                    f"(mass {kind.mass} kg, cylinder length {kind.length} m), "
+                    f"got mass {mass} kg, cylinder {None if cyl is None else cyl.length}"
+                )
+
+    def _build_buoyancy_model(self, rho: float) -> pin.Model:
+        """The same kinematic tree with a point mass rho V at each link's
+        centre of buoyancy and gravity reversed: its generalized gravity is
+        the buoyancy term of g (spec §2), and its potential energy buoyancy's.
+        Every link is displaced by V = m / rho, S links included (spec §2)."""
+        model = pin.Model(self.pin_model)
+        for i, kind in enumerate(self.kinds):
+            volume = kind.mass / rho
+            model.inertias[int(self._joint_ids[i])] = pin.Inertia(rho * volume, kind.cob, np.zeros((3, 3)))
+        model.gravity = pin.Motion(-self.pin_model.gravity.linear, np.zeros(3))
+        return model
+
+    def _link_joint_id(self, i: int) -> int:
+        model = self.pin_model
+        fid = model.getFrameId(link_name(i), pin.FrameType.BODY)
+        frame = model.frames[fid]
+        if not frame.placement.isIdentity(1e-12):
+            raise ModelError(f"{link_name(i)}: its frame must coincide with its joint frame (spec §1)")
+        return frame.parentJoint
+
+    # ------------------------------------------------------------ properties
+    @property
+    def theta(self) -> np.ndarray:
+        """True drag coefficients ``[C_d1, C_d4, C_dC, C_dL]`` (thesis 4.17)."""
+        return self._theta.copy()
+
+    @property
+    def current(self) -> np.ndarray:
+        """Constant water velocity in the inertial frame [m/s]."""
+        return self._current.copy()
+
+    # -------------------------------------------------------------- kernels
+    def _terms(self, x: np.ndarray) -> _Terms:
+        key = x.tobytes()
+        if key == self._cache_key:
+            return self._cache
+        model, data = self.pin_model, self._data
+        q_pin, v = self.layout.to_pinocchio(x)
+        # One pass gives M, nle, gravity, Jacobians, placements and the bias
+        # accelerations data.a (forward kinematics at zeta_dot = 0).
+        pin.computeAllTerms(model, data, q_pin, v)
+        J = np.array([pin.getJointJacobian(model, data, int(j), pin.ReferenceFrame.LOCAL) for j in self._joint_ids])
+        hydro_joints = self._joint_ids[self._hydro_links]
+        R_hydro = np.array([data.oMi[int(j)].rotation for j in hydro_joints]) if np.any(self._current) else None
+        terms = _Terms(
+            q_pin=q_pin,
+            v=v.copy(),
+            M_rb=data.M.copy(),
+            nle=data.nle.copy(),
+            g_weight=data.g.copy(),
+            g_buoy=pin.computeGeneralizedGravity(self._buoyancy_model, self._buoyancy_data, q_pin).copy(),
+            J=J,
+            nu=(J @ v).reshape(-1, 6),
+            a_bias=np.array([data.a[int(j)].vector for j in hydro_joints]).reshape(-1, 6),
+            R_hydro=R_hydro,
+        )
+        self._cache_key, self._cache = key, terms
+        return terms
+
+    def _check(self, x) -> np.ndarray:
+        return self.layout.check(x)
+
+    def _relative_velocities(self, T: _Terms, zeta_r: np.ndarray | None):
+        """(nu_mag, nu_r) of the hydrodynamic links, relative to the water."""
+        h = self._hydro_links
+        nu = T.nu[h]
+        if T.R_hydro is not None:
+            nu_c = np.zeros_like(nu)
+            nu_c[:, :3] = self._current @ T.R_hydro  # R_i^T v_c for every link
+        else:
+            nu_c = 0.0
+        nu_mag = nu - nu_c
+        nu_r = nu_mag if zeta_r is None else T.J[h] @ zeta_r - nu_c
+        return nu_mag, nu_r
+
+    def _added_mass_matrix(self, T: _Terms) -> np.ndarray:
+        Jh = T.J[self._hydro_links]
+        MA = _stacked(Jh).T @ _stacked(self._added.matrices @ Jh)
+        return 0.5 * (MA + MA.T)  # exact symmetry; the products differ by rounding
+
+    def _added_mass_bias(self, T: _Terms) -> np.ndarray:
+        h = self._hydro_links
+        return _map_wrenches(T.J[h], self._added.bias_wrench(T.nu[h], T.a_bias))
+
+    def _damping(self, T: _Terms, zeta_r: np.ndarray | None) -> np.ndarray:
+        nu_mag, nu_r = self._relative_velocities(T, zeta_r)
+        return _map_wrenches(T.J[self._hydro_links], self._drag.wrench(self._theta, nu_mag, nu_r))
+
+    def _thrust_matrix(self, T: _Terms) -> np.ndarray:
+        # Column t is J_{link(t)}^T [beta_t; r_t x beta_t] (thesis 2.33).
+        Jt = T.J[self._thruster_links]
+        return (np.swapaxes(Jt, 1, 2) @ self._thruster_wrench[:, :, None])[:, :, 0].T
+
+    def _ee_world_jacobian(self, T: _Terms) -> np.ndarray:
+        # LOCAL_WORLD_ALIGNED = blockdiag(R_ee, R_ee) J_b: J_w of thesis (2.26).
+        return pin.getFrameJacobian(self.pin_model, self._data, self._ee_frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+
+    # ------------------------------------------------------ public: terms
+    def mass_matrix(self, x) -> np.ndarray:
+        """Inertia matrix M(q) with added mass, (nv, nv) [kg, kg m, kg m^2]
+        (thesis 2.27; spec §3: ``M_RB + sum J_i^T M_A,i J_i``)."""
+        T = self._terms(self._check(x))
+        return T.M_rb + self._added_mass_matrix(T)
+
+    def coriolis(self, x) -> np.ndarray:
+        """Coriolis and centripetal forces ``C(q, zeta) zeta`` with added mass,
+        no gravity (spec §2-3), (nv,)."""
+        T = self._terms(self._check(x))
+        return T.nle - T.g_weight + self._added_mass_bias(T)
+
+    def coriolis_matrix(self, x) -> np.ndarray:
+        """``C(q, zeta)``, (nv, nv), with ``M_dot - 2C`` skew (thesis property 2.2).
+
+        Rigid part from ``pin.computeCoriolisMatrix``; added mass per link as
+        ``J_i^T (M_A J_dot_i + C_A(nu_i) J_i)`` with Fossen's skew C_A, so
+        that ``M_dot_A - 2 C_A = sum (J_dot^T M_A J - J^T M_A J_dot) - 2 J^T C_A J``
+        is skew.
+        """
+        x = self._check(x)
+        T = self._terms(x)
+        model, data = self.pin_model, self._data_aux
+        C = pin.computeCoriolisMatrix(model, data, T.q_pin, T.v).copy()
+        pin.computeJointJacobiansTimeVariation(model, data, T.q_pin, T.v)
+        h = self._hydro_links
+        dJ = np.array(
+            [pin.getJointJacobianTimeVariation(model, data, int(j), pin.ReferenceFrame.LOCAL) for j in self._joint_ids[h]]
+        ).reshape(len(h), 6, self.nv)
+        Jh = T.J[h]
+        inner = self._added.matrices @ dJ + self._added.coriolis_matrices(T.nu[h]) @ Jh
+        return C + _stacked(Jh).T @ _stacked(inner)
+
+    def damping(self, x, zeta_r=None) -> np.ndarray:
+        """Hydrodynamic damping ``D(q, zeta) zeta_r``, (nv,) (thesis 2.40-2.41, spec §3).
+
+        Args:
+            x: State.
+            zeta_r: Generalized velocity the damping matrix is applied to
+                (default ``zeta``, giving the drag force). Magnitudes come
+                from ``zeta`` (thesis 4.18). With a current, both are taken
+                relative to the water, so ``damping(x) == damping(x, zeta)``.
+        """
+        x = self._check(x)
+        zeta_r = None if zeta_r is None else as_vector(zeta_r, self.nv, "zeta_r")
+        return self._damping(self._terms(x), zeta_r)
+
+    def drag_regressor(self, x, zeta_r=None) -> np.ndarray:
+        """AIDC drag regressor ``phi(q, zeta, zeta_r)``, (nv, 4), with
+        ``phi @ theta == damping(x, zeta_r)`` (thesis 4.18-4.21)."""
+        x = self._check(x)
+        zeta_r = None if zeta_r is None else as_vector(zeta_r, self.nv, "zeta_r")
+        T = self._terms(x)
+        nu_mag, nu_r = self._relative_velocities(T, zeta_r)
+        phi_links = self._drag.regressor(nu_mag, nu_r)  # (K, 6, 4)
+        return _stacked(T.J[self._hydro_links]).T @ phi_links.reshape(-1, phi_links.shape[-1])
+
+    def restoring(self, x) -> np.ndarray:
+        """Gravity and buoyancy ``g(q, R)``, (nv,) (thesis 2.27; spec §2: weight
+        at r_g, buoyancy at r_b of every link)."""
+        T = self._terms(self._check(x))
+        return T.g_weight + T.g_buoy
+
+    def thrust_matrix(self, x) -> np.ndarray:
+        """Thrust configuration matrix ``B(q)``, (nv, m) [N per unit u_T]
+        (thesis 2.30-2.33); columns in the thruster order of spec §2."""
+        return self._thrust_matrix(self._terms(self._check(x)))
+
+    # ----------------------------------------------------- public: kinematics
+    def link_jacobian(self, x, i: int) -> np.ndarray:
+        """Body Jacobian ``J_b,i(q)`` of link i in its own frame (LOCAL), (6, nv) (thesis 2.24)."""
+        T = self._terms(self._check(x))
+        self._check_link_index(i)
+        return T.J[i].copy()
+
+    def _check_link_index(self, i) -> None:
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < self.n_links:
+            raise StateError(f"link index: expected an integer in 0..{self.n_links - 1}, got {i!r}")
+
+    def link_pose(self, x, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Position [m] and rotation (link -> inertial) of link i's frame."""
+        self._terms(self._check(x))
+        self._check_link_index(i)
+        placement = self._data.oMi[int(self._joint_ids[i])]
+        return placement.translation.copy(), placement.rotation.copy()
+
+    def ee_placement(self, x) -> pin.SE3:
+        """End-effector frame placement in the inertial frame."""
+        self._terms(self._check(x))
+        return pin.updateFramePlacement(self.pin_model, self._data, self._ee_frame).copy()
+
+    def ee_pose(self, x) -> np.ndarray:
+        """End-effector pose ``eta_ee = [x, y, z, phi, theta, psi]`` [m, rad],
+        Euler angles XYZ as thesis (2.5)-(2.6)."""
+        M = self.ee_placement(x)
+        return np.concatenate([M.translation, euler_xyz(M.rotation)])
+
+    def ee_jacobian(self, x) -> np.ndarray:
+        """Body Jacobian ``J_b(q)`` of the end-effector frame (LOCAL), (6, nv) (thesis 2.23)."""
+        self._terms(self._check(x))
+        return pin.getFrameJacobian(self.pin_model, self._data, self._ee_frame, pin.ReferenceFrame.LOCAL)
+
+    def ee_jacobian_world(self, x) -> np.ndarray:
+        """``J_w(R_ee, q)`` of thesis (2.26): end-effector linear and angular
+        velocity in the inertial frame, (6, nv)."""
+        return self._ee_world_jacobian(self._terms(self._check(x)))
+
+    # ------------------------------------------------------- public: energy
+    def kinetic_energy(self, x) -> float:
+        """Kinetic energy of the body and its added mass ``1/2 zeta^T M zeta`` [J]
+        (rigid part from ``pin.computeKineticEnergy``)."""
+        x = self._check(x)
+        T = self._terms(x)
+        rigid = pin.computeKineticEnergy(self.pin_model, self._data_aux, T.q_pin, T.v)
+        nu = T.nu[self._hydro_links]
+        return float(rigid + 0.5 * np.sum(nu * self._added.momentum(nu)))
+
+    def potential_energy(self, x) -> float:
+        """Potential energy of weight and buoyancy [J], zero at z = 0."""
+        x = self._check(x)
+        T = self._terms(x)
+        weight = pin.computePotentialEnergy(self.pin_model, self._data_aux, T.q_pin)
+        buoyancy = pin.computePotentialEnergy(self._buoyancy_model, self._buoyancy_data, T.q_pin)
+        return float(weight + buoyancy)
+
+    # ------------------------------------------------------- public: motion
+    def _inputs(self, u_T, u_J, h_ee):
+        u_T = as_vector(u_T, self.n_thrusters, "u_T", what=f"{self.n_thrusters} thruster inputs [N]")
+        u_J = as_vector(u_J, self.n_joints, "u_J", what=f"{self.n_joints} joint torques [N m]")
+        h_ee = None if h_ee is None else as_vector(h_ee, 6, "h_ee", what="end-effector wrench [f (3) N, mu (3) N m]")
+        return u_T, u_J, h_ee
+
+    def _forward_dynamics(self, x, u_T, u_J, h_ee, t=None) -> np.ndarray:
+        T = self._terms(x)
+        terms = {
+            "rigid-body bias (Coriolis + weight)": T.nle,
+            "added-mass bias": self._added_mass_bias(T),
+            "damping": self._damping(T, None),
+            "buoyancy": T.g_buoy,
+        }
+        for name, value in terms.items():
+            _require_finite(value, name, t)
+        tau = self._thrust_matrix(T) @ u_T
+        tau[6:] += u_J
+        if h_ee is not None:
+            tau -= self._ee_world_jacobian(T).T @ h_ee
+        rhs = tau - sum(terms.values())
+        M = T.M_rb + self._added_mass_matrix(T)
+        # M is symmetric positive definite by construction (property 2.1); a
+        # plain LU solve is cheaper from Python than a Cholesky wrapper.
+        try:
+            zeta_dot = np.linalg.solve(M, rhs)
+        except np.linalg.LinAlgError as exc:
+            raise NonFiniteError(f"{_at(t)}mass matrix is singular: {exc}", t, "mass matrix") from exc
+        return _require_finite(zeta_dot, "zeta_dot", t)
+
+    def forward_dynamics(self, x, u_T=None, u_J=None, h_ee=None) -> np.ndarray:
+        """Generalized acceleration ``zeta_dot`` from thesis (2.48).
+
+        Args:
+            x: State.
+            u_T: Thruster inputs (m,) [N]; default zero.
+            u_J: Joint torques (n,) [N m]; default zero.
+            h_ee: Wrench the end-effector exerts on the environment, in the
+                inertial frame ``[f; mu]`` [N, N m] (thesis 2.47); default none.
+        """
+        x = self._check(x)
+        u_T, u_J, h_ee = self._inputs(
+            np.zeros(self.n_thrusters) if u_T is None else u_T, np.zeros(self.n_joints) if u_J is None else u_J, h_ee
+        )
+        return self._forward_dynamics(x, u_T, u_J, h_ee)
+
+    def _kinematics_rate(self, x: np.ndarray, gamma: float) -> np.ndarray:
+        L = self.layout
+        self._terms(x)
+        zeta = x[L.zeta]
+        R_body_to_world = self._data.oMi[int(self._joint_ids[0])].rotation
+        return np.concatenate([R_body_to_world @ zeta[:3], quaternion_rate(x[L.p], zeta[3:6], gamma), zeta[6:]])
+
+    def _state_derivative(self, x, u_T, u_J, h_ee, gamma: float = QUATERNION_GAIN, t=None) -> np.ndarray:
+        zeta_dot = self._forward_dynamics(x, u_T, u_J, h_ee, t)
+        return np.concatenate([self._kinematics_rate(x, gamma), zeta_dot])
+
+    def state_derivative(self, x, u_T=None, u_J=None, h_ee=None, *, gamma: float = QUATERNION_GAIN) -> np.ndarray:
+        """``x_dot = [R nu1, p_dot, q_dot, zeta_dot]`` (thesis 2.3, 2.19, 2.48).
+
+        Args:
+            x, u_T, u_J, h_ee: As :meth:`forward_dynamics`.
+            gamma: Quaternion norm feedback gain of thesis (2.19) [1/s].
+        """
+        x = self._check(x)
+        u_T, u_J, h_ee = self._inputs(
+            np.zeros(self.n_thrusters) if u_T is None else u_T, np.zeros(self.n_joints) if u_J is None else u_J, h_ee
+        )
+        return self._state_derivative(x, u_T, u_J, h_ee, gamma)
+
+    # ------------------------------------------------------------ describe
+    def describe(self) -> dict:
+        """JSON-ready description for result metadata."""
+        return {
+            "variant": self.variant,
+            "links": self.chain.links,
+            "joint_axes": self.chain.joint_axes,
+            "theta": self._theta.tolist(),
+            "current": self._current.tolist(),
+            "hydro": dataclasses.asdict(self.hydro),
+            "environment": dataclasses.asdict(self.params.environment),
+            "urdf": self.urdf_source,
+            "params_sha256": self.params.digest(),
+        }
+
+    def __repr__(self) -> str:
+        return (
+            f"UsmModel(variant={self.variant!r}, links={self.chain.links!r}, axes={self.chain.joint_axes!r}, "
+            f"nv={self.nv}, n_thrusters={self.n_thrusters}, theta={self._theta.tolist()})"
+        )
+
+
+def _stacked(A: np.ndarray) -> np.ndarray:
+    """(K, 6, c) -> (6K, c): link blocks on top of each other."""
+    return A.reshape(-1, A.shape[-1])
+
+
+def _map_wrenches(J: np.ndarray, wrenches: np.ndarray) -> np.ndarray:
+    """Generalized force ``sum_i J_i^T w_i`` of link wrenches (K, 6) through
+    link Jacobians (K, 6, nv) (thesis 2.32, 2.41)."""
+    return _stacked(J).T @ wrenches.reshape(-1)
+
+
+def _at(t) -> str:
+    return "" if t is None else f"t = {t:.6g} s: "
+
+
+def _require_finite(value: np.ndarray, term: str, t=None) -> np.ndarray:
+    if not np.all(np.isfinite(value)):
+        raise NonFiniteError(f"{_at(t)}{term} is not finite: {np.asarray(value).tolist()}", t, term)
+    return value
+
+
+def variants(params: UsmParameters | None = None) -> list[str]:
+    """Names of the robot variants in the parameter file."""
+    return list((params or load_parameters()).variants)
+
+
+def load(variant: str = "thesis", theta=None, current=None, *, urdf: str | Path | None = None, params=None) -> UsmModel:
+    """Load a named USM variant.
+
+    Args:
+        variant: ``"thesis"`` (thesis ch. 4) or ``"gripper"`` (thesis ch. 5).
+        theta: True drag coefficients ``[C_d1, C_d4, C_dC, C_dL]`` [-];
+            default ``[0.2, 0.1, 0.8, 0.1]`` (spec §3).
+        current: Constant water velocity in the inertial frame [m/s];
+            default zero.
+        urdf: URDF file to use instead of the variant's committed one. It
+            must hold the links the parameters name.
+        params: Parameter set (:func:`load_parameters`); default the repository's.
+
+    Raises:
+        VariantError: unknown variant.
+        ModelError: missing or inconsistent URDF or parameter file.
+        ParameterError: bad theta or current.
+    """
+    params = params or load_parameters()
+    if variant not in params.variants:
+        raise VariantError(f"unknown variant {variant!r}; expected one of {sorted(params.variants)}")
+    spec = params.variants[variant]
+    path = Path(urdf) if urdf is not None else data_dir() / spec.urdf
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ModelError(f"cannot read URDF {path}: {exc}") from exc
+    return UsmModel(text, spec.chain, params, theta=theta, current=current, variant=variant, urdf_source=str(path))

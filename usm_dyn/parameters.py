@@ -1,0 +1,328 @@
+"""Physical parameters of the USM: link kinds, hydrodynamics, environment.
+
+The values live in ``urdf/usm_params.toml`` next to the URDF files (spec §2-3);
+this module gives them types and validation. Every dataclass is frozen and
+checks itself in ``__post_init__``, so an object that exists is valid.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from usm_dyn.errors import ModelError, ParameterError
+
+#: Names of the drag coefficients in ``theta``, in order (thesis 4.17).
+THETA_NAMES = ("C_d1", "C_d4", "C_dC", "C_dL")
+
+#: Joint axis letters accepted in a chain description.
+AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+
+
+def data_dir() -> Path:
+    """Folder holding the URDF files and ``usm_params.toml``.
+
+    ``$USM_DYN_DATA`` overrides the default, the repository's ``urdf/``.
+    """
+    env = os.environ.get("USM_DYN_DATA")
+    return Path(env) if env else Path(__file__).resolve().parents[1] / "urdf"
+
+
+def param_vector(name: str, value: Any, size: int) -> tuple[float, ...]:
+    """``value`` as a tuple of ``size`` finite floats, or a ParameterError."""
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{name}: expected {size} numbers, got {value!r}") from exc
+    if arr.size != size:
+        raise ParameterError(f"{name}: expected {size} numbers, got {arr.size}")
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(f"{name}: expected finite numbers, got {arr.tolist()}")
+    return tuple(float(v) for v in arr)
+
+
+def _positive(name: str, value: float, *, allow_zero: bool = False) -> None:
+    if not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ParameterError(f"{name}: expected a finite number, got {value!r}")
+    if value < 0 or (value == 0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ParameterError(f"{name}: expected a number {bound}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Thruster:
+    """One thruster, fixed on a link (thesis 2.30).
+
+    Attributes:
+        point: Point of attack r_t in the link frame [m].
+        direction: Unit thrust direction beta_t in the link frame [-].
+    """
+
+    point: tuple[float, float, float]
+    direction: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "point", param_vector("thruster point", self.point, 3))
+        d = param_vector("thruster direction", self.direction, 3)
+        if abs(np.linalg.norm(d) - 1.0) > 1e-9:
+            raise ParameterError(f"thruster direction: expected a unit vector, got {d}")
+        object.__setattr__(self, "direction", d)
+
+    @property
+    def wrench(self) -> np.ndarray:
+        """Column of B_i: ``[beta; r x beta]`` per unit thrust (thesis 2.30)."""
+        beta = np.array(self.direction)
+        return np.concatenate([beta, np.cross(self.point, beta)])
+
+
+@dataclass(frozen=True)
+class LinkKind:
+    """A link kind (spec §2): a cylinder with a ballast rod along its bottom.
+
+    Attributes:
+        name: Kind letter, e.g. ``"L"``.
+        length: Link length l [m].
+        radius: Cylinder radius r [m].
+        mass: Link mass m [kg].
+        hydrodynamic: Whether drag and added mass act on the link (S links
+            have none, spec §3).
+        thrusters: Thrusters on the link, in u_T order.
+        thesis_name: The thesis's name of the kind (table 3.1).
+    """
+
+    name: str
+    length: float
+    radius: float
+    mass: float
+    hydrodynamic: bool
+    thrusters: tuple[Thruster, ...] = ()
+    thesis_name: str = ""
+
+    def __post_init__(self) -> None:
+        for field in ("length", "radius", "mass"):
+            _positive(f"link kind {self.name!r} {field}", getattr(self, field))
+        object.__setattr__(self, "thrusters", tuple(self.thrusters))
+
+    @property
+    def com(self) -> np.ndarray:
+        """Centre of gravity r_g = [l/2, 0, -r/2] in the link frame [m] (spec §2)."""
+        return np.array([self.length / 2, 0.0, -self.radius / 2])
+
+    @property
+    def cob(self) -> np.ndarray:
+        """Centre of buoyancy r_b = [l/2, 0, 0] in the link frame [m] (spec §2)."""
+        return np.array([self.length / 2, 0.0, 0.0])
+
+    @property
+    def inertia_com(self) -> np.ndarray:
+        """Rotational inertia about the centre of gravity [kg m^2] (spec §2):
+        ``diag(m r^2/2, m(3r^2/8 + l^2/12), m(r^2/8 + l^2/12))``."""
+        m, r, l = self.mass, self.radius, self.length
+        return np.diag([m * r**2 / 2, m * (3 * r**2 / 8 + l**2 / 12), m * (r**2 / 8 + l**2 / 12)])
+
+
+@dataclass(frozen=True)
+class Environment:
+    """The water and gravity (spec §1).
+
+    Attributes:
+        rho: Water density [kg/m^3].
+        gravity: Gravity vector in the inertial frame (z up) [m/s^2].
+    """
+
+    rho: float = 1000.0
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+
+    def __post_init__(self) -> None:
+        _positive("rho", self.rho)
+        object.__setattr__(self, "gravity", param_vector("gravity", self.gravity, 3))
+
+
+@dataclass(frozen=True)
+class HydroParams:
+    """Hydrodynamic coefficients of the L and M links (spec §3, thesis 2.35-2.39).
+
+    Attributes:
+        C_d1: Nonlinear surge drag coefficient [-].
+        C_d4: Nonlinear roll drag coefficient [-].
+        C_dC: Nonlinear crossflow drag coefficient [-].
+        C_dL: Linear drag coefficient [-].
+        v_ref: Linear drag reference speed [m/s].
+        alpha_L: Linear drag ratio in surge [-].
+        gamma_L: Linear drag ratio in roll [-].
+        C_a: Added mass coefficient of the cross-section [-].
+        alpha_A: Added mass ratio in surge [-].
+        quadrature_nodes: Gauss-Legendre nodes for the crossflow integrals.
+    """
+
+    C_d1: float = 0.2
+    C_d4: float = 0.1
+    C_dC: float = 0.8
+    C_dL: float = 0.1
+    v_ref: float = 1.0
+    alpha_L: float = 0.1
+    gamma_L: float = 0.1
+    C_a: float = 1.0
+    alpha_A: float = 0.2
+    quadrature_nodes: int = 10
+
+    def __post_init__(self) -> None:
+        for name in (*THETA_NAMES, "alpha_L", "gamma_L", "C_a", "alpha_A"):
+            _positive(name, getattr(self, name), allow_zero=True)
+        _positive("v_ref", self.v_ref)
+        n = self.quadrature_nodes
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+            raise ParameterError(f"quadrature_nodes: expected an integer >= 1, got {n!r}")
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The drag parameter vector ``[C_d1, C_d4, C_dC, C_dL]`` (thesis 4.17)."""
+        return np.array([getattr(self, k) for k in THETA_NAMES])
+
+    def with_theta(self, theta: Sequence[float]) -> "HydroParams":
+        """A copy with the drag coefficients replaced by ``theta`` (4 values >= 0)."""
+        values = param_vector("theta [C_d1, C_d4, C_dC, C_dL]", theta, 4)
+        return dataclasses.replace(self, **dict(zip(THETA_NAMES, values)))
+
+
+@dataclass(frozen=True)
+class ChainSpec:
+    """A serial chain: link kinds tail -> head and the joint axes between them.
+
+    Attributes:
+        links: Kind names of links 0..n, e.g. ``"LSLSMSLSL"``.
+        joint_axes: Axis letters of joints 1..n, each in the parent link's
+            frame, e.g. ``"yzyzzyzy"`` (spec §2).
+    """
+
+    links: str
+    joint_axes: str
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "links", "".join(self.links))
+        object.__setattr__(self, "joint_axes", "".join(self.joint_axes).lower())
+        if not self.links:
+            raise ParameterError("chain: expected at least one link")
+        if len(self.joint_axes) != len(self.links) - 1:
+            raise ParameterError(
+                f"chain: {len(self.links)} links need {len(self.links) - 1} joint axes, "
+                f"got {len(self.joint_axes)} ({self.joint_axes!r})"
+            )
+        bad = sorted(set(self.joint_axes) - set(AXES))
+        if bad:
+            raise ParameterError(f"chain: joint axes must be x, y or z, got {bad}")
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_axes)
+
+
+@dataclass(frozen=True)
+class VariantSpec:
+    """A named robot configuration with its committed URDF file."""
+
+    name: str
+    urdf: str
+    chain: ChainSpec
+
+
+@dataclass(frozen=True)
+class UsmParameters:
+    """Everything in ``usm_params.toml``."""
+
+    environment: Environment
+    hydro: HydroParams
+    link_kinds: Mapping[str, LinkKind]
+    variants: Mapping[str, VariantSpec]
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "link_kinds", MappingProxyType(dict(self.link_kinds)))
+        object.__setattr__(self, "variants", MappingProxyType(dict(self.variants)))
+        for v in self.variants.values():
+            self.check_chain(v.chain)
+
+    def check_chain(self, chain: ChainSpec) -> None:
+        """Raise :class:`ParameterError` if ``chain`` names an unknown link kind."""
+        unknown = sorted(set(chain.links) - set(self.link_kinds))
+        if unknown:
+            raise ParameterError(
+                f"chain {chain.links!r}: unknown link kinds {unknown}; "
+                f"known kinds are {sorted(self.link_kinds)}"
+            )
+
+    def kinds_of(self, chain: ChainSpec) -> list[LinkKind]:
+        self.check_chain(chain)
+        return [self.link_kinds[k] for k in chain.links]
+
+    def digest(self) -> str:
+        """SHA-256 of the parameter values (a cache and provenance key)."""
+        blob = json.dumps(_jsonable(self), sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()
+
+
+def _jsonable(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj):
+        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj) if f.name != "source"}
+    if isinstance(obj, Mapping):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (tuple, list)):
+        return [_jsonable(v) for v in obj]
+    return obj
+
+
+def load_parameters(path: str | os.PathLike | None = None) -> UsmParameters:
+    """Read and validate a parameter file.
+
+    Args:
+        path: TOML file; default ``data_dir() / "usm_params.toml"``.
+
+    Raises:
+        ModelError: the file is missing or not valid TOML, or lacks a section.
+        ParameterError: a value is out of range.
+    """
+    path = Path(path) if path is not None else data_dir() / "usm_params.toml"
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise ModelError(f"parameter file not found: {path}") from exc
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ModelError(f"cannot read parameter file {path}: {exc}") from exc
+    try:
+        kinds = {}
+        for name, k in raw["link_kinds"].items():
+            thrusters = tuple(Thruster(t["point"], t["direction"]) for t in k.get("thrusters", []))
+            kinds[name] = LinkKind(
+                name=name,
+                length=k["length"],
+                radius=k["radius"],
+                mass=k["mass"],
+                hydrodynamic=bool(k["hydrodynamic"]),
+                thrusters=thrusters,
+                thesis_name=k.get("thesis_name", ""),
+            )
+        variants = {
+            name: VariantSpec(name, v["urdf"], ChainSpec(v["links"], v["joint_axes"]))
+            for name, v in raw["variants"].items()
+        }
+        return UsmParameters(
+            environment=Environment(**raw["environment"]),
+            hydro=HydroParams(**raw["hydrodynamics"]),
+            link_kinds=kinds,
+            variants=variants,
+            source=str(path),
+        )
+    except KeyError as exc:
+        raise ModelError(f"parameter file {path}: missing entry {exc}") from exc
+    except TypeError as exc:
+        raise ModelError(f"parameter file {path}: {exc}") from exc

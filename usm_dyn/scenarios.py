@@ -1,0 +1,97 @@
+"""Named simulation scenarios (spec §5-6), runnable from ``usm simulate NAME``.
+
+Each :class:`Scenario` builds its plant and initial state; controllers and
+references are added by the scenarios that use them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import pinocchio as pin
+
+from usm_dyn.errors import VariantError
+from usm_dyn.model import UsmModel
+from usm_dyn.state import rotation_to_quaternion
+
+
+def thesis_initial_joints(usm: UsmModel) -> np.ndarray:
+    """Initial joint angles of spec §5: z joints at pi/4, x and y joints at 0 [rad]."""
+    return np.array([np.pi / 4 if axis == "z" else 0.0 for axis in usm.chain.joint_axes])
+
+
+def state_with_ee_at(usm: UsmModel, q, ee_world: pin.SE3 | None = None, zeta=None) -> np.ndarray:
+    """State whose end-effector frame sits at ``ee_world`` (default: origin,
+    identity orientation) with joint angles ``q`` [rad] and velocity ``zeta``
+    (default rest), spec §5.
+
+    The base placement follows from ``T_world_base = T_world_ee T_base_ee^-1``.
+    """
+    L = usm.layout
+    q = np.asarray(q, dtype=float)
+    at_identity = L.pack(np.zeros(3), [1, 0, 0, 0], q, np.zeros(usm.nv))
+    base_to_ee = usm.ee_placement(at_identity)
+    world_base = (ee_world or pin.SE3.Identity()) * base_to_ee.inverse()
+    return L.pack(
+        world_base.translation,
+        rotation_to_quaternion(world_base.rotation),
+        q,
+        np.zeros(usm.nv) if zeta is None else zeta,
+    )
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named run.
+
+    Attributes:
+        name: Command-line name.
+        summary: One line for ``usm scenarios``.
+        variant: Robot variant.
+        t_final: Default duration [s].
+        initial_state: ``initial_state(usm) -> x0``.
+        controllers: Controller names the scenario accepts (empty: passive).
+    """
+
+    name: str
+    summary: str
+    variant: str
+    t_final: float
+    initial_state: Callable[[UsmModel], np.ndarray]
+    controllers: tuple[str, ...] = ()
+
+
+def _passive_initial_state(usm: UsmModel) -> np.ndarray:
+    # The thesis-motion shape, released with the base rolled by 0.5 rad about
+    # its own axis and a 0.3 m/s surge: the restoring moment (centre of
+    # gravity r/2 below the centre of buoyancy) swings the body back and drag
+    # damps the swing and the glide.
+    x = state_with_ee_at(usm, thesis_initial_joints(usm))
+    L = usm.layout
+    roll = pin.Quaternion(pin.AngleAxis(0.5, np.array([1.0, 0.0, 0.0])))
+    w, v = x[L.p][0], x[L.p][1:]
+    base = pin.Quaternion(w, *v) * roll
+    x[L.p] = [base.w, base.x, base.y, base.z]
+    x[L.nq] = 0.3  # surge u, the first entry of zeta
+    return x
+
+
+SCENARIOS: dict[str, Scenario] = {
+    "passive": Scenario(
+        name="passive",
+        summary="thesis robot released rolled by 0.5 rad with 0.3 m/s surge, no inputs: restoring swing and drag decay",
+        variant="thesis",
+        t_final=10.0,
+        initial_state=_passive_initial_state,
+    ),
+}
+
+
+def get_scenario(name: str) -> Scenario:
+    """The scenario called ``name``, or a :class:`VariantError` listing them."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise VariantError(f"unknown scenario {name!r}; expected one of {sorted(SCENARIOS)}") from None

@@ -1,0 +1,234 @@
+"""Time integration of the USM with ``scipy.integrate.solve_ivp``, and its result.
+
+The quaternion is integrated with the norm feedback of thesis (2.19) and
+normalised in what is returned. A non-finite value anywhere stops the run with
+a :class:`~usm_dyn.errors.NonFiniteError` naming the time and the term.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import platform
+import time
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Callable, Mapping
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from usm_dyn.errors import NonFiniteError, ParameterError, ResultFileError, StateError, UsmError
+from usm_dyn.model import QUATERNION_GAIN, UsmModel, _require_finite
+from usm_dyn.state import StateLayout, as_vector
+from usm_dyn.storage import write_atomic
+
+#: ``inputs(t, x)`` returns ``(u_T, u_J)`` or ``(u_T, u_J, h_ee)`` [N, N m].
+InputFunction = Callable[[float, np.ndarray], tuple]
+
+_METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+
+
+@dataclass(frozen=True)
+class SimulationResult:
+    """A simulated run, sampled at the output times.
+
+    Attributes:
+        t: Output times (N,) [s].
+        x: States (N, 13 + 2n), rows as spec §1, unit quaternions.
+        layout: State layout.
+        meta: Provenance: model, solver, versions, wall time.
+        signals: Further time series keyed by name, each with time as its
+            first axis (inputs, controller signals).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    layout: StateLayout
+    meta: Mapping = field(default_factory=dict)
+    signals: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.x.ndim != 2 or self.x.shape != (self.t.size, self.layout.size):
+            raise StateError(f"result: x must have shape ({self.t.size}, {self.layout.size}), got {self.x.shape}")
+        for name, value in self.signals.items():
+            if np.shape(value)[:1] != (self.t.size,):
+                raise StateError(f"result signal {name!r}: first axis must be time ({self.t.size}), got {np.shape(value)}")
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Base positions eta1 (N, 3) [m]."""
+        return self.x[:, self.layout.eta1]
+
+    @property
+    def quaternions(self) -> np.ndarray:
+        """Base quaternions p, scalar first (N, 4)."""
+        return self.x[:, self.layout.p]
+
+    @property
+    def joints(self) -> np.ndarray:
+        """Joint angles q (N, n) [rad]."""
+        return self.x[:, self.layout.q]
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """Generalized velocities zeta (N, 6 + n) [m/s, rad/s]."""
+        return self.x[:, self.layout.zeta]
+
+    def save(self, path: str | Path) -> Path:
+        """Write an ``.npz`` with ``t``, ``x``, every signal, and ``meta`` as a
+        JSON string, atomically (temporary file, then rename)."""
+        reserved = {"t", "x", "meta"} & set(self.signals)
+        if reserved:
+            raise ParameterError(f"result signals may not be named {sorted(reserved)}")
+        arrays = {"t": self.t, "x": self.x, "meta": np.array(json.dumps(dict(self.meta)))}
+        arrays.update({k: np.asarray(v) for k, v in self.signals.items()})
+        return write_atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
+
+
+def load_result(path: str | Path) -> SimulationResult:
+    """Read a result written by :meth:`SimulationResult.save`.
+
+    Raises:
+        ResultFileError: missing, unreadable, or not a usm-dyn result.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ResultFileError(f"no result file at {path}")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except Exception as exc:  # zipfile, pickle and format errors differ by numpy version
+        raise ResultFileError(f"{path} is not a readable .npz file: {exc}") from exc
+    missing = [k for k in ("t", "x", "meta") if k not in arrays]
+    if missing:
+        raise ResultFileError(f"{path} is not a usm-dyn result: it lacks {missing}")
+    try:
+        meta = json.loads(str(arrays.pop("meta")))
+        n_joints = int(meta["model"]["n_joints"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ResultFileError(f"{path}: its meta entry is not usm-dyn metadata ({exc})") from exc
+    t, x = arrays.pop("t"), arrays.pop("x")
+    try:
+        return SimulationResult(t=t, x=x, layout=StateLayout(n_joints), meta=meta, signals=arrays)
+    except UsmError as exc:
+        raise ResultFileError(f"{path}: {exc}") from exc
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python and the libraries a result depends on."""
+    out = {"python": platform.python_version()}
+    for dist in ("usm-dyn", "pin", "numpy", "scipy", "casadi"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            out[dist] = "not installed"
+    return out
+
+
+def _zero_inputs(usm: UsmModel) -> InputFunction:
+    zero = (np.zeros(usm.n_thrusters), np.zeros(usm.n_joints))
+    return lambda t, x: zero
+
+
+def simulate(
+    usm: UsmModel,
+    x0,
+    t_final: float,
+    inputs: InputFunction | None = None,
+    method: str = "RK45",
+    rtol: float = 1e-6,
+    atol: float = 1e-8,
+    max_step: float = np.inf,
+    *,
+    dt_out: float = 0.01,
+    quaternion_gain: float = QUATERNION_GAIN,
+) -> SimulationResult:
+    """Integrate the USM from ``x0`` over ``[0, t_final]``.
+
+    Args:
+        usm: The plant.
+        x0: Initial state (spec §1).
+        t_final: Duration [s], > 0.
+        inputs: ``inputs(t, x) -> (u_T, u_J)`` or ``(u_T, u_J, h_ee)``
+            [N, N m, (N, N m)]; default zero inputs (a passive robot).
+        method: Any ``solve_ivp`` method: RK45, RK23, DOP853, Radau, BDF, LSODA.
+        rtol: Relative tolerance.
+        atol: Absolute tolerance.
+        max_step: Largest solver step [s].
+        dt_out: Spacing of the output times [s]; ``t_final`` is always included.
+        quaternion_gain: gamma of the norm feedback, thesis (2.19) [1/s].
+
+    Returns:
+        The sampled run with its provenance in ``meta``.
+
+    Raises:
+        StateError: bad ``x0`` or bad inputs at t = 0.
+        ParameterError: bad solver options.
+        NonFiniteError: a non-finite value appeared during the run.
+        UsmError: the solver failed (e.g. step size underflow).
+    """
+    L = usm.layout
+    x0 = L.check(x0, "x0")
+    if method not in _METHODS:
+        raise ParameterError(f"method: expected one of {list(_METHODS)}, got {method!r}")
+    for name, value in (("t_final", t_final), ("rtol", rtol), ("atol", atol), ("dt_out", dt_out)):
+        if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
+            raise ParameterError(f"{name}: expected a finite number > 0, got {value!r}")
+    if not (isinstance(max_step, (int, float)) and max_step > 0):
+        raise ParameterError(f"max_step: expected a number > 0, got {max_step!r}")
+    if not (isinstance(quaternion_gain, (int, float)) and np.isfinite(quaternion_gain) and quaternion_gain >= 0):
+        raise ParameterError(f"quaternion_gain: expected a finite number >= 0, got {quaternion_gain!r}")
+
+    inputs = inputs or _zero_inputs(usm)
+    _split_inputs(usm, inputs(0.0, x0.copy()), strict=True)
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        for part in ("eta1", "p", "q", "zeta"):
+            _require_finite(x[getattr(L, part)], f"state {part}", t)
+        u_T, u_J, h_ee = _split_inputs(usm, inputs(t, x), strict=False)
+        for name, value in (("u_T", u_T), ("u_J", u_J), ("h_ee", h_ee)):
+            if value is not None:
+                _require_finite(value, f"input {name}", t)
+        return usm._state_derivative(x, u_T, u_J, h_ee, quaternion_gain, t)
+
+    t_eval = np.arange(0.0, t_final, dt_out)
+    t_eval = np.append(t_eval[t_eval < t_final - 1e-9 * dt_out], t_final)
+    wall = time.perf_counter()
+    sol = solve_ivp(rhs, (0.0, float(t_final)), x0, method=method, t_eval=t_eval, rtol=rtol, atol=atol, max_step=max_step)
+    wall = time.perf_counter() - wall
+    if sol.status != 0:
+        t_fail = float(sol.t[-1]) if sol.t.size else 0.0
+        raise UsmError(f"integration failed at t = {t_fail:.6g} s ({method}): {sol.message}")
+    x = sol.y.T.copy()
+    x[:, L.p] /= np.linalg.norm(x[:, L.p], axis=1, keepdims=True)
+    meta = {
+        "model": {**usm.describe(), "n_joints": usm.n_joints, "n_thrusters": usm.n_thrusters},
+        "solver": {
+            "method": method,
+            "rtol": rtol,
+            "atol": atol,
+            "max_step": None if not np.isfinite(max_step) else max_step,
+            "dt_out": dt_out,
+            "quaternion_gain": quaternion_gain,
+            "nfev": int(sol.nfev),
+            "message": sol.message,
+        },
+        "t_final": float(t_final),
+        "wall_time_s": wall,
+        "versions": versions(),
+        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+    return SimulationResult(t=sol.t.copy(), x=x, layout=L, meta=meta)
+
+
+def _split_inputs(usm: UsmModel, value, strict: bool):
+    """``(u_T, u_J, h_ee)`` from what an input function returned."""
+    if not isinstance(value, (tuple, list)) or len(value) not in (2, 3):
+        raise StateError(f"inputs(t, x) must return (u_T, u_J) or (u_T, u_J, h_ee), got {type(value).__name__}")
+    u_T, u_J = value[0], value[1]
+    h_ee = value[2] if len(value) == 3 else None
+    if strict:
+        return usm._inputs(u_T, u_J, h_ee)
+    return np.asarray(u_T, dtype=float), np.asarray(u_J, dtype=float), None if h_ee is None else np.asarray(h_ee, float)

@@ -1,0 +1,166 @@
+"""State layout, validation, and conversions at the Pinocchio boundary.
+
+Public state (spec §1)::
+
+    x = [eta1 (3), p (4), q (n), zeta (6 + n)]
+
+- ``eta1``: base position in the inertial frame [m];
+- ``p = [eta, eps1, eps2, eps3]``: unit quaternion, **scalar first**, rotation
+  base -> inertial (thesis 2.11);
+- ``q``: joint angles [rad];
+- ``zeta = [nu1, nu2, qdot]``: base linear and angular velocity in the base
+  frame [m/s, rad/s], then joint rates [rad/s] (thesis 2.20); this is
+  Pinocchio's LOCAL free-flyer velocity.
+
+Pinocchio stores the quaternion as ``(x, y, z, w)``; this module is the only
+place that converts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial.transform import Rotation
+
+from usm_dyn.errors import StateError
+
+#: Largest accepted ``| |p| - 1 |`` of a quaternion given at a public interface.
+QUATERNION_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Index layout of ``x`` for a USM with ``n_joints`` joints."""
+
+    n_joints: int
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.n_joints, int) or self.n_joints < 0:
+            raise StateError(f"n_joints: expected an integer >= 0, got {self.n_joints!r}")
+
+    @property
+    def nq(self) -> int:
+        """Configuration size ``3 + 4 + n``."""
+        return 7 + self.n_joints
+
+    @property
+    def nv(self) -> int:
+        """Generalized velocity size ``6 + n``."""
+        return 6 + self.n_joints
+
+    @property
+    def size(self) -> int:
+        """State size ``13 + 2n``."""
+        return self.nq + self.nv
+
+    @property
+    def eta1(self) -> slice:
+        return slice(0, 3)
+
+    @property
+    def p(self) -> slice:
+        return slice(3, 7)
+
+    @property
+    def q(self) -> slice:
+        return slice(7, self.nq)
+
+    @property
+    def zeta(self) -> slice:
+        return slice(self.nq, self.size)
+
+    def check(self, x, name: str = "x") -> np.ndarray:
+        """Validate a state and return it as a float64 array.
+
+        Raises:
+            StateError: wrong length, a non-finite entry, or ``|p|`` further
+                than :data:`QUATERNION_TOL` from 1.
+        """
+        x = as_vector(x, self.size, name, what=f"state [eta1(3), p(4), q({self.n_joints}), zeta({self.nv})]")
+        norm = np.linalg.norm(x[self.p])
+        if abs(norm - 1.0) > QUATERNION_TOL:
+            raise StateError(
+                f"{name}: quaternion p = x[3:7] must have unit norm (within {QUATERNION_TOL:g}), "
+                f"got |p| = {norm:.9g}"
+            )
+        return x
+
+    def pack(self, eta1, p, q, zeta) -> np.ndarray:
+        """Assemble ``x`` from its parts (each validated for length)."""
+        return np.concatenate(
+            [
+                as_vector(eta1, 3, "eta1"),
+                as_vector(p, 4, "p"),
+                as_vector(q, self.n_joints, "q"),
+                as_vector(zeta, self.nv, "zeta"),
+            ]
+        )
+
+    def to_pinocchio(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(q_pin, v)`` for Pinocchio. The quaternion is normalised here, so
+        that slightly non-unit integrator iterates still give a rotation."""
+        p = x[self.p]
+        p = p / np.linalg.norm(p)
+        q_pin = np.concatenate([x[self.eta1], p[1:], p[:1], x[self.q]])
+        return q_pin, x[self.zeta]
+
+    def from_pinocchio(self, q_pin: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """``x`` from Pinocchio's configuration and velocity."""
+        return np.concatenate([q_pin[:3], q_pin[6:7], q_pin[3:6], q_pin[7:], v])
+
+
+def as_vector(value, size: int, name: str, what: str | None = None) -> np.ndarray:
+    """``value`` as a finite float64 vector of length ``size``, or a StateError."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise StateError(f"{name}: expected {what or f'{size} numbers'}, got {value!r}") from exc
+    if arr.ndim != 1 or arr.size != size:
+        raise StateError(f"{name}: expected {what or 'a vector'} of length {size}, got shape {arr.shape}")
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if bad.size:
+        raise StateError(f"{name}: expected finite values, got {arr[bad].tolist()} at indices {bad.tolist()}")
+    return arr.copy()
+
+
+def quaternion_to_rotation(p: np.ndarray) -> np.ndarray:
+    """Rotation matrix R (base -> inertial) of a scalar-first quaternion."""
+    w, x, y, z = p / np.linalg.norm(p)
+    return pin.Quaternion(w, x, y, z).toRotationMatrix()
+
+
+def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """Scalar-first unit quaternion of a rotation matrix, with ``eta >= 0``
+    (thesis 2.12: the rotation angle is taken in [-pi, pi])."""
+    c = pin.Quaternion(np.asarray(R, dtype=float)).coeffs()  # x, y, z, w
+    p = np.array([c[3], c[0], c[1], c[2]])
+    return -p if p[0] < 0 else p
+
+
+def quaternion_rate(p: np.ndarray, omega_body: np.ndarray, gamma: float) -> np.ndarray:
+    """Quaternion propagation with norm feedback, thesis (2.17) and (2.19).
+
+    Args:
+        p: Scalar-first quaternion (need not be exactly unit) [-].
+        omega_body: Angular velocity nu2 in the body frame [rad/s].
+        gamma: Norm feedback gain gamma >= 0 [1/s].
+
+    Returns:
+        ``p_dot = J_k,oq(p) nu2 + gamma/2 (1 - p^T p) p`` [1/s].
+    """
+    eta, e1, e2, e3 = p
+    J = 0.5 * np.array([[-e1, -e2, -e3], [eta, -e3, e2], [e3, eta, -e1], [-e2, e1, eta]])
+    return J @ omega_body + 0.5 * gamma * (1.0 - p @ p) * p
+
+
+def euler_xyz(R: np.ndarray) -> np.ndarray:
+    """Euler angles ``[phi, theta, psi]`` with ``R = Rx(phi) Ry(theta) Rz(psi)``,
+    the XYZ convention of thesis (2.5)-(2.6) [rad]."""
+    return Rotation.from_matrix(R).as_euler("XYZ")
+
+
+def rotation_from_euler_xyz(angles) -> np.ndarray:
+    """Inverse of :func:`euler_xyz`."""
+    return Rotation.from_euler("XYZ", as_vector(angles, 3, "euler angles")).as_matrix()
