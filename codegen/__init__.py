@@ -1,0 +1,1 @@
+"""casadi symbolic model and generated C for the fast inner loop (issue 4)."""

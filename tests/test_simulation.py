@@ -1,0 +1,161 @@
+"""Simulated motion against conservation laws and a closed-form solution."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import usm_dyn
+from usm_dyn.cli import main as cli_main
+from usm_dyn.scenarios import get_scenario, state_with_ee_at, thesis_initial_joints
+from usm_dyn.state import quaternion_rate, quaternion_to_rotation
+
+
+def mechanical_energy(usm, result):
+    return np.array([usm.kinetic_energy(x) + usm.potential_energy(x) for x in result.x])
+
+
+def test_energy_is_conserved_without_drag(rng):
+    """theta = 0, no inputs: kinetic (with added mass) plus potential energy
+    (weight and buoyancy) is constant. Kirchhoff's added-mass form conserves
+    energy, so this checks M, C and g together. Measured drift: 2e-10 of K(0)."""
+    usm = usm_dyn.load("thesis", theta=[0, 0, 0, 0])
+    x0 = get_scenario("passive").initial_state(usm)
+    x0[usm.layout.zeta] += 0.3 * rng.normal(size=usm.nv)
+    result = usm_dyn.simulate(usm, x0, 20.0, method="DOP853", rtol=1e-9, atol=1e-11, dt_out=0.1)
+    E = mechanical_energy(usm, result)
+    K0 = usm.kinetic_energy(x0)
+    assert K0 > 10.0
+    assert np.abs(E - E[0]).max() < 1e-6 * K0
+
+
+def test_energy_decreases_monotonically_with_drag():
+    usm = usm_dyn.load("thesis")
+    x0 = get_scenario("passive").initial_state(usm)
+    result = usm_dyn.simulate(usm, x0, 10.0, rtol=1e-9, atol=1e-11, dt_out=0.05)
+    E = mechanical_energy(usm, result)
+    K0 = usm.kinetic_energy(x0)
+    assert np.all(np.diff(E) <= 1e-9 * K0)
+    assert E[-1] < E[0] - 0.5 * K0  # most of it is gone after 10 s
+
+
+def test_single_link_heave_decays_as_closed_form():
+    """One level L link with pure heave w0: the drag resultant passes through
+    the centre of gravity, so it stays in heave and obeys
+    ``(m + m_A) w_dot = -(k_L w + k_N |w| w)`` with
+    ``k_L = rho pi r l C_dL v_ref`` and ``k_N = rho r C_dC l``."""
+    usm = usm_dyn.UsmModel.from_chain(("L", ""))
+    kind, h, rho = usm.kinds[0], usm.hydro, usm.params.environment.rho
+    r, l = kind.radius, kind.length
+    m_e = kind.mass + rho * np.pi * r**2 * h.C_a * l
+    a = rho * np.pi * r * l * h.C_dL * h.v_ref
+    b = rho * r * h.C_dC * l
+    w0 = 0.5
+    x0 = usm.layout.pack([0, 0, 0], [1, 0, 0, 0], [], [0, 0, w0, 0, 0, 0])
+    result = usm_dyn.simulate(usm, x0, 10.0, method="DOP853", rtol=1e-11, atol=1e-13, dt_out=0.1)
+    t = result.t
+    e = np.exp(-a * t / m_e)
+    w_exact = a * w0 * e / (a + b * w0 * (1 - e))
+    z_exact = m_e / b * np.log1p(b * w0 * (1 - e) / a)
+    np.testing.assert_allclose(result.velocities[:, 2], w_exact, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(result.positions[:, 2], z_exact, rtol=1e-6, atol=1e-9)
+    others = np.delete(result.velocities, 2, axis=1)
+    assert np.abs(others).max() < 1e-9
+    assert w_exact[-1] < 0.5 * w0  # the test covers real decay
+
+
+def test_quaternion_feedback_restores_the_norm():
+    """Thesis (2.19): the kinematic part is orthogonal to p, so
+    ``d|p|^2/dt = gamma (1 - |p|^2) |p|^2`` exactly."""
+    p = np.array([0.8, 0.3, -0.5, 0.2]) * 1.01
+    omega = np.array([0.4, -1.2, 0.7])
+    gamma = 3.0
+    rate = quaternion_rate(p, omega, gamma)
+    assert 2 * p @ rate == pytest.approx(gamma * (1 - p @ p) * (p @ p), rel=1e-12)
+
+
+def test_quaternion_rate_matches_body_angular_velocity():
+    """R(p + h p_dot) = R(p) exp(h S(omega_body)) to first order."""
+    from scipy.spatial.transform import Rotation
+
+    p = np.array([0.8, 0.3, -0.5, 0.2])
+    p /= np.linalg.norm(p)
+    omega = np.array([0.4, -1.2, 0.7])
+    h = 1e-7
+    R1 = quaternion_to_rotation(p + h * quaternion_rate(p, omega, 0.0))
+    R_expected = quaternion_to_rotation(p) @ Rotation.from_rotvec(h * omega).as_matrix()
+    np.testing.assert_allclose(R1, R_expected, atol=1e-12)
+
+
+def test_returned_quaternions_are_unit_and_methods_agree():
+    usm = usm_dyn.load("thesis")
+    x0 = get_scenario("passive").initial_state(usm)
+    finals = {}
+    for method in ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA"):
+        result = usm_dyn.simulate(usm, x0, 0.3, method=method, rtol=1e-8, atol=1e-10, dt_out=0.1)
+        np.testing.assert_allclose(np.linalg.norm(result.quaternions, axis=1), 1.0, atol=1e-15)
+        finals[method] = result.x[-1]
+    for method, xf in finals.items():
+        np.testing.assert_allclose(xf, finals["DOP853"], atol=1e-5, err_msg=method)
+
+
+def test_initial_state_puts_the_ee_at_the_origin():
+    usm = usm_dyn.load("thesis")
+    x0 = state_with_ee_at(usm, thesis_initial_joints(usm))
+    np.testing.assert_allclose(usm.ee_pose(x0), 0, atol=1e-12)
+    np.testing.assert_allclose(x0[usm.layout.q], [0, np.pi / 4, 0, np.pi / 4, np.pi / 4, 0, np.pi / 4, 0])
+
+
+def test_non_finite_input_stops_the_run_naming_time_and_term():
+    usm = usm_dyn.load("thesis")
+    x0 = get_scenario("passive").initial_state(usm)
+
+    def inputs(t, x):
+        u_T = np.zeros(usm.n_thrusters)
+        if t > 0.25:
+            u_T[3] = np.nan
+        return u_T, np.zeros(usm.n_joints)
+
+    with pytest.raises(usm_dyn.NonFiniteError) as info:
+        usm_dyn.simulate(usm, x0, 1.0, inputs=inputs)
+    assert info.value.term == "input u_T"
+    assert 0.25 < info.value.t < 0.5
+    assert "t = 0.2" in str(info.value) or "t = 0.3" in str(info.value) or "t = 0.4" in str(info.value)
+
+
+def test_result_round_trips_through_npz(tmp_path):
+    usm = usm_dyn.load("thesis")
+    result = usm_dyn.simulate(usm, get_scenario("passive").initial_state(usm), 0.2, dt_out=0.05)
+    path = result.save(tmp_path / "run.npz")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.npz"]  # no temporary left
+    back = usm_dyn.load_result(path)
+    np.testing.assert_array_equal(back.x, result.x)
+    np.testing.assert_allclose(back.t, [0, 0.05, 0.1, 0.15, 0.2], rtol=0, atol=1e-15)
+    assert back.joints.shape == (5, 8) and back.velocities.shape == (5, 14)
+    assert back.meta["model"]["variant"] == "thesis"
+
+
+def test_cli_simulate_passive_writes_npz_with_meta(tmp_path, capsys):
+    out = tmp_path / "run.npz"
+    assert cli_main(["simulate", "passive", "--t-final", "0.5", "--save", str(out), "--plot", str(tmp_path)]) == 0
+    assert f"saved {out}" in capsys.readouterr().out
+    with np.load(out) as npz:
+        assert {"t", "x", "meta"} <= set(npz.files)
+        assert npz["x"].shape == (npz["t"].size, 13 + 2 * 8)
+        meta = json.loads(str(npz["meta"]))
+    assert meta["scenario"] == "passive"
+    assert meta["model"]["variant"] == "thesis"
+    assert meta["model"]["theta"] == [0.2, 0.1, 0.8, 0.1]
+    assert meta["solver"]["method"] == "RK45"
+    assert {"pin", "numpy", "scipy", "python"} <= set(meta["versions"])
+    assert (tmp_path / "passive.png").stat().st_size > 10_000
+
+
+def test_cli_errors_are_one_line(capsys):
+    assert cli_main(["simulate", "no-such-scenario"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: unknown scenario 'no-such-scenario'") and "\n" not in err
+    assert cli_main(["simulate", "passive", "--theta", "1,2", "--t-final", "0.1"]) == 2
+    assert "theta" in capsys.readouterr().err
