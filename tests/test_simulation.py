@@ -20,7 +20,7 @@ def mechanical_energy(usm, result):
 def test_energy_is_conserved_without_drag(rng):
     """theta = 0, no inputs: kinetic (with added mass) plus potential energy
     (weight and buoyancy) is constant. Kirchhoff's added-mass form conserves
-    energy, so this checks M, C and g together. Measured drift: 2e-10 of K(0)."""
+    energy, so this checks M, C and g together. Measured drift: 5e-9 of K(0)."""
     usm = usm_dyn.load("thesis", theta=[0, 0, 0, 0])
     x0 = get_scenario("passive").initial_state(usm)
     x0[usm.layout.zeta] += 0.3 * rng.normal(size=usm.nv)
