@@ -245,6 +245,10 @@ class UsmModel:
         return terms
 
     def _check(self, x) -> np.ndarray:
+        # The state held in the cache was validated when it entered it.
+        if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (self.layout.size,):
+            if x.tobytes() == self._cache_key:
+                return x
         return self.layout.check(x)
 
     def _relative_velocities(self, T: _Terms, zeta_r: np.ndarray | None):
@@ -389,6 +393,15 @@ class UsmModel:
         """``J_w(R_ee, q)`` of thesis (2.26): end-effector linear and angular
         velocity in the inertial frame, (6, nv)."""
         return self._ee_world_jacobian(self._terms(self._check(x)))
+
+    def ee_jacobian_world_derivative(self, x) -> np.ndarray:
+        """Time derivative of ``J_w`` along the motion ``zeta`` of ``x``, (6, nv),
+        from ``pin.computeJointJacobiansTimeVariation``."""
+        T = self._terms(self._check(x))
+        model, data = self.pin_model, self._data_aux
+        pin.computeJointJacobiansTimeVariation(model, data, T.q_pin, T.v)
+        pin.updateFramePlacement(model, data, self._ee_frame)
+        return pin.getFrameJacobianTimeVariation(model, data, self._ee_frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
 
     # ------------------------------------------------------- public: energy
     def kinetic_energy(self, x) -> float:

@@ -171,15 +171,7 @@ def simulate(
     """
     L = usm.layout
     x0 = L.check(x0, "x0")
-    if method not in _METHODS:
-        raise ParameterError(f"method: expected one of {list(_METHODS)}, got {method!r}")
-    for name, value in (("t_final", t_final), ("rtol", rtol), ("atol", atol), ("dt_out", dt_out)):
-        if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
-            raise ParameterError(f"{name}: expected a finite number > 0, got {value!r}")
-    if not (isinstance(max_step, (int, float)) and max_step > 0):
-        raise ParameterError(f"max_step: expected a number > 0, got {max_step!r}")
-    if not (isinstance(quaternion_gain, (int, float)) and np.isfinite(quaternion_gain) and quaternion_gain >= 0):
-        raise ParameterError(f"quaternion_gain: expected a finite number >= 0, got {quaternion_gain!r}")
+    check_solver_options(method, t_final, rtol, atol, max_step, dt_out, quaternion_gain)
 
     inputs = inputs or _zero_inputs(usm)
     _split_inputs(usm, inputs(0.0, x0.copy()), strict=True)
@@ -193,34 +185,76 @@ def simulate(
                 _require_finite(value, f"input {name}", t)
         return usm._state_derivative(x, u_T, u_J, h_ee, quaternion_gain, t)
 
-    t_eval = np.arange(0.0, t_final, dt_out)
-    t_eval = np.append(t_eval[t_eval < t_final - 1e-9 * dt_out], t_final)
-    wall = time.perf_counter()
-    sol = solve_ivp(rhs, (0.0, float(t_final)), x0, method=method, t_eval=t_eval, rtol=rtol, atol=atol, max_step=max_step)
-    wall = time.perf_counter() - wall
-    if sol.status != 0:
-        t_fail = float(sol.t[-1]) if sol.t.size else 0.0
-        raise UsmError(f"integration failed at t = {t_fail:.6g} s ({method}): {sol.message}")
-    x = sol.y.T.copy()
+    t, x, nfev, wall = integrate(rhs, x0, t_final, method, rtol, atol, max_step, dt_out)
     x[:, L.p] /= np.linalg.norm(x[:, L.p], axis=1, keepdims=True)
-    meta = {
+    meta = run_metadata(usm, t_final, wall, method=method, rtol=rtol, atol=atol, max_step=max_step,
+                        dt_out=dt_out, quaternion_gain=quaternion_gain, nfev=nfev)
+    return SimulationResult(t=t, x=x, layout=L, meta=meta)
+
+
+def check_solver_options(method: str, t_final, rtol, atol, max_step, dt_out, quaternion_gain=QUATERNION_GAIN) -> None:
+    """Raise :class:`ParameterError` for options ``solve_ivp`` would reject or misuse."""
+    if method not in _METHODS:
+        raise ParameterError(f"method: expected one of {list(_METHODS)}, got {method!r}")
+    for name, value in (("t_final", t_final), ("rtol", rtol), ("atol", atol), ("dt_out", dt_out)):
+        if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
+            raise ParameterError(f"{name}: expected a finite number > 0, got {value!r}")
+    if not (isinstance(max_step, (int, float)) and max_step > 0):
+        raise ParameterError(f"max_step: expected a number > 0, got {max_step!r}")
+    if not (isinstance(quaternion_gain, (int, float)) and np.isfinite(quaternion_gain) and quaternion_gain >= 0):
+        raise ParameterError(f"quaternion_gain: expected a finite number >= 0, got {quaternion_gain!r}")
+
+
+def output_times(t_final: float, dt_out: float) -> np.ndarray:
+    """``0, dt_out, 2 dt_out, ...`` up to and including ``t_final`` [s]."""
+    t = np.arange(0.0, t_final, dt_out)
+    return np.append(t[t < t_final - 1e-9 * dt_out], t_final)
+
+
+def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=()):
+    """``solve_ivp`` from 0 to ``t_final``, restarted at every breakpoint (a
+    known discontinuity of ``rhs``, such as a reference step), sampled at
+    :func:`output_times`.
+
+    Returns:
+        ``(t, z, nfev, wall_time_s)`` with ``z`` of shape (N, len(z0)).
+
+    Raises:
+        UsmError: the solver failed; NonFiniteError from ``rhs`` propagates.
+    """
+    t_out = output_times(t_final, dt_out)
+    edges = [0.0] + sorted(b for b in breakpoints if 0.0 < b < t_final) + [float(t_final)]
+    z = np.asarray(z0, dtype=float)
+    ts, zs, nfev = [], [], 0
+    wall = time.perf_counter()
+    for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+        last = k == len(edges) - 2
+        mask = (t_out >= a) & ((t_out <= b) if last else (t_out < b))
+        sol = solve_ivp(rhs, (a, b), z, method=method, t_eval=t_out[mask], rtol=rtol, atol=atol,
+                        max_step=max_step, dense_output=not last)
+        nfev += int(sol.nfev)
+        if sol.status != 0:
+            t_fail = float(sol.t[-1]) if sol.t.size else a
+            raise UsmError(f"integration failed at t = {t_fail:.6g} s ({method}): {sol.message}")
+        ts.append(sol.t)
+        zs.append(sol.y.T)
+        if not last:
+            z = sol.sol(b)
+    return np.concatenate(ts), np.concatenate(zs).copy(), nfev, time.perf_counter() - wall
+
+
+def run_metadata(usm: UsmModel, t_final, wall, **solver) -> dict:
+    """Provenance of a run: model, solver options, versions, wall time."""
+    if "max_step" in solver and not np.isfinite(solver["max_step"]):
+        solver["max_step"] = None
+    return {
         "model": {**usm.describe(), "n_joints": usm.n_joints, "n_thrusters": usm.n_thrusters},
-        "solver": {
-            "method": method,
-            "rtol": rtol,
-            "atol": atol,
-            "max_step": None if not np.isfinite(max_step) else max_step,
-            "dt_out": dt_out,
-            "quaternion_gain": quaternion_gain,
-            "nfev": int(sol.nfev),
-            "message": sol.message,
-        },
+        "solver": solver,
         "t_final": float(t_final),
         "wall_time_s": wall,
         "versions": versions(),
         "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }
-    return SimulationResult(t=sol.t.copy(), x=x, layout=L, meta=meta)
 
 
 def _split_inputs(usm: UsmModel, value, strict: bool):

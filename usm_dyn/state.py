@@ -157,8 +157,13 @@ def quaternion_rate(p: np.ndarray, omega_body: np.ndarray, gamma: float) -> np.n
 
 def euler_xyz(R: np.ndarray) -> np.ndarray:
     """Euler angles ``[phi, theta, psi]`` with ``R = Rx(phi) Ry(theta) Rz(psi)``,
-    the XYZ convention of thesis (2.5)-(2.6) [rad]."""
-    return Rotation.from_matrix(R).as_euler("XYZ")
+    the XYZ convention of thesis (2.5)-(2.6) [rad], theta in [-pi/2, pi/2].
+
+    Closed form (``R[0, 2] = sin theta``): ``Rotation.as_euler("XYZ")`` gives the
+    same angles (tested) but costs ~300 us a call on this hot path.
+    """
+    theta = np.arcsin(np.clip(R[0, 2], -1.0, 1.0))
+    return np.array([np.arctan2(-R[1, 2], R[2, 2]), theta, np.arctan2(-R[0, 1], R[0, 0])])
 
 
 def rotation_from_euler_xyz(angles) -> np.ndarray:

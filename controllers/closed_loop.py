@@ -1,0 +1,184 @@
+"""The control framework of thesis figure 3.4, closed around the plant.
+
+reference r(t) -> filter (3.1) -> differential IK (3.2-3.4) -> desired states
+(4.1.1) -> dynamic controller -> thrust allocation (4.3) -> plant (2.48).
+
+Everything with memory is integrated in one ODE (spec: "integrated together
+with the plant")::
+
+    z = [x (plant), eta_ee_d, eta_ee_d_dot (filter), eta1_d, p_d, q_d, xc (controller)]
+
+The IK is evaluated at the *desired* configuration by default: the desired
+configuration then moves exactly as the filtered end-effector reference asks
+(``J(x_d) zeta_d = eta_ee_d_dot``), ``zeta_d`` does not depend on tracking
+errors, and ``zeta_d_dot`` is exact (filter acceleration and Pinocchio's
+Jacobian time variation). ``ik_at="actual"`` evaluates it at the plant's
+configuration instead, as the thesis's block diagram can also be read.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controllers.aidc import AIDC
+from controllers.allocation import ThrustAllocation
+from controllers.base import ControlContext, Controller
+from controllers.kinematics import DifferentialIK, IKOptions
+from controllers.reference import ReferenceFilter, StepReference
+from controllers.tracking import tracking_errors
+from usm_dyn.errors import ParameterError
+from usm_dyn.model import QUATERNION_GAIN, UsmModel, _require_finite
+from usm_dyn.simulation import SimulationResult, check_solver_options, integrate, run_metadata
+
+
+@dataclass(eq=False)
+class ClosedLoop:
+    """Plant, reference, IK, controller and allocation.
+
+    Attributes:
+        plant: The true robot.
+        controller: The dynamic motion controller (it holds the model it knows).
+        reference: Step reference r(t) of the end-effector pose.
+        ref_filter: Reference filter (3.1).
+        ik: IK options.
+        allocation: Thrust allocation.
+        ik_at: ``"desired"`` or ``"actual"`` configuration for the IK.
+        quaternion_gain: Norm feedback of thesis (2.19) for p and p_d [1/s].
+    """
+
+    plant: UsmModel
+    controller: Controller
+    reference: StepReference
+    ref_filter: ReferenceFilter = field(default_factory=ReferenceFilter)
+    ik: IKOptions = field(default_factory=IKOptions)
+    allocation: ThrustAllocation = field(default_factory=ThrustAllocation)
+    ik_at: str = "desired"
+    quaternion_gain: float = QUATERNION_GAIN
+
+    def __post_init__(self) -> None:
+        if self.ik_at not in ("desired", "actual"):
+            raise ParameterError(f"ik_at: expected 'desired' or 'actual', got {self.ik_at!r}")
+        if self.controller.usm.nv != self.plant.nv:
+            raise ParameterError("controller and plant models have different sizes")
+        # A second model object for the desired configuration keeps the
+        # plant's one-state cache from thrashing between x and x_d.
+        self._kin = self.plant.replace()
+        self._ik = DifferentialIK(self._kin, self.ik)
+        L = self.plant.layout
+        self._sizes = (L.size, ReferenceFilter.n_states, L.nq, self.controller.n_states)
+        self._splits = np.cumsum(self._sizes)[:-1]
+
+    # ---------------------------------------------------------------- state
+    def initial_state(self, x0: np.ndarray) -> np.ndarray:
+        """Augmented initial state: filter at the current end-effector pose at
+        rest, desired configuration equal to the actual one."""
+        x0 = self.plant.layout.check(x0, "x0")
+        eta_ee = self.plant.ee_pose(x0)
+        return np.concatenate([x0, eta_ee, np.zeros(6), x0[: self.plant.layout.nq], self.controller.initial_state()])
+
+    def split(self, z: np.ndarray):
+        return np.split(z, self._splits)
+
+    # ------------------------------------------------------------ evaluation
+    def evaluate(self, t: float, z: np.ndarray):
+        """Derivative of ``z`` and every signal at one instant."""
+        L = self.plant.layout
+        x_raw, f, xd_cfg, xc = self.split(z)
+        for name, part in (("state", x_raw), ("reference filter", f), ("desired configuration", xd_cfg), ("controller state", xc)):
+            _require_finite(part, name, t)
+        # Solver iterates (and implicit methods' Jacobian probes) leave the
+        # quaternions slightly off unit norm: the controller and the IK see
+        # them normalised; the plant and p_d derivatives keep the raw ones so
+        # that the norm feedback of thesis (2.19) acts.
+        x = x_raw.copy()
+        x[L.p] /= np.linalg.norm(x[L.p])
+        xd_unit = xd_cfg.copy()
+        xd_unit[L.p] /= np.linalg.norm(xd_unit[L.p])
+        eta_d, eta_d_dot = f[:6], f[6:]
+        r = self.reference(t)
+        eta_d_ddot = self.ref_filter.acceleration(eta_d, eta_d_dot, r)
+
+        x_d = np.concatenate([xd_unit, np.zeros(L.nv)])
+        if self.ik_at == "desired":
+            zeta_d, zeta_d_dot = self._ik.solve(x_d, eta_d_dot, eta_d_ddot)
+        else:  # the IK's configuration moves with the plant
+            zeta_d, zeta_d_dot = self._ik.solve(x, eta_d_dot, eta_d_ddot, motion=x[L.zeta])
+        x_d[L.zeta] = zeta_d
+        xd_dot = self._kin._kinematics_rate(np.concatenate([xd_cfg, zeta_d]), self.quaternion_gain)
+
+        errors = tracking_errors(L, x, x_d, zeta_d_dot)
+        ctx = ControlContext(t=t, x=x, x_d=x_d, zeta_d_dot=zeta_d_dot, errors=errors)
+        out = self.controller.control(ctx, xc)
+        _require_finite(out.tau, f"{self.controller.name} control force", t)
+        u_T, u_J, tau_c, cond = self.allocation.allocate(self.plant.thrust_matrix(x), out.tau)
+        x_dot = self.plant._state_derivative(x_raw, u_T, u_J, None, self.quaternion_gain, t)
+        z_dot = np.concatenate([x_dot, eta_d_dot, eta_d_ddot, xd_dot, out.xc_dot])
+        signals = {
+            "eta_ee_d": eta_d,
+            "zeta_d": zeta_d,
+            "s": out.s,
+            "y_tilde": errors.y_tilde,
+            "u_T": u_T,
+            "u_J": u_J,
+            "tau_c": tau_c,
+            "cond_B_b": cond,
+            **out.signals,
+        }
+        return z_dot, ctx, signals
+
+    def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
+        return self.evaluate(t, z)[0]
+
+    # ---------------------------------------------------------------- run
+    def run(
+        self,
+        x0,
+        t_final: float,
+        method: str = "BDF",
+        rtol: float = 1e-6,
+        atol: float = 1e-8,
+        max_step: float = np.inf,
+        dt_out: float = 0.05,
+        progress=None,
+    ) -> SimulationResult:
+        """Integrate the closed loop and record every signal at the output times.
+
+        Args:
+            x0: Plant initial state.
+            t_final: Duration [s].
+            method, rtol, atol, max_step: ``solve_ivp`` options.
+            dt_out: Output spacing [s].
+
+        Returns:
+            A result whose ``signals`` hold, with time first: ``eta_ee``,
+            ``eta_ee_d``, ``zeta_d``, ``s``, ``y_tilde``, ``u_T``, ``u_J``,
+            ``tau_c``, ``cond_B_b`` and the controller's own (``theta_hat``,
+            ``D_hat`` and ``D_true`` for AIDC; ``alpha``, ``beta`` for STA).
+        """
+        check_solver_options(method, t_final, rtol, atol, max_step, dt_out, self.quaternion_gain)
+        z0 = self.initial_state(x0)
+        t, Z, nfev, wall = integrate(
+            self.rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=self.reference.breakpoints
+        )
+        L = self.plant.layout
+        X = Z[:, : L.size].copy()
+        X[:, L.p] /= np.linalg.norm(X[:, L.p], axis=1, keepdims=True)
+        record_start = time.perf_counter()
+        rows = []
+        for tk, zk in zip(t, Z):
+            _, ctx, sig = self.evaluate(float(tk), zk)
+            sig["eta_ee"] = self.plant.ee_pose(ctx.x)
+            if isinstance(self.controller, AIDC):
+                sig["D_true"] = self.plant.damping(ctx.x, sig["zeta_r"])
+            rows.append(sig)
+        signals = {k: np.array([row[k] for row in rows]) for k in rows[0]}
+        meta = run_metadata(self.plant, t_final, wall, method=method, rtol=rtol, atol=atol, max_step=max_step,
+                            dt_out=dt_out, quaternion_gain=self.quaternion_gain, nfev=nfev)
+        meta["record_time_s"] = time.perf_counter() - record_start
+        meta["controller"] = self.controller.describe()
+        meta["reference"] = {"after": list(self.reference.after), "t_step": self.reference.t_step}
+        meta["ik"] = {"method": self.ik.method, "evaluated_at": self.ik_at}
+        return SimulationResult(t=t, x=X, layout=L, meta=meta, signals=signals)

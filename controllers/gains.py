@@ -1,0 +1,60 @@
+"""Validation of gain matrices, shared by every gains dataclass."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from usm_dyn.errors import ParameterError
+
+
+def as_matrix(name: str, value, size: int | None = None) -> np.ndarray:
+    """A gain as a square float64 matrix. A scalar means ``value * I`` and a
+    vector means ``diag(value)`` (both need ``size`` for a scalar)."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        if size is None:
+            raise ParameterError(f"{name}: a scalar gain needs a size")
+        arr = arr * np.eye(size)
+    elif arr.ndim == 1:
+        arr = np.diag(arr)
+    if arr.ndim != 2 or arr.shape[0] != arr.shape[1]:
+        raise ParameterError(f"{name}: expected a square matrix, a diagonal or a scalar, got shape {arr.shape}")
+    if size is not None and arr.shape[0] != size:
+        raise ParameterError(f"{name}: expected a {size}x{size} matrix, got {arr.shape[0]}x{arr.shape[1]}")
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(f"{name}: expected finite entries")
+    return arr
+
+
+def positive_definite(name: str, value, size: int | None = None) -> np.ndarray:
+    """A symmetric positive definite gain matrix, or a ParameterError saying why not."""
+    arr = as_matrix(name, value, size)
+    if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12):
+        raise ParameterError(f"{name}: expected a symmetric matrix")
+    eig = np.linalg.eigvalsh(arr)
+    if eig.min() <= 0:
+        raise ParameterError(f"{name}: expected a positive definite matrix, got smallest eigenvalue {eig.min():.6g}")
+    return arr
+
+
+def positive_scalar(name: str, value, allow_zero: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not np.isfinite(value):
+        raise ParameterError(f"{name}: expected a finite number, got {value!r}")
+    if value < 0 or (value == 0 and not allow_zero):
+        raise ParameterError(f"{name}: expected a number {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+    return float(value)
+
+
+def positive_vector(name: str, value, size: int | None = None, allow_zero: bool = False) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if size is not None and arr.size != size:
+        raise ParameterError(f"{name}: expected {size} values, got {arr.size}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0) or (not allow_zero and np.any(arr == 0)):
+        raise ParameterError(f"{name}: expected {'non-negative' if allow_zero else 'positive'} finite values, got {arr.tolist()}")
+    return arr
+
+
+def check_size(name: str, matrix: np.ndarray, size: int) -> None:
+    """Raise unless ``matrix`` is ``size`` x ``size`` (checked against the plant)."""
+    if matrix.shape != (size, size):
+        raise ParameterError(f"{name}: expected a {size}x{size} matrix for this robot (nv = {size}), got {matrix.shape}")

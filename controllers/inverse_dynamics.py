@@ -1,0 +1,90 @@
+"""Inverse dynamics control with the exact model, thesis (4.7).
+
+``tau = K_D s' + M zeta_r_dot + C(q, zeta) zeta_r + D(q, zeta) zeta_r + g``
+with ``s = zeta_tilde + Lambda y_tilde`` (4.12), ``s' = s + K_D^-1 K_P y_tilde``
+(4.13) and ``zeta_r = zeta_d + Lambda y_tilde`` (4.14). The closed loop is
+``M s_dot = -(K_D + C + D) s - K_P y_tilde``. The AIDC (:mod:`controllers.aidc`)
+replaces the damping term by an estimate and shares the rest.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import block_diag
+
+from controllers.base import ControlContext, ControlOutput, Controller
+from controllers.gains import check_size, positive_definite
+
+
+@dataclass(frozen=True, eq=False)
+class InverseDynamicsGains:
+    """Gains of thesis (4.7)/(4.10), each (6+n)x(6+n) positive definite.
+
+    Attributes:
+        K_D: Velocity-error gain [N s/m, N m s/rad]. Thesis (4.90): ``500 I``.
+        K_P: Pose-error gain, ``blockdiag(k_p I3, k_o I3, K_q)`` (4.16).
+            Thesis (4.90): ``blockdiag(I3, I3, 30 I_n)``.
+        Lambda: ``blockdiag(lambda_p I3, lambda_o I3, Lambda_q)`` (4.15) [1/s].
+            Thesis (4.90): ``40 I``.
+    """
+
+    K_D: np.ndarray
+    K_P: np.ndarray
+    Lambda: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("K_D", "K_P", "Lambda"):
+            object.__setattr__(self, name, positive_definite(name, getattr(self, name)))
+
+    def check_for(self, nv: int) -> None:
+        for name in ("K_D", "K_P", "Lambda"):
+            check_size(name, getattr(self, name), nv)
+
+    @classmethod
+    def thesis(cls, n_joints: int) -> "InverseDynamicsGains":
+        """The gains of thesis (4.90) / spec §5."""
+        nv = 6 + n_joints
+        return cls(K_D=500.0 * np.eye(nv), K_P=block_diag(np.eye(6), 30.0 * np.eye(n_joints)), Lambda=40.0 * np.eye(nv))
+
+
+class InverseDynamicsBase(Controller):
+    """Shared law of thesis (4.7) and (4.10); subclasses supply the damping term."""
+
+    def reference_velocity(self, ctx: ControlContext):
+        """``(s, zeta_r, zeta_r_dot)`` of thesis (4.12)-(4.14)."""
+        e, Lam = ctx.errors, self.gains.Lambda
+        s = e.zeta_tilde + Lam @ e.y_tilde
+        zeta_r = e.zeta_d_star + Lam @ e.y_tilde
+        zeta_r_dot = e.zeta_d_star_dot + Lam @ e.y_tilde_dot
+        return s, zeta_r, zeta_r_dot
+
+    @abstractmethod
+    def damping_term(self, ctx: ControlContext, zeta_r: np.ndarray, s: np.ndarray, xc: np.ndarray):
+        """``(D_hat zeta_r, xc_dot, signals)``."""
+
+    def control(self, ctx: ControlContext, xc: np.ndarray) -> ControlOutput:
+        usm, g, x = self.usm, self.gains, ctx.x
+        s, zeta_r, zeta_r_dot = self.reference_velocity(ctx)
+        D_hat, xc_dot, signals = self.damping_term(ctx, zeta_r, s, xc)
+        tau = (
+            g.K_D @ s
+            + g.K_P @ ctx.errors.y_tilde
+            + usm.mass_matrix(x) @ zeta_r_dot
+            + usm.coriolis_matrix(x) @ zeta_r
+            + usm.restoring(x)
+            + D_hat
+        )
+        return ControlOutput(tau=tau, xc_dot=xc_dot, s=s, signals={"zeta_r": zeta_r, **signals})
+
+
+class InverseDynamics(InverseDynamicsBase):
+    """Inverse dynamics with the exact model, thesis (4.7): the baseline."""
+
+    name = "id"
+    label = "Inverse dynamics (exact model)"
+
+    def damping_term(self, ctx, zeta_r, s, xc):
+        return self.usm.damping(ctx.x, zeta_r), np.zeros(0), {}

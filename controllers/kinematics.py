@@ -1,0 +1,167 @@
+"""Differential inverse kinematics (thesis 3.4.2) with an analytic derivative.
+
+The task Jacobian maps ``zeta`` to the end-effector pose rate
+``eta_ee_dot = [p_dot (inertial), euler_dot (XYZ)]`` (thesis 2.22):
+
+    J(R_ee, q) = blockdiag(I_3, J_k,o^-1(eta_2,ee)) J_w(q, R_ee)
+
+with ``J_w`` of thesis (2.26). Thesis (2.25) prints ``J_k,o^-1`` applied to the
+*body* angular velocity; for ``R = Rx Ry Rz`` (2.5), the matrix (2.9) maps
+Euler rates to the angular velocity in the *inertial* frame, so the rotation
+``R_ee`` belongs in front of it (checked against finite differences of the
+Euler angles in the tests).
+
+``zeta_d = W^-1 J^T (J W^-1 J^T + mu^2 I)^-1 eta_dot`` covers the
+pseudo-inverse (3.2), the weighted pseudo-inverse (3.4) and damped least
+squares (``mu > 0``). Its time derivative is exact: it uses the reference
+filter's acceleration and Pinocchio's Jacobian time variation (spec §7), never
+finite differences.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from usm_dyn.errors import NonFiniteError, ParameterError
+from usm_dyn.model import UsmModel
+
+
+def euler_rate_matrix(euler: np.ndarray) -> np.ndarray:
+    """``J_k,o(eta_2)`` of thesis (2.9): ``omega_inertial = J_k,o eta_2_dot``."""
+    phi, theta = euler[0], euler[1]
+    sf, cf, st, ct = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
+    return np.array([[1.0, 0.0, st], [0.0, cf, -ct * sf], [0.0, sf, ct * cf]])
+
+
+def euler_rate_matrix_derivative(euler: np.ndarray, euler_dot: np.ndarray) -> np.ndarray:
+    """Time derivative of :func:`euler_rate_matrix`."""
+    phi, theta = euler[0], euler[1]
+    dphi, dtheta = euler_dot[0], euler_dot[1]
+    sf, cf, st, ct = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
+    return np.array(
+        [
+            [0.0, 0.0, ct * dtheta],
+            [0.0, -sf * dphi, st * sf * dtheta - ct * cf * dphi],
+            [0.0, cf * dphi, -st * cf * dtheta - ct * sf * dphi],
+        ]
+    )
+
+
+#: Smallest |cos(pitch)| of the end-effector before the XYZ Euler rates are
+#: declared singular (representation singularity, thesis 2.1.2.1).
+EULER_SINGULARITY_TOL = 1e-6
+
+
+def task_jacobian(usm: UsmModel, x: np.ndarray):
+    """``J(R_ee, q)`` (6, nv) and the end-effector pose ``eta_ee`` [m, rad]."""
+    eta_ee = usm.ee_pose(x)
+    euler = eta_ee[3:]
+    if abs(np.cos(euler[1])) < EULER_SINGULARITY_TOL:
+        raise NonFiniteError(
+            f"end-effector pitch {euler[1]:.6f} rad is at the XYZ Euler singularity (|cos| < {EULER_SINGULARITY_TOL:g})",
+            term="euler rates",
+        )
+    Jw = usm.ee_jacobian_world(x)
+    E_inv = np.linalg.inv(euler_rate_matrix(euler))
+    return np.vstack([Jw[:3], E_inv @ Jw[3:]]), eta_ee
+
+
+def task_jacobian_derivative(usm: UsmModel, x: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """Time derivative of ``J(R_ee, q)`` along the ``zeta`` of ``x``; ``J`` is
+    :func:`task_jacobian` at the same configuration."""
+    euler = usm.ee_pose(x)[3:]
+    E_inv = np.linalg.inv(euler_rate_matrix(euler))
+    Jw_ang = usm.ee_jacobian_world(x)[3:]
+    dJw = usm.ee_jacobian_world_derivative(x)
+    euler_dot = J[3:] @ x[usm.layout.zeta]
+    dE_inv = -E_inv @ euler_rate_matrix_derivative(euler, euler_dot) @ E_inv
+    return np.vstack([dJw[:3], dE_inv @ Jw_ang + E_inv @ dJw[3:]])
+
+
+@dataclass(frozen=True, eq=False)
+class IKOptions:
+    """Differential inverse kinematics options (thesis 3.2-3.4).
+
+    Attributes:
+        weights: Diagonal of W (6 + n,), > 0, or None for the plain
+            pseudo-inverse (3.2). Thesis (3.4) minimises ``1/2 zeta^T W zeta``.
+        damping: mu >= 0 [-] of damped least squares; 0 is the exact
+            (weighted) pseudo-inverse. Use > 0 near kinematic singularities.
+        max_condition: Largest accepted condition number of
+            ``J W^-1 J^T + mu^2 I``; beyond it the solve raises.
+    """
+
+    weights: tuple[float, ...] | None = None
+    damping: float = 0.0
+    max_condition: float = 1e10
+
+    def __post_init__(self) -> None:
+        if self.weights is not None:
+            w = np.asarray(self.weights, dtype=float).reshape(-1)
+            if w.size == 0 or not np.all(np.isfinite(w)) or np.any(w <= 0):
+                raise ParameterError(f"IK weights: expected positive finite diagonal entries of W, got {self.weights!r}")
+            object.__setattr__(self, "weights", tuple(float(v) for v in w))
+        if not (np.isfinite(self.damping) and self.damping >= 0):
+            raise ParameterError(f"IK damping: expected mu >= 0, got {self.damping!r}")
+        if not (np.isfinite(self.max_condition) and self.max_condition > 1):
+            raise ParameterError(f"IK max_condition: expected a number > 1, got {self.max_condition!r}")
+
+    @property
+    def method(self) -> str:
+        kind = "weighted pseudo-inverse" if self.weights is not None else "pseudo-inverse"
+        return f"damped least squares ({kind}, mu = {self.damping:g})" if self.damping > 0 else kind
+
+
+@dataclass(eq=False)
+class DifferentialIK:
+    """``zeta_d`` and ``zeta_d_dot`` from the end-effector pose rate and acceleration."""
+
+    usm: UsmModel
+    options: IKOptions = field(default_factory=IKOptions)
+
+    def __post_init__(self) -> None:
+        nv = self.usm.nv
+        if self.options.weights is not None and len(self.options.weights) != nv:
+            raise ParameterError(f"IK weights: expected {nv} diagonal entries of W, got {len(self.options.weights)}")
+        self._w_inv = np.ones(nv) if self.options.weights is None else 1.0 / np.array(self.options.weights)
+
+    def solve(self, x: np.ndarray, eta_dot: np.ndarray, eta_ddot: np.ndarray | None = None, motion=None):
+        """Desired generalized velocity at configuration ``x``.
+
+        Args:
+            x: State whose configuration the IK is evaluated at; its ``zeta``
+                is ignored.
+            eta_dot: Desired end-effector pose rate ``[m/s, rad/s]`` (6,).
+            eta_ddot: Its derivative [m/s^2, rad/s^2]; when given, the exact
+                ``zeta_d_dot`` is returned too.
+            motion: Generalized velocity with which the configuration ``x``
+                moves; default the solution ``zeta_d`` itself (IK on the
+                desired configuration).
+
+        Returns:
+            ``zeta_d`` or ``(zeta_d, zeta_d_dot)``.
+        """
+        L = self.usm.layout
+        Wi = self._w_inv
+        J, _ = task_jacobian(self.usm, x)
+        A = (J * Wi) @ J.T + self.options.damping**2 * np.eye(6)
+        cond = np.linalg.cond(A)
+        if not np.isfinite(cond) or cond > self.options.max_condition:
+            raise NonFiniteError(
+                f"inverse kinematics is singular (cond(J W^-1 J^T) = {cond:.3g} > {self.options.max_condition:g}); "
+                "use damped least squares (IKOptions(damping > 0))",
+                term="inverse kinematics",
+            )
+        w = np.linalg.solve(A, eta_dot)
+        zeta_d = Wi * (J.T @ w)
+        if eta_ddot is None:
+            return zeta_d
+        moving = x.copy()
+        moving[L.zeta] = zeta_d if motion is None else motion
+        J_dot = task_jacobian_derivative(self.usm, moving, J)
+        # d/dt [W^-1 J^T A^-1 eta_dot] with A_dot = J_dot W^-1 J^T + J W^-1 J_dot^T.
+        rhs = eta_ddot - J_dot @ zeta_d - J @ (Wi * (J_dot.T @ w))
+        zeta_d_dot = Wi * (J_dot.T @ w) + Wi * (J.T @ np.linalg.solve(A, rhs))
+        return zeta_d, zeta_d_dot

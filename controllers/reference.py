@@ -1,0 +1,82 @@
+"""Reference trajectory generation (thesis 3.4.1).
+
+A step reference ``r(t)`` is smoothed by the mass-damper-spring filter of
+thesis (3.1), ``M_d eta_ddot + D_d eta_dot + G_d eta = G_d r``. The filter's
+state ``(eta_ee_d, eta_ee_d_dot)`` is integrated with the plant; its
+acceleration is algebraic in that state, so the IK derivative is exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.gains import positive_definite
+from usm_dyn.errors import ParameterError
+
+
+@dataclass(frozen=True, eq=False)
+class ReferenceFilterGains:
+    """Gains of thesis (3.1), each 6x6 positive definite (scalar = multiple of I).
+
+    Attributes:
+        M_d: Mass [s^2]. Spec §4: ``4 I``.
+        D_d: Damping [s]. Spec §4: ``3 I``.
+        G_d: Stiffness [-]. Spec §4: ``0.5 I``.
+    """
+
+    M_d: np.ndarray = 4.0
+    D_d: np.ndarray = 3.0
+    G_d: np.ndarray = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("M_d", "D_d", "G_d"):
+            object.__setattr__(self, name, positive_definite(name, getattr(self, name), 6))
+
+
+class ReferenceFilter:
+    """The filter of thesis (3.1) on the 6 end-effector pose coordinates."""
+
+    n_states = 12
+
+    def __init__(self, gains: ReferenceFilterGains | None = None):
+        self.gains = gains or ReferenceFilterGains()
+        self._M_inv = np.linalg.inv(self.gains.M_d)
+
+    def acceleration(self, eta: np.ndarray, eta_dot: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """``eta_ddot = M_d^-1 (G_d (r - eta) - D_d eta_dot)`` [m/s^2, rad/s^2]."""
+        g = self.gains
+        return self._M_inv @ (g.G_d @ (r - eta) - g.D_d @ eta_dot)
+
+
+@dataclass(frozen=True, eq=False)
+class StepReference:
+    """``r(t) = before`` for ``t < t_step``, else ``after`` (spec §5).
+
+    Attributes:
+        after: Pose ``[x, y, z, phi, theta, psi]`` after the step [m, rad].
+        t_step: Step time [s].
+        before: Pose before the step (default zeros).
+    """
+
+    after: tuple[float, ...]
+    t_step: float = 10.0
+    before: tuple[float, ...] = (0.0,) * 6
+
+    def __post_init__(self) -> None:
+        for name in ("after", "before"):
+            v = np.asarray(getattr(self, name), dtype=float).reshape(-1)
+            if v.size != 6 or not np.all(np.isfinite(v)):
+                raise ParameterError(f"step reference {name}: expected 6 finite numbers, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, tuple(v.tolist()))
+        if not np.isfinite(self.t_step) or self.t_step < 0:
+            raise ParameterError(f"step reference t_step: expected a time >= 0, got {self.t_step!r}")
+
+    def __call__(self, t: float) -> np.ndarray:
+        return np.array(self.after if t >= self.t_step else self.before)
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        """Times where r jumps; the integrator restarts there."""
+        return (self.t_step,)
