@@ -72,21 +72,22 @@ class AIDC(InverseDynamicsBase):
         return D_hat, self._K_theta_inv @ (phi.T @ s), signals
 
 
-def lyapunov(usm, gains: AIDCGains, ctx: ControlContext, theta_hat: np.ndarray, theta: np.ndarray) -> float:
-    """Lyapunov function (4.22) ``1/2 s^T M s + 1/2 theta_t^T K_theta theta_t
-    + 1/2 k_p |eta1_t|^2 + k_o z_t^T z_t + 1/2 q_t^T K_q q_t`` with
-    ``z_t^T z_t = (1 - eta_t)^2 + |eps_t|^2``."""
-    e = ctx.errors
-    s = e.zeta_tilde + gains.Lambda @ e.y_tilde
-    th = theta - theta_hat
+def lyapunov(usm, gains: AIDCGains, x, s, y_tilde, theta_hat, theta) -> float:
+    """Lyapunov function (4.22) at one sample of a run:
+    ``1/2 s^T M s + 1/2 theta_t^T K_theta theta_t + 1/2 k_p |eta1_t|^2
+    + k_o z_t^T z_t + 1/2 q_t^T K_q q_t``, with ``z_t^T z_t = (1 - eta_t)^2 + |eps_t|^2``,
+    ``|eta1_t| = |y_tilde[:3]|`` (a rotation keeps the norm) and ``eta_t >= 0``.
+
+    Along an AIDC closed loop its derivative is (4.32), <= 0.
+    """
+    th = np.asarray(theta) - np.asarray(theta_hat)
     k_p, k_o = gains.K_P[0, 0], gains.K_P[3, 3]
-    K_q = gains.K_P[6:, 6:]
-    eps = e.y_tilde[3:6]
-    q_t = e.y_tilde[6:]
+    pos, eps, q_t = y_tilde[:3], y_tilde[3:6], y_tilde[6:]
+    eta_t = np.sqrt(max(0.0, 1.0 - eps @ eps))
     return float(
-        0.5 * s @ usm.mass_matrix(ctx.x) @ s
+        0.5 * s @ usm.mass_matrix(x) @ s
         + 0.5 * th @ gains.K_theta @ th
-        + 0.5 * k_p * e.eta1_tilde @ e.eta1_tilde
-        + k_o * ((1.0 - e.eta_t) ** 2 + eps @ eps)
-        + 0.5 * q_t @ K_q @ q_t
+        + 0.5 * k_p * pos @ pos
+        + k_o * ((1.0 - eta_t) ** 2 + eps @ eps)
+        + 0.5 * q_t @ gains.K_P[6:, 6:] @ q_t
     )

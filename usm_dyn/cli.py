@@ -1,6 +1,8 @@
 """The ``usm`` command line.
 
 ``usm simulate passive --t-final 10 --save run.npz --plot out``
+``usm simulate thesis-motion --controller aidc --save run.npz --plot out``
+``usm report thesis-motion --out docs/thesis-motion``
 ``usm urdf [--check] [--out DIR]``
 
 Errors print as one line (``error: ...``) and exit with status 2; ``--debug``
@@ -31,18 +33,30 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sim = sub.add_parser("simulate", help="run a scenario", description="Run a named scenario and save the run.")
-    sim.add_argument("scenario", help="scenario name (passive)")
+    sim.add_argument("scenario", help="scenario name (passive, thesis-motion)")
+    sim.add_argument("--controller", default=None, help="motion controller of a closed-loop scenario: id, aidc, sta, nrac (default: aidc)")
+    sim.add_argument("--theta0", type=_floats, default=None, help="initial estimate: 4 values (aidc) or 5 (nrac)")
     sim.add_argument("--t-final", type=float, default=None, help="duration [s] (default: the scenario's)")
     sim.add_argument("--theta", type=_floats, default=None, help="true drag coefficients C_d1,C_d4,C_dC,C_dL")
     sim.add_argument("--current", type=_floats, default=None, help="water velocity vx,vy,vz in the inertial frame [m/s]")
-    sim.add_argument("--method", default="RK45", choices=_METHODS, help="solve_ivp method (default: %(default)s)")
-    sim.add_argument("--rtol", type=float, default=1e-6, help="relative tolerance (default: %(default)g)")
-    sim.add_argument("--atol", type=float, default=1e-8, help="absolute tolerance (default: %(default)g)")
+    sim.add_argument("--method", default=None, choices=_METHODS, help="solve_ivp method (default: RK45; per controller in closed loop)")
+    sim.add_argument("--rtol", type=float, default=None, help="relative tolerance (default: 1e-6; per controller in closed loop)")
+    sim.add_argument("--atol", type=float, default=None, help="absolute tolerance (default: 1e-8; per controller in closed loop)")
     sim.add_argument("--max-step", type=float, default=float("inf"), help="largest step [s] (default: none)")
-    sim.add_argument("--dt-out", type=float, default=0.01, help="output sample spacing [s] (default: %(default)g)")
+    sim.add_argument("--dt-out", type=float, default=None, help="output sample spacing [s] (default: 0.01; 0.05 in closed loop)")
     sim.add_argument("--save", type=Path, default=None, help="write the run to this .npz file")
     sim.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write figures into DIR")
     sim.set_defaults(func=_cmd_simulate)
+
+    rep = sub.add_parser(
+        "report", help="run every controller of a scenario and compare",
+        description="Run thesis-motion with every controller (and both theta sets, both NRAC starts), "
+        "write the runs, the figures of thesis 4.2-4.18 and the comparison table (markdown and CSV).",
+    )
+    rep.add_argument("scenario", choices=["thesis-motion"])
+    rep.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    rep.add_argument("--t-final", type=float, default=100.0, help="duration [s] (default: %(default)g)")
+    rep.set_defaults(func=_cmd_report)
 
     urdf = sub.add_parser("urdf", help="regenerate the URDF files", description="Write urdf/*.urdf from usm_params.toml.")
     urdf.add_argument("--out", type=Path, default=None, help="folder (default: the repository's urdf/)")
@@ -56,20 +70,24 @@ def _cmd_simulate(args) -> int:
     from usm_dyn.scenarios import get_scenario
 
     scenario = get_scenario(args.scenario)
-    usm = usm_dyn.load(scenario.variant, theta=args.theta, current=args.current)
     t_final = scenario.t_final if args.t_final is None else args.t_final
+    if scenario.controllers:
+        return _simulate_closed_loop(args, scenario, t_final)
+    if args.controller is not None or args.theta0 is not None:
+        raise UsmError(f"scenario {scenario.name!r} has no controller; --controller and --theta0 do not apply")
+    usm = usm_dyn.load(scenario.variant, theta=args.theta, current=args.current)
     result = usm_dyn.simulate(
         usm,
         scenario.initial_state(usm),
         t_final,
-        method=args.method,
-        rtol=args.rtol,
-        atol=args.atol,
+        method=args.method or "RK45",
+        rtol=args.rtol or 1e-6,
+        atol=args.atol or 1e-8,
         max_step=args.max_step,
-        dt_out=args.dt_out,
+        dt_out=args.dt_out or 0.01,
     )
     result = type(result)(result.t, result.x, result.layout, {**result.meta, "scenario": scenario.name}, result.signals)
-    print(f"simulated {scenario.name}: {t_final:g} s in {result.meta['wall_time_s']:.2f} s wall ({result.meta['solver']['nfev']} evaluations)")
+    _report_run(scenario.name, t_final, result)
     if args.save is not None:
         print(f"saved {result.save(args.save)}")
     if args.plot is not None:
@@ -77,6 +95,44 @@ def _cmd_simulate(args) -> int:
 
         for path in plot_passive(usm, result, args.plot):
             print(f"saved {path}")
+    return 0
+
+
+def _report_run(name: str, t_final: float, result) -> None:
+    print(f"simulated {name}: {t_final:g} s in {result.meta['wall_time_s']:.2f} s wall ({result.meta['solver']['nfev']} evaluations)")
+
+
+def _simulate_closed_loop(args, scenario, t_final) -> int:
+    from controllers.scenario import thesis_motion
+
+    controller = args.controller or "aidc"
+    if controller not in scenario.controllers:
+        raise UsmError(f"unknown controller {controller!r} for {scenario.name}; expected one of {list(scenario.controllers)}")
+    if args.current is not None:
+        raise UsmError("thesis-motion runs without current (spec 5); --current does not apply")
+    result = thesis_motion(
+        controller, theta=args.theta, theta0=args.theta0, t_final=t_final,
+        method=args.method, rtol=args.rtol, atol=args.atol, dt_out=args.dt_out or 0.05,
+    )
+    _report_run(f"{scenario.name} with {controller}", t_final, result)
+    if args.save is not None:
+        print(f"saved {result.save(args.save)}")
+    if args.plot is not None:
+        from controllers.figures import plot_run
+        from controllers.metrics import markdown_table, run_metrics, write_tables
+
+        rows = [run_metrics(controller, result)]
+        print(markdown_table(rows))
+        for path in plot_run(result, args.plot) + write_tables(rows, args.plot, stem=f"{controller}_summary"):
+            print(f"saved {path}")
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from controllers.report import thesis_motion_report
+
+    for path in thesis_motion_report(args.out, t_final=args.t_final, log=print):
+        print(f"saved {path}")
     return 0
 
 

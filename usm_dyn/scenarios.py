@@ -78,6 +78,10 @@ def _passive_initial_state(usm: UsmModel) -> np.ndarray:
     return x
 
 
+def _thesis_initial_state(usm: UsmModel) -> np.ndarray:
+    return state_with_ee_at(usm, thesis_initial_joints(usm))
+
+
 SCENARIOS: dict[str, Scenario] = {
     "passive": Scenario(
         name="passive",
@@ -85,6 +89,14 @@ SCENARIOS: dict[str, Scenario] = {
         variant="thesis",
         t_final=10.0,
         initial_state=_passive_initial_state,
+    ),
+    "thesis-motion": Scenario(
+        name="thesis-motion",
+        summary="spec 5 / thesis 4.5: end-effector step to [2, 0, 3, 0, 0, -0.5] at t = 10 s, 100 s",
+        variant="thesis",
+        t_final=100.0,
+        initial_state=_thesis_initial_state,
+        controllers=("id", "aidc", "sta", "nrac"),
     ),
 }
 

@@ -1,0 +1,116 @@
+"""Scenario ``thesis-motion`` (spec §5, thesis 4.5).
+
+The thesis variant starts at rest with its z joints at pi/4 and its
+end-effector frame at the origin. At t = 10 s the reference steps to
+``[2, 0, 3, 0, 0, -0.5]`` through the reference filter; the run lasts 100 s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+import usm_dyn
+from controllers.aidc import AIDC, AIDCGains
+from controllers.base import Controller
+from controllers.closed_loop import ClosedLoop
+from controllers.inverse_dynamics import InverseDynamics, InverseDynamicsGains
+from controllers.nrac import NRAC, NRACGains
+from controllers.reference import StepReference
+from controllers.sta import STA, STAGains
+from usm_dyn.errors import ParameterError, VariantError
+from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
+from usm_dyn.simulation import SimulationResult
+
+#: Final reference of spec §5 [m, rad].
+THESIS_TARGET = (2.0, 0.0, 3.0, 0.0, 0.0, -0.5)
+#: Step time of spec §5 [s].
+THESIS_STEP_TIME = 10.0
+
+CONTROLLERS = ("id", "aidc", "sta", "nrac")
+
+
+@dataclass(frozen=True)
+class SolverChoice:
+    """Default integrator per controller. The smooth laws (ID, AIDC) are stiff
+    (K_D = 500 against the smallest inertia): BDF, as the thesis's ode15s.
+    STA and NRAC switch (sgn, s/|s|), which implicit methods handle badly:
+    RK45 at rtol 1e-4, as the thesis's ode45 (it used 1e-3)."""
+
+    method: str
+    rtol: float
+    atol: float
+
+
+SOLVERS = {
+    "id": SolverChoice("BDF", 1e-6, 1e-8),
+    "aidc": SolverChoice("BDF", 1e-6, 1e-8),
+    "sta": SolverChoice("RK45", 1e-4, 1e-6),
+    "nrac": SolverChoice("RK45", 1e-4, 1e-6),
+}
+
+
+def make_controller(name: str, usm: usm_dyn.UsmModel, theta0=None) -> Controller:
+    """A controller of spec §5 with the thesis's gains.
+
+    Args:
+        name: ``id``, ``aidc``, ``sta`` or ``nrac``.
+        usm: Model the controller knows.
+        theta0: Initial estimate: 4 values for AIDC, 5 for NRAC; default zeros.
+    """
+    n = usm.n_joints
+    if theta0 is not None and name not in ("aidc", "nrac"):
+        raise ParameterError(f"--theta0 applies to aidc and nrac only, not {name!r}")
+    if name == "id":
+        return InverseDynamics(usm, InverseDynamicsGains.thesis(n))
+    if name == "aidc":
+        return AIDC(usm, AIDCGains.thesis(n) if theta0 is None else AIDCGains.thesis(n, theta_hat0=theta0))
+    if name == "sta":
+        return STA(usm, STAGains())
+    if name == "nrac":
+        return NRAC(usm, NRACGains() if theta0 is None else NRACGains(theta_hat0=theta0))
+    raise VariantError(f"unknown controller {name!r}; expected one of {list(CONTROLLERS)}")
+
+
+def thesis_motion(
+    controller: str = "aidc",
+    theta=None,
+    theta0=None,
+    t_final: float = 100.0,
+    method: str | None = None,
+    rtol: float | None = None,
+    atol: float | None = None,
+    dt_out: float = 0.05,
+) -> SimulationResult:
+    """Run spec §5 with one controller.
+
+    Args:
+        controller: ``id``, ``aidc``, ``sta`` or ``nrac``.
+        theta: The plant's true drag coefficients (default spec §3).
+        theta0: Initial estimate for AIDC (4) or NRAC (5).
+        t_final: Duration [s].
+        method, rtol, atol: Integrator; default :data:`SOLVERS`.
+        dt_out: Output spacing [s].
+    """
+    plant = usm_dyn.load("thesis", theta=theta)
+    ctrl = make_controller(controller, plant, theta0)
+    solver = SOLVERS[controller]
+    loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME))
+    x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
+    result = loop.run(
+        x0,
+        t_final,
+        method=method or solver.method,
+        rtol=rtol or solver.rtol,
+        atol=atol or solver.atol,
+        dt_out=dt_out,
+    )
+    meta = {**result.meta, "scenario": "thesis-motion"}
+    return SimulationResult(result.t, result.x, result.layout, meta, result.signals)
+
+
+def reached_target(result: SimulationResult, position_tol: float = 0.05, angle_tol: float = 0.05) -> bool:
+    """Whether the final end-effector pose is within tolerance of the target."""
+    err = result.signals["eta_ee"][-1] - np.array(THESIS_TARGET)
+    return bool(np.abs(err[:3]).max() < position_tol and np.abs(err[3:]).max() < angle_tol)
