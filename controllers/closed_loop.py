@@ -142,7 +142,7 @@ class ClosedLoop:
         atol: float = 1e-8,
         max_step: float = np.inf,
         dt_out: float = 0.05,
-        progress=None,
+        fixed_step: float | None = None,
     ) -> SimulationResult:
         """Integrate the closed loop and record every signal at the output times.
 
@@ -151,6 +151,8 @@ class ClosedLoop:
             t_final: Duration [s].
             method, rtol, atol, max_step: ``solve_ivp`` options.
             dt_out: Output spacing [s].
+            fixed_step: Constant step [s] for switching laws (see
+                :func:`usm_dyn.simulation.integrate`); rtol and atol are then unused.
 
         Returns:
             A result whose ``signals`` hold, with time first: ``eta_ee``,
@@ -158,10 +160,11 @@ class ClosedLoop:
             ``tau_c``, ``cond_B_b`` and the controller's own (``theta_hat``,
             ``D_hat`` and ``D_true`` for AIDC; ``alpha``, ``beta`` for STA).
         """
-        check_solver_options(method, t_final, rtol, atol, max_step, dt_out, self.quaternion_gain)
+        check_solver_options(method, t_final, rtol, atol, max_step, dt_out, self.quaternion_gain, fixed_step)
         z0 = self.initial_state(x0)
         t, Z, nfev, wall = integrate(
-            self.rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=self.reference.breakpoints
+            self.rhs, z0, t_final, method, rtol, atol, max_step, dt_out,
+            breakpoints=self.reference.breakpoints, fixed_step=fixed_step,
         )
         L = self.plant.layout
         X = Z[:, : L.size].copy()
@@ -176,7 +179,7 @@ class ClosedLoop:
             rows.append(sig)
         signals = {k: np.array([row[k] for row in rows]) for k in rows[0]}
         meta = run_metadata(self.plant, t_final, wall, method=method, rtol=rtol, atol=atol, max_step=max_step,
-                            dt_out=dt_out, quaternion_gain=self.quaternion_gain, nfev=nfev)
+                            dt_out=dt_out, quaternion_gain=self.quaternion_gain, nfev=nfev, fixed_step=fixed_step)
         meta["record_time_s"] = time.perf_counter() - record_start
         meta["controller"] = self.controller.describe()
         meta["reference"] = {"after": list(self.reference.after), "t_step": self.reference.t_step}

@@ -35,19 +35,21 @@ CONTROLLERS = ("id", "aidc", "sta", "nrac")
 class SolverChoice:
     """Default integrator per controller. The smooth laws (ID, AIDC) are stiff
     (K_D = 500 against the smallest inertia): BDF, as the thesis's ode15s.
-    STA and NRAC switch (sgn, s/|s|), which implicit methods handle badly:
-    RK45 at rtol 1e-4, as the thesis's ode45 (it used 1e-3)."""
+    STA and NRAC switch (sgn, s/|s|): an adaptive step collapses at the
+    switching surface (measured: ~6e5 evaluations per simulated second for
+    STA with RK45), so they run at a fixed 5 ms step, like a sampled controller."""
 
     method: str
     rtol: float
     atol: float
+    fixed_step: float | None = None
 
 
 SOLVERS = {
     "id": SolverChoice("BDF", 1e-6, 1e-8),
     "aidc": SolverChoice("BDF", 1e-6, 1e-8),
-    "sta": SolverChoice("RK45", 1e-4, 1e-6),
-    "nrac": SolverChoice("RK45", 1e-4, 1e-6),
+    "sta": SolverChoice("RK23", 1e-4, 1e-6, fixed_step=5e-3),
+    "nrac": SolverChoice("RK23", 1e-4, 1e-6, fixed_step=5e-3),
 }
 
 
@@ -82,6 +84,7 @@ def thesis_motion(
     rtol: float | None = None,
     atol: float | None = None,
     dt_out: float = 0.05,
+    fixed_step: float | None = None,
 ) -> SimulationResult:
     """Run spec §5 with one controller.
 
@@ -90,7 +93,7 @@ def thesis_motion(
         theta: The plant's true drag coefficients (default spec §3).
         theta0: Initial estimate for AIDC (4) or NRAC (5).
         t_final: Duration [s].
-        method, rtol, atol: Integrator; default :data:`SOLVERS`.
+        method, rtol, atol, fixed_step: Integrator; default :data:`SOLVERS`.
         dt_out: Output spacing [s].
     """
     plant = usm_dyn.load("thesis", theta=theta)
@@ -98,6 +101,7 @@ def thesis_motion(
     solver = SOLVERS[controller]
     loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME))
     x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
+    explicit = method is not None or rtol is not None or atol is not None
     result = loop.run(
         x0,
         t_final,
@@ -105,12 +109,7 @@ def thesis_motion(
         rtol=rtol or solver.rtol,
         atol=atol or solver.atol,
         dt_out=dt_out,
+        fixed_step=fixed_step if (fixed_step is not None or explicit) else solver.fixed_step,
     )
     meta = {**result.meta, "scenario": "thesis-motion"}
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)
-
-
-def reached_target(result: SimulationResult, position_tol: float = 0.05, angle_tol: float = 0.05) -> bool:
-    """Whether the final end-effector pose is within tolerance of the target."""
-    err = result.signals["eta_ee"][-1] - np.array(THESIS_TARGET)
-    return bool(np.abs(err[:3]).max() < position_tol and np.abs(err[3:]).max() < angle_tol)

@@ -43,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--rtol", type=float, default=None, help="relative tolerance (default: 1e-6; per controller in closed loop)")
     sim.add_argument("--atol", type=float, default=None, help="absolute tolerance (default: 1e-8; per controller in closed loop)")
     sim.add_argument("--max-step", type=float, default=float("inf"), help="largest step [s] (default: none)")
+    sim.add_argument("--fixed-step", type=float, default=None, help="closed loop: constant step [s] for an explicit method (default: 5 ms for sta, nrac)")
     sim.add_argument("--dt-out", type=float, default=None, help="output sample spacing [s] (default: 0.01; 0.05 in closed loop)")
     sim.add_argument("--save", type=Path, default=None, help="write the run to this .npz file")
     sim.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write figures into DIR")
@@ -56,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("scenario", choices=["thesis-motion"])
     rep.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     rep.add_argument("--t-final", type=float, default=100.0, help="duration [s] (default: %(default)g)")
+    rep.add_argument("--controllers", default="id,aidc,sta,nrac", help="comma-separated subset (default: %(default)s; aidc always runs)")
     rep.set_defaults(func=_cmd_report)
 
     urdf = sub.add_parser("urdf", help="regenerate the URDF files", description="Write urdf/*.urdf from usm_params.toml.")
@@ -73,8 +75,8 @@ def _cmd_simulate(args) -> int:
     t_final = scenario.t_final if args.t_final is None else args.t_final
     if scenario.controllers:
         return _simulate_closed_loop(args, scenario, t_final)
-    if args.controller is not None or args.theta0 is not None:
-        raise UsmError(f"scenario {scenario.name!r} has no controller; --controller and --theta0 do not apply")
+    if args.controller is not None or args.theta0 is not None or args.fixed_step is not None:
+        raise UsmError(f"scenario {scenario.name!r} has no controller; --controller, --theta0 and --fixed-step do not apply")
     usm = usm_dyn.load(scenario.variant, theta=args.theta, current=args.current)
     result = usm_dyn.simulate(
         usm,
@@ -112,7 +114,7 @@ def _simulate_closed_loop(args, scenario, t_final) -> int:
         raise UsmError("thesis-motion runs without current (spec 5); --current does not apply")
     result = thesis_motion(
         controller, theta=args.theta, theta0=args.theta0, t_final=t_final,
-        method=args.method, rtol=args.rtol, atol=args.atol, dt_out=args.dt_out or 0.05,
+        method=args.method, rtol=args.rtol, atol=args.atol, dt_out=args.dt_out or 0.05, fixed_step=args.fixed_step,
     )
     _report_run(f"{scenario.name} with {controller}", t_final, result)
     if args.save is not None:
@@ -131,7 +133,11 @@ def _simulate_closed_loop(args, scenario, t_final) -> int:
 def _cmd_report(args) -> int:
     from controllers.report import thesis_motion_report
 
-    for path in thesis_motion_report(args.out, t_final=args.t_final, log=print):
+    chosen = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    unknown = sorted(set(chosen) - {"id", "aidc", "sta", "nrac"})
+    if unknown:
+        raise UsmError(f"--controllers: unknown {unknown}; expected a subset of id,aidc,sta,nrac")
+    for path in thesis_motion_report(args.out, t_final=args.t_final, controllers=chosen, log=print):
         print(f"saved {path}")
     return 0
 

@@ -192,10 +192,15 @@ def simulate(
     return SimulationResult(t=t, x=x, layout=L, meta=meta)
 
 
-def check_solver_options(method: str, t_final, rtol, atol, max_step, dt_out, quaternion_gain=QUATERNION_GAIN) -> None:
+def check_solver_options(method: str, t_final, rtol, atol, max_step, dt_out, quaternion_gain=QUATERNION_GAIN, fixed_step=None) -> None:
     """Raise :class:`ParameterError` for options ``solve_ivp`` would reject or misuse."""
     if method not in _METHODS:
         raise ParameterError(f"method: expected one of {list(_METHODS)}, got {method!r}")
+    if fixed_step is not None:
+        if method not in ("RK23", "RK45", "DOP853"):
+            raise ParameterError(f"fixed_step needs an explicit Runge-Kutta method (RK23, RK45, DOP853), got {method!r}")
+        if not (isinstance(fixed_step, (int, float)) and np.isfinite(fixed_step) and fixed_step > 0):
+            raise ParameterError(f"fixed_step: expected a step > 0 [s], got {fixed_step!r}")
     for name, value in (("t_final", t_final), ("rtol", rtol), ("atol", atol), ("dt_out", dt_out)):
         if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
             raise ParameterError(f"{name}: expected a finite number > 0, got {value!r}")
@@ -211,10 +216,16 @@ def output_times(t_final: float, dt_out: float) -> np.ndarray:
     return np.append(t[t < t_final - 1e-9 * dt_out], t_final)
 
 
-def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=()):
+def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=(), fixed_step=None):
     """``solve_ivp`` from 0 to ``t_final``, restarted at every breakpoint (a
     known discontinuity of ``rhs``, such as a reference step), sampled at
     :func:`output_times`.
+
+    ``fixed_step`` [s] runs an explicit method (RK23, RK45, DOP853) at that
+    constant step with its error control switched off (``first_step =
+    max_step = fixed_step``, every step accepted): the right way to simulate a
+    switching law such as super-twisting, whose ``sgn`` would otherwise drive
+    the adaptive step to zero; it is the plant under a sampled controller.
 
     Returns:
         ``(t, z, nfev, wall_time_s)`` with ``z`` of shape (N, len(z0)).
@@ -230,8 +241,11 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
     for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
         last = k == len(edges) - 2
         mask = (t_out >= a) & ((t_out <= b) if last else (t_out < b))
-        sol = solve_ivp(rhs, (a, b), z, method=method, t_eval=t_out[mask], rtol=rtol, atol=atol,
-                        max_step=max_step, dense_output=not last)
+        if fixed_step is None:
+            options = dict(rtol=rtol, atol=atol, max_step=max_step)
+        else:
+            options = dict(rtol=1.0, atol=1e30, first_step=min(fixed_step, b - a), max_step=fixed_step)
+        sol = solve_ivp(rhs, (a, b), z, method=method, t_eval=t_out[mask], dense_output=not last, **options)
         nfev += int(sol.nfev)
         if sol.status != 0:
             t_fail = float(sol.t[-1]) if sol.t.size else a
