@@ -33,11 +33,13 @@ CONTROLLERS = ("id", "aidc", "sta", "nrac")
 
 @dataclass(frozen=True)
 class SolverChoice:
-    """Default integrator per controller. The smooth laws (ID, AIDC) are stiff
-    (K_D = 500 against the smallest inertia): BDF, as the thesis's ode15s.
-    STA and NRAC switch (sgn, s/|s|): an adaptive step collapses at the
-    switching surface (measured: ~6e5 evaluations per simulated second for
-    STA with RK45), so they run at a fixed 5 ms step, like a sampled controller."""
+    """Default integrator per controller. ID and AIDC are stiff (K_D = 500
+    against the smallest inertia): BDF, as the thesis's ode15s. NRAC is
+    smooth thanks to the thresholds of (4.79) but its gains grow large: BDF
+    too (an explicit 5 ms step goes unstable near t = 17 s). STA switches
+    (sgn): an adaptive step collapses at the sliding surface (measured: about
+    6e5 evaluations per simulated second with RK45), so it runs at a fixed
+    5 ms step, as a sampled controller would."""
 
     method: str
     rtol: float
@@ -49,7 +51,7 @@ SOLVERS = {
     "id": SolverChoice("BDF", 1e-6, 1e-8),
     "aidc": SolverChoice("BDF", 1e-6, 1e-8),
     "sta": SolverChoice("RK23", 1e-4, 1e-6, fixed_step=5e-3),
-    "nrac": SolverChoice("RK23", 1e-4, 1e-6, fixed_step=5e-3),
+    "nrac": SolverChoice("BDF", 1e-4, 1e-6),
 }
 
 

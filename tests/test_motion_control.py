@@ -9,8 +9,10 @@ import usm_dyn
 from controllers.aidc import AIDC, AIDCGains, lyapunov
 from controllers.closed_loop import ClosedLoop
 from controllers.inverse_dynamics import InverseDynamics, InverseDynamicsGains
+from controllers.nrac import NRAC, NRACGains
 from controllers.reference import StepReference
-from controllers.scenario import THESIS_TARGET
+from controllers.scenario import SOLVERS, THESIS_TARGET, make_controller
+from controllers.sta import STA, STAGains
 from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
 
 
@@ -55,19 +57,54 @@ def test_aidc_lyapunov_function_is_non_increasing(plant, x0):
     assert V[-1] < V[0]
 
 
-@pytest.mark.parametrize("name", ["id", "aidc"])
+#: Largest |eta_ee - eta_ee_d| over the last 5 s of the short scenario [m, rad]
+#: (measured: id 7e-7, aidc 2e-7, sta 5e-5, nrac 8e-4).
+TRACKING_TOL = {"id": 1e-4, "aidc": 1e-4, "sta": 1e-3, "nrac": 5e-3}
+
+
+@pytest.mark.parametrize("name", ["id", "aidc", "sta", "nrac"])
 def test_controller_reaches_the_reference_in_a_short_scenario(plant, x0, name):
-    """The thesis-motion step, moved to t = 1 s and run for 25 s: the end-effector
-    tracks the filtered reference to 1e-4 m / 1e-4 rad and ends within 3 cm /
-    0.01 rad of [2, 0, 3, 0, 0, -0.5] (the filter itself is 1.5 cm short at 25 s)."""
-    controller = (
-        InverseDynamics(plant, InverseDynamicsGains.thesis(8)) if name == "id" else AIDC(plant, AIDCGains.thesis(8))
-    )
-    loop = ClosedLoop(plant, controller, StepReference(THESIS_TARGET, t_step=1.0))
-    result = loop.run(x0, 25.0, dt_out=0.25)
+    """The thesis-motion step, moved to t = 1 s and run for 25 s, each with its
+    scenario solver: the end-effector tracks the filtered reference within
+    TRACKING_TOL and ends within 3 cm / 0.01 rad of [2, 0, 3, 0, 0, -0.5]
+    (the filter itself is 1.5 cm short of it at 25 s)."""
+    solver = SOLVERS[name]
+    loop = ClosedLoop(plant, make_controller(name, plant), StepReference(THESIS_TARGET, t_step=1.0))
+    result = loop.run(x0, 25.0, method=solver.method, rtol=solver.rtol, atol=solver.atol, dt_out=0.25,
+                      fixed_step=solver.fixed_step)
     S = result.signals
-    err = np.abs(S["eta_ee"] - S["eta_ee_d"])
-    assert err[:, :3].max() < 1e-4 and err[:, 3:].max() < 1e-4
+    err = np.abs(S["eta_ee"] - S["eta_ee_d"])[result.t >= 20.0]
+    assert err.max() < TRACKING_TOL[name]
     final = np.abs(S["eta_ee"][-1] - np.array(THESIS_TARGET))
     assert final[:3].max() < 0.03 and final[3:].max() < 0.01
     assert np.all(np.isfinite(S["u_T"])) and S["cond_B_b"].max() < 50
+
+
+def test_sta_gains_are_constant_inside_the_boundary(plant, x0):
+    """(4.41) in closed loop: with alpha_m = 0.02 every sampled |s_i| stays
+    inside and alpha never moves; with alpha_m = 1e-7 the same run leaves the
+    band and alpha grows at omega sqrt(gamma/2)."""
+    runs = {}
+    for alpha_m in (0.02, 1e-7):
+        loop = ClosedLoop(plant, STA(plant, STAGains(alpha_m=alpha_m)), StepReference(THESIS_TARGET, t_step=0.2))
+        runs[alpha_m] = loop.run(x0, 2.0, method="RK23", dt_out=0.05, fixed_step=5e-3).signals
+    inside, outside = runs[0.02], runs[1e-7]
+    assert np.abs(inside["s"]).max() <= 0.02
+    assert np.all(inside["alpha"] == STAGains().alpha0)
+    grown = outside["alpha"][-1] - STAGains().alpha0
+    assert np.all(grown > 0) and np.all(grown <= 2.0 * 0.5 * np.sqrt(0.5) + 1e-12)
+    np.testing.assert_allclose(outside["beta"], 2 * outside["alpha"] + 15 + 4)  # (4.40)
+
+
+def test_nrac_warm_start_lowers_the_peak_thrust(plant, x0):
+    """Thesis 4.5.3: starting NRAC from theta_hat(0) = [1, 2, 50, 2, 2] instead
+    of zeros gives a smaller peak |u_T| and smoother inputs (measured: 52.6 N
+    vs 55.6 N peak, total variation 1710 N vs 2416 N over 10 s)."""
+    peaks, variation = {}, {}
+    for theta0 in ((0.0,) * 5, (1.0, 2.0, 50.0, 2.0, 2.0)):
+        loop = ClosedLoop(plant, NRAC(plant, NRACGains(theta_hat0=theta0)), StepReference(THESIS_TARGET, t_step=0.5))
+        u_T = loop.run(x0, 10.0, method="BDF", rtol=1e-4, atol=1e-6, dt_out=0.05).signals["u_T"]
+        peaks[theta0], variation[theta0] = np.abs(u_T).max(), np.abs(np.diff(u_T, axis=0)).sum()
+    cold, warm = (0.0,) * 5, (1.0, 2.0, 50.0, 2.0, 2.0)
+    assert peaks[warm] < peaks[cold]
+    assert variation[warm] < variation[cold]

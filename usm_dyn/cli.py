@@ -43,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--rtol", type=float, default=None, help="relative tolerance (default: 1e-6; per controller in closed loop)")
     sim.add_argument("--atol", type=float, default=None, help="absolute tolerance (default: 1e-8; per controller in closed loop)")
     sim.add_argument("--max-step", type=float, default=float("inf"), help="largest step [s] (default: none)")
-    sim.add_argument("--fixed-step", type=float, default=None, help="closed loop: constant step [s] for an explicit method (default: 5 ms for sta, nrac)")
+    sim.add_argument("--fixed-step", type=float, default=None, help="closed loop: constant step [s] for an explicit method (default: 5 ms for sta)")
     sim.add_argument("--dt-out", type=float, default=None, help="output sample spacing [s] (default: 0.01; 0.05 in closed loop)")
     sim.add_argument("--save", type=Path, default=None, help="write the run to this .npz file")
     sim.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write figures into DIR")
