@@ -69,7 +69,7 @@ def main(argv=None) -> None:
         ("ee_jacobian J_b", usm.ee_jacobian),
         ("forward_dynamics zeta_dot", lambda x: usm.forward_dynamics(x, u_T, u_J)),
         ("state_derivative x_dot (validated)", lambda x: usm.state_derivative(x, u_T, u_J)),
-        ("state_derivative (simulator path)", lambda x: usm._state_derivative(x, u_T, u_J, None)),
+        ("state_derivative (simulator path)", lambda x: usm.state_derivative_unchecked(x, u_T, u_J, None)),
     ]
     times = [(name, bench(fn, states, args.number, args.repeat)) for name, fn in rows]
     floor = times[0][1]

@@ -30,7 +30,8 @@ from controllers.kinematics import DifferentialIK, IKOptions
 from controllers.reference import ReferenceFilter, StepReference
 from controllers.tracking import tracking_errors
 from usm_dyn.errors import ParameterError
-from usm_dyn.model import QUATERNION_GAIN, UsmModel, _require_finite
+from usm_dyn.errors import require_finite
+from usm_dyn.model import QUATERNION_GAIN, UsmModel
 from usm_dyn.simulation import SimulationResult, check_solver_options, integrate, run_metadata
 
 
@@ -88,7 +89,7 @@ class ClosedLoop:
         L = self.plant.layout
         x_raw, f, xd_cfg, xc = self.split(z)
         for name, part in (("state", x_raw), ("reference filter", f), ("desired configuration", xd_cfg), ("controller state", xc)):
-            _require_finite(part, name, t)
+            require_finite(part, name, t)
         # Solver iterates (and implicit methods' Jacobian probes) leave the
         # quaternions slightly off unit norm: the controller and the IK see
         # them normalised; the plant and p_d derivatives keep the raw ones so
@@ -107,14 +108,14 @@ class ClosedLoop:
         else:  # the IK's configuration moves with the plant
             zeta_d, zeta_d_dot = self._ik.solve(x, eta_d_dot, eta_d_ddot, motion=x[L.zeta])
         x_d[L.zeta] = zeta_d
-        xd_dot = self._kin._kinematics_rate(np.concatenate([xd_cfg, zeta_d]), self.quaternion_gain)
+        xd_dot = self._kin.configuration_rate_unchecked(np.concatenate([xd_cfg, zeta_d]), self.quaternion_gain)
 
         errors = tracking_errors(L, x, x_d, zeta_d_dot)
         ctx = ControlContext(t=t, x=x, x_d=x_d, zeta_d_dot=zeta_d_dot, errors=errors)
         out = self.controller.control(ctx, xc)
-        _require_finite(out.tau, f"{self.controller.name} control force", t)
+        require_finite(out.tau, f"{self.controller.name} control force", t)
         u_T, u_J, tau_c, cond = self.allocation.allocate(self.plant.thrust_matrix(x), out.tau)
-        x_dot = self.plant._state_derivative(x_raw, u_T, u_J, None, self.quaternion_gain, t)
+        x_dot = self.plant.state_derivative_unchecked(x_raw, u_T, u_J, None, self.quaternion_gain, t)
         z_dot = np.concatenate([x_dot, eta_d_dot, eta_d_ddot, xd_dot, out.xc_dot])
         signals = {
             "eta_ee_d": eta_d,

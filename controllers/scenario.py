@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 
 import usm_dyn
 from controllers.aidc import AIDC, AIDCGains

@@ -79,7 +79,7 @@ def tracking_errors(layout: StateLayout, x: np.ndarray, x_d: np.ndarray, zeta_d_
     p, p_d = x[L.p] / np.linalg.norm(x[L.p]), x_d[L.p] / np.linalg.norm(x_d[L.p])
     R, R_d = quaternion_to_rotation(p), quaternion_to_rotation(p_d)
     zeta, zeta_d = x[L.zeta], x_d[L.zeta]
-    nu1, nu2, nu1_d, nu2_d = zeta[:3], zeta[3:6], zeta_d[:3], zeta_d[3:6]
+    nu2, nu1_d, nu2_d = zeta[3:6], zeta_d[:3], zeta_d[3:6]
 
     eta1_tilde = x_d[L.eta1] - x[L.eta1]
     eta_t, eps_t = quaternion_error(p, p_d)

@@ -4,7 +4,6 @@ and closed forms."""
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
 import usm_dyn

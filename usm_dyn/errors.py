@@ -49,3 +49,17 @@ class NonFiniteError(UsmError, FloatingPointError):
 
 class ResultFileError(UsmError):
     """A saved run is missing, corrupt, or not a usm-dyn result file."""
+
+
+def at_time(t) -> str:
+    """``"t = ... s: "`` for messages, or nothing when ``t`` is None."""
+    return "" if t is None else f"t = {t:.6g} s: "
+
+
+def require_finite(value, term: str, t=None):
+    """Return ``value``, or raise :class:`NonFiniteError` naming ``term`` and the time."""
+    import numpy as np
+
+    if not np.all(np.isfinite(value)):
+        raise NonFiniteError(f"{at_time(t)}{term} is not finite: {np.asarray(value).tolist()}", t, term)
+    return value

@@ -21,7 +21,7 @@ import numpy as np
 import pinocchio as pin
 import yourdfpy
 
-from usm_dyn.errors import ModelError, NonFiniteError, StateError, VariantError
+from usm_dyn.errors import ModelError, NonFiniteError, StateError, VariantError, at_time, require_finite
 from usm_dyn.hydrodynamics import AddedMass, LinkDrag
 from usm_dyn.parameters import ChainSpec, LinkKind, UsmParameters, data_dir, load_parameters, param_vector
 from usm_dyn.state import StateLayout, as_vector, euler_xyz, quaternion_rate
@@ -422,7 +422,9 @@ class UsmModel:
         return float(weight + buoyancy)
 
     # ------------------------------------------------------- public: motion
-    def _inputs(self, u_T, u_J, h_ee):
+    def check_inputs(self, u_T, u_J, h_ee=None):
+        """Validated ``(u_T, u_J, h_ee)`` as float64 arrays, or a StateError
+        saying which input has the wrong length or a non-finite entry."""
         u_T = as_vector(u_T, self.n_thrusters, "u_T", what=f"{self.n_thrusters} thruster inputs [N]")
         u_J = as_vector(u_J, self.n_joints, "u_J", what=f"{self.n_joints} joint torques [N m]")
         h_ee = None if h_ee is None else as_vector(h_ee, 6, "h_ee", what="end-effector wrench [f (3) N, mu (3) N m]")
@@ -437,7 +439,7 @@ class UsmModel:
             "buoyancy": T.g_buoy,
         }
         for name, value in terms.items():
-            _require_finite(value, name, t)
+            require_finite(value, name, t)
         tau = self._thrust_matrix(T) @ u_T
         tau[6:] += u_J
         if h_ee is not None:
@@ -449,8 +451,8 @@ class UsmModel:
         try:
             zeta_dot = np.linalg.solve(M, rhs)
         except np.linalg.LinAlgError as exc:
-            raise NonFiniteError(f"{_at(t)}mass matrix is singular: {exc}", t, "mass matrix") from exc
-        return _require_finite(zeta_dot, "zeta_dot", t)
+            raise NonFiniteError(f"{at_time(t)}mass matrix is singular: {exc}", t, "mass matrix") from exc
+        return require_finite(zeta_dot, "zeta_dot", t)
 
     def forward_dynamics(self, x, u_T=None, u_J=None, h_ee=None) -> np.ndarray:
         """Generalized acceleration ``zeta_dot`` from thesis (2.48).
@@ -463,21 +465,26 @@ class UsmModel:
                 inertial frame ``[f; mu]`` [N, N m] (thesis 2.47); default none.
         """
         x = self._check(x)
-        u_T, u_J, h_ee = self._inputs(
+        u_T, u_J, h_ee = self.check_inputs(
             np.zeros(self.n_thrusters) if u_T is None else u_T, np.zeros(self.n_joints) if u_J is None else u_J, h_ee
         )
         return self._forward_dynamics(x, u_T, u_J, h_ee)
 
-    def _kinematics_rate(self, x: np.ndarray, gamma: float) -> np.ndarray:
+    def configuration_rate_unchecked(self, x: np.ndarray, gamma: float = QUATERNION_GAIN) -> np.ndarray:
+        """``[eta1_dot, p_dot, q_dot]`` (thesis 2.3, 2.19) without validating ``x``:
+        the fast path for integrators, whose iterates may have ``|p| != 1``."""
         L = self.layout
         self._terms(x)
         zeta = x[L.zeta]
         R_body_to_world = self._data.oMi[int(self._joint_ids[0])].rotation
         return np.concatenate([R_body_to_world @ zeta[:3], quaternion_rate(x[L.p], zeta[3:6], gamma), zeta[6:]])
 
-    def _state_derivative(self, x, u_T, u_J, h_ee, gamma: float = QUATERNION_GAIN, t=None) -> np.ndarray:
+    def state_derivative_unchecked(self, x, u_T, u_J, h_ee=None, gamma: float = QUATERNION_GAIN, t=None) -> np.ndarray:
+        """:meth:`state_derivative` without validating its arguments: the fast
+        path for integrators. Pass states with finite entries and inputs from
+        :meth:`check_inputs`; ``t`` [s] only labels a NonFiniteError."""
         zeta_dot = self._forward_dynamics(x, u_T, u_J, h_ee, t)
-        return np.concatenate([self._kinematics_rate(x, gamma), zeta_dot])
+        return np.concatenate([self.configuration_rate_unchecked(x, gamma), zeta_dot])
 
     def state_derivative(self, x, u_T=None, u_J=None, h_ee=None, *, gamma: float = QUATERNION_GAIN) -> np.ndarray:
         """``x_dot = [R nu1, p_dot, q_dot, zeta_dot]`` (thesis 2.3, 2.19, 2.48).
@@ -487,10 +494,10 @@ class UsmModel:
             gamma: Quaternion norm feedback gain of thesis (2.19) [1/s].
         """
         x = self._check(x)
-        u_T, u_J, h_ee = self._inputs(
+        u_T, u_J, h_ee = self.check_inputs(
             np.zeros(self.n_thrusters) if u_T is None else u_T, np.zeros(self.n_joints) if u_J is None else u_J, h_ee
         )
-        return self._state_derivative(x, u_T, u_J, h_ee, gamma)
+        return self.state_derivative_unchecked(x, u_T, u_J, h_ee, gamma)
 
     # ------------------------------------------------------------ describe
     def describe(self) -> dict:
@@ -523,16 +530,6 @@ def _map_wrenches(J: np.ndarray, wrenches: np.ndarray) -> np.ndarray:
     """Generalized force ``sum_i J_i^T w_i`` of link wrenches (K, 6) through
     link Jacobians (K, 6, nv) (thesis 2.32, 2.41)."""
     return _stacked(J).T @ wrenches.reshape(-1)
-
-
-def _at(t) -> str:
-    return "" if t is None else f"t = {t:.6g} s: "
-
-
-def _require_finite(value: np.ndarray, term: str, t=None) -> np.ndarray:
-    if not np.all(np.isfinite(value)):
-        raise NonFiniteError(f"{_at(t)}{term} is not finite: {np.asarray(value).tolist()}", t, term)
-    return value
 
 
 def variants(params: UsmParameters | None = None) -> list[str]:

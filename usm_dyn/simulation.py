@@ -19,9 +19,9 @@ from typing import Callable, Mapping
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from usm_dyn.errors import NonFiniteError, ParameterError, ResultFileError, StateError, UsmError
-from usm_dyn.model import QUATERNION_GAIN, UsmModel, _require_finite
-from usm_dyn.state import StateLayout, as_vector
+from usm_dyn.errors import ParameterError, ResultFileError, StateError, UsmError, require_finite
+from usm_dyn.model import QUATERNION_GAIN, UsmModel
+from usm_dyn.state import StateLayout
 from usm_dyn.storage import write_atomic
 
 #: ``inputs(t, x)`` returns ``(u_T, u_J)`` or ``(u_T, u_J, h_ee)`` [N, N m].
@@ -178,12 +178,12 @@ def simulate(
 
     def rhs(t: float, x: np.ndarray) -> np.ndarray:
         for part in ("eta1", "p", "q", "zeta"):
-            _require_finite(x[getattr(L, part)], f"state {part}", t)
+            require_finite(x[getattr(L, part)], f"state {part}", t)
         u_T, u_J, h_ee = _split_inputs(usm, inputs(t, x), strict=False)
         for name, value in (("u_T", u_T), ("u_J", u_J), ("h_ee", h_ee)):
             if value is not None:
-                _require_finite(value, f"input {name}", t)
-        return usm._state_derivative(x, u_T, u_J, h_ee, quaternion_gain, t)
+                require_finite(value, f"input {name}", t)
+        return usm.state_derivative_unchecked(x, u_T, u_J, h_ee, quaternion_gain, t)
 
     t, x, nfev, wall = integrate(rhs, x0, t_final, method, rtol, atol, max_step, dt_out)
     x[:, L.p] /= np.linalg.norm(x[:, L.p], axis=1, keepdims=True)
@@ -278,5 +278,5 @@ def _split_inputs(usm: UsmModel, value, strict: bool):
     u_T, u_J = value[0], value[1]
     h_ee = value[2] if len(value) == 3 else None
     if strict:
-        return usm._inputs(u_T, u_J, h_ee)
+        return usm.check_inputs(u_T, u_J, h_ee)
     return np.asarray(u_T, dtype=float), np.asarray(u_J, dtype=float), None if h_ee is None else np.asarray(h_ee, float)
