@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 
 import usm_dyn
 from controllers.aidc import AIDC, AIDCGains
@@ -86,6 +88,7 @@ def thesis_motion(
     atol: float | None = None,
     dt_out: float = 0.05,
     fixed_step: float | None = None,
+    max_step: float = np.inf,
 ) -> SimulationResult:
     """Run spec §5 with one controller.
 
@@ -95,6 +98,7 @@ def thesis_motion(
         theta0: Initial estimate for AIDC (4) or NRAC (5).
         t_final: Duration [s].
         method, rtol, atol, fixed_step: Integrator; default :data:`SOLVERS`.
+        max_step: Largest adaptive step [s].
         dt_out: Output spacing [s].
     """
     plant = usm_dyn.load("thesis", theta=theta)
@@ -110,6 +114,7 @@ def thesis_motion(
         rtol=rtol or solver.rtol,
         atol=atol or solver.atol,
         dt_out=dt_out,
+        max_step=max_step,
         fixed_step=fixed_step if (fixed_step is not None or explicit) else solver.fixed_step,
     )
     meta = {**result.meta, "scenario": "thesis-motion"}

@@ -115,6 +115,7 @@ def _simulate_closed_loop(args, scenario, t_final) -> int:
     result = thesis_motion(
         controller, theta=args.theta, theta0=args.theta0, t_final=t_final,
         method=args.method, rtol=args.rtol, atol=args.atol, dt_out=args.dt_out or 0.05, fixed_step=args.fixed_step,
+        max_step=args.max_step,
     )
     _report_run(f"{scenario.name} with {controller}", t_final, result)
     if args.save is not None:
