@@ -33,6 +33,7 @@ from usm_dyn.errors import ParameterError
 from usm_dyn.errors import require_finite
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
 from usm_dyn.simulation import SimulationResult, check_solver_options, integrate, run_metadata
+from usm_dyn.state import quaternion_rate
 
 
 @dataclass(eq=False)
@@ -108,14 +109,20 @@ class ClosedLoop:
         else:  # the IK's configuration moves with the plant
             zeta_d, zeta_d_dot = self._ik.solve(x, eta_d_dot, eta_d_ddot, motion=x[L.zeta])
         x_d[L.zeta] = zeta_d
-        xd_dot = self._kin.configuration_rate_unchecked(np.concatenate([xd_cfg, zeta_d]), self.quaternion_gain)
+        # As for the plant below: the cached IK state, and the raw p_d for (2.19).
+        xd_dot = self._kin.configuration_rate_unchecked(x_d, self.quaternion_gain)
+        xd_dot[L.p] = quaternion_rate(xd_cfg[L.p], zeta_d[3:6], self.quaternion_gain)
 
         errors = tracking_errors(L, x, x_d, zeta_d_dot)
         ctx = ControlContext(t=t, x=x, x_d=x_d, zeta_d_dot=zeta_d_dot, errors=errors)
         out = self.controller.control(ctx, xc)
         require_finite(out.tau, f"{self.controller.name} control force", t)
         u_T, u_J, tau_c, cond = self.allocation.allocate(self.plant.thrust_matrix(x), out.tau)
-        x_dot = self.plant.state_derivative_unchecked(x_raw, u_T, u_J, None, self.quaternion_gain, t)
+        # The dynamics see only the normalised quaternion, so evaluating them at x
+        # reuses the terms the controller just computed (one Pinocchio pass per
+        # call); only p_dot needs the raw quaternion, for the norm feedback (2.19).
+        x_dot = self.plant.state_derivative_unchecked(x, u_T, u_J, None, self.quaternion_gain, t)
+        x_dot[L.p] = quaternion_rate(x_raw[L.p], x[L.zeta][3:6], self.quaternion_gain)
         z_dot = np.concatenate([x_dot, eta_d_dot, eta_d_ddot, xd_dot, out.xc_dot])
         signals = {
             "eta_ee_d": eta_d,
