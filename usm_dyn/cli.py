@@ -138,7 +138,8 @@ def _cmd_report(args) -> int:
     unknown = sorted(set(chosen) - {"id", "aidc", "sta", "nrac"})
     if unknown:
         raise UsmError(f"--controllers: unknown {unknown}; expected a subset of id,aidc,sta,nrac")
-    for path in thesis_motion_report(args.out, t_final=args.t_final, controllers=chosen, log=print):
+    log = lambda message: print(message, flush=True)  # noqa: E731  (progress must show when piped)
+    for path in thesis_motion_report(args.out, t_final=args.t_final, controllers=chosen, log=log):
         print(f"saved {path}")
     return 0
 
