@@ -17,8 +17,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from usm_dyn.parameters import positive_number
 
-from controllers.gains import positive_scalar
+
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,7 @@ class ThrustAllocation:
     rcond: float = 1e-10
 
     def __post_init__(self) -> None:
-        positive_scalar("allocation rcond", self.rcond)
+        positive_number("allocation rcond", self.rcond)
 
     def allocate(self, B: np.ndarray, tau: np.ndarray):
         """Split ``tau`` (nv,) into thruster and joint inputs.

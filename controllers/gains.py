@@ -37,12 +37,7 @@ def positive_definite(name: str, value, size: int | None = None) -> np.ndarray:
     return arr
 
 
-def positive_scalar(name: str, value, allow_zero: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not np.isfinite(value):
-        raise ParameterError(f"{name}: expected a finite number, got {value!r}")
-    if value < 0 or (value == 0 and not allow_zero):
-        raise ParameterError(f"{name}: expected a number {'>= 0' if allow_zero else '> 0'}, got {value!r}")
-    return float(value)
+
 
 
 def positive_vector(name: str, value, size: int | None = None, allow_zero: bool = False) -> np.ndarray:

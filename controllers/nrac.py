@@ -13,8 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.base import ControlContext, ControlOutput, Controller
-from controllers.gains import positive_scalar, positive_vector
+from controllers.gains import positive_vector
 from usm_dyn.errors import ParameterError
+from usm_dyn.parameters import positive_number
 
 
 @dataclass(frozen=True)
@@ -39,8 +40,8 @@ class NRACGains:
     theta_hat0: tuple[float, ...] = (0.0,) * 5
 
     def __post_init__(self) -> None:
-        positive_scalar("sigma", self.sigma)
-        positive_scalar("kappa", self.kappa)
+        positive_number("sigma", self.sigma)
+        positive_number("kappa", self.kappa)
         object.__setattr__(self, "f", tuple(positive_vector("f", self.f, 5).tolist()))
         object.__setattr__(self, "delta", tuple(positive_vector("delta", self.delta, 5).tolist()))
         try:

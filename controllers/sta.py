@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.base import ControlContext, ControlOutput, Controller
-from controllers.gains import positive_scalar
+from usm_dyn.parameters import positive_number
+
 
 
 @dataclass(frozen=True)
@@ -47,8 +48,8 @@ class STAGains:
 
     def __post_init__(self) -> None:
         for name in ("lambda_", "gamma", "omega", "epsilon", "alpha_m"):
-            positive_scalar(name, getattr(self, name))
-        positive_scalar("alpha0", self.alpha0, allow_zero=True)
+            positive_number(name, getattr(self, name))
+        positive_number("alpha0", self.alpha0, allow_zero=True)
 
     def check_for(self, nv: int) -> None:
         """Scalar gains fit any robot."""

@@ -51,12 +51,14 @@ def param_vector(name: str, value: Any, size: int) -> tuple[float, ...]:
     return tuple(float(v) for v in arr)
 
 
-def _positive(name: str, value: float, *, allow_zero: bool = False) -> None:
-    if not isinstance(value, (int, float)) or not math.isfinite(value):
+def positive_number(name: str, value, allow_zero: bool = False) -> float:
+    """``value`` as a float > 0 (>= 0 with ``allow_zero``), or a ParameterError
+    naming ``name``. Shared by every parameter and gains dataclass."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not math.isfinite(value):
         raise ParameterError(f"{name}: expected a finite number, got {value!r}")
     if value < 0 or (value == 0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ParameterError(f"{name}: expected a number {bound}, got {value!r}")
+        raise ParameterError(f"{name}: expected a number {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+    return float(value)
 
 
 @dataclass(frozen=True)
@@ -110,7 +112,7 @@ class LinkKind:
 
     def __post_init__(self) -> None:
         for field in ("length", "radius", "mass"):
-            _positive(f"link kind {self.name!r} {field}", getattr(self, field))
+            positive_number(f"link kind {self.name!r} {field}", getattr(self, field))
         object.__setattr__(self, "thrusters", tuple(self.thrusters))
 
     @property
@@ -144,7 +146,7 @@ class Environment:
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
 
     def __post_init__(self) -> None:
-        _positive("rho", self.rho)
+        positive_number("rho", self.rho)
         object.__setattr__(self, "gravity", param_vector("gravity", self.gravity, 3))
 
 
@@ -178,8 +180,8 @@ class HydroParams:
 
     def __post_init__(self) -> None:
         for name in (*THETA_NAMES, "alpha_L", "gamma_L", "C_a", "alpha_A"):
-            _positive(name, getattr(self, name), allow_zero=True)
-        _positive("v_ref", self.v_ref)
+            positive_number(name, getattr(self, name), allow_zero=True)
+        positive_number("v_ref", self.v_ref)
         n = self.quadrature_nodes
         if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise ParameterError(f"quadrature_nodes: expected an integer >= 1, got {n!r}")
