@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test urdf bench clean
+.PHONY: install demo test urdf bench example codegen clean
 
 install: $(STAMP)
 
@@ -28,7 +28,16 @@ urdf: install
 	$(VENV)/bin/usm urdf --out urdf
 
 bench: install
-	$(PY) benchmarks/bench_eom.py
+	$(PY) -m benchmarks
+
+# The embedded example: generate the C sources, build the harness with
+# -std=c99 -Wall -Wextra -Werror -pedantic, and check it against reference data.
+example: install
+	$(MAKE) -C codegen/example USM=$(CURDIR)/$(VENV)/bin/usm
+
+# Generated C sources of the thesis variant for an embedded project.
+codegen: install
+	$(VENV)/bin/usm codegen --variant thesis --out build/codegen
 
 clean:
-	rm -rf $(VENV) out .pytest_cache build *.egg-info
+	rm -rf $(VENV) out .pytest_cache build *.egg-info codegen/example/build

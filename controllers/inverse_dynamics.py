@@ -50,34 +50,52 @@ class InverseDynamicsGains:
         return cls(K_D=500.0 * np.eye(nv), K_P=block_diag(np.eye(6), 30.0 * np.eye(n_joints)), Lambda=40.0 * np.eye(nv))
 
 
+def reference_velocity(errors, Lambda):
+    """``(s, zeta_r, zeta_r_dot)`` of thesis (4.12)-(4.14) from tracking errors."""
+    s = errors.zeta_tilde + Lambda @ errors.y_tilde
+    zeta_r = errors.zeta_d_star + Lambda @ errors.y_tilde
+    zeta_r_dot = errors.zeta_d_star_dot + Lambda @ errors.y_tilde_dot
+    return s, zeta_r, zeta_r_dot
+
+
+def control_law(K_D, K_P, Lambda, errors, model_terms, damping_term):
+    """Thesis (4.7)/(4.10) for numpy arrays or casadi expressions.
+
+    Args:
+        K_D, K_P, Lambda: Gains, (nv, nv).
+        errors: :class:`~controllers.tracking.TrackingErrors`.
+        model_terms: ``(zeta_r, zeta_r_dot) -> M zeta_r_dot + C zeta_r + g``.
+        damping_term: ``(zeta_r, s) -> (D_hat zeta_r, extra)``.
+
+    Returns:
+        ``(tau, s, zeta_r, extra)``.
+    """
+    s, zeta_r, zeta_r_dot = reference_velocity(errors, Lambda)
+    D_hat, extra = damping_term(zeta_r, s)
+    tau = K_D @ s + K_P @ errors.y_tilde + model_terms(zeta_r, zeta_r_dot) + D_hat
+    return tau, s, zeta_r, extra
+
+
 class InverseDynamicsBase(Controller):
     """Shared law of thesis (4.7) and (4.10); subclasses supply the damping term."""
-
-    def reference_velocity(self, ctx: ControlContext):
-        """``(s, zeta_r, zeta_r_dot)`` of thesis (4.12)-(4.14)."""
-        e, Lam = ctx.errors, self.gains.Lambda
-        s = e.zeta_tilde + Lam @ e.y_tilde
-        zeta_r = e.zeta_d_star + Lam @ e.y_tilde
-        zeta_r_dot = e.zeta_d_star_dot + Lam @ e.y_tilde_dot
-        return s, zeta_r, zeta_r_dot
 
     @abstractmethod
     def damping_term(self, ctx: ControlContext, zeta_r: np.ndarray, s: np.ndarray, xc: np.ndarray):
         """``(D_hat zeta_r, xc_dot, signals)``."""
 
     def control(self, ctx: ControlContext, xc: np.ndarray) -> ControlOutput:
-        usm, g, x = self.usm, self.gains, ctx.x
-        s, zeta_r, zeta_r_dot = self.reference_velocity(ctx)
-        D_hat, xc_dot, signals = self.damping_term(ctx, zeta_r, s, xc)
-        tau = (
-            g.K_D @ s
-            + g.K_P @ ctx.errors.y_tilde
-            + usm.mass_matrix(x) @ zeta_r_dot
-            + usm.coriolis_matrix(x) @ zeta_r
-            + usm.restoring(x)
-            + D_hat
+        g, x = self.gains, ctx.x
+        tau, s, zeta_r, (xc_dot, signals) = control_law(
+            g.K_D, g.K_P, g.Lambda, ctx.errors,
+            lambda zr, zrd: self.usm.inverse_dynamics(x, zr, zrd),
+            lambda zr, s_: _split(self.damping_term(ctx, zr, s_, xc)),
         )
         return ControlOutput(tau=tau, xc_dot=xc_dot, s=s, signals={"zeta_r": zeta_r, **signals})
+
+
+def _split(out):
+    D_hat, xc_dot, signals = out
+    return D_hat, (xc_dot, signals)
 
 
 class InverseDynamics(InverseDynamicsBase):

@@ -89,6 +89,7 @@ def thesis_motion(
     dt_out: float = 0.05,
     fixed_step: float | None = None,
     max_step: float = np.inf,
+    backend: str = "numpy",
 ) -> SimulationResult:
     """Run spec §5 with one controller.
 
@@ -100,8 +101,10 @@ def thesis_motion(
         method, rtol, atol, fixed_step: Integrator; default :data:`SOLVERS`.
         max_step: Largest adaptive step [s].
         dt_out: Output spacing [s].
+        backend: ``"numpy"`` or ``"compiled"`` (see :func:`usm_dyn.load`),
+            for the plant and the controller's model alike.
     """
-    plant = usm_dyn.load("thesis", theta=theta)
+    plant = usm_dyn.load("thesis", theta=theta, backend=backend)
     ctrl = make_controller(controller, plant, theta0)
     solver = SOLVERS[controller]
     loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME))

@@ -35,11 +35,31 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return cross(a[None, :], b[None, :])[0]
 
 
-def quaternion_error(p: np.ndarray, p_d: np.ndarray) -> tuple[float, np.ndarray]:
+class VectorOps:
+    """The vector operations the error formulas use, with numpy.
+
+    :mod:`codegen.aidc_step` passes casadi's, so the generated controller
+    evaluates these same formulas.
+    """
+
+    cross = staticmethod(_cross)
+    dot = staticmethod(np.dot)
+    norm = staticmethod(np.linalg.norm)
+    rotation = staticmethod(quaternion_to_rotation)  # of a unit quaternion
+
+    @staticmethod
+    def concat(parts):
+        return np.concatenate(parts)
+
+
+NUMPY_VECTOR_OPS = VectorOps()
+
+
+def quaternion_error(p, p_d, ops: VectorOps = NUMPY_VECTOR_OPS):
     """Body-frame quaternion error ``p^-1 (x) p_d`` as ``(eta_t, eps_t)``."""
     eta, eps = p[0], p[1:]
     eta_d, eps_d = p_d[0], p_d[1:]
-    return float(eta * eta_d + eps @ eps_d), eta * eps_d - eta_d * eps - _cross(eps, eps_d)
+    return eta * eta_d + ops.dot(eps, eps_d), eta * eps_d - eta_d * eps - ops.cross(eps, eps_d)
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,7 +86,7 @@ class TrackingErrors:
     eta1_tilde: np.ndarray
 
 
-def tracking_errors(layout: StateLayout, x: np.ndarray, x_d: np.ndarray, zeta_d_dot: np.ndarray) -> TrackingErrors:
+def tracking_errors(layout: StateLayout, x, x_d, zeta_d_dot, ops: VectorOps = NUMPY_VECTOR_OPS) -> TrackingErrors:
     """Errors of state ``x`` against desired state ``x_d`` (whose ``zeta`` is ``zeta_d``).
 
     Args:
@@ -74,31 +94,33 @@ def tracking_errors(layout: StateLayout, x: np.ndarray, x_d: np.ndarray, zeta_d_
         x: Actual state.
         x_d: Desired state ``[eta1_d, p_d, q_d, zeta_d]``.
         zeta_d_dot: Time derivative of ``zeta_d``.
+        ops: Vector operations (numpy by default).
     """
     L = layout
-    p, p_d = x[L.p] / np.linalg.norm(x[L.p]), x_d[L.p] / np.linalg.norm(x_d[L.p])
-    R, R_d = quaternion_to_rotation(p), quaternion_to_rotation(p_d)
+    p, p_d = x[L.p] / ops.norm(x[L.p]), x_d[L.p] / ops.norm(x_d[L.p])
+    R, R_d = ops.rotation(p), ops.rotation(p_d)
     zeta, zeta_d = x[L.zeta], x_d[L.zeta]
     nu2, nu1_d, nu2_d = zeta[3:6], zeta_d[:3], zeta_d[3:6]
+    cross = ops.cross
 
     eta1_tilde = x_d[L.eta1] - x[L.eta1]
-    eta_t, eps_t = quaternion_error(p, p_d)
+    eta_t, eps_t = quaternion_error(p, p_d, ops)
     R_rel = R.T @ R_d
-    zeta_d_star = np.concatenate([R_rel @ nu1_d, nu2_d, zeta_d[6:]])
+    lin = R_rel @ nu1_d
+    zeta_d_star = ops.concat([lin, nu2_d, zeta_d[6:]])
     zeta_tilde = zeta_d_star - zeta
 
     pos = R.T @ eta1_tilde
-    y_tilde = np.concatenate([pos, eps_t, x_d[L.q] - x[L.q]])
+    y_tilde = ops.concat([pos, eps_t, x_d[L.q] - x[L.q]])
     nu2_tilde = zeta_tilde[3:6]
-    y_tilde_dot = np.concatenate(
+    y_tilde_dot = ops.concat(
         [
-            -_cross(nu2, pos) + zeta_tilde[:3],
-            0.5 * eta_t * nu2_tilde + 0.5 * _cross(eps_t, nu2_d + nu2),
+            -cross(nu2, pos) + zeta_tilde[:3],
+            0.5 * eta_t * nu2_tilde + 0.5 * cross(eps_t, nu2_d + nu2),
             zeta_tilde[6:],
         ]
     )
     # d/dt (R^T R_d nu1_d) = -S(nu2) R^T R_d nu1_d + R^T R_d (S(nu2_d) nu1_d + nu1_d_dot)
-    lin = R_rel @ nu1_d
-    lin_dot = -_cross(nu2, lin) + R_rel @ (_cross(nu2_d, nu1_d) + zeta_d_dot[:3])
-    zeta_d_star_dot = np.concatenate([lin_dot, zeta_d_dot[3:]])
+    lin_dot = -cross(nu2, lin) + R_rel @ (cross(nu2_d, nu1_d) + zeta_d_dot[:3])
+    zeta_d_star_dot = ops.concat([lin_dot, zeta_d_dot[3:]])
     return TrackingErrors(y_tilde, y_tilde_dot, zeta_d_star, zeta_d_star_dot, zeta_tilde, eta_t, eta1_tilde)

@@ -12,6 +12,7 @@ Heavy optional parts (meshcat viewer, plotting) are imported on use only.
 """
 
 from usm_dyn.errors import (
+    CodegenError,
     ModelError,
     NonFiniteError,
     ParameterError,
@@ -28,6 +29,7 @@ from usm_dyn.state import StateLayout
 __version__ = "0.1.0"
 
 __all__ = [
+    "CodegenError",
     "ChainSpec",
     "HydroParams",
     "ModelError",

@@ -4,6 +4,7 @@
 ``usm simulate thesis-motion --controller aidc --save run.npz --plot out``
 ``usm report thesis-motion --out docs/thesis-motion``
 ``usm urdf [--check] [--out DIR]``
+``usm codegen --variant thesis --out DIR``
 
 Errors print as one line (``error: ...``) and exit with status 2; ``--debug``
 shows the traceback instead.
@@ -45,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--max-step", type=float, default=float("inf"), help="largest step [s] (default: none)")
     sim.add_argument("--fixed-step", type=float, default=None, help="closed loop: constant step [s] for an explicit method (default: 5 ms for sta)")
     sim.add_argument("--dt-out", type=float, default=None, help="output sample spacing [s] (default: 0.01; 0.05 in closed loop)")
+    sim.add_argument("--backend", choices=["numpy", "compiled"], default="numpy", help="model evaluation: numpy, or generated C compiled on first use (default: %(default)s)")
     sim.add_argument("--save", type=Path, default=None, help="write the run to this .npz file")
     sim.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write figures into DIR")
     sim.set_defaults(func=_cmd_simulate)
@@ -64,6 +66,16 @@ def build_parser() -> argparse.ArgumentParser:
     urdf.add_argument("--out", type=Path, default=None, help="folder (default: the repository's urdf/)")
     urdf.add_argument("--check", action="store_true", help="only check that the files are up to date")
     urdf.set_defaults(func=_cmd_urdf)
+
+    cg = sub.add_parser(
+        "codegen", help="write the generated C sources of a variant",
+        description="Write <prefix>model.c, <prefix>model.h and manifest.json (casadi version, URDF and parameter "
+        "hashes, function signatures) for an embedded project; see codegen/README.md. The Python compiled "
+        "backend generates the same sources into its cache by itself.",
+    )
+    cg.add_argument("--variant", default="thesis", help="robot variant (default: %(default)s)")
+    cg.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    cg.set_defaults(func=_cmd_codegen)
     return parser
 
 
@@ -77,7 +89,7 @@ def _cmd_simulate(args) -> int:
         return _simulate_closed_loop(args, scenario, t_final)
     if args.controller is not None or args.theta0 is not None or args.fixed_step is not None:
         raise UsmError(f"scenario {scenario.name!r} has no controller; --controller, --theta0 and --fixed-step do not apply")
-    usm = usm_dyn.load(scenario.variant, theta=args.theta, current=args.current)
+    usm = usm_dyn.load(scenario.variant, theta=args.theta, current=args.current, backend=args.backend)
     result = usm_dyn.simulate(
         usm,
         scenario.initial_state(usm),
@@ -115,7 +127,7 @@ def _simulate_closed_loop(args, scenario, t_final) -> int:
     result = thesis_motion(
         controller, theta=args.theta, theta0=args.theta0, t_final=t_final,
         method=args.method, rtol=args.rtol, atol=args.atol, dt_out=args.dt_out or 0.05, fixed_step=args.fixed_step,
-        max_step=args.max_step,
+        max_step=args.max_step, backend=args.backend,
     )
     _report_run(f"{scenario.name} with {controller}", t_final, result)
     if args.save is not None:
@@ -162,6 +174,17 @@ def _cmd_urdf(args) -> int:
         raise UsmError("out of date, run `make urdf`: " + ", ".join(stale))
     if args.check:
         print("URDF files are up to date")
+    return 0
+
+
+def _cmd_codegen(args) -> int:
+    import usm_dyn
+    from codegen.build import generate
+
+    manifest = generate(usm_dyn.load(args.variant), args.out)
+    for name in (manifest["source"], manifest["header"], "manifest.json"):
+        print(f"wrote {args.out / name}")
+    print("functions: " + ", ".join(f["name"] for f in manifest["functions"]))
     return 0
 
 

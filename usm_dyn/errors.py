@@ -51,6 +51,11 @@ class ResultFileError(UsmError):
     """A saved run is missing, corrupt, or not a usm-dyn result file."""
 
 
+class CodegenError(UsmError):
+    """Generating, compiling or loading the compiled C backend failed (for
+    example: no C compiler, a compiler error, or a stale library)."""
+
+
 def at_time(t) -> str:
     """``"t = ... s: "`` for messages, or nothing when ``t`` is None."""
     return "" if t is None else f"t = {t:.6g} s: "

@@ -24,6 +24,29 @@ import numpy as np
 from usm_dyn.parameters import THETA_NAMES, HydroParams
 
 
+class ArrayOps:
+    """The few elementwise operations a drag formula needs, for one array library.
+
+    Drag formulas are written once against this interface
+    (:meth:`DragTerm.components`) and evaluated with numpy here, for K links
+    at once, and with casadi in :mod:`codegen.symbolic`, for one link. Each
+    velocity component is a column (``(K, 1)`` array, or a casadi scalar)
+    and quadrature stations run along the last axis (``(K, N)``, or an
+    ``(N, 1)`` casadi column).
+    """
+
+    abs = staticmethod(np.abs)
+    sqrt = staticmethod(np.sqrt)
+
+    @staticmethod
+    def sum_stations(a):
+        """Sum over quadrature stations, keeping a column."""
+        return np.sum(a, axis=-1, keepdims=True)
+
+
+NUMPY_OPS = ArrayOps()
+
+
 class DragTerm(ABC):
     """One drag contribution, multiplied by one entry of ``theta``.
 
@@ -42,14 +65,41 @@ class DragTerm(ABC):
         self.radii = np.asarray(radii, dtype=float)
         self.rho = float(rho)
         self.hydro = hydro
+        #: Per-link constants of the formula, each (K,) or (K, N).
+        self.constants = self._constants()
+        self._columns = {k: v[:, None] if v.ndim == 1 else v for k, v in self.constants.items()}
 
     @property
     def coefficient(self) -> str:
         return THETA_NAMES[self.theta_index]
 
     @abstractmethod
+    def _constants(self) -> dict[str, np.ndarray]:
+        """The per-link constants :meth:`components` uses."""
+
+    @abstractmethod
+    def components(self, ops: ArrayOps, c: dict, nu_mag, nu_r) -> list:
+        """The six wrench components per unit coefficient (``None`` for zero).
+
+        Args:
+            ops: Array operations (:class:`ArrayOps`).
+            c: Constants from :attr:`constants`, for the links evaluated.
+            nu_mag, nu_r: Six velocity components each, relative to the water
+                [m/s, rad/s].
+        """
+
+    def link_constants(self, k: int, column=np.asarray) -> dict:
+        """Constants of link ``k`` alone: floats, and stations through ``column``."""
+        return {name: float(v[k]) if v.ndim == 1 else column(v[k]) for name, v in self.constants.items()}
+
     def regressor(self, nu_mag: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
-        """Wrench per unit coefficient, shape (K, 6) [N, N m per unit C]."""
+        """Wrench per unit coefficient of all K links, shape (K, 6) [N, N m per unit C]."""
+        split = [nu_mag[:, i : i + 1] for i in range(6)], [nu_r[:, i : i + 1] for i in range(6)]
+        out = np.zeros_like(nu_r)
+        for i, col in enumerate(self.components(NUMPY_OPS, self._columns, *split)):
+            if col is not None:
+                out[:, i] = col[:, 0]
+        return out
 
     def wrench(self, theta: np.ndarray, nu_mag: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
         """This term's drag wrench for coefficients ``theta`` (4,), shape (K, 6)."""
@@ -61,10 +111,11 @@ class SurgeDrag(DragTerm):
 
     theta_index = 0
 
-    def regressor(self, nu_mag, nu_r):
-        out = np.zeros_like(nu_r)
-        out[:, 0] = 0.5 * self.rho * np.pi * self.radii**2 * np.abs(nu_mag[:, 0]) * nu_r[:, 0]
-        return out
+    def _constants(self):
+        return {"k": 0.5 * self.rho * np.pi * self.radii**2}
+
+    def components(self, ops, c, nu_mag, nu_r):
+        return [c["k"] * ops.abs(nu_mag[0]) * nu_r[0], None, None, None, None, None]
 
 
 class RollDrag(DragTerm):
@@ -72,11 +123,11 @@ class RollDrag(DragTerm):
 
     theta_index = 1
 
-    def regressor(self, nu_mag, nu_r):
-        out = np.zeros_like(nu_r)
-        k = 0.5 * self.rho * np.pi * self.radii**4 * self.lengths
-        out[:, 3] = k * np.abs(nu_mag[:, 3]) * nu_r[:, 3]
-        return out
+    def _constants(self):
+        return {"k": 0.5 * self.rho * np.pi * self.radii**4 * self.lengths}
+
+    def components(self, ops, c, nu_mag, nu_r):
+        return [None, None, None, c["k"] * ops.abs(nu_mag[3]) * nu_r[3], None, None]
 
 
 class CrossflowDrag(DragTerm):
@@ -90,52 +141,55 @@ class CrossflowDrag(DragTerm):
 
     theta_index = 2
 
-    def __init__(self, lengths, radii, rho, hydro):
-        super().__init__(lengths, radii, rho, hydro)
-        nodes, weights = np.polynomial.legendre.leggauss(hydro.quadrature_nodes)
+    def _constants(self):
+        nodes, weights = np.polynomial.legendre.leggauss(self.hydro.quadrature_nodes)
         half = self.lengths[:, None] / 2
-        self.stations = half * (nodes[None, :] + 1.0)  # (K, N) [m]
-        self.weights = half * weights[None, :]  # (K, N) [m]
+        return {
+            "k": self.rho * self.radii,
+            "x": half * (nodes[None, :] + 1.0),  # stations (K, N) [m]
+            "w": half * weights[None, :],  # quadrature weights (K, N) [m]
+        }
 
-    @staticmethod
-    def _normal_velocity(nu: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        wy = nu[:, 1:2] + x * nu[:, 5:6]
-        wz = nu[:, 2:3] - x * nu[:, 4:5]
-        return wy, wz
-
-    def regressor(self, nu_mag, nu_r):
-        x = self.stations
-        my, mz = self._normal_velocity(nu_mag, x)
-        ry, rz = self._normal_velocity(nu_r, x)
-        speed_w = np.hypot(my, mz) * self.weights  # |w_n| times quadrature weight
-        k = (self.rho * self.radii)[:, None]
-        out = np.zeros_like(nu_r)
-        out[:, 1] = np.sum(k * speed_w * ry, axis=1)
-        out[:, 2] = np.sum(k * speed_w * rz, axis=1)
-        out[:, 4] = -np.sum(k * speed_w * x * rz, axis=1)
-        out[:, 5] = np.sum(k * speed_w * x * ry, axis=1)
-        return out
+    def components(self, ops, c, nu_mag, nu_r):
+        x, k = c["x"], c["k"]
+        my, mz = nu_mag[1] + x * nu_mag[5], nu_mag[2] - x * nu_mag[4]
+        ry, rz = nu_r[1] + x * nu_r[5], nu_r[2] - x * nu_r[4]
+        speed_w = ops.sqrt(my * my + mz * mz) * c["w"]  # |w_n| times quadrature weight
+        return [
+            None,
+            k * ops.sum_stations(speed_w * ry),
+            k * ops.sum_stations(speed_w * rz),
+            None,
+            -k * ops.sum_stations(speed_w * x * rz),
+            k * ops.sum_stations(speed_w * x * ry),
+        ]
 
 
 class LinearDrag(DragTerm):
-    """Linear drag ``D_L nu`` with ``D_L`` of thesis (2.35), spec §3."""
+    """Linear drag ``D_L nu`` with ``D_L`` of thesis (2.35), spec §3::
+
+        D_L = rho pi r l v_ref [[alpha_L, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, l/2],
+              [0, 0, 1, 0, -l/2, 0], [0, 0, 0, gamma_L r^2, 0, 0],
+              [0, 0, -l/2, 0, l^2/3, 0], [0, l/2, 0, 0, 0, l^2/3]]
+    """
 
     theta_index = 3
 
-    def __init__(self, lengths, radii, rho, hydro):
-        super().__init__(lengths, radii, rho, hydro)
-        l, r = self.lengths, self.radii
-        D = np.zeros((l.size, 6, 6))
-        D[:, 0, 0] = hydro.alpha_L
-        D[:, 1, 1] = D[:, 2, 2] = 1.0
-        D[:, 3, 3] = hydro.gamma_L * r**2
-        D[:, 1, 5] = D[:, 5, 1] = l / 2
-        D[:, 2, 4] = D[:, 4, 2] = -l / 2
-        D[:, 4, 4] = D[:, 5, 5] = l**2 / 3
-        self.matrix = (rho * np.pi * r * l * hydro.v_ref)[:, None, None] * D  # per unit C_dL
+    def _constants(self):
+        return {"k": self.rho * np.pi * self.radii * self.lengths * self.hydro.v_ref, "l": self.lengths,
+                "r2": self.radii**2}
 
-    def regressor(self, nu_mag, nu_r):
-        return (self.matrix @ nu_r[:, :, None])[:, :, 0]
+    def components(self, ops, c, nu_mag, nu_r):
+        k, l = c["k"], c["l"]
+        u, v, w, p, q, r = nu_r
+        return [
+            k * self.hydro.alpha_L * u,
+            k * (v + l / 2 * r),
+            k * (w - l / 2 * q),
+            k * self.hydro.gamma_L * c["r2"] * p,
+            k * (-l / 2 * w + l * l / 3 * q),
+            k * (l / 2 * v + l * l / 3 * r),
+        ]
 
 
 class LinkDrag:

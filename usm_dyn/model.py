@@ -21,7 +21,7 @@ import numpy as np
 import pinocchio as pin
 import yourdfpy
 
-from usm_dyn.errors import ModelError, NonFiniteError, StateError, VariantError, at_time, require_finite
+from usm_dyn.errors import ModelError, NonFiniteError, ParameterError, StateError, VariantError, at_time, require_finite
 from usm_dyn.hydrodynamics import AddedMass, LinkDrag
 from usm_dyn.parameters import ChainSpec, LinkKind, UsmParameters, data_dir, load_parameters, param_vector
 from usm_dyn.state import StateLayout, as_vector, euler_xyz, quaternion_rate
@@ -67,6 +67,9 @@ class UsmModel:
         params: Parameter set in use.
         pin_model: The Pinocchio model (free-flyer root) built from the URDF.
     """
+
+    #: Which implementation evaluates the hydrodynamic terms (``"numpy"`` or ``"compiled"``).
+    backend = "numpy"
 
     def __init__(
         self,
@@ -123,7 +126,10 @@ class UsmModel:
 
     # ------------------------------------------------------------------ build
     @classmethod
-    def from_chain(cls, chain: ChainSpec | tuple[str, str], *, theta=None, current=None, params=None) -> "UsmModel":
+    def from_chain(
+        cls, chain: ChainSpec | tuple[str, str], *, theta=None, current=None, params=None, backend: str = "numpy",
+        cache_dir=None,
+    ) -> "UsmModel":
         """A model of any chain, e.g. ``UsmModel.from_chain(("L", ""))`` for one L link.
 
         Args:
@@ -132,14 +138,17 @@ class UsmModel:
                 from the parameter file.
             current: Constant water velocity in the inertial frame [m/s].
             params: Parameter set; default the repository's.
+            backend, cache_dir: As :func:`load`.
         """
         chain = chain if isinstance(chain, ChainSpec) else ChainSpec(*chain)
         params = params or load_parameters()
-        return cls(urdf_xml(chain, params), chain, params, theta=theta, current=current)
+        model_class, options = _backend(backend, cache_dir)
+        return model_class(urdf_xml(chain, params), chain, params, theta=theta, current=current, **options)
 
     def replace(self, *, theta=None, current=None) -> "UsmModel":
-        """A copy with other drag coefficients or current (``None`` keeps them)."""
-        return UsmModel(
+        """A copy with other drag coefficients or current (``None`` keeps them),
+        on the same backend."""
+        return type(self)(
             self.urdf_text,
             self.chain,
             self.params,
@@ -147,7 +156,12 @@ class UsmModel:
             current=self._current if current is None else current,
             variant=self.variant,
             urdf_source=self.urdf_source,
+            **self._backend_options(),
         )
+
+    def _backend_options(self) -> dict:
+        """Constructor arguments of the backend, for :meth:`replace`."""
+        return {}
 
     @staticmethod
     def _build_pinocchio(urdf_text: str, source: str) -> pin.Model:
@@ -215,6 +229,48 @@ class UsmModel:
     def current(self) -> np.ndarray:
         """Constant water velocity in the inertial frame [m/s]."""
         return self._current.copy()
+
+    # ----------------------------------------------- structure (read-only)
+    @property
+    def link_joint_ids(self) -> np.ndarray:
+        """Pinocchio joint id of every link, tail to head."""
+        return self._joint_ids.copy()
+
+    @property
+    def hydro_links(self) -> np.ndarray:
+        """Indices of the links that carry added mass and drag (spec §2)."""
+        return self._hydro_links.copy()
+
+    @property
+    def drag_model(self) -> LinkDrag:
+        """Drag terms of the hydrodynamic links (in :attr:`hydro_links` order)."""
+        return self._drag
+
+    @property
+    def added_mass(self) -> AddedMass:
+        """Added mass of the hydrodynamic links (in :attr:`hydro_links` order)."""
+        return self._added
+
+    @property
+    def thruster_links(self) -> np.ndarray:
+        """Link index of every thruster, in ``u_T`` order."""
+        return self._thruster_links.copy()
+
+    @property
+    def thruster_wrenches(self) -> np.ndarray:
+        """Wrench ``[beta_t; r_t x beta_t]`` per unit input of every thruster
+        in its link's frame, (m, 6) (thesis 2.33)."""
+        return self._thruster_wrench.copy()
+
+    @property
+    def buoyancy_model(self) -> pin.Model:
+        """The buoyancy twin of :attr:`pin_model` (see ``_build_buoyancy_model``)."""
+        return self._buoyancy_model
+
+    @property
+    def ee_frame_id(self) -> int:
+        """Pinocchio frame id of the end-effector frame ``ee``."""
+        return self._ee_frame
 
     # -------------------------------------------------------------- kernels
     def _terms(self, x: np.ndarray) -> _Terms:
@@ -319,6 +375,20 @@ class UsmModel:
         Jh = T.J[h]
         inner = self._added.matrices @ dJ + self._added.coriolis_matrices(T.nu[h]) @ Jh
         return C + _stacked(Jh).T @ _stacked(inner)
+
+    def inverse_dynamics(self, x, zeta_r, zeta_r_dot) -> np.ndarray:
+        """``M(q) zeta_r_dot + C(q, zeta) zeta_r + g(q, R)`` (nv,): the known-model
+        part of the ID and AIDC laws, thesis (4.7), (4.10) [N, N m].
+
+        Args:
+            x: State (``zeta`` sets ``C``).
+            zeta_r: Reference velocity (4.14).
+            zeta_r_dot: Its time derivative.
+        """
+        x = self._check(x)
+        zeta_r = as_vector(zeta_r, self.nv, "zeta_r")
+        zeta_r_dot = as_vector(zeta_r_dot, self.nv, "zeta_r_dot")
+        return self.mass_matrix(x) @ zeta_r_dot + self.coriolis_matrix(x) @ zeta_r + self.restoring(x)
 
     def damping(self, x, zeta_r=None) -> np.ndarray:
         """Hydrodynamic damping ``D(q, zeta) zeta_r``, (nv,) (thesis 2.40-2.41, spec §3).
@@ -504,6 +574,7 @@ class UsmModel:
         """JSON-ready description for result metadata."""
         return {
             "variant": self.variant,
+            "backend": self.backend,
             "links": self.chain.links,
             "joint_axes": self.chain.joint_axes,
             "theta": self._theta.tolist(),
@@ -516,7 +587,7 @@ class UsmModel:
 
     def __repr__(self) -> str:
         return (
-            f"UsmModel(variant={self.variant!r}, links={self.chain.links!r}, axes={self.chain.joint_axes!r}, "
+            f"{type(self).__name__}(variant={self.variant!r}, backend={self.backend!r}, links={self.chain.links!r}, axes={self.chain.joint_axes!r}, "
             f"nv={self.nv}, n_thrusters={self.n_thrusters}, theta={self._theta.tolist()})"
         )
 
@@ -537,7 +608,28 @@ def variants(params: UsmParameters | None = None) -> list[str]:
     return list((params or load_parameters()).variants)
 
 
-def load(variant: str = "thesis", theta=None, current=None, *, urdf: str | Path | None = None, params=None) -> UsmModel:
+def _backend(backend: str, cache_dir) -> tuple[type, dict]:
+    if backend == "numpy":
+        if cache_dir is not None:
+            raise ParameterError("cache_dir: only the compiled backend has a codegen cache")
+        return UsmModel, {}
+    if backend == "compiled":
+        from usm_dyn.compiled import CompiledUsmModel
+
+        return CompiledUsmModel, {"cache_dir": cache_dir}
+    raise ParameterError(f"backend: expected 'numpy' or 'compiled', got {backend!r}")
+
+
+def load(
+    variant: str = "thesis",
+    theta=None,
+    current=None,
+    *,
+    urdf: str | Path | None = None,
+    params=None,
+    backend: str = "numpy",
+    cache_dir=None,
+) -> UsmModel:
     """Load a named USM variant.
 
     Args:
@@ -549,11 +641,17 @@ def load(variant: str = "thesis", theta=None, current=None, *, urdf: str | Path 
         urdf: URDF file to use instead of the variant's committed one. It
             must hold the links the parameters name.
         params: Parameter set (:func:`load_parameters`); default the repository's.
+        backend: ``"numpy"`` (default), or ``"compiled"``: the hydrodynamic
+            terms, forward dynamics and AIDC terms in C generated by casadi
+            and compiled with the system C compiler on first use (cached;
+            see :mod:`codegen.build`). Both give the same numbers.
+        cache_dir: Codegen cache folder for the compiled backend.
 
     Raises:
         VariantError: unknown variant.
         ModelError: missing or inconsistent URDF or parameter file.
-        ParameterError: bad theta or current.
+        ParameterError: bad theta, current or backend.
+        CodegenError: the compiled backend cannot be built (e.g. no C compiler).
     """
     params = params or load_parameters()
     if variant not in params.variants:
@@ -564,4 +662,7 @@ def load(variant: str = "thesis", theta=None, current=None, *, urdf: str | Path 
         text = path.read_text()
     except OSError as exc:
         raise ModelError(f"cannot read URDF {path}: {exc}") from exc
-    return UsmModel(text, spec.chain, params, theta=theta, current=current, variant=variant, urdf_source=str(path))
+    model_class, options = _backend(backend, cache_dir)
+    return model_class(
+        text, spec.chain, params, theta=theta, current=current, variant=variant, urdf_source=str(path), **options
+    )

@@ -1,0 +1,71 @@
+"""One AIDC controller step as a casadi Function, for embedded use.
+
+``(x, x_d, zeta_d_dot, theta_hat, current, K_D, K_P, Lambda, K_theta_inv)
+-> (tau_c, u_T, u_J, theta_hat_dot, s, zeta_r)``
+
+It evaluates the same formulas as the Python controller: the tracking errors
+of :func:`controllers.tracking.tracking_errors` and the law of
+:func:`controllers.inverse_dynamics.control_law`, with casadi operations,
+then allocates thesis (4.3). The allocation uses ``B_b^+ = B_b^T (B_b
+B_b^T)^-1`` (a 6x6 LDL^T solve), which equals the SVD pseudo-inverse of
+:class:`controllers.allocation.ThrustAllocation` whenever ``B_b`` has full
+row rank (cond(B_b) stays below 10 in thesis-motion); the SVD's rank
+truncation is not reproduced.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from controllers.inverse_dynamics import control_law
+from controllers.tracking import VectorOps, tracking_errors
+from usm_dyn.model import UsmModel
+
+from codegen.symbolic import SymbolicUsm, quaternion_rotation, solve_spd
+
+
+class CasadiVectorOps(VectorOps):
+    cross = staticmethod(ca.cross)
+    dot = staticmethod(ca.dot)
+    norm = staticmethod(ca.norm_2)
+    rotation = staticmethod(quaternion_rotation)
+
+    @staticmethod
+    def concat(parts):
+        return ca.vertcat(*parts)
+
+
+def aidc_step_function(usm: UsmModel, sym: SymbolicUsm, name: str) -> ca.Function:
+    """The AIDC step of ``usm`` (thesis 4.10-4.11, 4.3) named ``name``.
+
+    Inputs: ``x``, ``x_d`` (desired state, with ``zeta_d``), ``zeta_d_dot``,
+    ``theta_hat`` (4), ``current`` (3, the water velocity the controller's
+    model assumes), gains ``K_D``, ``K_P``, ``Lambda`` (nv, nv) and
+    ``K_theta_inv`` (4, 4). Outputs: ``tau_c`` (nv), ``u_T`` (m), ``u_J`` (n),
+    ``theta_hat_dot`` (4), ``s`` and ``zeta_r`` (nv).
+    """
+    nv = sym.nv
+    x, x_d = ca.SX.sym("x", sym.nx), ca.SX.sym("x_d", sym.nx)
+    zeta_d_dot, theta_hat, current = ca.SX.sym("zeta_d_dot", nv), ca.SX.sym("theta_hat", 4), ca.SX.sym("current", 3)
+    K_D, K_P, Lam = (ca.SX.sym(n, nv, nv) for n in ("K_D", "K_P", "Lambda"))
+    K_theta_inv = ca.SX.sym("K_theta_inv", 4, 4)
+
+    errors = tracking_errors(usm.layout, x, x_d, zeta_d_dot, CasadiVectorOps())
+
+    def damping(zeta_r, s):
+        phi = sym.drag_regressor(x, zeta_r, current)
+        return phi @ theta_hat, K_theta_inv @ (phi.T @ s)
+
+    tau, s, zeta_r, theta_hat_dot = control_law(
+        K_D, K_P, Lam, errors, lambda zr, zrd: sym.inverse_dynamics(x, zr, zrd), damping
+    )
+    B = sym.thrust_matrix(x)
+    B_b, B_J = B[:6, :], B[6:, :]
+    u_T = B_b.T @ solve_spd(B_b @ B_b.T, tau[:6])
+    u_J = tau[6:] - B_J @ u_T
+    inputs = {"x": x, "x_d": x_d, "zeta_d_dot": zeta_d_dot, "theta_hat": theta_hat, "current": current,
+              "K_D": K_D, "K_P": K_P, "Lambda": Lam, "K_theta_inv": K_theta_inv}
+    outputs = {"tau_c": ca.vertcat(tau[:6], u_J), "u_T": u_T, "u_J": u_J, "theta_hat_dot": theta_hat_dot,
+               "s": s, "zeta_r": zeta_r}
+    return ca.Function(name, list(inputs.values()), [ca.densify(v) for v in outputs.values()],
+                       list(inputs), list(outputs))

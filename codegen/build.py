@@ -1,0 +1,274 @@
+"""casadi Functions of a USM, their C code, its manifest and the compiled library.
+
+Generated code is **not committed**: it is generated into a cache on first
+use (``$USM_DYN_CACHE``, else ``$XDG_CACHE_HOME/usm-dyn``, else
+``~/.cache/usm-dyn``), in a folder named by the SHA-256 of the manifest's
+identity (everything in it but the derived function signatures): the
+usm-dyn and casadi versions, the sha256 of the URDF, of the parameter file's
+values and of the generator's own sources, and the compiler command. Any
+change to one of them gives a new key, so a stale library is never loaded.
+``usm codegen --variant thesis --out DIR`` writes the same sources for an
+embedded project.
+
+Drag coefficients ``theta``, the current and every gain are inputs of the
+generated functions, not constants, so one library serves every run of a
+variant.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+
+import usm_dyn
+from usm_dyn.errors import CodegenError
+from usm_dyn.model import UsmModel
+from usm_dyn.storage import write_text_atomic
+
+from codegen.symbolic import SymbolicUsm
+
+#: Flags every generated file must compile with (issue 4: embedded C99, libm only).
+CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
+_SOURCES = ("codegen/symbolic.py", "codegen/build.py", "codegen/aidc_step.py", "usm_dyn/hydrodynamics.py",
+            "controllers/tracking.py", "controllers/aidc.py")
+_ROOT = Path(__file__).resolve().parents[1]
+
+
+def prefix_of(usm: UsmModel) -> str:
+    """C symbol prefix, e.g. ``usm_thesis_``."""
+    return "usm_" + re.sub(r"[^0-9a-zA-Z]", "_", usm.variant) + "_"
+
+
+def build_functions(usm: UsmModel) -> list[ca.Function]:
+    """The casadi Functions of ``usm``, with named inputs and outputs.
+
+    - ``phi(x, zeta_r, current) -> phi``: AIDC drag regressor (nv, 4), thesis (4.18)-(4.21);
+    - ``eom(x, zeta_r, theta, current) -> M, C_zeta_r, D_zeta_r, g, B``: the
+      terms of thesis (2.27) with ``zeta_r`` in place of the second ``zeta``;
+    - ``coriolis_matrix(x) -> C``;
+    - ``inverse_dynamics(x, zeta_r, zeta_r_dot) -> tau``: ``M zeta_r_dot + C zeta_r + g``;
+    - ``forward_dynamics(x, u_T, u_J, h_ee, theta, current) -> zeta_dot``: thesis (2.48);
+    - ``state_derivative(x, u_T, u_J, h_ee, theta, current, gamma) -> x_dot``: with (2.19);
+    - ``aidc_step(...)``: one AIDC controller step, see :mod:`codegen.aidc_step`.
+    """
+    from codegen.aidc_step import aidc_step_function
+
+    sym = SymbolicUsm(usm)
+    s = sym.symbols()
+    x, zr, zrd, theta, cur, uT, uJ, h = (s[k] for k in ("x", "zeta_r", "zeta_r_dot", "theta", "current", "u_T", "u_J", "h_ee"))
+    gamma = ca.SX.sym("gamma")
+    pre = prefix_of(usm)
+
+    tau = sym.inverse_dynamics(x, zr, zrd)
+    g = ca.substitute(tau, ca.vertcat(zr, zrd), ca.SX.zeros(2 * sym.nv))
+    phi = sym.drag_regressor(x, zr, cur)
+    zeta_dot = sym.forward_dynamics(x, uT, uJ, h, theta, cur)
+
+    def fn(name, inputs, outputs):
+        return ca.Function(pre + name, list(inputs.values()), [ca.densify(v) for v in outputs.values()],
+                           list(inputs), list(outputs))
+
+    return [
+        fn("phi", {"x": x, "zeta_r": zr, "current": cur}, {"phi": phi}),
+        fn("eom", {"x": x, "zeta_r": zr, "theta": theta, "current": cur},
+           {"M": ca.jacobian(tau, zrd), "C_zeta_r": ca.substitute(tau, zrd, ca.SX.zeros(sym.nv)) - g,
+            "D_zeta_r": phi @ theta, "g": g, "B": sym.thrust_matrix(x)}),
+        fn("coriolis_matrix", {"x": x}, {"C": ca.jacobian(tau, zr)}),
+        fn("inverse_dynamics", {"x": x, "zeta_r": zr, "zeta_r_dot": zrd}, {"tau": tau}),
+        fn("forward_dynamics", {"x": x, "u_T": uT, "u_J": uJ, "h_ee": h, "theta": theta, "current": cur},
+           {"zeta_dot": zeta_dot}),
+        fn("state_derivative",
+           {"x": x, "u_T": uT, "u_J": uJ, "h_ee": h, "theta": theta, "current": cur, "gamma": gamma},
+           {"x_dot": ca.vertcat(sym.configuration_rate(x, gamma), zeta_dot)}),
+        aidc_step_function(usm, sym, pre + "aidc_step"),
+    ]
+
+
+def signature(f: ca.Function) -> dict:
+    """Inputs, outputs (name, rows, cols; dense, column-major) and work sizes of ``f``."""
+    def io(names, sparsity):
+        return [{"name": n, "rows": sparsity(i).size1(), "cols": sparsity(i).size2()} for i, n in enumerate(names)]
+
+    return {
+        "name": f.name(),
+        "inputs": io(f.name_in(), f.sparsity_in),
+        "outputs": io(f.name_out(), f.sparsity_out),
+        "work": {"sz_arg": f.sz_arg(), "sz_res": f.sz_res(), "sz_iw": f.sz_iw(), "sz_w": f.sz_w()},
+        "instructions": f.n_instructions(),
+    }
+
+
+def compiler() -> list[str]:
+    """The C compiler command (``$CC``, default ``cc``), or a CodegenError saying how to get one."""
+    cmd = shlex.split(os.environ.get("CC", "cc"))
+    if not cmd or shutil.which(cmd[0]) is None:
+        raise CodegenError(
+            f"the compiled backend needs a C compiler, and {cmd[0] if cmd else '$CC'!r} was not found: "
+            "install one (Debian/Ubuntu: `apt-get install gcc`), or set CC, or use backend='numpy'"
+        )
+    return cmd
+
+
+def identity(usm: UsmModel) -> dict:
+    """What the generated code depends on; its hash is the cache key."""
+    sources = hashlib.sha256()
+    for rel in _SOURCES:
+        sources.update((_ROOT / rel).read_bytes())
+    return {
+        "generator": "usm-dyn codegen",
+        "usm_dyn_version": usm_dyn.__version__,
+        "casadi_version": ca.__version__,
+        "variant": usm.variant,
+        "chain": {"links": usm.chain.links, "joint_axes": usm.chain.joint_axes},
+        "urdf_sha256": hashlib.sha256(usm.urdf_text.encode()).hexdigest(),
+        "params_sha256": usm.params.digest(),
+        "generator_sources_sha256": sources.hexdigest(),
+        "cflags": list(CFLAGS),
+    }
+
+
+def cache_key(usm: UsmModel) -> str:
+    return hashlib.sha256(json.dumps(identity(usm), sort_keys=True).encode()).hexdigest()[:20]
+
+
+def _header(name: str, key: str, variant: str) -> str:
+    return (
+        f"/* {name}: GENERATED by usm-dyn codegen - DO NOT EDIT.\n"
+        f" * Regenerate: usm codegen --variant {variant} --out <dir>   (cache key {key})\n"
+        " * Inputs and outputs: manifest.json beside this file; usage: codegen/README.md. */\n"
+    )
+
+
+_DEFINITION = re.compile(r"^(?:static |CASADI_SYMBOL_EXPORT )[^;=]*\(([^()]*)\) \{$")
+
+
+def _mark_parameters_used(c_source: str) -> str:
+    """Add ``(void)p;`` for every parameter of every function definition.
+
+    casadi's generated functions share one signature, so many ignore some
+    parameters; the casts keep ``-Wextra -Werror`` (unused-parameter) clean
+    without a pragma that would hide real warnings.
+    """
+    out = []
+    for line in c_source.splitlines():
+        out.append(line)
+        m = _DEFINITION.match(line)
+        if m and m.group(1).strip() not in ("", "void"):
+            names = [re.findall(r"\w+", decl)[-1] for decl in m.group(1).split(",")]
+            out.append("  " + " ".join(f"(void){n};" for n in names))
+    return "\n".join(out) + "\n"
+
+
+def generate(usm: UsmModel, out_dir: str | os.PathLike) -> dict:
+    """Write ``<prefix>model.c``, ``<prefix>model.h`` and ``manifest.json`` into ``out_dir``.
+
+    Returns:
+        The manifest: :func:`identity` plus the key, the file names and every
+        function's :func:`signature`.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    funcs = build_functions(usm)
+    base = prefix_of(usm) + "model"
+    key = cache_key(usm)
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(base + ".c", {"with_header": True, "casadi_int": "long long int"})
+        for f in funcs:
+            cg.add(f)
+        cg.generate(tmp + os.sep)
+        for ext in (".c", ".h"):
+            text = (Path(tmp) / (base + ext)).read_text()
+            if ext == ".c":
+                text = _mark_parameters_used(text)
+            write_text_atomic(out / (base + ext), _header(base + ext, key, usm.variant) + text)
+    manifest = {**identity(usm), "cache_key": key, "prefix": prefix_of(usm), "source": base + ".c", "header": base + ".h",
+                "casadi_int": "long long int", "casadi_real": "double",
+                "functions": [signature(f) for f in funcs]}
+    write_text_atomic(out / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    return manifest
+
+
+def compile_shared(src: Path, lib: Path) -> None:
+    """Compile ``src`` into the shared library ``lib`` with :data:`CFLAGS`."""
+    cmd = compiler() + list(CFLAGS) + ["-fPIC", "-shared", str(src), "-o", str(lib), "-lm"]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise CodegenError(f"compiling {src} failed: {exc}") from exc
+    if proc.returncode != 0:
+        raise CodegenError(f"compiling {src} failed ({' '.join(cmd)}):\n{proc.stderr[-2000:]}")
+
+
+def cache_root() -> Path:
+    """Where compiled libraries are kept (see the module docstring)."""
+    if os.environ.get("USM_DYN_CACHE"):
+        return Path(os.environ["USM_DYN_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "usm-dyn"
+
+
+@dataclass(frozen=True)
+class BuiltLibrary:
+    """A generated and compiled library in the cache."""
+
+    path: Path  # the shared object
+    manifest: dict
+
+
+def ensure_library(usm: UsmModel, cache_dir: str | os.PathLike | None = None) -> BuiltLibrary:
+    """The compiled library of ``usm``, generated and compiled on a cache miss.
+
+    The build happens in a temporary folder that is renamed into place, so
+    concurrent processes and interrupted builds never leave a partial entry.
+    """
+    root = Path(cache_dir) if cache_dir is not None else cache_root()
+    key = cache_key(usm)
+    entry = root / key
+    lib = entry / "libusm.so"
+    if not (lib.exists() and (entry / "manifest.json").exists()):
+        compiler()  # fail early, before the symbolic build
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=root))
+        except OSError as exc:
+            raise CodegenError(f"cannot write the codegen cache {root}: {exc}") from exc
+        try:
+            manifest = generate(usm, tmp)
+            compile_shared(tmp / manifest["source"], tmp / "libusm.so")
+            try:
+                os.rename(tmp, entry)
+            except OSError:  # another process finished first; use its entry
+                if not lib.exists():
+                    raise
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    manifest = json.loads((entry / "manifest.json").read_text())
+    if manifest.get("cache_key") != key:
+        raise CodegenError(f"codegen cache entry {entry} holds key {manifest.get('cache_key')}, expected {key}")
+    return BuiltLibrary(lib, manifest)
+
+
+@functools.lru_cache(maxsize=None)
+def _load(path: str):
+    from codegen.binding import Library
+
+    return Library(path)
+
+
+def load_library(usm: UsmModel, cache_dir=None):
+    """The :class:`codegen.binding.Library` of ``usm`` (one per process and key)."""
+    built = ensure_library(usm, cache_dir)
+    lib = _load(str(built.path))
+    lib.attach_manifest(built.manifest)
+    return lib

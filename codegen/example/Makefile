@@ -1,0 +1,24 @@
+# Build the generated USM functions and the harness with the embedded flags,
+# then run it against the reference values (see harness.c).
+#   make -C codegen/example                 # generates into build/gen with `usm codegen`
+#   make -C codegen/example GEN=<dir>       # or uses sources generated elsewhere
+CC     ?= cc
+CFLAGS := -std=c99 -O2 -Wall -Wextra -Werror -pedantic
+USM    ?= ../../.venv/bin/usm
+BUILD  ?= build
+GEN    ?= $(BUILD)/gen
+
+.PHONY: run clean
+
+run: $(BUILD)/harness
+	$(BUILD)/harness reference_thesis.txt
+
+$(GEN)/usm_thesis_model.c:
+	$(USM) codegen --variant thesis --out $(GEN)
+
+$(BUILD)/harness: harness.c $(GEN)/usm_thesis_model.c
+	@mkdir -p $(BUILD)
+	$(CC) $(CFLAGS) -I$(GEN) harness.c $(GEN)/usm_thesis_model.c -o $@ -lm
+
+clean:
+	rm -rf build
