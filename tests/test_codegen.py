@@ -1,0 +1,245 @@
+"""casadi model, generated C and the compiled backend (issue 4).
+
+References: Pinocchio (kinematics, Jacobian time variation), the numpy
+backend (itself tested against Pinocchio, finite differences and spec-literal
+formulas in test_dynamics_terms), and the Python controller for the AIDC step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import subprocess
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import usm_dyn
+from codegen import reference
+from codegen.build import build_functions, cache_key, generate
+from codegen.symbolic import SymbolicUsm
+from conftest import random_state
+from controllers.closed_loop import ClosedLoop
+from controllers.reference import StepReference
+from controllers.scenario import THESIS_TARGET, make_controller
+from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
+
+CHAIN20 = ("LS" * 10, "yz" * 9 + "y")  # a generated 20-link chain
+EXAMPLE = Path(__file__).resolve().parents[1] / "codegen" / "example"
+
+
+def close(a, b, rtol):
+    """``max|a - b| <= rtol * max(1, max|b|)``, with the numbers in the message."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    assert a.size == b.size, f"sizes {a.shape} and {b.shape}"
+    a = a.reshape(b.shape)  # casadi returns vectors as (n, 1)
+    err, scale = np.max(np.abs(a - b)), max(1.0, np.max(np.abs(b)))
+    assert err <= rtol * scale, f"max error {err:.3e} against scale {scale:.3e}"
+
+
+@pytest.fixture(scope="module")
+def compiled():
+    return usm_dyn.load("thesis", backend="compiled")
+
+
+@pytest.fixture(scope="module", params=["thesis", "gripper", "chain20"])
+def model(request):
+    current = [0.2, -0.1, 0.05]
+    if request.param == "chain20":
+        return usm_dyn.UsmModel.from_chain(CHAIN20, current=current)
+    return usm_dyn.load(request.param, current=current)
+
+
+@pytest.fixture(scope="module")
+def functions(model):
+    return {f.name().split("_", 2)[2]: f for f in build_functions(model)}
+
+
+def test_symbolic_kinematics_match_pinocchio(model, rng):
+    sym = SymbolicUsm(model)
+    x_s, w_s = ca.SX.sym("x", sym.nx), ca.SX.sym("w", sym.nv)
+    kin = sym.kinematics(x_s)
+    _, A = sym.link_motion(kin, w_s)
+    f = ca.Function("k", [x_s, w_s], kin.R + kin.nu + A)
+    m, d = model.pin_model, model.pin_model.createData()
+    n = model.n_links
+    for _ in range(3):
+        x, w = random_state(model, rng), rng.normal(size=model.nv)
+        out = [np.array(v) for v in f(x, w)]
+        q, v = model.layout.to_pinocchio(x)
+        pin.forwardKinematics(m, d, q, v)
+        pin.computeJointJacobiansTimeVariation(m, d, q, v)
+        for i, j in enumerate(model.link_joint_ids):
+            j = int(j)
+            close(out[i], d.oMi[j].rotation, 1e-12)
+            close(out[n + i][:, 0], d.v[j].vector, 1e-12)
+            close(out[2 * n + i][:, 0], pin.getJointJacobianTimeVariation(m, d, j, pin.LOCAL) @ w, 1e-11)
+
+
+def test_symbolic_terms_match_numpy_backend(model, functions, rng):
+    u = model
+    for _ in range(3):
+        x, zr, zrd = random_state(u, rng), rng.normal(size=u.nv), rng.normal(size=u.nv)
+        uT, uJ, h = rng.normal(size=u.n_thrusters), rng.normal(size=u.n_joints), rng.normal(size=6)
+        close(functions["phi"](x, zr, u.current), u.drag_regressor(x, zr), 1e-10)
+        M, Czr, Dzr, g, B = functions["eom"](x, zr, u.theta, u.current)
+        close(M, u.mass_matrix(x), 1e-10)
+        close(Czr, u.coriolis_matrix(x) @ zr, 1e-10)
+        close(Dzr, u.damping(x, zr), 1e-10)
+        close(g, u.restoring(x), 1e-10)
+        close(B, u.thrust_matrix(x), 1e-10)
+        close(functions["coriolis_matrix"](x), u.coriolis_matrix(x), 1e-10)
+        close(functions["inverse_dynamics"](x, zr, zrd), u.inverse_dynamics(x, zr, zrd), 1e-10)
+        close(functions["forward_dynamics"](x, uT, uJ, h, u.theta, u.current), u.forward_dynamics(x, uT, uJ, h), 1e-10)
+        close(functions["state_derivative"](x, uT, uJ, h, u.theta, u.current, 0.7),
+              u.state_derivative(x, uT, uJ, h, gamma=0.7), 1e-10)
+
+
+def test_rigid_mass_matrix_matches_crba_without_added_mass(rng):
+    """The symbolic CRBA-free M (a Jacobian of the inverse dynamics) against pin.crba."""
+    usm = usm_dyn.load("thesis")
+    sym = SymbolicUsm(usm)
+    sym.links = [dataclasses.replace(link, added=None) for link in sym.links]
+    x_s, a_s = ca.SX.sym("x", sym.nx), ca.SX.sym("a", sym.nv)
+    M = ca.Function("M", [x_s], [ca.jacobian(sym.inverse_dynamics(x_s, ca.SX.zeros(sym.nv), a_s), a_s)])
+    x = random_state(usm, rng)
+    q, _ = usm.layout.to_pinocchio(x)
+    crba = pin.crba(usm.pin_model, usm.pin_model.createData(), q)
+    close(M(x), np.triu(crba) + np.triu(crba, 1).T, 1e-12)
+
+
+def test_compiled_backend_matches_numpy(compiled, rng):
+    current = [0.1, 0.2, -0.1]
+    plain, fast = usm_dyn.load("thesis", theta=[0.3, 0.2, 0.6, 0.4], current=current), compiled.replace(
+        theta=[0.3, 0.2, 0.6, 0.4], current=current)
+    assert fast.backend == "compiled" and fast.library is compiled.library
+    for _ in range(3):
+        x, zr, zrd = random_state(plain, rng), rng.normal(size=plain.nv), rng.normal(size=plain.nv)
+        uT, uJ, h = rng.normal(size=plain.n_thrusters), rng.normal(size=plain.n_joints), rng.normal(size=6)
+        for name in ("mass_matrix", "coriolis", "coriolis_matrix", "restoring", "thrust_matrix", "damping",
+                     "drag_regressor"):
+            close(getattr(fast, name)(x), getattr(plain, name)(x), 1e-9)
+        close(fast.damping(x, zr), plain.damping(x, zr), 1e-9)
+        close(fast.drag_regressor(x, zr), plain.drag_regressor(x, zr), 1e-9)
+        close(fast.inverse_dynamics(x, zr, zrd), plain.inverse_dynamics(x, zr, zrd), 1e-9)
+        close(fast.forward_dynamics(x, uT, uJ, h), plain.forward_dynamics(x, uT, uJ, h), 1e-9)
+        close(fast.state_derivative(x, uT, uJ, h), plain.state_derivative(x, uT, uJ, h), 1e-9)
+
+
+def test_compiled_inputs_are_validated(compiled, rng):
+    x = random_state(compiled, rng)
+    with pytest.raises(usm_dyn.StateError, match="zeta_r"):
+        compiled.damping(x, [1.0])
+    with pytest.raises(usm_dyn.StateError, match="unit norm"):
+        compiled.mass_matrix(np.where(np.arange(x.size) == 3, 2.0, x))
+    with pytest.raises(usm_dyn.StateError, match="u_T"):
+        compiled.forward_dynamics(x, [1.0, 2.0])
+    with pytest.raises(usm_dyn.ParameterError, match="backend"):
+        usm_dyn.load("thesis", backend="cuda")
+
+
+def test_aidc_step_matches_the_python_controller(compiled):
+    """The generated step (errors, law, allocation) against AIDC + ThrustAllocation."""
+    step = compiled.library.function("aidc_step")
+    for case in reference.cases(usm_dyn.load("thesis"), n=2, seed=7):
+        if case["function"] != "aidc_step":
+            continue
+        got = step(*[v for _, v in case["inputs"]])
+        for (name, want), value in zip(case["outputs"], got):
+            close(value, want, 1e-9)
+
+
+def test_reference_file_is_current():
+    """The harness's data equal what the numpy backend computes now."""
+    lines = reference.render(reference.cases(usm_dyn.load("thesis"))).splitlines()
+    stored = (EXAMPLE / "reference_thesis.txt").read_text().splitlines()
+    assert [ln.split()[:3] for ln in lines] == [ln.split()[:3] for ln in stored]
+    for new, old in zip(lines, stored):
+        if new.startswith(("in ", "out ")):
+            close([float(v) for v in new.split()[3:]], [float(v) for v in old.split()[3:]], 1e-12)
+
+
+def test_c_harness_passes(compiled, tmp_path):
+    """The embedded example, built with -std=c99 -Wall -Wextra -Werror -pedantic,
+    reproduces the numpy reference values."""
+    gen = Path(compiled.library.path).parent
+    proc = subprocess.run(["make", "-C", str(EXAMPLE), f"GEN={gen}", f"BUILD={tmp_path}"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "6 of 6 cases passed" in proc.stdout
+
+
+def test_cache_key_tracks_parameters_and_urdf(tmp_path, rng):
+    small = usm_dyn.UsmModel.from_chain(("LSL", "yz"), backend="compiled", cache_dir=tmp_path)
+    assert [p.name for p in tmp_path.iterdir()] == [cache_key(small)]
+    again = usm_dyn.UsmModel.from_chain(("LSL", "yz"), backend="compiled", cache_dir=tmp_path)
+    assert again.library.path == small.library.path and len(list(tmp_path.iterdir())) == 1
+
+    # A parameter baked into the code (drag coefficients of the parameter file,
+    # water density) gives a new key and a library with the new values.
+    params = small.params
+    for changed in (dataclasses.replace(params, hydro=params.hydro.with_theta([0.5, 0.1, 0.8, 0.1])),
+                    dataclasses.replace(params, environment=dataclasses.replace(params.environment, rho=1025.0))):
+        other = usm_dyn.UsmModel.from_chain(("LSL", "yz"), params=changed, backend="compiled", cache_dir=tmp_path)
+        assert cache_key(other) != cache_key(small)
+        ref = usm_dyn.UsmModel.from_chain(("LSL", "yz"), params=changed)
+        x = random_state(ref, rng)
+        close(other.mass_matrix(x), ref.mass_matrix(x), 1e-9)
+        close(other.forward_dynamics(x), ref.forward_dynamics(x), 1e-9)
+    # The URDF text enters through its hash.
+    edited = usm_dyn.UsmModel(small.urdf_text.replace("<robot", "<!-- edited -->\n<robot", 1), small.chain, params)
+    assert cache_key(edited) != cache_key(small)
+    assert len(list(tmp_path.iterdir())) == 3
+
+
+def test_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    with pytest.raises(usm_dyn.CodegenError, match="apt-get install gcc"):
+        usm_dyn.UsmModel.from_chain(("LSL", "yz"), backend="compiled", cache_dir=tmp_path)
+    assert not list(tmp_path.iterdir())
+
+
+def test_generated_sources_are_reproducible_and_documented(tmp_path):
+    usm = usm_dyn.UsmModel.from_chain(("LSL", "yz"))
+    first, second = generate(usm, tmp_path / "a"), generate(usm, tmp_path / "b")
+    assert first == second
+    for name in (first["source"], first["header"], "manifest.json"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+    head = (tmp_path / "a" / first["source"]).read_text()[:400]
+    assert "GENERATED" in head and "DO NOT EDIT" in head and "usm codegen" in head
+    manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
+    assert manifest["casadi_version"] == ca.__version__
+    assert manifest["urdf_sha256"] == hashlib.sha256(usm.urdf_text.encode()).hexdigest()
+    assert manifest["params_sha256"] == usm.params.digest()
+    phi = next(f for f in manifest["functions"] if f["name"].endswith("_phi"))
+    assert [i["name"] for i in phi["inputs"]] == ["x", "zeta_r", "current"]
+    assert phi["outputs"] == [{"name": "phi", "rows": usm.nv, "cols": 4}]
+
+
+def test_compiled_closed_loop_matches_numpy():
+    """AIDC after a step at t = 0, fixed 1 ms RK23 steps: both backends give
+    the same run (a fixed step keeps rounding from changing step choices)."""
+    runs = {}
+    for backend in ("numpy", "compiled"):
+        plant = usm_dyn.load("thesis", backend=backend)
+        loop = ClosedLoop(plant, make_controller("aidc", plant), StepReference(THESIS_TARGET, 0.0))
+        x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
+        runs[backend] = loop.run(x0, 0.3, method="RK23", fixed_step=1e-3, dt_out=0.05)
+    a, b = runs["compiled"], runs["numpy"]
+    assert np.max(np.abs(b.x[-1] - b.x[0])) > 1e-3  # the robot moved
+    close(a.x, b.x, 1e-9)
+    for key in ("u_T", "u_J", "theta_hat", "s"):
+        close(a.signals[key], b.signals[key], 1e-9)
+
+
+def test_cli_codegen_writes_sources(tmp_path, capsys):
+    from usm_dyn.cli import main
+
+    assert main(["codegen", "--variant", "gripper", "--out", str(tmp_path)]) == 0
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["manifest.json", "usm_gripper_model.c", "usm_gripper_model.h"]
+    assert "usm_gripper_aidc_step" in capsys.readouterr().out
