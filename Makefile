@@ -27,7 +27,9 @@ test: install
 urdf: install
 	$(VENV)/bin/usm urdf --out urdf
 
+# Writes benchmarks/results.md (about 5 min; `--quick` skips the 100 s runs).
 bench: install
+	$(PY) -m pip install --quiet -e '.[test,bench]'
 	$(PY) -m benchmarks
 
 # The embedded example: generate the C sources, build the harness with

@@ -50,7 +50,7 @@ def prefix_of(usm: UsmModel) -> str:
     return "usm_" + re.sub(r"[^0-9a-zA-Z]", "_", usm.variant) + "_"
 
 
-def build_functions(usm: UsmModel) -> list[ca.Function]:
+def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[ca.Function]:
     """The casadi Functions of ``usm``, with named inputs and outputs.
 
     - ``phi(x, zeta_r, current) -> phi``: AIDC drag regressor (nv, 4), thesis (4.18)-(4.21);
@@ -61,6 +61,10 @@ def build_functions(usm: UsmModel) -> list[ca.Function]:
     - ``forward_dynamics(x, u_T, u_J, h_ee, theta, current) -> zeta_dot``: thesis (2.48);
     - ``state_derivative(x, u_T, u_J, h_ee, theta, current, gamma) -> x_dot``: with (2.19);
     - ``aidc_step(...)``: one AIDC controller step, see :mod:`codegen.aidc_step`.
+
+    Args:
+        usm: The model.
+        only: Short names to build (default all), e.g. ``("forward_dynamics",)``.
     """
     from codegen.aidc_step import aidc_step_function
 
@@ -79,7 +83,7 @@ def build_functions(usm: UsmModel) -> list[ca.Function]:
         return ca.Function(pre + name, list(inputs.values()), [ca.densify(v) for v in outputs.values()],
                            list(inputs), list(outputs))
 
-    return [
+    funcs = [
         fn("phi", {"x": x, "zeta_r": zr, "current": cur}, {"phi": phi}),
         fn("eom", {"x": x, "zeta_r": zr, "theta": theta, "current": cur},
            {"M": ca.jacobian(tau, zrd), "C_zeta_r": ca.substitute(tau, zrd, ca.SX.zeros(sym.nv)) - g,
@@ -93,6 +97,7 @@ def build_functions(usm: UsmModel) -> list[ca.Function]:
            {"x_dot": ca.vertcat(sym.configuration_rate(x, gamma), zeta_dot)}),
         aidc_step_function(usm, sym, pre + "aidc_step"),
     ]
+    return funcs if only is None else [f for f in funcs if f.name()[len(pre):] in only]
 
 
 def signature(f: ca.Function) -> dict:
@@ -170,8 +175,13 @@ def _mark_parameters_used(c_source: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def generate(usm: UsmModel, out_dir: str | os.PathLike) -> dict:
+def generate(usm: UsmModel, out_dir: str | os.PathLike, only: tuple[str, ...] | None = None) -> dict:
     """Write ``<prefix>model.c``, ``<prefix>model.h`` and ``manifest.json`` into ``out_dir``.
+
+    Args:
+        usm: The model.
+        out_dir: Output folder (created if missing).
+        only: Subset of the functions, as :func:`build_functions`.
 
     Returns:
         The manifest: :func:`identity` plus the key, the file names and every
@@ -179,7 +189,7 @@ def generate(usm: UsmModel, out_dir: str | os.PathLike) -> dict:
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    funcs = build_functions(usm)
+    funcs = build_functions(usm, only)
     base = prefix_of(usm) + "model"
     key = cache_key(usm)
     with tempfile.TemporaryDirectory() as tmp:
