@@ -151,6 +151,7 @@ class ClosedLoop:
         max_step: float = np.inf,
         dt_out: float = 0.05,
         fixed_step: float | None = None,
+        atol_velocity: float | None = None,
     ) -> SimulationResult:
         """Integrate the closed loop and record every signal at the output times.
 
@@ -158,6 +159,15 @@ class ClosedLoop:
             x0: Plant initial state.
             t_final: Duration [s].
             method, rtol, atol, max_step: ``solve_ivp`` options.
+            atol_velocity: Absolute tolerance of the plant's velocities ``zeta``
+                [m/s, rad/s]; default ``atol``. At rest, ``zeta_dot`` carries a
+                rounding floor of about 1e-10 (forces of hundreds of newtons
+                balance on links of 5e-4 kg m^2), and an implicit method whose
+                Newton iteration must resolve ``zeta`` to ``atol`` = 1e-8 over
+                steps of seconds cannot converge: BDF then drops to order 1 and
+                crawls (measured: thesis-motion AIDC, from t = 74 s, 4000
+                evaluations per simulated second, in some processes only,
+                because the floor is rounding). 1e-6 clears it.
             dt_out: Output spacing [s].
             fixed_step: Constant step [s] for switching laws (see
                 :func:`usm_dyn.simulation.integrate`); rtol and atol are then unused.
@@ -169,12 +179,16 @@ class ClosedLoop:
             ``D_hat`` and ``D_true`` for AIDC; ``alpha``, ``beta`` for STA).
         """
         check_solver_options(method, t_final, rtol, atol, max_step, dt_out, self.quaternion_gain, fixed_step)
+        if atol_velocity is not None:
+            check_solver_options(method, t_final, rtol, atol_velocity, max_step, dt_out)
         z0 = self.initial_state(x0)
+        L = self.plant.layout
+        atol_z = np.full(z0.size, float(atol))
+        atol_z[L.zeta] = atol if atol_velocity is None else atol_velocity
         t, Z, nfev, wall = integrate(
-            self.rhs, z0, t_final, method, rtol, atol, max_step, dt_out,
+            self.rhs, z0, t_final, method, rtol, atol_z, max_step, dt_out,
             breakpoints=self.reference.breakpoints, fixed_step=fixed_step,
         )
-        L = self.plant.layout
         X = Z[:, : L.size].copy()
         X[:, L.p] /= np.linalg.norm(X[:, L.p], axis=1, keepdims=True)
         record_start = time.perf_counter()
@@ -188,6 +202,7 @@ class ClosedLoop:
         signals = {k: np.array([row[k] for row in rows]) for k in rows[0]}
         meta = run_metadata(self.plant, t_final, wall, method=method, rtol=rtol, atol=atol, max_step=max_step,
                             dt_out=dt_out, quaternion_gain=self.quaternion_gain, nfev=nfev, fixed_step=fixed_step)
+        meta["solver"]["atol_velocity"] = atol if atol_velocity is None else atol_velocity
         meta["record_time_s"] = time.perf_counter() - record_start
         meta["controller"] = self.controller.describe()
         meta["reference"] = {"after": list(self.reference.after), "t_step": self.reference.t_step}

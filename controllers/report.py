@@ -12,17 +12,15 @@ from controllers.figures import plot_damping, plot_inputs, plot_run, plot_theta_
 from controllers.metrics import markdown_table, run_metrics, write_tables
 from controllers.scenario import thesis_motion
 
-#: (tag, controller, plant theta, initial estimate, method): the runs of thesis 4.5.
-#: method None is the scenario default. AIDC with theta = 0.5 runs on LSODA: on
-#: BDF that run sometimes stalls (seen: over 10 min instead of 40 s, in one
-#: process but not another; not yet understood), LSODA takes about 110 s.
+#: (tag, controller, plant theta, initial estimate): the runs of thesis 4.5,
+#: each on its controller's default solver (controllers.scenario.SOLVERS).
 RUNS = (
-    ("id", "id", None, None, None),
-    ("aidc", "aidc", None, None, None),
-    ("aidc_theta05", "aidc", (0.5, 0.5, 0.5, 0.5), None, "LSODA"),
-    ("sta", "sta", None, None, None),
-    ("nrac", "nrac", None, None, None),
-    ("nrac_theta0", "nrac", None, (1.0, 2.0, 50.0, 2.0, 2.0), None),
+    ("id", "id", None, None),
+    ("aidc", "aidc", None, None),
+    ("aidc_theta05", "aidc", (0.5, 0.5, 0.5, 0.5), None),
+    ("sta", "sta", None, None),
+    ("nrac", "nrac", None, None),
+    ("nrac_theta0", "nrac", None, (1.0, 2.0, 50.0, 2.0, 2.0)),
 )
 
 
@@ -41,11 +39,11 @@ def thesis_motion_report(
     out = Path(out_dir)
     results, written = {}, []
     wanted = set(controllers) | {"aidc"}
-    for tag, controller, theta, theta0, method in RUNS:
+    for tag, controller, theta, theta0 in RUNS:
         if controller not in wanted:
             continue
         log(f"running {tag} ...")
-        res = thesis_motion(controller, theta=theta, theta0=theta0, t_final=t_final, method=method)
+        res = thesis_motion(controller, theta=theta, theta0=theta0, t_final=t_final)
         log(f"  {t_final:g} s in {res.meta['wall_time_s']:.1f} s wall, {res.meta['solver']['nfev']} evaluations")
         results[tag] = res
         written.append(res.save(out / f"{tag}.npz"))

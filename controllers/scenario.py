@@ -40,17 +40,19 @@ class SolverChoice:
     too (an explicit 5 ms step goes unstable near t = 17 s). STA switches
     (sgn): an adaptive step collapses at the sliding surface (measured: about
     6e5 evaluations per simulated second with RK45), so it runs at a fixed
-    5 ms step, as a sampled controller would."""
+    5 ms step, as a sampled controller would. The implicit runs resolve the
+    plant velocities to ``atol_velocity`` (see :meth:`ClosedLoop.run`)."""
 
     method: str
     rtol: float
     atol: float
     fixed_step: float | None = None
+    atol_velocity: float | None = None
 
 
 SOLVERS = {
-    "id": SolverChoice("BDF", 1e-6, 1e-8),
-    "aidc": SolverChoice("BDF", 1e-6, 1e-8),
+    "id": SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6),
+    "aidc": SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6),
     "sta": SolverChoice("RK23", 1e-4, 1e-6, fixed_step=5e-3),
     "nrac": SolverChoice("BDF", 1e-4, 1e-6),
 }
@@ -119,6 +121,7 @@ def thesis_motion(
         dt_out=dt_out,
         max_step=max_step,
         fixed_step=fixed_step if (fixed_step is not None or explicit) else solver.fixed_step,
+        atol_velocity=None if explicit else solver.atol_velocity,
     )
     meta = {**result.meta, "scenario": "thesis-motion"}
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)
