@@ -35,6 +35,26 @@ class CasadiVectorOps(VectorOps):
         return ca.vertcat(*parts)
 
 
+def aidc_step_expressions(usm: UsmModel, sym: SymbolicUsm, x, x_d, zeta_d_dot, theta_hat, current,
+                          K_D, K_P, Lam, K_theta_inv) -> dict:
+    """The AIDC step's outputs as expressions of its inputs (see :func:`aidc_step_function`)."""
+    errors = tracking_errors(usm.layout, x, x_d, zeta_d_dot, CasadiVectorOps())
+
+    def damping(zeta_r, s):
+        phi = sym.drag_regressor(x, zeta_r, current)
+        return phi @ theta_hat, (K_theta_inv @ (phi.T @ s), phi @ theta_hat)
+
+    tau, s, zeta_r, (theta_hat_dot, D_hat) = control_law(
+        K_D, K_P, Lam, errors, lambda zr, zrd: sym.inverse_dynamics(x, zr, zrd), damping
+    )
+    B = sym.thrust_matrix(x)
+    B_b, B_J = B[:6, :], B[6:, :]
+    u_T = B_b.T @ solve_spd(B_b @ B_b.T, tau[:6])
+    u_J = tau[6:] - B_J @ u_T
+    return {"tau_c": ca.vertcat(tau[:6], u_J), "u_T": u_T, "u_J": u_J, "theta_hat_dot": theta_hat_dot,
+            "s": s, "zeta_r": zeta_r, "y_tilde": errors.y_tilde, "D_hat": D_hat, "B_b": B_b}
+
+
 def aidc_step_function(usm: UsmModel, sym: SymbolicUsm, name: str) -> ca.Function:
     """The AIDC step of ``usm`` (thesis 4.10-4.11, 4.3) named ``name``.
 
@@ -49,23 +69,8 @@ def aidc_step_function(usm: UsmModel, sym: SymbolicUsm, name: str) -> ca.Functio
     zeta_d_dot, theta_hat, current = ca.SX.sym("zeta_d_dot", nv), ca.SX.sym("theta_hat", 4), ca.SX.sym("current", 3)
     K_D, K_P, Lam = (ca.SX.sym(n, nv, nv) for n in ("K_D", "K_P", "Lambda"))
     K_theta_inv = ca.SX.sym("K_theta_inv", 4, 4)
-
-    errors = tracking_errors(usm.layout, x, x_d, zeta_d_dot, CasadiVectorOps())
-
-    def damping(zeta_r, s):
-        phi = sym.drag_regressor(x, zeta_r, current)
-        return phi @ theta_hat, K_theta_inv @ (phi.T @ s)
-
-    tau, s, zeta_r, theta_hat_dot = control_law(
-        K_D, K_P, Lam, errors, lambda zr, zrd: sym.inverse_dynamics(x, zr, zrd), damping
-    )
-    B = sym.thrust_matrix(x)
-    B_b, B_J = B[:6, :], B[6:, :]
-    u_T = B_b.T @ solve_spd(B_b @ B_b.T, tau[:6])
-    u_J = tau[6:] - B_J @ u_T
+    out = aidc_step_expressions(usm, sym, x, x_d, zeta_d_dot, theta_hat, current, K_D, K_P, Lam, K_theta_inv)
     inputs = {"x": x, "x_d": x_d, "zeta_d_dot": zeta_d_dot, "theta_hat": theta_hat, "current": current,
               "K_D": K_D, "K_P": K_P, "Lambda": Lam, "K_theta_inv": K_theta_inv}
-    outputs = {"tau_c": ca.vertcat(tau[:6], u_J), "u_T": u_T, "u_J": u_J, "theta_hat_dot": theta_hat_dot,
-               "s": s, "zeta_r": zeta_r}
-    return ca.Function(name, list(inputs.values()), [ca.densify(v) for v in outputs.values()],
-                       list(inputs), list(outputs))
+    names = ("tau_c", "u_T", "u_J", "theta_hat_dot", "s", "zeta_r")
+    return ca.Function(name, list(inputs.values()), [ca.densify(out[k]) for k in names], list(inputs), list(names))

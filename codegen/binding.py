@@ -46,13 +46,25 @@ class CompiledFunction:
         self._w = (ctypes.c_double * max(work["sz_w"], 1))()
         self._args = (self._arg, self._res, self._iw, self._w, 0)
         self._shapes = [(r, c) for _, r, c in self.outputs]
+        self._n_free = len(self._in)
+
+    def bind(self, *constants) -> "CompiledFunction":
+        """Write the *last* ``len(constants)`` inputs once; later calls then
+        pass only the leading inputs (fewer copies on a hot path). Returns self."""
+        n_free = len(self._in) - len(constants)
+        if n_free < 0:
+            raise CodegenError(f"{self.name}: {len(constants)} constants for {len(self._in)} inputs")
+        for buf, a in zip(self._in[n_free:], constants):
+            buf[:] = np.asarray(a, dtype=float).ravel(order="F")
+        self._n_free = n_free
+        return self
 
     def __call__(self, *args):
         """Evaluate; inputs in manifest order (vectors, or matrices in any
         order, taken column-major), outputs as a tuple of arrays: vectors
         for one-column outputs, else (rows, cols) matrices."""
-        if len(args) != len(self._in):
-            raise CodegenError(f"{self.name}: expected {len(self._in)} inputs {[n for n, _, _ in self.inputs]}")
+        if len(args) != self._n_free:
+            raise CodegenError(f"{self.name}: expected {self._n_free} inputs {[n for n, _, _ in self.inputs[:self._n_free]]}")
         for buf, a in zip(self._in, args):
             if isinstance(a, np.ndarray) and a.ndim == 2:
                 a = a.ravel(order="F")

@@ -40,8 +40,8 @@ from codegen.symbolic import SymbolicUsm
 
 #: Flags every generated file must compile with (issue 4: embedded C99, libm only).
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
-_SOURCES = ("codegen/symbolic.py", "codegen/build.py", "codegen/aidc_step.py", "usm_dyn/hydrodynamics.py",
-            "controllers/tracking.py", "controllers/aidc.py")
+_SOURCES = ("codegen/symbolic.py", "codegen/build.py", "codegen/aidc_step.py", "codegen/closed_loop.py",
+            "usm_dyn/hydrodynamics.py", "controllers/tracking.py", "controllers/inverse_dynamics.py")
 _ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -60,13 +60,16 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
     - ``inverse_dynamics(x, zeta_r, zeta_r_dot) -> tau``: ``M zeta_r_dot + C zeta_r + g``;
     - ``forward_dynamics(x, u_T, u_J, h_ee, theta, current) -> zeta_dot``: thesis (2.48);
     - ``state_derivative(x, u_T, u_J, h_ee, theta, current, gamma) -> x_dot``: with (2.19);
-    - ``aidc_step(...)``: one AIDC controller step, see :mod:`codegen.aidc_step`.
+    - ``aidc_step(...)``: one AIDC controller step, see :mod:`codegen.aidc_step`;
+    - ``aidc_loop_rhs``, ``aidc_loop_signals``: the whole AIDC closed loop, see
+      :mod:`codegen.closed_loop`.
 
     Args:
         usm: The model.
         only: Short names to build (default all), e.g. ``("forward_dynamics",)``.
     """
     from codegen.aidc_step import aidc_step_function
+    from codegen.closed_loop import closed_loop_functions
 
     sym = SymbolicUsm(usm)
     s = sym.symbols()
@@ -96,6 +99,7 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
            {"x": x, "u_T": uT, "u_J": uJ, "h_ee": h, "theta": theta, "current": cur, "gamma": gamma},
            {"x_dot": ca.vertcat(sym.configuration_rate(x, gamma), zeta_dot)}),
         aidc_step_function(usm, sym, pre + "aidc_step"),
+        *closed_loop_functions(usm, sym, pre),
     ]
     return funcs if only is None else [f for f in funcs if f.name()[len(pre):] in only]
 

@@ -144,6 +144,7 @@ class Kinematics:
     """Link rotations (link -> inertial), motion transforms and twists at one state."""
 
     R: list
+    pos: list
     X: list
     nu: list
     zeta: ca.SX
@@ -231,19 +232,38 @@ class SymbolicUsm:
         """Rotations, transforms and twists of every link (Pinocchio's
         forward kinematics, ``data.oMi[i].rotation``, ``data.v[i]``)."""
         zeta = x[self.nq :]
-        R, X, nu = [], [], []
+        R, pos, X, nu = [], [], [], []
         for link in self.links:
             if link.parent < 0:
                 R.append(quaternion_rotation(x[3:7]))
+                pos.append(x[:3])
                 X.append(None)
                 nu.append(zeta[:6])
                 continue
             R_rel = ca.DM(link.R0) @ axis_rotation(link.axis, x[link.iq])
             Xi = motion_transform(R_rel, ca.DM(link.p0))
+            pos.append(pos[link.parent] + R[link.parent] @ ca.DM(link.p0))
             R.append(R[link.parent] @ R_rel)
             X.append(Xi)
             nu.append(Xi @ nu[link.parent] + self._S(link) * zeta[link.iv])
-        return Kinematics(R, X, nu, zeta)
+        return Kinematics(R, pos, X, nu, zeta)
+
+    def ee_pose_jacobian(self, kin: Kinematics):
+        """End-effector position [m], rotation (ee -> inertial) and ``J_w`` of
+        thesis (2.26), (6, nv): Pinocchio's LOCAL_WORLD_ALIGNED frame Jacobian."""
+        J = []
+        for i, link in enumerate(self.links):
+            if link.parent < 0:
+                J.append(ca.horzcat(ca.SX.eye(6), ca.SX.zeros(6, self.nv - 6)))
+                continue
+            S = np.zeros((6, self.nv))
+            S[3 + link.axis, link.iv] = 1.0
+            J.append(kin.X[i] @ J[link.parent] + ca.DM(S))
+        i = self.ee_link
+        R_ee = kin.R[i] @ ca.DM(self.ee_R)
+        J_ee = motion_transform(ca.DM(self.ee_R), ca.DM(self.ee_p)) @ J[i]
+        J_w = ca.vertcat(R_ee @ J_ee[:3, :], R_ee @ J_ee[3:, :])
+        return kin.pos[i] + kin.R[i] @ ca.DM(self.ee_p), R_ee, J_w
 
     def link_motion(self, kin: Kinematics, w):
         """Link twists ``J_i w`` of a generalized velocity ``w`` (nv,), and

@@ -72,6 +72,14 @@ class ClosedLoop:
         L = self.plant.layout
         self._sizes = (L.size, ReferenceFilter.n_states, L.nq, self.controller.n_states)
         self._splits = np.cumsum(self._sizes)[:-1]
+        self._compiled = _CompiledAidcLoop(self) if _CompiledAidcLoop.applies(self) else None
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the right-hand side and the recorded signals run as one
+        generated function (compiled backend, AIDC, IK at the desired
+        configuration; see :mod:`codegen.closed_loop`)."""
+        return self._compiled is not None
 
     # ---------------------------------------------------------------- state
     def initial_state(self, x0: np.ndarray) -> np.ndarray:
@@ -138,7 +146,21 @@ class ClosedLoop:
         return z_dot, ctx, signals
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
-        return self.evaluate(t, z)[0]
+        if self._compiled is not None:
+            z_dot = self._compiled.rhs(t, z)
+            if np.all(np.isfinite(z_dot)):
+                return z_dot
+        return self.evaluate(t, z)[0]  # also the path that names a non-finite term
+
+    def signals(self, t: float, z: np.ndarray) -> dict:
+        """The recorded signals at one instant (see :meth:`run`)."""
+        if self._compiled is not None:
+            return self._compiled.signals(t, z)
+        _, ctx, sig = self.evaluate(t, z)
+        sig["eta_ee"] = self.plant.ee_pose(ctx.x)
+        if isinstance(self.controller, AIDC):
+            sig["D_true"] = self.plant.damping(ctx.x, sig["zeta_r"])
+        return sig
 
     # ---------------------------------------------------------------- run
     def run(
@@ -192,19 +214,46 @@ class ClosedLoop:
         X = Z[:, : L.size].copy()
         X[:, L.p] /= np.linalg.norm(X[:, L.p], axis=1, keepdims=True)
         record_start = time.perf_counter()
-        rows = []
-        for tk, zk in zip(t, Z):
-            _, ctx, sig = self.evaluate(float(tk), zk)
-            sig["eta_ee"] = self.plant.ee_pose(ctx.x)
-            if isinstance(self.controller, AIDC):
-                sig["D_true"] = self.plant.damping(ctx.x, sig["zeta_r"])
-            rows.append(sig)
+        rows = [self.signals(float(tk), zk) for tk, zk in zip(t, Z)]
         signals = {k: np.array([row[k] for row in rows]) for k in rows[0]}
         meta = run_metadata(self.plant, t_final, wall, method=method, rtol=rtol, atol=atol, max_step=max_step,
                             dt_out=dt_out, quaternion_gain=self.quaternion_gain, nfev=nfev, fixed_step=fixed_step)
         meta["solver"]["atol_velocity"] = atol if atol_velocity is None else atol_velocity
+        meta["compiled_loop"] = self.compiled
         meta["record_time_s"] = time.perf_counter() - record_start
         meta["controller"] = self.controller.describe()
         meta["reference"] = {"after": list(self.reference.after), "t_step": self.reference.t_step}
         meta["ik"] = {"method": self.ik.method, "evaluated_at": self.ik_at}
         return SimulationResult(t=t, x=X, layout=L, meta=meta, signals=signals)
+
+
+class _CompiledAidcLoop:
+    """The generated ``aidc_loop_rhs`` and ``aidc_loop_signals`` of a loop,
+    with every constant input bound once."""
+
+    @staticmethod
+    def applies(loop: ClosedLoop) -> bool:
+        lib = getattr(loop.plant, "library", None)
+        return (lib is not None and isinstance(loop.controller, AIDC) and loop.ik_at == "desired"
+                and getattr(loop.controller.usm, "library", None) is lib)
+
+    def __init__(self, loop: ClosedLoop):
+        plant, g, fg = loop.plant, loop.controller.gains, loop.ref_filter.gains
+        M_inv = np.linalg.inv(fg.M_d)
+        w_inv = np.ones(plant.nv) if loop.ik.weights is None else 1.0 / np.array(loop.ik.weights)
+        constants = (plant.theta, plant.current, loop.controller.usm.current, loop.quaternion_gain,
+                     M_inv @ fg.G_d, M_inv @ fg.D_d, w_inv, loop.ik.damping, g.K_D, g.K_P, g.Lambda,
+                     np.linalg.inv(g.K_theta))
+        self._rhs = plant.library.function("aidc_loop_rhs").bind(*constants)
+        self._signals = plant.library.function("aidc_loop_signals").bind(*constants)
+        self._names = [name for name, _, _ in self._signals.outputs]
+        self._reference = loop.reference
+
+    def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
+        return self._rhs(z, self._reference(t))[0]
+
+    def signals(self, t: float, z: np.ndarray) -> dict:
+        out = dict(zip(self._names, self._signals(z, self._reference(t))))
+        sv = np.linalg.svd(out.pop("B_b"), compute_uv=False)
+        out["cond_B_b"] = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+        return out

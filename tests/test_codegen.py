@@ -221,18 +221,22 @@ def test_generated_sources_are_reproducible_and_documented(tmp_path):
 
 
 def test_compiled_closed_loop_matches_numpy():
-    """AIDC after a step at t = 0, fixed 1 ms RK23 steps: both backends give
-    the same run (a fixed step keeps rounding from changing step choices)."""
+    """AIDC after a step at t = 0, fixed 1 ms RK23 steps: the Python loop on
+    numpy and the generated loop (filter, IK with its jtimes derivative, AIDC,
+    allocation, plant) give the same run; a fixed step keeps rounding from
+    changing step choices."""
     runs = {}
     for backend in ("numpy", "compiled"):
         plant = usm_dyn.load("thesis", backend=backend)
         loop = ClosedLoop(plant, make_controller("aidc", plant), StepReference(THESIS_TARGET, 0.0))
+        assert loop.compiled == (backend == "compiled")
         x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
         runs[backend] = loop.run(x0, 0.3, method="RK23", fixed_step=1e-3, dt_out=0.05)
     a, b = runs["compiled"], runs["numpy"]
     assert np.max(np.abs(b.x[-1] - b.x[0])) > 1e-3  # the robot moved
     close(a.x, b.x, 1e-9)
-    for key in ("u_T", "u_J", "theta_hat", "s"):
+    assert sorted(a.signals) == sorted(b.signals)
+    for key in b.signals:
         close(a.signals[key], b.signals[key], 1e-9)
 
 
