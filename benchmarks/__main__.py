@@ -90,14 +90,21 @@ def per_call_section(number: int) -> dict:
 
 def closed_loop_section() -> dict:
     """Section 2: wall time [s] of the 100 s thesis-motion AIDC run per backend."""
-    from controllers.scenario import thesis_motion
+    from controllers.closed_loop import ClosedLoop
+    from controllers.reference import StepReference
+    from controllers.scenario import THESIS_STEP_TIME, THESIS_TARGET, make_controller, thesis_motion
+    from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
 
     out = {}
     for backend in ("numpy", "compiled"):
         start = time.perf_counter()
         result = thesis_motion("aidc", backend=backend)
+        plant = usm_dyn.load("thesis", backend=backend)
+        loop = ClosedLoop(plant, make_controller("aidc", plant), StepReference(THESIS_TARGET, THESIS_STEP_TIME))
+        z = loop.initial_state(state_with_ee_at(plant, thesis_initial_joints(plant)))
+        rhs_us = per_call_us(lambda t: loop.rhs(t, z), [11.0, 12.0], 200 if backend == "numpy" else 2000)
         out[backend] = {"wall_s": time.perf_counter() - start, "integration_s": result.meta["wall_time_s"],
-                        "nfev": result.meta["solver"]["nfev"],
+                        "record_s": result.meta["record_time_s"], "nfev": result.meta["solver"]["nfev"], "rhs_us": rhs_us,
                         "final_ee_error_m": float(np.linalg.norm(result.signals["eta_ee"][-1, :3] - [2.0, 0.0, 3.0]))}
     return out
 
@@ -168,11 +175,20 @@ def render(t: dict, loop: dict | None, scale: dict) -> str:
         ]
     lines += ["", "## 2. The 100 s thesis-motion AIDC run", ""]
     if loop:
-        lines += ["| backend | wall [s] | real-time factor | RHS evaluations | final ee error [m] |", "|---|---:|---:|---:|---:|"]
+        lines += ["| backend | wall [s] | real-time factor | integration [s] | recording [s] | RHS evaluations | "
+                  "one RHS [us] | RHS share of integration | final ee error [m] |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for backend, r in loop.items():
-            lines.append(f"| {backend} | {r['wall_s']:.1f} | {100.0 / r['wall_s']:.2f} | {r['nfev']} | {r['final_ee_error_m']:.2e} |")
-        lines.append("")
-        lines.append(f"Speed-up of the compiled backend: {loop['numpy']['wall_s'] / loop['compiled']['wall_s']:.2f}x.")
+            share = r["nfev"] * r["rhs_us"] * 1e-6 / r["integration_s"]
+            lines.append(f"| {backend} | {r['wall_s']:.1f} | {100.0 / r['wall_s']:.1f} | {r['integration_s']:.2f} | "
+                         f"{r['record_s']:.2f} | {r['nfev']} | {r['rhs_us']:.1f} | {share:.0%} | {r['final_ee_error_m']:.2e} |")
+        lines += [
+            "",
+            f"Speed-up of the compiled backend: {loop['numpy']['wall_s'] / loop['compiled']['wall_s']:.1f}x. On it the",
+            "whole closed loop (filter, IK, AIDC, allocation, plant) is one generated function, and the rest of the",
+            "integration time is scipy's BDF itself (Python: Newton iterations, LU solves, error norms, and the finite-",
+            "difference Jacobians that make up most of the RHS evaluations).",
+        ]
     else:
         lines.append("Skipped (`--quick`).")
     sizes = sorted(scale)
@@ -218,6 +234,17 @@ def _targets(t: dict, loop: dict | None) -> list[str]:
         out.append(f"| 100 s AIDC run under 2 s wall, compiled backend | {w:.1f} s | {verdict(w < 2.0)} |")
     else:
         out.append("| 100 s AIDC run under 2 s wall, compiled backend | skipped (--quick) | not measured |")
+    out += [
+        "",
+        f"- phi: compiled C costs {t['phi', 'compiled C']:.1f} us a call from Python. That is mostly the fixed cost of",
+        "  three input copies, the ctypes call and one output copy: the generated function itself is about 2,500",
+        f"  instructions. 100x would need {t['phi', 'numpy'] / 100:.1f} us, below that floor.",
+    ]
+    if loop:
+        c = loop["compiled"]
+        out.append(f"- The AIDC run: its {c['nfev']} right-hand sides cost {c['nfev'] * c['rhs_us'] * 1e-6:.2f} s of the "
+                   f"{c['integration_s']:.2f} s integration; scipy's BDF takes the rest. Going below 2 s needs a compiled "
+                   "integrator as well; casadi's CVODES on the same expressions, run in casadi's virtual machine, took 8 s.")
     return out
 
 
