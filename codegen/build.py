@@ -4,7 +4,7 @@ Generated code is **not committed**: it is generated into a cache on first
 use (``$USM_DYN_CACHE``, else ``$XDG_CACHE_HOME/usm-dyn``, else
 ``~/.cache/usm-dyn``), in a folder named by the SHA-256 of the manifest's
 identity (everything in it but the derived function signatures): the
-usm-dyn and casadi versions, the sha256 of the URDF, of the parameter file's
+usm-dyn, casadi and Pinocchio versions, the sha256 of the URDF, of the parameter file's
 values and of the generator's own sources, and the compiler command. Any
 change to one of them gives a new key, so a stale library is never loaded.
 ``usm codegen --variant thesis --out DIR`` writes the same sources for an
@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
+import pinocchio as pin
 
 import usm_dyn
 from usm_dyn.errors import CodegenError
@@ -138,6 +139,7 @@ def identity(usm: UsmModel) -> dict:
         "generator": "usm-dyn codegen",
         "usm_dyn_version": usm_dyn.__version__,
         "casadi_version": ca.__version__,
+        "pinocchio_version": pin.__version__,  # it parses the URDF into the model the code is built from
         "variant": usm.variant,
         "chain": {"links": usm.chain.links, "joint_axes": usm.chain.joint_axes},
         "urdf_sha256": hashlib.sha256(usm.urdf_text.encode()).hexdigest(),

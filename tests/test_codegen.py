@@ -212,7 +212,7 @@ def test_generated_sources_are_reproducible_and_documented(tmp_path):
     head = (tmp_path / "a" / first["source"]).read_text()[:400]
     assert "GENERATED" in head and "DO NOT EDIT" in head and "usm codegen" in head
     manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
-    assert manifest["casadi_version"] == ca.__version__
+    assert manifest["casadi_version"] == ca.__version__ and manifest["pinocchio_version"] == pin.__version__
     assert manifest["urdf_sha256"] == hashlib.sha256(usm.urdf_text.encode()).hexdigest()
     assert manifest["params_sha256"] == usm.params.digest()
     phi = next(f for f in manifest["functions"] if f["name"].endswith("_phi"))
