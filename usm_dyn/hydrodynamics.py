@@ -94,12 +94,15 @@ class DragTerm(ABC):
 
     def regressor(self, nu_mag: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
         """Wrench per unit coefficient of all K links, shape (K, 6) [N, N m per unit C]."""
-        split = [nu_mag[:, i : i + 1] for i in range(6)], [nu_r[:, i : i + 1] for i in range(6)]
         out = np.zeros_like(nu_r)
-        for i, col in enumerate(self.components(NUMPY_OPS, self._columns, *split)):
+        self._fill(out, _components(nu_mag), _components(nu_r))
+        return out
+
+    def _fill(self, out: np.ndarray, mag, rel) -> None:
+        """Write the components into ``out[:, i]`` (a (K, 6) view)."""
+        for i, col in enumerate(self.components(NUMPY_OPS, self._columns, mag, rel)):
             if col is not None:
                 out[:, i] = col[:, 0]
-        return out
 
     def wrench(self, theta: np.ndarray, nu_mag: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
         """This term's drag wrench for coefficients ``theta`` (4,), shape (K, 6)."""
@@ -176,19 +179,22 @@ class LinearDrag(DragTerm):
     theta_index = 3
 
     def _constants(self):
-        return {"k": self.rho * np.pi * self.radii * self.lengths * self.hydro.v_ref, "l": self.lengths,
-                "r2": self.radii**2}
+        l, r, h = self.lengths, self.radii, self.hydro
+        k = self.rho * np.pi * r * l * h.v_ref
+        # The non-zero entries of k D_L, grouped so that each component is one or two products.
+        return {"k": k, "k_surge": k * h.alpha_L, "k_roll": k * h.gamma_L * r**2, "k_half": k * l / 2,
+                "k_third": k * l**2 / 3}
 
     def components(self, ops, c, nu_mag, nu_r):
-        k, l = c["k"], c["l"]
         u, v, w, p, q, r = nu_r
+        k, half, third = c["k"], c["k_half"], c["k_third"]
         return [
-            k * self.hydro.alpha_L * u,
-            k * (v + l / 2 * r),
-            k * (w - l / 2 * q),
-            k * self.hydro.gamma_L * c["r2"] * p,
-            k * (-l / 2 * w + l * l / 3 * q),
-            k * (l / 2 * v + l * l / 3 * r),
+            c["k_surge"] * u,
+            k * v + half * r,
+            k * w - half * q,
+            c["k_roll"] * p,
+            third * q - half * w,
+            half * v + third * r,
         ]
 
 
@@ -203,14 +209,20 @@ class LinkDrag:
 
     def regressor(self, nu_mag: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
         """Per-link regressor, shape (K, 6, 4): column k is the wrench per unit theta_k."""
-        phi = np.empty(nu_r.shape + (len(THETA_NAMES),))
+        phi = np.zeros(nu_r.shape + (len(THETA_NAMES),))
+        mag, rel = _components(nu_mag), _components(nu_r)
         for term in self.terms:
-            phi[:, :, term.theta_index] = term.regressor(nu_mag, nu_r)
+            term._fill(phi[:, :, term.theta_index], mag, rel)
         return phi
 
     def wrench(self, theta: np.ndarray, nu_mag: np.ndarray, nu_r: np.ndarray) -> np.ndarray:
         """Drag wrench of every link, shape (K, 6)."""
-        return sum(term.wrench(theta, nu_mag, nu_r) for term in self.terms)
+        return self.regressor(nu_mag, nu_r) @ theta
+
+
+def _components(nu: np.ndarray) -> np.ndarray:
+    """(K, 6) twists as six (K, 1) component columns, without copying."""
+    return nu.T[:, :, None]
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
