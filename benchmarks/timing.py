@@ -7,16 +7,13 @@ import timeit
 
 import numpy as np
 
+from usm_dyn.state import random_state
+
 
 def random_states(usm, n: int, seed: int = 0) -> list[np.ndarray]:
-    """``n`` seeded random states (any orientation, joints within +-1 rad)."""
+    """``n`` seeded random states (:func:`usm_dyn.state.random_state`)."""
     rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(n):
-        p = rng.normal(size=4)
-        p /= np.linalg.norm(p)
-        out.append(usm.layout.pack(rng.normal(size=3), p, rng.uniform(-1, 1, usm.n_joints), 0.5 * rng.normal(size=usm.nv)))
-    return out
+    return [random_state(usm.layout, rng) for _ in range(n)]
 
 
 def per_call_us(fn, states, number: int = 1000, repeat: int = 5) -> float:

@@ -29,16 +29,11 @@ from controllers.aidc import AIDC, AIDCGains
 from controllers.allocation import ThrustAllocation
 from controllers.base import ControlContext
 from controllers.tracking import tracking_errors
+from usm_dyn.state import random_state
 from usm_dyn.storage import write_text_atomic
 
 DEFAULT_PATH = Path(__file__).resolve().parent / "example" / "reference_thesis.txt"
 SEED = 20181
-
-
-def _state(usm, rng, speed=0.5):
-    p = rng.normal(size=4)
-    return usm.layout.pack(rng.normal(size=3), p / np.linalg.norm(p), rng.uniform(-1, 1, usm.n_joints),
-                           speed * rng.normal(size=usm.nv))
 
 
 def cases(usm: usm_dyn.UsmModel, n: int = 3, seed: int = SEED) -> list[dict]:
@@ -50,12 +45,12 @@ def cases(usm: usm_dyn.UsmModel, n: int = 3, seed: int = SEED) -> list[dict]:
     allocation = ThrustAllocation()
     out = []
     for _ in range(n):
-        x, zeta_r = _state(usm, rng), rng.normal(size=usm.nv)
+        x, zeta_r = random_state(usm.layout, rng), rng.normal(size=usm.nv)
         out.append({"function": "phi",
                     "inputs": [("x", x), ("zeta_r", zeta_r), ("current", np.zeros(3))],
                     "outputs": [("phi", usm.drag_regressor(x, zeta_r))]})
     for _ in range(n):
-        x, x_d = _state(usm, rng), _state(usm, rng, speed=0.2)
+        x, x_d = random_state(usm.layout, rng), random_state(usm.layout, rng, speed=0.2)
         x_d[usm.layout.eta1] = x[usm.layout.eta1] + 0.1 * rng.normal(size=3)
         zeta_d_dot, theta_hat = 0.1 * rng.normal(size=usm.nv), rng.uniform(0, 1, 4)
         errors = tracking_errors(usm.layout, x, x_d, zeta_d_dot)

@@ -7,6 +7,7 @@ import pinocchio as pin
 import pytest
 
 import usm_dyn
+from usm_dyn import state
 
 
 @pytest.fixture(scope="session")
@@ -25,13 +26,8 @@ def rng():
 
 
 def random_state(usm, rng, speed: float = 0.5) -> np.ndarray:
-    """A random state: any orientation, joints within +-1 rad, velocities of
-    order ``speed`` [m/s, rad/s]."""
-    p = rng.normal(size=4)
-    p /= np.linalg.norm(p)
-    return usm.layout.pack(
-        rng.normal(size=3), p, rng.uniform(-1, 1, usm.n_joints), speed * rng.normal(size=usm.nv)
-    )
+    """A random state of ``usm`` (:func:`usm_dyn.state.random_state`)."""
+    return state.random_state(usm.layout, rng, speed)
 
 
 def advance(usm, x, direction, h):

@@ -111,6 +111,16 @@ class StateLayout:
         return np.concatenate([q_pin[:3], q_pin[6:7], q_pin[3:6], q_pin[7:], v])
 
 
+def random_state(layout: StateLayout, rng: np.random.Generator, speed: float = 0.5) -> np.ndarray:
+    """A random state for tests, benchmarks and reference data: any
+    orientation, position and velocities of order 1 and ``speed``
+    [m, m/s, rad/s], joints within +-1 rad. Draws from ``rng`` in a fixed
+    order, so a seeded generator gives the same states everywhere."""
+    p = rng.normal(size=4)
+    p /= np.linalg.norm(p)
+    return layout.pack(rng.normal(size=3), p, rng.uniform(-1, 1, layout.n_joints), speed * rng.normal(size=layout.nv))
+
+
 def as_vector(value, size: int, name: str, what: str | None = None) -> np.ndarray:
     """``value`` as a finite float64 vector of length ``size``, or a StateError."""
     try:
