@@ -67,7 +67,8 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
 
     Args:
         usm: The model.
-        only: Short names to build (default all), e.g. ``("forward_dynamics",)``.
+        only: Short names to build (default all), e.g. ``("forward_dynamics",)``;
+            ``"aidc_loop"`` builds both closed-loop functions.
     """
     from codegen.aidc_step import aidc_step_function
     from codegen.closed_loop import closed_loop_functions
@@ -78,31 +79,38 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
     gamma = ca.SX.sym("gamma")
     pre = prefix_of(usm)
 
-    tau = sym.inverse_dynamics(x, zr, zrd)
-    g = ca.substitute(tau, ca.vertcat(zr, zrd), ca.SX.zeros(2 * sym.nv))
-    phi = sym.drag_regressor(x, zr, cur)
-    zeta_dot = sym.forward_dynamics(x, uT, uJ, h, theta, cur)
+    # Expressions shared by several functions, built once and only when asked for.
+    tau = functools.cache(lambda: sym.inverse_dynamics(x, zr, zrd))
+    g = functools.cache(lambda: ca.substitute(tau(), ca.vertcat(zr, zrd), ca.SX.zeros(2 * sym.nv)))
+    phi = functools.cache(lambda: sym.drag_regressor(x, zr, cur))
+    zeta_dot = functools.cache(lambda: sym.forward_dynamics(x, uT, uJ, h, theta, cur))
 
     def fn(name, inputs, outputs):
-        return ca.Function(pre + name, list(inputs.values()), [ca.densify(v) for v in outputs.values()],
-                           list(inputs), list(outputs))
+        return [ca.Function(pre + name, list(inputs.values()), [ca.densify(v) for v in outputs.values()],
+                            list(inputs), list(outputs))]
 
-    funcs = [
-        fn("phi", {"x": x, "zeta_r": zr, "current": cur}, {"phi": phi}),
-        fn("eom", {"x": x, "zeta_r": zr, "theta": theta, "current": cur},
-           {"M": ca.jacobian(tau, zrd), "C_zeta_r": ca.substitute(tau, zrd, ca.SX.zeros(sym.nv)) - g,
-            "D_zeta_r": phi @ theta, "g": g, "B": sym.thrust_matrix(x)}),
-        fn("coriolis_matrix", {"x": x}, {"C": ca.jacobian(tau, zr)}),
-        fn("inverse_dynamics", {"x": x, "zeta_r": zr, "zeta_r_dot": zrd}, {"tau": tau}),
-        fn("forward_dynamics", {"x": x, "u_T": uT, "u_J": uJ, "h_ee": h, "theta": theta, "current": cur},
-           {"zeta_dot": zeta_dot}),
-        fn("state_derivative",
-           {"x": x, "u_T": uT, "u_J": uJ, "h_ee": h, "theta": theta, "current": cur, "gamma": gamma},
-           {"x_dot": ca.vertcat(sym.configuration_rate(x, gamma), zeta_dot)}),
-        aidc_step_function(usm, sym, pre + "aidc_step"),
-        *closed_loop_functions(usm, sym, pre),
-    ]
-    return funcs if only is None else [f for f in funcs if f.name()[len(pre):] in only]
+    builders = {
+        "phi": lambda: fn("phi", {"x": x, "zeta_r": zr, "current": cur}, {"phi": phi()}),
+        "eom": lambda: fn(
+            "eom", {"x": x, "zeta_r": zr, "theta": theta, "current": cur},
+            {"M": ca.jacobian(tau(), zrd), "C_zeta_r": ca.substitute(tau(), zrd, ca.SX.zeros(sym.nv)) - g(),
+             "D_zeta_r": phi() @ theta, "g": g(), "B": sym.thrust_matrix(x)}),
+        "coriolis_matrix": lambda: fn("coriolis_matrix", {"x": x}, {"C": ca.jacobian(tau(), zr)}),
+        "inverse_dynamics": lambda: fn("inverse_dynamics", {"x": x, "zeta_r": zr, "zeta_r_dot": zrd}, {"tau": tau()}),
+        "forward_dynamics": lambda: fn(
+            "forward_dynamics", {"x": x, "u_T": uT, "u_J": uJ, "h_ee": h, "theta": theta, "current": cur},
+            {"zeta_dot": zeta_dot()}),
+        "state_derivative": lambda: fn(
+            "state_derivative", {"x": x, "u_T": uT, "u_J": uJ, "h_ee": h, "theta": theta, "current": cur, "gamma": gamma},
+            {"x_dot": ca.vertcat(sym.configuration_rate(x, gamma), zeta_dot())}),
+        "aidc_step": lambda: [aidc_step_function(usm, sym, pre + "aidc_step")],
+        "aidc_loop": lambda: closed_loop_functions(usm, sym, pre),  # aidc_loop_rhs and aidc_loop_signals
+    }
+    if only is not None:
+        unknown = set(only) - set(builders)
+        if unknown:
+            raise CodegenError(f"unknown generated functions {sorted(unknown)}; expected some of {list(builders)}")
+    return [f for name, build in builders.items() if only is None or name in only for f in build()]
 
 
 def signature(f: ca.Function) -> dict:
