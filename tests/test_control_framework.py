@@ -16,7 +16,7 @@ from controllers.nrac import NRACGains
 from controllers.reference import ReferenceFilter, StepReference
 from controllers.sta import STA, STAGains
 from controllers.tracking import quaternion_error, tracking_errors
-from usm_dyn.state import euler_xyz, quaternion_to_rotation, rotation_to_quaternion
+from usm_dyn.state import euler_xyz, quaternion_from_euler_xyz, quaternion_to_rotation, rotation_to_quaternion
 
 
 def moderate_state(usm, rng):
@@ -32,6 +32,10 @@ def test_euler_closed_form_matches_scipy(rng):
 
     for R in Rotation.random(20, random_state=1).as_matrix():
         np.testing.assert_allclose(euler_xyz(R), Rotation.from_matrix(R).as_euler("XYZ"), atol=1e-12)
+    for angles in np.random.default_rng(2).uniform(-3, 3, (20, 3)):
+        x, y, z, w = Rotation.from_euler("XYZ", angles).as_quat()
+        expected = np.sign(w) * np.array([w, x, y, z])
+        np.testing.assert_allclose(quaternion_from_euler_xyz(angles), expected, atol=1e-12)
 
 
 def test_task_jacobian_gives_euler_rates(thesis, rng):

@@ -52,8 +52,9 @@ class CompiledUsmModel(UsmModel):
         return self._eom(x, zeta_r, self._theta, self._current)
 
     # The docstrings are UsmModel's; only the evaluation differs.
-    def mass_matrix(self, x):
-        return self._eom_terms(x)[0]
+    def mass_matrix(self, x, ee_inertia=None):
+        M = self._eom_terms(x)[0]
+        return M if ee_inertia is None else self._with_ee_load(self._terms(x), M, self._valid_ee_inertia(ee_inertia))
 
     def coriolis(self, x):
         return self._eom_terms(x)[1]
@@ -79,14 +80,20 @@ class CompiledUsmModel(UsmModel):
         x = self._check(x)
         return self._id(x, as_vector(zeta_r, self.nv, "zeta_r"), as_vector(zeta_r_dot, self.nv, "zeta_r_dot"))[0]
 
-    def _forward_dynamics(self, x, u_T, u_J, h_ee, t=None):
+    def _forward_dynamics(self, x, u_T, u_J, h_ee, t=None, ee_inertia=None):
+        if ee_inertia is not None:
+            # The generated articulated-body pass has no end-effector load:
+            # the numpy assembly of UsmModel adds it to M.
+            return super()._forward_dynamics(x, u_T, u_J, h_ee, t, ee_inertia)
         zeta_dot = self._fd(x, u_T, u_J, self._no_wrench if h_ee is None else h_ee, self._theta, self._current)[0]
         if not np.all(np.isfinite(zeta_dot)):
             super()._forward_dynamics(x, u_T, u_J, h_ee, t)  # names the term that went bad
             raise NonFiniteError(f"zeta_dot is not finite: {zeta_dot.tolist()}", t, "zeta_dot")
         return zeta_dot
 
-    def state_derivative_unchecked(self, x, u_T, u_J, h_ee=None, gamma: float = QUATERNION_GAIN, t=None):
+    def state_derivative_unchecked(self, x, u_T, u_J, h_ee=None, gamma: float = QUATERNION_GAIN, t=None, ee_inertia=None):
+        if ee_inertia is not None:
+            return super().state_derivative_unchecked(x, u_T, u_J, h_ee, gamma, t, ee_inertia)
         x_dot = self._xdot(x, u_T, u_J, self._no_wrench if h_ee is None else h_ee, self._theta, self._current, gamma)[0]
         if not np.all(np.isfinite(x_dot)):
             self._forward_dynamics(x, u_T, u_J, h_ee, t)

@@ -343,11 +343,27 @@ class UsmModel:
         return pin.getFrameJacobian(self.pin_model, self._data, self._ee_frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
 
     # ------------------------------------------------------ public: terms
-    def mass_matrix(self, x) -> np.ndarray:
+    def mass_matrix(self, x, ee_inertia=None) -> np.ndarray:
         """Inertia matrix M(q) with added mass, (nv, nv) [kg, kg m, kg m^2]
-        (thesis 2.27; spec §3: ``M_RB + sum J_i^T M_A,i J_i``)."""
-        T = self._terms(self._check(x))
-        return T.M_rb + self._added_mass_matrix(T)
+        (thesis 2.27; spec §3: ``M_RB + sum J_i^T M_A,i J_i``).
+
+        Args:
+            x: State.
+            ee_inertia: Load carried by the end-effector (see
+                :meth:`forward_dynamics`); adds ``J_w^T Lambda J_w``.
+        """
+        x = self._check(x)
+        T = self._terms(x)
+        return self._with_ee_load(T, T.M_rb + self._added_mass_matrix(T), self._valid_ee_inertia(ee_inertia))
+
+    def _valid_ee_inertia(self, ee_inertia):
+        return None if ee_inertia is None else self._inputs_or_zero(None, None, None, ee_inertia)[3]
+
+    def _with_ee_load(self, T: _Terms, M: np.ndarray, ee_inertia) -> np.ndarray:
+        if ee_inertia is None:
+            return M
+        J_w = self._ee_world_jacobian(T)
+        return M + J_w.T @ ee_inertia @ J_w
 
     def coriolis(self, x) -> np.ndarray:
         """Coriolis and centripetal forces ``C(q, zeta) zeta`` with added mass,
@@ -464,6 +480,25 @@ class UsmModel:
         velocity in the inertial frame, (6, nv)."""
         return self._ee_world_jacobian(self._terms(self._check(x)))
 
+    def ee_velocity_world(self, x) -> np.ndarray:
+        """``J_w zeta``: end-effector linear velocity and angular velocity, both
+        in the inertial frame, (6,) [m/s, rad/s] (thesis 2.26)."""
+        T = self._terms(self._check(x))
+        return self._ee_world_jacobian(T) @ T.v
+
+    def ee_bias_acceleration(self, x) -> np.ndarray:
+        """``J_w_dot zeta``: the end-effector's classical acceleration (linear
+        acceleration of its origin, angular acceleration; inertial frame) at
+        ``zeta_dot = 0``, (6,) [m/s^2, rad/s^2], from Pinocchio's bias
+        accelerations."""
+        return self._ee_bias_acceleration(self._terms(self._check(x)))
+
+    def _ee_bias_acceleration(self, T: _Terms) -> np.ndarray:
+        # _terms ran computeAllTerms, whose data.a are the accelerations at zeta_dot = 0.
+        model, data = self.pin_model, self._data
+        pin.updateFramePlacement(model, data, self._ee_frame)
+        return pin.getFrameClassicalAcceleration(model, data, self._ee_frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).vector
+
     def ee_jacobian_world_derivative(self, x) -> np.ndarray:
         """Time derivative of ``J_w`` along the motion ``zeta`` of ``x``, (6, nv),
         from ``pin.computeJointJacobiansTimeVariation``."""
@@ -492,15 +527,29 @@ class UsmModel:
         return float(weight + buoyancy)
 
     # ------------------------------------------------------- public: motion
-    def check_inputs(self, u_T, u_J, h_ee=None):
-        """Validated ``(u_T, u_J, h_ee)`` as float64 arrays, or a StateError
-        saying which input has the wrong length or a non-finite entry."""
+    def check_inputs(self, u_T, u_J, h_ee=None, ee_inertia=None):
+        """Validated ``(u_T, u_J, h_ee, ee_inertia)`` as float64 arrays (``None``
+        stays ``None``), or a StateError saying which input is malformed."""
         u_T = as_vector(u_T, self.n_thrusters, "u_T", what=f"{self.n_thrusters} thruster inputs [N]")
         u_J = as_vector(u_J, self.n_joints, "u_J", what=f"{self.n_joints} joint torques [N m]")
         h_ee = None if h_ee is None else as_vector(h_ee, 6, "h_ee", what="end-effector wrench [f (3) N, mu (3) N m]")
-        return u_T, u_J, h_ee
+        if ee_inertia is not None:
+            ee_inertia = np.asarray(ee_inertia, dtype=float)
+            if ee_inertia.shape != (6, 6) or not np.all(np.isfinite(ee_inertia)):
+                raise StateError(f"ee_inertia: expected a finite 6x6 matrix [kg, kg m^2], got shape {ee_inertia.shape}")
+            if not np.allclose(ee_inertia, ee_inertia.T) or np.linalg.eigvalsh(ee_inertia).min() < -1e-12:
+                raise StateError("ee_inertia: expected a symmetric positive semi-definite matrix")
+        return u_T, u_J, h_ee, ee_inertia
 
-    def _forward_dynamics(self, x, u_T, u_J, h_ee, t=None) -> np.ndarray:
+    def _inputs_or_zero(self, u_T, u_J, h_ee, ee_inertia):
+        return self.check_inputs(
+            np.zeros(self.n_thrusters) if u_T is None else u_T,
+            np.zeros(self.n_joints) if u_J is None else u_J,
+            h_ee,
+            ee_inertia,
+        )
+
+    def _forward_dynamics(self, x, u_T, u_J, h_ee, t=None, ee_inertia=None) -> np.ndarray:
         T = self._terms(x)
         terms = {
             "rigid-body bias (Coriolis + weight)": T.nle,
@@ -512,10 +561,15 @@ class UsmModel:
             require_finite(value, name, t)
         tau = self._thrust_matrix(T) @ u_T
         tau[6:] += u_J
+        # The load's wrench ee_inertia @ (J_w zeta_dot + J_w_dot zeta): its
+        # zeta_dot part joins M, so there is no algebraic loop.
+        M = self._with_ee_load(T, T.M_rb + self._added_mass_matrix(T), ee_inertia)
+        if ee_inertia is not None:
+            load = ee_inertia @ self._ee_bias_acceleration(T)
+            h_ee = load if h_ee is None else h_ee + load
         if h_ee is not None:
             tau -= self._ee_world_jacobian(T).T @ h_ee
         rhs = tau - sum(terms.values())
-        M = T.M_rb + self._added_mass_matrix(T)
         # M is symmetric positive definite by construction (property 2.1); a
         # plain LU solve is cheaper from Python than a Cholesky wrapper.
         try:
@@ -524,7 +578,7 @@ class UsmModel:
             raise NonFiniteError(f"{at_time(t)}mass matrix is singular: {exc}", t, "mass matrix") from exc
         return require_finite(zeta_dot, "zeta_dot", t)
 
-    def forward_dynamics(self, x, u_T=None, u_J=None, h_ee=None) -> np.ndarray:
+    def forward_dynamics(self, x, u_T=None, u_J=None, h_ee=None, ee_inertia=None) -> np.ndarray:
         """Generalized acceleration ``zeta_dot`` from thesis (2.48).
 
         Args:
@@ -533,12 +587,16 @@ class UsmModel:
             u_J: Joint torques (n,) [N m]; default zero.
             h_ee: Wrench the end-effector exerts on the environment, in the
                 inertial frame ``[f; mu]`` [N, N m] (thesis 2.47); default none.
+            ee_inertia: Inertia ``Lambda`` (6, 6) of a load the end-effector
+                carries (a gripped valve, spec §6), in end-effector coordinates
+                aligned with the inertial frame [kg, kg m, kg m^2]. The
+                end-effector then also exerts ``Lambda a_ee`` with ``a_ee =
+                J_w zeta_dot + J_w_dot zeta`` (:meth:`ee_bias_acceleration`);
+                it enters the mass matrix as ``J_w^T Lambda J_w``. Default none.
         """
         x = self._check(x)
-        u_T, u_J, h_ee = self.check_inputs(
-            np.zeros(self.n_thrusters) if u_T is None else u_T, np.zeros(self.n_joints) if u_J is None else u_J, h_ee
-        )
-        return self._forward_dynamics(x, u_T, u_J, h_ee)
+        u_T, u_J, h_ee, ee_inertia = self._inputs_or_zero(u_T, u_J, h_ee, ee_inertia)
+        return self._forward_dynamics(x, u_T, u_J, h_ee, ee_inertia=ee_inertia)
 
     def configuration_rate_unchecked(self, x: np.ndarray, gamma: float = QUATERNION_GAIN) -> np.ndarray:
         """``[eta1_dot, p_dot, q_dot]`` (thesis 2.3, 2.19) without validating ``x``:
@@ -549,25 +607,25 @@ class UsmModel:
         R_body_to_world = self._data.oMi[int(self._joint_ids[0])].rotation
         return np.concatenate([R_body_to_world @ zeta[:3], quaternion_rate(x[L.p], zeta[3:6], gamma), zeta[6:]])
 
-    def state_derivative_unchecked(self, x, u_T, u_J, h_ee=None, gamma: float = QUATERNION_GAIN, t=None) -> np.ndarray:
+    def state_derivative_unchecked(
+        self, x, u_T, u_J, h_ee=None, gamma: float = QUATERNION_GAIN, t=None, ee_inertia=None
+    ) -> np.ndarray:
         """:meth:`state_derivative` without validating its arguments: the fast
         path for integrators. Pass states with finite entries and inputs from
         :meth:`check_inputs`; ``t`` [s] only labels a NonFiniteError."""
-        zeta_dot = self._forward_dynamics(x, u_T, u_J, h_ee, t)
+        zeta_dot = self._forward_dynamics(x, u_T, u_J, h_ee, t, ee_inertia)
         return np.concatenate([self.configuration_rate_unchecked(x, gamma), zeta_dot])
 
-    def state_derivative(self, x, u_T=None, u_J=None, h_ee=None, *, gamma: float = QUATERNION_GAIN) -> np.ndarray:
+    def state_derivative(self, x, u_T=None, u_J=None, h_ee=None, ee_inertia=None, *, gamma: float = QUATERNION_GAIN) -> np.ndarray:
         """``x_dot = [R nu1, p_dot, q_dot, zeta_dot]`` (thesis 2.3, 2.19, 2.48).
 
         Args:
-            x, u_T, u_J, h_ee: As :meth:`forward_dynamics`.
+            x, u_T, u_J, h_ee, ee_inertia: As :meth:`forward_dynamics`.
             gamma: Quaternion norm feedback gain of thesis (2.19) [1/s].
         """
         x = self._check(x)
-        u_T, u_J, h_ee = self.check_inputs(
-            np.zeros(self.n_thrusters) if u_T is None else u_T, np.zeros(self.n_joints) if u_J is None else u_J, h_ee
-        )
-        return self.state_derivative_unchecked(x, u_T, u_J, h_ee, gamma)
+        u_T, u_J, h_ee, ee_inertia = self._inputs_or_zero(u_T, u_J, h_ee, ee_inertia)
+        return self.state_derivative_unchecked(x, u_T, u_J, h_ee, gamma, ee_inertia=ee_inertia)
 
     # ------------------------------------------------------------ describe
     def describe(self) -> dict:

@@ -278,5 +278,5 @@ def _split_inputs(usm: UsmModel, value, strict: bool):
     u_T, u_J = value[0], value[1]
     h_ee = value[2] if len(value) == 3 else None
     if strict:
-        return usm.check_inputs(u_T, u_J, h_ee)
+        return usm.check_inputs(u_T, u_J, h_ee)[:3]
     return np.asarray(u_T, dtype=float), np.asarray(u_J, dtype=float), None if h_ee is None else np.asarray(h_ee, float)

@@ -179,3 +179,15 @@ def euler_xyz(R: np.ndarray) -> np.ndarray:
 def rotation_from_euler_xyz(angles) -> np.ndarray:
     """Inverse of :func:`euler_xyz`."""
     return Rotation.from_euler("XYZ", as_vector(angles, 3, "euler angles")).as_matrix()
+
+
+def quaternion_from_euler_xyz(angles) -> np.ndarray:
+    """Scalar-first unit quaternion of :func:`rotation_from_euler_xyz`, with
+    ``eta >= 0``: the product ``q_x(phi) q_y(theta) q_z(psi)`` in closed form
+    (scipy's ``Rotation.from_euler`` gives the same, tested, at ~50 times the
+    cost on the interaction controllers' hot path)."""
+    phi, theta, psi = 0.5 * as_vector(angles, 3, "euler angles")
+    cf, sf, ct, st, cp, sp = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
+    a0, a1, a2, a3 = cf * ct, sf * ct, cf * st, sf * st  # q_x q_y
+    p = np.array([a0 * cp - a3 * sp, a1 * cp + a2 * sp, a2 * cp - a1 * sp, a3 * cp + a0 * sp])
+    return -p if p[0] < 0 else p
