@@ -3,17 +3,24 @@
 reference r(t) -> filter (3.1) -> differential IK (3.2-3.4) -> desired states
 (4.1.1) -> dynamic controller -> thrust allocation (4.3) -> plant (2.48).
 
+For interaction (thesis ch. 5, figures 5.2-5.3) an outer loop
+(:mod:`controllers.outer_loop`) sits between the filter and the IK, the
+end-effector touches a :class:`~usm_dyn.contact.Contact`, and a
+:class:`~usm_dyn.sensor.ForceTorqueSensor` measures the wrench.
+
 Everything with memory is integrated in one ODE (spec: "integrated together
 with the plant")::
 
-    z = [x (plant), eta_ee_d, eta_ee_d_dot (filter), eta1_d, p_d, q_d, xc (controller)]
+    z = [x (plant), eta_f, eta_f_dot (filter), eta1_d, p_d, q_d, xc (controller),
+         outer loop, sensor (h_ee_m)]
 
-The IK is evaluated at the *desired* configuration by default: the desired
-configuration then moves exactly as the filtered end-effector reference asks
-(``J(x_d) zeta_d = eta_ee_d_dot``), ``zeta_d`` does not depend on tracking
-errors, and ``zeta_d_dot`` is exact (filter acceleration and Pinocchio's
-Jacobian time variation). ``ik_at="actual"`` evaluates it at the plant's
-configuration instead, as the thesis's block diagram can also be read.
+(the last three only when present). The IK is evaluated at the *desired*
+configuration by default: the desired configuration then moves exactly as
+the end-effector reference asks (``J(x_d) zeta_d = eta_ee_d_dot``),
+``zeta_d`` does not depend on tracking errors, and ``zeta_d_dot`` is exact
+(the reference's acceleration and Pinocchio's Jacobian time variation).
+``ik_at="actual"`` evaluates it at the plant's configuration instead, as the
+thesis's block diagram can also be read.
 """
 
 from __future__ import annotations
@@ -27,28 +34,37 @@ from controllers.aidc import AIDC
 from controllers.allocation import ThrustAllocation
 from controllers.base import ControlContext, Controller
 from controllers.kinematics import DifferentialIK, IKOptions
+from controllers.outer_loop import FilteredPose, InteractionFeedback, OuterLoop
 from controllers.reference import ReferenceFilter, StepReference
 from controllers.tracking import tracking_errors
-from usm_dyn.errors import ParameterError
-from usm_dyn.errors import require_finite
+from usm_dyn.contact import Contact, EndEffectorMotion
+from usm_dyn.errors import ParameterError, require_finite
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
+from usm_dyn.sensor import ForceTorqueSensor
 from usm_dyn.simulation import SimulationResult, check_solver_options, integrate, run_metadata
 from usm_dyn.state import quaternion_rate
 
 
 @dataclass(eq=False)
 class ClosedLoop:
-    """Plant, reference, IK, controller and allocation.
+    """Plant, reference, IK, controller and allocation; optionally an outer
+    interaction loop, a contact and a force/torque sensor.
 
     Attributes:
         plant: The true robot.
         controller: The dynamic motion controller (it holds the model it knows).
-        reference: Step reference r(t) of the end-effector pose.
+        reference: Reference ``r(t)`` of the end-effector pose (e.g.
+            :class:`~controllers.reference.StepReference`), with ``breakpoints``.
         ref_filter: Reference filter (3.1).
         ik: IK options.
         allocation: Thrust allocation.
         ik_at: ``"desired"`` or ``"actual"`` configuration for the IK.
         quaternion_gain: Norm feedback of thesis (2.19) for p and p_d [1/s].
+        outer: Interaction controller between the filter and the IK (None:
+            the inner loop tracks the filtered reference).
+        contact: What the end-effector touches (None: free motion).
+        sensor: Force/torque sensor; default :class:`ForceTorqueSensor` with
+            its default parameters whenever there is a contact.
     """
 
     plant: UsmModel
@@ -59,18 +75,32 @@ class ClosedLoop:
     allocation: ThrustAllocation = field(default_factory=ThrustAllocation)
     ik_at: str = "desired"
     quaternion_gain: float = QUATERNION_GAIN
+    outer: OuterLoop | None = None
+    contact: Contact | None = None
+    sensor: ForceTorqueSensor | None = None
 
     def __post_init__(self) -> None:
         if self.ik_at not in ("desired", "actual"):
             raise ParameterError(f"ik_at: expected 'desired' or 'actual', got {self.ik_at!r}")
         if self.controller.usm.nv != self.plant.nv:
             raise ParameterError("controller and plant models have different sizes")
+        if self.sensor is not None and self.contact is None:
+            raise ParameterError("a force/torque sensor needs a contact to measure")
+        if self.contact is not None and self.sensor is None:
+            self.sensor = ForceTorqueSensor()
+        if self.outer is not None and self.contact is None:
+            self.contact = Contact([])  # free motion, measured as zero
+            self.sensor = ForceTorqueSensor()
         # A second model object for the desired configuration keeps the
         # plant's one-state cache from thrashing between x and x_d.
         self._kin = self.plant.replace()
         self._ik = DifferentialIK(self._kin, self.ik)
         L = self.plant.layout
-        self._sizes = (L.size, ReferenceFilter.n_states, L.nq, self.controller.n_states)
+        self._sizes = (
+            L.size, ReferenceFilter.n_states, L.nq, self.controller.n_states,
+            0 if self.outer is None else self.outer.n_states,
+            0 if self.sensor is None else ForceTorqueSensor.n_states,
+        )
         self._splits = np.cumsum(self._sizes)[:-1]
         self._compiled = _CompiledAidcLoop(self) if _CompiledAidcLoop.applies(self) else None
 
@@ -78,26 +108,41 @@ class ClosedLoop:
     def compiled(self) -> bool:
         """Whether the right-hand side and the recorded signals run as one
         generated function (compiled backend, AIDC, IK at the desired
-        configuration; see :mod:`codegen.closed_loop`)."""
+        configuration, no outer loop or contact; see :mod:`codegen.closed_loop`)."""
         return self._compiled is not None
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        """Every time at which the right-hand side changes discontinuously [s]."""
+        parts = [self.reference.breakpoints]
+        parts += [part.breakpoints for part in (self.outer, self.contact) if part is not None]
+        return tuple(sorted({b for part in parts for b in part}))
 
     # ---------------------------------------------------------------- state
     def initial_state(self, x0: np.ndarray) -> np.ndarray:
-        """Augmented initial state: filter at the current end-effector pose at
-        rest, desired configuration equal to the actual one."""
+        """Augmented initial state: filter (and outer loop) at the current
+        end-effector pose at rest, desired configuration equal to the actual
+        one, sensor at zero."""
         x0 = self.plant.layout.check(x0, "x0")
         eta_ee = self.plant.ee_pose(x0)
-        return np.concatenate([x0, eta_ee, np.zeros(6), x0[: self.plant.layout.nq], self.controller.initial_state()])
+        parts = [x0, eta_ee, np.zeros(6), x0[: self.plant.layout.nq], self.controller.initial_state()]
+        if self.outer is not None:
+            parts.append(self.outer.initial_state(eta_ee))
+        if self.sensor is not None:
+            parts.append(self.sensor.initial_state())
+        return np.concatenate(parts)
 
     def split(self, z: np.ndarray):
+        """``[x, filter, desired configuration, controller, outer, sensor]``."""
         return np.split(z, self._splits)
 
     # ------------------------------------------------------------ evaluation
     def evaluate(self, t: float, z: np.ndarray):
         """Derivative of ``z`` and every signal at one instant."""
         L = self.plant.layout
-        x_raw, f, xd_cfg, xc = self.split(z)
-        for name, part in (("state", x_raw), ("reference filter", f), ("desired configuration", xd_cfg), ("controller state", xc)):
+        x_raw, f, xd_cfg, xc, s_outer, h_m = self.split(z)
+        for name, part in (("state", x_raw), ("reference filter", f), ("desired configuration", xd_cfg),
+                           ("controller state", xc), ("outer loop state", s_outer), ("sensor state", h_m)):
             require_finite(part, name, t)
         # Solver iterates (and implicit methods' Jacobian probes) leave the
         # quaternions slightly off unit norm: the controller and the IK see
@@ -107,9 +152,8 @@ class ClosedLoop:
         x[L.p] /= np.linalg.norm(x[L.p])
         xd_unit = xd_cfg.copy()
         xd_unit[L.p] /= np.linalg.norm(xd_unit[L.p])
-        eta_d, eta_d_dot = f[:6], f[6:]
-        r = self.reference(t)
-        eta_d_ddot = self.ref_filter.acceleration(eta_d, eta_d_dot, r)
+        ref = FilteredPose(f[:6], f[6:], self.ref_filter.acceleration(f[:6], f[6:], self.reference(t)))
+        eta_d, eta_d_dot, eta_d_ddot = (ref.eta, ref.eta_dot, ref.eta_ddot) if self.outer is None else self.outer.command(s_outer)
 
         x_d = np.concatenate([xd_unit, np.zeros(L.nv)])
         if self.ik_at == "desired":
@@ -126,12 +170,6 @@ class ClosedLoop:
         out = self.controller.control(ctx, xc)
         require_finite(out.tau, f"{self.controller.name} control force", t)
         u_T, u_J, tau_c, cond = self.allocation.allocate(self.plant.thrust_matrix(x), out.tau)
-        # The dynamics see only the normalised quaternion, so evaluating them at x
-        # reuses the terms the controller just computed (one Pinocchio pass per
-        # call); only p_dot needs the raw quaternion, for the norm feedback (2.19).
-        x_dot = self.plant.state_derivative_unchecked(x, u_T, u_J, None, self.quaternion_gain, t)
-        x_dot[L.p] = quaternion_rate(x_raw[L.p], x[L.zeta][3:6], self.quaternion_gain)
-        z_dot = np.concatenate([x_dot, eta_d_dot, eta_d_ddot, xd_dot, out.xc_dot])
         signals = {
             "eta_ee_d": eta_d,
             "zeta_d": zeta_d,
@@ -143,7 +181,38 @@ class ClosedLoop:
             "cond_B_b": cond,
             **out.signals,
         }
+        # The dynamics see only the normalised quaternion, so evaluating them at x
+        # reuses the terms the controller just computed (one Pinocchio pass per
+        # call); only p_dot needs the raw quaternion, for the norm feedback (2.19).
+        if self.contact is None:
+            x_dot = self.plant.state_derivative_unchecked(x, u_T, u_J, None, self.quaternion_gain, t)
+            interaction = []
+        else:
+            x_dot, interaction = self._interaction(t, x, u_T, u_J, ref, s_outer, h_m, signals)
+        x_dot[L.p] = quaternion_rate(x_raw[L.p], x[L.zeta][3:6], self.quaternion_gain)
+        z_dot = np.concatenate([x_dot, ref.eta_dot, ref.eta_ddot, xd_dot, out.xc_dot, *interaction])
         return z_dot, ctx, signals
+
+    def _interaction(self, t, x, u_T, u_J, ref, s_outer, h_m, signals):
+        """Plant with contact, sensor and outer loop: ``(x_dot, [outer, sensor rates])``."""
+        plant, contact = self.plant, self.contact
+        motion = EndEffectorMotion.of(plant, x)
+        wrench = contact.wrench(t, motion)
+        x_dot = plant.state_derivative_unchecked(x, u_T, u_J, wrench, self.quaternion_gain, t, contact.inertia)
+        a_ee = plant.ee_jacobian_world(x) @ x_dot[plant.layout.zeta] + plant.ee_bias_acceleration(x)
+        h_ee = contact.true_wrench(wrench, a_ee)
+        h_m_dot = self.sensor.rate(t, h_ee, h_m)
+        rates = []
+        if self.outer is not None:
+            outer_dot, outer_signals = self.outer.rates(t, s_outer, ref, InteractionFeedback(motion, h_m, h_m_dot))
+            rates.append(outer_dot)
+            signals.update(outer_signals)
+        else:
+            signals["eta_ee_d_star"] = ref.eta
+        signals["h_ee"] = h_ee
+        signals["h_ee_m"] = h_m.copy()
+        signals.update(contact.signals(motion))
+        return x_dot, rates + [h_m_dot]
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
         if self._compiled is not None:
@@ -199,6 +268,14 @@ class ClosedLoop:
             ``eta_ee_d``, ``zeta_d``, ``s``, ``y_tilde``, ``u_T``, ``u_J``,
             ``tau_c``, ``cond_B_b`` and the controller's own (``theta_hat``,
             ``D_hat`` and ``D_true`` for AIDC; ``alpha``, ``beta`` for STA).
+            With a contact also: ``h_ee`` (the true wrench the end-effector
+            exerts, inertial frame), ``h_ee_m`` (the sensor's output),
+            ``eta_ee_d_star`` (the desired pose eta*_ee_d: the filtered
+            reference, or the force controller's output), the contact's own
+            (``valve_angle``, ``wall_penetration``) and, with an outer loop,
+            ``eta_ee_outer`` (its law's output before the command filter) and
+            ``h_ee_d`` for force control. ``eta_ee_d`` is always what the
+            motion loop tracks.
         """
         check_solver_options(method, t_final, rtol, atol, max_step, dt_out, self.quaternion_gain, fixed_step)
         if atol_velocity is not None:
@@ -209,7 +286,7 @@ class ClosedLoop:
         atol_z[L.zeta] = atol if atol_velocity is None else atol_velocity
         t, Z, nfev, wall = integrate(
             self.rhs, z0, t_final, method, rtol, atol_z, max_step, dt_out,
-            breakpoints=self.reference.breakpoints, fixed_step=fixed_step,
+            breakpoints=self.breakpoints, fixed_step=fixed_step,
         )
         X = Z[:, : L.size].copy()
         X[:, L.p] /= np.linalg.norm(X[:, L.p], axis=1, keepdims=True)
@@ -222,7 +299,12 @@ class ClosedLoop:
         meta["compiled_loop"] = self.compiled
         meta["record_time_s"] = time.perf_counter() - record_start
         meta["controller"] = self.controller.describe()
-        meta["reference"] = {"after": list(self.reference.after), "t_step": self.reference.t_step}
+        meta["reference"] = self.reference.describe()
+        if self.outer is not None:
+            meta["outer_loop"] = self.outer.describe()
+        if self.contact is not None:
+            meta["contact"] = self.contact.describe()
+            meta["sensor"] = self.sensor.describe()
         meta["ik"] = {"method": self.ik.method, "evaluated_at": self.ik_at}
         return SimulationResult(t=t, x=X, layout=L, meta=meta, signals=signals)
 
@@ -235,6 +317,7 @@ class _CompiledAidcLoop:
     def applies(loop: ClosedLoop) -> bool:
         lib = getattr(loop.plant, "library", None)
         return (lib is not None and isinstance(loop.controller, AIDC) and loop.ik_at == "desired"
+                and loop.outer is None and loop.contact is None
                 and getattr(loop.controller.usm, "library", None) is lib)
 
     def __init__(self, loop: ClosedLoop):

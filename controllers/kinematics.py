@@ -126,6 +126,8 @@ class DifferentialIK:
         if self.options.weights is not None and len(self.options.weights) != nv:
             raise ParameterError(f"IK weights: expected {nv} diagonal entries of W, got {len(self.options.weights)}")
         self._w_inv = np.ones(nv) if self.options.weights is None else 1.0 / np.array(self.options.weights)
+        self._memo_key: bytes | None = None
+        self._memo = None
 
     def solve(self, x: np.ndarray, eta_dot: np.ndarray, eta_ddot: np.ndarray | None = None, motion=None):
         """Desired generalized velocity at configuration ``x``.
@@ -143,6 +145,22 @@ class DifferentialIK:
         Returns:
             ``zeta_d`` or ``(zeta_d, zeta_d_dot)``.
         """
+        L = self.usm.layout
+        # An implicit integrator's finite-difference Jacobian probes the
+        # closed loop one state at a time; most probes leave the IK's inputs
+        # unchanged, so the last solution is kept.
+        key = b"".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in (
+            x[: L.nq], eta_dot, np.zeros(0) if eta_ddot is None else eta_ddot,
+            np.zeros(0) if motion is None else motion))
+        if key == self._memo_key:
+            return self._memo
+        out = self._solve(x, eta_dot, eta_ddot, motion)
+        for a in (out,) if eta_ddot is None else out:
+            a.flags.writeable = False  # shared by every caller that hits the memo
+        self._memo_key, self._memo = key, out
+        return out
+
+    def _solve(self, x, eta_dot, eta_ddot, motion):
         L = self.usm.layout
         Wi = self._w_inv
         J, _ = task_jacobian(self.usm, x)

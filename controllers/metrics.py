@@ -94,18 +94,25 @@ _HEADERS = [
 ]
 
 
-def markdown_table(rows: list[RunMetrics], t_transient: float = T_TRANSIENT, s_threshold: float = S_THRESHOLD) -> str:
-    head = "| " + " | ".join(h for _, h, _ in _HEADERS) + " |"
-    rule = "|" + "|".join("---" for _ in _HEADERS) + "|"
-    body = ["| " + " | ".join(fmt.format(getattr(r, k)) for k, _, fmt in _HEADERS) + " |" for r in rows]
-    note = (
-        f"\nErrors against the filtered reference for t >= {t_transient:g} s; settling threshold "
-        f"max|s_i| < {s_threshold:g} (each controller's own s); TV = total variation at the output times.\n"
+def _motion_note(t_transient: float = T_TRANSIENT, s_threshold: float = S_THRESHOLD) -> str:
+    return (
+        f"Errors against the filtered reference for t >= {t_transient:g} s; settling threshold "
+        f"max|s_i| < {s_threshold:g} (each controller's own s); TV = total variation at the output times."
     )
-    return "\n".join([head, rule, *body]) + "\n" + note
 
 
-def csv_table(rows: list[RunMetrics]) -> str:
+def markdown_table(rows: list, headers=None, note: str | None = None) -> str:
+    """Rows of :class:`RunMetrics` (default headers and note) or of another
+    metrics dataclass with its ``(field, title, format)`` headers."""
+    headers = headers or _HEADERS
+    note = _motion_note() if note is None else note
+    head = "| " + " | ".join(h.replace("|", "\\|") for _, h, _ in headers) + " |"  # a bare | would split the cell
+    rule = "|" + "|".join("---" for _ in headers) + "|"
+    body = ["| " + " | ".join(fmt.format(getattr(r, k)) for k, _, fmt in headers) + " |" for r in rows]
+    return "\n".join([head, rule, *body]) + "\n\n" + note + "\n"
+
+
+def csv_table(rows: list) -> str:
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(asdict(rows[0])))
     writer.writeheader()
@@ -114,7 +121,108 @@ def csv_table(rows: list[RunMetrics]) -> str:
     return buf.getvalue()
 
 
-def write_tables(rows: list[RunMetrics], out_dir: str | Path, stem: str = "summary") -> list[Path]:
+def write_tables(rows: list, out_dir: str | Path, stem: str = "summary", headers=None, note: str | None = None) -> list[Path]:
     """Write ``stem.md`` and ``stem.csv`` atomically; return their paths."""
     out = Path(out_dir)
-    return [write_text_atomic(out / f"{stem}.md", markdown_table(rows)), write_text_atomic(out / f"{stem}.csv", csv_table(rows))]
+    return [
+        write_text_atomic(out / f"{stem}.md", markdown_table(rows, headers, note)),
+        write_text_atomic(out / f"{stem}.csv", csv_table(rows)),
+    ]
+
+
+# ------------------------------------------------------------------ valve
+@dataclass(frozen=True)
+class ValveMetrics:
+    """Summary of one thesis-valve run (definitions in :func:`valve_note`)."""
+
+    label: str
+    final_valve_angle_rad: float
+    max_valve_angle_rad: float
+    time_within_2cRad_of_target_s: float
+    peak_moment_Nm: float
+    final_moment_Nm: float
+    moment_slope_end_Nm_per_s: float
+    rms_moment_tracking_error_Nm: float
+    rms_position_error_m: float
+    max_position_error_m: float
+    max_pitch_yaw_error_rad: float
+    max_abs_u_T_N: float
+    max_abs_u_J_Nm: float
+    effort_thrusters_N2s: float
+    effort_joints_N2m2s: float
+    wall_time_s: float
+
+
+def valve_note(t_from: float, target: float, tail: float) -> str:
+    return (
+        f"Valve angle and moment from the simulated valve (true h_ee(4), not the sensor). Time within 2 cRad: first time "
+        f"|valve angle - {target:.4f}| <= 0.02 rad (nan: never). Moment slope: least-squares slope of h_ee(4) over the last "
+        f"{tail:g} s. Moment tracking (FC): RMS of h_ee_m(4) - h_ee_d(4) (nan without a command). End-effector errors: "
+        f"eta_ee - eta*_ee_d for t >= {t_from:g} s, position as the Euclidean norm, orientation as the largest pitch or "
+        "yaw error. Effort as in the motion table."
+    )
+
+
+_VALVE_HEADERS = [
+    ("label", "run", "{}"),
+    ("final_valve_angle_rad", "final angle [rad]", "{:.4f}"),
+    ("max_valve_angle_rad", "max angle [rad]", "{:.4f}"),
+    ("time_within_2cRad_of_target_s", "within 0.02 of pi/4 at [s]", "{:.1f}"),
+    ("peak_moment_Nm", "peak moment [N m]", "{:.4g}"),
+    ("final_moment_Nm", "final moment [N m]", "{:.4g}"),
+    ("moment_slope_end_Nm_per_s", "moment slope at end [N m/s]", "{:.3g}"),
+    ("rms_moment_tracking_error_Nm", "RMS moment tracking err [N m]", "{:.3g}"),
+    ("rms_position_error_m", "RMS pos. err [m]", "{:.2e}"),
+    ("max_position_error_m", "max pos. err [m]", "{:.2e}"),
+    ("max_pitch_yaw_error_rad", "max pitch/yaw err [rad]", "{:.2e}"),
+    ("max_abs_u_T_N", "max |u_T| [N]", "{:.3g}"),
+    ("max_abs_u_J_Nm", "max |u_J| [N m]", "{:.3g}"),
+    ("effort_thrusters_N2s", "int |u_T|^2 [N^2 s]", "{:.4g}"),
+    ("effort_joints_N2m2s", "int |u_J|^2 [N^2 m^2 s]", "{:.4g}"),
+    ("wall_time_s", "wall [s]", "{:.1f}"),
+]
+
+
+def valve_metrics(label: str, result: SimulationResult, t_from: float = 10.0, target: float = np.pi / 4,
+                  tail: float = 10.0) -> ValveMetrics:
+    """Metrics of one thesis-valve run; see :func:`valve_note`."""
+    t, S = result.t, result.signals
+    nan = float("nan")
+    angle = S["valve_angle"] if "valve_angle" in S else np.full(t.size, nan)
+    moment = S["h_ee"][:, 3] if "h_ee" in S else np.full(t.size, nan)
+    within = np.flatnonzero(np.abs(angle - target) <= 0.02)
+    end = t >= t[-1] - tail
+    slope = float(np.polyfit(t[end], moment[end], 1)[0]) if end.sum() > 1 and np.all(np.isfinite(moment)) else nan
+    tracking = float(np.sqrt(np.mean((S["h_ee_m"][:, 3] - S["h_ee_d"][:, 3]) ** 2))) if "h_ee_d" in S else nan
+    err = S["eta_ee"] - S["eta_ee_d_star"]
+    after = t >= min(t_from, t[-1] / 2)
+    pos = np.linalg.norm(err[after, :3], axis=1)
+    u_T, u_J = S["u_T"], S["u_J"]
+    return ValveMetrics(
+        label=label,
+        final_valve_angle_rad=float(angle[-1]),
+        max_valve_angle_rad=float(np.max(angle)),
+        time_within_2cRad_of_target_s=float(t[within[0]]) if within.size else nan,
+        peak_moment_Nm=float(np.max(np.abs(moment))),
+        final_moment_Nm=float(moment[-1]),
+        moment_slope_end_Nm_per_s=slope,
+        rms_moment_tracking_error_Nm=tracking,
+        rms_position_error_m=float(np.sqrt(np.mean(pos**2))),
+        max_position_error_m=float(pos.max()),
+        max_pitch_yaw_error_rad=float(np.abs(err[after, 4:]).max()),
+        max_abs_u_T_N=float(np.abs(u_T).max()),
+        max_abs_u_J_Nm=float(np.abs(u_J).max()),
+        effort_thrusters_N2s=float(np.trapezoid(np.sum(u_T**2, axis=1), t)),
+        effort_joints_N2m2s=float(np.trapezoid(np.sum(u_J**2, axis=1), t)),
+        wall_time_s=float(result.meta.get("wall_time_s", nan)),
+    )
+
+
+def write_valve_tables(rows: list[ValveMetrics], out_dir: str | Path, stem: str = "summary", t_from: float = 10.0,
+                       tail: float = 10.0) -> list[Path]:
+    """``stem.md`` and ``stem.csv`` of valve runs."""
+    return write_tables(rows, out_dir, stem, _VALVE_HEADERS, valve_note(t_from, np.pi / 4, tail))
+
+
+def valve_markdown(rows: list[ValveMetrics], t_from: float = 10.0, tail: float = 10.0) -> str:
+    return markdown_table(rows, _VALVE_HEADERS, valve_note(t_from, np.pi / 4, tail))

@@ -1,6 +1,6 @@
 """Reference trajectory generation (thesis 3.4.1).
 
-A step reference ``r(t)`` is smoothed by the mass-damper-spring filter of
+A step or ramp reference ``r(t)`` is smoothed by the mass-damper-spring filter of
 thesis (3.1), ``M_d eta_ddot + D_d eta_dot + G_d eta = G_d r``. The filter's
 state ``(eta_ee_d, eta_ee_d_dot)`` is integrated with the plant; its
 acceleration is algebraic in that state, so the IK derivative is exact.
@@ -50,6 +50,15 @@ class ReferenceFilter:
         return self._M_inv @ (g.G_d @ (r - eta) - g.D_d @ eta_dot)
 
 
+def _check_poses(reference, what: str) -> None:
+    """Validate and freeze the ``after`` and ``before`` poses of a reference."""
+    for name in ("after", "before"):
+        v = np.asarray(getattr(reference, name), dtype=float).reshape(-1)
+        if v.size != 6 or not np.all(np.isfinite(v)):
+            raise ParameterError(f"{what} {name}: expected 6 finite numbers, got {getattr(reference, name)!r}")
+        object.__setattr__(reference, name, tuple(v.tolist()))
+
+
 @dataclass(frozen=True, eq=False)
 class StepReference:
     """``r(t) = before`` for ``t < t_step``, else ``after`` (spec §5).
@@ -65,11 +74,7 @@ class StepReference:
     before: tuple[float, ...] = (0.0,) * 6
 
     def __post_init__(self) -> None:
-        for name in ("after", "before"):
-            v = np.asarray(getattr(self, name), dtype=float).reshape(-1)
-            if v.size != 6 or not np.all(np.isfinite(v)):
-                raise ParameterError(f"step reference {name}: expected 6 finite numbers, got {getattr(self, name)!r}")
-            object.__setattr__(self, name, tuple(v.tolist()))
+        _check_poses(self, "step reference")
         if not np.isfinite(self.t_step) or self.t_step < 0:
             raise ParameterError(f"step reference t_step: expected a time >= 0, got {self.t_step!r}")
 
@@ -80,3 +85,42 @@ class StepReference:
     def breakpoints(self) -> tuple[float, ...]:
         """Times where r jumps; the integrator restarts there."""
         return (self.t_step,)
+
+    def describe(self) -> dict:
+        return {"type": "step", "before": list(self.before), "after": list(self.after), "t_step": self.t_step}
+
+
+@dataclass(frozen=True, eq=False)
+class RampReference:
+    """``r(t)`` moves linearly from ``before`` at ``t_start`` to ``after`` at
+    ``t_end`` and holds (spec §6: roll 0 -> pi/4 over 10-70 s).
+
+    Attributes:
+        after: Pose at and after ``t_end`` [m, rad].
+        t_start: Start of the ramp [s].
+        t_end: End of the ramp [s], > ``t_start``.
+        before: Pose up to ``t_start`` (default zeros).
+    """
+
+    after: tuple[float, ...]
+    t_start: float
+    t_end: float
+    before: tuple[float, ...] = (0.0,) * 6
+
+    def __post_init__(self) -> None:
+        _check_poses(self, "ramp reference")
+        if not (np.isfinite(self.t_start) and np.isfinite(self.t_end) and 0 <= self.t_start < self.t_end):
+            raise ParameterError(f"ramp reference: expected 0 <= t_start < t_end [s], got {self.t_start!r}, {self.t_end!r}")
+
+    def __call__(self, t: float) -> np.ndarray:
+        w = min(max((t - self.t_start) / (self.t_end - self.t_start), 0.0), 1.0)
+        return (1.0 - w) * np.array(self.before) + w * np.array(self.after)
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        """Kinks of r; the integrator restarts there."""
+        return (self.t_start, self.t_end)
+
+    def describe(self) -> dict:
+        return {"type": "ramp", "before": list(self.before), "after": list(self.after),
+                "t_start": self.t_start, "t_end": self.t_end}

@@ -53,6 +53,7 @@ class Scenario:
         t_final: Default duration [s].
         initial_state: ``initial_state(usm) -> x0``.
         controllers: Controller names the scenario accepts (empty: passive).
+        default_controller: The one run when none is named.
     """
 
     name: str
@@ -61,6 +62,7 @@ class Scenario:
     t_final: float
     initial_state: Callable[[UsmModel], np.ndarray]
     controllers: tuple[str, ...] = ()
+    default_controller: str | None = None
 
 
 def _passive_initial_state(usm: UsmModel) -> np.ndarray:
@@ -97,6 +99,16 @@ SCENARIOS: dict[str, Scenario] = {
         t_final=100.0,
         initial_state=_thesis_initial_state,
         controllers=("id", "aidc", "sta", "nrac"),
+        default_controller="aidc",
+    ),
+    "thesis-valve": Scenario(
+        name="thesis-valve",
+        summary="spec 6 / thesis 5.5: gripper variant turns a valve by pi/4 against a wall (AIDC alone, IC or FC), 100 s",
+        variant="gripper",
+        t_final=100.0,
+        initial_state=_thesis_initial_state,
+        controllers=("aidc", "ic", "fc"),
+        default_controller="ic",
     ),
 }
 

@@ -1,0 +1,102 @@
+"""Impedance control of the end-effector, thesis (5.2)-(5.4) (Cataldi and Antonelli 2015).
+
+``eta_ee_d = K_S eta_tilde + K_D v_tilde + K_I int eta_tilde dt``  (5.2)
+
+with the errors against the desired pose ``eta*_ee_d`` (the filtered
+reference in thesis 5.5.1, the force controller's output in 5.5.2)::
+
+    eta_tilde = [eta*_1 - eta_1,ee;  eps_tilde]                 (5.3)
+    v_tilde   = [eta*_1_dot - eta_1,ee_dot;  omega_d - omega_ee]  (5.4)
+
+``eps_tilde`` is the vector part of the quaternion error of (4.5) as the
+thesis prints it, ``p_d (x) p^-1``: the error in the inertial frame, which is
+the frame of ``omega_ee`` in (5.4) (``p`` is the end-effector's quaternion,
+``p_d`` that of the Euler angles of ``eta*_2``; its sign is chosen so that
+the scalar part is >= 0, the short way round). ``omega_d = J_k,o(eta*_2)
+eta*_2_dot`` (thesis 2.9). The output reaches the inner loop through the
+command filter of :mod:`controllers.outer_loop`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers.gains import positive_definite
+from controllers.kinematics import euler_rate_matrix
+from controllers.outer_loop import FilteredPose, InteractionFeedback, OuterLoop
+from usm_dyn.contact import EndEffectorMotion
+from usm_dyn.state import quaternion_from_euler_xyz, rotation_to_quaternion
+
+
+@dataclass(frozen=True, eq=False)
+class ImpedanceGains:
+    """Gains of (5.2), each 6x6 positive definite (a vector means a diagonal).
+
+    Attributes:
+        K_S: Stiffness [-]. Thesis (5.7): ``diag(30, 30, 30, 6, 6, 6)``.
+        K_D: Damping [s]. Thesis (5.7): ``diag(1, 1, 1, 0.2, 0.2, 0.2)``.
+        K_I: Integral gain [1/s]. Thesis (5.7): ``diag(4, 4, 4, 3, 3, 3)``.
+    """
+
+    K_S: np.ndarray = (30.0, 30.0, 30.0, 6.0, 6.0, 6.0)
+    K_D: np.ndarray = (1.0, 1.0, 1.0, 0.2, 0.2, 0.2)
+    K_I: np.ndarray = (4.0, 4.0, 4.0, 3.0, 3.0, 3.0)
+
+    def __post_init__(self) -> None:
+        for name in ("K_S", "K_D", "K_I"):
+            object.__setattr__(self, name, positive_definite(name, getattr(self, name), 6))
+
+
+def impedance_errors(eta_star: np.ndarray, eta_star_dot: np.ndarray, motion: EndEffectorMotion):
+    """``(eta_tilde, v_tilde)`` of (5.3)-(5.4) [m, -; m/s, rad/s]."""
+    p = rotation_to_quaternion(motion.R_ee_to_world)
+    p_d = quaternion_from_euler_xyz(eta_star[3:])
+    eta, eps, eta_d, eps_d = p[0], p[1:], p_d[0], p_d[1:]
+    eps_tilde = eta * eps_d - eta_d * eps + np.cross(eps, eps_d)
+    if eta * eta_d + eps @ eps_d < 0:  # p_d and -p_d are the same rotation
+        eps_tilde = -eps_tilde
+    omega_d = euler_rate_matrix(eta_star[3:]) @ eta_star_dot[3:]
+    eta_tilde = np.concatenate([eta_star[:3] - motion.position, eps_tilde])
+    v_tilde = np.concatenate([eta_star_dot[:3] - motion.twist_world[:3], omega_d - motion.twist_world[3:]])
+    return eta_tilde, v_tilde
+
+
+class ImpedanceControl(OuterLoop):
+    """Impedance control (5.2) on the filtered pose reference (thesis 5.5.1).
+
+    Law state: ``int eta_tilde dt`` (6), started at ``K_I^-1 eta_ee(0)`` so that
+    the output starts at the end-effector's pose.
+    """
+
+    name = "ic"
+    label = "Impedance control (IC)"
+    n_law_states = 6
+
+    def __init__(self, gains: ImpedanceGains | None = None, command_filter=None):
+        super().__init__(command_filter)
+        self.gains = gains or ImpedanceGains()
+
+    def target(self, t: float, state: np.ndarray, ref: FilteredPose, fb: InteractionFeedback):
+        """``(eta*, eta*_dot, state_dot, signals)``: the desired pose and its rate,
+        and the rates of any states the target has (after the 6 of the integral)."""
+        return ref.eta, ref.eta_dot, np.zeros(0), {}
+
+    def initial_law_state(self, eta_ee0):
+        return np.linalg.solve(self.gains.K_I, eta_ee0)
+
+    def law(self, t, law_state, ref, fb):
+        g = self.gains
+        eta_star, eta_star_dot, target_dot, signals = self.target(t, law_state[6:], ref, fb)
+        eta_tilde, v_tilde = impedance_errors(eta_star, eta_star_dot, fb.motion)
+        u = g.K_S @ eta_tilde + g.K_D @ v_tilde + g.K_I @ law_state[:6]
+        signals["eta_ee_d_star"] = eta_star
+        return u, np.concatenate([eta_tilde, target_dot]), signals
+
+    def describe(self) -> dict:
+        return {
+            "name": self.name, "label": self.label,
+            "impedance": {k: getattr(self.gains, k).tolist() for k in ("K_S", "K_D", "K_I")},
+            "command_filter_bandwidth": self.command_filter.gains.bandwidth,
+        }

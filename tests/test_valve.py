@@ -1,0 +1,177 @@
+"""thesis-valve (spec §6) closed loops on compressed timelines: the thesis's
+stated results of 5.5 that this model reproduces, the ones it does not (as
+linear-stability facts), the stuck valve, loss of contact and seeded noise.
+
+The 100 s scenario is ``usm report thesis-valve`` (docs/thesis-valve.md). Here
+the same task runs faster: a 4 s ramp through a critically damped reference
+filter of 2 rad/s, and for FC a larger desired moment held for a shorter
+time. Every other parameter is spec §6. Integration at rtol 1e-4 (the
+thesis used 1e-3): the valve angle agrees with rtol 1e-6 to 4e-5 rad.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.reference import ReferenceFilterGains
+from controllers.valve import ValveTask, thesis_valve, valve_loop
+from usm_dyn.errors import ParameterError, VariantError
+
+#: Compressed timeline: ramp 1-5 s, filter settling in ~3 s, the valve sticks at 2 s.
+FAST = ValveTask(
+    ramp_start=1.0, ramp_end=5.0, reference_filter=ReferenceFilterGains(M_d=1.0, D_d=4.0, G_d=4.0),
+    fc_peak_moment=30.0, fc_final_angle=0.3, fc_rise_start=1.0, fc_ramp_time=1.0, stuck_time=2.0,
+)
+SOLVER = dict(rtol=1e-4, atol=1e-6)
+
+
+def closed_loop_eigenvalues(loop, x0, t: float) -> np.ndarray:
+    """Eigenvalues of the closed loop linearised at its initial state (at rest)
+    by central differences of the right-hand side, largest real part first."""
+    z = loop.initial_state(x0)
+    J = np.empty((z.size, z.size))
+    for j in range(z.size):
+        h = 1e-7 * max(1.0, abs(z[j]))
+        zp, zm = z.copy(), z.copy()
+        zp[j] += h
+        zm[j] -= h
+        J[:, j] = (loop.rhs(t, zp) - loop.rhs(t, zm)) / (2 * h)
+    ev = np.linalg.eigvals(J)
+    return ev[np.argsort(-ev.real)]
+
+
+@pytest.fixture(scope="module")
+def ic_run():
+    return thesis_valve("ic", task=FAST, t_final=11.0, dt_out=0.05, **SOLVER)
+
+
+def test_ic_turns_the_valve_to_pi_over_4_and_holds_it(ic_run):
+    S, t = ic_run.signals, ic_run.t
+    assert np.abs(S["valve_angle"][t >= 10.5] - np.pi / 4).max() < 0.02
+    assert S["valve_angle"].max() < np.pi / 4 + 0.02  # no overshoot past the target
+    # the valve resists: the end-effector exerts a positive moment while turning it
+    assert S["h_ee"][:, 3].max() > 10.0
+
+
+def test_aidc_alone_also_turns_the_valve_here():
+    """Not thesis fig. 5.8: on this model AIDC alone tracks the filtered roll
+    ramp and turns the valve (docs/thesis-valve.md explains why)."""
+    run = thesis_valve("aidc", task=FAST, t_final=11.0, dt_out=0.05, **SOLVER)
+    assert abs(run.signals["valve_angle"][-1] - np.pi / 4) < 1e-3
+
+
+def test_fc_with_the_thesis_gains_is_unstable_on_the_spec_valve_and_the_scaled_gains_are_not():
+    """Linear stability at rest, by finite differences: (5.8) as printed has
+    an unstable pair near 53 +- 129j rad/s; the default scale 1/300 has none."""
+    loop, x0 = valve_loop("fc", task=ValveTask(fc_gain_scale=1.0))
+    assert closed_loop_eigenvalues(loop, x0, 11.0)[0].real > 10.0
+    loop, x0 = valve_loop("fc")
+    assert closed_loop_eigenvalues(loop, x0, 11.0)[0].real < 1e-6
+
+
+def test_fc_moment_plateau_matches_the_closed_form_of_a_pi_loop_on_a_viscous_valve():
+    """With ``h = k_mu w`` and ``eta*_dot = K_I h_tilde`` on the plateau, the
+    valve turns at ``w = K_I h_tilde`` and the moment settles at
+    ``h_d k_mu K_I / (1 + k_mu K_I)``: about 30 % of the command with the
+    stable gains (the thesis's FC result is not reached, see the docs)."""
+    run = thesis_valve("fc", task=FAST, t_final=5.0, dt_out=0.05, **SOLVER)
+    S = run.signals
+    k = 450.0 * FAST.force_gains().K_I[3, 3]
+    expected = FAST.fc_peak_moment * k / (1 + k)
+    plateau = (run.t >= 4.0) & (run.t <= 5.0)
+    np.testing.assert_allclose(S["h_ee_m"][plateau, 3].mean(), expected, rtol=0.1)
+    assert S["h_ee_m"][plateau, 3].max() < FAST.fc_peak_moment
+
+
+def test_stuck_valve_ic_moment_builds_up():
+    run = thesis_valve("ic", task=FAST, stuck=True, t_final=2.5, dt_out=0.05, **SOLVER)
+    moment, t = run.signals["h_ee"][:, 3], run.t
+    before = moment[t < FAST.stuck_time].max()
+    assert moment[-1] > 10 * before  # far past anything the free valve needed
+    late = t >= t[-1] - 0.25
+    assert np.polyfit(t[late], moment[late], 1)[0] > 0  # still rising at the end
+    angle = run.signals["valve_angle"][t >= FAST.stuck_time]
+    assert angle.max() - angle.min() < 1e-3  # the valve does not turn
+
+
+def test_stuck_valve_makes_fc_unstable():
+    """Not thesis 5.4.1: the stuck valve multiplies the force loop's gain by
+    stuck_friction / k_mu (about 2200), and FC's linearised loop goes unstable."""
+    loop, x0 = valve_loop("fc", task=FAST, stuck=True)
+    assert closed_loop_eigenvalues(loop, x0, FAST.stuck_time + 0.1)[0].real > 1.0
+
+
+def test_loss_of_contact_runs_through():
+    """The end-effector is pulled back 5 cm past the wall and returns: the
+    wall force drops to zero and comes back without the integration failing."""
+    from controllers.reference import RampReference
+
+    loop, x0 = valve_loop("ic", task=FAST)
+    loop.reference = RampReference((-0.05, 0.0, 0.0, 0.0, 0.0, 0.0), 0.5, 1.5)
+    result = loop.run(x0, 3.0, method="BDF", dt_out=0.05, **SOLVER)
+    S = result.signals
+    out_of_contact = S["wall_penetration"] < 0
+    assert out_of_contact.any() and S["wall_penetration"].min() < -0.03
+    np.testing.assert_array_equal(S["h_ee"][out_of_contact, 0], 0.0)
+    assert np.all(np.isfinite(result.x))
+
+
+def test_sensor_noise_with_a_fixed_seed_is_reproducible():
+    runs = [thesis_valve("fc", task=FAST, t_final=0.6, sensor_noise=0.5, seed=seed, dt_out=0.05, **SOLVER)
+            for seed in (3, 3, 4)]
+    np.testing.assert_array_equal(runs[0].signals["h_ee_m"], runs[1].signals["h_ee_m"])
+    np.testing.assert_array_equal(runs[0].x, runs[1].x)
+    assert np.abs(runs[0].signals["h_ee_m"] - runs[2].signals["h_ee_m"]).max() > 1e-3
+    assert runs[0].meta["sensor"]["seed"] == 3 and runs[0].meta["sensor"]["noise_std"] == [0.5] * 6
+
+
+def test_npz_has_the_interaction_keys(tmp_path):
+    from usm_dyn.simulation import load_result
+
+    run = thesis_valve("fc", task=FAST, t_final=0.2, dt_out=0.1, **SOLVER)
+    back = load_result(run.save(tmp_path / "run.npz"))
+    for key in ("valve_angle", "h_ee", "h_ee_m", "h_ee_d", "eta_ee_d_star", "eta_ee", "eta_ee_d", "u_T", "u_J"):
+        assert key in back.signals, key
+    assert back.meta["scenario"] == "thesis-valve" and back.meta["outer_loop"]["name"] == "fc"
+
+
+def test_bad_valve_options_are_refused():
+    with pytest.raises(VariantError, match="expected one of"):
+        valve_loop("sta")
+    with pytest.raises(ParameterError, match="with_valve"):
+        valve_loop("ic", stuck=True, with_valve=False)
+    with pytest.raises(ParameterError, match="ramp_start"):
+        ValveTask(ramp_start=5.0, ramp_end=1.0)
+    with pytest.raises(ParameterError, match="before its"):
+        ValveTask(fc_peak_moment=1e4).desired_wrench()
+
+
+def test_cli_simulate_thesis_valve_writes_run_figures_and_table(tmp_path, capsys):
+    from usm_dyn.cli import main
+
+    out = tmp_path / "run.npz"
+    argv = ["simulate", "thesis-valve", "--controller", "fc", "--stuck", "--sensor-noise", "0.1", "--seed", "5",
+            "--t-final", "0.3", "--save", str(out), "--plot", str(tmp_path)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert f"saved {out}" in printed and "final angle [rad]" in printed
+    with np.load(out) as npz:
+        assert {"valve_angle", "h_ee", "h_ee_m", "h_ee_d", "eta_ee_d_star"} <= set(npz.files)
+    for name in ("fc_stuck_eta_ee.png", "fc_stuck_valve_angle.png", "fc_stuck_wrench.png", "fc_stuck_wrench_tracking.png",
+                 "fc_stuck_summary.md", "fc_stuck_summary.csv"):
+        assert (tmp_path / name).stat().st_size > 200, name
+
+
+def test_cli_valve_errors_are_one_line(capsys):
+    from usm_dyn.cli import main
+
+    assert main(["simulate", "thesis-valve", "--controller", "sta"]) == 2
+    assert "unknown controller 'sta' for thesis-valve; expected one of ['aidc', 'ic', 'fc']" in capsys.readouterr().err
+    assert main(["simulate", "thesis-motion", "--stuck"]) == 2
+    assert "--stuck: for thesis-valve only" in capsys.readouterr().err
+    assert main(["simulate", "thesis-valve", "--sensor-noise", "-1", "--t-final", "0.1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "noise_std" in err and "\n" not in err
+    assert main(["report", "thesis-valve", "--out", "x", "--controllers", "ic"]) == 2
+    assert "--controllers applies to thesis-motion only" in capsys.readouterr().err
