@@ -93,11 +93,9 @@ class ValveTask:
     fc_rise_start: float = 10.0
     fc_ramp_time: float = 10.0
     stuck_time: float = 30.0
-    fc_gain_scale: float = None
+    fc_gain_scale: float = FC_GAIN_SCALE
 
     def __post_init__(self) -> None:
-        if self.fc_gain_scale is None:
-            object.__setattr__(self, "fc_gain_scale", FC_GAIN_SCALE)
         if not (isinstance(self.fc_gain_scale, (int, float)) and np.isfinite(self.fc_gain_scale) and self.fc_gain_scale > 0):
             raise ParameterError(f"valve task fc_gain_scale: expected a number > 0, got {self.fc_gain_scale!r}")
         for name in ("target_angle", "ramp_start", "ramp_end", "fc_peak_moment", "fc_final_angle", "fc_rise_start",
