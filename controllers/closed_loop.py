@@ -26,6 +26,7 @@ thesis's block diagram can also be read.
 from __future__ import annotations
 
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +41,7 @@ from controllers.tracking import tracking_errors
 from usm_dyn.contact import Contact, EndEffectorMotion
 from usm_dyn.errors import ParameterError, require_finite
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
+from usm_dyn.progress import RunProgress
 from usm_dyn.sensor import ForceTorqueSensor
 from usm_dyn.simulation import SimulationResult, check_solver_options, integrate, run_metadata
 from usm_dyn.state import quaternion_rate
@@ -243,6 +245,7 @@ class ClosedLoop:
         dt_out: float = 0.05,
         fixed_step: float | None = None,
         atol_velocity: float | None = None,
+        progress: bool = False,
     ) -> SimulationResult:
         """Integrate the closed loop and record every signal at the output times.
 
@@ -262,6 +265,7 @@ class ClosedLoop:
             dt_out: Output spacing [s].
             fixed_step: Constant step [s] for switching laws (see
                 :func:`usm_dyn.simulation.integrate`); rtol and atol are then unused.
+            progress: Show a progress bar on a terminal (:mod:`usm_dyn.progress`).
 
         Returns:
             A result whose ``signals`` hold, with time first: ``eta_ee``,
@@ -284,10 +288,12 @@ class ClosedLoop:
         L = self.plant.layout
         atol_z = np.full(z0.size, float(atol))
         atol_z[L.zeta] = atol if atol_velocity is None else atol_velocity
-        t, Z, nfev, wall = integrate(
-            self.rhs, z0, t_final, method, rtol, atol_z, max_step, dt_out,
-            breakpoints=self.breakpoints, fixed_step=fixed_step,
-        )
+        with RunProgress(t_final, self.controller.name if self.outer is None else self.outer.name) if progress \
+                else nullcontext() as bar:
+            t, Z, nfev, wall = integrate(
+                self.rhs, z0, t_final, method, rtol, atol_z, max_step, dt_out,
+                breakpoints=self.breakpoints, fixed_step=fixed_step, progress=bar,
+            )
         X = Z[:, : L.size].copy()
         X[:, L.p] /= np.linalg.norm(X[:, L.p], axis=1, keepdims=True)
         record_start = time.perf_counter()

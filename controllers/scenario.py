@@ -92,6 +92,7 @@ def thesis_motion(
     fixed_step: float | None = None,
     max_step: float = np.inf,
     backend: str = "numpy",
+    progress: bool = False,
 ) -> SimulationResult:
     """Run spec §5 with one controller.
 
@@ -105,6 +106,7 @@ def thesis_motion(
         dt_out: Output spacing [s].
         backend: ``"numpy"`` or ``"compiled"`` (see :func:`usm_dyn.load`),
             for the plant and the controller's model alike.
+        progress: Show a progress bar on a terminal.
     """
     plant = usm_dyn.load("thesis", theta=theta, backend=backend)
     ctrl = make_controller(controller, plant, theta0)
@@ -122,6 +124,7 @@ def thesis_motion(
         max_step=max_step,
         fixed_step=fixed_step if (fixed_step is not None or explicit) else solver.fixed_step,
         atol_velocity=None if explicit else solver.atol_velocity,
+        progress=progress,
     )
     meta = {**result.meta, "scenario": "thesis-motion"}
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)

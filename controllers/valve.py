@@ -209,6 +209,7 @@ def thesis_valve(
     max_step: float = np.inf,
     theta=None,
     backend: str = "numpy",
+    progress: bool = False,
 ) -> SimulationResult:
     """Run spec §6 with one controller (see :func:`valve_loop`).
 
@@ -220,6 +221,7 @@ def thesis_valve(
             :class:`~controllers.outer_loop.CommandFilterGains`).
         method, rtol, atol, max_step, dt_out: Integrator; default AIDC's
             (:data:`controllers.scenario.SOLVERS`).
+        progress: Show a progress bar on a terminal.
     """
     task = task or ValveTask()
     loop, x0 = valve_loop(
@@ -233,6 +235,7 @@ def thesis_valve(
     result = loop.run(
         x0, t_final, method=method or solver.method, rtol=rtol or solver.rtol, atol=atol or solver.atol,
         dt_out=dt_out, max_step=max_step, atol_velocity=None if explicit else solver.atol_velocity,
+        progress=progress,
     )
     meta = {**result.meta, "scenario": "thesis-valve", "task": task.describe(), "stuck": stuck, "with_valve": with_valve}
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)

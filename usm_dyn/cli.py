@@ -55,6 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="thesis-valve: white noise on the force/torque sensor, standard deviation [N, N m] (default: 0)")
     sim.add_argument("--seed", type=int, default=None, help="thesis-valve: seed of the sensor noise (default: 0)")
     sim.add_argument("--backend", choices=["numpy", "compiled"], default="numpy", help="model evaluation: numpy, or generated C compiled on first use (default: %(default)s)")
+    sim.add_argument("--quiet", action="store_true",
+                     help="no progress bar (it shows only on a terminal, for runs longer than 2 s)")
     sim.add_argument("--save", type=Path, default=None, help="write the run to this .npz file")
     sim.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write figures into DIR")
     sim.set_defaults(func=_cmd_simulate)
@@ -112,6 +114,7 @@ def _cmd_simulate(args) -> int:
         atol=args.atol or 1e-8,
         max_step=args.max_step,
         dt_out=args.dt_out or 0.01,
+        progress=not args.quiet,
     )
     result = type(result)(result.t, result.x, result.layout, {**result.meta, "scenario": scenario.name}, result.signals)
     _report_run(scenario.name, t_final, result)
@@ -144,7 +147,7 @@ def _simulate_closed_loop(args, scenario, t_final) -> int:
         raise UsmError(f"{scenario.name} runs without current (spec 5-6); --current does not apply")
     _valve_only(args, scenario)
     solver = dict(method=args.method, rtol=args.rtol, atol=args.atol, dt_out=args.dt_out or 0.05, max_step=args.max_step,
-                  backend=args.backend)
+                  backend=args.backend, progress=not args.quiet)
     if scenario.name == "thesis-valve":
         from controllers.valve import thesis_valve
 

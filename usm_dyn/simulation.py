@@ -8,6 +8,7 @@ a :class:`~usm_dyn.errors.NonFiniteError` naming the time and the term.
 from __future__ import annotations
 
 import datetime as _dt
+from contextlib import nullcontext
 import json
 import platform
 import time
@@ -22,6 +23,7 @@ from scipy.integrate import solve_ivp
 from usm_dyn.errors import ParameterError, ResultFileError, StateError, UsmError, require_finite
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
 from usm_dyn.state import StateLayout
+from usm_dyn.progress import RunProgress
 from usm_dyn.storage import write_atomic
 
 #: ``inputs(t, x)`` returns ``(u_T, u_J)`` or ``(u_T, u_J, h_ee)`` [N, N m].
@@ -144,6 +146,7 @@ def simulate(
     *,
     dt_out: float = 0.01,
     quaternion_gain: float = QUATERNION_GAIN,
+    progress: bool = False,
 ) -> SimulationResult:
     """Integrate the USM from ``x0`` over ``[0, t_final]``.
 
@@ -159,6 +162,7 @@ def simulate(
         max_step: Largest solver step [s].
         dt_out: Spacing of the output times [s]; ``t_final`` is always included.
         quaternion_gain: gamma of the norm feedback, thesis (2.19) [1/s].
+        progress: Show a progress bar on a terminal (:mod:`usm_dyn.progress`).
 
     Returns:
         The sampled run with its provenance in ``meta``.
@@ -185,7 +189,8 @@ def simulate(
                 require_finite(value, f"input {name}", t)
         return usm.state_derivative_unchecked(x, u_T, u_J, h_ee, quaternion_gain, t)
 
-    t, x, nfev, wall = integrate(rhs, x0, t_final, method, rtol, atol, max_step, dt_out)
+    with RunProgress(t_final) if progress else nullcontext() as bar:
+        t, x, nfev, wall = integrate(rhs, x0, t_final, method, rtol, atol, max_step, dt_out, progress=bar)
     x[:, L.p] /= np.linalg.norm(x[:, L.p], axis=1, keepdims=True)
     meta = run_metadata(usm, t_final, wall, method=method, rtol=rtol, atol=atol, max_step=max_step,
                         dt_out=dt_out, quaternion_gain=quaternion_gain, nfev=nfev)
@@ -216,7 +221,7 @@ def output_times(t_final: float, dt_out: float) -> np.ndarray:
     return np.append(t[t < t_final - 1e-9 * dt_out], t_final)
 
 
-def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=(), fixed_step=None):
+def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=(), fixed_step=None, progress=None):
     """``solve_ivp`` from 0 to ``t_final``, restarted at every breakpoint (a
     known discontinuity of ``rhs``, such as a reference step), sampled at
     :func:`output_times`.
@@ -227,12 +232,22 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
     switching law such as super-twisting, whose ``sgn`` would otherwise drive
     the adaptive step to zero; it is the plant under a sampled controller.
 
+    ``progress``, if given, is called with the solver's time at every evaluation
+    (a :class:`~usm_dyn.progress.RunProgress`).
+
     Returns:
         ``(t, z, nfev, wall_time_s)`` with ``z`` of shape (N, len(z0)).
 
     Raises:
         UsmError: the solver failed; NonFiniteError from ``rhs`` propagates.
     """
+    if progress is not None:
+        inner = rhs
+
+        def rhs(t, z):
+            progress(t)
+            return inner(t, z)
+
     t_out = output_times(t_final, dt_out)
     edges = [0.0] + sorted(b for b in breakpoints if 0.0 < b < t_final) + [float(t_final)]
     z = np.asarray(z0, dtype=float)
