@@ -175,3 +175,14 @@ def test_cli_valve_errors_are_one_line(capsys):
     assert "noise_std" in err and "\n" not in err
     assert main(["report", "thesis-valve", "--out", "x", "--controllers", "ic"]) == 2
     assert "--controllers applies to thesis-motion only" in capsys.readouterr().err
+
+
+def test_cli_lists_every_scenario_on_one_line(capsys):
+    from usm_dyn.cli import main
+    from usm_dyn.scenarios import SCENARIOS
+
+    assert main(["scenarios"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert [line.split()[0] for line in lines] == list(SCENARIOS)
+    valve = next(line for line in lines if line.startswith("thesis-valve"))
+    assert "gripper" in valve and "aidc, ic*, fc" in valve

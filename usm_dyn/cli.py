@@ -5,6 +5,7 @@
 ``usm simulate thesis-valve --controller fc --stuck --sensor-noise 0.1 --save run.npz --plot out``
 ``usm report thesis-motion --out docs/thesis-motion``
 ``usm report thesis-valve --out docs/thesis-valve``
+``usm scenarios``
 ``usm urdf [--check] [--out DIR]``
 ``usm codegen --variant thesis --out DIR``
 
@@ -75,6 +76,11 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--controllers", default=None,
                      help="thesis-motion only: comma-separated subset of id,aidc,sta,nrac (default: all; aidc always runs)")
     rep.set_defaults(func=_cmd_report)
+
+    sc = sub.add_parser("scenarios", help="list the scenarios and their controllers",
+                        description="One line per scenario: name, robot variant, default duration, controllers "
+                        "(* marks the default) and what it is.")
+    sc.set_defaults(func=_cmd_scenarios)
 
     urdf = sub.add_parser("urdf", help="regenerate the URDF files", description="Write urdf/*.urdf from usm_params.toml.")
     urdf.add_argument("--out", type=Path, default=None, help="folder (default: the repository's urdf/)")
@@ -207,6 +213,15 @@ def _cmd_report(args) -> int:
         paths = thesis_motion_report(args.out, t_final=args.t_final, controllers=chosen, log=log)
     for path in paths:
         print(f"saved {path}")
+    return 0
+
+
+def _cmd_scenarios(args) -> int:
+    from usm_dyn.scenarios import SCENARIOS
+
+    for sc in SCENARIOS.values():
+        controllers = ", ".join(c + ("*" if c == sc.default_controller else "") for c in sc.controllers) or "none (passive)"
+        print(f"{sc.name:<14} {sc.variant:<8} {sc.t_final:>5g} s  controllers: {controllers:<22}  {sc.summary}")
     return 0
 
 
