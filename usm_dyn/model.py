@@ -123,6 +123,7 @@ class UsmModel:
 
         self._cache_key: bytes | None = None
         self._cache: _Terms | None = None
+        self._ee_bias: tuple = (None, None)
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -494,10 +495,15 @@ class UsmModel:
         return self._ee_bias_acceleration(self._terms(self._check(x)))
 
     def _ee_bias_acceleration(self, T: _Terms) -> np.ndarray:
-        # _terms ran computeAllTerms, whose data.a are the accelerations at zeta_dot = 0.
-        model, data = self.pin_model, self._data
-        pin.updateFramePlacement(model, data, self._ee_frame)
-        return pin.getFrameClassicalAcceleration(model, data, self._ee_frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED).vector
+        # Kept per terms object: the forward dynamics with a load and the
+        # closed loop's a_ee both need it at the same state.
+        if self._ee_bias[0] is not T:
+            # _terms ran computeAllTerms, whose data.a are the accelerations at zeta_dot = 0.
+            model, data = self.pin_model, self._data
+            pin.updateFramePlacement(model, data, self._ee_frame)
+            frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+            self._ee_bias = (T, pin.getFrameClassicalAcceleration(model, data, self._ee_frame, frame).vector)
+        return self._ee_bias[1].copy()
 
     def ee_jacobian_world_derivative(self, x) -> np.ndarray:
         """Time derivative of ``J_w`` along the motion ``zeta`` of ``x``, (6, nv),
