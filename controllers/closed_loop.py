@@ -41,6 +41,7 @@ from controllers.tracking import tracking_errors
 from usm_dyn.contact import Contact, EndEffectorMotion
 from usm_dyn.errors import ParameterError, require_finite
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
+from usm_dyn.observer import RunObserver, step_callback
 from usm_dyn.progress import RunProgress
 from usm_dyn.sensor import ForceTorqueSensor
 from usm_dyn.simulation import SimulationResult, check_solver_options, integrate, run_metadata
@@ -133,6 +134,13 @@ class ClosedLoop:
         if self.sensor is not None:
             parts.append(self.sensor.initial_state())
         return np.concatenate(parts)
+
+    def plant_state(self, z: np.ndarray) -> np.ndarray:
+        """The plant's state(s) ``x`` in ``z`` (one state or rows of them), unit quaternions."""
+        L = self.plant.layout
+        x = z[..., : L.size].copy()
+        x[..., L.p] /= np.linalg.norm(x[..., L.p], axis=-1, keepdims=True)
+        return x
 
     def split(self, z: np.ndarray):
         """``[x, filter, desired configuration, controller, outer, sensor]``."""
@@ -246,13 +254,14 @@ class ClosedLoop:
         fixed_step: float | None = None,
         atol_velocity: float | None = None,
         progress: bool = False,
+        observers: tuple[RunObserver, ...] = (),
     ) -> SimulationResult:
         """Integrate the closed loop and record every signal at the output times.
 
         Args:
             x0: Plant initial state.
             t_final: Duration [s].
-            method, rtol, atol, max_step: ``solve_ivp`` options.
+            method, rtol, atol, max_step: Solver options (:func:`usm_dyn.simulation.integrate`).
             atol_velocity: Absolute tolerance of the plant's velocities ``zeta``
                 [m/s, rad/s]; default ``atol``. At rest, ``zeta_dot`` carries a
                 rounding floor of about 1e-10 (forces of hundreds of newtons
@@ -266,6 +275,9 @@ class ClosedLoop:
             fixed_step: Constant step [s] for switching laws (see
                 :func:`usm_dyn.simulation.integrate`); rtol and atol are then unused.
             progress: Show a progress bar on a terminal (:mod:`usm_dyn.progress`).
+            observers: Called after every accepted step with the plant state
+                and the signals below (:mod:`usm_dyn.observer`; e.g. a live
+                :class:`usm_dyn.viewer.LiveView`).
 
         Returns:
             A result whose ``signals`` hold, with time first: ``eta_ee``,
@@ -290,12 +302,12 @@ class ClosedLoop:
         atol_z[L.zeta] = atol if atol_velocity is None else atol_velocity
         with RunProgress(t_final, self.controller.name if self.outer is None else self.outer.name) if progress \
                 else nullcontext() as bar:
+            on_step = step_callback((bar, *observers), self.plant_state, self.signals)
             t, Z, nfev, wall = integrate(
                 self.rhs, z0, t_final, method, rtol, atol_z, max_step, dt_out,
-                breakpoints=self.breakpoints, fixed_step=fixed_step, progress=bar,
+                breakpoints=self.breakpoints, fixed_step=fixed_step, on_step=on_step,
             )
-        X = Z[:, : L.size].copy()
-        X[:, L.p] /= np.linalg.norm(X[:, L.p], axis=1, keepdims=True)
+        X = self.plant_state(Z)
         record_start = time.perf_counter()
         rows = [self.signals(float(tk), zk) for tk, zk in zip(t, Z)]
         signals = {k: np.array([row[k] for row in rows]) for k in rows[0]}

@@ -93,6 +93,7 @@ def thesis_motion(
     max_step: float = np.inf,
     backend: str = "numpy",
     progress: bool = False,
+    observers: tuple = (),
 ) -> SimulationResult:
     """Run spec §5 with one controller.
 
@@ -107,6 +108,7 @@ def thesis_motion(
         backend: ``"numpy"`` or ``"compiled"`` (see :func:`usm_dyn.load`),
             for the plant and the controller's model alike.
         progress: Show a progress bar on a terminal.
+        observers: Watch the run as it integrates (:mod:`usm_dyn.observer`).
     """
     plant = usm_dyn.load("thesis", theta=theta, backend=backend)
     ctrl = make_controller(controller, plant, theta0)
@@ -124,7 +126,7 @@ def thesis_motion(
         max_step=max_step,
         fixed_step=fixed_step if (fixed_step is not None or explicit) else solver.fixed_step,
         atol_velocity=None if explicit else solver.atol_velocity,
-        progress=progress,
+        progress=progress, observers=observers,
     )
     meta = {**result.meta, "scenario": "thesis-motion"}
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)

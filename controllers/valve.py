@@ -210,6 +210,7 @@ def thesis_valve(
     theta=None,
     backend: str = "numpy",
     progress: bool = False,
+    observers: tuple = (),
 ) -> SimulationResult:
     """Run spec §6 with one controller (see :func:`valve_loop`).
 
@@ -222,6 +223,7 @@ def thesis_valve(
         method, rtol, atol, max_step, dt_out: Integrator; default AIDC's
             (:data:`controllers.scenario.SOLVERS`).
         progress: Show a progress bar on a terminal.
+        observers: Watch the run as it integrates (:mod:`usm_dyn.observer`).
     """
     task = task or ValveTask()
     loop, x0 = valve_loop(
@@ -235,7 +237,7 @@ def thesis_valve(
     result = loop.run(
         x0, t_final, method=method or solver.method, rtol=rtol or solver.rtol, atol=atol or solver.atol,
         dt_out=dt_out, max_step=max_step, atol_velocity=None if explicit else solver.atol_velocity,
-        progress=progress,
+        progress=progress, observers=observers,
     )
     meta = {**result.meta, "scenario": "thesis-valve", "task": task.describe(), "stuck": stuck, "with_valve": with_valve}
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)

@@ -19,8 +19,8 @@ class Terminal(io.StringIO):
 def test_bar_shows_simulated_time_wall_time_and_eta_on_a_terminal():
     out = Terminal()
     with RunProgress(10.0, "aidc", stream=out, delay=0.0) as bar:
-        for t in (1.0, 0.5, 4.0, 3.0, 5.0):  # implicit solvers probe backwards: only progress counts
-            bar(t)
+        for t in (1.0, 0.5, 4.0, 3.0, 5.0):  # only progress counts
+            bar.update(t)
         assert bar._bar.n == pytest.approx(5.0)
     text = out.getvalue()
     assert "aidc" in text and "s simulated" in text and "ETA" in text and "wall" in text
@@ -29,7 +29,7 @@ def test_bar_shows_simulated_time_wall_time_and_eta_on_a_terminal():
 def test_bar_is_absent_when_the_stream_is_not_a_terminal():
     out = io.StringIO()
     with RunProgress(10.0, stream=out, delay=0.0) as bar:
-        bar(5.0)
+        bar.update(5.0)
     assert out.getvalue() == ""
 
 

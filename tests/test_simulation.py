@@ -170,3 +170,27 @@ def test_cli_closed_loop_errors_are_one_line(capsys):
     assert "--theta0 applies to aidc and nrac only" in capsys.readouterr().err
     assert cli_main(["simulate", "passive", "--controller", "aidc"]) == 2
     assert "has no controller" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("method", ["RK45", "BDF"])
+def test_integrate_matches_solve_ivp_and_shows_observers_every_accepted_step(method):
+    """A forced, damped oscillator with a step in its forcing at a breakpoint:
+    the samples equal ``solve_ivp``'s (restarted at the breakpoint), and
+    ``on_step`` sees exactly ``solve_ivp``'s accepted steps, in order."""
+    from scipy.integrate import solve_ivp
+
+    from usm_dyn.simulation import integrate
+
+    def rhs(t, z):
+        return np.array([z[1], -4.0 * z[0] - 0.3 * z[1] + (1.0 if t >= 0.7 else 0.0)])
+
+    steps = []
+    t, z, nfev, _ = integrate(rhs, [1.0, 0.0], 2.0, method, 1e-9, 1e-11, np.inf, 0.1, breakpoints=(0.7,),
+                              on_step=lambda s, y: steps.append(s))
+    first = solve_ivp(rhs, (0.0, 0.7), [1.0, 0.0], method=method, rtol=1e-9, atol=1e-11, dense_output=True)
+    second = solve_ivp(rhs, (0.7, 2.0), first.y[:, -1], method=method, rtol=1e-9, atol=1e-11, dense_output=True)
+    np.testing.assert_allclose(steps, np.concatenate([first.t[1:], second.t[1:]]), rtol=0, atol=1e-14)
+    assert nfev == first.nfev + second.nfev
+    expected = np.concatenate([first.sol(t[t < 0.7]).T, second.sol(t[t >= 0.7]).T])
+    np.testing.assert_allclose(z, expected, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(t, np.round(np.arange(0.0, 2.0 + 1e-9, 0.1), 12), atol=1e-12)

@@ -7,15 +7,20 @@ run has lasted ``delay`` seconds, so piped output and short runs stay clean.
 from __future__ import annotations
 
 import sys
+from typing import Mapping
 
+import numpy as np
 from tqdm import tqdm
+
+from usm_dyn.observer import RunObserver
 
 #: Wall time before the bar appears [s].
 DELAY = 2.0
 
 
-class RunProgress:
-    """Progress of one integration over ``[0, t_final]``.
+class RunProgress(RunObserver):
+    """Progress of one integration over ``[0, t_final]``, fed the accepted steps
+    (:mod:`usm_dyn.observer`).
 
     Args:
         t_final: Simulated duration [s].
@@ -35,8 +40,9 @@ class RunProgress:
         )
         self._t = 0.0
 
-    def __call__(self, t: float) -> None:
-        """Report the solver's time ``t`` [s]; implicit solvers probe back and forth, so only progress counts."""
+    def update(self, t: float, x: np.ndarray | None = None, signals: Mapping | None = None) -> None:
+        """Advance to the solver's time ``t`` [s]; a time not ahead of the last one is ignored
+        (a restart at a breakpoint repeats it)."""
         if t > self._t:
             self._bar.update(t - self._t)
             self._t = t

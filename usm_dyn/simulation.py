@@ -1,4 +1,4 @@
-"""Time integration of the USM with ``scipy.integrate.solve_ivp``, and its result.
+"""Time integration of the USM with the ``scipy.integrate`` solvers, and its result.
 
 The quaternion is integrated with the norm feedback of thesis (2.19) and
 normalised in what is returned. A non-finite value anywhere stops the run with
@@ -18,18 +18,21 @@ from pathlib import Path
 from typing import Callable, Mapping
 
 import numpy as np
-from scipy.integrate import solve_ivp
+from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
 
 from usm_dyn.errors import ParameterError, ResultFileError, StateError, UsmError, require_finite
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
 from usm_dyn.state import StateLayout
+from usm_dyn.observer import RunObserver, step_callback
 from usm_dyn.progress import RunProgress
 from usm_dyn.storage import write_atomic
 
 #: ``inputs(t, x)`` returns ``(u_T, u_J)`` or ``(u_T, u_J, h_ee)`` [N, N m].
 InputFunction = Callable[[float, np.ndarray], tuple]
 
-_METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+#: The ``scipy.integrate`` solvers by name (those of ``solve_ivp``).
+_SOLVERS = {"RK45": RK45, "RK23": RK23, "DOP853": DOP853, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}
+_METHODS = tuple(_SOLVERS)
 
 
 @dataclass(frozen=True)
@@ -147,6 +150,7 @@ def simulate(
     dt_out: float = 0.01,
     quaternion_gain: float = QUATERNION_GAIN,
     progress: bool = False,
+    observers: tuple[RunObserver, ...] = (),
 ) -> SimulationResult:
     """Integrate the USM from ``x0`` over ``[0, t_final]``.
 
@@ -156,13 +160,16 @@ def simulate(
         t_final: Duration [s], > 0.
         inputs: ``inputs(t, x) -> (u_T, u_J)`` or ``(u_T, u_J, h_ee)``
             [N, N m, (N, N m)]; default zero inputs (a passive robot).
-        method: Any ``solve_ivp`` method: RK45, RK23, DOP853, Radau, BDF, LSODA.
+        method: A ``scipy.integrate`` solver: RK45, RK23, DOP853, Radau, BDF, LSODA.
         rtol: Relative tolerance.
         atol: Absolute tolerance.
         max_step: Largest solver step [s].
         dt_out: Spacing of the output times [s]; ``t_final`` is always included.
         quaternion_gain: gamma of the norm feedback, thesis (2.19) [1/s].
         progress: Show a progress bar on a terminal (:mod:`usm_dyn.progress`).
+        observers: Called after every accepted step with the state and the
+            signals ``u_T``, ``u_J`` (:mod:`usm_dyn.observer`; e.g. a live
+            :class:`usm_dyn.viewer.LiveView`).
 
     Returns:
         The sampled run with its provenance in ``meta``.
@@ -189,8 +196,18 @@ def simulate(
                 require_finite(value, f"input {name}", t)
         return usm.state_derivative_unchecked(x, u_T, u_J, h_ee, quaternion_gain, t)
 
+    def state_of(z: np.ndarray) -> np.ndarray:
+        x = z.copy()
+        x[L.p] /= np.linalg.norm(x[L.p])
+        return x
+
+    def signals_of(t: float, z: np.ndarray) -> dict:
+        u_T, u_J, _ = _split_inputs(usm, inputs(t, z.copy()), strict=False)
+        return {"u_T": u_T, "u_J": u_J}
+
     with RunProgress(t_final) if progress else nullcontext() as bar:
-        t, x, nfev, wall = integrate(rhs, x0, t_final, method, rtol, atol, max_step, dt_out, progress=bar)
+        on_step = step_callback((bar, *observers), state_of, signals_of)
+        t, x, nfev, wall = integrate(rhs, x0, t_final, method, rtol, atol, max_step, dt_out, on_step=on_step)
     x[:, L.p] /= np.linalg.norm(x[:, L.p], axis=1, keepdims=True)
     meta = run_metadata(usm, t_final, wall, method=method, rtol=rtol, atol=atol, max_step=max_step,
                         dt_out=dt_out, quaternion_gain=quaternion_gain, nfev=nfev)
@@ -198,7 +215,7 @@ def simulate(
 
 
 def check_solver_options(method: str, t_final, rtol, atol, max_step, dt_out, quaternion_gain=QUATERNION_GAIN, fixed_step=None) -> None:
-    """Raise :class:`ParameterError` for options ``solve_ivp`` would reject or misuse."""
+    """Raise :class:`ParameterError` for options the solver would reject or misuse."""
     if method not in _METHODS:
         raise ParameterError(f"method: expected one of {list(_METHODS)}, got {method!r}")
     if fixed_step is not None:
@@ -221,10 +238,15 @@ def output_times(t_final: float, dt_out: float) -> np.ndarray:
     return np.append(t[t < t_final - 1e-9 * dt_out], t_final)
 
 
-def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=(), fixed_step=None, progress=None):
-    """``solve_ivp`` from 0 to ``t_final``, restarted at every breakpoint (a
-    known discontinuity of ``rhs``, such as a reference step), sampled at
-    :func:`output_times`.
+def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=(), fixed_step=None, on_step=None):
+    """Integrate ``z_dot = rhs(t, z)`` from 0 to ``t_final`` with a
+    ``scipy.integrate`` solver, restarted at every breakpoint (a known
+    discontinuity of ``rhs``, such as a reference step), sampled at
+    :func:`output_times` from the solver's dense output.
+
+    The solver is stepped here rather than through ``solve_ivp`` (which does
+    the same with the same classes) so that ``on_step`` sees every accepted
+    step as it happens.
 
     ``fixed_step`` [s] runs an explicit method (RK23, RK45, DOP853) at that
     constant step with its error control switched off (``first_step =
@@ -232,8 +254,8 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
     switching law such as super-twisting, whose ``sgn`` would otherwise drive
     the adaptive step to zero; it is the plant under a sampled controller.
 
-    ``progress``, if given, is called with the solver's time at every evaluation
-    (a :class:`~usm_dyn.progress.RunProgress`).
+    ``on_step(t, z)``, if given, is called after every accepted step (see
+    :func:`usm_dyn.observer.step_callback`).
 
     Returns:
         ``(t, z, nfev, wall_time_s)`` with ``z`` of shape (N, len(z0)).
@@ -241,13 +263,6 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
     Raises:
         UsmError: the solver failed; NonFiniteError from ``rhs`` propagates.
     """
-    if progress is not None:
-        inner = rhs
-
-        def rhs(t, z):
-            progress(t)
-            return inner(t, z)
-
     t_out = output_times(t_final, dt_out)
     edges = [0.0] + sorted(b for b in breakpoints if 0.0 < b < t_final) + [float(t_final)]
     z = np.asarray(z0, dtype=float)
@@ -255,20 +270,27 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
     wall = time.perf_counter()
     for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
         last = k == len(edges) - 2
-        mask = (t_out >= a) & ((t_out <= b) if last else (t_out < b))
+        # A sample at a breakpoint belongs to the segment it starts.
+        t_seg = t_out[(t_out >= a) & ((t_out <= b) if last else (t_out < b))]
         if fixed_step is None:
             options = dict(rtol=rtol, atol=atol, max_step=max_step)
         else:
             options = dict(rtol=1.0, atol=1e30, first_step=min(fixed_step, b - a), max_step=fixed_step)
-        sol = solve_ivp(rhs, (a, b), z, method=method, t_eval=t_out[mask], dense_output=not last, **options)
-        nfev += int(sol.nfev)
-        if sol.status != 0:
-            t_fail = float(sol.t[-1]) if sol.t.size else a
-            raise UsmError(f"integration failed at t = {t_fail:.6g} s ({method}): {sol.message}")
-        ts.append(sol.t)
-        zs.append(sol.y.T)
-        if not last:
-            z = sol.sol(b)
+        solver = _SOLVERS[method](rhs, a, z, b, **options)
+        done = 0
+        while solver.status == "running":
+            message = solver.step()
+            if solver.status == "failed":
+                raise UsmError(f"integration failed at t = {solver.t:.6g} s ({method}): {message}")
+            upto = int(np.searchsorted(t_seg, solver.t, side="right"))
+            if upto > done:
+                ts.append(t_seg[done:upto])
+                zs.append(solver.dense_output()(t_seg[done:upto]).T)
+                done = upto
+            if on_step is not None:
+                on_step(solver.t, solver.y)
+        nfev += int(solver.nfev)
+        z = solver.y.copy()
     return np.concatenate(ts), np.concatenate(zs).copy(), nfev, time.perf_counter() - wall
 
 
