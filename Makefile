@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test urdf bench example codegen clean
+.PHONY: install demo test urdf bench example codegen gallery clean
 
 install: $(STAMP)
 
@@ -40,6 +40,16 @@ example: install
 # Generated C sources of the thesis variant for an embedded project.
 codegen: install
 	$(VENV)/bin/usm codegen --variant thesis --out build/codegen
+
+# The README gallery (about 2 min; the screenshots need Chromium: apt-get install chromium):
+# the passive figure, and the viewer's pictures of thesis-motion and thesis-valve runs.
+gallery: install
+	$(VENV)/bin/usm simulate passive --quiet --save out/gallery/passive.npz --plot docs/gallery
+	$(VENV)/bin/usm simulate thesis-motion --controller aidc --backend compiled --quiet --save out/gallery/thesis-motion.npz
+	$(VENV)/bin/usm view out/gallery/thesis-motion.npz --screenshot docs/gallery/viewer-thesis-motion.png --at 14
+	$(VENV)/bin/usm simulate thesis-valve --controller ic --t-final 30 --quiet --save out/gallery/thesis-valve.npz
+	$(VENV)/bin/usm view out/gallery/thesis-valve.npz --html out/gallery/thesis-valve.html \
+		--screenshot docs/gallery/viewer-thesis-valve.png --at 28
 
 clean:
 	rm -rf $(VENV) out .pytest_cache build *.egg-info codegen/example/build

@@ -37,3 +37,30 @@ def advance(usm, x, direction, h):
     q_pin, v = L.to_pinocchio(x)
     q_new = pin.integrate(usm.pin_model, q_pin, h * np.asarray(direction))
     return L.from_pinocchio(q_new, v)
+
+
+@pytest.fixture(scope="session")
+def chromium():
+    """Debian's headless Chromium, installed with apt-get when it is missing
+    (as `.ci/run` does on CI); a test that needs it fails, not skips, without it."""
+    import os
+    import shutil
+    import subprocess
+
+    from usm_dyn.errors import ViewerError
+    from usm_dyn.screenshot import find_chromium
+
+    try:
+        return find_chromium()
+    except ViewerError:
+        pass
+    if shutil.which("apt-get") is None or os.geteuid() != 0:
+        pytest.fail("no Chromium, and no root apt-get to install it: apt-get install chromium")
+    env = {**os.environ, "DEBIAN_FRONTEND": "noninteractive"}
+    install = ["apt-get", "install", "-y", "-q", "--no-install-recommends", "chromium"]
+    if subprocess.run(install, env=env, capture_output=True).returncode != 0:
+        subprocess.run(["apt-get", "update", "-q"], env=env, capture_output=True)
+        done = subprocess.run(install, env=env, capture_output=True, text=True)
+        if done.returncode != 0:
+            pytest.fail(f"apt-get install chromium failed: {done.stderr.strip()[-500:]}")
+    return find_chromium()

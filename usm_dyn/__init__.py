@@ -20,6 +20,7 @@ from usm_dyn.errors import (
     StateError,
     UsmError,
     VariantError,
+    ViewerError,
 )
 from usm_dyn.model import UsmModel, load, variants
 from usm_dyn.parameters import THETA_NAMES, ChainSpec, HydroParams, load_parameters
@@ -43,6 +44,7 @@ __all__ = [
     "UsmError",
     "UsmModel",
     "VariantError",
+    "ViewerError",
     "load",
     "load_parameters",
     "load_result",

@@ -5,6 +5,9 @@
 ``usm simulate thesis-valve --controller fc --stuck --sensor-noise 0.1 --save run.npz --plot out``
 ``usm report thesis-motion --out docs/thesis-motion``
 ``usm report thesis-valve --out docs/thesis-valve``
+``usm simulate thesis-motion --view`` (watch it live in the browser)
+``usm view run.npz`` (replay a saved run in the browser)
+``usm view run.npz --html replay.html --screenshot end.png``
 ``usm scenarios``
 ``usm urdf [--check] [--out DIR]``
 ``usm codegen --variant thesis --out DIR``
@@ -29,51 +32,106 @@ def _floats(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
 
 
+_EPILOG = """examples:
+  usm scenarios
+  usm simulate thesis-motion --controller aidc --save run.npz --plot out
+  usm simulate thesis-valve --controller ic --view
+  usm view run.npz
+  usm view run.npz --html replay.html --screenshot end.png
+
+`usm COMMAND --help` describes each command. Errors print as one line
+(error: ...) with exit status 2; --debug shows the traceback instead."""
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from usm_dyn.scenarios import SCENARIOS
     from usm_dyn.simulation import _METHODS
 
-    parser = argparse.ArgumentParser(prog="usm", description="Model and simulate underwater swimming manipulators.")
+    parser = argparse.ArgumentParser(prog="usm", description="Model, simulate, control and view underwater swimming "
+                                     "manipulators (USMs).", epilog=_EPILOG,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    # --debug also after the command; SUPPRESS keeps an absent one from resetting the top-level flag.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    add_parser = sub.add_parser
 
-    sim = sub.add_parser("simulate", help="run a scenario", description="Run a named scenario and save the run.")
-    sim.add_argument("scenario", help="scenario name (passive, thesis-motion, thesis-valve)")
-    sim.add_argument("--controller", default=None,
-                     help="controller of a closed-loop scenario: thesis-motion id, aidc, sta, nrac (default: aidc); "
-                     "thesis-valve aidc (alone), ic, fc (default: ic)")
-    sim.add_argument("--theta0", type=_floats, default=None, help="initial estimate: 4 values (aidc) or 5 (nrac)")
-    sim.add_argument("--t-final", type=float, default=None, help="duration [s] (default: the scenario's)")
-    sim.add_argument("--theta", type=_floats, default=None, help="true drag coefficients C_d1,C_d4,C_dC,C_dL")
-    sim.add_argument("--current", type=_floats, default=None, help="water velocity vx,vy,vz in the inertial frame [m/s]")
-    sim.add_argument("--method", default=None, choices=_METHODS, help="solve_ivp method (default: RK45; per controller in closed loop)")
-    sim.add_argument("--rtol", type=float, default=None, help="relative tolerance (default: 1e-6; per controller in closed loop)")
-    sim.add_argument("--atol", type=float, default=None, help="absolute tolerance (default: 1e-8; per controller in closed loop)")
-    sim.add_argument("--max-step", type=float, default=float("inf"), help="largest step [s] (default: none)")
-    sim.add_argument("--fixed-step", type=float, default=None, help="closed loop: constant step [s] for an explicit method (default: 5 ms for sta)")
-    sim.add_argument("--dt-out", type=float, default=None, help="output sample spacing [s] (default: 0.01; 0.05 in closed loop)")
+    def command(name, **kwargs):
+        return add_parser(name, parents=[common], **kwargs)
+
+    sub.add_parser = command
+
+    controllers = "; ".join(
+        f"{sc.name}: {', '.join(sc.controllers)} (default {sc.default_controller})"
+        for sc in SCENARIOS.values() if sc.controllers
+    )
+    sim = sub.add_parser("simulate", help="run a scenario",
+                         description="Run a named scenario (see `usm scenarios`); save, plot and view the run.")
+    sim.add_argument("scenario", help="scenario name: " + ", ".join(SCENARIOS))
+    sim.add_argument("--controller", default=None, metavar="NAME",
+                     help=f"controller of a closed-loop scenario ({controllers}; aidc in thesis-valve is AIDC alone)")
+    sim.add_argument("--theta0", type=_floats, default=None, metavar="C,...",
+                     help="initial drag estimate: 4 values (aidc) or 5 (nrac)")
+    sim.add_argument("--t-final", type=float, default=None, metavar="SECONDS", help="duration [s] (default: the scenario's)")
+    sim.add_argument("--theta", type=_floats, default=None, metavar="C_d1,C_d4,C_dC,C_dL",
+                     help="true drag coefficients [-] (default: spec 3)")
+    sim.add_argument("--current", type=_floats, default=None, metavar="VX,VY,VZ",
+                     help="water velocity in the inertial frame [m/s] (default: none)")
+    sim.add_argument("--method", default=None, choices=_METHODS, help="scipy.integrate solver (default: RK45; per controller in closed loop)")
+    sim.add_argument("--rtol", type=float, default=None, metavar="TOL", help="relative tolerance (default: 1e-6; per controller in closed loop)")
+    sim.add_argument("--atol", type=float, default=None, metavar="TOL", help="absolute tolerance (default: 1e-8; per controller in closed loop)")
+    sim.add_argument("--max-step", type=float, default=float("inf"), metavar="SECONDS", help="largest step [s] (default: none)")
+    sim.add_argument("--fixed-step", type=float, default=None, metavar="SECONDS",
+                     help="closed loop: constant step [s] for an explicit method (default: 5 ms for sta)")
+    sim.add_argument("--dt-out", type=float, default=None, metavar="SECONDS",
+                     help="output sample spacing [s] (default: 0.01; 0.05 in closed loop)")
     sim.add_argument("--stuck", action="store_true", help="thesis-valve: the valve sticks from t = 30 s")
     sim.add_argument("--sensor-noise", type=float, default=None, metavar="SIGMA",
                      help="thesis-valve: white noise on the force/torque sensor, standard deviation [N, N m] (default: 0)")
-    sim.add_argument("--seed", type=int, default=None, help="thesis-valve: seed of the sensor noise (default: 0)")
+    sim.add_argument("--seed", type=int, default=None, metavar="N", help="thesis-valve: seed of the sensor noise (default: 0)")
     sim.add_argument("--backend", choices=["numpy", "compiled"], default="numpy", help="model evaluation: numpy, or generated C compiled on first use (default: %(default)s)")
     sim.add_argument("--quiet", action="store_true",
                      help="no progress bar (it shows only on a terminal, for runs longer than 2 s)")
-    sim.add_argument("--save", type=Path, default=None, help="write the run to this .npz file")
+    sim.add_argument("--save", type=Path, default=None, metavar="FILE", help="write the run to this .npz file")
     sim.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write figures into DIR")
+    sim.add_argument("--view", action="store_true",
+                     help="watch the run in the browser while it integrates (meshcat), then replay it until Ctrl-C")
+    sim.add_argument("--html", type=Path, default=None, metavar="FILE",
+                     help="write a self-contained HTML replay of the run (works offline, no server)")
+    sim.add_argument("--no-browser", action="store_true", help="with --view: print the viewer's address, do not open a browser")
     sim.set_defaults(func=_cmd_simulate)
+
+    view = sub.add_parser(
+        "view", help="replay a saved run in the browser (meshcat)",
+        description="Serve a saved run in a meshcat viewer and open it in the browser, until Ctrl-C: link cylinders, "
+        "a thrust arrow per thruster (length and sign of u_T), the end-effector frame and its reference, the "
+        "end-effector trail, and the valve and wall of valve runs. Play, pause, time and speed (timeScale) are in "
+        "the viewer's Open Controls > Animations panel. With --html or --screenshot, write those files instead of "
+        "serving.",
+    )
+    view.add_argument("run", type=Path, help="a run saved by `usm simulate --save` (.npz)")
+    view.add_argument("--html", type=Path, default=None, metavar="FILE",
+                      help="write a self-contained HTML replay (offline, no server; FILE#t=12.5 opens it at 12.5 s)")
+    view.add_argument("--screenshot", type=Path, default=None, metavar="PNG",
+                      help="write a picture of the replay, taken by headless Chromium")
+    view.add_argument("--at", type=float, default=None, metavar="T", help="time of the screenshot [s] (default: the end)")
+    view.add_argument("--max-fps", type=float, default=10.0, metavar="FPS", help="most animation frames per simulated second (default: %(default)g)")
+    view.add_argument("--no-browser", action="store_true", help="print the viewer's address, do not open a browser")
+    view.set_defaults(func=_cmd_view)
 
     rep = sub.add_parser(
         "report", help="run every controller of a scenario and compare",
-        description="thesis-motion: run every controller (and both theta sets, both NRAC starts), write the runs, "
+        description="Run every case of a scenario and compare. thesis-motion: run every controller (and both theta sets, both NRAC starts), write the runs, "
         "the figures of thesis 4.2-4.18 and the comparison table. thesis-valve: run AIDC alone, IC and FC, IC without "
         "the valve, and IC and FC with a stuck valve; write the runs, the figures of thesis 5.5-5.13, the stuck-valve "
         "figure and the summary table (markdown and CSV).",
     )
-    rep.add_argument("scenario", choices=["thesis-motion", "thesis-valve"])
+    rep.add_argument("scenario", choices=["thesis-motion", "thesis-valve"], help="the scenario whose cases to run")
     rep.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    rep.add_argument("--t-final", type=float, default=100.0, help="duration [s] (default: %(default)g)")
-    rep.add_argument("--jobs", type=int, default=1, help="thesis-valve: runs in parallel processes (default: %(default)s)")
-    rep.add_argument("--controllers", default=None,
+    rep.add_argument("--t-final", type=float, default=100.0, metavar="SECONDS", help="duration [s] (default: %(default)g)")
+    rep.add_argument("--jobs", type=int, default=1, metavar="N", help="thesis-valve: runs in parallel processes (default: %(default)s)")
+    rep.add_argument("--controllers", default=None, metavar="LIST",
                      help="thesis-motion only: comma-separated subset of id,aidc,sta,nrac (default: all; aidc always runs)")
     rep.set_defaults(func=_cmd_report)
 
@@ -83,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     sc.set_defaults(func=_cmd_scenarios)
 
     urdf = sub.add_parser("urdf", help="regenerate the URDF files", description="Write urdf/*.urdf from usm_params.toml.")
-    urdf.add_argument("--out", type=Path, default=None, help="folder (default: the repository's urdf/)")
+    urdf.add_argument("--out", type=Path, default=None, metavar="DIR", help="folder (default: the repository's urdf/)")
     urdf.add_argument("--check", action="store_true", help="only check that the files are up to date")
     urdf.set_defaults(func=_cmd_urdf)
 
@@ -93,7 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
         "hashes, function signatures) for an embedded project; see codegen/README.md. The Python compiled "
         "backend generates the same sources into its cache by itself.",
     )
-    cg.add_argument("--variant", default="thesis", help="robot variant (default: %(default)s)")
+    cg.add_argument("--variant", default="thesis", metavar="NAME", help="robot variant (default: %(default)s)")
     cg.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     cg.set_defaults(func=_cmd_codegen)
     return parser
@@ -111,6 +169,7 @@ def _cmd_simulate(args) -> int:
         raise UsmError(f"scenario {scenario.name!r} has no controller; --controller, --theta0 and --fixed-step do not apply")
     _valve_only(args, scenario)
     usm = usm_dyn.load(scenario.variant, theta=args.theta, current=args.current, backend=args.backend)
+    live = _live_view(args, scenario)
     result = usm_dyn.simulate(
         usm,
         scenario.initial_state(usm),
@@ -121,6 +180,7 @@ def _cmd_simulate(args) -> int:
         max_step=args.max_step,
         dt_out=args.dt_out or 0.01,
         progress=not args.quiet,
+        observers=() if live is None else (live,),
     )
     result = type(result)(result.t, result.x, result.layout, {**result.meta, "scenario": scenario.name}, result.signals)
     _report_run(scenario.name, t_final, result)
@@ -131,7 +191,57 @@ def _cmd_simulate(args) -> int:
 
         for path in plot_passive(usm, result, args.plot):
             print(f"saved {path}")
+    _after_run(args, result, live)
     return 0
+
+
+def _live_view(args, scenario):
+    """The live view of ``--view`` (None without it)."""
+    if args.no_browser and not args.view:
+        raise UsmError("--no-browser applies with --view")
+    if not args.view:
+        return None
+    import usm_dyn
+    from usm_dyn.scene import surroundings
+    from usm_dyn.viewer import LiveView
+
+    usm = usm_dyn.load(scenario.variant)
+    x0 = scenario.initial_state(usm)
+    contact = None
+    if scenario.name == "thesis-valve":
+        from usm_dyn.contact import thesis_valve_contact
+
+        contact = thesis_valve_contact().describe()
+    valve, wall = surroundings(contact, usm.ee_placement(x0).translation)
+    live = LiveView(usm, valve=valve, wall=wall, x0=x0, open_browser=not args.no_browser)
+    print(f"live view at {live.url}", flush=True)
+    return live
+
+
+def _after_run(args, result, live) -> None:
+    """``--html`` and, with ``--view``, the replay served until Ctrl-C."""
+    if args.html is not None:
+        from usm_dyn.viewer import export_html
+
+        print(f"saved {export_html(result, args.html)}")
+    if live is not None:
+        live.show_replay(result)
+        serve(live.viewer, "the run's replay")
+
+
+def serve(viewer, what: str) -> None:
+    """Keep ``viewer``'s server up until Ctrl-C, then stop it."""
+    import time
+
+    print(f"{what} at {viewer.url} (Ctrl-C to stop)", flush=True)
+    try:
+        while viewer.running():
+            time.sleep(0.5)
+        raise UsmError("the meshcat server stopped")
+    except KeyboardInterrupt:
+        print("stopped", file=sys.stderr)
+    finally:
+        viewer.close()
 
 
 def _report_run(name: str, t_final: float, result) -> None:
@@ -152,8 +262,9 @@ def _simulate_closed_loop(args, scenario, t_final) -> int:
     if args.current is not None:
         raise UsmError(f"{scenario.name} runs without current (spec 5-6); --current does not apply")
     _valve_only(args, scenario)
+    live = _live_view(args, scenario)
     solver = dict(method=args.method, rtol=args.rtol, atol=args.atol, dt_out=args.dt_out or 0.05, max_step=args.max_step,
-                  backend=args.backend, progress=not args.quiet)
+                  backend=args.backend, progress=not args.quiet, observers=() if live is None else (live,))
     if scenario.name == "thesis-valve":
         from controllers.valve import thesis_valve
 
@@ -173,6 +284,7 @@ def _simulate_closed_loop(args, scenario, t_final) -> int:
     if args.plot is not None:
         for path in _plot_closed_loop(scenario.name, tag, result, args.plot):
             print(f"saved {path}")
+    _after_run(args, result, live)
     return 0
 
 
@@ -213,6 +325,34 @@ def _cmd_report(args) -> int:
         paths = thesis_motion_report(args.out, t_final=args.t_final, controllers=chosen, log=log)
     for path in paths:
         print(f"saved {path}")
+    return 0
+
+
+def _cmd_view(args) -> int:
+    import usm_dyn
+    from usm_dyn.scene import SceneStyle
+
+    result = usm_dyn.load_result(args.run)
+    style = SceneStyle(max_fps=args.max_fps)
+    if args.at is not None and args.screenshot is None:
+        raise UsmError("--at applies with --screenshot")
+    if args.html is None and args.screenshot is None:
+        from usm_dyn.viewer import replay
+
+        serve(replay(result, style, open_browser=not args.no_browser), f"replay of {args.run}")
+        return 0
+    import tempfile
+
+    from usm_dyn.screenshot import screenshot
+    from usm_dyn.viewer import export_html
+
+    with tempfile.TemporaryDirectory(prefix="usm-view-") as tmp:
+        html = export_html(result, args.html or Path(tmp) / "replay.html", style)
+        if args.html is not None:
+            print(f"saved {html}")
+        if args.screenshot is not None:
+            at = float(result.t[-1]) if args.at is None else args.at
+            print(f"saved {screenshot(html, args.screenshot, at)}")
     return 0
 
 

@@ -51,6 +51,10 @@ class ResultFileError(UsmError):
     """A saved run is missing, corrupt, or not a usm-dyn result file."""
 
 
+class ViewerError(UsmError):
+    """The meshcat viewer cannot start, or a browser cannot show the scene."""
+
+
 class CodegenError(UsmError):
     """Generating, compiling or loading the compiled C backend failed (for
     example: no C compiler, a compiler error, or a stale library)."""

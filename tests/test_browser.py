@@ -1,0 +1,63 @@
+"""The offline HTML replay in a real browser: headless Chromium (Debian's
+``chromium``, installed by the ``chromium`` fixture when missing) with name
+resolution switched off, pictured at two animation times."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import usm_dyn
+from usm_dyn.scenarios import get_scenario
+from usm_dyn.screenshot import rendered_dom, screenshot
+from usm_dyn.simulation import SimulationResult
+from usm_dyn.viewer import export_html
+
+
+@pytest.fixture(scope="module")
+def replay_html(tmp_path_factory):
+    """A 3 s passive run (it rolls back and glides) with a made-up thrust
+    signal, so that the arrows have something to draw."""
+    usm = usm_dyn.load("thesis")
+    run = usm_dyn.simulate(usm, get_scenario("passive").initial_state(usm), 3.0, dt_out=0.02)
+    u_T = 15.0 * np.sin(np.outer(run.t, np.arange(1, usm.n_thrusters + 1)))
+    run = SimulationResult(run.t, run.x, run.layout, {**run.meta, "scenario": "passive"}, {"u_T": u_T})
+    return export_html(run, tmp_path_factory.mktemp("browser") / "replay.html")
+
+
+def _pixels(path) -> np.ndarray:
+    return np.asarray(Image.open(path).convert("RGB"), dtype=int)
+
+
+def test_the_replay_draws_the_robot_and_moves_it(chromium, replay_html, tmp_path):
+    early = _pixels(screenshot(replay_html, tmp_path / "early.png", t=0.1, size=(640, 480)))
+    late = _pixels(screenshot(replay_html, tmp_path / "late.png", t=3.0, size=(640, 480)))
+    for image in (early, late):
+        assert image.shape == (480, 640, 3)
+        assert len(np.unique(image.reshape(-1, 3), axis=0)) > 50  # not one flat colour
+        # The background is a grey gradient; the links are blue and orange and
+        # the arrows yellow, so coloured pixels are the robot.
+        coloured = (image.max(axis=2) - image.min(axis=2)) > 60
+        assert coloured.mean() > 0.003  # about 900 pixels; an empty scene has none
+    changed = np.abs(early - late).max(axis=2) > 40
+    assert changed.mean() > 0.005  # the robot has moved between the two times
+
+
+def test_the_replay_opens_paused_at_the_time_in_its_address(chromium, replay_html):
+    assert 'data-usm-time="2.5"' in rendered_dom(replay_html, t=2.5)
+
+
+def test_the_served_replay_draws_the_robot(chromium, tmp_path):
+    """``usm view``'s server: the page meshcat serves, with the run sent over its websocket."""
+    from usm_dyn.screenshot import screenshot_url
+    from usm_dyn.viewer import replay
+
+    usm = usm_dyn.load("gripper")
+    run = usm_dyn.simulate(usm, get_scenario("thesis-valve").initial_state(usm), 0.5, dt_out=0.05)
+    viewer = replay(run, open_browser=False)
+    try:
+        image = _pixels(screenshot_url(viewer.url, tmp_path / "served.png", size=(640, 480)))
+    finally:
+        viewer.close()
+    assert ((image.max(axis=2) - image.min(axis=2)) > 60).mean() > 0.003
