@@ -30,16 +30,21 @@ def _pixels(path) -> np.ndarray:
     return np.asarray(Image.open(path).convert("RGB"), dtype=int)
 
 
+def _robot_drawn(image: np.ndarray) -> bool:
+    """The background is a grey gradient and a browser's error page is white,
+    grey and blue; the robot's orange link and yellow thrust arrows are the
+    only warm pixels (about 0.2 % of the picture at the least)."""
+    red, blue = image[..., 0], image[..., 2]
+    return ((red > 150) & (red - blue > 100)).mean() > 0.001
+
+
 def test_the_replay_draws_the_robot_and_moves_it(chromium, replay_html, tmp_path):
     early = _pixels(screenshot(replay_html, tmp_path / "early.png", t=0.1, size=(640, 480)))
     late = _pixels(screenshot(replay_html, tmp_path / "late.png", t=3.0, size=(640, 480)))
     for image in (early, late):
         assert image.shape == (480, 640, 3)
         assert len(np.unique(image.reshape(-1, 3), axis=0)) > 50  # not one flat colour
-        # The background is a grey gradient; the links are blue and orange and
-        # the arrows yellow, so coloured pixels are the robot.
-        coloured = (image.max(axis=2) - image.min(axis=2)) > 60
-        assert coloured.mean() > 0.003  # about 900 pixels; an empty scene has none
+        assert _robot_drawn(image)
     changed = np.abs(early - late).max(axis=2) > 40
     assert changed.mean() > 0.005  # the robot has moved between the two times
 
@@ -60,4 +65,4 @@ def test_the_served_replay_draws_the_robot(chromium, tmp_path):
         image = _pixels(screenshot_url(viewer.url, tmp_path / "served.png", size=(640, 480)))
     finally:
         viewer.close()
-    assert ((image.max(axis=2) - image.min(axis=2)) > 60).mean() > 0.003
+    assert _robot_drawn(image)

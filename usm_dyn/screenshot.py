@@ -51,7 +51,7 @@ def _chromium(args: list[str], timeout: float) -> subprocess.CompletedProcess:
         command = [
             find_chromium(), "--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
             "--enable-unsafe-swiftshader", "--no-first-run", "--hide-scrollbars", f"--user-data-dir={profile}",
-            "--host-resolver-rules=MAP * ~NOTFOUND", f"--virtual-time-budget={BUDGET_MS}", *args,
+            "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1", f"--virtual-time-budget={BUDGET_MS}", *args,
         ]
         try:
             done = subprocess.run(command, capture_output=True, text=True, timeout=timeout)

@@ -100,11 +100,17 @@ class MeshcatViewer:
     # ------------------------------------------------------------- building
     def _draw_scene(self) -> None:
         scene, vis, style = self.scene, self.vis, self.scene.style
+        # The server sends a connecting browser its scene tree in the order the
+        # nodes were made: the background, grid and camera first, so that the
+        # page looks right while the robot and a long animation arrive.
+        vis["/Background"].set_property("top_color", [0.93, 0.94, 0.95])
+        vis["/Background"].set_property("bottom_color", [0.55, 0.58, 0.62])
+        vis["/Grid"].set_property("visible", False)
+        vis["/Axes"].set_property("visible", False)
+        self.aim_at(np.zeros((1, 3)))
         robot = MeshcatVisualizer(scene.usm.pin_model, None, scene.visual_model)
         robot.initViewer(viewer=vis)
         robot.loadViewerModel(rootNodeName=ROBOT)
-        vis["/Background"].set_property("top_color", [0.93, 0.94, 0.95])
-        vis["/Background"].set_property("bottom_color", [0.55, 0.58, 0.62])
         for k in range(scene.n_thrusters):
             node = vis[f"{THRUSTERS}/{k}"]
             node["shaft/body"].set_object(mg.Cylinder(1.0, style.arrow_radius), _material(_THRUST_COLOUR))
@@ -144,16 +150,14 @@ class MeshcatViewer:
         enough to see them all, looking from behind the robot's left side.
 
         meshcat 0.3's orbit controls always look at the render origin, so the
-        scene (meshcat's ``/meshcat`` root) is shifted to put the middle there;
-        its floor grid and origin axes, which would then mislead, are hidden.
+        scene (meshcat's ``/meshcat`` root) is shifted to put the middle there
+        (its floor grid and origin axes, which would then mislead, are hidden).
         """
         points = np.asarray(points, dtype=float).reshape(-1, 3)
         centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
         extent = max(float(np.max(points.max(axis=0) - points.min(axis=0))), 1.0)
         offset = 0.95 * extent * np.array([-0.55, -0.8, 0.45])
         self.vis.set_transform(_translation(-centre))
-        self.vis["/Grid"].set_property("visible", False)
-        self.vis["/Axes"].set_property("visible", False)
         # The camera node is y-up (three.js) inside meshcat's z-up scene.
         self.vis["/Cameras/default/rotated/<object>"].set_property("position", [offset[0], offset[2], -offset[1]])
 
