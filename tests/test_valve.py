@@ -61,6 +61,24 @@ def test_aidc_alone_also_turns_the_valve_here():
     assert abs(run.signals["valve_angle"][-1] - np.pi / 4) < 1e-3
 
 
+@pytest.mark.parametrize("C_dL_hat, unstable", [(1.4, False), (1.8, True)])
+def test_ic_loop_goes_unstable_once_aidc_overestimates_linear_drag(C_dL_hat, unstable):
+    """The cause of the IC run's oscillation (docs/thesis-valve.md): AIDC's
+    linear drag estimate absorbs the valve's viscous moment, and past about
+    1.55 (true 0.1) the IC loop has an unstable mode near 36 rad/s, even at rest."""
+    from controllers.aidc import AIDC, AIDCGains
+
+    loop, x0 = valve_loop("ic")
+    g = loop.controller.gains
+    loop.controller = AIDC(loop.controller.usm, AIDCGains(K_D=g.K_D, K_P=g.K_P, Lambda=g.Lambda, K_theta=g.K_theta,
+                                                          theta_hat0=(0.0, 0.0046, 0.075, C_dL_hat)))
+    top = closed_loop_eigenvalues(loop, x0, 0.0)[0]
+    if unstable:
+        assert top.real > 0.2 and abs(top.imag) == pytest.approx(36.5, abs=1.0)
+    else:
+        assert top.real < 1e-2
+
+
 def test_fc_with_the_thesis_gains_is_unstable_on_the_spec_valve_and_the_scaled_gains_are_not():
     """Linear stability at rest, by finite differences: (5.8) as printed has
     an unstable pair near 53 +- 129j rad/s; the default scale 1/300 has none."""
