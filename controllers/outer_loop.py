@@ -31,7 +31,7 @@ from typing import ClassVar
 import numpy as np
 
 from usm_dyn.contact import EndEffectorMotion
-from usm_dyn.errors import ParameterError
+from usm_dyn.parameters import positive_number
 
 
 @dataclass(frozen=True)
@@ -71,8 +71,7 @@ class CommandFilterGains:
     bandwidth: float = 10.0
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.bandwidth, (int, float)) and np.isfinite(self.bandwidth) and self.bandwidth > 0):
-            raise ParameterError(f"command filter bandwidth: expected > 0 [rad/s], got {self.bandwidth!r}")
+        object.__setattr__(self, "bandwidth", positive_number("command filter bandwidth [rad/s]", self.bandwidth))
 
 
 class CommandFilter:

@@ -42,6 +42,7 @@ from controllers.reference import RampReference, ReferenceFilter, ReferenceFilte
 from controllers.scenario import SOLVERS
 from usm_dyn.contact import ValveParameters, thesis_valve_contact
 from usm_dyn.errors import ParameterError, VariantError
+from usm_dyn.parameters import positive_number
 from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
 from usm_dyn.sensor import ForceTorqueSensor, SensorParameters
 from usm_dyn.simulation import SimulationResult
@@ -96,8 +97,7 @@ class ValveTask:
     fc_gain_scale: float = FC_GAIN_SCALE
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.fc_gain_scale, (int, float)) and np.isfinite(self.fc_gain_scale) and self.fc_gain_scale > 0):
-            raise ParameterError(f"valve task fc_gain_scale: expected a number > 0, got {self.fc_gain_scale!r}")
+        object.__setattr__(self, "fc_gain_scale", positive_number("valve task fc_gain_scale", self.fc_gain_scale))
         for name in ("target_angle", "ramp_start", "ramp_end", "fc_peak_moment", "fc_final_angle", "fc_rise_start",
                      "fc_ramp_time", "stuck_time"):
             value = getattr(self, name)

@@ -126,7 +126,7 @@ def test_bad_inputs(thesis, x0):
 def test_bad_solver_options(thesis, x0):
     with pytest.raises(usm_dyn.ParameterError, match="method: expected one of"):
         usm_dyn.simulate(thesis, x0, 1.0, method="Euler")
-    with pytest.raises(usm_dyn.ParameterError, match="t_final: expected a finite number > 0"):
+    with pytest.raises(usm_dyn.ParameterError, match="t_final: expected a number > 0"):
         usm_dyn.simulate(thesis, x0, -1.0)
     with pytest.raises(usm_dyn.ParameterError, match="rtol"):
         usm_dyn.simulate(thesis, x0, 1.0, rtol=0)

@@ -23,6 +23,7 @@ from typing import ClassVar
 import numpy as np
 
 from usm_dyn.errors import ParameterError
+from usm_dyn.parameters import positive_number
 from usm_dyn.state import rotation_to_quaternion
 
 
@@ -32,13 +33,6 @@ def _unit(name: str, value) -> np.ndarray:
     if norm == 0.0:
         raise ParameterError(f"{name}: expected a non-zero 3-vector, got {value!r}")
     return a / norm
-
-
-def _finite(name: str, value, minimum: float = 0.0, strict: bool = False) -> float:
-    v = float(value)
-    if not np.isfinite(v) or v < minimum or (strict and v == minimum):
-        raise ParameterError(f"{name}: expected a finite number {'>' if strict else '>='} {minimum:g}, got {value!r}")
-    return v
 
 
 @dataclass(frozen=True)
@@ -120,12 +114,12 @@ class ValveParameters:
     stuck_friction: float = 1.0e6
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "J_v", _finite("valve J_v [kg m^2]", self.J_v))
-        object.__setattr__(self, "k_mu", _finite("valve k_mu [N m s/rad]", self.k_mu))
+        object.__setattr__(self, "J_v", positive_number("valve J_v [kg m^2]", self.J_v, allow_zero=True))
+        object.__setattr__(self, "k_mu", positive_number("valve k_mu [N m s/rad]", self.k_mu, allow_zero=True))
         object.__setattr__(self, "axis", tuple(_unit("valve axis", self.axis).tolist()))
-        object.__setattr__(self, "stuck_friction", _finite("valve stuck_friction [N m s/rad]", self.stuck_friction))
+        object.__setattr__(self, "stuck_friction", positive_number("valve stuck_friction [N m s/rad]", self.stuck_friction, allow_zero=True))
         if self.stuck_time is not None:
-            object.__setattr__(self, "stuck_time", _finite("valve stuck_time [s]", self.stuck_time))
+            object.__setattr__(self, "stuck_time", positive_number("valve stuck_time [s]", self.stuck_time, allow_zero=True))
 
 
 class Valve(ContactTerm):
@@ -206,7 +200,7 @@ class WallParameters:
     normal: tuple[float, float, float] = (1.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "k", _finite("wall stiffness k [N/m]", self.k))
+        object.__setattr__(self, "k", positive_number("wall stiffness k [N/m]", self.k, allow_zero=True))
         p = np.asarray(self.point, dtype=float).reshape(-1)
         if p.size != 3 or not np.all(np.isfinite(p)):
             raise ParameterError(f"wall point: expected 3 finite coordinates [m], got {self.point!r}")

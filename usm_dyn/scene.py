@@ -29,6 +29,7 @@ import pinocchio as pin
 
 from usm_dyn.errors import ParameterError, ResultFileError, UsmError
 from usm_dyn.model import UsmModel
+from usm_dyn.parameters import positive_number
 from usm_dyn.state import rotation_from_euler_xyz
 
 ROBOT = "usm"
@@ -42,14 +43,6 @@ VALVE = "valve/wheel"
 WALL = "wall"
 
 _E_Y = np.array([0.0, 1.0, 0.0])
-
-
-def _positive(name: str, value, allow_none: bool = False):
-    if value is None and allow_none:
-        return None
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
-        raise ParameterError(f"{name}: expected a finite number > 0, got {value!r}")
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -83,9 +76,9 @@ class SceneStyle:
 
     def __post_init__(self) -> None:
         for name in ("max_fps", "arrow_length", "live_newtons_per_metre", "arrow_radius", "arrow_head", "frame_size"):
-            object.__setattr__(self, name, _positive(f"SceneStyle.{name}", getattr(self, name)))
-        object.__setattr__(self, "newtons_per_metre",
-                           _positive("SceneStyle.newtons_per_metre", self.newtons_per_metre, allow_none=True))
+            object.__setattr__(self, name, positive_number(f"SceneStyle.{name}", getattr(self, name)))
+        if self.newtons_per_metre is not None:
+            object.__setattr__(self, "newtons_per_metre", positive_number("SceneStyle.newtons_per_metre", self.newtons_per_metre))
         if not isinstance(self.trail_pieces, int) or isinstance(self.trail_pieces, bool) or self.trail_pieces < 1:
             raise ParameterError(f"SceneStyle.trail_pieces: expected an integer >= 1, got {self.trail_pieces!r}")
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from usm_dyn.errors import ParameterError
+from usm_dyn.parameters import positive_number
 
 #: Noise samples drawn per generator call; block b uses the seed ``(seed, b)``.
 _BLOCK = 4096
@@ -44,9 +45,7 @@ class SensorParameters:
 
     def __post_init__(self) -> None:
         for name in ("time_constant", "sample_period"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
-                raise ParameterError(f"sensor {name}: expected a time > 0 [s], got {v!r}")
+            object.__setattr__(self, name, positive_number(f"sensor {name} [s]", getattr(self, name)))
         std = np.broadcast_to(np.asarray(self.noise_std, dtype=float), (6,)) if np.ndim(self.noise_std) == 0 else np.asarray(self.noise_std, dtype=float)
         if std.shape != (6,) or not np.all(np.isfinite(std)) or np.any(std < 0):
             raise ParameterError(f"sensor noise_std: expected one or six values >= 0 [N, N m], got {self.noise_std!r}")

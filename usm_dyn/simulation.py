@@ -22,6 +22,7 @@ from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
 
 from usm_dyn.errors import ParameterError, ResultFileError, StateError, UsmError, require_finite
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
+from usm_dyn.parameters import positive_number
 from usm_dyn.state import StateLayout
 from usm_dyn.observer import RunObserver, step_callback
 from usm_dyn.progress import RunProgress
@@ -221,15 +222,12 @@ def check_solver_options(method: str, t_final, rtol, atol, max_step, dt_out, qua
     if fixed_step is not None:
         if method not in ("RK23", "RK45", "DOP853"):
             raise ParameterError(f"fixed_step needs an explicit Runge-Kutta method (RK23, RK45, DOP853), got {method!r}")
-        if not (isinstance(fixed_step, (int, float)) and np.isfinite(fixed_step) and fixed_step > 0):
-            raise ParameterError(f"fixed_step: expected a step > 0 [s], got {fixed_step!r}")
+        positive_number("fixed_step [s]", fixed_step)
     for name, value in (("t_final", t_final), ("rtol", rtol), ("atol", atol), ("dt_out", dt_out)):
-        if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
-            raise ParameterError(f"{name}: expected a finite number > 0, got {value!r}")
+        positive_number(name, value)
     if not (isinstance(max_step, (int, float)) and max_step > 0):
         raise ParameterError(f"max_step: expected a number > 0, got {max_step!r}")
-    if not (isinstance(quaternion_gain, (int, float)) and np.isfinite(quaternion_gain) and quaternion_gain >= 0):
-        raise ParameterError(f"quaternion_gain: expected a finite number >= 0, got {quaternion_gain!r}")
+    positive_number("quaternion_gain", quaternion_gain, allow_zero=True)
 
 
 def output_times(t_final: float, dt_out: float) -> np.ndarray:
