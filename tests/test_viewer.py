@@ -252,3 +252,18 @@ def test_simulate_view_streams_the_run_then_serves_its_replay(tmp_path, capsys, 
     assert served == ["the run's replay"]
     assert cli.main(["simulate", "passive", "--t-final", "0.1", "--no-browser"]) == 2
     assert "--no-browser applies with --view" in capsys.readouterr().err
+
+
+def test_live_arrows_are_scaled_to_the_largest_thrust_so_far(thesis, x0):
+    from usm_dyn.viewer import LiveView
+
+    live = LiveView(thesis, SceneStyle(arrow_length=0.5, live_min_thrust=1.0), open_browser=False)
+    try:
+        u = np.zeros(thesis.n_thrusters)
+        lengths = []
+        for peak in (0.5, 5.0, 2.0):  # below the floor, a new peak, then smaller
+            u[0] = peak
+            lengths.append(live.poses(x0, {"u_T": u})[f"{THRUSTERS}/0/shaft"].scale[1])
+        np.testing.assert_allclose(lengths, [0.5 * 0.5 / 1.0, 0.5, 0.5 * 2.0 / 5.0])
+    finally:
+        live.close()

@@ -53,11 +53,12 @@ class SceneStyle:
         max_fps: Most animation frames per simulated second of a replay [1/s];
             a run sampled more densely is thinned (the viewer interpolates
             between frames).
-        arrow_length: Length of the longest thrust arrow of a replay [m].
+        arrow_length: Length of the arrow of the largest thrust [m].
         newtons_per_metre: Thrust arrow scale [N/m]; ``None`` (default) fits
-            the run's largest ``|u_T|`` to ``arrow_length``. A live view, which
-            cannot know the largest thrust ahead, uses :attr:`live_newtons_per_metre`.
-        live_newtons_per_metre: Thrust arrow scale of a live view [N/m].
+            the largest ``|u_T|`` to ``arrow_length``: the run's in a replay,
+            the largest so far in a live view.
+        live_min_thrust: A live view's arrows are scaled to at least this
+            thrust [N], so the first small thrusts are not drawn full length.
         arrow_radius: Radius of a thrust arrow's shaft [m].
         arrow_head: Length of a thrust arrow's head [m]; a shorter arrow is
             shrunk whole, so zero thrust draws nothing.
@@ -68,14 +69,14 @@ class SceneStyle:
     max_fps: float = 10.0
     arrow_length: float = 0.6
     newtons_per_metre: float | None = None
-    live_newtons_per_metre: float = 40.0
+    live_min_thrust: float = 1.0
     arrow_radius: float = 0.015
     arrow_head: float = 0.08
     frame_size: float = 0.3
     trail_pieces: int = 200
 
     def __post_init__(self) -> None:
-        for name in ("max_fps", "arrow_length", "live_newtons_per_metre", "arrow_radius", "arrow_head", "frame_size"):
+        for name in ("max_fps", "arrow_length", "live_min_thrust", "arrow_radius", "arrow_head", "frame_size"):
             object.__setattr__(self, name, positive_number(f"SceneStyle.{name}", getattr(self, name)))
         if self.newtons_per_metre is not None:
             object.__setattr__(self, "newtons_per_metre", positive_number("SceneStyle.newtons_per_metre", self.newtons_per_metre))
@@ -171,7 +172,8 @@ class SceneModel:
             eta_ee_d: End-effector reference ``[x, y, z, phi, theta, psi]`` [m,
                 rad] (thesis (3.1)); ``None``: no reference frame.
             valve_angle: Valve angle [rad] (valve runs).
-            newtons_per_metre: Arrow scale [N/m]; default the style's live scale.
+            newtons_per_metre: Arrow scale [N/m]; default ``live_min_thrust /
+                arrow_length``.
 
         Returns:
             Node path -> :class:`NodePose`.
@@ -182,7 +184,7 @@ class SceneModel:
         pin.updateGeometryPlacements(model, data, self.visual_model, self._visual_data)
         out = {name: NodePose(M.homogeneous) for name, M in zip(self.visual_names, self._visual_data.oMg)}
         out[EE] = NodePose(pin.updateFramePlacement(model, data, usm.ee_frame_id).homogeneous)
-        scale = newtons_per_metre or self.style.live_newtons_per_metre
+        scale = newtons_per_metre or self.style.live_min_thrust / self.style.arrow_length
         u_T = np.zeros(self.n_thrusters) if u_T is None else np.asarray(u_T, dtype=float)
         if u_T.shape != (self.n_thrusters,):
             raise UsmError(f"u_T: expected {self.n_thrusters} thruster inputs, got shape {u_T.shape}")
@@ -336,7 +338,8 @@ def run_frames(result, scene: SceneModel) -> RunFrames:
     eta_d = _signal(sig, "eta_ee_d", (6,))
     angle = _signal(sig, "valve_angle", ())
     peak = float(np.max(np.abs(u_T))) if u_T is not None and u_T.size else 0.0
-    scale = style.newtons_per_metre or (peak / style.arrow_length if peak > 0 else style.live_newtons_per_metre)
+    # A run without thrust draws no arrows; any positive scale will do.
+    scale = style.newtons_per_metre or (peak if peak > 0 else style.live_min_thrust) / style.arrow_length
     poses: dict[str, list[NodePose]] = {}
     for k in idx:
         now = scene.poses(result.x[k], None if u_T is None else u_T[k], None if eta_d is None else eta_d[k],

@@ -332,7 +332,7 @@ class LiveView(RunObserver):
 
     Args:
         usm: The robot.
-        style: How it is drawn (thrust arrows at ``live_newtons_per_metre``).
+        style: How it is drawn (thrust arrows scaled to the largest thrust so far).
         valve, wall: Surroundings to draw (see :func:`usm_dyn.scene.surroundings`).
         x0: Initial state, to aim the camera.
         fps: Most frames drawn per second of wall time [1/s].
@@ -347,6 +347,7 @@ class LiveView(RunObserver):
         self._period = 1.0 / fps
         self._next = 0.0
         self._trail: list[np.ndarray] = []
+        self._peak = self.scene.style.live_min_thrust
         self._trail_drawn = 0.0
         if x0 is not None:
             self.viewer.aim_at_state(x0)
@@ -354,12 +355,18 @@ class LiveView(RunObserver):
     def due(self, t: float) -> bool:
         return time.perf_counter() >= self._next
 
+    def poses(self, x: np.ndarray, signals: Mapping[str, np.ndarray]) -> dict[str, NodePose]:
+        """The scene at one step, with the arrows scaled to the largest thrust so far."""
+        style = self.scene.style
+        u_T = signals.get("u_T")
+        if u_T is not None:
+            self._peak = max(self._peak, float(np.max(np.abs(u_T), initial=0.0)))
+        return self.scene.poses(x, u_T, signals.get("eta_ee_d"), signals.get("valve_angle"),
+                                newtons_per_metre=style.newtons_per_metre or self._peak / style.arrow_length)
+
     def update(self, t: float, x: np.ndarray, signals: Mapping[str, np.ndarray]) -> None:
         self._next = time.perf_counter() + self._period
-        poses = self.scene.poses(
-            x, signals.get("u_T"), signals.get("eta_ee_d"), signals.get("valve_angle"),
-            newtons_per_metre=self.scene.style.live_newtons_per_metre,
-        )
+        poses = self.poses(x, signals)
         if EE_REFERENCE in poses and not self._trail:
             self.viewer._draw_axes(EE_REFERENCE, _REFERENCE_ALPHA)
         self.viewer.show(poses)
