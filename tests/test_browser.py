@@ -54,15 +54,16 @@ def test_the_replay_opens_paused_at_the_time_in_its_address(chromium, replay_htm
 
 
 def test_the_served_replay_draws_the_robot(chromium, tmp_path):
-    """``usm view``'s server: the page meshcat serves, with the run sent over its websocket."""
+    """``usm view``'s server, pictured at two times of the replay (as the offline page)."""
     from usm_dyn.screenshot import screenshot_url
     from usm_dyn.viewer import replay
 
     usm = usm_dyn.load("gripper")
     run = usm_dyn.simulate(usm, get_scenario("thesis-valve").initial_state(usm), 0.5, dt_out=0.05)
-    viewer = replay(run, open_browser=False)
+    server = replay(run, open_browser=False)
     try:
-        image = _pixels(screenshot_url(viewer.url, tmp_path / "served.png", size=(640, 480)))
+        images = [_pixels(screenshot_url(f"{server.url}#t={t}", tmp_path / f"served{t}.png", size=(640, 480)))
+                  for t in (0.0, 0.5)]
     finally:
-        viewer.close()
-    assert _robot_drawn(image)
+        server.close()
+    assert all(_robot_drawn(image) for image in images)

@@ -185,15 +185,19 @@ def test_html_export_holds_the_scene_and_the_whole_animation(passive_run, tmp_pa
 
 
 def test_replay_serves_the_run_and_stops_its_server(passive_run):
+    import urllib.request
+
     from usm_dyn.viewer import replay
 
-    viewer = replay(passive_run, open_browser=False)
+    server = replay(passive_run, open_browser=False)
     try:
-        assert viewer.running() and viewer.url.startswith("http://127.0.0.1:")
-        assert any(c["type"] == "set_animation" for c in _commands(viewer.vis.static_html()))
+        assert server.running() and server.url.startswith("http://127.0.0.1:")
+        with urllib.request.urlopen(server.url, timeout=10) as response:
+            page = response.read().decode()
+        assert any(c["type"] == "set_animation" for c in _commands(page))
     finally:
-        viewer.close()
-    assert not viewer.running()
+        server.close()
+    assert not server.running()
 
 
 @pytest.mark.parametrize("content, message", [

@@ -96,7 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--save", type=Path, default=None, metavar="FILE", help="write the run to this .npz file")
     sim.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write figures into DIR")
     sim.add_argument("--view", action="store_true",
-                     help="watch the run in the browser while it integrates (meshcat), then replay it until Ctrl-C")
+                     help="watch the run in the browser while it integrates (meshcat), then serve its replay until Ctrl-C")
     sim.add_argument("--html", type=Path, default=None, metavar="FILE",
                      help="write a self-contained HTML replay of the run (works offline, no server)")
     sim.add_argument("--no-browser", action="store_true", help="with --view: print the viewer's address, do not open a browser")
@@ -225,8 +225,13 @@ def _after_run(args, result, live) -> None:
 
         print(f"saved {export_html(result, args.html)}")
     if live is not None:
-        live.show_replay(result)
-        serve(live.viewer, "the run's replay")
+        from usm_dyn.viewer import replay
+
+        # The live page keeps the run's last state; the replay is a page of its own.
+        try:
+            serve(replay(result, open_browser=not args.no_browser), "the run's replay")
+        finally:
+            live.close()
 
 
 def serve(viewer, what: str) -> None:
@@ -237,7 +242,7 @@ def serve(viewer, what: str) -> None:
     try:
         while viewer.running():
             time.sleep(0.5)
-        raise UsmError("the meshcat server stopped")
+        raise UsmError("the viewer's server stopped")
     except KeyboardInterrupt:
         print("stopped", file=sys.stderr)
     finally:

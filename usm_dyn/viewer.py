@@ -1,14 +1,15 @@
 """The robot in a browser, with meshcat: a replay of a saved run, a live view
 of a run as it integrates, and a self-contained HTML replay.
 
-- :func:`replay` serves a saved run (``usm view run.npz``). meshcat's own
-  "Animations" panel plays, pauses, scrubs and sets the speed (``timeScale``).
+- :func:`replay` serves a saved run's replay page (``usm view run.npz``).
+  meshcat's own "Animations" panel plays, pauses, scrubs and sets the speed
+  (``timeScale``).
 - :class:`LiveView` is a :class:`~usm_dyn.observer.RunObserver` that draws the
   run's accepted steps while it integrates (``usm simulate ... --view``).
-- :func:`export_html` writes one HTML file that replays the run with no server
-  and no network (``--html out.html``): meshcat's static export, which embeds
-  its viewer script, plus a caption and ``#t=<seconds>`` in the address to
-  open it paused at a time.
+- :func:`export_html` writes that page to a file, which replays the run with
+  no server and no network (``--html out.html``): meshcat's static export,
+  which embeds its viewer script, plus a caption and ``#t=<seconds>`` in the
+  address to open it paused at a time.
 
 Where the nodes are comes from :mod:`usm_dyn.scene`; what they look like is
 here. The robot's link cylinders are Pinocchio's
@@ -22,7 +23,9 @@ from __future__ import annotations
 
 import contextlib
 import html as html_lib
+import http.server
 import io
+import threading
 import time
 import warnings
 import webbrowser
@@ -280,24 +283,64 @@ def scene_of(result, style: SceneStyle | None = None) -> SceneModel:
     return SceneModel(usm, style, valve, wall)
 
 
-def replay(result, style: SceneStyle | None = None, open_browser: bool = True) -> MeshcatViewer:
-    """Serve a saved run in meshcat, playing; the caller keeps the returned
-    viewer (and its server) alive and closes it.
+class PageServer:
+    """Serves one HTML page on ``127.0.0.1`` from a background thread.
+
+    A replay is served as its self-contained page rather than through the
+    meshcat server: that server sends a browser that connects later the
+    animation before the scene it animates, and the replay then misbehaves
+    (the view changed when it ended, in Chromium).
+
+    Args:
+        page: The HTML.
+        port: TCP port (0: any free one).
+    """
+
+    def __init__(self, page: str, port: int = 0):
+        body = page.encode()
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def do_GET(self):  # noqa: N802 (the http.server API)
+                self.send_response(200)
+                self.send_header("Content-Type", "text/html; charset=utf-8")
+                self.send_header("Content-Length", str(len(body)))
+                self.end_headers()
+                self.wfile.write(body)
+
+            def log_message(self, *args):  # keep the terminal for our own messages
+                pass
+
+        try:
+            self._httpd = http.server.ThreadingHTTPServer(("127.0.0.1", port), Handler)
+        except OSError as exc:
+            raise ViewerError(f"cannot serve the replay on 127.0.0.1:{port}: {exc}") from exc
+        self.url = f"http://127.0.0.1:{self._httpd.server_address[1]}/"
+        self._thread = threading.Thread(target=self._httpd.serve_forever, name="usm-replay", daemon=True)
+        self._thread.start()
+
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def close(self) -> None:
+        if self._thread.is_alive():
+            self._httpd.shutdown()
+            self._thread.join()
+        self._httpd.server_close()
+
+
+def replay(result, style: SceneStyle | None = None, open_browser: bool = True) -> PageServer:
+    """Serve a saved run's replay (the page of :func:`replay_html`), playing;
+    the caller keeps the returned server alive and closes it.
 
     Args:
         result: A run (:func:`usm_dyn.load_result`).
         style: How it is drawn.
         open_browser: Open the address in the default browser.
     """
-    scene = scene_of(result, style)
-    frames = run_frames(result, scene)
-    viewer = MeshcatViewer(scene, open_browser=open_browser)
-    try:
-        viewer.load_replay(frames)
-    except BaseException:
-        viewer.close()
-        raise
-    return viewer
+    server = PageServer(replay_html(result, style))
+    if open_browser:
+        webbrowser.open(server.url, new=2)
+    return server
 
 
 def _caption(frames: RunFrames) -> str:
@@ -305,26 +348,27 @@ def _caption(frames: RunFrames) -> str:
             "Controls: Open Controls, Animations (play, pause, time, timeScale).")
 
 
-def export_html(result, path: str | Path, style: SceneStyle | None = None) -> Path:
-    """Write a self-contained HTML replay of a saved run (atomically).
+def replay_html(result, style: SceneStyle | None = None) -> str:
+    """A saved run as one self-contained HTML page that replays it (meshcat's
+    static export: its viewer script, the scene and the animation).
 
-    It needs no server and no network: open it in a browser, or send it.
-    ``file.html#t=12.5`` opens it paused at 12.5 s.
+    It needs no server and no network. ``page.html#t=12.5`` opens it paused
+    at 12.5 s.
 
     Args:
         result: A run (:func:`usm_dyn.load_result`).
-        path: The ``.html`` file to write.
         style: How it is drawn.
-
-    Returns:
-        The path written.
     """
     scene = scene_of(result, style)
     frames = run_frames(result, scene)
     with MeshcatViewer(scene) as viewer:
         viewer.load_replay(frames)
-        page = viewer.static_html(f"usm-dyn: {frames.title}", _caption(frames))
-    return write_text_atomic(path, page)
+        return viewer.static_html(f"usm-dyn: {frames.title}", _caption(frames))
+
+
+def export_html(result, path: str | Path, style: SceneStyle | None = None) -> Path:
+    """Write :func:`replay_html` of a saved run to ``path`` (atomically); return the path."""
+    return write_text_atomic(path, replay_html(result, style))
 
 
 class LiveView(RunObserver):
@@ -374,11 +418,6 @@ class LiveView(RunObserver):
         if time.perf_counter() >= self._trail_drawn:  # a redrawn line costs more than a pose
             self.viewer.show_path(f"{TRAIL}/live", np.array(self._trail), 0x111111)
             self._trail_drawn = time.perf_counter() + 0.5
-
-    def show_replay(self, result) -> None:
-        """After the run: replace the live trail with the run's replay (animation)."""
-        self.viewer.vis[f"{TRAIL}/live"].delete()
-        self.viewer.load_replay(run_frames(result, self.scene))
 
     def close(self) -> None:
         self.viewer.close()
