@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Mapping
 
 import numpy as np
+import pinocchio as pin
 
 from usm_dyn.errors import ViewerError
 from usm_dyn.model import UsmModel
@@ -271,8 +272,7 @@ _SEEK_SCRIPT = """<script>
 
 
 def _quaternion_xyzw(T: np.ndarray) -> list[float]:
-    import pinocchio as pin
-
+    """The rotation of ``T`` as three.js wants it: ``[x, y, z, w]`` (Pinocchio's coefficient order)."""
     return pin.Quaternion(T[:3, :3]).coeffs().tolist()
 
 
