@@ -228,11 +228,6 @@ class MeshcatViewer:
             raise ViewerError("meshcat's static export has an unexpected layout (no </body>)")
         return page.replace("</body>", extra + "</body>", 1)
 
-    def running(self) -> bool:
-        """Whether the meshcat server is still up."""
-        proc = self.vis.window.server_proc
-        return proc is not None and proc.poll() is None
-
     def close(self) -> None:
         """Stop the meshcat server."""
         vis = getattr(self, "vis", None)  # None when the server never started
