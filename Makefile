@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test urdf bench example codegen gallery clean
+.PHONY: install demo lint test urdf bench example codegen gallery clean
 
 install: $(STAMP)
 
@@ -20,7 +20,12 @@ demo: install
 	$(VENV)/bin/usm simulate passive --t-final 10 --save out/passive.npz --plot out
 	$(VENV)/bin/usm simulate thesis-motion --controller aidc --save out/thesis-motion-aidc.npz --plot out
 
-test: install
+# pyflakes, pycodestyle and import order (ruff; configured in pyproject.toml).
+lint: install
+	$(VENV)/bin/ruff check .
+
+# Lint first, so CI enforces it.
+test: lint
 	$(PY) -m pytest
 
 # Regenerate the committed URDF files from their generator (the source of truth).
@@ -29,7 +34,6 @@ urdf: install
 
 # Writes benchmarks/results.md (about 5 min; `--quick` skips the 100 s runs).
 bench: install
-	$(PY) -m pip install --quiet -e '.[test,bench]'
 	$(PY) -m benchmarks
 
 # The embedded example: generate the C sources, build the harness with

@@ -34,8 +34,8 @@ import pinocchio as pin
 import usm_dyn
 from benchmarks import peers
 from benchmarks.timing import per_call_us, power_law, random_states
-from codegen.binding import Library
-from codegen.build import build_functions, compile_shared, generate
+from usm_dyn.codegen.binding import Library
+from usm_dyn.codegen.build import build_functions, compile_shared, generate
 from usm_dyn.storage import write_text_atomic
 
 RESULTS = Path(__file__).resolve().parent / "results.md"
@@ -90,9 +90,9 @@ def per_call_section(number: int) -> dict:
 
 def closed_loop_section() -> dict:
     """Section 2: wall time [s] of the 100 s thesis-motion AIDC run per backend."""
-    from controllers.closed_loop import ClosedLoop
-    from controllers.reference import StepReference
-    from controllers.scenario import THESIS_STEP_TIME, THESIS_TARGET, make_controller, thesis_motion
+    from usm_dyn.controllers.closed_loop import ClosedLoop
+    from usm_dyn.controllers.reference import StepReference
+    from usm_dyn.controllers.scenario import THESIS_STEP_TIME, THESIS_TARGET, make_controller, thesis_motion
     from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
 
     out = {}
@@ -103,9 +103,14 @@ def closed_loop_section() -> dict:
         loop = ClosedLoop(plant, make_controller("aidc", plant), StepReference(THESIS_TARGET, THESIS_STEP_TIME))
         z = loop.initial_state(state_with_ee_at(plant, thesis_initial_joints(plant)))
         rhs_us = per_call_us(lambda t: loop.rhs(t, z), [11.0, 12.0], 200 if backend == "numpy" else 2000)
-        out[backend] = {"wall_s": time.perf_counter() - start, "integration_s": result.meta["wall_time_s"],
-                        "record_s": result.meta["record_time_s"], "nfev": result.meta["solver"]["nfev"], "rhs_us": rhs_us,
-                        "final_ee_error_m": float(np.linalg.norm(result.signals["eta_ee"][-1, :3] - [2.0, 0.0, 3.0]))}
+        out[backend] = {
+            "wall_s": time.perf_counter() - start,
+            "integration_s": result.meta["wall_time_s"],
+            "record_s": result.meta["record_time_s"],
+            "nfev": result.meta["solver"]["nfev"],
+            "rhs_us": rhs_us,
+            "final_ee_error_m": float(np.linalg.norm(result.signals["eta_ee"][-1, :3] - [2.0, 0.0, 3.0])),
+        }
     return out
 
 
@@ -141,8 +146,11 @@ def render(t: dict, loop: dict | None, scale: dict) -> str:
         "# Benchmark results",
         "",
         f"Made by `python -m benchmarks` (`make bench`) on {now}: {platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}, usm-dyn {usm_dyn.__version__}, pin {pin.__version__}, casadi {ca.__version__}, "
-        f"numpy {np.__version__}" + (f", mujoco {t['mujoco_version']}" if t["mujoco_version"] else ", mujoco not installed") + ".",
+        f"Python {platform.python_version()}, usm-dyn {usm_dyn.__version__}, pin {pin.__version__}, "
+        f"casadi {ca.__version__}, "
+        f"numpy {np.__version__}"
+        + (f", mujoco {t['mujoco_version']}" if t["mujoco_version"] else ", mujoco not installed")
+        + ".",
         "All numbers below come from this one run; the machine is shared, so the ratios are the numbers to quote.",
         "Times are the best of several repeats, per call from Python, cycling through 64 random states.",
         "",
@@ -163,13 +171,16 @@ def render(t: dict, loop: dict | None, scale: dict) -> str:
         "|---|---:|---:|",
         f"| `UsmModel.forward_dynamics` on the compiled backend (validates x, u_T, u_J first) | "
         f"{t['fd', 'compiled, validated API']:.2f} | {fd / t['fd', 'compiled, validated API']:.2f} |",
-        f"| Pinocchio `computeAllTerms` (rigid floor: M, nle, g, Jacobians) | {t['floor', 'pin.computeAllTerms']:.2f} | "
+        f"| Pinocchio `computeAllTerms` (rigid floor: M, nle, g, Jacobians) | "
+        f"{t['floor', 'pin.computeAllTerms']:.2f} | "
         f"{fd / t['floor', 'pin.computeAllTerms']:.2f} |",
-        f"| Pinocchio `aba` (rigid forward dynamics) | {t['floor', 'pin.aba (rigid)']:.2f} | {fd / t['floor', 'pin.aba (rigid)']:.2f} |",
+        f"| Pinocchio `aba` (rigid forward dynamics) | {t['floor', 'pin.aba (rigid)']:.2f} | "
+        f"{fd / t['floor', 'pin.aba (rigid)']:.2f} |",
     ]
     if t["mujoco_version"]:
         lines += [
-            f"| MuJoCo `mj_forward`, rigid | {t['mujoco', 'mj_forward rigid']:.2f} | {fd / t['mujoco', 'mj_forward rigid']:.2f} |",
+            f"| MuJoCo `mj_forward`, rigid | {t['mujoco', 'mj_forward rigid']:.2f} | "
+            f"{fd / t['mujoco', 'mj_forward rigid']:.2f} |",
             f"| MuJoCo `mj_forward`, ellipsoid fluid model | {t['mujoco', 'mj_forward fluid']:.2f} | "
             f"{fd / t['mujoco', 'mj_forward fluid']:.2f} |",
         ]
@@ -180,13 +191,16 @@ def render(t: dict, loop: dict | None, scale: dict) -> str:
                   "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for backend, r in loop.items():
             share = r["nfev"] * r["rhs_us"] * 1e-6 / r["integration_s"]
-            lines.append(f"| {backend} | {r['wall_s']:.1f} | {100.0 / r['wall_s']:.1f} | {r['integration_s']:.2f} | "
-                         f"{r['record_s']:.2f} | {r['nfev']} | {r['rhs_us']:.1f} | {share:.0%} | {r['final_ee_error_m']:.2e} |")
+            lines.append(
+                f"| {backend} | {r['wall_s']:.1f} | {100.0 / r['wall_s']:.1f} | {r['integration_s']:.2f} | "
+                f"{r['record_s']:.2f} | {r['nfev']} | {r['rhs_us']:.1f} | {share:.0%} | {r['final_ee_error_m']:.2e} |"
+            )
         lines += [
             "",
             f"Speed-up of the compiled backend: {loop['numpy']['wall_s'] / loop['compiled']['wall_s']:.1f}x. On it the",
             "whole closed loop (filter, IK, AIDC, allocation, plant) is one generated function, and the rest of the",
-            "integration time is scipy's BDF itself (Python: Newton iterations, LU solves, error norms, and the finite-",
+            "integration time is scipy's BDF itself (Python: Newton iterations, LU solves, error norms, and the "
+            "finite-",
             "difference Jacobians that make up most of the RHS evaluations).",
         ]
     else:
@@ -204,11 +218,15 @@ def render(t: dict, loop: dict | None, scale: dict) -> str:
     ]
     for n in sizes:
         r = scale[n]
-        lines.append(f"| {n} | {r['nv']} | {r['numpy_us']:.0f} | {r['compiled_us']:.2f} | {r['instructions']} | {r['build_s']:.1f} |")
+        lines.append(
+            f"| {n} | {r['nv']} | {r['numpy_us']:.0f} | {r['compiled_us']:.2f} | {r['instructions']} | "
+            f"{r['build_s']:.1f} |"
+        )
     lines += [
         "",
         f"Fitted exponents, cost ~ links^k: generated instructions k = {k_i:.2f} (the arithmetic: the articulated-body",
-        f"recursion is O(n)); compiled C time per call k = {k_c:.2f}; numpy time per call k = {k_n:.2f}. At these sizes",
+        f"recursion is O(n)); compiled C time per call k = {k_c:.2f}; numpy time per call k = {k_n:.2f}. "
+        "At these sizes",
         "both timed exponents stay below 1 because a fixed cost per call from Python (argument copies, the foreign",
         "call; Pinocchio passes and numpy dispatch for numpy) is a large share of each call.",
         "",
@@ -222,11 +240,20 @@ def _targets(t: dict, loop: dict | None) -> list[str]:
         return "**hit**" if ok else "**missed**"
 
     phi_ratio = t["phi", "numpy"] / t["phi", "compiled C"]
-    out = ["## Targets of issue 4", "", "| target | measured | verdict |", "|---|---|---|",
-           f"| compiled phi >= 100x faster than numpy, both from Python | {phi_ratio:.0f}x | {verdict(phi_ratio >= 100)} |"]
+    out = [
+        "## Targets of issue 4",
+        "",
+        "| target | measured | verdict |",
+        "|---|---|---|",
+        f"| compiled phi >= 100x faster than numpy, both from Python | {phi_ratio:.0f}x | "
+        f"{verdict(phi_ratio >= 100)} |",
+    ]
     if t["mujoco_version"]:
         r = t["fd", "compiled C"] / t["mujoco", "mj_forward fluid"]
-        out.append(f"| compiled forward dynamics with hydrodynamics <= 1.5x MuJoCo mj_forward with fluid | {r:.2f}x | {verdict(r <= 1.5)} |")
+        out.append(
+            f"| compiled forward dynamics with hydrodynamics <= 1.5x MuJoCo mj_forward with fluid | {r:.2f}x | "
+            f"{verdict(r <= 1.5)} |"
+        )
     else:
         out.append("| compiled forward dynamics <= 1.5x MuJoCo with fluid | mujoco not installed | not measured |")
     if loop:
@@ -242,9 +269,11 @@ def _targets(t: dict, loop: dict | None) -> list[str]:
     ]
     if loop:
         c = loop["compiled"]
-        out.append(f"- The AIDC run: its {c['nfev']} right-hand sides cost {c['nfev'] * c['rhs_us'] * 1e-6:.2f} s of the "
-                   f"{c['integration_s']:.2f} s integration; scipy's BDF takes the rest. Going below 2 s needs a compiled "
-                   "integrator as well; casadi's CVODES on the same expressions, run in casadi's virtual machine, took 8 s.")
+        out.append(
+            f"- The AIDC run: its {c['nfev']} right-hand sides cost {c['nfev'] * c['rhs_us'] * 1e-6:.2f} s of the "
+            f"{c['integration_s']:.2f} s integration; scipy's BDF takes the rest. Going below 2 s needs a compiled "
+            "integrator as well; casadi's CVODES on the same expressions, run in casadi's virtual machine, took 8 s."
+        )
     return out
 
 

@@ -4,11 +4,11 @@
 -> (tau_c, u_T, u_J, theta_hat_dot, s, zeta_r)``
 
 It evaluates the same formulas as the Python controller: the tracking errors
-of :func:`controllers.tracking.tracking_errors` and the law of
-:func:`controllers.inverse_dynamics.control_law`, with casadi operations,
+of :func:`usm_dyn.controllers.tracking.tracking_errors` and the law of
+:func:`usm_dyn.controllers.inverse_dynamics.control_law`, with casadi operations,
 then allocates thesis (4.3). The allocation uses ``B_b^+ = B_b^T (B_b
 B_b^T)^-1`` (a 6x6 LDL^T solve), which equals the SVD pseudo-inverse of
-:class:`controllers.allocation.ThrustAllocation` whenever ``B_b`` has full
+:class:`usm_dyn.controllers.allocation.ThrustAllocation` whenever ``B_b`` has full
 row rank (cond(B_b) stays below 10 in thesis-motion); the SVD's rank
 truncation is not reproduced.
 """
@@ -17,11 +17,10 @@ from __future__ import annotations
 
 import casadi as ca
 
-from controllers.inverse_dynamics import control_law
-from controllers.tracking import VectorOps, tracking_errors
+from usm_dyn.codegen.symbolic import SymbolicUsm, quaternion_rotation, solve_spd
+from usm_dyn.controllers.inverse_dynamics import control_law
+from usm_dyn.controllers.tracking import VectorOps, tracking_errors
 from usm_dyn.model import UsmModel
-
-from codegen.symbolic import SymbolicUsm, quaternion_rotation, solve_spd
 
 
 class CasadiVectorOps(VectorOps):

@@ -64,7 +64,9 @@ class CompiledFunction:
         order, taken column-major), outputs as a tuple of arrays: vectors
         for one-column outputs, else (rows, cols) matrices."""
         if len(args) != self._n_free:
-            raise CodegenError(f"{self.name}: expected {self._n_free} inputs {[n for n, _, _ in self.inputs[:self._n_free]]}")
+            raise CodegenError(
+                f"{self.name}: expected {self._n_free} inputs {[n for n, _, _ in self.inputs[: self._n_free]]}"
+            )
         for buf, a in zip(self._in, args):
             if isinstance(a, np.ndarray) and a.ndim == 2:
                 a = a.ravel(order="F")

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib.util
 import json
 import os
 import re
@@ -32,18 +33,18 @@ from pathlib import Path
 import casadi as ca
 import pinocchio as pin
 
-import usm_dyn
+from usm_dyn.codegen.symbolic import SymbolicUsm
 from usm_dyn.errors import CodegenError
 from usm_dyn.model import UsmModel
 from usm_dyn.storage import write_text_atomic
-
-from codegen.symbolic import SymbolicUsm
+from usm_dyn.version import __version__
 
 #: Flags every generated file must compile with (issue 4: embedded C99, libm only).
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
-_SOURCES = ("codegen/symbolic.py", "codegen/build.py", "codegen/aidc_step.py", "codegen/closed_loop.py",
-            "usm_dyn/hydrodynamics.py", "controllers/tracking.py", "controllers/inverse_dynamics.py")
-_ROOT = Path(__file__).resolve().parents[1]
+#: Modules whose source the generated code depends on; their bytes enter the cache key.
+_SOURCES = ("usm_dyn.codegen.symbolic", "usm_dyn.codegen.build", "usm_dyn.codegen.aidc_step",
+            "usm_dyn.codegen.closed_loop", "usm_dyn.hydrodynamics", "usm_dyn.controllers.tracking",
+            "usm_dyn.controllers.inverse_dynamics")
 
 
 def prefix_of(usm: UsmModel) -> str:
@@ -61,21 +62,23 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
     - ``inverse_dynamics(x, zeta_r, zeta_r_dot) -> tau``: ``M zeta_r_dot + C zeta_r + g``;
     - ``forward_dynamics(x, u_T, u_J, h_ee, theta, current) -> zeta_dot``: thesis (2.48);
     - ``state_derivative(x, u_T, u_J, h_ee, theta, current, gamma) -> x_dot``: with (2.19);
-    - ``aidc_step(...)``: one AIDC controller step, see :mod:`codegen.aidc_step`;
+    - ``aidc_step(...)``: one AIDC controller step, see :mod:`usm_dyn.codegen.aidc_step`;
     - ``aidc_loop_rhs``, ``aidc_loop_signals``: the whole AIDC closed loop, see
-      :mod:`codegen.closed_loop`.
+      :mod:`usm_dyn.codegen.closed_loop`.
 
     Args:
         usm: The model.
         only: Short names to build (default all), e.g. ``("forward_dynamics",)``;
             ``"aidc_loop"`` builds both closed-loop functions.
     """
-    from codegen.aidc_step import aidc_step_function
-    from codegen.closed_loop import closed_loop_functions
+    from usm_dyn.codegen.aidc_step import aidc_step_function
+    from usm_dyn.codegen.closed_loop import closed_loop_functions
 
     sym = SymbolicUsm(usm)
     s = sym.symbols()
-    x, zr, zrd, theta, cur, uT, uJ, h = (s[k] for k in ("x", "zeta_r", "zeta_r_dot", "theta", "current", "u_T", "u_J", "h_ee"))
+    x, zr, zrd, theta, cur, uT, uJ, h = (
+        s[k] for k in ("x", "zeta_r", "zeta_r_dot", "theta", "current", "u_T", "u_J", "h_ee")
+    )
     gamma = ca.SX.sym("gamma")
     pre = prefix_of(usm)
 
@@ -92,17 +95,28 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
     builders = {
         "phi": lambda: fn("phi", {"x": x, "zeta_r": zr, "current": cur}, {"phi": phi()}),
         "eom": lambda: fn(
-            "eom", {"x": x, "zeta_r": zr, "theta": theta, "current": cur},
-            {"M": ca.jacobian(tau(), zrd), "C_zeta_r": ca.substitute(tau(), zrd, ca.SX.zeros(sym.nv)) - g(),
-             "D_zeta_r": phi() @ theta, "g": g(), "B": sym.thrust_matrix(x)}),
+            "eom",
+            {"x": x, "zeta_r": zr, "theta": theta, "current": cur},
+            {
+                "M": ca.jacobian(tau(), zrd),
+                "C_zeta_r": ca.substitute(tau(), zrd, ca.SX.zeros(sym.nv)) - g(),
+                "D_zeta_r": phi() @ theta,
+                "g": g(),
+                "B": sym.thrust_matrix(x),
+            },
+        ),
         "coriolis_matrix": lambda: fn("coriolis_matrix", {"x": x}, {"C": ca.jacobian(tau(), zr)}),
         "inverse_dynamics": lambda: fn("inverse_dynamics", {"x": x, "zeta_r": zr, "zeta_r_dot": zrd}, {"tau": tau()}),
         "forward_dynamics": lambda: fn(
-            "forward_dynamics", {"x": x, "u_T": uT, "u_J": uJ, "h_ee": h, "theta": theta, "current": cur},
-            {"zeta_dot": zeta_dot()}),
+            "forward_dynamics",
+            {"x": x, "u_T": uT, "u_J": uJ, "h_ee": h, "theta": theta, "current": cur},
+            {"zeta_dot": zeta_dot()},
+        ),
         "state_derivative": lambda: fn(
-            "state_derivative", {"x": x, "u_T": uT, "u_J": uJ, "h_ee": h, "theta": theta, "current": cur, "gamma": gamma},
-            {"x_dot": ca.vertcat(sym.configuration_rate(x, gamma), zeta_dot())}),
+            "state_derivative",
+            {"x": x, "u_T": uT, "u_J": uJ, "h_ee": h, "theta": theta, "current": cur, "gamma": gamma},
+            {"x_dot": ca.vertcat(sym.configuration_rate(x, gamma), zeta_dot())},
+        ),
         "aidc_step": lambda: [aidc_step_function(usm, sym, pre + "aidc_step")],
         "aidc_loop": lambda: closed_loop_functions(usm, sym, pre),  # aidc_loop_rhs and aidc_loop_signals
     }
@@ -141,11 +155,11 @@ def compiler() -> list[str]:
 def identity(usm: UsmModel) -> dict:
     """What the generated code depends on; its hash is the cache key."""
     sources = hashlib.sha256()
-    for rel in _SOURCES:
-        sources.update((_ROOT / rel).read_bytes())
+    for module in _SOURCES:
+        sources.update(Path(importlib.util.find_spec(module).origin).read_bytes())
     return {
         "generator": "usm-dyn codegen",
-        "usm_dyn_version": usm_dyn.__version__,
+        "usm_dyn_version": __version__,
         "casadi_version": ca.__version__,
         "pinocchio_version": pin.__version__,  # it parses the URDF into the model the code is built from
         "variant": usm.variant,
@@ -216,9 +230,16 @@ def generate(usm: UsmModel, out_dir: str | os.PathLike, only: tuple[str, ...] | 
             if ext == ".c":
                 text = _mark_parameters_used(text)
             write_text_atomic(out / (base + ext), _header(base + ext, key, usm.variant) + text)
-    manifest = {**identity(usm), "cache_key": key, "prefix": prefix_of(usm), "source": base + ".c", "header": base + ".h",
-                "casadi_int": "long long int", "casadi_real": "double",
-                "functions": [signature(f) for f in funcs]}
+    manifest = {
+        **identity(usm),
+        "cache_key": key,
+        "prefix": prefix_of(usm),
+        "source": base + ".c",
+        "header": base + ".h",
+        "casadi_int": "long long int",
+        "casadi_real": "double",
+        "functions": [signature(f) for f in funcs],
+    }
     write_text_atomic(out / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     return manifest
 
@@ -285,13 +306,13 @@ def ensure_library(usm: UsmModel, cache_dir: str | os.PathLike | None = None) ->
 
 @functools.lru_cache(maxsize=None)
 def _load(path: str):
-    from codegen.binding import Library
+    from usm_dyn.codegen.binding import Library
 
     return Library(path)
 
 
 def load_library(usm: UsmModel, cache_dir=None):
-    """The :class:`codegen.binding.Library` of ``usm`` (one per process and key)."""
+    """The :class:`usm_dyn.codegen.binding.Library` of ``usm`` (one per process and key)."""
     built = ensure_library(usm, cache_dir)
     lib = _load(str(built.path))
     lib.attach_manifest(built.manifest)

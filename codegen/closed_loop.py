@@ -1,4 +1,4 @@
-"""The AIDC closed loop of :class:`controllers.closed_loop.ClosedLoop` as generated functions.
+"""The AIDC closed loop of :class:`usm_dyn.controllers.closed_loop.ClosedLoop` as generated functions.
 
 ``aidc_loop_rhs(z, r, ...) -> z_dot`` is the whole right-hand side of the
 augmented ODE ``z = [x, eta_ee_d, eta_ee_d_dot, eta1_d, p_d, q_d, theta_hat]``
@@ -10,11 +10,11 @@ the same chain as the Python loop:
    ``A_f = M_d^-1 G_d`` and ``B_f = M_d^-1 D_d``;
 2. the differential IK at the desired configuration,
    ``zeta_d = W^-1 J^T (J W^-1 J^T + mu^2 I)^-1 eta_dot`` with the task
-   Jacobian of :mod:`controllers.kinematics`. Its exact time derivative is
+   Jacobian of :mod:`usm_dyn.controllers.kinematics`. Its exact time derivative is
    the directional derivative (casadi ``jtimes``) along the configuration
    rate and the filter acceleration; the Python loop uses Pinocchio's
    Jacobian time variation for the same quantity.
-3. the AIDC step of :mod:`codegen.aidc_step`;
+3. the AIDC step of :mod:`usm_dyn.codegen.aidc_step`;
 4. the plant (2.48) and the norm feedback (2.19) for ``p`` and ``p_d``.
 
 The IK's singularity checks (Euler pitch, condition number) are not
@@ -25,10 +25,9 @@ from __future__ import annotations
 
 import casadi as ca
 
+from usm_dyn.codegen.aidc_step import aidc_step_expressions
+from usm_dyn.codegen.symbolic import SymbolicUsm, quaternion_rate, quaternion_rotation, solve_spd
 from usm_dyn.model import UsmModel
-
-from codegen.aidc_step import aidc_step_expressions
-from codegen.symbolic import SymbolicUsm, quaternion_rate, quaternion_rotation, solve_spd
 
 
 def _normalised(x):
@@ -38,11 +37,13 @@ def _normalised(x):
 
 def _euler_xyz(R):
     """As :func:`usm_dyn.state.euler_xyz`."""
-    return ca.vertcat(ca.atan2(-R[1, 2], R[2, 2]), ca.asin(ca.fmin(1, ca.fmax(-1, R[0, 2]))), ca.atan2(-R[0, 1], R[0, 0]))
+    return ca.vertcat(
+        ca.atan2(-R[1, 2], R[2, 2]), ca.asin(ca.fmin(1, ca.fmax(-1, R[0, 2]))), ca.atan2(-R[0, 1], R[0, 0])
+    )
 
 
 def _euler_rate_matrix(euler):
-    """As :func:`controllers.kinematics.euler_rate_matrix`."""
+    """As :func:`usm_dyn.controllers.kinematics.euler_rate_matrix`."""
     sf, cf, st, ct = ca.sin(euler[0]), ca.cos(euler[0]), ca.sin(euler[1]), ca.cos(euler[1])
     return ca.vertcat(ca.horzcat(1, 0, st), ca.horzcat(0, cf, -ct * sf), ca.horzcat(0, sf, ct * cf))
 

@@ -2,11 +2,11 @@
 
 The generated C is checked against values it did not produce: the drag
 regressor of :meth:`usm_dyn.UsmModel.drag_regressor` and one step of the
-Python AIDC controller (:class:`controllers.aidc.AIDC` with the thesis gains)
-followed by :class:`controllers.allocation.ThrustAllocation`, at seeded
+Python AIDC controller (:class:`usm_dyn.controllers.aidc.AIDC` with the thesis gains)
+followed by :class:`usm_dyn.controllers.allocation.ThrustAllocation`, at seeded
 random states.
 
-Regenerate with ``python -m codegen.reference`` (writes
+Regenerate with ``python -m usm_dyn.codegen.reference`` (writes
 ``codegen/example/reference_thesis.txt``); a test checks the file is current.
 
 File format, one number list per line (``%.17g``)::
@@ -24,11 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-import usm_dyn
-from controllers.aidc import AIDC, AIDCGains
-from controllers.allocation import ThrustAllocation
-from controllers.base import ControlContext
-from controllers.tracking import tracking_errors
+from usm_dyn.backends import load
+from usm_dyn.controllers.aidc import AIDC, AIDCGains
+from usm_dyn.controllers.allocation import ThrustAllocation
+from usm_dyn.controllers.base import ControlContext
+from usm_dyn.controllers.tracking import tracking_errors
+from usm_dyn.model import UsmModel
 from usm_dyn.state import random_state
 from usm_dyn.storage import write_text_atomic
 
@@ -36,7 +37,7 @@ DEFAULT_PATH = Path(__file__).resolve().parent / "example" / "reference_thesis.t
 SEED = 20181
 
 
-def cases(usm: usm_dyn.UsmModel, n: int = 3, seed: int = SEED) -> list[dict]:
+def cases(usm: UsmModel, n: int = 3, seed: int = SEED) -> list[dict]:
     """``n`` cases of ``phi`` and of ``aidc_step``, each ``{function, inputs, outputs}``
     with ``(name, array)`` lists in the generated functions' order."""
     rng = np.random.default_rng(seed)
@@ -81,7 +82,7 @@ def render(case_list: list[dict]) -> str:
 
 def main(argv=None) -> int:
     path = Path(argv[0]) if argv else DEFAULT_PATH
-    print(f"wrote {write_text_atomic(path, render(cases(usm_dyn.load('thesis'))))}")
+    print(f"wrote {write_text_atomic(path, render(cases(load('thesis'))))}")
     return 0
 
 

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.base import ControlContext
-from controllers.gains import positive_definite
-from controllers.inverse_dynamics import InverseDynamicsBase, InverseDynamicsGains
+from usm_dyn.controllers.base import ControlContext
+from usm_dyn.controllers.gains import positive_definite
+from usm_dyn.controllers.inverse_dynamics import InverseDynamicsBase, InverseDynamicsGains
 from usm_dyn.errors import ParameterError
 
 
@@ -40,7 +40,9 @@ class AIDCGains(InverseDynamicsGains):
         object.__setattr__(self, "K_theta", positive_definite("K_theta", self.K_theta, 4))
         th = np.asarray(self.theta_hat0, dtype=float).reshape(-1)
         if th.size != 4 or not np.all(np.isfinite(th)):
-            raise ParameterError(f"theta_hat0: expected 4 finite values [C_d1, C_d4, C_dC, C_dL], got {self.theta_hat0!r}")
+            raise ParameterError(
+                f"theta_hat0: expected 4 finite values [C_d1, C_d4, C_dC, C_dL], got {self.theta_hat0!r}"
+            )
         object.__setattr__(self, "theta_hat0", tuple(th.tolist()))
 
     @classmethod

@@ -17,9 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from usm_dyn.parameters import positive_number
-
-
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from controllers.tracking import TrackingErrors
+from usm_dyn.controllers.tracking import TrackingErrors
 from usm_dyn.model import UsmModel
 
 

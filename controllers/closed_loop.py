@@ -4,7 +4,7 @@ reference r(t) -> filter (3.1) -> differential IK (3.2-3.4) -> desired states
 (4.1.1) -> dynamic controller -> thrust allocation (4.3) -> plant (2.48).
 
 For interaction (thesis ch. 5, figures 5.2-5.3) an outer loop
-(:mod:`controllers.outer_loop`) sits between the filter and the IK, the
+(:mod:`usm_dyn.controllers.outer_loop`) sits between the filter and the IK, the
 end-effector touches a :class:`~usm_dyn.contact.Contact`, and a
 :class:`~usm_dyn.sensor.ForceTorqueSensor` measures the wrench.
 
@@ -31,14 +31,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controllers.aidc import AIDC
-from controllers.allocation import ThrustAllocation
-from controllers.base import ControlContext, Controller
-from controllers.kinematics import DifferentialIK, IKOptions
-from controllers.outer_loop import FilteredPose, InteractionFeedback, OuterLoop
-from controllers.reference import ReferenceFilter, StepReference
-from controllers.tracking import tracking_errors
 from usm_dyn.contact import Contact, EndEffectorMotion
+from usm_dyn.controllers.aidc import AIDC
+from usm_dyn.controllers.allocation import ThrustAllocation
+from usm_dyn.controllers.base import ControlContext, Controller
+from usm_dyn.controllers.kinematics import DifferentialIK, IKOptions
+from usm_dyn.controllers.outer_loop import FilteredPose, InteractionFeedback, OuterLoop
+from usm_dyn.controllers.reference import ReferenceFilter, StepReference
+from usm_dyn.controllers.tracking import tracking_errors
 from usm_dyn.errors import ParameterError, require_finite
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
 from usm_dyn.observer import RunObserver, step_callback
@@ -57,7 +57,7 @@ class ClosedLoop:
         plant: The true robot.
         controller: The dynamic motion controller (it holds the model it knows).
         reference: Reference ``r(t)`` of the end-effector pose (e.g.
-            :class:`~controllers.reference.StepReference`), with ``breakpoints``.
+            :class:`~usm_dyn.controllers.reference.StepReference`), with ``breakpoints``.
         ref_filter: Reference filter (3.1).
         ik: IK options.
         allocation: Thrust allocation.
@@ -111,7 +111,7 @@ class ClosedLoop:
     def compiled(self) -> bool:
         """Whether the right-hand side and the recorded signals run as one
         generated function (compiled backend, AIDC, IK at the desired
-        configuration, no outer loop or contact; see :mod:`codegen.closed_loop`)."""
+        configuration, no outer loop or contact; see :mod:`usm_dyn.codegen.closed_loop`)."""
         return self._compiled is not None
 
     @property
@@ -163,7 +163,9 @@ class ClosedLoop:
         xd_unit = xd_cfg.copy()
         xd_unit[L.p] /= np.linalg.norm(xd_unit[L.p])
         ref = FilteredPose(f[:6], f[6:], self.ref_filter.acceleration(f[:6], f[6:], self.reference(t)))
-        eta_d, eta_d_dot, eta_d_ddot = (ref.eta, ref.eta_dot, ref.eta_ddot) if self.outer is None else self.outer.command(s_outer)
+        eta_d, eta_d_dot, eta_d_ddot = (
+            (ref.eta, ref.eta_dot, ref.eta_ddot) if self.outer is None else self.outer.command(s_outer)
+        )
 
         x_d = np.concatenate([xd_unit, np.zeros(L.nv)])
         if self.ik_at == "desired":

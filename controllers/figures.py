@@ -56,7 +56,9 @@ def plot_components(t, values, title: str, ylabel: str, path: Path, bound: float
     return save_figure(fig, path)
 
 
-def plot_inputs(result: SimulationResult, label: str, path: Path, aidc: SimulationResult | None = None, extra=None) -> Path:
+def plot_inputs(
+    result: SimulationResult, label: str, path: Path, aidc: SimulationResult | None = None, extra=None
+) -> Path:
     """u_J and u_T of a run, with AIDC's (and an extra labelled run) for comparison."""
     fig, axes = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
     runs = [(label, result, "-", 0.8)]
@@ -66,7 +68,14 @@ def plot_inputs(result: SimulationResult, label: str, path: Path, aidc: Simulati
         runs.append(("AIDC", aidc, "--", 1.2))
     for (name, run, ls, lw), colour in zip(runs, ["tab:blue", "tab:orange", "k"]):
         for k, key in enumerate(("u_J", "u_T")):
-            axes[k].plot(run.t, run.signals[key], color=colour, ls=ls, lw=lw, label=[name] + [None] * (run.signals[key].shape[1] - 1))
+            axes[k].plot(
+                run.t,
+                run.signals[key],
+                color=colour,
+                ls=ls,
+                lw=lw,
+                label=[name] + [None] * (run.signals[key].shape[1] - 1),
+            )
     axes[0].set(ylabel="u_J [N m]", title=f"{label}: joint torques and thruster inputs")
     axes[1].set(ylabel="u_T [N]", xlabel="t [s]")
     for ax in axes:
@@ -99,7 +108,14 @@ def plot_damping(runs: list[tuple[str, SimulationResult]], path: Path) -> Path:
     for (label, run), colour in zip(runs, ["tab:blue", "tab:green"]):
         for i, ax in enumerate(axes.flat[:nv]):
             ax.plot(run.t, run.signals["D_hat"][:, i], color=colour, lw=0.9, label=f"phi theta_hat, {label}")
-            ax.plot(run.t, run.signals["D_true"][:, i], color="k", ls="--", lw=0.7, label="D zeta_r" if colour == "tab:blue" else None)
+            ax.plot(
+                run.t,
+                run.signals["D_true"][:, i],
+                color="k",
+                ls="--",
+                lw=0.7,
+                label="D zeta_r" if colour == "tab:blue" else None,
+            )
             ax.set_title(f"D_{i + 1}", fontsize=9)
     for ax in axes.flat[nv:]:
         ax.axis("off")
@@ -118,7 +134,9 @@ def plot_alpha_beta(result: SimulationResult, path: Path) -> Path:
     return save_figure(fig, path)
 
 
-def plot_run(result: SimulationResult, out_dir: str | Path, tag: str | None = None, aidc: SimulationResult | None = None) -> list[Path]:
+def plot_run(
+    result: SimulationResult, out_dir: str | Path, tag: str | None = None, aidc: SimulationResult | None = None
+) -> list[Path]:
     """Every single-run figure of one thesis-motion run."""
     out = Path(out_dir)
     ctrl = result.meta["controller"]

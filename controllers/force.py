@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.gains import positive_definite
-from controllers.impedance import ImpedanceControl
+from usm_dyn.controllers.gains import positive_definite
+from usm_dyn.controllers.impedance import ImpedanceControl
 from usm_dyn.errors import ParameterError
 
 
@@ -73,7 +73,8 @@ class WrenchProfile:
         if not all(np.isfinite(x) for x in times) or self.t_rise < 0 or self.rise_time <= 0 or self.fall_time <= 0 \
                 or self.t_fall < self.t_rise + self.rise_time:
             raise ParameterError(
-                "wrench profile: expected t_rise >= 0, rise_time > 0, fall_time > 0 and t_fall >= t_rise + rise_time [s], "
+                "wrench profile: expected t_rise >= 0, rise_time > 0, fall_time > 0 "
+                "and t_fall >= t_rise + rise_time [s], "
                 f"got {times}"
             )
 

@@ -45,11 +45,15 @@ def positive_vector(name: str, value, size: int | None = None, allow_zero: bool 
     if size is not None and arr.size != size:
         raise ParameterError(f"{name}: expected {size} values, got {arr.size}")
     if not np.all(np.isfinite(arr)) or np.any(arr < 0) or (not allow_zero and np.any(arr == 0)):
-        raise ParameterError(f"{name}: expected {'non-negative' if allow_zero else 'positive'} finite values, got {arr.tolist()}")
+        raise ParameterError(
+            f"{name}: expected {'non-negative' if allow_zero else 'positive'} finite values, got {arr.tolist()}"
+        )
     return arr
 
 
 def check_size(name: str, matrix: np.ndarray, size: int) -> None:
     """Raise unless ``matrix`` is ``size`` x ``size`` (checked against the plant)."""
     if matrix.shape != (size, size):
-        raise ParameterError(f"{name}: expected a {size}x{size} matrix for this robot (nv = {size}), got {matrix.shape}")
+        raise ParameterError(
+            f"{name}: expected a {size}x{size} matrix for this robot (nv = {size}), got {matrix.shape}"
+        )

@@ -14,7 +14,7 @@ the frame of ``omega_ee`` in (5.4) (``p`` is the end-effector's quaternion,
 ``p_d`` that of the Euler angles of ``eta*_2``; its sign is chosen so that
 the scalar part is >= 0, the short way round). ``omega_d = J_k,o(eta*_2)
 eta*_2_dot`` (thesis 2.9). The output reaches the inner loop through the
-command filter of :mod:`controllers.outer_loop`.
+command filter of :mod:`usm_dyn.controllers.outer_loop`.
 """
 
 from __future__ import annotations
@@ -23,10 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.gains import positive_definite
-from controllers.kinematics import euler_rate_matrix
-from controllers.outer_loop import FilteredPose, InteractionFeedback, OuterLoop
 from usm_dyn.contact import EndEffectorMotion
+from usm_dyn.controllers.gains import positive_definite
+from usm_dyn.controllers.kinematics import euler_rate_matrix
+from usm_dyn.controllers.outer_loop import FilteredPose, InteractionFeedback, OuterLoop
 from usm_dyn.state import quaternion_from_euler_xyz, rotation_to_quaternion
 
 

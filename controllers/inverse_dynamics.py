@@ -3,7 +3,7 @@
 ``tau = K_D s' + M zeta_r_dot + C(q, zeta) zeta_r + D(q, zeta) zeta_r + g``
 with ``s = zeta_tilde + Lambda y_tilde`` (4.12), ``s' = s + K_D^-1 K_P y_tilde``
 (4.13) and ``zeta_r = zeta_d + Lambda y_tilde`` (4.14). The closed loop is
-``M s_dot = -(K_D + C + D) s - K_P y_tilde``. The AIDC (:mod:`controllers.aidc`)
+``M s_dot = -(K_D + C + D) s - K_P y_tilde``. The AIDC (:mod:`usm_dyn.controllers.aidc`)
 replaces the damping term by an estimate and shares the rest.
 """
 
@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import block_diag
 
-from controllers.base import ControlContext, ControlOutput, Controller
-from controllers.gains import check_size, positive_definite
+from usm_dyn.controllers.base import ControlContext, Controller, ControlOutput
+from usm_dyn.controllers.gains import check_size, positive_definite
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,7 +63,7 @@ def control_law(K_D, K_P, Lambda, errors, model_terms, damping_term):
 
     Args:
         K_D, K_P, Lambda: Gains, (nv, nv).
-        errors: :class:`~controllers.tracking.TrackingErrors`.
+        errors: :class:`~usm_dyn.controllers.tracking.TrackingErrors`.
         model_terms: ``(zeta_r, zeta_r_dot) -> M zeta_r_dot + C zeta_r + g``.
         damping_term: ``(zeta_r, s) -> (D_hat zeta_r, extra)``.
 

@@ -60,7 +60,8 @@ def task_jacobian(usm: UsmModel, x: np.ndarray):
     euler = eta_ee[3:]
     if abs(np.cos(euler[1])) < EULER_SINGULARITY_TOL:
         raise NonFiniteError(
-            f"end-effector pitch {euler[1]:.6f} rad is at the XYZ Euler singularity (|cos| < {EULER_SINGULARITY_TOL:g})",
+            f"end-effector pitch {euler[1]:.6f} rad is at the XYZ Euler singularity "
+            f"(|cos| < {EULER_SINGULARITY_TOL:g})",
             term="euler rates",
         )
     Jw = usm.ee_jacobian_world(x)
@@ -101,7 +102,9 @@ class IKOptions:
         if self.weights is not None:
             w = np.asarray(self.weights, dtype=float).reshape(-1)
             if w.size == 0 or not np.all(np.isfinite(w)) or np.any(w <= 0):
-                raise ParameterError(f"IK weights: expected positive finite diagonal entries of W, got {self.weights!r}")
+                raise ParameterError(
+                    f"IK weights: expected positive finite diagonal entries of W, got {self.weights!r}"
+                )
             object.__setattr__(self, "weights", tuple(float(v) for v in w))
         if not (np.isfinite(self.damping) and self.damping >= 0):
             raise ParameterError(f"IK damping: expected mu >= 0, got {self.damping!r}")

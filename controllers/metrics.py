@@ -54,7 +54,9 @@ def settling_time(t: np.ndarray, s: np.ndarray, threshold: float) -> float:
     return float("nan") if above[-1] == t.size - 1 else float(t[above[-1] + 1])
 
 
-def run_metrics(label: str, result: SimulationResult, t_transient: float = T_TRANSIENT, s_threshold: float = S_THRESHOLD) -> RunMetrics:
+def run_metrics(
+    label: str, result: SimulationResult, t_transient: float = T_TRANSIENT, s_threshold: float = S_THRESHOLD
+) -> RunMetrics:
     """Metrics of one run; ``t_transient`` falls back to half the run if longer."""
     t, S = result.t, result.signals
     if t_transient >= t[-1]:
@@ -121,7 +123,9 @@ def csv_table(rows: list) -> str:
     return buf.getvalue()
 
 
-def write_tables(rows: list, out_dir: str | Path, stem: str = "summary", headers=None, note: str | None = None) -> list[Path]:
+def write_tables(
+    rows: list, out_dir: str | Path, stem: str = "summary", headers=None, note: str | None = None
+) -> list[Path]:
     """Write ``stem.md`` and ``stem.csv`` atomically; return their paths."""
     out = Path(out_dir)
     return [
@@ -155,10 +159,13 @@ class ValveMetrics:
 
 def valve_note(t_from: float, target: float, tail: float) -> str:
     return (
-        f"Valve angle and moment from the simulated valve (true h_ee(4), not the sensor). Time within 2 cRad: first time "
-        f"|valve angle - {target:.4f}| <= 0.02 rad (nan: never). Moment slope: least-squares slope of h_ee(4) over the last "
+        "Valve angle and moment from the simulated valve (true h_ee(4), not the sensor). "
+        "Time within 2 cRad: first time "
+        f"|valve angle - {target:.4f}| <= 0.02 rad (nan: never). "
+        "Moment slope: least-squares slope of h_ee(4) over the last "
         f"{tail:g} s. Moment tracking (FC): RMS of h_ee_m(4) - h_ee_d(4) (nan without a command). End-effector errors: "
-        f"eta_ee - eta*_ee_d for t >= {t_from:g} s, position as the Euclidean norm, orientation as the largest pitch or "
+        f"eta_ee - eta*_ee_d for t >= {t_from:g} s, position as the Euclidean norm, "
+        "orientation as the largest pitch or "
         "yaw error. Effort as in the motion table."
     )
 

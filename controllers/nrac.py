@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.base import ControlContext, ControlOutput, Controller
-from controllers.gains import positive_vector
+from usm_dyn.controllers.base import ControlContext, Controller, ControlOutput
+from usm_dyn.controllers.gains import positive_vector
 from usm_dyn.errors import ParameterError
 from usm_dyn.parameters import positive_number
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.gains import positive_definite
+from usm_dyn.controllers.gains import positive_definite
 from usm_dyn.errors import ParameterError
 
 
@@ -110,7 +110,9 @@ class RampReference:
     def __post_init__(self) -> None:
         _check_poses(self, "ramp reference")
         if not (np.isfinite(self.t_start) and np.isfinite(self.t_end) and 0 <= self.t_start < self.t_end):
-            raise ParameterError(f"ramp reference: expected 0 <= t_start < t_end [s], got {self.t_start!r}, {self.t_end!r}")
+            raise ParameterError(
+                f"ramp reference: expected 0 <= t_start < t_end [s], got {self.t_start!r}, {self.t_end!r}"
+            )
 
     def __call__(self, t: float) -> np.ndarray:
         w = min(max((t - self.t_start) / (self.t_end - self.t_start), 0.0), 1.0)

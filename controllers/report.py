@@ -8,12 +8,12 @@ from typing import Callable
 
 import numpy as np
 
-from controllers.figures import plot_damping, plot_inputs, plot_run, plot_theta_hat
-from controllers.metrics import markdown_table, run_metrics, write_tables
-from controllers.scenario import thesis_motion
+from usm_dyn.controllers.figures import plot_damping, plot_inputs, plot_run, plot_theta_hat
+from usm_dyn.controllers.metrics import markdown_table, run_metrics, write_tables
+from usm_dyn.controllers.scenario import thesis_motion
 
 #: (tag, controller, plant theta, initial estimate): the runs of thesis 4.5,
-#: each on its controller's default solver (controllers.scenario.SOLVERS).
+#: each on its controller's default solver (usm_dyn.controllers.scenario.SOLVERS).
 RUNS = (
     ("id", "id", None, None),
     ("aidc", "aidc", None, None),
@@ -55,12 +55,17 @@ def thesis_motion_report(
     theta_05 = np.array(results["aidc_theta05"].meta["model"]["theta"])
     written.append(
         plot_theta_hat(
-            [("theta = " + str(theta_default.tolist()), aidc, theta_default), ("theta = 0.5", results["aidc_theta05"], theta_05)],
+            [
+                ("theta = " + str(theta_default.tolist()), aidc, theta_default),
+                ("theta = 0.5", results["aidc_theta05"], theta_05),
+            ],
             "AIDC: theta_hat against theta (thesis fig. 4.5)",
             out / "aidc_theta_hat.png",
         )
     )
-    written.append(plot_damping([("theta default", aidc), ("theta = 0.5", results["aidc_theta05"])], out / "aidc_D.png"))
+    written.append(
+        plot_damping([("theta default", aidc), ("theta = 0.5", results["aidc_theta05"])], out / "aidc_D.png")
+    )
     if "nrac" in results:
         written.append(
             plot_inputs(results["nrac"], "NRAC, theta_hat(0) = 0", out / "nrac_inputs.png", aidc=aidc,
@@ -68,7 +73,10 @@ def thesis_motion_report(
         )
         written.append(
             plot_theta_hat(
-                [("theta_hat(0) = 0", results["nrac"], None), ("theta_hat(0) = [1,2,50,2,2]", results["nrac_theta0"], None)],
+                [
+                    ("theta_hat(0) = 0", results["nrac"], None),
+                    ("theta_hat(0) = [1,2,50,2,2]", results["nrac_theta0"], None),
+                ],
                 "NRAC: bound estimates (thesis fig. 4.15)",
                 out / "nrac_theta_hat.png",
             )
@@ -98,7 +106,7 @@ VALVE_RUNS = (
 def _valve_run(case: tuple) -> tuple:
     """One of :data:`VALVE_RUNS` (module-level, so a process pool can run it):
     ``(tag, result or None, failure message or None)``."""
-    from controllers.valve import thesis_valve
+    from usm_dyn.controllers.valve import thesis_valve
     from usm_dyn.errors import UsmError
 
     tag, controller, stuck, with_valve, t_final = case
@@ -125,12 +133,14 @@ def thesis_valve_report(out_dir: str | Path, t_final: float = 100.0, log: Callab
     """
     from concurrent.futures import ProcessPoolExecutor
 
-    from controllers.metrics import valve_markdown, valve_metrics, write_valve_tables
-    from controllers.valve_figures import plot_inputs_with_without, plot_stuck, plot_valve_run
+    from usm_dyn.controllers.metrics import valve_markdown, valve_metrics, write_valve_tables
+    from usm_dyn.controllers.valve_figures import plot_inputs_with_without, plot_stuck, plot_valve_run
     from usm_dyn.storage import write_text_atomic
 
     out = Path(out_dir)
-    cases = [(tag, c, stuck, valve, t_final if t is None else min(t, t_final)) for tag, c, stuck, valve, t in VALVE_RUNS]
+    cases = [
+        (tag, c, stuck, valve, t_final if t is None else min(t, t_final)) for tag, c, stuck, valve, t in VALVE_RUNS
+    ]
     results, failures, written = {}, {}, []
     log(f"running {', '.join(c[0] for c in cases)} ({jobs} at a time) ...")
     with ProcessPoolExecutor(max_workers=max(1, int(jobs))) as pool:
@@ -139,14 +149,19 @@ def thesis_valve_report(out_dir: str | Path, t_final: float = 100.0, log: Callab
                 log(f"  {tag}: failed: {failure}")
                 failures[tag] = failure
                 continue
-            log(f"  {tag}: {res.t[-1]:g} s in {res.meta['wall_time_s']:.1f} s wall, {res.meta['solver']['nfev']} evaluations")
+            log(
+                f"  {tag}: {res.t[-1]:g} s in {res.meta['wall_time_s']:.1f} s wall, "
+                f"{res.meta['solver']['nfev']} evaluations"
+            )
             results[tag] = res
             written.append(res.save(out / f"{tag}.npz"))
     for tag, res in results.items():
         if tag != "ic_no_valve":
             written += plot_valve_run(res, out, tag=tag)
     if {"ic", "ic_no_valve"} <= set(results):
-        written.append(plot_inputs_with_without(results["ic"], results["ic_no_valve"], out / "inputs_with_without_valve.png"))
+        written.append(
+            plot_inputs_with_without(results["ic"], results["ic_no_valve"], out / "inputs_with_without_valve.png")
+        )
     if {"ic_stuck", "fc_stuck"} <= set(results):
         written.append(plot_stuck(results["ic_stuck"], results["fc_stuck"], out / "stuck_valve.png"))
     rows = [valve_metrics(tag, res) for tag, res in results.items()]

@@ -11,16 +11,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-import usm_dyn
-from controllers.aidc import AIDC, AIDCGains
-from controllers.base import Controller
-from controllers.closed_loop import ClosedLoop
-from controllers.inverse_dynamics import InverseDynamics, InverseDynamicsGains
-from controllers.nrac import NRAC, NRACGains
-from controllers.reference import StepReference
-from controllers.sta import STA, STAGains
+from usm_dyn.backends import load
+from usm_dyn.controllers.aidc import AIDC, AIDCGains
+from usm_dyn.controllers.base import Controller
+from usm_dyn.controllers.closed_loop import ClosedLoop
+from usm_dyn.controllers.inverse_dynamics import InverseDynamics, InverseDynamicsGains
+from usm_dyn.controllers.nrac import NRAC, NRACGains
+from usm_dyn.controllers.reference import StepReference
+from usm_dyn.controllers.sta import STA, STAGains
 from usm_dyn.errors import ParameterError, VariantError
+from usm_dyn.model import UsmModel
 from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
 from usm_dyn.simulation import SimulationResult
 
@@ -58,7 +58,7 @@ SOLVERS = {
 }
 
 
-def make_controller(name: str, usm: usm_dyn.UsmModel, theta0=None) -> Controller:
+def make_controller(name: str, usm: UsmModel, theta0=None) -> Controller:
     """A controller of spec §5 with the thesis's gains.
 
     Args:
@@ -110,7 +110,7 @@ def thesis_motion(
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.observer`).
     """
-    plant = usm_dyn.load("thesis", theta=theta, backend=backend)
+    plant = load("thesis", theta=theta, backend=backend)
     ctrl = make_controller(controller, plant, theta0)
     solver = SOLVERS[controller]
     loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME))

@@ -16,9 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.base import ControlContext, ControlOutput, Controller
+from usm_dyn.controllers.base import ControlContext, Controller, ControlOutput
 from usm_dyn.parameters import positive_number
-
 
 
 @dataclass(frozen=True)
@@ -83,6 +82,10 @@ class STA(Controller):
         beta = g.beta(alpha)
         u_st = -alpha * np.sqrt(np.abs(s)) * sgn + v
         alpha_dot = np.where(np.abs(s) > g.alpha_m, g.alpha_rate, 0.0)
-        tau = usm.mass_matrix(x) @ (e.zeta_d_star_dot + (e.y_tilde_dot - u_st) / g.lambda_) + usm.coriolis(x) + usm.restoring(x)
+        tau = (
+            usm.mass_matrix(x) @ (e.zeta_d_star_dot + (e.y_tilde_dot - u_st) / g.lambda_)
+            + usm.coriolis(x)
+            + usm.restoring(x)
+        )
         xc_dot = np.concatenate([-0.5 * beta * sgn, alpha_dot])
         return ControlOutput(tau=tau, xc_dot=xc_dot, s=s, signals={"alpha": alpha.copy(), "beta": beta, "u_ST": u_st})

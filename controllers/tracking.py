@@ -38,7 +38,7 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 class VectorOps:
     """The vector operations the error formulas use, with numpy.
 
-    :mod:`codegen.aidc_step` passes casadi's, so the generated controller
+    :mod:`usm_dyn.codegen.aidc_step` passes casadi's, so the generated controller
     evaluates these same formulas.
     """
 

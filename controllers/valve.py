@@ -31,16 +31,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-import usm_dyn
-from controllers.aidc import AIDC, AIDCGains
-from controllers.closed_loop import ClosedLoop
-from controllers.force import ForceGains, ForceImpedanceControl, WrenchProfile
-from controllers.impedance import ImpedanceControl
-from controllers.kinematics import IKOptions
-from controllers.outer_loop import CommandFilterGains
-from controllers.reference import RampReference, ReferenceFilter, ReferenceFilterGains
-from controllers.scenario import SOLVERS
+from usm_dyn.backends import load
 from usm_dyn.contact import ValveParameters, thesis_valve_contact
+from usm_dyn.controllers.aidc import AIDC, AIDCGains
+from usm_dyn.controllers.closed_loop import ClosedLoop
+from usm_dyn.controllers.force import ForceGains, ForceImpedanceControl, WrenchProfile
+from usm_dyn.controllers.impedance import ImpedanceControl
+from usm_dyn.controllers.kinematics import IKOptions
+from usm_dyn.controllers.outer_loop import CommandFilterGains
+from usm_dyn.controllers.reference import RampReference, ReferenceFilter, ReferenceFilterGains
+from usm_dyn.controllers.scenario import SOLVERS
 from usm_dyn.errors import ParameterError, VariantError
 from usm_dyn.parameters import positive_number
 from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
@@ -104,7 +104,9 @@ class ValveTask:
             if not (isinstance(value, (int, float)) and np.isfinite(value)):
                 raise ParameterError(f"valve task {name}: expected a finite number, got {value!r}")
         if not 0 <= self.ramp_start < self.ramp_end:
-            raise ParameterError(f"valve task: expected 0 <= ramp_start < ramp_end [s], got {self.ramp_start}, {self.ramp_end}")
+            raise ParameterError(
+                f"valve task: expected 0 <= ramp_start < ramp_end [s], got {self.ramp_start}, {self.ramp_end}"
+            )
         if self.fc_peak_moment == 0 or self.fc_ramp_time <= 0 or self.fc_rise_start < 0 or self.stuck_time < 0:
             raise ParameterError("valve task: expected a non-zero fc_peak_moment, fc_ramp_time > 0, "
                                  "fc_rise_start >= 0 and stuck_time >= 0")
@@ -133,8 +135,20 @@ class ValveTask:
                              t_fall, self.fc_ramp_time)
 
     def describe(self) -> dict:
-        out = {k: getattr(self, k) for k in ("target_angle", "ramp_start", "ramp_end", "fc_peak_moment", "fc_final_angle",
-                                              "fc_rise_start", "fc_ramp_time", "stuck_time", "fc_gain_scale")}
+        out = {
+            k: getattr(self, k)
+            for k in (
+                "target_angle",
+                "ramp_start",
+                "ramp_end",
+                "fc_peak_moment",
+                "fc_final_angle",
+                "fc_rise_start",
+                "fc_ramp_time",
+                "stuck_time",
+                "fc_gain_scale",
+            )
+        }
         g = self.reference_filter
         out["reference_filter"] = {"M_d": g.M_d.tolist(), "D_d": g.D_d.tolist(), "G_d": g.G_d.tolist()}
         return out
@@ -174,7 +188,7 @@ def valve_loop(
     if stuck and not with_valve:
         raise ParameterError("stuck applies to the valve; it cannot be combined with with_valve=False")
     task = task or ValveTask()
-    plant = usm_dyn.load("gripper", theta=theta, backend=backend)
+    plant = load("gripper", theta=theta, backend=backend)
     n = plant.n_joints
     aidc = AIDC(plant, AIDCGains.thesis(n))
     contact = thesis_valve_contact(task.stuck_time if stuck else None) if with_valve else None
@@ -219,9 +233,9 @@ def thesis_valve(
         seed: Seed of the sensor noise.
         t_final: Duration [s].
         command_bandwidth: Command filter bandwidth [rad/s] (default
-            :class:`~controllers.outer_loop.CommandFilterGains`).
+            :class:`~usm_dyn.controllers.outer_loop.CommandFilterGains`).
         method, rtol, atol, max_step, dt_out: Integrator; default AIDC's
-            (:data:`controllers.scenario.SOLVERS`).
+            (:data:`usm_dyn.controllers.scenario.SOLVERS`).
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.observer`).
     """
@@ -239,5 +253,11 @@ def thesis_valve(
         dt_out=dt_out, max_step=max_step, atol_velocity=None if explicit else solver.atol_velocity,
         progress=progress, observers=observers,
     )
-    meta = {**result.meta, "scenario": "thesis-valve", "task": task.describe(), "stuck": stuck, "with_valve": with_valve}
+    meta = {
+        **result.meta,
+        "scenario": "thesis-valve",
+        "task": task.describe(),
+        "stuck": stuck,
+        "with_valve": with_valve,
+    }
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)

@@ -105,7 +105,9 @@ def plot_inputs_with_without(with_valve: SimulationResult, without: SimulationRe
         for ax, key in zip(axes, ("u_T", "u_J")):
             values = run.signals[key]
             ax.plot(run.t, values, color=colour, ls=ls, lw=0.8, label=[name] + [None] * (values.shape[1] - 1))
-    axes[0].set(ylabel="u_T [N]", title=f"{_label(with_valve)}: thruster inputs and joint torques, with and without the valve")
+    axes[0].set(
+        ylabel="u_T [N]", title=f"{_label(with_valve)}: thruster inputs and joint torques, with and without the valve"
+    )
     axes[1].set(ylabel="u_J [N m]", xlabel="t [s]")
     for ax in axes:
         ax.legend(loc="best", fontsize=8)
@@ -131,10 +133,15 @@ def plot_stuck(ic: SimulationResult, fc: SimulationResult, path: Path) -> Path:
 def plot_valve_run(result: SimulationResult, out_dir: str | Path, tag: str | None = None) -> list[Path]:
     """Every single-run figure of one thesis-valve run."""
     out = Path(out_dir)
-    tag = tag or (result.meta.get("outer_loop") or {"name": "aidc"})["name"] + ("_stuck" if result.meta.get("stuck") else "")
+    tag = tag or (result.meta.get("outer_loop") or {"name": "aidc"})["name"] + (
+        "_stuck" if result.meta.get("stuck") else ""
+    )
     paths = [plot_eta_ee(result, out / f"{tag}_eta_ee.png")]
     if "valve_angle" in result.signals:
-        paths += [plot_valve_angle(result, out / f"{tag}_valve_angle.png"), plot_wrench(result, out / f"{tag}_wrench.png")]
+        paths += [
+            plot_valve_angle(result, out / f"{tag}_valve_angle.png"),
+            plot_wrench(result, out / f"{tag}_wrench.png"),
+        ]
     if "h_ee_d" in result.signals:
         paths.append(plot_wrench_tracking(result, out / f"{tag}_wrench_tracking.png"))
     return paths

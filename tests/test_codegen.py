@@ -17,15 +17,15 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import random_state
 
 import usm_dyn
-from codegen import reference
-from codegen.build import build_functions, cache_key, generate
-from codegen.symbolic import SymbolicUsm
-from conftest import random_state
-from controllers.closed_loop import ClosedLoop
-from controllers.reference import StepReference
-from controllers.scenario import THESIS_TARGET, make_controller
+from usm_dyn.codegen import reference
+from usm_dyn.codegen.build import build_functions, cache_key, generate
+from usm_dyn.codegen.symbolic import SymbolicUsm
+from usm_dyn.controllers.closed_loop import ClosedLoop
+from usm_dyn.controllers.reference import StepReference
+from usm_dyn.controllers.scenario import THESIS_TARGET, make_controller
 from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
 
 CHAIN20 = ("LS" * 10, "yz" * 9 + "y")  # a generated 20-link chain
@@ -174,9 +174,9 @@ def test_c_harness_passes(compiled, tmp_path):
 
 
 def test_cache_key_tracks_parameters_and_urdf(tmp_path, rng):
-    small = usm_dyn.UsmModel.from_chain(("LSL", "yz"), backend="compiled", cache_dir=tmp_path)
+    small = usm_dyn.from_chain(("LSL", "yz"), backend="compiled", cache_dir=tmp_path)
     assert [p.name for p in tmp_path.iterdir()] == [cache_key(small)]
-    again = usm_dyn.UsmModel.from_chain(("LSL", "yz"), backend="compiled", cache_dir=tmp_path)
+    again = usm_dyn.from_chain(("LSL", "yz"), backend="compiled", cache_dir=tmp_path)
     assert again.library.path == small.library.path and len(list(tmp_path.iterdir())) == 1
 
     # A parameter baked into the code (drag coefficients of the parameter file,
@@ -184,7 +184,7 @@ def test_cache_key_tracks_parameters_and_urdf(tmp_path, rng):
     params = small.params
     for changed in (dataclasses.replace(params, hydro=params.hydro.with_theta([0.5, 0.1, 0.8, 0.1])),
                     dataclasses.replace(params, environment=dataclasses.replace(params.environment, rho=1025.0))):
-        other = usm_dyn.UsmModel.from_chain(("LSL", "yz"), params=changed, backend="compiled", cache_dir=tmp_path)
+        other = usm_dyn.from_chain(("LSL", "yz"), params=changed, backend="compiled", cache_dir=tmp_path)
         assert cache_key(other) != cache_key(small)
         ref = usm_dyn.UsmModel.from_chain(("LSL", "yz"), params=changed)
         x = random_state(ref, rng)
@@ -199,7 +199,7 @@ def test_cache_key_tracks_parameters_and_urdf(tmp_path, rng):
 def test_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setenv("CC", "/nonexistent/cc")
     with pytest.raises(usm_dyn.CodegenError, match="apt-get install gcc"):
-        usm_dyn.UsmModel.from_chain(("LSL", "yz"), backend="compiled", cache_dir=tmp_path)
+        usm_dyn.from_chain(("LSL", "yz"), backend="compiled", cache_dir=tmp_path)
     assert not list(tmp_path.iterdir())
 
 

@@ -6,10 +6,18 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import random_state
 from scipy.integrate import solve_ivp
 
-from conftest import random_state
-from usm_dyn.contact import Contact, EndEffectorMotion, Valve, ValveParameters, Wall, WallParameters, thesis_valve_contact
+from usm_dyn.contact import (
+    Contact,
+    EndEffectorMotion,
+    Valve,
+    ValveParameters,
+    Wall,
+    WallParameters,
+    thesis_valve_contact,
+)
 from usm_dyn.errors import ParameterError, StateError
 from usm_dyn.sensor import ForceTorqueSensor, SensorParameters
 

@@ -5,17 +5,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import advance, random_state
 
 import usm_dyn
-from conftest import advance, random_state
-from controllers.aidc import AIDCGains
-from controllers.allocation import ThrustAllocation
-from controllers.inverse_dynamics import InverseDynamicsGains
-from controllers.kinematics import DifferentialIK, IKOptions, task_jacobian
-from controllers.nrac import NRACGains
-from controllers.reference import ReferenceFilter, StepReference
-from controllers.sta import STA, STAGains
-from controllers.tracking import quaternion_error, tracking_errors
+from usm_dyn.controllers.aidc import AIDCGains
+from usm_dyn.controllers.allocation import ThrustAllocation
+from usm_dyn.controllers.inverse_dynamics import InverseDynamicsGains
+from usm_dyn.controllers.kinematics import DifferentialIK, IKOptions, task_jacobian
+from usm_dyn.controllers.nrac import NRACGains
+from usm_dyn.controllers.reference import ReferenceFilter, StepReference
+from usm_dyn.controllers.sta import STA, STAGains
+from usm_dyn.controllers.tracking import quaternion_error, tracking_errors
 from usm_dyn.state import euler_xyz, quaternion_from_euler_xyz, quaternion_to_rotation, rotation_to_quaternion
 
 
@@ -66,11 +66,15 @@ def test_ik_solutions_against_numpy(thesis, rng):
     # Damped least squares: argmin |J zeta - eta_dot|^2 + mu^2 |zeta|^2.
     mu = 0.3
     zeta_dls = DifferentialIK(thesis, IKOptions(damping=mu)).solve(x, eta_dot)
-    lstsq = np.linalg.lstsq(np.vstack([J, mu * np.eye(thesis.nv)]), np.concatenate([eta_dot, np.zeros(thesis.nv)]), rcond=None)[0]
+    lstsq = np.linalg.lstsq(
+        np.vstack([J, mu * np.eye(thesis.nv)]), np.concatenate([eta_dot, np.zeros(thesis.nv)]), rcond=None
+    )[0]
     np.testing.assert_allclose(zeta_dls, lstsq, atol=1e-10)
 
 
-@pytest.mark.parametrize("options", [IKOptions(), IKOptions(weights=tuple(np.linspace(0.5, 2, 14))), IKOptions(damping=0.2)])
+@pytest.mark.parametrize(
+    "options", [IKOptions(), IKOptions(weights=tuple(np.linspace(0.5, 2, 14))), IKOptions(damping=0.2)]
+)
 def test_ik_derivative_matches_finite_differences(thesis, rng, options):
     """zeta_d(t) = IK(c(t), eta_dot(t)) along c_dot = zeta_d and eta_dot(t) = eta_dot + t eta_ddot."""
     ik = DifferentialIK(thesis, options)
@@ -151,7 +155,7 @@ def test_allocation_reproduces_the_generalized_force(thesis, rng):
 
 
 def test_sta_alpha_grows_only_outside_the_boundary(thesis, rng):
-    from controllers.base import ControlContext
+    from usm_dyn.controllers.base import ControlContext
 
     sta = STA(thesis, STAGains())
     L = thesis.layout
@@ -172,10 +176,24 @@ def test_sta_alpha_grows_only_outside_the_boundary(thesis, rng):
 @pytest.mark.parametrize(
     "make, match",
     [
-        (lambda: InverseDynamicsGains(K_D=-np.eye(14), K_P=np.eye(14), Lambda=np.eye(14)), "K_D: expected a positive definite"),
-        (lambda: InverseDynamicsGains(K_D=np.eye(14), K_P=np.ones((14, 13)), Lambda=np.eye(14)), r"K_P: expected a square matrix"),
-        (lambda: InverseDynamicsGains(K_D=np.eye(14), K_P=np.eye(14), Lambda=np.triu(np.ones((14, 14)))), "Lambda: expected a symmetric"),
-        (lambda: AIDCGains.thesis(8).__class__(K_D=np.eye(14), K_P=np.eye(14), Lambda=np.eye(14), K_theta=np.diag([1, 1, 0, 1])), "K_theta: expected a positive definite"),
+        (
+            lambda: InverseDynamicsGains(K_D=-np.eye(14), K_P=np.eye(14), Lambda=np.eye(14)),
+            "K_D: expected a positive definite",
+        ),
+        (
+            lambda: InverseDynamicsGains(K_D=np.eye(14), K_P=np.ones((14, 13)), Lambda=np.eye(14)),
+            r"K_P: expected a square matrix",
+        ),
+        (
+            lambda: InverseDynamicsGains(K_D=np.eye(14), K_P=np.eye(14), Lambda=np.triu(np.ones((14, 14)))),
+            "Lambda: expected a symmetric",
+        ),
+        (
+            lambda: AIDCGains.thesis(8).__class__(
+                K_D=np.eye(14), K_P=np.eye(14), Lambda=np.eye(14), K_theta=np.diag([1, 1, 0, 1])
+            ),
+            "K_theta: expected a positive definite",
+        ),
         (lambda: STAGains(lambda_=-15.0), r"lambda_: expected a number > 0"),
         (lambda: STAGains(alpha_m=0.0), r"alpha_m: expected a number > 0"),
         (lambda: NRACGains(f=(1, 2, 3)), r"f: expected 5 values, got 3"),
@@ -188,7 +206,7 @@ def test_bad_gains_are_rejected_naming_the_gain(make, match):
 
 
 def test_gains_of_the_wrong_size_for_the_robot(thesis, gripper):
-    from controllers.aidc import AIDC
+    from usm_dyn.controllers.aidc import AIDC
 
     with pytest.raises(usm_dyn.ParameterError, match=r"K_D: expected a 15x15 matrix for this robot \(nv = 15\)"):
         AIDC(gripper, AIDCGains.thesis(8))

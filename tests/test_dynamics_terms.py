@@ -8,10 +8,10 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import advance, random_state
 from scipy.integrate import quad
 
 import usm_dyn
-from conftest import advance, random_state
 
 VARIANTS = ["thesis", "gripper"]
 
@@ -189,7 +189,9 @@ def test_ee_jacobians_match_finite_differences(usm, rng):
     # J_w (thesis 2.26): inertial linear velocity and angular velocity.
     R = ee_world(usm, x).rotation
     h = 1e-6
-    v_world = (ee_world(usm, advance(usm, x, zeta, h)).translation - ee_world(usm, advance(usm, x, zeta, -h)).translation) / (2 * h)
+    v_world = (
+        ee_world(usm, advance(usm, x, zeta, h)).translation - ee_world(usm, advance(usm, x, zeta, -h)).translation
+    ) / (2 * h)
     np.testing.assert_allclose(usm.ee_jacobian_world(x) @ zeta, np.concatenate([v_world, R @ fd_body[3:]]), atol=1e-7)
 
 
@@ -226,7 +228,9 @@ def test_restoring_is_the_gradient_of_the_potential(usm, rng):
         x = random_state(usm, rng)
         d = rng.normal(size=usm.nv)
         h = 1e-6
-        dV = (reference_potential(usm, advance(usm, x, d, h)) - reference_potential(usm, advance(usm, x, d, -h))) / (2 * h)
+        dV = (reference_potential(usm, advance(usm, x, d, h)) - reference_potential(usm, advance(usm, x, d, -h))) / (
+            2 * h
+        )
         assert usm.restoring(x) @ d == pytest.approx(dV, rel=1e-6, abs=1e-7)
     assert usm.potential_energy(x) == pytest.approx(reference_potential(usm, x), rel=1e-12, abs=1e-9)
 

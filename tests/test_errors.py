@@ -65,7 +65,9 @@ def test_urdf_without_the_links_the_parameters_name(tmp_path):
 
 
 def test_urdf_whose_link_disagrees_with_its_kind(tmp_path):
-    text = (data_dir() / "usm_thesis.urdf").read_text().replace('<mass value="31.41592653589793"/>', '<mass value="30"/>')
+    text = (
+        (data_dir() / "usm_thesis.urdf").read_text().replace('<mass value="31.41592653589793"/>', '<mass value="30"/>')
+    )
     bad = tmp_path / "heavy.urdf"
     bad.write_text(text)
     with pytest.raises(usm_dyn.ModelError, match="link_4 should be a kind-M link"):

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
-from controllers.force import ForceGains, ForceImpedanceControl, WrenchProfile
-from controllers.impedance import ImpedanceControl, ImpedanceGains, impedance_errors
-from controllers.outer_loop import CommandFilter, CommandFilterGains, FilteredPose, InteractionFeedback
 from usm_dyn.contact import EndEffectorMotion
+from usm_dyn.controllers.force import ForceGains, ForceImpedanceControl, WrenchProfile
+from usm_dyn.controllers.impedance import ImpedanceControl, ImpedanceGains, impedance_errors
+from usm_dyn.controllers.outer_loop import CommandFilter, CommandFilterGains, FilteredPose, InteractionFeedback
 from usm_dyn.errors import ParameterError
 from usm_dyn.state import rotation_from_euler_xyz
 
@@ -69,7 +69,9 @@ def feedback(eta_ee, h_m=None, h_m_dot=None):
                                np.zeros(6) if h_m is None else h_m, np.zeros(6) if h_m_dot is None else h_m_dot)
 
 
-@pytest.mark.parametrize("make", [lambda: ImpedanceControl(), lambda: ForceImpedanceControl(WrenchProfile((0, 0, 0, 6, 0, 0), 1, 1, 3, 1))])
+@pytest.mark.parametrize(
+    "make", [lambda: ImpedanceControl(), lambda: ForceImpedanceControl(WrenchProfile((0, 0, 0, 6, 0, 0), 1, 1, 3, 1))]
+)
 def test_outer_loops_start_bumpless(make):
     """At t = 0, at rest, with the reference (or zero wrench) where the
     end-effector is, the law's output is the end-effector pose."""

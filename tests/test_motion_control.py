@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 import usm_dyn
-from controllers.aidc import AIDC, AIDCGains, lyapunov
-from controllers.closed_loop import ClosedLoop
-from controllers.inverse_dynamics import InverseDynamics, InverseDynamicsGains
-from controllers.nrac import NRAC, NRACGains
-from controllers.reference import StepReference
-from controllers.scenario import SOLVERS, THESIS_TARGET, make_controller
-from controllers.sta import STA, STAGains
+from usm_dyn.controllers.aidc import AIDC, AIDCGains, lyapunov
+from usm_dyn.controllers.closed_loop import ClosedLoop
+from usm_dyn.controllers.inverse_dynamics import InverseDynamics, InverseDynamicsGains
+from usm_dyn.controllers.nrac import NRAC, NRACGains
+from usm_dyn.controllers.reference import StepReference
+from usm_dyn.controllers.scenario import SOLVERS, THESIS_TARGET, make_controller
+from usm_dyn.controllers.sta import STA, STAGains
 from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
 
 
@@ -31,7 +31,9 @@ def test_inverse_dynamics_drives_s_to_zero_exponentially(plant, x0):
     at least as fast as ``e^{-t}`` after the first 0.2 s (measured: rate 1.15 /s)."""
     x_start = x0.copy()
     x_start[plant.layout.zeta] = 0.05 * np.random.default_rng(5).normal(size=plant.nv)
-    loop = ClosedLoop(plant, InverseDynamics(plant, InverseDynamicsGains.thesis(8)), StepReference((0.0,) * 6, t_step=0.0))
+    loop = ClosedLoop(
+        plant, InverseDynamics(plant, InverseDynamicsGains.thesis(8)), StepReference((0.0,) * 6, t_step=0.0)
+    )
     result = loop.run(x_start, 3.0, dt_out=0.1)
     norm_s = np.linalg.norm(result.signals["s"], axis=1)
     t = result.t
@@ -50,7 +52,12 @@ def test_aidc_lyapunov_function_is_non_increasing(plant, x0):
     loop = ClosedLoop(plant, AIDC(plant, gains), StepReference(THESIS_TARGET, t_step=0.2))
     result = loop.run(x0, 1.5, dt_out=0.02, rtol=1e-8, atol=1e-10)
     S, theta = result.signals, plant.theta
-    V = np.array([lyapunov(plant, gains, x, s, y, th, theta) for x, s, y, th in zip(result.x, S["s"], S["y_tilde"], S["theta_hat"])])
+    V = np.array(
+        [
+            lyapunov(plant, gains, x, s, y, th, theta)
+            for x, s, y, th in zip(result.x, S["s"], S["y_tilde"], S["theta_hat"])
+        ]
+    )
     assert V[0] == pytest.approx(0.5 * theta @ gains.K_theta @ theta, rel=1e-12)
     assert np.abs(S["eta_ee_d"][-1] - S["eta_ee_d"][0]).max() > 0.05  # the reference really moved
     assert np.all(np.diff(V) <= 1e-8 * V[0])

@@ -33,7 +33,9 @@ def test_bar_is_absent_when_the_stream_is_not_a_terminal():
     assert out.getvalue() == ""
 
 
-@pytest.mark.parametrize("stream, quiet, shown", [(Terminal, False, True), (io.StringIO, False, False), (Terminal, True, False)])
+@pytest.mark.parametrize(
+    "stream, quiet, shown", [(Terminal, False, True), (io.StringIO, False, False), (Terminal, True, False)]
+)
 def test_cli_draws_the_bar_only_on_a_terminal_and_not_with_quiet(monkeypatch, capsys, tmp_path, stream, quiet, shown):
     err = stream()
     monkeypatch.setattr(progress, "DELAY", 0.0)

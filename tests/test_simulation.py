@@ -163,7 +163,10 @@ def test_cli_errors_are_one_line(capsys):
 
 def test_cli_closed_loop_errors_are_one_line(capsys):
     assert cli_main(["simulate", "thesis-motion", "--controller", "pid"]) == 2
-    assert "unknown controller 'pid' for thesis-motion; expected one of ['id', 'aidc', 'sta', 'nrac']" in capsys.readouterr().err
+    assert (
+        "unknown controller 'pid' for thesis-motion; expected one of ['id', 'aidc', 'sta', 'nrac']"
+        in capsys.readouterr().err
+    )
     assert cli_main(["simulate", "thesis-motion", "--controller", "aidc", "--theta0", "1,2,3"]) == 2
     assert "theta_hat0: expected 4 finite values" in capsys.readouterr().err
     assert cli_main(["simulate", "thesis-motion", "--controller", "sta", "--theta0", "1,2,3,4"]) == 2

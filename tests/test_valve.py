@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.reference import ReferenceFilterGains
-from controllers.valve import ValveTask, thesis_valve, valve_loop
+from usm_dyn.controllers.reference import ReferenceFilterGains
+from usm_dyn.controllers.valve import ValveTask, thesis_valve, valve_loop
 from usm_dyn.errors import ParameterError, VariantError
 
 #: Compressed timeline: ramp 1-5 s, filter settling in ~3 s, the valve sticks at 2 s.
@@ -66,7 +66,7 @@ def test_ic_loop_goes_unstable_once_aidc_overestimates_linear_drag(C_dL_hat, uns
     """The cause of the IC run's oscillation (docs/thesis-valve.md): AIDC's
     linear drag estimate absorbs the valve's viscous moment, and past about
     1.55 (true 0.1) the IC loop has an unstable mode near 36 rad/s, even at rest."""
-    from controllers.aidc import AIDC, AIDCGains
+    from usm_dyn.controllers.aidc import AIDC, AIDCGains
 
     loop, x0 = valve_loop("ic")
     g = loop.controller.gains
@@ -123,7 +123,7 @@ def test_stuck_valve_makes_fc_unstable():
 def test_loss_of_contact_runs_through():
     """The end-effector is pulled back 5 cm past the wall and returns: the
     wall force drops to zero and comes back without the integration failing."""
-    from controllers.reference import RampReference
+    from usm_dyn.controllers.reference import RampReference
 
     loop, x0 = valve_loop("ic", task=FAST)
     loop.reference = RampReference((-0.05, 0.0, 0.0, 0.0, 0.0, 0.0), 0.5, 1.5)
@@ -176,8 +176,14 @@ def test_cli_simulate_thesis_valve_writes_run_figures_and_table(tmp_path, capsys
     assert f"saved {out}" in printed and "final angle [rad]" in printed
     with np.load(out) as npz:
         assert {"valve_angle", "h_ee", "h_ee_m", "h_ee_d", "eta_ee_d_star"} <= set(npz.files)
-    for name in ("fc_stuck_eta_ee.png", "fc_stuck_valve_angle.png", "fc_stuck_wrench.png", "fc_stuck_wrench_tracking.png",
-                 "fc_stuck_summary.md", "fc_stuck_summary.csv"):
+    for name in (
+        "fc_stuck_eta_ee.png",
+        "fc_stuck_valve_angle.png",
+        "fc_stuck_wrench.png",
+        "fc_stuck_wrench_tracking.png",
+        "fc_stuck_summary.md",
+        "fc_stuck_summary.csv",
+    ):
         assert (tmp_path / name).stat().st_size > 200, name
 
 

@@ -15,18 +15,25 @@ import numpy as np
 import pytest
 import umsgpack
 import yourdfpy
+from conftest import random_state
 from scipy.spatial.transform import Rotation
 
 import usm_dyn
 from usm_dyn import cli
 from usm_dyn.errors import ParameterError, ResultFileError, UsmError
-from usm_dyn.scene import (
-    EE, EE_REFERENCE, THRUSTERS, VALVE, SceneModel, SceneStyle, ValveGeometry, frame_indices, run_frames,
-)
 from usm_dyn.scenarios import get_scenario
+from usm_dyn.scene import (
+    EE,
+    EE_REFERENCE,
+    THRUSTERS,
+    VALVE,
+    SceneModel,
+    SceneStyle,
+    ValveGeometry,
+    frame_indices,
+    run_frames,
+)
 from usm_dyn.simulation import SimulationResult
-
-from conftest import random_state
 
 
 @pytest.fixture
@@ -80,7 +87,9 @@ def test_thrust_arrows_add_up_to_the_thrust_on_the_base(thesis, rng):
         # The arrow starts on the link's surface: one radius from the thruster's point.
         link, thruster = thrusters[k]
         p, R = thesis.link_pose(x, link)
-        assert np.linalg.norm(arrow[:3, 3] - (p + R @ np.array(thruster.point))) == pytest.approx(thesis.kinds[link].radius)
+        assert np.linalg.norm(arrow[:3, 3] - (p + R @ np.array(thruster.point))) == pytest.approx(
+            thesis.kinds[link].radius
+        )
     w, *v = x[thesis.layout.p]
     R_base = Rotation.from_quat([*v, w]).as_matrix()
     np.testing.assert_allclose(total, R_base @ (thesis.thrust_matrix(x) @ u)[:3], atol=1e-9)
@@ -99,7 +108,9 @@ def test_end_effector_and_reference_frames(thesis, rng):
     poses = SceneModel(thesis).poses(x, eta_ee_d=eta_d)
     np.testing.assert_allclose(poses[EE].T, thesis.ee_placement(x).homogeneous, atol=1e-12)
     np.testing.assert_allclose(poses[EE_REFERENCE].T[:3, 3], eta_d[:3])
-    np.testing.assert_allclose(poses[EE_REFERENCE].T[:3, :3], Rotation.from_euler("XYZ", eta_d[3:]).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(
+        poses[EE_REFERENCE].T[:3, :3], Rotation.from_euler("XYZ", eta_d[3:]).as_matrix(), atol=1e-12
+    )
     assert EE_REFERENCE not in SceneModel(thesis).poses(x)
 
 

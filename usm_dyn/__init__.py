@@ -11,6 +11,7 @@ and in ``shared/spec/usm-model.md``, which this package implements.
 Heavy optional parts (meshcat viewer, plotting) are imported on use only.
 """
 
+from usm_dyn.backends import BACKENDS, from_chain, load, variants
 from usm_dyn.errors import (
     CodegenError,
     ModelError,
@@ -22,14 +23,14 @@ from usm_dyn.errors import (
     VariantError,
     ViewerError,
 )
-from usm_dyn.model import UsmModel, load, variants
+from usm_dyn.model import UsmModel
 from usm_dyn.parameters import THETA_NAMES, ChainSpec, HydroParams, load_parameters
 from usm_dyn.simulation import SimulationResult, load_result, simulate
 from usm_dyn.state import StateLayout
-
-__version__ = "0.1.0"
+from usm_dyn.version import __version__
 
 __all__ = [
+    "BACKENDS",
     "CodegenError",
     "ChainSpec",
     "HydroParams",
@@ -45,6 +46,8 @@ __all__ = [
     "UsmModel",
     "VariantError",
     "ViewerError",
+    "__version__",
+    "from_chain",
     "load",
     "load_parameters",
     "load_result",

@@ -73,33 +73,71 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"controller of a closed-loop scenario ({controllers}; aidc in thesis-valve is AIDC alone)")
     sim.add_argument("--theta0", type=_floats, default=None, metavar="C,...",
                      help="initial drag estimate: 4 values (aidc) or 5 (nrac)")
-    sim.add_argument("--t-final", type=float, default=None, metavar="SECONDS", help="duration [s] (default: the scenario's)")
+    sim.add_argument(
+        "--t-final", type=float, default=None, metavar="SECONDS", help="duration [s] (default: the scenario's)"
+    )
     sim.add_argument("--theta", type=_floats, default=None, metavar="C_d1,C_d4,C_dC,C_dL",
                      help="true drag coefficients [-] (default: spec 3)")
     sim.add_argument("--current", type=_floats, default=None, metavar="VX,VY,VZ",
                      help="water velocity in the inertial frame [m/s] (default: none)")
-    sim.add_argument("--method", default=None, choices=_METHODS, help="scipy.integrate solver (default: RK45; per controller in closed loop)")
-    sim.add_argument("--rtol", type=float, default=None, metavar="TOL", help="relative tolerance (default: 1e-6; per controller in closed loop)")
-    sim.add_argument("--atol", type=float, default=None, metavar="TOL", help="absolute tolerance (default: 1e-8; per controller in closed loop)")
-    sim.add_argument("--max-step", type=float, default=float("inf"), metavar="SECONDS", help="largest step [s] (default: none)")
+    sim.add_argument(
+        "--method",
+        default=None,
+        choices=_METHODS,
+        help="scipy.integrate solver (default: RK45; per controller in closed loop)",
+    )
+    sim.add_argument(
+        "--rtol",
+        type=float,
+        default=None,
+        metavar="TOL",
+        help="relative tolerance (default: 1e-6; per controller in closed loop)",
+    )
+    sim.add_argument(
+        "--atol",
+        type=float,
+        default=None,
+        metavar="TOL",
+        help="absolute tolerance (default: 1e-8; per controller in closed loop)",
+    )
+    sim.add_argument(
+        "--max-step", type=float, default=float("inf"), metavar="SECONDS", help="largest step [s] (default: none)"
+    )
     sim.add_argument("--fixed-step", type=float, default=None, metavar="SECONDS",
                      help="closed loop: constant step [s] for an explicit method (default: 5 ms for sta)")
     sim.add_argument("--dt-out", type=float, default=None, metavar="SECONDS",
                      help="output sample spacing [s] (default: 0.01; 0.05 in closed loop)")
     sim.add_argument("--stuck", action="store_true", help="thesis-valve: the valve sticks from t = 30 s")
-    sim.add_argument("--sensor-noise", type=float, default=None, metavar="SIGMA",
-                     help="thesis-valve: white noise on the force/torque sensor, standard deviation [N, N m] (default: 0)")
-    sim.add_argument("--seed", type=int, default=None, metavar="N", help="thesis-valve: seed of the sensor noise (default: 0)")
-    sim.add_argument("--backend", choices=["numpy", "compiled"], default="numpy", help="model evaluation: numpy, or generated C compiled on first use (default: %(default)s)")
+    sim.add_argument(
+        "--sensor-noise",
+        type=float,
+        default=None,
+        metavar="SIGMA",
+        help="thesis-valve: white noise on the force/torque sensor, standard deviation [N, N m] (default: 0)",
+    )
+    sim.add_argument(
+        "--seed", type=int, default=None, metavar="N", help="thesis-valve: seed of the sensor noise (default: 0)"
+    )
+    sim.add_argument(
+        "--backend",
+        choices=["numpy", "compiled"],
+        default="numpy",
+        help="model evaluation: numpy, or generated C compiled on first use (default: %(default)s)",
+    )
     sim.add_argument("--quiet", action="store_true",
                      help="no progress bar (it shows only on a terminal, for runs longer than 2 s)")
     sim.add_argument("--save", type=Path, default=None, metavar="FILE", help="write the run to this .npz file")
     sim.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write figures into DIR")
-    sim.add_argument("--view", action="store_true",
-                     help="watch the run in the browser while it integrates (meshcat), then serve its replay until Ctrl-C")
+    sim.add_argument(
+        "--view",
+        action="store_true",
+        help="watch the run in the browser while it integrates (meshcat), then serve its replay until Ctrl-C",
+    )
     sim.add_argument("--html", type=Path, default=None, metavar="FILE",
                      help="write a self-contained HTML replay of the run (works offline, no server)")
-    sim.add_argument("--no-browser", action="store_true", help="with --view: print the viewer's address, do not open a browser")
+    sim.add_argument(
+        "--no-browser", action="store_true", help="with --view: print the viewer's address, do not open a browser"
+    )
     sim.set_defaults(func=_cmd_simulate)
 
     view = sub.add_parser(
@@ -115,24 +153,46 @@ def build_parser() -> argparse.ArgumentParser:
                       help="write a self-contained HTML replay (offline, no server; FILE#t=12.5 opens it at 12.5 s)")
     view.add_argument("--screenshot", type=Path, default=None, metavar="PNG",
                       help="write a picture of the replay, taken by headless Chromium")
-    view.add_argument("--at", type=float, default=None, metavar="T", help="time of the screenshot [s] (default: the end)")
-    view.add_argument("--max-fps", type=float, default=10.0, metavar="FPS", help="most animation frames per simulated second (default: %(default)g)")
+    view.add_argument(
+        "--at", type=float, default=None, metavar="T", help="time of the screenshot [s] (default: the end)"
+    )
+    view.add_argument(
+        "--max-fps",
+        type=float,
+        default=10.0,
+        metavar="FPS",
+        help="most animation frames per simulated second (default: %(default)g)",
+    )
     view.add_argument("--no-browser", action="store_true", help="print the viewer's address, do not open a browser")
     view.set_defaults(func=_cmd_view)
 
     rep = sub.add_parser(
-        "report", help="run every controller of a scenario and compare",
-        description="Run every case of a scenario and compare. thesis-motion: run every controller (and both theta sets, both NRAC starts), write the runs, "
+        "report",
+        help="run every controller of a scenario and compare",
+        description="Run every case of a scenario and compare. thesis-motion: run every controller (and both "
+        "theta sets, both NRAC starts), write the runs, "
         "the figures of thesis 4.2-4.18 and the comparison table. thesis-valve: run AIDC alone, IC and FC, IC without "
         "the valve, and IC and FC with a stuck valve; write the runs, the figures of thesis 5.5-5.13, the stuck-valve "
         "figure and the summary table (markdown and CSV).",
     )
     rep.add_argument("scenario", choices=["thesis-motion", "thesis-valve"], help="the scenario whose cases to run")
     rep.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    rep.add_argument("--t-final", type=float, default=100.0, metavar="SECONDS", help="duration [s] (default: %(default)g)")
-    rep.add_argument("--jobs", type=int, default=1, metavar="N", help="thesis-valve: runs in parallel processes (default: %(default)s)")
-    rep.add_argument("--controllers", default=None, metavar="LIST",
-                     help="thesis-motion only: comma-separated subset of id,aidc,sta,nrac (default: all; aidc always runs)")
+    rep.add_argument(
+        "--t-final", type=float, default=100.0, metavar="SECONDS", help="duration [s] (default: %(default)g)"
+    )
+    rep.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        metavar="N",
+        help="thesis-valve: runs in parallel processes (default: %(default)s)",
+    )
+    rep.add_argument(
+        "--controllers",
+        default=None,
+        metavar="LIST",
+        help="thesis-motion only: comma-separated subset of id,aidc,sta,nrac (default: all; aidc always runs)",
+    )
     rep.set_defaults(func=_cmd_report)
 
     sc = sub.add_parser("scenarios", help="list the scenarios and their controllers",
@@ -140,7 +200,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(* marks the default) and what it is.")
     sc.set_defaults(func=_cmd_scenarios)
 
-    urdf = sub.add_parser("urdf", help="regenerate the URDF files", description="Write urdf/*.urdf from usm_params.toml.")
+    urdf = sub.add_parser(
+        "urdf", help="regenerate the URDF files", description="Write urdf/*.urdf from usm_params.toml."
+    )
     urdf.add_argument("--out", type=Path, default=None, metavar="DIR", help="folder (default: the repository's urdf/)")
     urdf.add_argument("--check", action="store_true", help="only check that the files are up to date")
     urdf.set_defaults(func=_cmd_urdf)
@@ -166,7 +228,9 @@ def _cmd_simulate(args) -> int:
     if scenario.controllers:
         return _simulate_closed_loop(args, scenario, t_final)
     if args.controller is not None or args.theta0 is not None or args.fixed_step is not None:
-        raise UsmError(f"scenario {scenario.name!r} has no controller; --controller, --theta0 and --fixed-step do not apply")
+        raise UsmError(
+            f"scenario {scenario.name!r} has no controller; --controller, --theta0 and --fixed-step do not apply"
+        )
     _valve_only(args, scenario)
     usm = usm_dyn.load(scenario.variant, theta=args.theta, current=args.current, backend=args.backend)
     live = _live_view(args, scenario)
@@ -250,12 +314,18 @@ def serve(viewer, what: str) -> None:
 
 
 def _report_run(name: str, t_final: float, result) -> None:
-    print(f"simulated {name}: {t_final:g} s in {result.meta['wall_time_s']:.2f} s wall ({result.meta['solver']['nfev']} evaluations)")
+    print(
+        f"simulated {name}: {t_final:g} s in {result.meta['wall_time_s']:.2f} s wall "
+        f"({result.meta['solver']['nfev']} evaluations)"
+    )
 
 
 def _valve_only(args, scenario) -> None:
-    used = [flag for flag, value in (("--stuck", args.stuck), ("--sensor-noise", args.sensor_noise), ("--seed", args.seed))
-            if value not in (None, False)]
+    used = [
+        flag
+        for flag, value in (("--stuck", args.stuck), ("--sensor-noise", args.sensor_noise), ("--seed", args.seed))
+        if value not in (None, False)
+    ]
     if used and scenario.name != "thesis-valve":
         raise UsmError(f"{', '.join(used)}: for thesis-valve only, not {scenario.name!r}")
 
@@ -263,22 +333,32 @@ def _valve_only(args, scenario) -> None:
 def _simulate_closed_loop(args, scenario, t_final) -> int:
     controller = args.controller or scenario.default_controller
     if controller not in scenario.controllers:
-        raise UsmError(f"unknown controller {controller!r} for {scenario.name}; expected one of {list(scenario.controllers)}")
+        raise UsmError(
+            f"unknown controller {controller!r} for {scenario.name}; expected one of {list(scenario.controllers)}"
+        )
     if args.current is not None:
         raise UsmError(f"{scenario.name} runs without current (spec 5-6); --current does not apply")
     _valve_only(args, scenario)
     live = _live_view(args, scenario)
-    solver = dict(method=args.method, rtol=args.rtol, atol=args.atol, dt_out=args.dt_out or 0.05, max_step=args.max_step,
-                  backend=args.backend, progress=not args.quiet, observers=() if live is None else (live,))
+    solver = dict(
+        method=args.method,
+        rtol=args.rtol,
+        atol=args.atol,
+        dt_out=args.dt_out or 0.05,
+        max_step=args.max_step,
+        backend=args.backend,
+        progress=not args.quiet,
+        observers=() if live is None else (live,),
+    )
     if scenario.name == "thesis-valve":
-        from controllers.valve import thesis_valve
+        from usm_dyn.controllers.valve import thesis_valve
 
         if args.theta0 is not None or args.fixed_step is not None:
             raise UsmError("--theta0 and --fixed-step do not apply to thesis-valve")
         result = thesis_valve(controller, stuck=args.stuck, sensor_noise=args.sensor_noise or 0.0, seed=args.seed or 0,
                               t_final=t_final, theta=args.theta, **solver)
     else:
-        from controllers.scenario import thesis_motion
+        from usm_dyn.controllers.scenario import thesis_motion
 
         result = thesis_motion(controller, theta=args.theta, theta0=args.theta0, t_final=t_final,
                                fixed_step=args.fixed_step, **solver)
@@ -296,14 +376,14 @@ def _simulate_closed_loop(args, scenario, t_final) -> int:
 def _plot_closed_loop(scenario: str, tag: str, result, out_dir) -> list:
     """Figures and the one-row summary table of a closed-loop run; prints the table."""
     if scenario == "thesis-valve":
-        from controllers.metrics import valve_markdown, valve_metrics, write_valve_tables
-        from controllers.valve_figures import plot_valve_run
+        from usm_dyn.controllers.metrics import valve_markdown, valve_metrics, write_valve_tables
+        from usm_dyn.controllers.valve_figures import plot_valve_run
 
         rows = [valve_metrics(tag, result)]
         print(valve_markdown(rows))
         return plot_valve_run(result, out_dir, tag=tag) + write_valve_tables(rows, out_dir, stem=f"{tag}_summary")
-    from controllers.figures import plot_run
-    from controllers.metrics import markdown_table, run_metrics, write_tables
+    from usm_dyn.controllers.figures import plot_run
+    from usm_dyn.controllers.metrics import markdown_table, run_metrics, write_tables
 
     rows = [run_metrics(tag, result)]
     print(markdown_table(rows))
@@ -313,13 +393,15 @@ def _plot_closed_loop(scenario: str, tag: str, result, out_dir) -> list:
 def _cmd_report(args) -> int:
     log = lambda message: print(message, flush=True)  # noqa: E731  (progress must show when piped)
     if args.scenario == "thesis-valve":
-        from controllers.report import thesis_valve_report
+        from usm_dyn.controllers.report import thesis_valve_report
 
         if args.controllers is not None:
-            raise UsmError("--controllers applies to thesis-motion only; the valve report runs every case of thesis 5.5")
+            raise UsmError(
+                "--controllers applies to thesis-motion only; the valve report runs every case of thesis 5.5"
+            )
         paths = thesis_valve_report(args.out, t_final=args.t_final, log=log, jobs=args.jobs)
     else:
-        from controllers.report import thesis_motion_report
+        from usm_dyn.controllers.report import thesis_motion_report
 
         if args.jobs != 1:
             raise UsmError("--jobs applies to thesis-valve only")
@@ -365,7 +447,9 @@ def _cmd_scenarios(args) -> int:
     from usm_dyn.scenarios import SCENARIOS
 
     for sc in SCENARIOS.values():
-        controllers = ", ".join(c + ("*" if c == sc.default_controller else "") for c in sc.controllers) or "none (passive)"
+        controllers = (
+            ", ".join(c + ("*" if c == sc.default_controller else "") for c in sc.controllers) or "none (passive)"
+        )
         print(f"{sc.name:<14} {sc.variant:<8} {sc.t_final:>5g} s  controllers: {controllers:<22}  {sc.summary}")
     return 0
 
@@ -393,7 +477,7 @@ def _cmd_urdf(args) -> int:
 
 def _cmd_codegen(args) -> int:
     import usm_dyn
-    from codegen.build import generate
+    from usm_dyn.codegen.build import generate
 
     manifest = generate(usm_dyn.load(args.variant), args.out)
     for name in (manifest["source"], manifest["header"], "manifest.json"):

@@ -2,12 +2,13 @@
 
 :class:`CompiledUsmModel` is a :class:`~usm_dyn.model.UsmModel` whose
 equations-of-motion terms, drag regressor, forward dynamics and state
-derivative call the C library that :mod:`codegen.build` generates from the
+derivative call the C library that :mod:`usm_dyn.codegen.build` generates from the
 model and compiles on first use. Kinematics, Jacobians and energies stay on
 Pinocchio, which is already compiled. Results agree with the numpy backend
 to rounding (the tests hold them to 1e-9).
 
-Load it with ``usm_dyn.load(variant, backend="compiled")``.
+Load it with ``usm_dyn.load(variant, backend="compiled")``. It reaches the
+code generator through one seam, :func:`codegen_library`.
 """
 
 from __future__ import annotations
@@ -19,11 +20,32 @@ from usm_dyn.model import QUATERNION_GAIN, UsmModel
 from usm_dyn.state import as_vector
 
 
+def codegen_library(usm: UsmModel, cache_dir=None):
+    """The compiled library of ``usm``: the one seam from the model layer to codegen.
+
+    The model layer imports nothing from :mod:`usm_dyn.codegen`, which is
+    built on top of it (it reads the Pinocchio model and evaluates the
+    controllers' laws symbolically). The compiled backend needs the library
+    codegen builds, so it imports codegen here, lazily, and nowhere else;
+    ``tests/test_layers.py`` holds the project to that.
+
+    Args:
+        usm: The model whose functions to generate and compile.
+        cache_dir: Codegen cache folder (default: :func:`usm_dyn.codegen.build.cache_root`).
+
+    Returns:
+        A :class:`usm_dyn.codegen.binding.Library`.
+    """
+    from usm_dyn.codegen.build import load_library  # the seam (see above)
+
+    return load_library(usm, cache_dir)
+
+
 class CompiledUsmModel(UsmModel):
     """A :class:`UsmModel` on the generated C functions.
 
     Args:
-        cache_dir: Codegen cache folder (default: :func:`codegen.build.cache_root`).
+        cache_dir: Codegen cache folder (default: :func:`usm_dyn.codegen.build.cache_root`).
         Other arguments: as :class:`UsmModel`.
 
     Raises:
@@ -34,10 +56,8 @@ class CompiledUsmModel(UsmModel):
 
     def __init__(self, *args, cache_dir=None, **kwargs):
         super().__init__(*args, **kwargs)
-        from codegen.build import load_library
-
         self._cache_dir = cache_dir
-        self.library = load_library(self, cache_dir)
+        self.library = codegen_library(self, cache_dir)
         f = self.library.function
         self._phi, self._eom, self._C = f("phi"), f("eom"), f("coriolis_matrix")
         self._id, self._fd, self._xdot = f("inverse_dynamics"), f("forward_dynamics"), f("state_derivative")
@@ -91,7 +111,9 @@ class CompiledUsmModel(UsmModel):
             raise NonFiniteError(f"zeta_dot is not finite: {zeta_dot.tolist()}", t, "zeta_dot")
         return zeta_dot
 
-    def state_derivative_unchecked(self, x, u_T, u_J, h_ee=None, gamma: float = QUATERNION_GAIN, t=None, ee_inertia=None):
+    def state_derivative_unchecked(
+        self, x, u_T, u_J, h_ee=None, gamma: float = QUATERNION_GAIN, t=None, ee_inertia=None
+    ):
         if ee_inertia is not None:
             return super().state_derivative_unchecked(x, u_T, u_J, h_ee, gamma, t, ee_inertia)
         x_dot = self._xdot(x, u_T, u_J, self._no_wrench if h_ee is None else h_ee, self._theta, self._current, gamma)[0]

@@ -117,9 +117,15 @@ class ValveParameters:
         object.__setattr__(self, "J_v", positive_number("valve J_v [kg m^2]", self.J_v, allow_zero=True))
         object.__setattr__(self, "k_mu", positive_number("valve k_mu [N m s/rad]", self.k_mu, allow_zero=True))
         object.__setattr__(self, "axis", tuple(_unit("valve axis", self.axis).tolist()))
-        object.__setattr__(self, "stuck_friction", positive_number("valve stuck_friction [N m s/rad]", self.stuck_friction, allow_zero=True))
+        object.__setattr__(
+            self,
+            "stuck_friction",
+            positive_number("valve stuck_friction [N m s/rad]", self.stuck_friction, allow_zero=True),
+        )
         if self.stuck_time is not None:
-            object.__setattr__(self, "stuck_time", positive_number("valve stuck_time [s]", self.stuck_time, allow_zero=True))
+            object.__setattr__(
+                self, "stuck_time", positive_number("valve stuck_time [s]", self.stuck_time, allow_zero=True)
+            )
 
 
 class Valve(ContactTerm):

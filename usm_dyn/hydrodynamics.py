@@ -29,7 +29,7 @@ class ArrayOps:
 
     Drag formulas are written once against this interface
     (:meth:`DragTerm.components`) and evaluated with numpy here, for K links
-    at once, and with casadi in :mod:`codegen.symbolic`, for one link. Each
+    at once, and with casadi in :mod:`usm_dyn.codegen.symbolic`, for one link. Each
     velocity component is a column (``(K, 1)`` array, or a casadi scalar)
     and quadrature stations run along the last axis (``(K, N)``, or an
     ``(N, 1)`` casadi column).

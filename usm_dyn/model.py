@@ -15,15 +15,14 @@ from __future__ import annotations
 import dataclasses
 import io
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import yourdfpy
 
-from usm_dyn.errors import ModelError, NonFiniteError, ParameterError, StateError, VariantError, at_time, require_finite
+from usm_dyn.errors import ModelError, NonFiniteError, ParameterError, StateError, at_time, require_finite
 from usm_dyn.hydrodynamics import AddedMass, LinkDrag
-from usm_dyn.parameters import ChainSpec, LinkKind, UsmParameters, data_dir, load_parameters, param_vector
+from usm_dyn.parameters import ChainSpec, LinkKind, UsmParameters, load_parameters, param_vector
 from usm_dyn.state import StateLayout, as_vector, euler_xyz, quaternion_rate
 from usm_dyn.urdf import EE_FRAME, link_name, urdf_xml
 
@@ -127,11 +126,11 @@ class UsmModel:
 
     # ------------------------------------------------------------------ build
     @classmethod
-    def from_chain(
-        cls, chain: ChainSpec | tuple[str, str], *, theta=None, current=None, params=None, backend: str = "numpy",
-        cache_dir=None,
-    ) -> "UsmModel":
-        """A model of any chain, e.g. ``UsmModel.from_chain(("L", ""))`` for one L link.
+    def from_chain(cls, chain: ChainSpec | tuple[str, str], *, theta=None, current=None, params=None,
+                   **backend_options) -> "UsmModel":
+        """A model of any chain on this class's backend, e.g.
+        ``UsmModel.from_chain(("L", ""))`` for one L link. To choose the backend
+        by name, use :func:`usm_dyn.from_chain`.
 
         Args:
             chain: :class:`ChainSpec`, or ``(links, joint_axes)`` strings.
@@ -139,12 +138,15 @@ class UsmModel:
                 from the parameter file.
             current: Constant water velocity in the inertial frame [m/s].
             params: Parameter set; default the repository's.
-            backend, cache_dir: As :func:`load`.
+            backend_options: Constructor options of the backend class (the
+                compiled backend's ``cache_dir``).
         """
-        chain = chain if isinstance(chain, ChainSpec) else ChainSpec(*chain)
+        if not isinstance(chain, ChainSpec):
+            if not (isinstance(chain, (tuple, list)) and len(chain) == 2):
+                raise ParameterError(f"chain: expected a ChainSpec or (links, joint_axes) strings, got {chain!r}")
+            chain = ChainSpec(*chain)
         params = params or load_parameters()
-        model_class, options = _backend(backend, cache_dir)
-        return model_class(urdf_xml(chain, params), chain, params, theta=theta, current=current, **options)
+        return cls(urdf_xml(chain, params), chain, params, theta=theta, current=current, **backend_options)
 
     def replace(self, *, theta=None, current=None) -> "UsmModel":
         """A copy with other drag coefficients or current (``None`` keeps them),
@@ -387,7 +389,10 @@ class UsmModel:
         pin.computeJointJacobiansTimeVariation(model, data, T.q_pin, T.v)
         h = self._hydro_links
         dJ = np.array(
-            [pin.getJointJacobianTimeVariation(model, data, int(j), pin.ReferenceFrame.LOCAL) for j in self._joint_ids[h]]
+            [
+                pin.getJointJacobianTimeVariation(model, data, int(j), pin.ReferenceFrame.LOCAL)
+                for j in self._joint_ids[h]
+            ]
         ).reshape(len(h), 6, self.nv)
         Jh = T.J[h]
         inner = self._added.matrices @ dJ + self._added.coriolis_matrices(T.nu[h]) @ Jh
@@ -622,7 +627,9 @@ class UsmModel:
         zeta_dot = self._forward_dynamics(x, u_T, u_J, h_ee, t, ee_inertia)
         return np.concatenate([self.configuration_rate_unchecked(x, gamma), zeta_dot])
 
-    def state_derivative(self, x, u_T=None, u_J=None, h_ee=None, ee_inertia=None, *, gamma: float = QUATERNION_GAIN) -> np.ndarray:
+    def state_derivative(
+        self, x, u_T=None, u_J=None, h_ee=None, ee_inertia=None, *, gamma: float = QUATERNION_GAIN
+    ) -> np.ndarray:
         """``x_dot = [R nu1, p_dot, q_dot, zeta_dot]`` (thesis 2.3, 2.19, 2.48).
 
         Args:
@@ -651,7 +658,8 @@ class UsmModel:
 
     def __repr__(self) -> str:
         return (
-            f"{type(self).__name__}(variant={self.variant!r}, backend={self.backend!r}, links={self.chain.links!r}, axes={self.chain.joint_axes!r}, "
+            f"{type(self).__name__}(variant={self.variant!r}, backend={self.backend!r}, links={self.chain.links!r}, "
+            f"axes={self.chain.joint_axes!r}, "
             f"nv={self.nv}, n_thrusters={self.n_thrusters}, theta={self._theta.tolist()})"
         )
 
@@ -665,68 +673,3 @@ def _map_wrenches(J: np.ndarray, wrenches: np.ndarray) -> np.ndarray:
     """Generalized force ``sum_i J_i^T w_i`` of link wrenches (K, 6) through
     link Jacobians (K, 6, nv) (thesis 2.32, 2.41)."""
     return _stacked(J).T @ wrenches.reshape(-1)
-
-
-def variants(params: UsmParameters | None = None) -> list[str]:
-    """Names of the robot variants in the parameter file."""
-    return list((params or load_parameters()).variants)
-
-
-def _backend(backend: str, cache_dir) -> tuple[type, dict]:
-    if backend == "numpy":
-        if cache_dir is not None:
-            raise ParameterError("cache_dir: only the compiled backend has a codegen cache")
-        return UsmModel, {}
-    if backend == "compiled":
-        from usm_dyn.compiled import CompiledUsmModel
-
-        return CompiledUsmModel, {"cache_dir": cache_dir}
-    raise ParameterError(f"backend: expected 'numpy' or 'compiled', got {backend!r}")
-
-
-def load(
-    variant: str = "thesis",
-    theta=None,
-    current=None,
-    *,
-    urdf: str | Path | None = None,
-    params=None,
-    backend: str = "numpy",
-    cache_dir=None,
-) -> UsmModel:
-    """Load a named USM variant.
-
-    Args:
-        variant: ``"thesis"`` (thesis ch. 4) or ``"gripper"`` (thesis ch. 5).
-        theta: True drag coefficients ``[C_d1, C_d4, C_dC, C_dL]`` [-];
-            default ``[0.2, 0.1, 0.8, 0.1]`` (spec §3).
-        current: Constant water velocity in the inertial frame [m/s];
-            default zero.
-        urdf: URDF file to use instead of the variant's committed one. It
-            must hold the links the parameters name.
-        params: Parameter set (:func:`load_parameters`); default the repository's.
-        backend: ``"numpy"`` (default), or ``"compiled"``: the hydrodynamic
-            terms, forward dynamics and AIDC terms in C generated by casadi
-            and compiled with the system C compiler on first use (cached;
-            see :mod:`codegen.build`). Both give the same numbers.
-        cache_dir: Codegen cache folder for the compiled backend.
-
-    Raises:
-        VariantError: unknown variant.
-        ModelError: missing or inconsistent URDF or parameter file.
-        ParameterError: bad theta, current or backend.
-        CodegenError: the compiled backend cannot be built (e.g. no C compiler).
-    """
-    params = params or load_parameters()
-    if variant not in params.variants:
-        raise VariantError(f"unknown variant {variant!r}; expected one of {sorted(params.variants)}")
-    spec = params.variants[variant]
-    path = Path(urdf) if urdf is not None else data_dir() / spec.urdf
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ModelError(f"cannot read URDF {path}: {exc}") from exc
-    model_class, options = _backend(backend, cache_dir)
-    return model_class(
-        text, spec.chain, params, theta=theta, current=current, variant=variant, urdf_source=str(path), **options
-    )

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib.resources
 import json
 import math
 import os
@@ -32,10 +33,11 @@ AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 def data_dir() -> Path:
     """Folder holding the URDF files and ``usm_params.toml``.
 
-    ``$USM_DYN_DATA`` overrides the default, the repository's ``urdf/``.
+    ``$USM_DYN_DATA`` overrides the default: the package data ``usm_dyn.data``,
+    which is the repository's ``urdf/`` folder (installed under that name).
     """
     env = os.environ.get("USM_DYN_DATA")
-    return Path(env) if env else Path(__file__).resolve().parents[1] / "urdf"
+    return Path(env) if env else Path(str(importlib.resources.files("usm_dyn.data")))
 
 
 def param_vector(name: str, value: Any, size: int) -> tuple[float, ...]:

@@ -35,8 +35,15 @@ class RunProgress(RunObserver):
         delay = DELAY if delay is None else delay
         tty = bool(getattr(stream, "isatty", lambda: False)())
         self._bar = tqdm(
-            total=float(t_final), desc=label, file=stream, delay=delay, disable=not tty, mininterval=0.5, leave=False,
-            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed} wall, ETA {remaining}]",
+            total=float(t_final),
+            desc=label,
+            file=stream,
+            delay=delay,
+            disable=not tty,
+            mininterval=0.5,
+            leave=False,
+            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s simulated "
+            "[{elapsed} wall, ETA {remaining}]",
         )
         self._t = 0.0
 

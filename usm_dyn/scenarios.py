@@ -103,7 +103,8 @@ SCENARIOS: dict[str, Scenario] = {
     ),
     "thesis-valve": Scenario(
         name="thesis-valve",
-        summary="spec 6 / thesis 5.5: gripper variant turns a valve by pi/4 against a wall (AIDC alone, IC or FC), 100 s",
+        summary="spec 6 / thesis 5.5: gripper variant turns a valve by pi/4 against a wall "
+        "(AIDC alone, IC or FC), 100 s",
         variant="gripper",
         t_final=100.0,
         initial_state=_thesis_initial_state,

@@ -79,7 +79,9 @@ class SceneStyle:
         for name in ("max_fps", "arrow_length", "live_min_thrust", "arrow_radius", "arrow_head", "frame_size"):
             object.__setattr__(self, name, positive_number(f"SceneStyle.{name}", getattr(self, name)))
         if self.newtons_per_metre is not None:
-            object.__setattr__(self, "newtons_per_metre", positive_number("SceneStyle.newtons_per_metre", self.newtons_per_metre))
+            object.__setattr__(
+                self, "newtons_per_metre", positive_number("SceneStyle.newtons_per_metre", self.newtons_per_metre)
+            )
         if not isinstance(self.trail_pieces, int) or isinstance(self.trail_pieces, bool) or self.trail_pieces < 1:
             raise ParameterError(f"SceneStyle.trail_pieces: expected an integer >= 1, got {self.trail_pieces!r}")
 

@@ -46,7 +46,11 @@ class SensorParameters:
     def __post_init__(self) -> None:
         for name in ("time_constant", "sample_period"):
             object.__setattr__(self, name, positive_number(f"sensor {name} [s]", getattr(self, name)))
-        std = np.broadcast_to(np.asarray(self.noise_std, dtype=float), (6,)) if np.ndim(self.noise_std) == 0 else np.asarray(self.noise_std, dtype=float)
+        std = (
+            np.broadcast_to(np.asarray(self.noise_std, dtype=float), (6,))
+            if np.ndim(self.noise_std) == 0
+            else np.asarray(self.noise_std, dtype=float)
+        )
         if std.shape != (6,) or not np.all(np.isfinite(std)) or np.any(std < 0):
             raise ParameterError(f"sensor noise_std: expected one or six values >= 0 [N, N m], got {self.noise_std!r}")
         object.__setattr__(self, "noise_std", tuple(float(v) for v in std))
@@ -90,4 +94,9 @@ class ForceTorqueSensor:
 
     def describe(self) -> dict:
         p = self.params
-        return {"time_constant": p.time_constant, "noise_std": list(p.noise_std), "sample_period": p.sample_period, "seed": p.seed}
+        return {
+            "time_constant": p.time_constant,
+            "noise_std": list(p.noise_std),
+            "sample_period": p.sample_period,
+            "seed": p.seed,
+        }

@@ -8,10 +8,10 @@ a :class:`~usm_dyn.errors.NonFiniteError` naming the time and the term.
 from __future__ import annotations
 
 import datetime as _dt
-from contextlib import nullcontext
 import json
 import platform
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -22,10 +22,10 @@ from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
 
 from usm_dyn.errors import ParameterError, ResultFileError, StateError, UsmError, require_finite
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
-from usm_dyn.parameters import positive_number
-from usm_dyn.state import StateLayout
 from usm_dyn.observer import RunObserver, step_callback
+from usm_dyn.parameters import positive_number
 from usm_dyn.progress import RunProgress
+from usm_dyn.state import StateLayout
 from usm_dyn.storage import write_atomic
 
 #: ``inputs(t, x)`` returns ``(u_T, u_J)`` or ``(u_T, u_J, h_ee)`` [N, N m].
@@ -60,7 +60,9 @@ class SimulationResult:
             raise StateError(f"result: x must have shape ({self.t.size}, {self.layout.size}), got {self.x.shape}")
         for name, value in self.signals.items():
             if np.shape(value)[:1] != (self.t.size,):
-                raise StateError(f"result signal {name!r}: first axis must be time ({self.t.size}), got {np.shape(value)}")
+                raise StateError(
+                    f"result signal {name!r}: first axis must be time ({self.t.size}), got {np.shape(value)}"
+                )
 
     @property
     def positions(self) -> np.ndarray:
@@ -215,13 +217,17 @@ def simulate(
     return SimulationResult(t=t, x=x, layout=L, meta=meta)
 
 
-def check_solver_options(method: str, t_final, rtol, atol, max_step, dt_out, quaternion_gain=QUATERNION_GAIN, fixed_step=None) -> None:
+def check_solver_options(
+    method: str, t_final, rtol, atol, max_step, dt_out, quaternion_gain=QUATERNION_GAIN, fixed_step=None
+) -> None:
     """Raise :class:`ParameterError` for options the solver would reject or misuse."""
     if method not in _METHODS:
         raise ParameterError(f"method: expected one of {list(_METHODS)}, got {method!r}")
     if fixed_step is not None:
         if method not in ("RK23", "RK45", "DOP853"):
-            raise ParameterError(f"fixed_step needs an explicit Runge-Kutta method (RK23, RK45, DOP853), got {method!r}")
+            raise ParameterError(
+                f"fixed_step needs an explicit Runge-Kutta method (RK23, RK45, DOP853), got {method!r}"
+            )
         positive_number("fixed_step [s]", fixed_step)
     for name, value in (("t_final", t_final), ("rtol", rtol), ("atol", atol), ("dt_out", dt_out)):
         positive_number(name, value)

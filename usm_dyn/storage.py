@@ -10,7 +10,7 @@ import contextlib
 import os
 import tempfile
 from pathlib import Path
-from typing import Callable, IO, Iterator
+from typing import IO, Callable, Iterator
 
 from usm_dyn.errors import UsmError
 

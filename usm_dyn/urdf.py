@@ -43,15 +43,15 @@ def _vec(v) -> str:
 
 
 def _link_xml(i: int, kind: LinkKind) -> str:
-    inertia = kind.inertia_com
+    ixx, iyy, izz = (_num(kind.inertia_com[k, k]) for k in range(3))
     l, r = kind.length, kind.radius
     colour = _COLOURS.get(kind.name, _DEFAULT_COLOUR)
     return f"""  <link name="{link_name(i)}">
-    <!-- kind {kind.name} ({kind.thesis_name or 'custom'}): l = {_num(l)} m, r = {_num(r)} m -->
+    <!-- kind {kind.name} ({kind.thesis_name or "custom"}): l = {_num(l)} m, r = {_num(r)} m -->
     <inertial>
       <origin xyz="{_vec(kind.com)}" rpy="0 0 0"/>
       <mass value="{_num(kind.mass)}"/>
-      <inertia ixx="{_num(inertia[0, 0])}" ixy="0" ixz="0" iyy="{_num(inertia[1, 1])}" iyz="0" izz="{_num(inertia[2, 2])}"/>
+      <inertia ixx="{ixx}" ixy="0" ixz="0" iyy="{iyy}" iyz="0" izz="{izz}"/>
     </inertial>
     <visual>
       <origin xyz="{_num(l / 2)} 0 0" rpy="0 {_num(math.pi / 2)} 0"/>

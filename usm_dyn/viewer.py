@@ -39,8 +39,26 @@ from usm_dyn.errors import ViewerError
 from usm_dyn.model import UsmModel
 from usm_dyn.observer import RunObserver
 from usm_dyn.scene import (
-    EE, EE_REFERENCE, REFERENCE_PATH, ROBOT, THRUSTERS, TRAIL, VALVE, WALL, NodePose, RunFrames, SceneModel, homogeneous,
-    SceneStyle, ValveGeometry, WallGeometry, model_of, rotation_taking_y_to, run_frames, surroundings_of, world_nodes,
+    EE,
+    EE_REFERENCE,
+    REFERENCE_PATH,
+    ROBOT,
+    THRUSTERS,
+    TRAIL,
+    VALVE,
+    WALL,
+    NodePose,
+    RunFrames,
+    SceneModel,
+    SceneStyle,
+    ValveGeometry,
+    WallGeometry,
+    homogeneous,
+    model_of,
+    rotation_taking_y_to,
+    run_frames,
+    surroundings_of,
+    world_nodes,
 )
 from usm_dyn.storage import write_text_atomic
 
@@ -119,8 +137,10 @@ class MeshcatViewer:
             node = vis[f"{THRUSTERS}/{k}"]
             node["shaft/body"].set_object(mg.Cylinder(1.0, style.arrow_radius), _material(_THRUST_COLOUR))
             node["shaft/body"].set_transform(_translation([0.0, 0.5, 0.0]))
-            node["head/body"].set_object(mg.Cylinder(style.arrow_head, radiusTop=0.0, radiusBottom=2.5 * style.arrow_radius),
-                                         _material(_THRUST_COLOUR))
+            node["head/body"].set_object(
+                mg.Cylinder(style.arrow_head, radiusTop=0.0, radiusBottom=2.5 * style.arrow_radius),
+                _material(_THRUST_COLOUR),
+            )
             node["head/body"].set_transform(_translation([0.0, 0.5 * style.arrow_head, 0.0]))
         self._draw_axes(EE, 1.0)
         if scene.valve is not None:
@@ -202,7 +222,9 @@ class MeshcatViewer:
             if np.any(T[:, :3, 3]):
                 tracks["position"] = AnimationTrack("position", "vector3", keys, T[:, :3, 3].tolist())
             if np.any(T[:, :3, :3] != np.eye(3)):
-                tracks["quaternion"] = AnimationTrack("quaternion", "quaternion", keys, [_quaternion_xyzw(M) for M in T])
+                tracks["quaternion"] = AnimationTrack(
+                    "quaternion", "quaternion", keys, [_quaternion_xyzw(M) for M in T]
+                )
             if poses[0].scale is not None:
                 tracks["scale"] = AnimationTrack("scale", "vector3", keys, [list(p.scale) for p in poses])
             clips[self.vis[name].path] = AnimationClip(tracks=tracks, fps=fps)
