@@ -44,7 +44,7 @@ CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
 #: Modules whose source the generated code depends on; their bytes enter the cache key.
 _SOURCES = ("usm_dyn.codegen.symbolic", "usm_dyn.codegen.build", "usm_dyn.codegen.aidc_step",
             "usm_dyn.codegen.closed_loop", "usm_dyn.hydrodynamics", "usm_dyn.controllers.tracking",
-            "usm_dyn.controllers.inverse_dynamics")
+            "usm_dyn.controllers.inverse_dynamics", "usm_dyn.controllers.aidc", "usm_dyn.controllers.projection")
 
 
 def prefix_of(usm: UsmModel) -> str:
@@ -152,11 +152,16 @@ def compiler() -> list[str]:
     return cmd
 
 
+def generator_sources() -> list[Path]:
+    """The source files of :data:`_SOURCES`, wherever the package is installed."""
+    return [Path(importlib.util.find_spec(module).origin) for module in _SOURCES]
+
+
 def identity(usm: UsmModel) -> dict:
     """What the generated code depends on; its hash is the cache key."""
     sources = hashlib.sha256()
-    for module in _SOURCES:
-        sources.update(Path(importlib.util.find_spec(module).origin).read_bytes())
+    for path in generator_sources():
+        sources.update(path.read_bytes())
     return {
         "generator": "usm-dyn codegen",
         "usm_dyn_version": __version__,

@@ -73,7 +73,8 @@ def closed_loop_functions(usm: UsmModel, sym: SymbolicUsm, prefix: str) -> list[
     the controller's model assumes; ``gamma`` (1) the norm feedback gain
     [1/s]; ``A_f``, ``B_f`` (6, 6) the filter matrices; ``w_inv`` (nv) and
     ``mu`` (1) the IK weights and damping; ``K_D``, ``K_P``, ``Lambda``
-    (nv, nv) and ``K_theta_inv`` (4, 4).
+    (nv, nv), ``K_theta_inv`` (4, 4) and the projection box ``theta_lower``,
+    ``theta_upper`` (4; +-inf for none) and its boundary layer ``theta_width``.
     """
     nx, nq, nv = sym.nx, sym.nq, sym.nv
     z = ca.SX.sym("z", nx + 12 + nq + 4)
@@ -84,6 +85,7 @@ def closed_loop_functions(usm: UsmModel, sym: SymbolicUsm, prefix: str) -> list[
     w_inv = ca.SX.sym("w_inv", nv)
     K_D, K_P, Lam = (ca.SX.sym(n, nv, nv) for n in ("K_D", "K_P", "Lambda"))
     K_theta_inv = ca.SX.sym("K_theta_inv", 4, 4)
+    lower, upper, width = (ca.SX.sym(n, 4) for n in ("theta_lower", "theta_upper", "theta_width"))
 
     x_raw, eta_d, eta_d_dot = z[:nx], z[nx : nx + 6], z[nx + 6 : nx + 12]
     xd_cfg, theta_hat = z[nx + 12 : nx + 12 + nq], z[nx + 12 + nq :]
@@ -92,7 +94,8 @@ def closed_loop_functions(usm: UsmModel, sym: SymbolicUsm, prefix: str) -> list[
     xd_unit = _normalised(ca.vertcat(xd_cfg, ca.SX.zeros(nv)))[:nq]
     zeta_d, zeta_d_dot, _ = _ik_function(sym)(xd_unit, eta_d_dot, eta_d_ddot, w_inv, mu)
     x_d = ca.vertcat(xd_unit, zeta_d)
-    step = aidc_step_expressions(usm, sym, x, x_d, zeta_d_dot, theta_hat, current_model, K_D, K_P, Lam, K_theta_inv)
+    step = aidc_step_expressions(usm, sym, x, x_d, zeta_d_dot, theta_hat, current_model, K_D, K_P, Lam, K_theta_inv,
+                                 lower, upper, width)
     zero_wrench = ca.SX.zeros(6)
     x_dot = ca.vertcat(sym.configuration_rate(x_raw, gamma),
                        sym.forward_dynamics(x, step["u_T"], step["u_J"], zero_wrench, theta, current))
@@ -109,7 +112,8 @@ def closed_loop_functions(usm: UsmModel, sym: SymbolicUsm, prefix: str) -> list[
                "B_b": step["B_b"]}
     inputs = {"z": z, "r": r, "theta": theta, "current": current, "current_model": current_model, "gamma": gamma,
               "A_f": A_f, "B_f": B_f, "w_inv": w_inv, "mu": mu, "K_D": K_D, "K_P": K_P, "Lambda": Lam,
-              "K_theta_inv": K_theta_inv}
+              "K_theta_inv": K_theta_inv, "theta_lower": lower, "theta_upper": upper,
+              "theta_width": width}
 
     def fn(name, outputs):
         return ca.Function(prefix + name, list(inputs.values()), [ca.densify(v) for v in outputs.values()],

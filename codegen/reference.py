@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from usm_dyn.backends import load
-from usm_dyn.controllers.aidc import AIDC, AIDCGains
+from usm_dyn.controllers.aidc import AIDC, DRAG_BOX, AIDCGains
 from usm_dyn.controllers.allocation import ThrustAllocation
 from usm_dyn.controllers.base import ControlContext
 from usm_dyn.controllers.tracking import tracking_errors
@@ -41,7 +41,8 @@ def cases(usm: UsmModel, n: int = 3, seed: int = SEED) -> list[dict]:
     """``n`` cases of ``phi`` and of ``aidc_step``, each ``{function, inputs, outputs}``
     with ``(name, array)`` lists in the generated functions' order."""
     rng = np.random.default_rng(seed)
-    gains = AIDCGains.thesis(usm.n_joints)
+    # The box of thesis-valve, with estimates on its faces, so the C checks the projection too.
+    gains = AIDCGains.thesis(usm.n_joints, projection=DRAG_BOX)
     controller = AIDC(usm, gains)
     allocation = ThrustAllocation()
     out = []
@@ -54,6 +55,9 @@ def cases(usm: UsmModel, n: int = 3, seed: int = SEED) -> list[dict]:
         x, x_d = random_state(usm.layout, rng), random_state(usm.layout, rng, speed=0.2)
         x_d[usm.layout.eta1] = x[usm.layout.eta1] + 0.1 * rng.normal(size=3)
         zeta_d_dot, theta_hat = 0.1 * rng.normal(size=usm.nv), rng.uniform(0, 1, 4)
+        # two estimates inside the boundary layers past the faces
+        theta_hat[rng.integers(4)] = DRAG_BOX.upper[0] + 0.5 * DRAG_BOX.width[0]
+        theta_hat[rng.integers(4)] = DRAG_BOX.lower[0] - 0.3 * DRAG_BOX.width[0]
         errors = tracking_errors(usm.layout, x, x_d, zeta_d_dot)
         ctrl = controller.control(ControlContext(0.0, x, x_d, zeta_d_dot, errors), theta_hat)
         u_T, u_J, tau_c, _ = allocation.allocate(usm.thrust_matrix(x), ctrl.tau)
@@ -61,7 +65,8 @@ def cases(usm: UsmModel, n: int = 3, seed: int = SEED) -> list[dict]:
             "function": "aidc_step",
             "inputs": [("x", x), ("x_d", x_d), ("zeta_d_dot", zeta_d_dot), ("theta_hat", theta_hat),
                        ("current", np.zeros(3)), ("K_D", gains.K_D), ("K_P", gains.K_P), ("Lambda", gains.Lambda),
-                       ("K_theta_inv", np.linalg.inv(gains.K_theta))],
+                       ("K_theta_inv", np.linalg.inv(gains.K_theta)), ("theta_lower", DRAG_BOX.lower),
+                       ("theta_upper", DRAG_BOX.upper), ("theta_width", DRAG_BOX.width)],
             "outputs": [("tau_c", tau_c), ("u_T", u_T), ("u_J", u_J), ("theta_hat_dot", ctrl.xc_dot), ("s", ctrl.s),
                         ("zeta_r", ctrl.signals["zeta_r"])],
         })

@@ -226,6 +226,12 @@ class ClosedLoop:
         signals.update(contact.signals(motion))
         return x_dot, rates + [h_m_dot]
 
+    def begin_segment(self, t: float, z: np.ndarray) -> None:
+        """Let the contact latch what it needs at ``t`` [s], where the integration
+        (re)starts: 0 or a breakpoint (e.g. the lock angle of a stuck valve)."""
+        if self.contact is not None:
+            self.contact.on_breakpoint(t, EndEffectorMotion.of(self.plant, self.plant_state(z)))
+
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
         if self._compiled is not None:
             z_dot = self._compiled.rhs(t, z)
@@ -299,6 +305,8 @@ class ClosedLoop:
         if atol_velocity is not None:
             check_solver_options(method, t_final, rtol, atol_velocity, max_step, dt_out)
         z0 = self.initial_state(x0)
+        if self.contact is not None:
+            self.contact.reset()
         L = self.plant.layout
         atol_z = np.full(z0.size, float(atol))
         atol_z[L.zeta] = atol if atol_velocity is None else atol_velocity
@@ -307,7 +315,7 @@ class ClosedLoop:
             on_step = step_callback((bar, *observers), self.plant_state, self.signals)
             t, Z, nfev, wall = integrate(
                 self.rhs, z0, t_final, method, rtol, atol_z, max_step, dt_out,
-                breakpoints=self.breakpoints, fixed_step=fixed_step, on_step=on_step,
+                breakpoints=self.breakpoints, fixed_step=fixed_step, on_step=on_step, on_segment=self.begin_segment,
             )
         X = self.plant_state(Z)
         record_start = time.perf_counter()
@@ -346,11 +354,17 @@ class _CompiledAidcLoop:
         w_inv = np.ones(plant.nv) if loop.ik.weights is None else 1.0 / np.array(loop.ik.weights)
         constants = (plant.theta, plant.current, loop.controller.usm.current, loop.quaternion_gain,
                      M_inv @ fg.G_d, M_inv @ fg.D_d, w_inv, loop.ik.damping, g.K_D, g.K_P, g.Lambda,
-                     np.linalg.inv(g.K_theta))
+                     np.linalg.inv(g.K_theta), *g.bounds())
         self._rhs = plant.library.function("aidc_loop_rhs").bind(*constants)
         self._signals = plant.library.function("aidc_loop_signals").bind(*constants)
         self._names = [name for name, _, _ in self._signals.outputs]
         self._reference = loop.reference
+
+    def begin_segment(self, t: float, z: np.ndarray) -> None:
+        """Let the contact latch what it needs at ``t`` [s], where the integration
+        (re)starts: 0 or a breakpoint (e.g. the lock angle of a stuck valve)."""
+        if self.contact is not None:
+            self.contact.on_breakpoint(t, EndEffectorMotion.of(self.plant, self.plant_state(z)))
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
         return self._rhs(z, self._reference(t))[0]

@@ -1,48 +1,72 @@
-"""PI force control with impedance control (FC), thesis (5.5) (Cataldi and Antonelli 2015).
+"""PI force control with impedance control (FC), thesis (5.5) (Cataldi and Antonelli 2015), in two forms.
 
-``eta*_ee_d = K_P h_tilde + K_I int h_tilde dt`` with ``h_tilde = h_ee_d - h_ee_m``:
-the measured wrench (the sensor's output) is driven to the desired one, and
-the resulting pose is the input of the impedance controller (5.2), which
-supplies the damping.
+Both drive the measured wrench ``h_ee_m`` (the sensor's output) to the
+desired one, ``h_tilde = h_ee_d - h_ee_m``, and hand a desired pose
+``eta*_ee_d`` and its rate to the impedance controller (5.2), which supplies
+the damping (:class:`~usm_dyn.controllers.impedance.ImpedanceControl`).
 
-The impedance controller also needs the rate of its input (5.4). It gets
-``eta*_dot = K_P h_d_dot + K_I h_tilde``: the rate of (5.5) without the
-measurement's own rate ``-K_P h_m_dot``, because, as thesis 5.4.1 says, the
-derivative of a noisy force measurement is useless. It is also harmful: the
-measured moment of a gripped valve contains ``J_v w_dot``, so its rate would
-feed the end-effector's angular acceleration, amplified by
-``K_D K_P J_v / tau_s`` (1.8 with the defaults), back into the commanded pose
-(measured: the closed loop then needs steps about 20 times shorter).
+- **Rate form** (default, spec §6 revised 2026-12-16), :class:`RateForceControl`:
+  ``d/dt eta*_ee_d = K_P h_tilde + K_I int h_tilde dt`` from the initial
+  pose. The valve's moment ``k_mu w`` is proportional to a rate, so a law
+  for the pose's rate serves it as a PI law serves a static load: the
+  integral drives the moment error to zero at a constant turning rate, and
+  the loop gain ``k_mu K_P`` stays flat with frequency. The rate the
+  impedance controller needs is the law's own output, exact.
+- **Pose form**, thesis (5.5) as printed, :class:`PositionForceControl`:
+  ``eta*_ee_d = K_P h_tilde + K_I int h_tilde dt``. On a viscous valve its
+  loop gain ``k_mu K_P s`` rises with frequency, and with the gains (5.8)
+  the loop is unstable (``docs/thesis-valve.md``). Its rate for the impedance
+  controller is ``K_P h_d_dot + K_I h_tilde``, without the measurement's own
+  rate ``-K_P h_m_dot``, because, as thesis 5.4.1 says, the derivative of a
+  noisy force measurement is useless; it is also harmful, since the measured
+  moment of a gripped valve contains ``J_v w_dot``.
+
+:data:`FC_LAWS` maps the command-line names (``--fc-law``) to the classes.
 """
 
 from __future__ import annotations
 
+from abc import abstractmethod
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from usm_dyn.controllers.gains import positive_definite
 from usm_dyn.controllers.impedance import ImpedanceControl
 from usm_dyn.errors import ParameterError
+from usm_dyn.parameters import positive_number
 
 
 @dataclass(frozen=True, eq=False)
 class ForceGains:
-    """Gains of (5.5), each 6x6 positive definite (a vector means a diagonal).
+    """Gains of a PI force law, each 6x6 positive definite (a vector means a
+    diagonal), for the force channels (3) and the moment channels (3).
 
     Attributes:
-        K_P: Proportional gain [m/N, rad/(N m)]. Thesis (5.8):
-            ``diag(0.77, 0.77, 0.77, 0.15, 0.15, 0.15)``.
-        K_I: Integral gain [m/(N s), rad/(N m s)]. Thesis (5.8):
-            ``diag(0.48, 0.48, 0.48, 0.29, 0.29, 0.29)``.
+        K_P: Proportional gain: pose form [m/N, rad/(N m)], rate form
+            [m/(N s), rad/(N m s)].
+        K_I: Integral gain: pose form [m/(N s), rad/(N m s)], rate form
+            [m/(N s^2), rad/(N m s^2)].
     """
 
-    K_P: np.ndarray = (0.77, 0.77, 0.77, 0.15, 0.15, 0.15)
-    K_I: np.ndarray = (0.48, 0.48, 0.48, 0.29, 0.29, 0.29)
+    K_P: np.ndarray
+    K_I: np.ndarray
 
     def __post_init__(self) -> None:
         for name in ("K_P", "K_I"):
             object.__setattr__(self, name, positive_definite(name, getattr(self, name), 6))
+
+    @classmethod
+    def thesis(cls) -> "ForceGains":
+        """Thesis (5.8), for the pose form: ``K_P = diag(0.77 I3, 0.15 I3)``,
+        ``K_I = diag(0.48 I3, 0.29 I3)``."""
+        return cls(K_P=(0.77,) * 3 + (0.15,) * 3, K_I=(0.48,) * 3 + (0.29,) * 3)
+
+    def scaled(self, factor: float) -> "ForceGains":
+        """Both gains times ``factor`` (> 0)."""
+        factor = positive_number("force gain factor", factor)
+        return ForceGains(K_P=factor * self.K_P, K_I=factor * self.K_I)
 
 
 @dataclass(frozen=True)
@@ -111,22 +135,116 @@ class WrenchProfile:
                 "t_fall": self.t_fall, "fall_time": self.fall_time}
 
 
-class ForceImpedanceControl(ImpedanceControl):
-    """PI force control (5.5) around impedance control (5.2), thesis fig. 5.3.
+@dataclass(frozen=True)
+class ConstantWrench:
+    """A desired wrench held from t = 0: the step command of the gain rule of spec §6.
 
-    Law state: ``[int eta_tilde dt (6), int h_tilde dt (6)]``; the second
-    starts at ``K_I^-1 (eta_ee(0) - K_P h_d(0))`` so that ``eta*`` starts at
-    the end-effector's pose (the sensor starts at zero).
+    Attributes:
+        value: The wrench ``[f (3) N, mu (3) N m]`` (inertial frame).
+    """
+
+    value: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.value, dtype=float).reshape(-1)
+        if v.size != 6 or not np.all(np.isfinite(v)):
+            raise ParameterError(f"constant wrench: expected 6 finite values [N, N m], got {self.value!r}")
+        object.__setattr__(self, "value", tuple(v.tolist()))
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        return np.array(self.value), np.zeros(6)
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        return ()
+
+    def describe(self) -> dict:
+        return {"constant": list(self.value)}
+
+
+class ForceImpedanceControl(ImpedanceControl):
+    """PI force control around impedance control (5.2), thesis fig. 5.3: the
+    shared part of the two forms (the desired wrench, the gains, metadata).
+
+    Args:
+        wrench: The desired wrench ``h_ee_d(t)``.
+        gains: Force gains (default: the form's :meth:`default_gains`).
+        impedance: Impedance gains (default (5.7)).
+        command_filter: Command filter gains.
     """
 
     name = "fc"
     label = "PI force control with impedance control (FC)"
-    n_law_states = 12
+    #: The ``--fc-law`` name of the form.
+    law_name: ClassVar[str]
 
     def __init__(self, wrench: WrenchProfile, gains: ForceGains | None = None, impedance=None, command_filter=None):
         super().__init__(impedance, command_filter)
         self.wrench = wrench
-        self.force_gains = gains or ForceGains()
+        self.force_gains = gains or self.default_gains()
+
+    @classmethod
+    @abstractmethod
+    def default_gains(cls) -> ForceGains:
+        """The gains this form runs with unless given others."""
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        return self.wrench.breakpoints
+
+    def describe(self) -> dict:
+        out = super().describe()
+        out["force"] = {k: getattr(self.force_gains, k).tolist() for k in ("K_P", "K_I")}
+        out["force_law"] = self.law_name
+        out["wrench_profile"] = self.wrench.describe()
+        return out
+
+
+#: Rate-form gains of thesis-valve (spec §6; ``docs/thesis-valve.md`` gives
+#: the rule and the eigenvalues). Moment channels: ``k_mu K_P = 1`` (the loop
+#: gain the sensor and command filter leave a gain margin of about 4 above)
+#: and ``k_mu K_I = 4.5 /s`` (the ramp of the desired moment tracked within
+#: 10 %); force channels on the 20 N/m wall: ``k K_I = 1 /s^2``,
+#: ``k K_P = 1.4 /s`` (damping 0.7).
+RATE_FORM_GAINS = ForceGains(K_P=(0.07,) * 3 + (1.0 / 450.0,) * 3, K_I=(0.05,) * 3 + (0.01,) * 3)
+
+
+class RateForceControl(ForceImpedanceControl):
+    """The rate form ``d/dt eta*_ee_d = K_P h_tilde + K_I int h_tilde dt``
+    (spec §6). Law state: ``[int eta_tilde dt (6), eta*_ee_d (6), int h_tilde dt (6)]``,
+    with ``eta*_ee_d(0)`` the end-effector's initial pose and the integral at zero."""
+
+    law_name = "rate"
+    n_law_states = 18
+
+    @classmethod
+    def default_gains(cls) -> ForceGains:
+        return RATE_FORM_GAINS
+
+    def initial_law_state(self, eta_ee0):
+        return np.concatenate([super().initial_law_state(eta_ee0), eta_ee0, np.zeros(6)])
+
+    def target(self, t, state, ref, fb):
+        g = self.force_gains
+        h_d, _ = self.wrench(t)
+        h_tilde = h_d - fb.h_m
+        eta_star, h_int = state[:6], state[6:]
+        eta_star_dot = g.K_P @ h_tilde + g.K_I @ h_int
+        return eta_star, eta_star_dot, np.concatenate([eta_star_dot, h_tilde]), {"h_ee_d": h_d}
+
+
+class PositionForceControl(ForceImpedanceControl):
+    """The pose form of thesis (5.5), ``eta*_ee_d = K_P h_tilde + K_I int h_tilde dt``,
+    with the gains (5.8). Law state: ``[int eta_tilde dt (6), int h_tilde dt (6)]``;
+    the second starts at ``K_I^-1 (eta_ee(0) - K_P h_d(0))`` so that ``eta*``
+    starts at the end-effector's pose (the sensor starts at zero)."""
+
+    law_name = "position"
+    n_law_states = 12
+
+    @classmethod
+    def default_gains(cls) -> ForceGains:
+        return ForceGains.thesis()
 
     def initial_law_state(self, eta_ee0):
         g = self.force_gains
@@ -141,12 +259,6 @@ class ForceImpedanceControl(ImpedanceControl):
         eta_star_dot = g.K_P @ h_d_dot + g.K_I @ h_tilde  # no h_m_dot: see the module docstring
         return eta_star, eta_star_dot, h_tilde, {"h_ee_d": h_d}
 
-    @property
-    def breakpoints(self) -> tuple[float, ...]:
-        return self.wrench.breakpoints
 
-    def describe(self) -> dict:
-        out = super().describe()
-        out["force"] = {k: getattr(self.force_gains, k).tolist() for k in ("K_P", "K_I")}
-        out["wrench_profile"] = self.wrench.describe()
-        return out
+#: ``--fc-law`` name -> force law.
+FC_LAWS: dict[str, type[ForceImpedanceControl]] = {"rate": RateForceControl, "position": PositionForceControl}

@@ -37,9 +37,6 @@ def positive_definite(name: str, value, size: int | None = None) -> np.ndarray:
     return arr
 
 
-
-
-
 def positive_vector(name: str, value, size: int | None = None, allow_zero: bool = False) -> np.ndarray:
     arr = np.asarray(value, dtype=float).reshape(-1)
     if size is not None and arr.size != size:

@@ -83,11 +83,15 @@ class InverseDynamicsBase(Controller):
     def damping_term(self, ctx: ControlContext, zeta_r: np.ndarray, s: np.ndarray, xc: np.ndarray):
         """``(D_hat zeta_r, xc_dot, signals)``."""
 
+    def model_terms(self, ctx: ControlContext, zeta_r: np.ndarray, zeta_r_dot: np.ndarray) -> np.ndarray:
+        """The known part ``M zeta_r_dot + C zeta_r + g`` [N, N m] (the model's inverse dynamics)."""
+        return self.usm.inverse_dynamics(ctx.x, zeta_r, zeta_r_dot)
+
     def control(self, ctx: ControlContext, xc: np.ndarray) -> ControlOutput:
-        g, x = self.gains, ctx.x
+        g = self.gains
         tau, s, zeta_r, (xc_dot, signals) = control_law(
             g.K_D, g.K_P, g.Lambda, ctx.errors,
-            lambda zr, zrd: self.usm.inverse_dynamics(x, zr, zrd),
+            lambda zr, zrd: self.model_terms(ctx, zr, zrd),
             lambda zr, s_: _split(self.damping_term(ctx, zr, s_, xc)),
         )
         return ControlOutput(tau=tau, xc_dot=xc_dot, s=s, signals={"zeta_r": zeta_r, **signals})

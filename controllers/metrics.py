@@ -147,13 +147,18 @@ class ValveMetrics:
     final_moment_Nm: float
     moment_slope_end_Nm_per_s: float
     rms_moment_tracking_error_Nm: float
+    max_plateau_moment_error_pct: float
+    max_half_command_moment_error_pct: float
+    peak_moment_over_command: float
     rms_position_error_m: float
     max_position_error_m: float
     max_pitch_yaw_error_rad: float
     max_abs_u_T_N: float
     max_abs_u_J_Nm: float
+    max_step_change_u_T_N: float
     effort_thrusters_N2s: float
     effort_joints_N2m2s: float
+    final_C_dL_hat: float
     wall_time_s: float
 
 
@@ -163,10 +168,14 @@ def valve_note(t_from: float, target: float, tail: float) -> str:
         "Time within 2 cRad: first time "
         f"|valve angle - {target:.4f}| <= 0.02 rad (nan: never). "
         "Moment slope: least-squares slope of h_ee(4) over the last "
-        f"{tail:g} s. Moment tracking (FC): RMS of h_ee_m(4) - h_ee_d(4) (nan without a command). End-effector errors: "
+        f"{tail:g} s. Moment tracking (FC): RMS of h_ee_m(4) - h_ee_d(4) (nan without a command); on the plateau "
+        "(h_ee_d(4) >= 0.99 of its largest value), max |h_ee(4) - h_ee_d(4)| over that value; where the command "
+        "exceeds half of its largest value, max |h_ee(4) - h_ee_d(4)| / h_ee_d(4); peak/command: max |h_ee(4)| over "
+        "max |h_ee_d(4)|. End-effector errors: "
         f"eta_ee - eta*_ee_d for t >= {t_from:g} s, position as the Euclidean norm, "
         "orientation as the largest pitch or "
-        "yaw error. Effort as in the motion table."
+        "yaw error. Max step of u_T: largest change of any thrust between output samples (an oscillation shows "
+        "here). Effort as in the motion table. C_dL_hat: AIDC's linear drag estimate at the end (true 0.1)."
     )
 
 
@@ -179,15 +188,33 @@ _VALVE_HEADERS = [
     ("final_moment_Nm", "final moment [N m]", "{:.4g}"),
     ("moment_slope_end_Nm_per_s", "moment slope at end [N m/s]", "{:.3g}"),
     ("rms_moment_tracking_error_Nm", "RMS moment tracking err [N m]", "{:.3g}"),
+    ("max_plateau_moment_error_pct", "max plateau moment err [%]", "{:.2f}"),
+    ("max_half_command_moment_error_pct", "max moment err, cmd > half [%]", "{:.2f}"),
+    ("peak_moment_over_command", "peak / command", "{:.3g}"),
     ("rms_position_error_m", "RMS pos. err [m]", "{:.2e}"),
     ("max_position_error_m", "max pos. err [m]", "{:.2e}"),
     ("max_pitch_yaw_error_rad", "max pitch/yaw err [rad]", "{:.2e}"),
     ("max_abs_u_T_N", "max |u_T| [N]", "{:.3g}"),
     ("max_abs_u_J_Nm", "max |u_J| [N m]", "{:.3g}"),
+    ("max_step_change_u_T_N", "max step of u_T [N]", "{:.3g}"),
     ("effort_thrusters_N2s", "int |u_T|^2 [N^2 s]", "{:.4g}"),
     ("effort_joints_N2m2s", "int |u_J|^2 [N^2 m^2 s]", "{:.4g}"),
+    ("final_C_dL_hat", "C_dL_hat at end", "{:.3g}"),
     ("wall_time_s", "wall [s]", "{:.1f}"),
 ]
+
+
+def _command_errors(moment: np.ndarray, command: np.ndarray) -> tuple[float, float, float]:
+    """(plateau error %, error where the command exceeds half %, peak over command) of a moment command."""
+    peak = float(np.max(np.abs(command)))
+    if peak == 0:
+        return float("nan"), float("nan"), float("nan")
+    plateau, half = command >= 0.99 * peak, command > 0.5 * peak
+    return (
+        float(100 * np.max(np.abs(moment[plateau] - command[plateau])) / peak),
+        float(100 * np.max(np.abs(moment[half] - command[half]) / command[half])),
+        float(np.max(np.abs(moment)) / peak),
+    )
 
 
 def valve_metrics(label: str, result: SimulationResult, t_from: float = 10.0, target: float = np.pi / 4,
@@ -201,6 +228,7 @@ def valve_metrics(label: str, result: SimulationResult, t_from: float = 10.0, ta
     end = t >= t[-1] - tail
     slope = float(np.polyfit(t[end], moment[end], 1)[0]) if end.sum() > 1 and np.all(np.isfinite(moment)) else nan
     tracking = float(np.sqrt(np.mean((S["h_ee_m"][:, 3] - S["h_ee_d"][:, 3]) ** 2))) if "h_ee_d" in S else nan
+    plateau_err, half_err, over = _command_errors(moment, S["h_ee_d"][:, 3]) if "h_ee_d" in S else (nan,) * 3
     err = S["eta_ee"] - S["eta_ee_d_star"]
     after = t >= min(t_from, t[-1] / 2)
     pos = np.linalg.norm(err[after, :3], axis=1)
@@ -214,13 +242,18 @@ def valve_metrics(label: str, result: SimulationResult, t_from: float = 10.0, ta
         final_moment_Nm=float(moment[-1]),
         moment_slope_end_Nm_per_s=slope,
         rms_moment_tracking_error_Nm=tracking,
+        max_plateau_moment_error_pct=plateau_err,
+        max_half_command_moment_error_pct=half_err,
+        peak_moment_over_command=over,
         rms_position_error_m=float(np.sqrt(np.mean(pos**2))),
         max_position_error_m=float(pos.max()),
         max_pitch_yaw_error_rad=float(np.abs(err[after, 4:]).max()),
         max_abs_u_T_N=float(np.abs(u_T).max()),
         max_abs_u_J_Nm=float(np.abs(u_J).max()),
+        max_step_change_u_T_N=float(np.abs(np.diff(u_T, axis=0)).max()) if t.size > 1 else nan,
         effort_thrusters_N2s=float(np.trapezoid(np.sum(u_T**2, axis=1), t)),
         effort_joints_N2m2s=float(np.trapezoid(np.sum(u_J**2, axis=1), t)),
+        final_C_dL_hat=float(S["theta_hat"][-1, 3]) if "theta_hat" in S else nan,
         wall_time_s=float(result.meta.get("wall_time_s", nan)),
     )
 

@@ -87,40 +87,107 @@ def thesis_motion_report(
     return written
 
 
-#: (tag, controller, stuck, with valve, duration): the runs of thesis 5.5, and
-#: the stuck valve. The stuck runs stop 2 s after the valve sticks (at 30 s):
-#: by then IC's moment is two orders of magnitude past the free valve's and
-#: FC oscillates (docs/thesis-valve.md). Both are stiff and fast there: the
-#: integration advances about 1 s of simulated time per minute, so 70 more
-#: seconds would cost over an hour for nothing new.
+#: (tag, controller, options of :func:`~usm_dyn.controllers.valve.thesis_valve`,
+#: duration or None for the report's): the runs of thesis 5.5 with the spec §6
+#: defaults (rate-form FC, projected AIDC update, elastic lock), then the two
+#: runs that show why those defaults: the thesis's unprojected update under IC
+#: (its drift and oscillation) and the pose form (5.5) with the gains (5.8),
+#: unstable on this valve: its oscillation grows from the moment command at
+#: 10 s until the thrust is thousands of newtons and the solver crawls at
+#: microsecond steps, so it runs to 10.5 s;
+#: and IC and FC with the valve in AIDC's model (``adapt_valve``), the
+#: alternative to the box that keeps the estimates true.
 VALVE_RUNS = (
-    ("aidc", "aidc", False, True, None),
-    ("ic", "ic", False, True, None),
-    ("fc", "fc", False, True, None),
-    ("ic_no_valve", "ic", False, False, None),
-    ("ic_stuck", "ic", True, True, 32.0),
-    ("fc_stuck", "fc", True, True, 32.0),
+    ("aidc", "aidc", {}, None),
+    ("ic", "ic", {}, None),
+    ("fc", "fc", {}, None),
+    ("ic_no_valve", "ic", {"with_valve": False}, None),
+    ("ic_stuck", "ic", {"stuck": True}, None),
+    ("fc_stuck", "fc", {"stuck": True}, None),
+    ("ic_unprojected", "ic", {"projection": None}, None),
+    ("fc_position", "fc", {"fc_law": "position"}, 10.5),
+    ("ic_valve_model", "ic", {"adapt_valve": True}, None),
+    ("fc_valve_model", "fc", {"adapt_valve": True}, None),
 )
 
 
 def _valve_run(case: tuple) -> tuple:
     """One of :data:`VALVE_RUNS` (module-level, so a process pool can run it):
     ``(tag, result or None, failure message or None)``."""
-    from usm_dyn.controllers.valve import thesis_valve
+    from usm_dyn.controllers.valve import ValveTask, thesis_valve
     from usm_dyn.errors import UsmError
 
-    tag, controller, stuck, with_valve, t_final = case
+    tag, controller, options, t_final = case
+    options = dict(options)
+    task = ValveTask(fc_law=options.pop("fc_law", "rate"))
     try:
-        return tag, thesis_valve(controller, stuck=stuck, with_valve=with_valve, t_final=t_final), None
+        return tag, thesis_valve(controller, task=task, t_final=t_final, **options), None
     except UsmError as exc:  # an unstable case is a result too: keep the others
         return tag, None, str(exc)
+
+
+#: The grid of the gain rule (spec §6): ``k_mu K_P`` and ``k_mu K_I`` of the
+#: rate form's moment channels, around the chosen 1 and 4.5 /s.
+GAIN_RULE_GRID = ((0.5, 1.0, 2.0, 3.0, 4.0), (2.25, 4.5, 9.0, 13.5, 18.0))
+
+
+def fc_gain_rule(out_dir: str | Path, log: Callable[[str], None] = lambda m: None) -> Path:
+    """Write ``fc_gain_rule.md``: the rule of spec §6 for the rate-form gains,
+    checked on the grid :data:`GAIN_RULE_GRID` (the largest real part of the
+    loop linearised at rest, on the free valve and on the lock, leaving out the
+    zero modes of the integrators and the adaptation), and the step responses
+    of the chosen gains (a constant 6 N m command from rest, both valves)."""
+    from usm_dyn.controllers.force import RATE_FORM_GAINS, ConstantWrench, ForceGains
+    from usm_dyn.controllers.linearization import eigenvalues_at_rest
+    from usm_dyn.controllers.valve import ValveTask, valve_loop
+    from usm_dyn.storage import write_text_atomic
+
+    k_mu = 450.0
+    kp_grid, ki_grid = GAIN_RULE_GRID
+    lines = ["# The rate-form force gains of thesis-valve (spec §6)", "",
+             "Written by `usm report thesis-valve`. Moment channels: `K_P = kp / k_mu`, `K_I = ki / k_mu` "
+             "(k_mu = 450 N m s/rad); force channels as `RATE_FORM_GAINS`. Each cell is the largest real part "
+             "[1/s] of an eigenvalue of the closed loop linearised at rest (`eigenvalues_at_rest`), leaving out "
+             "|lambda| < 1e-6 (the integrators' and the adaptation's zero modes); -0.130 is the reference filter's "
+             "slowest mode, so a cell at -0.130 means every mode of the force loop is faster.", ""]
+    for stuck in (False, True):
+        title = "Locked valve (k_lock = 1000 N m/rad, linearised at 40 s)" if stuck else "Free valve (at 25 s)"
+        lines += [f"## {title}",
+                  "", "| kp \\ ki | " + " | ".join(f"{ki:g}" for ki in ki_grid) + " |",
+                  "|---|" + "---|" * len(ki_grid)]
+        for kp in kp_grid:
+            cells = []
+            for ki in ki_grid:
+                gains = ForceGains(K_P=np.append(RATE_FORM_GAINS.K_P.diagonal()[:3], [kp / k_mu] * 3),
+                                   K_I=np.append(RATE_FORM_GAINS.K_I.diagonal()[:3], [ki / k_mu] * 3))
+                loop, x0 = valve_loop("fc", stuck=stuck, task=ValveTask(fc_gains=gains))
+                ev = eigenvalues_at_rest(loop, x0, 40.0 if stuck else 25.0)
+                top = ev[np.abs(ev) > 1e-6][0]
+                cells.append(f"{top.real:+.3f}" + (f" ± {abs(top.imag):.1f}j" if abs(top.imag) > 1e-6 else ""))
+            lines.append(f"| {kp:g} | " + " | ".join(cells) + " |")
+        lines.append("")
+    log("fc gain rule: eigenvalues done; step responses ...")
+    lines += ["## Step responses of the chosen gains (kp = 1, ki = 4.5)", "",
+              "A constant 6 N m command from rest (the lock engaged from t = 0 on the locked valve), BDF at "
+              "rtol 1e-6: when the moment enters and stays in the 2 % band.", "",
+              "| valve | settled within 2 % at [s] | peak / command | moment at 10 s [N m] |", "|---|---|---|---|"]
+    for stuck in (False, True):
+        loop, x0 = valve_loop("fc", stuck=stuck, task=ValveTask(stuck_time=0.0))
+        loop.outer.wrench = ConstantWrench((0.0, 0.0, 0.0, 6.0, 0.0, 0.0))
+        run = loop.run(x0, 12.0, method="BDF", rtol=1e-6, atol=1e-8, atol_velocity=1e-6, dt_out=0.01)
+        moment = run.signals["h_ee"][:, 3]
+        outside = np.flatnonzero(np.abs(moment - 6.0) > 0.12)
+        settled = run.t[outside[-1] + 1] if outside.size else 0.0
+        lines.append(f"| {'locked' if stuck else 'free'} | {settled:.2f} | {moment.max() / 6.0:.3f} | "
+                     f"{moment[np.argmin(np.abs(run.t - 10.0))]:.4f} |")
+    return write_text_atomic(Path(out_dir) / "fc_gain_rule.md", "\n".join(lines) + "\n")
 
 
 def thesis_valve_report(out_dir: str | Path, t_final: float = 100.0, log: Callable[[str], None] = lambda m: None,
                         jobs: int = 1) -> list[Path]:
     """Run :data:`VALVE_RUNS`, save each run, write the figures of thesis
-    5.5-5.13, the stuck-valve figure and the summary table (with a row per
-    failed run saying why).
+    5.5-5.13, the stuck-valve figure, the force-gain rule (:func:`fc_gain_rule`)
+    and the summary table (with a row per failed run saying why).
 
     Args:
         out_dir: Output folder.
@@ -138,9 +205,7 @@ def thesis_valve_report(out_dir: str | Path, t_final: float = 100.0, log: Callab
     from usm_dyn.storage import write_text_atomic
 
     out = Path(out_dir)
-    cases = [
-        (tag, c, stuck, valve, t_final if t is None else min(t, t_final)) for tag, c, stuck, valve, t in VALVE_RUNS
-    ]
+    cases = [(tag, c, options, t_final if t is None else min(t, t_final)) for tag, c, options, t in VALVE_RUNS]
     results, failures, written = {}, {}, []
     log(f"running {', '.join(c[0] for c in cases)} ({jobs} at a time) ...")
     with ProcessPoolExecutor(max_workers=max(1, int(jobs))) as pool:
@@ -164,6 +229,7 @@ def thesis_valve_report(out_dir: str | Path, t_final: float = 100.0, log: Callab
         )
     if {"ic_stuck", "fc_stuck"} <= set(results):
         written.append(plot_stuck(results["ic_stuck"], results["fc_stuck"], out / "stuck_valve.png"))
+    written.append(fc_gain_rule(out, log))
     rows = [valve_metrics(tag, res) for tag, res in results.items()]
     log(valve_markdown(rows))
     written += write_valve_tables(rows, out, stem="summary")

@@ -17,6 +17,7 @@ from usm_dyn.controllers.base import Controller
 from usm_dyn.controllers.closed_loop import ClosedLoop
 from usm_dyn.controllers.inverse_dynamics import InverseDynamics, InverseDynamicsGains
 from usm_dyn.controllers.nrac import NRAC, NRACGains
+from usm_dyn.controllers.projection import ParameterBox
 from usm_dyn.controllers.reference import StepReference
 from usm_dyn.controllers.sta import STA, STAGains
 from usm_dyn.errors import ParameterError, VariantError
@@ -58,21 +59,26 @@ SOLVERS = {
 }
 
 
-def make_controller(name: str, usm: UsmModel, theta0=None) -> Controller:
+def make_controller(name: str, usm: UsmModel, theta0=None, projection: ParameterBox | None = None) -> Controller:
     """A controller of spec §5 with the thesis's gains.
 
     Args:
         name: ``id``, ``aidc``, ``sta`` or ``nrac``.
         usm: Model the controller knows.
         theta0: Initial estimate: 4 values for AIDC, 5 for NRAC; default zeros.
+        projection: Box of AIDC's update (default none, as the thesis; spec
+            §6's is :data:`~usm_dyn.controllers.aidc.DRAG_BOX`).
     """
     n = usm.n_joints
     if theta0 is not None and name not in ("aidc", "nrac"):
         raise ParameterError(f"--theta0 applies to aidc and nrac only, not {name!r}")
+    if projection is not None and name != "aidc":
+        raise ParameterError(f"projection applies to aidc only, not {name!r}")
     if name == "id":
         return InverseDynamics(usm, InverseDynamicsGains.thesis(n))
     if name == "aidc":
-        return AIDC(usm, AIDCGains.thesis(n) if theta0 is None else AIDCGains.thesis(n, theta_hat0=theta0))
+        return AIDC(usm, AIDCGains.thesis(n, theta_hat0=(0.0,) * 4 if theta0 is None else theta0,
+                                          projection=projection))
     if name == "sta":
         return STA(usm, STAGains())
     if name == "nrac":
@@ -92,6 +98,7 @@ def thesis_motion(
     fixed_step: float | None = None,
     max_step: float = np.inf,
     backend: str = "numpy",
+    projection: ParameterBox | None = None,
     progress: bool = False,
     observers: tuple = (),
 ) -> SimulationResult:
@@ -107,11 +114,12 @@ def thesis_motion(
         dt_out: Output spacing [s].
         backend: ``"numpy"`` or ``"compiled"`` (see :func:`usm_dyn.load`),
             for the plant and the controller's model alike.
+        projection: Box of AIDC's update (default none, the thesis's update).
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.observer`).
     """
     plant = load("thesis", theta=theta, backend=backend)
-    ctrl = make_controller(controller, plant, theta0)
+    ctrl = make_controller(controller, plant, theta0, projection)
     solver = SOLVERS[controller]
     loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME))
     x0 = state_with_ee_at(plant, thesis_initial_joints(plant))

@@ -9,8 +9,9 @@ Controllers (``--controller``):
 
 - ``aidc``: AIDC alone, tracking the filtered roll ramp (thesis fig. 5.8);
 - ``ic``: impedance control (5.2) on the filtered roll ramp (thesis 5.5.1);
-- ``fc``: PI force control (5.5) around impedance control, on a desired roll
-  moment (thesis 5.5.2).
+- ``fc``: PI force control around impedance control, on a desired roll
+  moment (thesis 5.5.2): the rate form of spec §6 by default, or the pose
+  form (5.5) as printed with the gains (5.8) (``fc_law="position"``).
 
 The roll reference ``r(t)`` ramps from 0 at 10 s to pi/4 at 70 s and holds
 (spec §6), through the reference filter (3.1) as in thesis 5.5.1. The
@@ -20,9 +21,11 @@ holds, and falls over 10 s, ending at the time that makes
 tracked exactly turns the valve by that much, so the measured final angle
 checks the force tracking.
 
-``stuck=True`` makes the valve's friction huge from ``ValveTask.stuck_time``
-(:class:`usm_dyn.contact.ValveParameters`). Every time and target is a field
-of :class:`ValveTask`; the tests run compressed timelines of the same task.
+``stuck=True`` locks the valve's shaft elastically from ``ValveTask.stuck_time``
+(:class:`usm_dyn.contact.ValveParameters`). The motion loop's AIDC update is
+projected onto the box of spec §6 (:data:`~usm_dyn.controllers.aidc.DRAG_BOX`)
+unless ``projection=None``. Every time and target is a field of
+:class:`ValveTask`; the tests run compressed timelines of the same task.
 """
 
 from __future__ import annotations
@@ -33,35 +36,20 @@ import numpy as np
 
 from usm_dyn.backends import load
 from usm_dyn.contact import ValveParameters, thesis_valve_contact
-from usm_dyn.controllers.aidc import AIDC, AIDCGains
+from usm_dyn.controllers.aidc import AIDC, DRAG_BOX, AIDCGains, ValveAdaptation
 from usm_dyn.controllers.closed_loop import ClosedLoop
-from usm_dyn.controllers.force import ForceGains, ForceImpedanceControl, WrenchProfile
+from usm_dyn.controllers.force import FC_LAWS, ForceGains, WrenchProfile
 from usm_dyn.controllers.impedance import ImpedanceControl
 from usm_dyn.controllers.kinematics import IKOptions
 from usm_dyn.controllers.outer_loop import CommandFilterGains
 from usm_dyn.controllers.reference import RampReference, ReferenceFilter, ReferenceFilterGains
 from usm_dyn.controllers.scenario import SOLVERS
 from usm_dyn.errors import ParameterError, VariantError
-from usm_dyn.parameters import positive_number
 from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
 from usm_dyn.sensor import ForceTorqueSensor, SensorParameters
 from usm_dyn.simulation import SimulationResult
 
 CONTROLLERS = ("aidc", "ic", "fc")
-
-#: Factor on the force gains of thesis (5.8) in ``fc`` runs. As printed, (5.8)
-#: makes the force loop unstable on the spec §6 valve: its moment is
-#: ``k_mu w`` with k_mu = 450 N m s/rad, while (5.5) outputs an *angle*, so
-#: the loop gain ``K_P K_S k_mu s`` rises with frequency (about 200 s at the
-#: plant) and any lag in the loop (sensor, command filter, the motion loop)
-#: destabilises it. Eigenvalues of the closed loop linearised at rest
-#: (central differences; ``tests/test_valve.py``): largest real part
-#: +52.9 (+-129j) with (5.8); +18 at 0.1 (5.8), +2.1 at 0.01, none > 0 at
-#: 0.006 and below, with the sensor constant anywhere in 0.005-30 s and the
-#: command filter anywhere in 2-1000 rad/s unable to cure it at 1. 1/300 keeps
-#: a gain margin of about 2-3.
-FC_GAIN_SCALE = 1.0 / 300.0
-
 
 @dataclass(frozen=True)
 class ValveTask:
@@ -78,11 +66,13 @@ class ValveTask:
             produces, ``int h_d dt / k_mu`` [rad]; 0.85, thesis fig. 5.11.
         fc_rise_start, fc_ramp_time: Start of the rise and duration of the
             rise and of the fall of the desired moment [s]; 10 and 10.
-        stuck_time: When ``stuck`` runs stick the valve [s]; 30, a third into
-            the ramp.
-        fc_gain_scale: Factor on the force gains (5.8) [-]; default
-            :data:`FC_GAIN_SCALE`. 1 runs the thesis's gains as printed, which
-            are unstable on the spec valve (see :data:`FC_GAIN_SCALE`).
+        stuck_time: When ``stuck`` runs lock the valve [s]; spec §6: 30, a
+            third into the ramp.
+        fc_law: ``"rate"`` (spec §6, the default) or ``"position"`` (thesis
+            (5.5) as printed; unstable on this valve with (5.8)), see
+            :mod:`usm_dyn.controllers.force`.
+        fc_gains: Force gains; default the law's own
+            (:data:`~usm_dyn.controllers.force.RATE_FORM_GAINS`, or (5.8)).
     """
 
     target_angle: float = np.pi / 4
@@ -94,10 +84,14 @@ class ValveTask:
     fc_rise_start: float = 10.0
     fc_ramp_time: float = 10.0
     stuck_time: float = 30.0
-    fc_gain_scale: float = FC_GAIN_SCALE
+    fc_law: str = "rate"
+    fc_gains: ForceGains | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "fc_gain_scale", positive_number("valve task fc_gain_scale", self.fc_gain_scale))
+        if self.fc_law not in FC_LAWS:
+            raise ParameterError(f"fc_law: expected one of {list(FC_LAWS)}, got {self.fc_law!r}")
+        if self.fc_gains is not None and not isinstance(self.fc_gains, ForceGains):
+            raise ParameterError(f"fc_gains: expected ForceGains or None, got {type(self.fc_gains).__name__}")
         for name in ("target_angle", "ramp_start", "ramp_end", "fc_peak_moment", "fc_final_angle", "fc_rise_start",
                      "fc_ramp_time", "stuck_time"):
             value = getattr(self, name)
@@ -112,9 +106,8 @@ class ValveTask:
                                  "fc_rise_start >= 0 and stuck_time >= 0")
 
     def force_gains(self) -> ForceGains:
-        """Thesis (5.8) times ``fc_gain_scale``."""
-        g = ForceGains()
-        return ForceGains(K_P=self.fc_gain_scale * g.K_P, K_I=self.fc_gain_scale * g.K_I)
+        """The force gains ``fc`` runs with."""
+        return self.fc_gains or FC_LAWS[self.fc_law].default_gains()
 
     def reference(self) -> RampReference:
         """The roll ramp ``r(t)``."""
@@ -146,9 +139,10 @@ class ValveTask:
                 "fc_rise_start",
                 "fc_ramp_time",
                 "stuck_time",
-                "fc_gain_scale",
+                "fc_law",
             )
         }
+        out["fc_gains"] = {k: getattr(self.force_gains(), k).tolist() for k in ("K_P", "K_I")}
         g = self.reference_filter
         out["reference_filter"] = {"M_d": g.M_d.tolist(), "D_d": g.D_d.tolist(), "G_d": g.G_d.tolist()}
         return out
@@ -169,6 +163,8 @@ def valve_loop(
     command_filter: CommandFilterGains | None = None,
     theta=None,
     backend: str = "numpy",
+    projection=DRAG_BOX,
+    adapt_valve: ValveAdaptation | bool = False,
 ) -> tuple[ClosedLoop, np.ndarray]:
     """The closed loop of spec §6 and its initial plant state.
 
@@ -182,6 +178,11 @@ def valve_loop(
         command_filter: Command filter of the outer loop.
         theta: The plant's true drag coefficients (default spec §3).
         backend: ``"numpy"`` or ``"compiled"`` for the plant and the AIDC's model.
+        projection: Box of the AIDC update (spec §6: :data:`DRAG_BOX`); None
+            runs the thesis's unprojected update.
+        adapt_valve: Put the valve in AIDC's model, its viscosity adapted
+            (:class:`~usm_dyn.controllers.aidc.ValveAdaptation`; True: the
+            default weights for the spec valve). Default off, as spec §6.
     """
     if controller not in CONTROLLERS:
         raise VariantError(f"unknown controller {controller!r} for thesis-valve; expected one of {list(CONTROLLERS)}")
@@ -190,14 +191,18 @@ def valve_loop(
     task = task or ValveTask()
     plant = load("gripper", theta=theta, backend=backend)
     n = plant.n_joints
-    aidc = AIDC(plant, AIDCGains.thesis(n))
     contact = thesis_valve_contact(task.stuck_time if stuck else None) if with_valve else None
+    if adapt_valve is True:
+        if contact is None:
+            raise ParameterError("adapt_valve needs the valve (with_valve=True)")
+        adapt_valve = ValveAdaptation.of(contact.term("valve").params)
+    aidc = AIDC(plant, AIDCGains.thesis(n, projection=projection), valve=adapt_valve or None)
     outer = None
     if controller == "ic":
         outer = ImpedanceControl(command_filter=command_filter)
     elif controller == "fc":
         valve = contact.term("valve").params if contact is not None else None
-        outer = ForceImpedanceControl(task.desired_wrench(valve), task.force_gains(), command_filter=command_filter)
+        outer = FC_LAWS[task.fc_law](task.desired_wrench(valve), task.force_gains(), command_filter=command_filter)
     loop = ClosedLoop(
         plant, aidc, task.reference(), ref_filter=ReferenceFilter(task.reference_filter),
         ik=IKOptions(weights=ik_weights(n)), outer=outer, contact=contact,
@@ -223,6 +228,8 @@ def thesis_valve(
     max_step: float = np.inf,
     theta=None,
     backend: str = "numpy",
+    projection=DRAG_BOX,
+    adapt_valve: ValveAdaptation | bool = False,
     progress: bool = False,
     observers: tuple = (),
 ) -> SimulationResult:
@@ -244,7 +251,7 @@ def thesis_valve(
         controller, task=task, stuck=stuck, with_valve=with_valve,
         sensor=SensorParameters(noise_std=sensor_noise, seed=seed),
         command_filter=None if command_bandwidth is None else CommandFilterGains(command_bandwidth),
-        theta=theta, backend=backend,
+        theta=theta, backend=backend, projection=projection, adapt_valve=adapt_valve,
     )
     solver = SOLVERS["aidc"]
     explicit = method is not None or rtol is not None or atol is not None

@@ -142,19 +142,93 @@ def test_compiled_inputs_are_validated(compiled, rng):
         usm_dyn.load("thesis", backend="cuda")
 
 
+def _outputs_by_name(function, values) -> dict:
+    """The outputs of a compiled call by name; every declared output must be there."""
+    names = [name for name, _, _ in function.outputs]
+    assert len(values) == len(names), (names, len(values))
+    return dict(zip(names, values))
+
+
 def test_aidc_step_matches_the_python_controller(compiled):
     """The generated step (errors, law, allocation) against AIDC + ThrustAllocation."""
     step = compiled.library.function("aidc_step")
-    for case in reference.cases(usm_dyn.load("thesis"), n=2, seed=7):
-        if case["function"] != "aidc_step":
-            continue
-        got = step(*[v for _, v in case["inputs"]])
-        for (name, want), value in zip(case["outputs"], got):
-            close(value, want, 1e-9)
+    cases = [c for c in reference.cases(usm_dyn.load("thesis"), n=2, seed=7) if c["function"] == "aidc_step"]
+    assert len(cases) == 2
+    for case in cases:
+        got = _outputs_by_name(step, step(*[v for _, v in case["inputs"]]))
+        want = dict(case["outputs"])
+        assert set(want) <= set(got), sorted(set(want) - set(got))
+        for name, value in want.items():
+            close(got[name], value, 1e-9)
 
 
-def test_reference_file_is_current():
-    """The harness's data equal what the numpy backend computes now."""
+def test_aidc_step_is_the_law_4_10_and_the_update_4_11_written_out(compiled, rng):
+    """The generated AIDC step against (4.10)-(4.11) and (4.3) written out here,
+    independently of ``tracking_errors`` and ``control_law``: the body-frame
+    quaternion error from Pinocchio's quaternion product, the desired velocity
+    in the actual frames, and ``zeta_r_dot`` by central differences of
+    ``zeta_r`` along the motion of the plant and of the desired state."""
+    usm, L = usm_dyn.load("thesis"), compiled.layout
+    g = make_controller("aidc", usm).gains
+    K_theta_inv = np.linalg.inv(g.K_theta)
+    x, x_d = random_state(usm, rng), random_state(usm, rng, speed=0.2)
+    x_d[L.eta1] = x[L.eta1] + 0.1 * rng.normal(size=3)
+    zeta_d_dot, theta_hat = 0.1 * rng.normal(size=usm.nv), rng.uniform(0, 1, 4)
+
+    def quat(p):
+        return pin.Quaternion(p[0], p[1], p[2], p[3])
+
+    def errors(x, x_d):
+        """(y_tilde (4.73), zeta_d_star) at one instant."""
+        R, R_d = quat(x[L.p]).matrix(), quat(x_d[L.p]).matrix()
+        eps_t = (quat(x[L.p]).inverse() * quat(x_d[L.p])).vec()
+        y = np.concatenate([R.T @ (x_d[L.eta1] - x[L.eta1]), eps_t, x_d[L.q] - x[L.q]])
+        z_d = x_d[L.zeta]
+        return y, np.concatenate([R.T @ R_d @ z_d[:3], z_d[3:6], z_d[6:]])
+
+    def zeta_r_at(h):
+        """zeta_r after h seconds of the plant moving with zeta, the desired state with zeta_d and zeta_d_dot."""
+        xh = x.copy()
+        q_pin, v = L.to_pinocchio(x)
+        xh = L.from_pinocchio(pin.integrate(usm.pin_model, q_pin, h * v), v)
+        q_pin_d, v_d = L.to_pinocchio(x_d)
+        xdh = L.from_pinocchio(pin.integrate(usm.pin_model, q_pin_d, h * v_d), v_d + h * zeta_d_dot)
+        y, zds = errors(xh, xdh)
+        return zds + g.Lambda @ y
+
+    y, zeta_d_star = errors(x, x_d)
+    s = zeta_d_star - x[L.zeta] + g.Lambda @ y  # (4.12)
+    zeta_r = zeta_r_at(0.0)  # (4.14)
+    h = 1e-6
+    zeta_r_dot = (zeta_r_at(h) - zeta_r_at(-h)) / (2 * h)
+    phi = usm.drag_regressor(x, zeta_r)
+    tau = (g.K_D @ s + g.K_P @ y + usm.mass_matrix(x) @ zeta_r_dot + usm.coriolis_matrix(x) @ zeta_r
+           + usm.restoring(x) + phi @ theta_hat)  # (4.10)
+    theta_hat_dot = K_theta_inv @ phi.T @ s  # (4.11)
+    B = usm.thrust_matrix(x)
+    u_T = np.linalg.pinv(B[:6]) @ tau[:6]  # (4.3)
+    u_J = tau[6:] - B[6:] @ u_T
+
+    step = compiled.library.function("aidc_step")
+    inputs = {"x": x, "x_d": x_d, "zeta_d_dot": zeta_d_dot, "theta_hat": theta_hat, "current": np.zeros(3),
+              "K_D": g.K_D, "K_P": g.K_P, "Lambda": g.Lambda, "K_theta_inv": K_theta_inv,
+              "theta_lower": np.full(4, -np.inf), "theta_upper": np.full(4, np.inf), "theta_width": np.ones(4)}
+    assert [name for name, _, _ in step.inputs] == list(inputs)
+    got = _outputs_by_name(step, step(*inputs.values()))
+    close(got["s"], s, 1e-12)
+    close(got["zeta_r"], zeta_r, 1e-12)
+    close(got["tau_c"], np.concatenate([tau[:6], u_J]), 1e-6)  # zeta_r_dot by differences: 1e-6
+    close(got["theta_hat_dot"], theta_hat_dot, 1e-9)
+    close(got["u_T"], u_T, 1e-6)
+    close(got["u_J"], u_J, 1e-6)
+
+
+def test_regression_guard_the_harness_data_equal_the_numpy_backend():
+    """A regression guard: the harness's data file, written by this code, equals
+    what the numpy backend computes now. The quantities it holds are checked
+    independently elsewhere: phi against the spec-literal drag
+    (test_dynamics_terms.py) and the AIDC step against (4.10)-(4.11) written
+    out (test_aidc_step_is_the_law_4_10_and_the_update_4_11_written_out)."""
     lines = reference.render(reference.cases(usm_dyn.load("thesis"))).splitlines()
     stored = (EXAMPLE / "reference_thesis.txt").read_text().splitlines()
     assert [ln.split()[:3] for ln in lines] == [ln.split()[:3] for ln in stored]
@@ -171,6 +245,12 @@ def test_c_harness_passes(compiled, tmp_path):
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert "6 of 6 cases passed" in proc.stdout
+
+
+def test_the_suite_builds_in_its_own_cache(compiled, isolated_codegen_cache):
+    from pathlib import Path
+
+    assert Path(compiled.library.path).resolve().is_relative_to(isolated_codegen_cache.resolve())
 
 
 def test_cache_key_tracks_parameters_and_urdf(tmp_path, rng):
@@ -194,6 +274,26 @@ def test_cache_key_tracks_parameters_and_urdf(tmp_path, rng):
     edited = usm_dyn.UsmModel(small.urdf_text.replace("<robot", "<!-- edited -->\n<robot", 1), small.chain, params)
     assert cache_key(edited) != cache_key(small)
     assert len(list(tmp_path.iterdir())) == 3
+
+
+def test_cache_key_tracks_the_generator_sources(tmp_path, monkeypatch):
+    """A change to any generator source gives a new key: the sources are
+    copied, one copy is edited, and the key is recomputed over the copies."""
+    from usm_dyn.codegen import build
+
+    usm = usm_dyn.UsmModel.from_chain(("LSL", "yz"))
+    originals = build.generator_sources()
+    assert {p.name for p in originals} >= {"symbolic.py", "aidc.py", "projection.py", "hydrodynamics.py"}
+    copies = []
+    for i, path in enumerate(originals):
+        copy = tmp_path / f"{i}_{path.name}"
+        copy.write_bytes(path.read_bytes())
+        copies.append(copy)
+    key = cache_key(usm)
+    monkeypatch.setattr(build, "generator_sources", lambda: copies)
+    assert cache_key(usm) == key  # the same bytes, the same key
+    copies[0].write_text(copies[0].read_text() + "\n# edited\n")
+    assert cache_key(usm) != key
 
 
 def test_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):

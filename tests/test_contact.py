@@ -18,7 +18,7 @@ from usm_dyn.contact import (
     WallParameters,
     thesis_valve_contact,
 )
-from usm_dyn.errors import ParameterError, StateError
+from usm_dyn.errors import ParameterError, StateError, UsmError
 from usm_dyn.sensor import ForceTorqueSensor, SensorParameters
 
 
@@ -126,24 +126,73 @@ def test_wall_is_unilateral_and_pushes_the_robot_back():
     assert wall.penetration(back) == pytest.approx(-0.01)
 
 
-def test_wall_force_enters_the_equations_of_motion_with_the_sign_of_2_48(gripper):
-    """The end-effector pushing +x on the wall feels -x: its x acceleration drops."""
-    from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
+def test_end_effector_wrench_enters_2_48_in_the_inertial_frame(gripper, rng):
+    """At a state whose end-effector is rotated (so an inertial and a body-frame
+    wrench differ), a wrench h_ee changes the acceleration by exactly
+    ``-M^-1 J_w^T h`` with ``J_w`` Pinocchio's LOCAL_WORLD_ALIGNED frame Jacobian."""
+    x = random_state(gripper, rng)
+    R_ee = gripper.ee_placement(x).rotation
+    assert np.abs(R_ee - np.eye(3)).max() > 0.3
+    q_pin, _ = gripper.layout.to_pinocchio(x)
+    data = gripper.pin_model.createData()
+    pin.computeJointJacobians(gripper.pin_model, data, q_pin)
+    pin.updateFramePlacements(gripper.pin_model, data)
+    J_w = pin.getFrameJacobian(gripper.pin_model, data, gripper.ee_frame_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+    h = np.array([5.0, -2.0, 1.0, 0.5, 3.0, -1.0])
+    delta = gripper.forward_dynamics(x, h_ee=h) - gripper.forward_dynamics(x)
+    expected = -np.linalg.solve(gripper.mass_matrix(x), J_w.T @ h)
+    np.testing.assert_allclose(delta, expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
+    # the same numbers read as a body-frame wrench would give another answer
+    body = np.concatenate([R_ee @ h[:3], R_ee @ h[3:]])
+    assert np.abs(-np.linalg.solve(gripper.mass_matrix(x), J_w.T @ body) - delta).max() > 1e-3 * np.abs(delta).max()
 
-    x = state_with_ee_at(gripper, thesis_initial_joints(gripper))
-    h = np.array([5.0, 0, 0, 0, 0, 0])
-    a_free = gripper.ee_jacobian_world(x) @ gripper.forward_dynamics(x)
-    a_push = gripper.ee_jacobian_world(x) @ gripper.forward_dynamics(x, h_ee=h)
-    assert a_push[0] < a_free[0] - 1e-3
 
+def test_stuck_valve_locks_elastically_at_the_angle_it_had_when_it_stuck():
+    """Spec §6: from the stuck time, h_v = J_v w_dot + k_mu w + k_lock (phi - phi_stick)."""
+    from scipy.spatial.transform import Rotation
 
-def test_stuck_valve_switches_friction_at_its_time():
     valve = Valve(ValveParameters(stuck_time=30.0))
-    assert valve.friction(29.999) == 450.0
-    assert valve.friction(30.0) == 1e6
-    assert valve.breakpoints == (30.0,)
-    motion = EndEffectorMotion(np.zeros(3), np.eye(3), np.array([0, 0, 0, 0.01, 0.5, 0.5]))
-    np.testing.assert_allclose(valve.wrench(31.0, motion), [0, 0, 0, 1e4, 0, 0])
+    assert valve.params.k_lock == 1000.0 and valve.breakpoints == (30.0,)
+
+    def at(roll, rate=0.0):
+        R = Rotation.from_rotvec([roll, 0.0, 0.0]).as_matrix()
+        return EndEffectorMotion(np.zeros(3), R, np.array([0, 0, 0, rate, 0.5, 0.5]))
+
+    valve.on_breakpoint(0.0, at(0.1))  # not stuck yet: nothing latched
+    assert valve.lock_angle is None
+    np.testing.assert_allclose(valve.wrench(29.999, at(0.3, 0.01)), [0, 0, 0, 4.5, 0, 0])
+    valve.on_breakpoint(30.0, at(0.3))
+    assert valve.lock_angle == pytest.approx(0.3)
+    # at rest, the lock alone: 1000 N m/rad times the turn past the lock angle
+    np.testing.assert_allclose(valve.wrench(50.0, at(0.302)), [0, 0, 0, 2.0, 0, 0], atol=1e-9)
+    np.testing.assert_allclose(valve.wrench(50.0, at(0.297, 0.01)), [0, 0, 0, 4.5 - 3.0, 0, 0], atol=1e-9)
+    valve.on_breakpoint(60.0, at(0.5))  # latched once
+    assert valve.lock_angle == pytest.approx(0.3)
+    valve.reset()
+    with pytest.raises(UsmError, match="never latched"):
+        valve.wrench(31.0, at(0.3))
+
+
+def test_a_stuck_valve_run_latches_the_lock_angle_at_the_stuck_time():
+    """The lock moment at rest equals k_lock (phi - phi_stick) along a run:
+    the integration restarts at the stuck time and the valve latches there."""
+    from usm_dyn.controllers.valve import ValveTask, valve_loop
+
+    loop, x0 = valve_loop("ic", task=ValveTask(ramp_start=0.0, ramp_end=1.0, stuck_time=0.5), stuck=True)
+    run = loop.run(x0, 1.0, method="BDF", rtol=1e-6, atol=1e-8, dt_out=0.002)
+    valve = loop.contact.term("valve")
+    angle = run.signals["valve_angle"]
+    np.testing.assert_allclose(valve.lock_angle, angle[np.argmin(np.abs(run.t - 0.5))], atol=1e-12)
+    assert run.meta["contact"][0]["lock_angle"] == pytest.approx(valve.lock_angle)
+    # the recorded moment less its inertial and viscous parts (w from the
+    # end-effector's twist, w_dot by differences) is the lock's
+    w = np.array([EndEffectorMotion.of(loop.plant, x).twist_world[3] for x in run.x])
+    lock = run.signals["h_ee"][:, 3] - 3.0 * np.gradient(w, run.t) - 450.0 * w
+    late = (run.t > 0.6) & (run.t < 0.99)
+    expected = 1000.0 * (angle[late] - valve.lock_angle)
+    assert np.abs(expected).max() > 1e-3  # the lock is loaded
+    np.testing.assert_allclose(lock[late], expected, atol=0.02 * np.abs(expected).max())
+    np.testing.assert_allclose(lock[(run.t > 0.01) & (run.t < 0.49)], 0.0, atol=0.02 * np.abs(expected).max())
 
 
 def test_contact_parameters_are_validated():

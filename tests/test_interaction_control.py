@@ -9,7 +9,13 @@ import pytest
 from scipy.integrate import quad, solve_ivp
 
 from usm_dyn.contact import EndEffectorMotion
-from usm_dyn.controllers.force import ForceGains, ForceImpedanceControl, WrenchProfile
+from usm_dyn.controllers.force import (
+    ConstantWrench,
+    ForceGains,
+    PositionForceControl,
+    RateForceControl,
+    WrenchProfile,
+)
 from usm_dyn.controllers.impedance import ImpedanceControl, ImpedanceGains, impedance_errors
 from usm_dyn.controllers.outer_loop import CommandFilter, CommandFilterGains, FilteredPose, InteractionFeedback
 from usm_dyn.errors import ParameterError
@@ -70,7 +76,10 @@ def feedback(eta_ee, h_m=None, h_m_dot=None):
 
 
 @pytest.mark.parametrize(
-    "make", [lambda: ImpedanceControl(), lambda: ForceImpedanceControl(WrenchProfile((0, 0, 0, 6, 0, 0), 1, 1, 3, 1))]
+    "make",
+    [lambda: ImpedanceControl(), lambda: PositionForceControl(WrenchProfile((0, 0, 0, 6, 0, 0), 1, 1, 3, 1)),
+     lambda: RateForceControl(WrenchProfile((0, 0, 0, 6, 0, 0), 1, 1, 3, 1))],
+    ids=["ic", "fc-position", "fc-rate"],
 )
 def test_outer_loops_start_bumpless(make):
     """At t = 0, at rest, with the reference (or zero wrench) where the
@@ -84,11 +93,12 @@ def test_outer_loops_start_bumpless(make):
     np.testing.assert_allclose(outer.command(s0)[0], eta0)
 
 
-def test_force_law_rate_is_the_derivative_of_its_output_at_a_steady_measurement(rng):
+def test_pose_form_rate_is_the_derivative_of_its_output_at_a_steady_measurement(rng):
     """``eta*_dot = K_P h_d_dot + K_I h_tilde`` against central differences of
     ``eta*`` along the command and the integral state, with the measurement
     held (its own rate is left out on purpose, thesis 5.4.1)."""
-    fc = ForceImpedanceControl(WrenchProfile((1, 0, 0, 6, 0, 0), 1.0, 2.0, 4.0, 2.0), ForceGains())
+    fc = PositionForceControl(WrenchProfile((1, 0, 0, 6, 0, 0), 1.0, 2.0, 4.0, 2.0))
+    assert fc.force_gains.K_P[3, 3] == 0.15 and fc.force_gains.K_I[0, 0] == 0.48  # (5.8)
     chi = rng.normal(size=6)
     h_m, h_m_dot = rng.normal(size=6), rng.normal(size=6)
     eta_ee = np.zeros(6)
@@ -102,6 +112,31 @@ def test_force_law_rate_is_the_derivative_of_its_output_at_a_steady_measurement(
     minus = target(t - dt, chi - dt * chi_dot)[0]
     np.testing.assert_allclose(rate, (plus - minus) / (2 * dt), rtol=1e-6, atol=1e-8)
     assert np.abs(fc.force_gains.K_P @ h_m_dot).max() > 0.01  # which the rate would differ by
+
+
+def test_rate_form_integrates_to_the_closed_form_under_a_constant_error():
+    """Spec §6: ``d/dt eta* = K_P h_tilde + K_I int h_tilde``. With the
+    measurement held, h_tilde is constant and ``eta*(t) = eta*(0) + K_P
+    h_tilde t + K_I h_tilde t^2 / 2``; the law's own states, integrated,
+    must give exactly that, and its rate output must be the derivative."""
+    from scipy.integrate import solve_ivp
+
+    fc = RateForceControl(ConstantWrench((1.0, 0, -2.0, 6.0, 0, 0.5)))
+    g = fc.force_gains
+    eta0 = np.array([0.3, -0.2, 0.1, 0.05, -0.02, 0.4])
+    h_m = np.array([0.5, 0.1, 0.0, 2.0, -1.0, 0.0])
+    h_tilde = np.array(fc.wrench(0.0)[0]) - h_m
+    fb = feedback(eta0, h_m, np.zeros(6))
+    state0 = fc.initial_law_state(eta0)[6:]
+
+    def rates(t, s):
+        return fc.target(t, s, None, fb)[2]
+
+    T = 3.0
+    sol = solve_ivp(rates, (0, T), state0, rtol=1e-12, atol=1e-14)
+    eta_T, rate_T, _, _ = fc.target(T, sol.y[:, -1], None, fb)
+    np.testing.assert_allclose(eta_T, eta0 + g.K_P @ h_tilde * T + g.K_I @ h_tilde * T**2 / 2, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(rate_T, g.K_P @ h_tilde + g.K_I @ h_tilde * T, rtol=1e-9, atol=1e-12)
 
 
 def test_wrench_profile_is_smooth_and_its_impulse_is_its_integral():
@@ -123,8 +158,41 @@ def test_interaction_gains_are_validated():
     with pytest.raises(ParameterError, match="K_S"):
         ImpedanceGains(K_S=(1, 1, 1, 1, 1, -1))
     with pytest.raises(ParameterError, match="K_I"):
-        ForceGains(K_I=np.ones((3, 3)))
+        ForceGains(K_P=np.ones(6), K_I=np.ones((3, 3)))
     with pytest.raises(ParameterError, match="bandwidth"):
         CommandFilterGains(0.0)
     with pytest.raises(ParameterError, match="t_fall"):
         WrenchProfile((0, 0, 0, 1, 0, 0), t_rise=5.0, rise_time=2.0, t_fall=6.0, fall_time=1.0)
+
+
+def test_ramp_reference_values():
+    """Spec §6's roll ramp: 0 up to 10 s, linear to pi/4 at 70 s, then held."""
+    from usm_dyn.controllers.reference import RampReference
+
+    r = RampReference((0, 0, 0, np.pi / 4, 0, 0), 10.0, 70.0, before=(0.1, 0, 0, 0, 0, 0))
+    np.testing.assert_array_equal(r(0.0), [0.1, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(r(10.0), [0.1, 0, 0, 0, 0, 0])
+    np.testing.assert_allclose(r(25.0), [0.075, 0, 0, np.pi / 16, 0, 0], rtol=1e-15)
+    np.testing.assert_allclose(r(70.0), [0, 0, 0, np.pi / 4, 0, 0], atol=1e-16)
+    np.testing.assert_allclose(r(1e6), [0, 0, 0, np.pi / 4, 0, 0], atol=1e-16)
+    assert r.breakpoints == (10.0, 70.0)
+    with pytest.raises(ParameterError, match="t_start < t_end"):
+        RampReference((0,) * 6, 5.0, 5.0)
+
+
+def test_impedance_law_is_5_2_on_its_own(rng):
+    """``u = K_S eta_tilde + K_D v_tilde + K_I int eta_tilde`` with the errors of
+    (5.3)-(5.4), and the law's state derivative is ``eta_tilde``."""
+    gains = ImpedanceGains()
+    ic = ImpedanceControl(gains)
+    motion = EndEffectorMotion(rng.normal(size=3) * 0.1, rotation_from_euler_xyz([0.1, -0.2, 0.3]),
+                               rng.normal(size=6) * 0.1)
+    ref = FilteredPose(np.array([0.2, 0.0, -0.1, 0.15, -0.25, 0.35]), rng.normal(size=6) * 0.1, np.zeros(6))
+    integral = rng.normal(size=6) * 0.01
+    fb = InteractionFeedback(motion, np.zeros(6), np.zeros(6))
+    u, state_dot, signals = ic.law(0.0, integral, ref, fb)
+    eta_tilde, v_tilde = impedance_errors(ref.eta, ref.eta_dot, motion)
+    np.testing.assert_allclose(u, np.diag(gains.K_S) * eta_tilde + np.diag(gains.K_D) * v_tilde
+                               + np.diag(gains.K_I) * integral, rtol=1e-14)
+    np.testing.assert_allclose(state_dot, eta_tilde, rtol=1e-15)
+    np.testing.assert_array_equal(signals["eta_ee_d_star"], ref.eta)

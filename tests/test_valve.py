@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from usm_dyn.controllers.force import ConstantWrench
+from usm_dyn.controllers.linearization import eigenvalues_at_rest
 from usm_dyn.controllers.reference import ReferenceFilterGains
 from usm_dyn.controllers.valve import ValveTask, thesis_valve, valve_loop
 from usm_dyn.errors import ParameterError, VariantError
@@ -24,21 +26,6 @@ FAST = ValveTask(
     fc_peak_moment=30.0, fc_final_angle=0.3, fc_rise_start=1.0, fc_ramp_time=1.0, stuck_time=2.0,
 )
 SOLVER = dict(rtol=1e-4, atol=1e-6)
-
-
-def closed_loop_eigenvalues(loop, x0, t: float) -> np.ndarray:
-    """Eigenvalues of the closed loop linearised at its initial state (at rest)
-    by central differences of the right-hand side, largest real part first."""
-    z = loop.initial_state(x0)
-    J = np.empty((z.size, z.size))
-    for j in range(z.size):
-        h = 1e-7 * max(1.0, abs(z[j]))
-        zp, zm = z.copy(), z.copy()
-        zp[j] += h
-        zm[j] -= h
-        J[:, j] = (loop.rhs(t, zp) - loop.rhs(t, zm)) / (2 * h)
-    ev = np.linalg.eigvals(J)
-    return ev[np.argsort(-ev.real)]
 
 
 @pytest.fixture(scope="module")
@@ -72,52 +59,70 @@ def test_ic_loop_goes_unstable_once_aidc_overestimates_linear_drag(C_dL_hat, uns
     g = loop.controller.gains
     loop.controller = AIDC(loop.controller.usm, AIDCGains(K_D=g.K_D, K_P=g.K_P, Lambda=g.Lambda, K_theta=g.K_theta,
                                                           theta_hat0=(0.0, 0.0046, 0.075, C_dL_hat)))
-    top = closed_loop_eigenvalues(loop, x0, 0.0)[0]
+    top = eigenvalues_at_rest(loop, x0, 0.0)[0]
     if unstable:
         assert top.real > 0.2 and abs(top.imag) == pytest.approx(36.5, abs=1.0)
     else:
         assert top.real < 1e-2
 
 
-def test_fc_with_the_thesis_gains_is_unstable_on_the_spec_valve_and_the_scaled_gains_are_not():
-    """Linear stability at rest, by finite differences: (5.8) as printed has
-    an unstable pair near 53 +- 129j rad/s; the default scale 1/300 has none."""
-    loop, x0 = valve_loop("fc", task=ValveTask(fc_gain_scale=1.0))
-    assert closed_loop_eigenvalues(loop, x0, 11.0)[0].real > 10.0
-    loop, x0 = valve_loop("fc")
-    assert closed_loop_eigenvalues(loop, x0, 11.0)[0].real < 1e-6
+def test_the_box_keeps_the_ic_loop_stable_where_the_drift_made_it_unstable():
+    """With the projection, C_dL_hat stops at 1.2: the estimate the 100 s IC run
+    ends with (docs/thesis-valve.md) leaves the IC loop stable at rest, where
+    1.8 (the drift's) is not (test above)."""
+    from usm_dyn.controllers.aidc import AIDC, DRAG_BOX, AIDCGains
+
+    loop, x0 = valve_loop("ic")
+    assert loop.controller.gains.projection == DRAG_BOX
+    g = loop.controller.gains
+    loop.controller = AIDC(loop.controller.usm, AIDCGains(K_D=g.K_D, K_P=g.K_P, Lambda=g.Lambda, K_theta=g.K_theta,
+                                                          theta_hat0=(0.0, 0.039, 0.64, 1.2), projection=DRAG_BOX))
+    assert eigenvalues_at_rest(loop, x0, 0.0)[0].real < 1e-6
 
 
-def test_fc_moment_plateau_matches_the_closed_form_of_a_pi_loop_on_a_viscous_valve():
-    """With ``h = k_mu w`` and ``eta*_dot = K_I h_tilde`` on the plateau, the
-    valve turns at ``w = K_I h_tilde`` and the moment settles at
-    ``h_d k_mu K_I / (1 + k_mu K_I)``: about 30 % of the command with the
-    stable gains (the thesis's FC result is not reached, see the docs)."""
-    run = thesis_valve("fc", task=FAST, t_final=5.0, dt_out=0.05, **SOLVER)
-    S = run.signals
-    k = 450.0 * FAST.force_gains().K_I[3, 3]
-    expected = FAST.fc_peak_moment * k / (1 + k)
-    plateau = (run.t >= 4.0) & (run.t <= 5.0)
-    np.testing.assert_allclose(S["h_ee_m"][plateau, 3].mean(), expected, rtol=0.1)
-    assert S["h_ee_m"][plateau, 3].max() < FAST.fc_peak_moment
+@pytest.mark.parametrize("stuck", [False, True], ids=["free", "locked"])
+def test_rate_form_fc_is_stable_at_rest_and_the_pose_form_with_5_8_is_not(stuck):
+    """Spec §6's rule for the rate-form gains, first half: no eigenvalue of the
+    loop linearised at rest with a positive real part (beyond rounding), on the
+    free valve and on the lock. The printed pose form (5.5) with (5.8) has an
+    unstable pair near 51 +- 125j rad/s on either."""
+    t = 40.0 if stuck else 25.0  # on the plateau; after the lock engages at 30 s
+    loop, x0 = valve_loop("fc", stuck=stuck)
+    assert eigenvalues_at_rest(loop, x0, t)[0].real < 1e-6
+    loop, x0 = valve_loop("fc", stuck=stuck, task=ValveTask(fc_law="position"))
+    top = eigenvalues_at_rest(loop, x0, t)[0]
+    assert top.real > 40.0 and abs(top.imag) == pytest.approx(125.0, abs=10.0)
 
 
-def test_stuck_valve_ic_moment_builds_up():
-    run = thesis_valve("ic", task=FAST, stuck=True, t_final=2.5, dt_out=0.05, **SOLVER)
+@pytest.mark.parametrize("stuck", [False, True], ids=["free", "locked"])
+def test_rate_form_fc_tracks_a_constant_moment_within_2_percent(stuck):
+    """Spec §6's rule, second half: a constant 6 N m command, from rest, is
+    tracked within 2 % after at most 10 s (measured: 1.9 s on the free valve,
+    2.0 s on the lock, with 29 % overshoot on the lock)."""
+    loop, x0 = valve_loop("fc", stuck=stuck, task=ValveTask(stuck_time=0.0))
+    loop.outer.wrench = ConstantWrench((0.0, 0.0, 0.0, 6.0, 0.0, 0.0))
+    run = loop.run(x0, 4.0, method="BDF", dt_out=0.05, **SOLVER)
+    moment = run.signals["h_ee"][:, 3]
+    late = run.t >= 3.0
+    assert np.abs(moment[late] - 6.0).max() < 0.02 * 6.0
+    turned = run.signals["valve_angle"][-1] - run.signals["valve_angle"][0]
+    if stuck:  # the lock holds the valve at the angle its spring allows
+        assert turned == pytest.approx(6.0 / 1000.0, rel=0.05)
+    else:  # the free valve turns at h / k_mu
+        assert turned > 0.8 * 6.0 / 450.0 * 3.0
+
+
+def test_locked_valve_ic_moment_builds_up():
+    """Thesis 5.4.1: on a stuck valve IC's integral action keeps pushing; the
+    elastic lock (spec §6) lets the valve turn only by moment / k_lock."""
+    run = thesis_valve("ic", task=FAST, stuck=True, t_final=3.0, dt_out=0.05, **SOLVER)
     moment, t = run.signals["h_ee"][:, 3], run.t
     before = moment[t < FAST.stuck_time].max()
-    assert moment[-1] > 10 * before  # far past anything the free valve needed
+    assert moment[-1] > 3 * before  # far past anything the free valve needed
     late = t >= t[-1] - 0.25
     assert np.polyfit(t[late], moment[late], 1)[0] > 0  # still rising at the end
     angle = run.signals["valve_angle"][t >= FAST.stuck_time]
-    assert angle.max() - angle.min() < 1e-3  # the valve does not turn
-
-
-def test_stuck_valve_makes_fc_unstable():
-    """Not thesis 5.4.1: the stuck valve multiplies the force loop's gain by
-    stuck_friction / k_mu (about 2200), and FC's linearised loop goes unstable."""
-    loop, x0 = valve_loop("fc", task=FAST, stuck=True)
-    assert closed_loop_eigenvalues(loop, x0, FAST.stuck_time + 0.1)[0].real > 1.0
+    assert angle.max() - angle.min() < 1.2 * np.abs(moment).max() / 1000.0
 
 
 def test_loss_of_contact_runs_through():
@@ -163,6 +168,12 @@ def test_bad_valve_options_are_refused():
         ValveTask(ramp_start=5.0, ramp_end=1.0)
     with pytest.raises(ParameterError, match="before its"):
         ValveTask(fc_peak_moment=1e4).desired_wrench()
+    with pytest.raises(ParameterError, match="fc_law: expected one of"):
+        ValveTask(fc_law="pid")
+    from usm_dyn.contact import ValveParameters
+
+    with pytest.raises(ParameterError, match="k_lock"):
+        ValveParameters(k_lock=-1.0)
 
 
 def test_cli_simulate_thesis_valve_writes_run_figures_and_table(tmp_path, capsys):
@@ -199,6 +210,13 @@ def test_cli_valve_errors_are_one_line(capsys):
     assert "noise_std" in err and "\n" not in err
     assert main(["report", "thesis-valve", "--out", "x", "--controllers", "ic"]) == 2
     assert "--controllers applies to thesis-motion only" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        main(["simulate", "thesis-valve", "--controller", "fc", "--fc-law", "pid"])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: argument --fc-law: invalid choice: 'pid'") and "\n" not in err
+    assert main(["simulate", "thesis-valve", "--controller", "ic", "--fc-law", "rate"]) == 2
+    assert "--fc-law applies to the fc controller" in capsys.readouterr().err
 
 
 def test_cli_lists_every_scenario_on_one_line(capsys):
@@ -210,3 +228,32 @@ def test_cli_lists_every_scenario_on_one_line(capsys):
     assert [line.split()[0] for line in lines] == list(SCENARIOS)
     valve = next(line for line in lines if line.startswith("thesis-valve"))
     assert "gripper" in valve and "aidc, ic*, fc" in valve
+
+
+def test_cli_valve_options_reach_the_loop(tmp_path, capsys):
+    """--fc-law, --no-projection and --adapt-valve end up in the run's metadata."""
+    import json
+
+    from usm_dyn.cli import main
+
+    cases = {
+        "position": (["--controller", "fc", "--fc-law", "position"],
+                     lambda m: m["outer_loop"]["force_law"] == "position"),
+        "unprojected": (["--controller", "ic", "--no-projection"],
+                        lambda m: m["controller"]["gains"]["projection"] is None),
+        "projected": (["--controller", "ic"],
+                      lambda m: m["controller"]["gains"]["projection"]["upper"] == [1.2] * 4),
+        "valve": (["--controller", "ic", "--adapt-valve"],
+                  lambda m: m["controller"]["valve_adaptation"]["J_v"] == 3.0),
+    }
+    for name, (options, check) in cases.items():
+        out = tmp_path / f"{name}.npz"
+        assert main(["simulate", "thesis-valve", *options, "--t-final", "0.1", "--quiet", "--save", str(out)]) == 0
+        with np.load(out) as npz:
+            assert check(json.loads(str(npz["meta"]))), name
+    out = tmp_path / "motion.npz"
+    assert main(["simulate", "thesis-motion", "--projection", "--t-final", "0.1", "--quiet", "--save", str(out)]) == 0
+    with np.load(out) as npz:
+        assert json.loads(str(npz["meta"]))["controller"]["gains"]["projection"]["lower"] == [0.0] * 4
+    assert main(["simulate", "thesis-motion", "--controller", "sta", "--projection", "--t-final", "0.1"]) == 2
+    assert "--projection applies to aidc" in capsys.readouterr().err

@@ -43,16 +43,25 @@ _EPILOG = """examples:
 (error: ...) with exit status 2; --debug shows the traceback instead."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are the one ``error:`` line every other
+    error is (the usage text is what ``--help`` is for)."""
+
+    def error(self, message: str):
+        print(f"error: {message} (see `{self.prog} --help`)", file=sys.stderr)
+        raise SystemExit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from usm_dyn.scenarios import SCENARIOS
     from usm_dyn.simulation import _METHODS
 
-    parser = argparse.ArgumentParser(prog="usm", description="Model, simulate, control and view underwater swimming "
+    parser = _Parser(prog="usm", description="Model, simulate, control and view underwater swimming "
                                      "manipulators (USMs).", epilog=_EPILOG,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     # --debug also after the command; SUPPRESS keeps an absent one from resetting the top-level flag.
-    common = argparse.ArgumentParser(add_help=False)
+    common = _Parser(add_help=False)
     common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show tracebacks on errors")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     add_parser = sub.add_parser
@@ -107,7 +116,18 @@ def build_parser() -> argparse.ArgumentParser:
                      help="closed loop: constant step [s] for an explicit method (default: 5 ms for sta)")
     sim.add_argument("--dt-out", type=float, default=None, metavar="SECONDS",
                      help="output sample spacing [s] (default: 0.01; 0.05 in closed loop)")
-    sim.add_argument("--stuck", action="store_true", help="thesis-valve: the valve sticks from t = 30 s")
+    sim.add_argument("--stuck", action="store_true",
+                     help="thesis-valve: the valve's shaft locks elastically from t = 30 s (k_lock = 1000 N m/rad)")
+    sim.add_argument("--fc-law", choices=["rate", "position"], default=None,
+                     help="thesis-valve fc: the force law, the rate form of spec 6 or the pose form (5.5) with the "
+                     "gains (5.8), unstable on this valve (default: rate)")
+    sim.add_argument("--adapt-valve", action="store_true",
+                     help="thesis-valve: put the valve in AIDC's model (its inertia known, its viscosity adapted as "
+                     "a fifth parameter; default off, as spec 6)")
+    sim.add_argument("--projection", action=argparse.BooleanOptionalAction, default=None,
+                     help="aidc (and the motion loop of thesis-valve): project the drag estimate onto "
+                     "0 <= theta_hat_i <= 1.2, or not (default: on in thesis-valve, off in thesis-motion, as the "
+                     "thesis)")
     sim.add_argument(
         "--sensor-noise",
         type=float,
@@ -323,7 +343,8 @@ def _report_run(name: str, t_final: float, result) -> None:
 def _valve_only(args, scenario) -> None:
     used = [
         flag
-        for flag, value in (("--stuck", args.stuck), ("--sensor-noise", args.sensor_noise), ("--seed", args.seed))
+        for flag, value in (("--stuck", args.stuck), ("--sensor-noise", args.sensor_noise), ("--seed", args.seed),
+                            ("--fc-law", args.fc_law), ("--adapt-valve", args.adapt_valve))
         if value not in (None, False)
     ]
     if used and scenario.name != "thesis-valve":
@@ -351,17 +372,25 @@ def _simulate_closed_loop(args, scenario, t_final) -> int:
         observers=() if live is None else (live,),
     )
     if scenario.name == "thesis-valve":
-        from usm_dyn.controllers.valve import thesis_valve
+        from usm_dyn.controllers.aidc import DRAG_BOX
+        from usm_dyn.controllers.valve import ValveTask, thesis_valve
 
         if args.theta0 is not None or args.fixed_step is not None:
             raise UsmError("--theta0 and --fixed-step do not apply to thesis-valve")
-        result = thesis_valve(controller, stuck=args.stuck, sensor_noise=args.sensor_noise or 0.0, seed=args.seed or 0,
-                              t_final=t_final, theta=args.theta, **solver)
+        if args.fc_law is not None and controller != "fc":
+            raise UsmError(f"--fc-law applies to the fc controller, not {controller!r}")
+        result = thesis_valve(controller, task=ValveTask(fc_law=args.fc_law or "rate"), stuck=args.stuck,
+                              sensor_noise=args.sensor_noise or 0.0, seed=args.seed or 0, t_final=t_final,
+                              theta=args.theta, projection=None if args.projection is False else DRAG_BOX,
+                              adapt_valve=args.adapt_valve, **solver)
     else:
+        from usm_dyn.controllers.aidc import DRAG_BOX
         from usm_dyn.controllers.scenario import thesis_motion
 
+        if args.projection and controller != "aidc":
+            raise UsmError(f"--projection applies to aidc, not {controller!r}")
         result = thesis_motion(controller, theta=args.theta, theta0=args.theta0, t_final=t_final,
-                               fixed_step=args.fixed_step, **solver)
+                               fixed_step=args.fixed_step, projection=DRAG_BOX if args.projection else None, **solver)
     tag = controller + ("_stuck" if args.stuck else "")
     _report_run(f"{scenario.name} with {controller}" + (" (stuck valve)" if args.stuck else ""), t_final, result)
     if args.save is not None:

@@ -22,7 +22,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from usm_dyn.errors import ParameterError
+from usm_dyn.errors import ParameterError, UsmError
 from usm_dyn.parameters import positive_number
 from usm_dyn.state import rotation_to_quaternion
 
@@ -60,8 +60,11 @@ class ContactTerm(ABC):
     """One part of the end-effector wrench ``h_ee`` (inertial frame).
 
     Subclasses give the velocity- and position-dependent wrench; the inertial
-    part, if any, is :meth:`inertia` (zero by default). Terms are memoryless:
-    what they report (:meth:`signals`) follows from the end-effector's motion.
+    part, if any, is :meth:`inertia` (zero by default). Between breakpoints
+    terms are memoryless: what they report (:meth:`signals`) follows from the
+    end-effector's motion. At a breakpoint, where the integration restarts, a
+    term may latch what it needs of the motion there (:meth:`on_breakpoint`);
+    :meth:`reset` forgets it before a new run.
     """
 
     #: Short name used in metadata.
@@ -84,6 +87,12 @@ class ContactTerm(ABC):
         """Times at which the term changes discontinuously [s]."""
         return ()
 
+    def on_breakpoint(self, t: float, motion: EndEffectorMotion) -> None:
+        """Called when the integration restarts at a breakpoint ``t`` [s] (and at 0)."""
+
+    def reset(self) -> None:
+        """Forget what :meth:`on_breakpoint` latched (called before every run)."""
+
     @abstractmethod
     def describe(self) -> dict:
         """JSON-ready parameters."""
@@ -95,33 +104,30 @@ class ValveParameters:
 
     ``w`` is the end-effector's angular velocity about the valve axis (the
     grip makes the valve and the end-effector turn together, thesis 2.6.1).
+    A stuck valve's shaft locks elastically (spec §6, revised 2026-12-16):
+    from ``stuck_time`` on, ``h_v = J_v w_dot + k_mu w + k_lock (phi - phi_stick)``
+    with ``phi_stick`` the valve angle at ``stuck_time``.
 
     Attributes:
         J_v: Inertia about the axis [kg m^2]. Spec §6: 3.
         k_mu: Viscous friction [N m s/rad]. Spec §6: 450 (the thesis does not
             print it; 450 gives its ~6 N m peak).
         axis: Valve axis in the inertial frame (normalised). Spec §6: x.
-        stuck_time: From this time the valve sticks (``None``: never) [s].
-        stuck_friction: Friction from ``stuck_time`` on [N m s/rad]. The
-            default, 1e6 (about 2200 k_mu), turns a 6 N m moment into 6e-6
-            rad/s: the valve is stuck for any moment the task should apply.
+        stuck_time: From this time the valve is locked (``None``: never) [s].
+        k_lock: Stiffness of the lock [N m/rad]. Spec §6: 1000.
     """
 
     J_v: float = 3.0
     k_mu: float = 450.0
     axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
     stuck_time: float | None = None
-    stuck_friction: float = 1.0e6
+    k_lock: float = 1000.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "J_v", positive_number("valve J_v [kg m^2]", self.J_v, allow_zero=True))
         object.__setattr__(self, "k_mu", positive_number("valve k_mu [N m s/rad]", self.k_mu, allow_zero=True))
         object.__setattr__(self, "axis", tuple(_unit("valve axis", self.axis).tolist()))
-        object.__setattr__(
-            self,
-            "stuck_friction",
-            positive_number("valve stuck_friction [N m s/rad]", self.stuck_friction, allow_zero=True),
-        )
+        object.__setattr__(self, "k_lock", positive_number("valve k_lock [N m/rad]", self.k_lock, allow_zero=True))
         if self.stuck_time is not None:
             object.__setattr__(
                 self, "stuck_time", positive_number("valve stuck_time [s]", self.stuck_time, allow_zero=True)
@@ -148,11 +154,40 @@ class Valve(ContactTerm):
         self._axis = np.array(self.params.axis)
         self._inertia = np.zeros((6, 6))
         self._inertia[3:, 3:] = self.params.J_v * np.outer(self._axis, self._axis)
+        self._phi_stick: float | None = None
 
-    def friction(self, t: float) -> float:
-        """``k_mu`` at time ``t`` [N m s/rad] (the stuck friction once stuck)."""
-        p = self.params
-        return p.stuck_friction if p.stuck_time is not None and t >= p.stuck_time else p.k_mu
+    def locked(self, t: float) -> bool:
+        """Whether the shaft is locked at time ``t`` [s]: after the stuck time.
+        At the stuck time itself the lock's moment is zero (``phi =
+        phi_stick``), so the segment that ends there needs no lock angle."""
+        return self.params.stuck_time is not None and t > self.params.stuck_time
+
+    @property
+    def lock_angle(self) -> float | None:
+        """``phi_stick`` [rad], once latched (None before)."""
+        return self._phi_stick
+
+    def lock_at(self, angle: float) -> None:
+        """Set ``phi_stick`` [rad] by hand (e.g. to linearise a locked valve at rest)."""
+        self._phi_stick = float(angle)
+
+    def on_breakpoint(self, t, motion):
+        if self.params.stuck_time is not None and t >= self.params.stuck_time and self._phi_stick is None:
+            self._phi_stick = self.angle(motion)
+
+    def reset(self):
+        self._phi_stick = None
+
+    def lock_moment(self, t: float, motion: EndEffectorMotion) -> float:
+        """``k_lock (phi - phi_stick)`` about the axis once locked, else 0 [N m]
+        (the angle difference wrapped to (-pi, pi])."""
+        if not self.locked(t):
+            return 0.0
+        if self._phi_stick is None:
+            raise UsmError(f"the valve is locked at t = {t:g} s but its lock angle was never latched: run it through "
+                           "ClosedLoop (which latches it at the stuck time), or call Valve.lock_at(angle)")
+        turn = self.angle(motion) - self._phi_stick
+        return self.params.k_lock * float(np.angle(np.exp(1j * turn)))
 
     def angular_rate(self, motion: EndEffectorMotion) -> float:
         """``w``: the end-effector's angular velocity about the axis [rad/s]."""
@@ -172,7 +207,7 @@ class Valve(ContactTerm):
 
     def wrench(self, t, motion):
         out = np.zeros(6)
-        out[3:] = self.friction(t) * self.angular_rate(motion) * self._axis
+        out[3:] = (self.params.k_mu * self.angular_rate(motion) + self.lock_moment(t, motion)) * self._axis
         return out
 
     def signals(self, motion):
@@ -183,7 +218,7 @@ class Valve(ContactTerm):
         return () if self.params.stuck_time is None else (self.params.stuck_time,)
 
     def describe(self) -> dict:
-        return {"type": self.name, **asdict(self.params)}
+        return {"type": self.name, **asdict(self.params), "lock_angle": self._phi_stick}
 
 
 @dataclass(frozen=True)
@@ -283,6 +318,16 @@ class Contact:
     @property
     def breakpoints(self) -> tuple[float, ...]:
         return tuple(sorted({b for term in self.terms for b in term.breakpoints}))
+
+    def on_breakpoint(self, t: float, motion: EndEffectorMotion) -> None:
+        """Every term's :meth:`ContactTerm.on_breakpoint`."""
+        for term in self.terms:
+            term.on_breakpoint(t, motion)
+
+    def reset(self) -> None:
+        """Every term's :meth:`ContactTerm.reset`."""
+        for term in self.terms:
+            term.reset()
 
     def describe(self) -> list[dict]:
         return [term.describe() for term in self.terms]

@@ -242,7 +242,8 @@ def output_times(t_final: float, dt_out: float) -> np.ndarray:
     return np.append(t[t < t_final - 1e-9 * dt_out], t_final)
 
 
-def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=(), fixed_step=None, on_step=None):
+def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=(), fixed_step=None, on_step=None,
+              on_segment=None):
     """Integrate ``z_dot = rhs(t, z)`` from 0 to ``t_final`` with a
     ``scipy.integrate`` solver, restarted at every breakpoint (a known
     discontinuity of ``rhs``, such as a reference step), sampled at
@@ -259,7 +260,9 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
     the adaptive step to zero; it is the plant under a sampled controller.
 
     ``on_step(t, z)``, if given, is called after every accepted step (see
-    :func:`usm_dyn.observer.step_callback`).
+    :func:`usm_dyn.observer.step_callback`). ``on_segment(t, z)``, if given, is
+    called at 0 and at every breakpoint, before the solver restarts there (a
+    contact that latches its state at a breakpoint uses it).
 
     Returns:
         ``(t, z, nfev, wall_time_s)`` with ``z`` of shape (N, len(z0)).
@@ -276,6 +279,8 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
         last = k == len(edges) - 2
         # A sample at a breakpoint belongs to the segment it starts.
         t_seg = t_out[(t_out >= a) & ((t_out <= b) if last else (t_out < b))]
+        if on_segment is not None:
+            on_segment(a, z)
         if fixed_step is None:
             options = dict(rtol=rtol, atol=atol, max_step=max_step)
         else:
