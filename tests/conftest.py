@@ -2,12 +2,28 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
 import usm_dyn
 from usm_dyn import state
+
+
+@pytest.fixture(scope="session", autouse=True)
+def isolated_codegen_cache(tmp_path_factory):
+    """Every compiled library of the session is built in a fresh folder, never
+    in (or from) the user's cache: a stale or foreign entry cannot pass a test."""
+    path = tmp_path_factory.mktemp("usm-dyn-cache")
+    before = os.environ.get("USM_DYN_CACHE")
+    os.environ["USM_DYN_CACHE"] = str(path)
+    yield path
+    if before is None:
+        os.environ.pop("USM_DYN_CACHE", None)
+    else:
+        os.environ["USM_DYN_CACHE"] = before
 
 
 @pytest.fixture(scope="session")

@@ -16,14 +16,23 @@ from usm_dyn.viewer import export_html
 
 
 @pytest.fixture(scope="module")
-def replay_html(tmp_path_factory):
+def moving_run():
     """A 3 s passive run (it rolls back and glides) with a made-up thrust
     signal, so that the arrows have something to draw."""
     usm = usm_dyn.load("thesis")
     run = usm_dyn.simulate(usm, get_scenario("passive").initial_state(usm), 3.0, dt_out=0.02)
     u_T = 15.0 * np.sin(np.outer(run.t, np.arange(1, usm.n_thrusters + 1)))
-    run = SimulationResult(run.t, run.x, run.layout, {**run.meta, "scenario": "passive"}, {"u_T": u_T})
-    return export_html(run, tmp_path_factory.mktemp("browser") / "replay.html")
+    return SimulationResult(run.t, run.x, run.layout, {**run.meta, "scenario": "passive"}, {"u_T": u_T})
+
+
+@pytest.fixture(scope="module")
+def replay_html(moving_run, tmp_path_factory):
+    return export_html(moving_run, tmp_path_factory.mktemp("browser") / "replay.html")
+
+
+def _moved(early: np.ndarray, late: np.ndarray) -> float:
+    """Share of the pixels that changed clearly between two pictures."""
+    return float((np.abs(early - late).max(axis=2) > 40).mean())
 
 
 def _pixels(path) -> np.ndarray:
@@ -45,25 +54,24 @@ def test_the_replay_draws_the_robot_and_moves_it(chromium, replay_html, tmp_path
         assert image.shape == (480, 640, 3)
         assert len(np.unique(image.reshape(-1, 3), axis=0)) > 50  # not one flat colour
         assert _robot_drawn(image)
-    changed = np.abs(early - late).max(axis=2) > 40
-    assert changed.mean() > 0.005  # the robot has moved between the two times
+    assert _moved(early, late) > 0.005  # the robot has moved between the two times
 
 
 def test_the_replay_opens_paused_at_the_time_in_its_address(chromium, replay_html):
     assert 'data-usm-time="2.5"' in rendered_dom(replay_html, t=2.5)
 
 
-def test_the_served_replay_draws_the_robot(chromium, tmp_path):
-    """``usm view``'s server, pictured at two times of the replay (as the offline page)."""
+def test_the_served_replay_draws_the_robot_and_moves_it(chromium, moving_run, tmp_path):
+    """``usm view``'s server, pictured at two times of the replay, compared as
+    the offline page's pictures are."""
     from usm_dyn.screenshot import screenshot_url
     from usm_dyn.viewer import replay
 
-    usm = usm_dyn.load("gripper")
-    run = usm_dyn.simulate(usm, get_scenario("thesis-valve").initial_state(usm), 0.5, dt_out=0.05)
-    server = replay(run, open_browser=False)
+    server = replay(moving_run, open_browser=False)
     try:
-        images = [_pixels(screenshot_url(f"{server.url}#t={t}", tmp_path / f"served{t}.png", size=(640, 480)))
-                  for t in (0.0, 0.5)]
+        early, late = (_pixels(screenshot_url(f"{server.url}#t={t}", tmp_path / f"served{t}.png", size=(640, 480)))
+                       for t in (0.1, 3.0))
     finally:
         server.close()
-    assert all(_robot_drawn(image) for image in images)
+    assert _robot_drawn(early) and _robot_drawn(late)
+    assert _moved(early, late) > 0.005

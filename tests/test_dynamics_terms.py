@@ -258,15 +258,23 @@ def test_thrust_matrix_by_virtual_power(usm, rng):
 
 
 # ---------------------------------------------------------------- drag
-def test_regressor_times_theta_is_damping(usm, rng):
+def test_regressor_times_theta_is_the_spec_literal_drag(usm, rng):
+    """``phi(x, zeta_r) theta`` (thesis 4.18-4.21) against the drag formulas of
+    spec §3 written out above, for random drag coefficients: the regressor is
+    linear in theta with the right columns, independently of ``damping``."""
+    rho = usm.params.environment.rho
     for _ in range(5):
         theta = rng.uniform(0, 2, 4)
-        plant = usm.replace(theta=theta)
-        x = random_state(plant, rng)
-        zeta_r = rng.normal(size=plant.nv)
-        for zr in (None, zeta_r):
-            D = plant.damping(x, zr)
-            np.testing.assert_allclose(plant.drag_regressor(x, zr) @ theta, D, rtol=1e-12, atol=1e-12 * np.abs(D).max())
+        x = random_state(usm, rng, speed=1.0)
+        zeta_r = rng.normal(size=usm.nv)
+        for zr in (x[usm.layout.zeta], zeta_r):
+            expected = np.zeros(usm.nv)
+            for i, kind in enumerate(usm.kinds):
+                if kind.hydrodynamic:
+                    J = usm.link_jacobian(x, i)
+                    expected += J.T @ spec_drag(kind, usm.hydro, rho, J @ x[usm.layout.zeta], J @ zr, theta)
+            np.testing.assert_allclose(usm.drag_regressor(x, zr) @ theta, expected, rtol=1e-12,
+                                       atol=1e-12 * np.abs(expected).max())
 
 
 def test_damping_matches_spec_literal_reference(usm, rng):

@@ -145,3 +145,54 @@ def test_missing_or_corrupt_result_file(tmp_path):
     np.savez(foreign, a=np.zeros(3))
     with pytest.raises(usm_dyn.ResultFileError, match=r"lacks \['t', 'x', 'meta'\]"):
         usm_dyn.load_result(foreign)
+
+
+@pytest.fixture
+def good_toml():
+    from usm_dyn.parameters import data_dir
+
+    return (data_dir() / "usm_params.toml").read_text()
+
+
+@pytest.mark.parametrize("edit, where", [
+    (lambda t: None, "not found"),
+    (lambda t: "rho = [1,", "cannot read parameter file"),
+    (lambda t: t.replace("[environment]", "[environs]"), "lacks the tables ['[environment]']"),
+    (lambda t: t.replace("rho = 1000.0", "rho = -1000.0"), "[environment] rho: expected a number > 0"),
+    (lambda t: t.replace("rho = 1000.0", 'rho = "water"'), "[environment] rho: expected a finite number"),
+    (lambda t: t.replace("rho = 1000.0", "rho = 1000.0\nrhoo = 3.0"), "[environment] has unknown fields ['rhoo']"),
+    (lambda t: t.replace("C_dL = 0.1 ", "# C_dL = 0.1 "), "[hydrodynamics] lacks the fields ['C_dL']"),
+    (lambda t: t.replace("direction = [0.0, 1.0, 0.0]", "direction = [0.0, 2.0, 0.0]", 1),
+     "[link_kinds.L.thrusters[0]] thruster direction: expected a unit vector"),
+    (lambda t: t.replace("length = 0.75", "length = 0.0", 1), "[link_kinds.L] link kind 'L' length"),
+    (lambda t: t.replace('links = "LSLSMSLSL"', 'links = "LSLQMSLSL"', 1), "unknown link kinds ['Q']"),
+], ids=["missing", "malformed", "no-table", "negative", "string", "unknown-field", "incomplete", "thruster",
+        "zero-length", "unknown-kind"])
+def test_bad_parameter_files_name_the_file_and_the_field(tmp_path, good_toml, edit, where):
+    from usm_dyn.errors import ParameterError, ParameterFileError
+    from usm_dyn.parameters import load_parameters
+
+    path = tmp_path / "params.toml"
+    text = edit(good_toml)
+    if text is not None:
+        path.write_text(text)
+    with pytest.raises(ParameterFileError) as info:
+        load_parameters(path)
+    assert isinstance(info.value, ParameterError) and str(path) in str(info.value) and where in str(info.value)
+
+
+def test_a_custom_parameter_file_is_used(tmp_path, good_toml, rng):
+    """A denser sea, written to a copy: the drag, proportional to rho (spec §3),
+    follows the file, and so does the parameter digest."""
+    from conftest import random_state
+
+    from usm_dyn.parameters import load_parameters
+
+    path = tmp_path / "params.toml"
+    path.write_text(good_toml.replace("rho = 1000.0", "rho = 1025.0"))
+    params = load_parameters(path)
+    assert params.environment.rho == 1025.0 and params.source == str(path)
+    assert params.digest() != load_parameters().digest()
+    sea, lake = usm_dyn.load("thesis", params=params), usm_dyn.load("thesis")
+    x = random_state(lake, rng)
+    np.testing.assert_allclose(sea.damping(x), 1.025 * lake.damping(x), rtol=1e-12)

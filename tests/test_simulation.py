@@ -89,13 +89,37 @@ def test_quaternion_rate_matches_body_angular_velocity():
     np.testing.assert_allclose(R1, R_expected, atol=1e-12)
 
 
-def test_returned_quaternions_are_unit_and_methods_agree():
+@pytest.mark.parametrize("gamma", [0.0, 2.0])
+def test_integrated_quaternion_norm_follows_the_feedback_of_2_19(gamma):
+    """The raw integrated state (before the result's normalisation), started
+    with |p|^2 = 1.0201 on a moving robot: the kinematic part of (2.17) keeps
+    the norm, and the feedback of (2.19) makes n = |p|^2 obey
+    ``n_dot = gamma (1 - n) n``, so ``n(t) = 1 / (1 + (1/n0 - 1) e^(-gamma t))``.
+    With gamma = 0 the perturbation stays (it drifts with the integration error)."""
+    from usm_dyn.simulation import integrate
+
+    usm = usm_dyn.load("thesis")
+    x0 = get_scenario("passive").initial_state(usm)
+    x0[usm.layout.zeta][3:6] = [0.3, -0.4, 0.5]  # the base spins, so the kinematic part is not zero
+    x0[usm.layout.p] *= 1.01
+    n0 = 1.01**2
+    zeros = np.zeros(usm.n_thrusters), np.zeros(usm.n_joints)
+    t, z, _, _ = integrate(lambda t, x: usm.state_derivative_unchecked(x, *zeros, None, gamma), x0, 2.0, "DOP853",
+                           1e-10, 1e-12, np.inf, 0.1)
+    n = np.sum(z[:, usm.layout.p] ** 2, axis=1)
+    if gamma == 0:
+        np.testing.assert_allclose(n, n0, rtol=1e-8)
+    else:
+        np.testing.assert_allclose(n, 1 / (1 + (1 / n0 - 1) * np.exp(-gamma * t)), rtol=1e-8)
+        assert abs(n[-1] - 1) < 0.1 * (n0 - 1)
+
+
+def test_solver_methods_agree():
     usm = usm_dyn.load("thesis")
     x0 = get_scenario("passive").initial_state(usm)
     finals = {}
     for method in ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA"):
         result = usm_dyn.simulate(usm, x0, 0.3, method=method, rtol=1e-8, atol=1e-10, dt_out=0.1)
-        np.testing.assert_allclose(np.linalg.norm(result.quaternions, axis=1), 1.0, atol=1e-15)
         finals[method] = result.x[-1]
     for method, xf in finals.items():
         np.testing.assert_allclose(xf, finals["DOP853"], atol=1e-5, err_msg=method)
@@ -197,3 +221,47 @@ def test_integrate_matches_solve_ivp_and_shows_observers_every_accepted_step(met
     expected = np.concatenate([first.sol(t[t < 0.7]).T, second.sol(t[t >= 0.7]).T])
     np.testing.assert_allclose(z, expected, rtol=0, atol=1e-13)
     np.testing.assert_allclose(t, np.round(np.arange(0.0, 2.0 + 1e-9, 0.1), 12), atol=1e-12)
+
+
+def test_a_passive_body_drifts_with_the_current_at_the_linear_drag_time_constant():
+    """One level, neutrally buoyant L link in a vertical current w_c, linear
+    drag only. The drag resultant passes through the centre of gravity (as in
+    the heave test above), so the relative heave velocity decays as
+    ``(m + m_A) w_dot = -k_L (w - w_c)``: ``w = w_c (1 - e^(-t/tau))`` with
+    ``tau = (m + rho pi r^2 C_a l) / (rho pi r l C_dL v_ref)``, and
+    ``z = w_c (t - tau (1 - e^(-t/tau)))``; nothing else moves."""
+    w_c = 0.2
+    usm = usm_dyn.UsmModel.from_chain(("L", ""), theta=[0.0, 0.0, 0.0, 0.1], current=[0.0, 0.0, w_c])
+    kind, h, rho = usm.kinds[0], usm.hydro, usm.params.environment.rho
+    r, l = kind.radius, kind.length
+    tau = (kind.mass + rho * np.pi * r**2 * h.C_a * l) / (rho * np.pi * r * l * 0.1 * h.v_ref)
+    x0 = usm.layout.pack([0, 0, 0], [1, 0, 0, 0], [], np.zeros(6))
+    run = usm_dyn.simulate(usm, x0, 2 * tau, method="DOP853", rtol=1e-11, atol=1e-13, dt_out=tau / 20)
+    t = run.t
+    np.testing.assert_allclose(run.velocities[:, 2], w_c * (1 - np.exp(-t / tau)), rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(run.positions[:, 2], w_c * (t - tau * (1 - np.exp(-t / tau))), rtol=1e-7, atol=1e-10)
+    assert np.abs(np.delete(run.velocities, 2, axis=1)).max() < 1e-9 and run.velocities[-1, 2] > 0.8 * w_c
+
+
+def test_inputs_of_every_kind_do_the_work_the_energy_balance_says():
+    """Constant thrust, joint torques and an end-effector wrench on a drag-free
+    robot: the change of kinetic plus potential energy equals the work of the
+    inputs, ``int zeta . (B u_T + [0; u_J] - J_w^T h_ee) dt``, which checks that
+    ``simulate`` hands each input to the dynamics with its sign. A non-default
+    quaternion gain is recorded and changes nothing on a unit quaternion."""
+    usm = usm_dyn.load("thesis", theta=[0.0, 0.0, 0.0, 0.0])
+    rng = np.random.default_rng(11)
+    u_T, u_J, h_ee = rng.normal(size=usm.n_thrusters), rng.normal(size=usm.n_joints), rng.normal(size=6)
+    x0 = state_with_ee_at(usm, thesis_initial_joints(usm))
+    runs = {gamma: usm_dyn.simulate(usm, x0, 1.0, inputs=lambda t, x: (u_T, u_J, h_ee), method="DOP853", rtol=1e-10,
+                                    atol=1e-12, dt_out=0.005, quaternion_gain=gamma) for gamma in (1.0, 5.0)}
+    run = runs[5.0]
+    assert run.meta["solver"]["quaternion_gain"] == 5.0
+    np.testing.assert_allclose(run.x, runs[1.0].x, atol=1e-8)
+    energy = np.array([usm.kinetic_energy(x) + usm.potential_energy(x) for x in run.x])
+    tau = np.array([usm.thrust_matrix(x) @ u_T + np.concatenate([np.zeros(6), u_J]) - usm.ee_jacobian_world(x).T @ h_ee
+                    for x in run.x])
+    power = np.einsum("ij,ij->i", run.velocities, tau)
+    work = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(run.t))])
+    assert np.abs(energy[-1] - energy[0]) > 0.1  # the inputs really do work
+    np.testing.assert_allclose(energy - energy[0], work, atol=1e-4 * np.abs(work).max())

@@ -14,7 +14,10 @@ from usm_dyn.parameters import ChainSpec, data_dir, load_parameters
 from usm_dyn.urdf import urdf_xml, variant_urdfs
 
 
-def test_committed_urdfs_are_what_the_generator_writes():
+def test_regression_guard_committed_urdfs_equal_the_generator():
+    """A regression guard: the committed files are what the generator writes.
+    The URDF's content is checked independently by the spec table and the
+    cylinder-plus-rod inertias below and by MuJoCo's engine (test_mujoco.py)."""
     for name, text in variant_urdfs().items():
         assert (data_dir() / name).read_text() == text, f"{name} is stale: run `make urdf`"
 

@@ -33,6 +33,11 @@ class ModelError(UsmError):
     the other (e.g. the URDF lacks a link the parameters name)."""
 
 
+class ParameterFileError(ParameterError, ModelError):
+    """A parameter file is missing, unreadable, incomplete or out of range; the
+    message names the file, the table and the field."""
+
+
 class NonFiniteError(UsmError, FloatingPointError):
     """A simulation produced a non-finite value.
 

@@ -21,7 +21,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from usm_dyn.errors import ModelError, ParameterError
+from usm_dyn.errors import ParameterError, ParameterFileError
 
 #: Names of the drag coefficients in ``theta``, in order (thesis 4.17).
 THETA_NAMES = ("C_d1", "C_d4", "C_dC", "C_dL")
@@ -285,6 +285,35 @@ def _jsonable(obj: Any) -> Any:
     return obj
 
 
+def _table(value, path: Path, where: str) -> dict:
+    if not isinstance(value, dict):
+        raise ParameterFileError(f"{path}: [{where}] must be a table, got {type(value).__name__}")
+    return value
+
+
+def _build(cls, table: dict, path: Path, where: str, optional: tuple[str, ...] = (), **extra):
+    """``cls(**table, **extra)``, with an error naming the file, the table and the field.
+
+    Every field of ``cls`` must be in the table (the file is the normative
+    record of the parameters: a default must not stand in for a forgotten
+    value), except those in ``extra`` and ``optional``."""
+    table = _table(table, path, where)
+    fields = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(table) - set(fields))
+    if unknown:
+        raise ParameterFileError(f"{path}: [{where}] has unknown fields {unknown}; expected some of "
+                                 f"{sorted(set(fields) - set(extra))}")
+    missing = [name for name in fields if name not in table and name not in extra and name not in optional]
+    if missing:
+        raise ParameterFileError(f"{path}: [{where}] lacks the fields {missing}")
+    try:
+        return cls(**table, **extra)
+    except ParameterError as exc:
+        raise ParameterFileError(f"{path}: [{where}] {exc}") from exc
+    except (TypeError, ValueError) as exc:  # e.g. a string where a number belongs
+        raise ParameterFileError(f"{path}: [{where}] {exc}") from exc
+
+
 def load_parameters(path: str | os.PathLike | None = None) -> UsmParameters:
     """Read and validate a parameter file.
 
@@ -292,41 +321,49 @@ def load_parameters(path: str | os.PathLike | None = None) -> UsmParameters:
         path: TOML file; default ``data_dir() / "usm_params.toml"``.
 
     Raises:
-        ModelError: the file is missing or not valid TOML, or lacks a section.
-        ParameterError: a value is out of range.
+        ParameterFileError: the file is missing, not valid TOML, lacks a table
+            or a field, has an unknown field, or a value is out of range; the
+            message names the file, the table and the field.
     """
+    if path is not None and not isinstance(path, (str, os.PathLike)):
+        raise ParameterFileError(f"parameter file: expected a path, got {type(path).__name__}")
     path = Path(path) if path is not None else data_dir() / "usm_params.toml"
     try:
         raw = tomllib.loads(path.read_text())
     except FileNotFoundError as exc:
-        raise ModelError(f"parameter file not found: {path}") from exc
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ModelError(f"cannot read parameter file {path}: {exc}") from exc
+        raise ParameterFileError(f"parameter file not found: {path}") from exc
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ParameterFileError(f"cannot read parameter file {path}: {exc}") from exc
+    missing = [name for name in ("environment", "hydrodynamics", "link_kinds", "variants") if name not in raw]
+    if missing:
+        raise ParameterFileError(f"{path}: lacks the tables {['[' + m + ']' for m in missing]}")
+    kinds = {}
+    for name, k in _table(raw["link_kinds"], path, "link_kinds").items():
+        where = f"link_kinds.{name}"
+        k = dict(_table(k, path, where))
+        thrusters = tuple(_build(Thruster, th, path, f"{where}.thrusters[{i}]")
+                          for i, th in enumerate(k.pop("thrusters", [])))
+        kinds[name] = _build(LinkKind, k, path, where, optional=("thesis_name",), name=name, thrusters=thrusters)
+    variants = {}
+    for name, v in _table(raw["variants"], path, "variants").items():
+        where = f"variants.{name}"
+        v = dict(_table(v, path, where))
+        try:
+            chain = ChainSpec(v.pop("links"), v.pop("joint_axes"))
+        except KeyError as exc:
+            raise ParameterFileError(f"{path}: [{where}] lacks the field {exc.args[0]!r}") from exc
+        except (ParameterError, TypeError, ValueError) as exc:
+            raise ParameterFileError(f"{path}: [{where}] {exc}") from exc
+        variants[name] = _build(VariantSpec, v, path, where, name=name, chain=chain)
     try:
-        kinds = {}
-        for name, k in raw["link_kinds"].items():
-            thrusters = tuple(Thruster(t["point"], t["direction"]) for t in k.get("thrusters", []))
-            kinds[name] = LinkKind(
-                name=name,
-                length=k["length"],
-                radius=k["radius"],
-                mass=k["mass"],
-                hydrodynamic=bool(k["hydrodynamic"]),
-                thrusters=thrusters,
-                thesis_name=k.get("thesis_name", ""),
-            )
-        variants = {
-            name: VariantSpec(name, v["urdf"], ChainSpec(v["links"], v["joint_axes"]))
-            for name, v in raw["variants"].items()
-        }
         return UsmParameters(
-            environment=Environment(**raw["environment"]),
-            hydro=HydroParams(**raw["hydrodynamics"]),
+            environment=_build(Environment, raw["environment"], path, "environment"),
+            hydro=_build(HydroParams, raw["hydrodynamics"], path, "hydrodynamics"),
             link_kinds=kinds,
             variants=variants,
             source=str(path),
         )
-    except KeyError as exc:
-        raise ModelError(f"parameter file {path}: missing entry {exc}") from exc
-    except TypeError as exc:
-        raise ModelError(f"parameter file {path}: {exc}") from exc
+    except ParameterFileError:
+        raise
+    except ParameterError as exc:  # a check across tables (a variant naming an unknown kind)
+        raise ParameterFileError(f"{path}: {exc}") from exc
