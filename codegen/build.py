@@ -6,7 +6,9 @@ use (``$USM_DYN_CACHE``, else ``$XDG_CACHE_HOME/usm-dyn``, else
 identity (everything in it but the derived function signatures): the
 usm-dyn, casadi and Pinocchio versions, the sha256 of the URDF, of the parameter file's
 values and of the generator's own sources, and the compiler command. Any
-change to one of them gives a new key, so a stale library is never loaded.
+change to one of them gives a new key, so a stale library is never loaded, and
+an entry whose files do not match the checksums recorded at build time is
+rebuilt, not loaded.
 ``usm codegen --variant thesis --out DIR`` writes the same sources for an
 embedded project.
 
@@ -221,7 +223,10 @@ def generate(usm: UsmModel, out_dir: str | os.PathLike, only: tuple[str, ...] | 
         function's :func:`signature`.
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CodegenError(f"cannot write the generated sources into {out}: {exc.strerror or exc}") from exc
     funcs = build_functions(usm, only)
     base = prefix_of(usm) + "model"
     key = cache_key(usm)
@@ -276,37 +281,89 @@ class BuiltLibrary:
     manifest: dict
 
 
+#: The file of a cache entry that records the SHA-256 of its manifest and library.
+CHECKSUMS = "checksums.json"
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _valid_entry(entry: Path, key: str) -> dict | None:
+    """The manifest of a complete, unaltered cache entry, else None.
+
+    An entry is trusted only if its checksums file matches the manifest and the
+    library byte for byte: a truncated library would crash the process when
+    loaded (SIGBUS), and altered work sizes in the manifest would make the
+    binding's buffers too small.
+    """
+    try:
+        sums = json.loads((entry / CHECKSUMS).read_text())
+        manifest_text = (entry / "manifest.json").read_text()
+        manifest_sum = hashlib.sha256(manifest_text.encode()).hexdigest()
+        if not isinstance(sums, dict) or sums.get("manifest.json") != manifest_sum \
+                or sums.get("libusm.so") != _sha256(entry / "libusm.so"):
+            return None
+        manifest = json.loads(manifest_text)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(manifest, dict) or manifest.get("cache_key") != key \
+            or not isinstance(manifest.get("functions"), list):
+        return None
+    return manifest
+
+
+def _build_entry(usm: UsmModel, root: Path, key: str) -> None:
+    """Generate, compile and checksum into a temporary folder, then rename it to the entry."""
+    compiler()  # fail early, before the symbolic build
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=root))
+    except OSError as exc:
+        raise CodegenError(f"cannot write the codegen cache {root}: {exc}") from exc
+    try:
+        manifest = generate(usm, tmp)
+        compile_shared(tmp / manifest["source"], tmp / "libusm.so")
+        write_text_atomic(tmp / CHECKSUMS, json.dumps({"manifest.json": _sha256(tmp / "manifest.json"),
+                                                       "libusm.so": _sha256(tmp / "libusm.so")}, indent=2) + "\n")
+        try:
+            os.rename(tmp, root / key)
+        except OSError:  # another process finished first; its entry is checked by the caller
+            if not (root / key).exists():
+                raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def ensure_library(usm: UsmModel, cache_dir: str | os.PathLike | None = None) -> BuiltLibrary:
     """The compiled library of ``usm``, generated and compiled on a cache miss.
 
     The build happens in a temporary folder that is renamed into place, so
     concurrent processes and interrupted builds never leave a partial entry.
+    An entry that is incomplete or altered (its checksums do not match) is
+    moved aside and rebuilt.
     """
     root = Path(cache_dir) if cache_dir is not None else cache_root()
     key = cache_key(usm)
     entry = root / key
-    lib = entry / "libusm.so"
-    if not (lib.exists() and (entry / "manifest.json").exists()):
-        compiler()  # fail early, before the symbolic build
-        try:
-            root.mkdir(parents=True, exist_ok=True)
-            tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=root))
-        except OSError as exc:
-            raise CodegenError(f"cannot write the codegen cache {root}: {exc}") from exc
-        try:
-            manifest = generate(usm, tmp)
-            compile_shared(tmp / manifest["source"], tmp / "libusm.so")
+    for attempt in range(2):
+        if entry.exists():
+            manifest = _valid_entry(entry, key)
+            if manifest is not None:
+                return BuiltLibrary(entry / "libusm.so", manifest)
+            # Corrupt: move it out of the way atomically (another process may
+            # be doing the same), then build a fresh one.
+            aside = root / f".{key}.corrupt.{os.getpid()}.{attempt}"
             try:
-                os.rename(tmp, entry)
-            except OSError:  # another process finished first; use its entry
-                if not lib.exists():
-                    raise
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
-    manifest = json.loads((entry / "manifest.json").read_text())
-    if manifest.get("cache_key") != key:
-        raise CodegenError(f"codegen cache entry {entry} holds key {manifest.get('cache_key')}, expected {key}")
-    return BuiltLibrary(lib, manifest)
+                os.rename(entry, aside)
+            except OSError:
+                pass
+            shutil.rmtree(aside, ignore_errors=True)
+        _build_entry(usm, root, key)
+    manifest = _valid_entry(entry, key)
+    if manifest is None:
+        raise CodegenError(f"codegen cache entry {entry} is still incomplete after a rebuild")
+    return BuiltLibrary(entry / "libusm.so", manifest)
 
 
 @functools.lru_cache(maxsize=None)

@@ -44,7 +44,7 @@ from usm_dyn.model import QUATERNION_GAIN, UsmModel
 from usm_dyn.observer import RunObserver, step_callback
 from usm_dyn.progress import RunProgress
 from usm_dyn.sensor import ForceTorqueSensor
-from usm_dyn.simulation import SimulationResult, check_solver_options, integrate, run_metadata
+from usm_dyn.simulation import SimulationResult, check_observers, check_solver_options, integrate, run_metadata
 from usm_dyn.state import quaternion_rate
 
 
@@ -302,6 +302,7 @@ class ClosedLoop:
             motion loop tracks.
         """
         check_solver_options(method, t_final, rtol, atol, max_step, dt_out, self.quaternion_gain, fixed_step)
+        observers = check_observers(observers)
         if atol_velocity is not None:
             check_solver_options(method, t_final, rtol, atol_velocity, max_step, dt_out)
         z0 = self.initial_state(x0)

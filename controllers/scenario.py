@@ -127,9 +127,9 @@ def thesis_motion(
     result = loop.run(
         x0,
         t_final,
-        method=method or solver.method,
-        rtol=rtol or solver.rtol,
-        atol=atol or solver.atol,
+        method=solver.method if method is None else method,
+        rtol=solver.rtol if rtol is None else rtol,
+        atol=solver.atol if atol is None else atol,
         dt_out=dt_out,
         max_step=max_step,
         fixed_step=fixed_step if (fixed_step is not None or explicit) else solver.fixed_step,

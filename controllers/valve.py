@@ -256,7 +256,8 @@ def thesis_valve(
     solver = SOLVERS["aidc"]
     explicit = method is not None or rtol is not None or atol is not None
     result = loop.run(
-        x0, t_final, method=method or solver.method, rtol=rtol or solver.rtol, atol=atol or solver.atol,
+        x0, t_final, method=solver.method if method is None else method, rtol=solver.rtol if rtol is None else rtol,
+        atol=solver.atol if atol is None else atol,
         dt_out=dt_out, max_step=max_step, atol_velocity=None if explicit else solver.atol_velocity,
         progress=progress, observers=observers,
     )

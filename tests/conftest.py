@@ -80,3 +80,32 @@ def chromium():
         if done.returncode != 0:
             pytest.fail(f"apt-get install chromium failed: {done.stderr.strip()[-500:]}")
     return find_chromium()
+
+
+@pytest.fixture
+def viewers():
+    """Open meshcat servers through ``viewers(obj)``: every one is closed when
+    the test ends, passed or failed."""
+    opened = []
+
+    def keep(viewer):
+        opened.append(viewer)
+        return viewer
+
+    yield keep
+    for viewer in opened:
+        viewer.close()
+
+
+def chromium_processes() -> list[int]:
+    """Process ids whose command line holds our Chromium profile prefix."""
+    from pathlib import Path
+
+    pids = []
+    for proc in Path("/proc").glob("[0-9]*"):
+        try:
+            if b"usm-chromium-" in (proc / "cmdline").read_bytes():
+                pids.append(int(proc.name))
+        except OSError:
+            pass
+    return pids

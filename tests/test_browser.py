@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import chromium_processes
 from PIL import Image
 
 import usm_dyn
@@ -13,6 +14,13 @@ from usm_dyn.scenarios import get_scenario
 from usm_dyn.screenshot import rendered_dom, screenshot
 from usm_dyn.simulation import SimulationResult
 from usm_dyn.viewer import export_html
+
+
+@pytest.fixture(autouse=True)
+def no_chromium_left():
+    """After every test, passed or failed, no Chromium process of ours is alive."""
+    yield
+    assert chromium_processes() == []
 
 
 @pytest.fixture(scope="module")
@@ -61,17 +69,22 @@ def test_the_replay_opens_paused_at_the_time_in_its_address(chromium, replay_htm
     assert 'data-usm-time="2.5"' in rendered_dom(replay_html, t=2.5)
 
 
-def test_the_served_replay_draws_the_robot_and_moves_it(chromium, moving_run, tmp_path):
+def test_the_served_replay_draws_the_robot_and_moves_it(chromium, moving_run, tmp_path, viewers):
     """``usm view``'s server, pictured at two times of the replay, compared as
     the offline page's pictures are."""
     from usm_dyn.screenshot import screenshot_url
     from usm_dyn.viewer import replay
 
-    server = replay(moving_run, open_browser=False)
-    try:
-        early, late = (_pixels(screenshot_url(f"{server.url}#t={t}", tmp_path / f"served{t}.png", size=(640, 480)))
-                       for t in (0.1, 3.0))
-    finally:
-        server.close()
+    server = viewers(replay(moving_run, open_browser=False))
+    early, late = (_pixels(screenshot_url(f"{server.url}#t={t}", tmp_path / f"served{t}.png", size=(640, 480)))
+                   for t in (0.1, 3.0))
     assert _robot_drawn(early) and _robot_drawn(late)
     assert _moved(early, late) > 0.005
+
+
+def test_a_chromium_that_overruns_its_time_is_ended_with_its_helpers(chromium, replay_html, tmp_path):
+    from usm_dyn.errors import ViewerError
+
+    with pytest.raises(ViewerError, match="did not finish within"):
+        screenshot(replay_html, tmp_path / "late.png", t=1.0, timeout=0.5)
+    assert chromium_processes() == []

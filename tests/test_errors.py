@@ -128,7 +128,7 @@ def test_bad_inputs(thesis, x0):
 def test_bad_solver_options(thesis, x0):
     with pytest.raises(usm_dyn.ParameterError, match="method: expected one of"):
         usm_dyn.simulate(thesis, x0, 1.0, method="Euler")
-    with pytest.raises(usm_dyn.ParameterError, match="t_final: expected a number > 0"):
+    with pytest.raises(usm_dyn.ParameterError, match=r"t_final \[s\]: expected a number > 0"):
         usm_dyn.simulate(thesis, x0, -1.0)
     with pytest.raises(usm_dyn.ParameterError, match="rtol"):
         usm_dyn.simulate(thesis, x0, 1.0, rtol=0)
@@ -139,7 +139,7 @@ def test_missing_or_corrupt_result_file(tmp_path):
         usm_dyn.load_result(tmp_path / "none.npz")
     corrupt = tmp_path / "corrupt.npz"
     corrupt.write_bytes(b"PK\x03\x04 not really a zip")
-    with pytest.raises(usm_dyn.ResultFileError, match="not a readable .npz"):
+    with pytest.raises(usm_dyn.ResultFileError, match="not a .npz archive|not a readable .npz"):
         usm_dyn.load_result(corrupt)
     foreign = tmp_path / "foreign.npz"
     np.savez(foreign, a=np.zeros(3))

@@ -195,25 +195,23 @@ def test_html_export_holds_the_scene_and_the_whole_animation(passive_run, tmp_pa
     assert "usm-dyn: passive" in page and "#t=" not in page.split("<script>")[0]
 
 
-def test_replay_serves_the_run_and_stops_its_server(passive_run):
+def test_replay_serves_the_run_and_stops_its_server(passive_run, viewers):
     import urllib.request
 
     from usm_dyn.viewer import replay
 
-    server = replay(passive_run, open_browser=False)
-    try:
-        assert server.running() and server.url.startswith("http://127.0.0.1:")
-        with urllib.request.urlopen(server.url, timeout=10) as response:
-            page = response.read().decode()
-        assert any(c["type"] == "set_animation" for c in _commands(page))
-    finally:
-        server.close()
+    server = viewers(replay(passive_run, open_browser=False))
+    assert server.running() and server.url.startswith("http://127.0.0.1:")
+    with urllib.request.urlopen(server.url, timeout=10) as response:
+        page = response.read().decode()
+    assert any(c["type"] == "set_animation" for c in _commands(page))
+    server.close()
     assert not server.running()
 
 
 @pytest.mark.parametrize("content, message", [
     (None, "no result file"),
-    (b"not a zip file", "not a readable .npz"),
+    (b"not a zip file", "is not a .npz archive (not a zip file)"),
 ])
 def test_usm_view_of_a_missing_or_corrupt_file_is_one_line(tmp_path, capsys, content, message):
     path = tmp_path / "run.npz"
@@ -269,16 +267,13 @@ def test_simulate_view_streams_the_run_then_serves_its_replay(tmp_path, capsys, 
     assert "--no-browser applies with --view" in capsys.readouterr().err
 
 
-def test_live_arrows_are_scaled_to_the_largest_thrust_so_far(thesis, x0):
+def test_live_arrows_are_scaled_to_the_largest_thrust_so_far(thesis, x0, viewers):
     from usm_dyn.viewer import LiveView
 
-    live = LiveView(thesis, SceneStyle(arrow_length=0.5, live_min_thrust=1.0), open_browser=False)
-    try:
-        u = np.zeros(thesis.n_thrusters)
-        lengths = []
-        for peak in (0.5, 5.0, 2.0):  # below the floor, a new peak, then smaller
-            u[0] = peak
-            lengths.append(live.poses(x0, {"u_T": u})[f"{THRUSTERS}/0/shaft"].scale[1])
-        np.testing.assert_allclose(lengths, [0.5 * 0.5 / 1.0, 0.5, 0.5 * 2.0 / 5.0])
-    finally:
-        live.close()
+    live = viewers(LiveView(thesis, SceneStyle(arrow_length=0.5, live_min_thrust=1.0), open_browser=False))
+    u = np.zeros(thesis.n_thrusters)
+    lengths = []
+    for peak in (0.5, 5.0, 2.0):  # below the floor, a new peak, then smaller
+        u[0] = peak
+        lengths.append(live.poses(x0, {"u_T": u})[f"{THRUSTERS}/0/shaft"].scale[1])
+    np.testing.assert_allclose(lengths, [0.5 * 0.5 / 1.0, 0.5, 0.5 * 2.0 / 5.0])

@@ -19,7 +19,10 @@ shows the traceback instead.
 from __future__ import annotations
 
 import argparse
+import math
+import re
 import sys
+import threading
 from pathlib import Path
 
 from usm_dyn.errors import UsmError
@@ -30,6 +33,42 @@ def _floats(text: str) -> list[float]:
         return [float(v) for v in text.split(",")]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def _path(text: str) -> Path:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a path, got an empty string")
+    return Path(text)
+
+
+#: Options that take comma-separated numbers, which may start with a minus sign.
+_NUMBER_LISTS = ("--theta", "--theta0", "--current")
+
+
+def _join_negative_numbers(argv: list[str]) -> list[str]:
+    """``--theta -1,2`` as ``--theta=-1,2``: argparse would read ``-1,2`` as an option."""
+    out, i = [], 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg in _NUMBER_LISTS and i + 1 < len(argv) and re.match(r"-[0-9.]", argv[i + 1]):
+            out.append(f"{arg}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(arg)
+        i += 1
+    return out
+
+
+def _check_outputs(args, files=(), folders=()) -> None:
+    """Refuse bad output targets before the run, not after it."""
+    from usm_dyn.storage import check_output_dir, check_output_path
+
+    for flag in files:
+        if getattr(args, flag.lstrip("-").replace("-", "_"), None) is not None:
+            check_output_path(getattr(args, flag.lstrip("-").replace("-", "_")), flag)
+    for flag in folders:
+        if getattr(args, flag.lstrip("-").replace("-", "_"), None) is not None:
+            check_output_dir(getattr(args, flag.lstrip("-").replace("-", "_")), flag)
 
 
 _EPILOG = """examples:
@@ -146,14 +185,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--quiet", action="store_true",
                      help="no progress bar (it shows only on a terminal, for runs longer than 2 s)")
-    sim.add_argument("--save", type=Path, default=None, metavar="FILE", help="write the run to this .npz file")
-    sim.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write figures into DIR")
+    sim.add_argument("--save", type=_path, default=None, metavar="FILE", help="write the run to this .npz file")
+    sim.add_argument("--plot", type=_path, default=None, metavar="DIR", help="write figures into DIR")
     sim.add_argument(
         "--view",
         action="store_true",
         help="watch the run in the browser while it integrates (meshcat), then serve its replay until Ctrl-C",
     )
-    sim.add_argument("--html", type=Path, default=None, metavar="FILE",
+    sim.add_argument("--html", type=_path, default=None, metavar="FILE",
                      help="write a self-contained HTML replay of the run (works offline, no server)")
     sim.add_argument(
         "--no-browser", action="store_true", help="with --view: print the viewer's address, do not open a browser"
@@ -168,10 +207,10 @@ def build_parser() -> argparse.ArgumentParser:
         "the viewer's Open Controls > Animations panel. With --html or --screenshot, write those files instead of "
         "serving.",
     )
-    view.add_argument("run", type=Path, help="a run saved by `usm simulate --save` (.npz)")
-    view.add_argument("--html", type=Path, default=None, metavar="FILE",
+    view.add_argument("run", type=_path, help="a run saved by `usm simulate --save` (.npz)")
+    view.add_argument("--html", type=_path, default=None, metavar="FILE",
                       help="write a self-contained HTML replay (offline, no server; FILE#t=12.5 opens it at 12.5 s)")
-    view.add_argument("--screenshot", type=Path, default=None, metavar="PNG",
+    view.add_argument("--screenshot", type=_path, default=None, metavar="PNG",
                       help="write a picture of the replay, taken by headless Chromium")
     view.add_argument(
         "--at", type=float, default=None, metavar="T", help="time of the screenshot [s] (default: the end)"
@@ -196,7 +235,7 @@ def build_parser() -> argparse.ArgumentParser:
         "figure and the summary table (markdown and CSV).",
     )
     rep.add_argument("scenario", choices=["thesis-motion", "thesis-valve"], help="the scenario whose cases to run")
-    rep.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    rep.add_argument("--out", type=_path, required=True, metavar="DIR", help="output folder")
     rep.add_argument(
         "--t-final", type=float, default=100.0, metavar="SECONDS", help="duration [s] (default: %(default)g)"
     )
@@ -223,7 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
     urdf = sub.add_parser(
         "urdf", help="regenerate the URDF files", description="Write urdf/*.urdf from usm_params.toml."
     )
-    urdf.add_argument("--out", type=Path, default=None, metavar="DIR", help="folder (default: the repository's urdf/)")
+    urdf.add_argument("--out", type=_path, default=None, metavar="DIR", help="folder (default: the repository's urdf/)")
     urdf.add_argument("--check", action="store_true", help="only check that the files are up to date")
     urdf.set_defaults(func=_cmd_urdf)
 
@@ -234,7 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
         "backend generates the same sources into its cache by itself.",
     )
     cg.add_argument("--variant", default="thesis", metavar="NAME", help="robot variant (default: %(default)s)")
-    cg.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    cg.add_argument("--out", type=_path, required=True, metavar="DIR", help="output folder")
     cg.set_defaults(func=_cmd_codegen)
     return parser
 
@@ -244,6 +283,7 @@ def _cmd_simulate(args) -> int:
     from usm_dyn.scenarios import get_scenario
 
     scenario = get_scenario(args.scenario)
+    _check_outputs(args, files=("--save", "--html"), folders=("--plot",))
     t_final = scenario.t_final if args.t_final is None else args.t_final
     if scenario.controllers:
         return _simulate_closed_loop(args, scenario, t_final)
@@ -258,11 +298,11 @@ def _cmd_simulate(args) -> int:
         usm,
         scenario.initial_state(usm),
         t_final,
-        method=args.method or "RK45",
-        rtol=args.rtol or 1e-6,
-        atol=args.atol or 1e-8,
+        method=_given(args.method, "RK45"),
+        rtol=_given(args.rtol, 1e-6),
+        atol=_given(args.atol, 1e-8),
         max_step=args.max_step,
-        dt_out=args.dt_out or 0.01,
+        dt_out=_given(args.dt_out, 0.01),
         progress=not args.quiet,
         observers=() if live is None else (live,),
     )
@@ -277,6 +317,11 @@ def _cmd_simulate(args) -> int:
             print(f"saved {path}")
     _after_run(args, result, live)
     return 0
+
+
+def _given(value, default):
+    """The option's value when given (0 included), else the default."""
+    return default if value is None else value
 
 
 def _live_view(args, scenario):
@@ -365,7 +410,7 @@ def _simulate_closed_loop(args, scenario, t_final) -> int:
         method=args.method,
         rtol=args.rtol,
         atol=args.atol,
-        dt_out=args.dt_out or 0.05,
+        dt_out=_given(args.dt_out, 0.05),
         max_step=args.max_step,
         backend=args.backend,
         progress=not args.quiet,
@@ -420,6 +465,7 @@ def _plot_closed_loop(scenario: str, tag: str, result, out_dir) -> list:
 
 
 def _cmd_report(args) -> int:
+    _check_outputs(args, folders=("--out",))
     log = lambda message: print(message, flush=True)  # noqa: E731  (progress must show when piped)
     if args.scenario == "thesis-valve":
         from usm_dyn.controllers.report import thesis_valve_report
@@ -448,10 +494,13 @@ def _cmd_view(args) -> int:
     import usm_dyn
     from usm_dyn.scene import SceneStyle
 
+    _check_outputs(args, files=("--html", "--screenshot"))
     result = usm_dyn.load_result(args.run)
     style = SceneStyle(max_fps=args.max_fps)
     if args.at is not None and args.screenshot is None:
         raise UsmError("--at applies with --screenshot")
+    if args.at is not None and not (math.isfinite(args.at) and result.t[0] <= args.at <= result.t[-1]):
+        raise UsmError(f"--at: expected a time in the run, {result.t[0]:g} to {result.t[-1]:g} s, got {args.at!r}")
     if args.html is None and args.screenshot is None:
         from usm_dyn.viewer import replay
 
@@ -489,6 +538,9 @@ def _cmd_urdf(args) -> int:
     from usm_dyn.urdf import variant_urdfs
 
     out = args.out or data_dir()
+    if args.check and not out.is_dir():
+        raise UsmError(f"--out {out}: no such folder to check")
+    _check_outputs(args, folders=("--out",))
     stale = []
     for name, text in variant_urdfs().items():
         path = out / name
@@ -508,6 +560,7 @@ def _cmd_codegen(args) -> int:
     import usm_dyn
     from usm_dyn.codegen.build import generate
 
+    _check_outputs(args, folders=("--out",))
     manifest = generate(usm_dyn.load(args.variant), args.out)
     for name in (manifest["source"], manifest["header"], "manifest.json"):
         print(f"wrote {args.out / name}")
@@ -515,9 +568,18 @@ def _cmd_codegen(args) -> int:
     return 0
 
 
+def _terminate(signum, frame):
+    """SIGTERM as Ctrl-C: the atomic writes then remove their temporary files."""
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_negative_numbers(sys.argv[1:] if argv is None else list(argv)))
+    previous = signal.signal(signal.SIGTERM, _terminate) if threading.current_thread() is threading.main_thread() \
+        else None
     try:
         return args.func(args)
     except UsmError as exc:
@@ -528,6 +590,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -22,12 +22,17 @@ import yourdfpy
 
 from usm_dyn.errors import ModelError, NonFiniteError, ParameterError, StateError, at_time, require_finite
 from usm_dyn.hydrodynamics import AddedMass, LinkDrag
-from usm_dyn.parameters import ChainSpec, LinkKind, UsmParameters, load_parameters, param_vector
-from usm_dyn.state import StateLayout, as_vector, euler_xyz, quaternion_rate
+from usm_dyn.parameters import ChainSpec, LinkKind, UsmParameters, load_parameters, param_vector, positive_number
+from usm_dyn.state import StateLayout, as_real_array, as_vector, euler_xyz, quaternion_rate
 from usm_dyn.urdf import EE_FRAME, link_name, urdf_xml
 
 #: Default gain gamma of the quaternion norm feedback, thesis (2.19) [1/s].
 QUATERNION_GAIN = 1.0
+
+
+def check_quaternion_gain(gamma) -> float:
+    """``gamma`` of (2.19) as a float >= 0 [1/s], or a ParameterError."""
+    return positive_number("quaternion gain gamma [1/s]", gamma, allow_zero=True)
 
 
 @dataclass(frozen=True)
@@ -545,7 +550,7 @@ class UsmModel:
         u_J = as_vector(u_J, self.n_joints, "u_J", what=f"{self.n_joints} joint torques [N m]")
         h_ee = None if h_ee is None else as_vector(h_ee, 6, "h_ee", what="end-effector wrench [f (3) N, mu (3) N m]")
         if ee_inertia is not None:
-            ee_inertia = np.asarray(ee_inertia, dtype=float)
+            ee_inertia = as_real_array(ee_inertia, "ee_inertia", "a 6x6 matrix [kg, kg m^2]")
             if ee_inertia.shape != (6, 6) or not np.all(np.isfinite(ee_inertia)):
                 raise StateError(f"ee_inertia: expected a finite 6x6 matrix [kg, kg m^2], got shape {ee_inertia.shape}")
             if not np.allclose(ee_inertia, ee_inertia.T) or np.linalg.eigvalsh(ee_inertia).min() < -1e-12:
@@ -638,6 +643,7 @@ class UsmModel:
         """
         x = self._check(x)
         u_T, u_J, h_ee, ee_inertia = self._inputs_or_zero(u_T, u_J, h_ee, ee_inertia)
+        gamma = check_quaternion_gain(gamma)
         return self.state_derivative_unchecked(x, u_T, u_J, h_ee, gamma, ee_inertia=ee_inertia)
 
     # ------------------------------------------------------------ describe

@@ -22,6 +22,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from usm_dyn.errors import ParameterError, ParameterFileError
+from usm_dyn.state import as_real_array
 
 #: Names of the drag coefficients in ``theta``, in order (thesis 4.17).
 THETA_NAMES = ("C_d1", "C_d4", "C_dC", "C_dL")
@@ -41,11 +42,12 @@ def data_dir() -> Path:
 
 
 def param_vector(name: str, value: Any, size: int) -> tuple[float, ...]:
-    """``value`` as a tuple of ``size`` finite floats, or a ParameterError."""
-    try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{name}: expected {size} numbers, got {value!r}") from exc
+    """``value`` as a tuple of ``size`` finite floats (a flat list, not a
+    matrix), or a ParameterError."""
+    arr = as_real_array(value, name, f"{size} numbers", ParameterError)
+    if arr.ndim > 1:
+        raise ParameterError(f"{name}: expected a flat list of {size} numbers, got shape {arr.shape}")
+    arr = arr.reshape(-1)
     if arr.size != size:
         raise ParameterError(f"{name}: expected {size} numbers, got {arr.size}")
     if not np.all(np.isfinite(arr)):

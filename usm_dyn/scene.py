@@ -78,6 +78,9 @@ class SceneStyle:
     def __post_init__(self) -> None:
         for name in ("max_fps", "arrow_length", "live_min_thrust", "arrow_radius", "arrow_head", "frame_size"):
             object.__setattr__(self, name, positive_number(f"SceneStyle.{name}", getattr(self, name)))
+        if not 0.01 <= self.max_fps <= 1000.0:
+            raise ParameterError(f"SceneStyle.max_fps: expected 0.01 to 1000 frames per simulated second, "
+                                 f"got {self.max_fps:g}")
         if self.newtons_per_metre is not None:
             object.__setattr__(
                 self, "newtons_per_metre", positive_number("SceneStyle.newtons_per_metre", self.newtons_per_metre)
@@ -285,7 +288,7 @@ def surroundings(contact: list[dict] | None, ee_start: np.ndarray) -> tuple[Valv
         if term["type"] == "valve":
             valve = ValveGeometry(np.array(ee_start, dtype=float), _unit(term["axis"]))
         elif term["type"] == "wall":
-            wall = WallGeometry(np.array(term["point"], dtype=float), _unit(term["normal"]))
+            wall = WallGeometry(np.asarray(term["point"], dtype=float).reshape(3), _unit(term["normal"]))
     return valve, wall
 
 
@@ -313,9 +316,9 @@ def run_title(result) -> str:
     """``scenario, controller`` of a saved run, for captions."""
     meta = result.meta
     parts = [str(meta.get("scenario", "run"))]
-    controller = meta.get("controller", {})
-    outer = meta.get("outer_loop", {})
-    name = (outer or {}).get("name") or (controller or {}).get("name")
+    controller, outer = meta.get("controller"), meta.get("outer_loop")
+    name = next((part.get("name") for part in (outer, controller) if isinstance(part, dict) and part.get("name")),
+                None)
     if name:
         parts.append(str(name))
     if meta.get("stuck"):

@@ -9,8 +9,10 @@ binary.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
 from pathlib import Path
@@ -53,16 +55,26 @@ def _chromium(args: list[str], timeout: float) -> subprocess.CompletedProcess:
             "--enable-unsafe-swiftshader", "--no-first-run", "--hide-scrollbars", f"--user-data-dir={profile}",
             "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1", f"--virtual-time-budget={BUDGET_MS}", *args,
         ]
+        # Chromium starts helper processes of its own: run it in a process group
+        # of its own and end the whole group, whatever happens (a timeout, an
+        # interrupt, a failing test), so that no renderer outlives the call.
         try:
-            done = subprocess.run(command, capture_output=True, text=True, timeout=timeout)
-        except subprocess.TimeoutExpired as exc:
-            raise ViewerError(f"Chromium did not finish within {timeout:g} s") from exc
+            proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                    start_new_session=True)
         except OSError as exc:
             raise ViewerError(f"cannot run Chromium: {exc}") from exc
-    if done.returncode != 0:
-        tail = "; ".join(done.stderr.strip().splitlines()[-3:])
-        raise ViewerError(f"Chromium failed (exit {done.returncode}): {tail}")
-    return done
+        try:
+            stdout, stderr = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired as exc:
+            raise ViewerError(f"Chromium did not finish within {timeout:g} s") from exc
+        finally:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    if proc.returncode != 0:
+        tail = "; ".join(stderr.strip().splitlines()[-3:])
+        raise ViewerError(f"Chromium failed (exit {proc.returncode}): {tail}")
+    return subprocess.CompletedProcess(command, proc.returncode, stdout, stderr)
 
 
 def page_url(html: str | Path, t: float | None = None) -> str:

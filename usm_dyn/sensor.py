@@ -21,9 +21,15 @@ import numpy as np
 
 from usm_dyn.errors import ParameterError
 from usm_dyn.parameters import positive_number
+from usm_dyn.state import as_real_array
 
 #: Noise samples drawn per generator call; block b uses the seed ``(seed, b)``.
 _BLOCK = 4096
+
+
+#: Largest noise a sensor may have [N, N m]: beyond it the noise, not the
+#: robot, sets every step of the integration (and 1e300 overflows it).
+MAX_NOISE_STD = 1e4
 
 
 @dataclass(frozen=True)
@@ -46,13 +52,13 @@ class SensorParameters:
     def __post_init__(self) -> None:
         for name in ("time_constant", "sample_period"):
             object.__setattr__(self, name, positive_number(f"sensor {name} [s]", getattr(self, name)))
-        std = (
-            np.broadcast_to(np.asarray(self.noise_std, dtype=float), (6,))
-            if np.ndim(self.noise_std) == 0
-            else np.asarray(self.noise_std, dtype=float)
-        )
+        std = as_real_array(self.noise_std, "sensor noise_std", "one or six values >= 0 [N, N m]", ParameterError)
+        std = np.broadcast_to(std, (6,)) if std.ndim == 0 else std
         if std.shape != (6,) or not np.all(np.isfinite(std)) or np.any(std < 0):
             raise ParameterError(f"sensor noise_std: expected one or six values >= 0 [N, N m], got {self.noise_std!r}")
+        if np.any(std > MAX_NOISE_STD):
+            raise ParameterError(f"sensor noise_std: at most {MAX_NOISE_STD:g} [N, N m] (a sensor far noisier than "
+                                 f"the 6 N m task it measures), got {std.max():g}")
         object.__setattr__(self, "noise_std", tuple(float(v) for v in std))
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ParameterError(f"sensor seed: expected an integer >= 0, got {self.seed!r}")

@@ -11,6 +11,7 @@ import datetime as _dt
 import json
 import platform
 import time
+import zipfile
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from importlib import metadata
@@ -20,16 +21,22 @@ from typing import Callable, Mapping
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
 
-from usm_dyn.errors import ParameterError, ResultFileError, StateError, UsmError, require_finite
+from usm_dyn.errors import ParameterError, ResultFileError, StateError, UsmError, at_time, require_finite
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
 from usm_dyn.observer import RunObserver, step_callback
 from usm_dyn.parameters import positive_number
 from usm_dyn.progress import RunProgress
-from usm_dyn.state import StateLayout
+from usm_dyn.state import StateLayout, as_real_array
 from usm_dyn.storage import write_atomic
 
 #: ``inputs(t, x)`` returns ``(u_T, u_J)`` or ``(u_T, u_J, h_ee)`` [N, N m].
 InputFunction = Callable[[float, np.ndarray], tuple]
+
+#: Most output samples a run may record (``t_final / dt_out``), and most solver
+#: steps it may take (``t_final / max_step`` or ``/ fixed_step`` up front, and
+#: counted as it runs): a run past these would not finish or not fit in memory.
+MAX_SAMPLES = 10_000_000
+MAX_STEPS = 10_000_000
 
 #: The ``scipy.integrate`` solvers by name (those of ``solve_ivp``).
 _SOLVERS = {"RK45": RK45, "RK23": RK23, "DOP853": DOP853, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}
@@ -86,24 +93,50 @@ class SimulationResult:
 
     def save(self, path: str | Path) -> Path:
         """Write an ``.npz`` with ``t``, ``x``, every signal, and ``meta`` as a
-        JSON string, atomically (temporary file, then rename)."""
+        JSON string, atomically (temporary file, then rename).
+
+        Raises:
+            ParameterError: a reserved signal name, metadata that is not JSON,
+                or a signal that is not numeric.
+            UsmError: the file cannot be written (the message names ``path``).
+        """
         reserved = {"t", "x", "meta"} & set(self.signals)
         if reserved:
             raise ParameterError(f"result signals may not be named {sorted(reserved)}")
-        arrays = {"t": self.t, "x": self.x, "meta": np.array(json.dumps(dict(self.meta)))}
-        arrays.update({k: np.asarray(v) for k, v in self.signals.items()})
+        try:
+            meta = json.dumps(dict(self.meta), allow_nan=True)
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f"result meta: expected JSON-serialisable metadata: {exc}") from exc
+        arrays = {"t": self.t, "x": self.x, "meta": np.array(meta)}
+        for name, value in self.signals.items():
+            arr = np.asarray(value)
+            if arr.dtype.kind not in "iufb":
+                raise ParameterError(f"result signal {name!r}: expected numbers, got dtype {arr.dtype}")
+            arrays[name] = arr
         return write_atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
+
+
+#: The largest number of joints a result file may declare (a chain of 100 links
+#: is far beyond any USM; the bound keeps a corrupt file from allocating).
+_MAX_JOINTS = 100
 
 
 def load_result(path: str | Path) -> SimulationResult:
     """Read a result written by :meth:`SimulationResult.save`.
 
     Raises:
-        ResultFileError: missing, unreadable, or not a usm-dyn result.
+        ResultFileError: missing, unreadable, or not a usm-dyn result: the
+            message says which part is wrong (not an .npz archive, no ``t``,
+            ``t`` not increasing finite times, ``x`` of the wrong shape, bad
+            metadata, a signal that is not numeric).
     """
+    if not isinstance(path, (str, Path)) or str(path) == "":
+        raise ResultFileError(f"result file: expected a file path, got {path!r}")
     path = Path(path)
     if not path.is_file():
         raise ResultFileError(f"no result file at {path}")
+    if not zipfile.is_zipfile(path):
+        raise ResultFileError(f"{path} is not a .npz archive (not a zip file): not a usm-dyn result")
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
@@ -114,12 +147,30 @@ def load_result(path: str | Path) -> SimulationResult:
         raise ResultFileError(f"{path} is not a usm-dyn result: it lacks {missing}")
     try:
         meta = json.loads(str(arrays.pop("meta")))
-        n_joints = int(meta["model"]["n_joints"])
+        n_joints = meta["model"]["n_joints"]
     except (ValueError, KeyError, TypeError) as exc:
         raise ResultFileError(f"{path}: its meta entry is not usm-dyn metadata ({exc})") from exc
+    if not isinstance(meta, dict):
+        raise ResultFileError(f"{path}: its meta entry is not a JSON object")
+    if isinstance(n_joints, bool) or not isinstance(n_joints, (int, float)) or not float(n_joints).is_integer() \
+            or not 0 <= n_joints <= _MAX_JOINTS:
+        raise ResultFileError(f"{path}: meta model.n_joints must be a whole number in 0..{_MAX_JOINTS}, "
+                              f"got {n_joints!r}")
     t, x = arrays.pop("t"), arrays.pop("x")
+    if t.dtype.kind not in "iuf" or t.ndim != 1:
+        raise ResultFileError(f"{path}: t must be a 1-D array of times [s], got dtype {t.dtype}, shape {t.shape}")
+    if t.size == 0:
+        raise ResultFileError(f"{path}: the run has no samples")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ResultFileError(f"{path}: t must hold finite, increasing times")
+    if x.dtype.kind not in "iuf" or not np.all(np.isfinite(x)):
+        raise ResultFileError(f"{path}: x must hold finite numbers, got dtype {x.dtype}")
+    for name, value in arrays.items():
+        if value.dtype.kind not in "iufb":
+            raise ResultFileError(f"{path}: signal {name!r} must hold numbers, got dtype {value.dtype}")
     try:
-        return SimulationResult(t=t, x=x, layout=StateLayout(n_joints), meta=meta, signals=arrays)
+        return SimulationResult(t=t.astype(float), x=x.astype(float), layout=StateLayout(int(n_joints)), meta=meta,
+                                signals=arrays)
     except UsmError as exc:
         raise ResultFileError(f"{path}: {exc}") from exc
 
@@ -183,9 +234,14 @@ def simulate(
         NonFiniteError: a non-finite value appeared during the run.
         UsmError: the solver failed (e.g. step size underflow).
     """
+    if not isinstance(usm, UsmModel):
+        raise ParameterError(f"usm: expected a UsmModel (usm_dyn.load), got {type(usm).__name__}")
     L = usm.layout
     x0 = L.check(x0, "x0")
     check_solver_options(method, t_final, rtol, atol, max_step, dt_out, quaternion_gain)
+    observers = check_observers(observers)
+    if inputs is not None and not callable(inputs):
+        raise ParameterError(f"inputs: expected a function inputs(t, x) -> (u_T, u_J[, h_ee]), got {inputs!r}")
 
     inputs = inputs or _zero_inputs(usm)
     _split_inputs(usm, inputs(0.0, x0.copy()), strict=True)
@@ -193,7 +249,7 @@ def simulate(
     def rhs(t: float, x: np.ndarray) -> np.ndarray:
         for part in ("eta1", "p", "q", "zeta"):
             require_finite(x[getattr(L, part)], f"state {part}", t)
-        u_T, u_J, h_ee = _split_inputs(usm, inputs(t, x), strict=False)
+        u_T, u_J, h_ee = _split_inputs(usm, inputs(t, x), strict=False, t=t)
         for name, value in (("u_T", u_T), ("u_J", u_J), ("h_ee", h_ee)):
             if value is not None:
                 require_finite(value, f"input {name}", t)
@@ -205,7 +261,7 @@ def simulate(
         return x
 
     def signals_of(t: float, z: np.ndarray) -> dict:
-        u_T, u_J, _ = _split_inputs(usm, inputs(t, z.copy()), strict=False)
+        u_T, u_J, _ = _split_inputs(usm, inputs(t, z.copy()), strict=False, t=t)
         return {"u_T": u_T, "u_J": u_J}
 
     with RunProgress(t_final) if progress else nullcontext() as bar:
@@ -220,26 +276,55 @@ def simulate(
 def check_solver_options(
     method: str, t_final, rtol, atol, max_step, dt_out, quaternion_gain=QUATERNION_GAIN, fixed_step=None
 ) -> None:
-    """Raise :class:`ParameterError` for options the solver would reject or misuse."""
+    """Raise :class:`ParameterError` for options the solver would reject or misuse,
+    or that would not finish (more than :data:`MAX_STEPS` steps) or not fit
+    (more than :data:`MAX_SAMPLES` output samples)."""
     if method not in _METHODS:
         raise ParameterError(f"method: expected one of {list(_METHODS)}, got {method!r}")
+    for name, value in (("t_final [s]", t_final), ("rtol", rtol), ("dt_out [s]", dt_out)):
+        positive_number(name, value)
+    if not (isinstance(max_step, (int, float)) and not isinstance(max_step, bool) and max_step > 0):
+        raise ParameterError(f"max_step: expected a number > 0 [s], got {max_step!r}")
+    atol_arr = as_real_array(atol, "atol", "a tolerance > 0 (or one per state)", ParameterError)
+    if not np.all(np.isfinite(atol_arr)) or np.any(atol_arr <= 0):
+        raise ParameterError(f"atol: expected finite tolerances > 0, got {atol!r}"[:200])
+    if rtol < 1e-13:
+        raise ParameterError(f"rtol: {rtol:g} is below what double precision resolves; give at least 1e-13")
+    positive_number("quaternion_gain", quaternion_gain, allow_zero=True)
+    if t_final / dt_out > MAX_SAMPLES:
+        raise ParameterError(f"t_final / dt_out = {t_final / dt_out:.3g} output samples; at most {MAX_SAMPLES:g}: "
+                             "give a larger dt_out or a shorter t_final")
     if fixed_step is not None:
         if method not in ("RK23", "RK45", "DOP853"):
             raise ParameterError(
                 f"fixed_step needs an explicit Runge-Kutta method (RK23, RK45, DOP853), got {method!r}"
             )
         positive_number("fixed_step [s]", fixed_step)
-    for name, value in (("t_final", t_final), ("rtol", rtol), ("atol", atol), ("dt_out", dt_out)):
-        positive_number(name, value)
-    if not (isinstance(max_step, (int, float)) and max_step > 0):
-        raise ParameterError(f"max_step: expected a number > 0, got {max_step!r}")
-    positive_number("quaternion_gain", quaternion_gain, allow_zero=True)
+        if t_final / fixed_step > MAX_STEPS:
+            raise ParameterError(f"t_final / fixed_step = {t_final / fixed_step:.3g} steps; at most {MAX_STEPS:g}")
+    elif t_final / max_step > MAX_STEPS:
+        raise ParameterError(f"t_final / max_step = {t_final / max_step:.3g} steps at least; at most {MAX_STEPS:g}: "
+                             "give a larger max_step")
+
+
+def check_observers(observers) -> tuple:
+    """``observers`` as a tuple of :class:`~usm_dyn.observer.RunObserver`, or a ParameterError."""
+    try:
+        observers = tuple(observers)
+    except TypeError:
+        raise ParameterError(f"observers: expected a sequence of RunObserver, got {observers!r}") from None
+    for obs in observers:
+        if not isinstance(obs, RunObserver):
+            raise ParameterError(f"observers: expected RunObserver instances (usm_dyn.observer), got {obs!r}")
+    return observers
 
 
 def output_times(t_final: float, dt_out: float) -> np.ndarray:
-    """``0, dt_out, 2 dt_out, ...`` up to and including ``t_final`` [s]."""
+    """``0, dt_out, 2 dt_out, ...`` up to and including ``t_final`` [s]; 0 always
+    (a sample within 1e-9 dt_out of ``t_final`` gives way to it)."""
     t = np.arange(0.0, t_final, dt_out)
-    return np.append(t[t < t_final - 1e-9 * dt_out], t_final)
+    t = t[(t == 0.0) | (t < t_final - 1e-9 * dt_out)]
+    return np.append(t, t_final)
 
 
 def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=(), fixed_step=None, on_step=None,
@@ -273,7 +358,7 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
     t_out = output_times(t_final, dt_out)
     edges = [0.0] + sorted(b for b in breakpoints if 0.0 < b < t_final) + [float(t_final)]
     z = np.asarray(z0, dtype=float)
-    ts, zs, nfev = [], [], 0
+    ts, zs, nfev, steps = [], [], 0, 0
     wall = time.perf_counter()
     for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
         last = k == len(edges) - 2
@@ -291,6 +376,11 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
             message = solver.step()
             if solver.status == "failed":
                 raise UsmError(f"integration failed at t = {solver.t:.6g} s ({method}): {message}")
+            steps += 1
+            if steps > MAX_STEPS:
+                raise UsmError(f"integration stopped after {MAX_STEPS:g} steps at t = {solver.t:.6g} s ({method}, "
+                               f"last step {solver.step_size:.3g} s): the run would not finish; loosen the "
+                               "tolerances or look for a stiff or unstable part of the model")
             upto = int(np.searchsorted(t_seg, solver.t, side="right"))
             if upto > done:
                 ts.append(t_seg[done:upto])
@@ -317,12 +407,26 @@ def run_metadata(usm: UsmModel, t_final, wall, **solver) -> dict:
     }
 
 
-def _split_inputs(usm: UsmModel, value, strict: bool):
-    """``(u_T, u_J, h_ee)`` from what an input function returned."""
+def _split_inputs(usm: UsmModel, value, strict: bool, t: float = 0.0):
+    """``(u_T, u_J, h_ee)`` from what an input function returned. ``strict``
+    validates everything (at t = 0); otherwise only the types and shapes, which
+    is cheap and keeps a wrong-length input from being broadcast later."""
     if not isinstance(value, (tuple, list)) or len(value) not in (2, 3):
         raise StateError(f"inputs(t, x) must return (u_T, u_J) or (u_T, u_J, h_ee), got {type(value).__name__}")
     u_T, u_J = value[0], value[1]
     h_ee = value[2] if len(value) == 3 else None
     if strict:
         return usm.check_inputs(u_T, u_J, h_ee)[:3]
-    return np.asarray(u_T, dtype=float), np.asarray(u_J, dtype=float), None if h_ee is None else np.asarray(h_ee, float)
+    out = []
+    for name, v, size in (("u_T", u_T, usm.n_thrusters), ("u_J", u_J, usm.n_joints), ("h_ee", h_ee, 6)):
+        if v is None:
+            out.append(None)
+            continue
+        if isinstance(v, np.ndarray) and v.dtype == np.float64:
+            arr = v
+        else:
+            arr = as_real_array(v, f"{at_time(t)}inputs(t, x): {name}", f"{size} numbers")
+        if arr.shape != (size,):
+            raise StateError(f"{at_time(t)}inputs(t, x): {name} must have shape ({size},), got {arr.shape}")
+        out.append(arr)
+    return tuple(out)

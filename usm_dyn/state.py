@@ -29,6 +29,12 @@ from usm_dyn.errors import StateError
 #: Largest accepted ``| |p| - 1 |`` of a quaternion given at a public interface.
 QUATERNION_TOL = 1e-6
 
+#: Largest state magnitudes a public method accepts: base position [m], joint
+#: angle [rad], velocity [m/s, rad/s]. Far past anything physical (the robot is
+#: 4 m long and its thrusters give it about 1 m/s); the bound keeps every term
+#: finite on both backends (a velocity of 1e160 would square to infinity).
+STATE_BOUNDS = {"eta1": 1e6, "q": 1e6, "zeta": 1e4}
+
 
 @dataclass(frozen=True)
 class StateLayout:
@@ -75,10 +81,17 @@ class StateLayout:
         """Validate a state and return it as a float64 array.
 
         Raises:
-            StateError: wrong length, a non-finite entry, or ``|p|`` further
-                than :data:`QUATERNION_TOL` from 1.
+            StateError: wrong length, a non-finite entry, an entry beyond
+                :data:`STATE_BOUNDS`, or ``|p|`` further than
+                :data:`QUATERNION_TOL` from 1.
         """
         x = as_vector(x, self.size, name, what=f"state [eta1(3), p(4), q({self.n_joints}), zeta({self.nv})]")
+        for part, bound in STATE_BOUNDS.items():
+            values = x[getattr(self, part)]
+            if values.size and np.abs(values).max() > bound:
+                i = int(np.argmax(np.abs(values)))
+                raise StateError(f"{name}: {part}[{i}] = {values[i]:.6g} is beyond the largest accepted magnitude "
+                                 f"{bound:g} (units of spec §1)")
         norm = np.linalg.norm(x[self.p])
         if abs(norm - 1.0) > QUATERNION_TOL:
             raise StateError(
@@ -121,12 +134,23 @@ def random_state(layout: StateLayout, rng: np.random.Generator, speed: float = 0
     return layout.pack(rng.normal(size=3), p, rng.uniform(-1, 1, layout.n_joints), speed * rng.normal(size=layout.nv))
 
 
+def as_real_array(value, name: str, what: str, error=StateError) -> np.ndarray:
+    """``value`` as a float64 array of real numbers (ints or floats), or ``error``:
+    complex numbers, strings, booleans and other objects are refused rather
+    than converted (numpy would drop an imaginary part, or parse "1.5")."""
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise error(f"{name}: expected {what}, got {value!r}") from exc
+    if raw.dtype.kind not in "iuf":
+        kind = {"c": "complex numbers", "U": "strings", "S": "bytes", "b": "booleans"}.get(raw.dtype.kind, "objects")
+        raise error(f"{name}: expected {what} (real numbers), got {kind}: {value!r}"[:300])
+    return raw.astype(np.float64)
+
+
 def as_vector(value, size: int, name: str, what: str | None = None) -> np.ndarray:
     """``value`` as a finite float64 vector of length ``size``, or a StateError."""
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise StateError(f"{name}: expected {what or f'{size} numbers'}, got {value!r}") from exc
+    arr = as_real_array(value, name, what or f"{size} numbers")
     if arr.ndim != 1 or arr.size != size:
         raise StateError(f"{name}: expected {what or 'a vector'} of length {size}, got shape {arr.shape}")
     bad = np.flatnonzero(~np.isfinite(arr))
