@@ -258,37 +258,34 @@ def test_thrust_matrix_by_virtual_power(usm, rng):
 
 
 # ---------------------------------------------------------------- drag
+def spec_generalized_drag(usm, x, zeta_r, theta) -> np.ndarray:
+    """``sum_i J_i^T d_i`` with each link's drag from :func:`spec_drag` (spec §3)."""
+    rho, zeta, out = usm.params.environment.rho, x[usm.layout.zeta], np.zeros(usm.nv)
+    for i, kind in enumerate(usm.kinds):
+        if kind.hydrodynamic:
+            J = usm.link_jacobian(x, i)
+            out += J.T @ spec_drag(kind, usm.hydro, rho, J @ zeta, J @ zeta_r, theta)
+    return out
+
+
 def test_regressor_times_theta_is_the_spec_literal_drag(usm, rng):
     """``phi(x, zeta_r) theta`` (thesis 4.18-4.21) against the drag formulas of
     spec §3 written out above, for random drag coefficients: the regressor is
     linear in theta with the right columns, independently of ``damping``."""
-    rho = usm.params.environment.rho
     for _ in range(5):
         theta = rng.uniform(0, 2, 4)
         x = random_state(usm, rng, speed=1.0)
-        zeta_r = rng.normal(size=usm.nv)
-        for zr in (x[usm.layout.zeta], zeta_r):
-            expected = np.zeros(usm.nv)
-            for i, kind in enumerate(usm.kinds):
-                if kind.hydrodynamic:
-                    J = usm.link_jacobian(x, i)
-                    expected += J.T @ spec_drag(kind, usm.hydro, rho, J @ x[usm.layout.zeta], J @ zr, theta)
+        for zr in (x[usm.layout.zeta], rng.normal(size=usm.nv)):
+            expected = spec_generalized_drag(usm, x, zr, theta)
             np.testing.assert_allclose(usm.drag_regressor(x, zr) @ theta, expected, rtol=1e-12,
                                        atol=1e-12 * np.abs(expected).max())
 
 
 def test_damping_matches_spec_literal_reference(usm, rng):
-    rho = usm.params.environment.rho
     x = random_state(usm, rng, speed=1.0)
-    zeta_r = rng.normal(size=usm.nv)
-    for zr in (x[usm.layout.zeta], zeta_r):
-        expected = np.zeros(usm.nv)
-        for i, kind in enumerate(usm.kinds):
-            if kind.hydrodynamic:
-                J = usm.link_jacobian(x, i)
-                d = spec_drag(kind, usm.hydro, rho, J @ x[usm.layout.zeta], J @ zr, usm.theta)
-                expected += J.T @ d
-        np.testing.assert_allclose(usm.damping(x, zr), expected, rtol=1e-12, atol=1e-10)
+    for zr in (x[usm.layout.zeta], rng.normal(size=usm.nv)):
+        np.testing.assert_allclose(usm.damping(x, zr), spec_generalized_drag(usm, x, zr, usm.theta), rtol=1e-12,
+                                   atol=1e-10)
 
 
 def test_drag_dissipates(usm, rng):
