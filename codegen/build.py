@@ -63,7 +63,7 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
     - ``coriolis_matrix(x) -> C``;
     - ``inverse_dynamics(x, zeta_r, zeta_r_dot) -> tau``: ``M zeta_r_dot + C zeta_r + g``;
     - ``forward_dynamics(x, u_T, u_J, h_ee, theta, current) -> zeta_dot``: thesis (2.48);
-    - ``state_derivative(x, u_T, u_J, h_ee, theta, current, gamma) -> x_dot``: with (2.19);
+    - ``state_derivative(x, u_T, u_J, h_ee, gamma, theta, current) -> x_dot``: with (2.19);
     - ``aidc_step(...)``: one AIDC controller step, see :mod:`usm_dyn.codegen.aidc_step`;
     - ``aidc_loop_rhs``, ``aidc_loop_signals``: the whole AIDC closed loop, see
       :mod:`usm_dyn.codegen.closed_loop`.
@@ -116,7 +116,7 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
         ),
         "state_derivative": lambda: fn(
             "state_derivative",
-            {"x": x, "u_T": uT, "u_J": uJ, "h_ee": h, "theta": theta, "current": cur, "gamma": gamma},
+            {"x": x, "u_T": uT, "u_J": uJ, "h_ee": h, "gamma": gamma, "theta": theta, "current": cur},
             {"x_dot": ca.vertcat(sym.configuration_rate(x, gamma), zeta_dot())},
         ),
         "aidc_step": lambda: [aidc_step_function(usm, sym, pre + "aidc_step")],
@@ -370,7 +370,8 @@ def ensure_library(usm: UsmModel, cache_dir: str | os.PathLike | None = None) ->
 def _load(path: str):
     from usm_dyn.codegen.binding import Library
 
-    return Library(path)
+    # The binding's extension lives in the same cache as the library.
+    return Library(path, cache_dir=str(Path(path).parent.parent))
 
 
 def load_library(usm: UsmModel, cache_dir=None):

@@ -361,12 +361,6 @@ class _CompiledAidcLoop:
         self._names = [name for name, _, _ in self._signals.outputs]
         self._reference = loop.reference
 
-    def begin_segment(self, t: float, z: np.ndarray) -> None:
-        """Let the contact latch what it needs at ``t`` [s], where the integration
-        (re)starts: 0 or a breakpoint (e.g. the lock angle of a stuck valve)."""
-        if self.contact is not None:
-            self.contact.on_breakpoint(t, EndEffectorMotion.of(self.plant, self.plant_state(z)))
-
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
         return self._rhs(z, self._reference(t))[0]
 

@@ -95,7 +95,7 @@ def test_symbolic_terms_match_numpy_backend(model, functions, rng):
         close(functions["coriolis_matrix"](x), u.coriolis_matrix(x), 1e-10)
         close(functions["inverse_dynamics"](x, zr, zrd), u.inverse_dynamics(x, zr, zrd), 1e-10)
         close(functions["forward_dynamics"](x, uT, uJ, h, u.theta, u.current), u.forward_dynamics(x, uT, uJ, h), 1e-10)
-        close(functions["state_derivative"](x, uT, uJ, h, u.theta, u.current, 0.7),
+        close(functions["state_derivative"](x, uT, uJ, h, 0.7, u.theta, u.current),
               u.state_derivative(x, uT, uJ, h, gamma=0.7), 1e-10)
 
 
@@ -254,10 +254,13 @@ def test_the_suite_builds_in_its_own_cache(compiled, isolated_codegen_cache):
 
 
 def test_cache_key_tracks_parameters_and_urdf(tmp_path, rng):
+    def entries():  # the libraries' entries (the binding's extension has one of its own)
+        return [p.name for p in tmp_path.iterdir() if not p.name.startswith("fastcall-")]
+
     small = usm_dyn.from_chain(("LSL", "yz"), backend="compiled", cache_dir=tmp_path)
-    assert [p.name for p in tmp_path.iterdir()] == [cache_key(small)]
+    assert entries() == [cache_key(small)]
     again = usm_dyn.from_chain(("LSL", "yz"), backend="compiled", cache_dir=tmp_path)
-    assert again.library.path == small.library.path and len(list(tmp_path.iterdir())) == 1
+    assert again.library.path == small.library.path and len(entries()) == 1
 
     # A parameter baked into the code (drag coefficients of the parameter file,
     # water density) gives a new key and a library with the new values.
@@ -273,7 +276,7 @@ def test_cache_key_tracks_parameters_and_urdf(tmp_path, rng):
     # The URDF text enters through its hash.
     edited = usm_dyn.UsmModel(small.urdf_text.replace("<robot", "<!-- edited -->\n<robot", 1), small.chain, params)
     assert cache_key(edited) != cache_key(small)
-    assert len(list(tmp_path.iterdir())) == 3
+    assert len(entries()) == 3
 
 
 def test_cache_key_tracks_the_generator_sources(tmp_path, monkeypatch):

@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from usm_dyn.errors import NonFiniteError
+from usm_dyn.errors import InputCheckError, NonFiniteError
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
-from usm_dyn.state import as_vector
+from usm_dyn.state import QUATERNION_TOL, STATE_BOUNDS, as_vector
 
 
 def codegen_library(usm: UsmModel, cache_dir=None):
@@ -44,6 +44,13 @@ def codegen_library(usm: UsmModel, cache_dir=None):
 class CompiledUsmModel(UsmModel):
     """A :class:`UsmModel` on the generated C functions.
 
+    Every public method first tries the generated function directly: the
+    binding checks in C that the state is a float64 array of the right size,
+    finite, within :data:`~usm_dyn.state.STATE_BOUNDS` and with a unit
+    quaternion, and that the other inputs are finite arrays of their sizes.
+    Anything else (a list, a bad value) falls back to the numpy backend's
+    validation, so the errors are the same on both backends.
+
     Args:
         cache_dir: Codegen cache folder (default: :func:`usm_dyn.codegen.build.cache_root`).
         Other arguments: as :class:`UsmModel`.
@@ -58,29 +65,63 @@ class CompiledUsmModel(UsmModel):
         super().__init__(*args, **kwargs)
         self._cache_dir = cache_dir
         self.library = codegen_library(self, cache_dir)
-        f = self.library.function
-        self._phi, self._eom, self._C = f("phi"), f("eom"), f("coriolis_matrix")
-        self._id, self._fd, self._xdot = f("inverse_dynamics"), f("forward_dynamics"), f("state_derivative")
-        self._no_wrench = np.zeros(6)
+        L, f = self.layout, self.library.function
+        state = {"bounds": [(getattr(L, part).start, getattr(L, part).stop, bound)
+                            for part, bound in STATE_BOUNDS.items()], "unit": (L.p.start, L.p.stop, QUATERNION_TOL)}
+
+        def checked(name, *constants, vectors=()):
+            fn = f(name).bind(*constants).check("x", **state).check_outputs()
+            for v in vectors:
+                fn.check(v)
+            return fn
+
+        self._phi = checked("phi", self._current, vectors=("zeta_r",))
+        self._eom = checked("eom", self._theta, self._current, vectors=("zeta_r",))
+        self._C = checked("coriolis_matrix")
+        self._id = checked("inverse_dynamics", vectors=("zeta_r", "zeta_r_dot"))
+        self._fd = checked("forward_dynamics", self._theta, self._current, vectors=("u_T", "u_J", "h_ee"))
+        self._xdot = checked("state_derivative", self._theta, self._current, vectors=("u_T", "u_J", "h_ee"))
+        # The integrators' path: their iterates may have |p| != 1; outputs are checked by the caller.
+        self._xdot_raw = f("state_derivative").bind(self._theta, self._current)
+        self._fd_raw = f("forward_dynamics").bind(self._theta, self._current)
+        self._zeta = L.zeta
+        self._zero_T, self._zero_J, self._no_wrench = np.zeros(self.n_thrusters), np.zeros(self.n_joints), np.zeros(6)
 
     def _backend_options(self) -> dict:
         return {"cache_dir": self._cache_dir}
 
+    # The docstrings are UsmModel's; only the evaluation differs. Each method
+    # tries the generated function on the arguments as given, and on anything
+    # it refuses runs the numpy backend's validation (which raises the error,
+    # or converts the arguments and calls the generated function again).
     def _eom_terms(self, x, zeta_r=None):
-        x = self._check(x)
-        zeta_r = x[self.layout.zeta] if zeta_r is None else as_vector(zeta_r, self.nv, "zeta_r")
-        return self._eom(x, zeta_r, self._theta, self._current)
+        try:
+            return self._eom(x, x[self._zeta] if zeta_r is None else zeta_r)
+        except (InputCheckError, TypeError, IndexError):
+            x = self._check(x)
+            zeta_r = x[self._zeta] if zeta_r is None else as_vector(zeta_r, self.nv, "zeta_r")
+            return self._call(self._eom, x, zeta_r)
 
-    # The docstrings are UsmModel's; only the evaluation differs.
+    def _call(self, fn, *args):
+        """``fn(*args)`` on validated arguments: a refusal now is a non-finite result."""
+        try:
+            return fn(*args)
+        except InputCheckError as exc:
+            raise NonFiniteError(f"{exc.function}: {exc.name} is {exc.reason}", None, exc.name) from None
+
     def mass_matrix(self, x, ee_inertia=None):
         M = self._eom_terms(x)[0]
-        return M if ee_inertia is None else self._with_ee_load(self._terms(x), M, self._valid_ee_inertia(ee_inertia))
+        return M if ee_inertia is None else self._with_ee_load(self._terms(self._check(x)), M,
+                                                               self._valid_ee_inertia(ee_inertia))
 
     def coriolis(self, x):
         return self._eom_terms(x)[1]
 
     def coriolis_matrix(self, x):
-        return self._C(self._check(x))[0]
+        try:
+            return self._C(x)[0]
+        except (InputCheckError, TypeError):
+            return self._call(self._C, self._check(x))[0]
 
     def damping(self, x, zeta_r=None):
         return self._eom_terms(x, zeta_r)[2]
@@ -92,31 +133,55 @@ class CompiledUsmModel(UsmModel):
         return self._eom_terms(x)[4]
 
     def drag_regressor(self, x, zeta_r=None):
-        x = self._check(x)
-        zeta_r = x[self.layout.zeta] if zeta_r is None else as_vector(zeta_r, self.nv, "zeta_r")
-        return self._phi(x, zeta_r, self._current)[0]
+        try:
+            return self._phi(x, x[self._zeta] if zeta_r is None else zeta_r)[0]
+        except (InputCheckError, TypeError, IndexError):
+            x = self._check(x)
+            zeta_r = x[self._zeta] if zeta_r is None else as_vector(zeta_r, self.nv, "zeta_r")
+            return self._call(self._phi, x, zeta_r)[0]
 
     def inverse_dynamics(self, x, zeta_r, zeta_r_dot):
-        x = self._check(x)
-        return self._id(x, as_vector(zeta_r, self.nv, "zeta_r"), as_vector(zeta_r_dot, self.nv, "zeta_r_dot"))[0]
+        try:
+            return self._id(x, zeta_r, zeta_r_dot)[0]
+        except (InputCheckError, TypeError):
+            x = self._check(x)
+            return self._call(self._id, x, as_vector(zeta_r, self.nv, "zeta_r"),
+                              as_vector(zeta_r_dot, self.nv, "zeta_r_dot"))[0]
+
+    def forward_dynamics(self, x, u_T=None, u_J=None, h_ee=None, ee_inertia=None):
+        if ee_inertia is None:
+            try:
+                return self._fd(x, self._zero_T if u_T is None else u_T, self._zero_J if u_J is None else u_J,
+                                self._no_wrench if h_ee is None else h_ee)[0]
+            except (InputCheckError, TypeError):
+                pass  # validate as the numpy backend does
+        return super().forward_dynamics(x, u_T, u_J, h_ee, ee_inertia)
+
+    def state_derivative(self, x, u_T=None, u_J=None, h_ee=None, ee_inertia=None, *, gamma: float = QUATERNION_GAIN):
+        if ee_inertia is None and type(gamma) is float and gamma >= 0.0 and gamma != float("inf"):
+            try:
+                return self._xdot(x, self._zero_T if u_T is None else u_T, self._zero_J if u_J is None else u_J,
+                                  self._no_wrench if h_ee is None else h_ee, gamma)[0]
+            except (InputCheckError, TypeError):
+                pass
+        return super().state_derivative(x, u_T, u_J, h_ee, ee_inertia, gamma=gamma)
 
     def _forward_dynamics(self, x, u_T, u_J, h_ee, t=None, ee_inertia=None):
         if ee_inertia is not None:
             # The generated articulated-body pass has no end-effector load:
             # the numpy assembly of UsmModel adds it to M.
             return super()._forward_dynamics(x, u_T, u_J, h_ee, t, ee_inertia)
-        zeta_dot = self._fd(x, u_T, u_J, self._no_wrench if h_ee is None else h_ee, self._theta, self._current)[0]
+        zeta_dot = self._fd_raw(x, u_T, u_J, self._no_wrench if h_ee is None else h_ee)[0]
         if not np.all(np.isfinite(zeta_dot)):
             super()._forward_dynamics(x, u_T, u_J, h_ee, t)  # names the term that went bad
             raise NonFiniteError(f"zeta_dot is not finite: {zeta_dot.tolist()}", t, "zeta_dot")
         return zeta_dot
 
-    def state_derivative_unchecked(
-        self, x, u_T, u_J, h_ee=None, gamma: float = QUATERNION_GAIN, t=None, ee_inertia=None
-    ):
+    def state_derivative_unchecked(self, x, u_T, u_J, h_ee=None, gamma: float = QUATERNION_GAIN, t=None,
+                                   ee_inertia=None):
         if ee_inertia is not None:
             return super().state_derivative_unchecked(x, u_T, u_J, h_ee, gamma, t, ee_inertia)
-        x_dot = self._xdot(x, u_T, u_J, self._no_wrench if h_ee is None else h_ee, self._theta, self._current, gamma)[0]
+        x_dot = self._xdot_raw(x, u_T, u_J, self._no_wrench if h_ee is None else h_ee, gamma)[0]
         if not np.all(np.isfinite(x_dot)):
             self._forward_dynamics(x, u_T, u_J, h_ee, t)
             raise NonFiniteError(f"x_dot is not finite: {x_dot.tolist()}", t, "x_dot")
@@ -129,5 +194,5 @@ class CompiledUsmModel(UsmModel):
 
 
 for _name in ("mass_matrix", "coriolis", "coriolis_matrix", "damping", "restoring", "thrust_matrix", "drag_regressor",
-              "inverse_dynamics", "state_derivative_unchecked"):
+              "inverse_dynamics", "forward_dynamics", "state_derivative", "state_derivative_unchecked"):
     getattr(CompiledUsmModel, _name).__doc__ = getattr(UsmModel, _name).__doc__

@@ -38,6 +38,15 @@ class ParameterFileError(ParameterError, ModelError):
     message names the file, the table and the field."""
 
 
+class InputCheckError(StateError):
+    """A compiled call refused an input or an output: its type, size, a
+    non-finite entry, a bound or the unit quaternion (the binding's checks)."""
+
+    def __init__(self, function: str, name: str, reason: str):
+        super().__init__(f"{function}: {name}: {reason}")
+        self.function, self.name, self.reason = function, name, reason
+
+
 class NonFiniteError(UsmError, FloatingPointError):
     """A simulation produced a non-finite value.
 
