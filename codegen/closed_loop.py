@@ -105,7 +105,7 @@ def closed_loop_functions(usm: UsmModel, sym: SymbolicUsm, prefix: str) -> list[
     kin = sym.kinematics(x)
     pos, R_ee, _ = sym.ee_pose_jacobian(kin)
     W, _ = sym.link_motion(kin, step["zeta_r"])
-    D_true = sym.generalized_force(kin, sym._drag_regressors(kin, W, current)) @ theta
+    D_true = sym.generalized_force(kin, sym._drag_regressors(kin, W, current), k=4) @ theta
     signals = {"eta_ee_d": eta_d, "zeta_d": zeta_d, "s": step["s"], "y_tilde": step["y_tilde"], "u_T": step["u_T"],
                "u_J": step["u_J"], "tau_c": step["tau_c"], "theta_hat": theta_hat, "D_hat": step["D_hat"],
                "zeta_r": step["zeta_r"], "eta_ee": ca.vertcat(pos, _euler_xyz(R_ee)), "D_true": D_true,

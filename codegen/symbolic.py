@@ -283,9 +283,12 @@ class SymbolicUsm:
             A.append(kin.X[i] @ A[link.parent] - motion_cross(self._S(link) * zeta[link.iv], XW))
         return W, A
 
-    def generalized_force(self, kin: Kinematics, wrenches: dict):
+    def generalized_force(self, kin: Kinematics, wrenches: dict, k: int | None = None):
         """``sum_i J_i^T f_i`` of link wrenches ``{link: (6, k)}``, (nv, k):
-        the backward pass of RNEA (thesis 2.32, 2.41)."""
+        the backward pass of RNEA (thesis 2.32, 2.41). ``k`` is needed only
+        when there is no wrench (a model without hydrodynamics has no drag)."""
+        if not wrenches:
+            return ca.SX.zeros(self.nv, 1 if k is None else k)
         k = next(iter(wrenches.values())).shape[1]
         acc = [wrenches.get(i, ca.SX.zeros(6, k)) for i in range(len(self.links))]
         rows = [None] * len(self.links)
@@ -335,7 +338,7 @@ class SymbolicUsm:
         """``phi(q, zeta, zeta_r)``, (nv, 4), thesis (4.18)-(4.21)."""
         kin = self.kinematics(x)
         W, _ = self.link_motion(kin, zeta_r)
-        return self.generalized_force(kin, self._drag_regressors(kin, W, current))
+        return self.generalized_force(kin, self._drag_regressors(kin, W, current), k=4)
 
     def inverse_dynamics(self, x, zeta_r, zeta_r_dot) -> ca.SX:
         """``M zeta_r_dot + C(q, zeta) zeta_r + g`` without drag, (nv,).

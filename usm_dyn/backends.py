@@ -1,7 +1,7 @@
 """Loading a model on a backend: :func:`load` (a named variant) and :func:`from_chain` (any chain).
 
 The backends are the subclasses of :class:`~usm_dyn.model.UsmModel` in
-:data:`BACKENDS`: ``"numpy"`` (the model itself) and ``"compiled"``
+:data:`BACKENDS`: ``"numpy"`` (:class:`NumpyUsmModel`) and ``"compiled"``
 (:class:`~usm_dyn.compiled.CompiledUsmModel`, generated C). This module sits
 above both, so the model never imports its own backends.
 """
@@ -10,13 +10,33 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from usm_dyn.compiled import CompiledUsmModel
+import numpy as np
+
+from usm_dyn.compiled import CompiledUsmModel, codegen_functions
 from usm_dyn.errors import ModelError, ParameterError, VariantError
 from usm_dyn.model import UsmModel
 from usm_dyn.parameters import ChainSpec, UsmParameters, data_dir, load_parameters
 
+
+class NumpyUsmModel(UsmModel):
+    """The numpy backend: :class:`~usm_dyn.model.UsmModel` (Pinocchio and numpy),
+    with its exact derivatives evaluated by casadi's virtual machine from the
+    same generated expressions as the compiled backend's (no C compiler)."""
+
+    def _derivative_function(self, name):
+        cache = self.__dict__.setdefault("_vm_functions", {})
+        if not cache:
+            cache.update(codegen_functions(self, "derivatives"))
+        f, theta, current = cache[name], self._theta, self._current
+
+        def call(*args):
+            return tuple(np.array(out) for out in f(*args, theta, current))
+
+        return call
+
+
 #: Backend name -> model class.
-BACKENDS: dict[str, type[UsmModel]] = {"numpy": UsmModel, "compiled": CompiledUsmModel}
+BACKENDS: dict[str, type[UsmModel]] = {"numpy": NumpyUsmModel, "compiled": CompiledUsmModel}
 
 
 def _backend(backend: str, cache_dir) -> tuple[type[UsmModel], dict]:
@@ -44,15 +64,16 @@ def variants(params: UsmParameters | None = None) -> list[str]:
 
 
 def from_chain(chain: ChainSpec | tuple[str, str], *, theta=None, current=None, params=None, backend: str = "numpy",
-               cache_dir=None) -> UsmModel:
+               cache_dir=None, hydrodynamics: bool = True) -> UsmModel:
     """A model of any chain, e.g. ``from_chain(("LSL", "yz"), backend="compiled")``.
 
     Args:
         chain: :class:`~usm_dyn.parameters.ChainSpec`, or ``(links, joint_axes)`` strings.
-        theta, current, params, backend, cache_dir: As :func:`load`.
+        theta, current, params, backend, cache_dir, hydrodynamics: As :func:`load`.
     """
     model_class, options = _backend(backend, cache_dir)
-    return model_class.from_chain(chain, theta=theta, current=current, params=_parameters(params), **options)
+    return model_class.from_chain(chain, theta=theta, current=current, params=_parameters(params),
+                                  hydrodynamics=hydrodynamics, **options)
 
 
 def load(
@@ -64,6 +85,7 @@ def load(
     params=None,
     backend: str = "numpy",
     cache_dir=None,
+    hydrodynamics: bool = True,
 ) -> UsmModel:
     """Load a named USM variant.
 
@@ -82,6 +104,8 @@ def load(
             and compiled with the system C compiler on first use (cached;
             see :mod:`usm_dyn.codegen.build`). Both give the same numbers.
         cache_dir: Codegen cache folder for the compiled backend.
+        hydrodynamics: False switches added mass, drag and buoyancy off (the
+            rigid robot in vacuum; see :class:`~usm_dyn.model.UsmModel`).
 
     Raises:
         VariantError: unknown variant.
@@ -102,5 +126,6 @@ def load(
         raise ModelError(f"cannot read URDF {path}: {exc}") from exc
     model_class, options = _backend(backend, cache_dir)
     return model_class(
-        text, spec.chain, params, theta=theta, current=current, variant=variant, urdf_source=str(path), **options
+        text, spec.chain, params, theta=theta, current=current, variant=variant, urdf_source=str(path),
+        hydrodynamics=hydrodynamics, **options
     )

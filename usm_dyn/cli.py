@@ -268,11 +268,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     cg = sub.add_parser(
         "codegen", help="write the generated C sources of a variant",
-        description="Write <prefix>model.c, <prefix>model.h and manifest.json (casadi version, URDF and parameter "
+        description="Write <prefix><group>.c, <prefix><group>.h and manifest.json (casadi version, URDF and parameter "
         "hashes, function signatures) for an embedded project; see codegen/README.md. The Python compiled "
         "backend generates the same sources into its cache by itself.",
     )
     cg.add_argument("--variant", default="thesis", metavar="NAME", help="robot variant (default: %(default)s)")
+    cg.add_argument("--group", default="model", metavar="NAME",
+                    help="function group: model (the equations of motion and AIDC), derivatives (exact Jacobians), "
+                    "steps (RK4 and semi-implicit Euler), or all (default: %(default)s)")
     cg.add_argument("--out", type=_path, required=True, metavar="DIR", help="output folder")
     cg.set_defaults(func=_cmd_codegen)
     return parser
@@ -558,13 +561,18 @@ def _cmd_urdf(args) -> int:
 
 def _cmd_codegen(args) -> int:
     import usm_dyn
-    from usm_dyn.codegen.build import generate
+    from usm_dyn.codegen.build import GROUPS, generate
 
     _check_outputs(args, folders=("--out",))
-    manifest = generate(usm_dyn.load(args.variant), args.out)
-    for name in (manifest["source"], manifest["header"], "manifest.json"):
-        print(f"wrote {args.out / name}")
-    print("functions: " + ", ".join(f["name"] for f in manifest["functions"]))
+    if args.group != "all" and args.group not in GROUPS:
+        raise UsmError(f"--group: expected one of {list(GROUPS) + ['all']}, got {args.group!r}")
+    usm = usm_dyn.load(args.variant)
+    for group in GROUPS if args.group == "all" else (args.group,):
+        out = args.out if args.group != "all" else args.out / group
+        manifest = generate(usm, out, group)
+        for name in (manifest["source"], manifest["header"], "manifest.json"):
+            print(f"wrote {out / name}")
+        print("functions: " + ", ".join(f["name"] for f in manifest["functions"]))
     return 0
 
 

@@ -20,7 +20,7 @@ from usm_dyn.model import QUATERNION_GAIN, UsmModel
 from usm_dyn.state import QUATERNION_TOL, STATE_BOUNDS, as_vector
 
 
-def codegen_library(usm: UsmModel, cache_dir=None):
+def codegen_library(usm: UsmModel, cache_dir=None, group: str = "model"):
     """The compiled library of ``usm``: the one seam from the model layer to codegen.
 
     The model layer imports nothing from :mod:`usm_dyn.codegen`, which is
@@ -32,13 +32,24 @@ def codegen_library(usm: UsmModel, cache_dir=None):
     Args:
         usm: The model whose functions to generate and compile.
         cache_dir: Codegen cache folder (default: :func:`usm_dyn.codegen.build.cache_root`).
+        group: The function group (:data:`usm_dyn.codegen.build.GROUPS`).
 
     Returns:
         A :class:`usm_dyn.codegen.binding.Library`.
     """
     from usm_dyn.codegen.build import load_library  # the seam (see above)
 
-    return load_library(usm, cache_dir)
+    return load_library(usm, cache_dir, group)
+
+
+def codegen_functions(usm: UsmModel, group: str) -> dict:
+    """The casadi Functions of ``usm``'s function ``group``, by short name, for
+    casadi's virtual machine (no compiler needed): the same seam as
+    :func:`codegen_library`, for the numpy backend's derivatives."""
+    from usm_dyn.codegen.build import GROUPS, build_functions, prefix_of  # the seam (see codegen_library)
+
+    prefix = prefix_of(usm)
+    return {f.name()[len(prefix):]: f for f in build_functions(usm, GROUPS[group])}
 
 
 class CompiledUsmModel(UsmModel):
@@ -85,10 +96,25 @@ class CompiledUsmModel(UsmModel):
         self._xdot_raw = f("state_derivative").bind(self._theta, self._current)
         self._fd_raw = f("forward_dynamics").bind(self._theta, self._current)
         self._zeta = L.zeta
+        self._libraries, self._derivatives = {}, {}
         self._zero_T, self._zero_J, self._no_wrench = np.zeros(self.n_thrusters), np.zeros(self.n_joints), np.zeros(6)
 
     def _backend_options(self) -> dict:
         return {"cache_dir": self._cache_dir}
+
+    def library_of(self, group: str):
+        """The compiled library of a function group (:data:`usm_dyn.codegen.build.GROUPS`),
+        built on first use: ``"model"`` is :attr:`library`."""
+        if group == "model":
+            return self.library
+        if group not in self._libraries:
+            self._libraries[group] = codegen_library(self, self._cache_dir, group)
+        return self._libraries[group]
+
+    def _derivative_function(self, name):
+        if name not in self._derivatives:
+            self._derivatives[name] = self.library_of("derivatives").function(name).bind(self._theta, self._current)
+        return self._derivatives[name]
 
     # The docstrings are UsmModel's; only the evaluation differs. Each method
     # tries the generated function on the arguments as given, and on anything

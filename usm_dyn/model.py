@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import io
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -33,6 +34,22 @@ QUATERNION_GAIN = 1.0
 def check_quaternion_gain(gamma) -> float:
     """``gamma`` of (2.19) as a float >= 0 [1/s], or a ParameterError."""
     return positive_number("quaternion gain gamma [1/s]", gamma, allow_zero=True)
+
+
+class DynamicsDerivatives(NamedTuple):
+    """Jacobians of ``zeta_dot`` (:meth:`UsmModel.forward_dynamics_derivatives`)."""
+
+    d_q: np.ndarray  #: (nv, nv): with respect to the configuration, tangent space
+    d_v: np.ndarray  #: (nv, nv): with respect to zeta
+    d_u_T: np.ndarray  #: (nv, m): with respect to the thrusts [1/kg...]
+    d_u_J: np.ndarray  #: (nv, n): with respect to the joint torques
+
+
+class StateJacobian(NamedTuple):
+    """Jacobians of ``x_dot`` (:meth:`UsmModel.state_derivative_jacobian`)."""
+
+    d_x: np.ndarray  #: (nx, nx): with respect to x, in its own coordinates
+    d_u: np.ndarray  #: (nx, m + n): with respect to u = [u_T, u_J]
 
 
 @dataclass(frozen=True)
@@ -60,6 +77,11 @@ class UsmModel:
     float64 arrays. Generalized forces are in the ``zeta`` coordinates:
     [N] for base forces, [N m] for base moments and joint torques.
 
+    Args (besides the attributes' own):
+        hydrodynamics: False switches added mass, drag and buoyancy off: the
+            rigid robot in vacuum under its weight, for checks against rigid-body
+            engines (Pinocchio's ABA and its derivatives). Default True.
+
     Attributes:
         variant: Variant name, or ``"custom"``.
         chain: Link kinds and joint axes.
@@ -85,7 +107,11 @@ class UsmModel:
         current=None,
         variant: str = "custom",
         urdf_source: str = "<generated>",
+        hydrodynamics: bool = True,
     ):
+        if not isinstance(hydrodynamics, bool):
+            raise ParameterError(f"hydrodynamics: expected True or False, got {hydrodynamics!r}")
+        self.hydrodynamics = hydrodynamics
         self.variant = variant
         self.chain = chain
         self.params = params
@@ -110,7 +136,8 @@ class UsmModel:
         self._ee_frame = self.pin_model.getFrameId(EE_FRAME, pin.FrameType.BODY)
 
         rho = params.environment.rho
-        hyd = np.array([k.hydrodynamic for k in self.kinds])
+        # Without hydrodynamics no link has added mass or drag, and buoyancy is off: the rigid robot in vacuum.
+        hyd = np.array([k.hydrodynamic and hydrodynamics for k in self.kinds], dtype=bool)
         self._hydro_links = np.flatnonzero(hyd)
         lengths = np.array([k.length for k in self.kinds])
         radii = np.array([k.radius for k in self.kinds])
@@ -164,6 +191,7 @@ class UsmModel:
             current=self._current if current is None else current,
             variant=self.variant,
             urdf_source=self.urdf_source,
+            hydrodynamics=self.hydrodynamics,
             **self._backend_options(),
         )
 
@@ -214,7 +242,7 @@ class UsmModel:
         Every link is displaced by V = m / rho, S links included (spec §2)."""
         model = pin.Model(self.pin_model)
         for i, kind in enumerate(self.kinds):
-            volume = kind.mass / rho
+            volume = kind.mass / rho if self.hydrodynamics else 0.0
             model.inertias[int(self._joint_ids[i])] = pin.Inertia(rho * volume, kind.cob, np.zeros((3, 3)))
         model.gravity = pin.Motion(-self.pin_model.gravity.linear, np.zeros(3))
         return model
@@ -646,6 +674,50 @@ class UsmModel:
         gamma = check_quaternion_gain(gamma)
         return self.state_derivative_unchecked(x, u_T, u_J, h_ee, gamma, ee_inertia=ee_inertia)
 
+    # ------------------------------------------------------ public: derivatives
+    def forward_dynamics_derivatives(self, x, u_T=None, u_J=None, h_ee=None) -> DynamicsDerivatives:
+        """Exact Jacobians of ``zeta_dot`` (:meth:`forward_dynamics`), for MPC.
+
+        Args:
+            x, u_T, u_J, h_ee: As :meth:`forward_dynamics` (no end-effector load).
+
+        Returns:
+            :class:`DynamicsDerivatives`: ``d_q`` (nv, nv) with respect to the
+            configuration in the tangent space (a perturbation of the base pose
+            in its own frame, as Pinocchio's ``integrate`` and
+            ``computeABADerivatives``, and of the joints), ``d_v`` (nv, nv) with
+            respect to ``zeta``, ``d_u_T`` (nv, m) and ``d_u_J`` (nv, n).
+            Exact: casadi's automatic differentiation of the generated dynamics
+            (:mod:`usm_dyn.codegen.derivatives`), in C on the compiled backend
+            and in casadi's virtual machine on the numpy one.
+        """
+        x = self._check(x)
+        u_T, u_J, h_ee, _ = self._inputs_or_zero(u_T, u_J, h_ee, None)
+        f = self._derivative_function("fd_derivatives")
+        return DynamicsDerivatives(*f(x, u_T, u_J, np.zeros(6) if h_ee is None else h_ee))
+
+    def state_derivative_jacobian(self, x, u=None, h_ee=None, *, gamma: float = QUATERNION_GAIN) -> StateJacobian:
+        """Exact Jacobians of ``x_dot`` (:meth:`state_derivative`) with respect to
+        the state, in its own coordinates (the quaternion's four entries), and to
+        the inputs ``u = [u_T, u_J]`` (m + n,) [N, N m]: what an implicit
+        integrator or a linearisation needs.
+
+        Returns:
+            :class:`StateJacobian` ``(d_x (nx, nx), d_u (nx, m + n))``.
+        """
+        x = self._check(x)
+        u = np.zeros(self.n_thrusters + self.n_joints) if u is None else as_vector(
+            u, self.n_thrusters + self.n_joints, "u", what=f"{self.n_thrusters} thrusts and {self.n_joints} torques")
+        u_T, u_J, h_ee, _ = self._inputs_or_zero(u[: self.n_thrusters], u[self.n_thrusters :], h_ee, None)
+        f = self._derivative_function("xdot_jacobian")
+        return StateJacobian(*f(x, u_T, u_J, np.zeros(6) if h_ee is None else h_ee, check_quaternion_gain(gamma)))
+
+    def _derivative_function(self, name: str):
+        """The function ``name`` of the ``derivatives`` group, with theta and the
+        current bound; a backend supplies it (:mod:`usm_dyn.backends`)."""
+        raise ModelError(f"this {type(self).__name__} has no derivative functions: load the model with "
+                         "usm_dyn.load or usm_dyn.from_chain (either backend)")
+
     # ------------------------------------------------------------ describe
     def describe(self) -> dict:
         """JSON-ready description for result metadata."""
@@ -655,6 +727,7 @@ class UsmModel:
             "links": self.chain.links,
             "joint_axes": self.chain.joint_axes,
             "theta": self._theta.tolist(),
+            "hydrodynamics": self.hydrodynamics,
             "current": self._current.tolist(),
             "hydro": dataclasses.asdict(self.hydro),
             "environment": dataclasses.asdict(self.params.environment),
