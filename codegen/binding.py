@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from usm_dyn.codegen.toolchain import cache_root, compiler
 from usm_dyn.errors import CodegenError, InputCheckError
 
 _SOURCE = Path(__file__).resolve().parent / "fastcall.c"
@@ -52,8 +53,6 @@ def fastcall(cache_dir: str | None = None):
     Raises:
         CodegenError: no C compiler or no Python headers (how to get them is in the message).
     """
-    from usm_dyn.codegen.build import cache_root, compiler
-
     cc = compiler()
     include = sysconfig.get_paths()["include"]
     if not (Path(include) / "Python.h").is_file():

@@ -25,7 +25,6 @@ import importlib.util
 import json
 import os
 import re
-import shlex
 import shutil
 import subprocess
 import tempfile
@@ -36,6 +35,7 @@ import casadi as ca
 import pinocchio as pin
 
 from usm_dyn.codegen.symbolic import SymbolicUsm
+from usm_dyn.codegen.toolchain import cache_root, compiler
 from usm_dyn.errors import CodegenError
 from usm_dyn.model import UsmModel
 from usm_dyn.storage import write_text_atomic
@@ -166,17 +166,6 @@ def signature(f: ca.Function) -> dict:
     }
 
 
-def compiler() -> list[str]:
-    """The C compiler command (``$CC``, default ``cc``), or a CodegenError saying how to get one."""
-    cmd = shlex.split(os.environ.get("CC", "cc"))
-    if not cmd or shutil.which(cmd[0]) is None:
-        raise CodegenError(
-            f"the compiled backend needs a C compiler, and {cmd[0] if cmd else '$CC'!r} was not found: "
-            "install one (Debian/Ubuntu: `apt-get install gcc`), or set CC, or use backend='numpy'"
-        )
-    return cmd
-
-
 def generator_sources() -> list[Path]:
     """The source files of :data:`_SOURCES`, wherever the package is installed."""
     return [Path(importlib.util.find_spec(module).origin) for module in _SOURCES]
@@ -294,14 +283,6 @@ def compile_shared(src: Path, lib: Path) -> None:
         raise CodegenError(f"compiling {src} failed: {exc}") from exc
     if proc.returncode != 0:
         raise CodegenError(f"compiling {src} failed ({' '.join(cmd)}):\n{proc.stderr[-2000:]}")
-
-
-def cache_root() -> Path:
-    """Where compiled libraries are kept (see the module docstring)."""
-    if os.environ.get("USM_DYN_CACHE"):
-        return Path(os.environ["USM_DYN_CACHE"])
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "usm-dyn"
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ LAYERS: dict[str, tuple[tuple[str, ...], frozenset[str]]] = {
                "usm_dyn.storage", "usm_dyn.hydrodynamics", "usm_dyn.urdf", "usm_dyn.model", "usm_dyn.observer",
                "usm_dyn.progress", "usm_dyn.simulation", "usm_dyn.contact", "usm_dyn.sensor", "usm_dyn.scenarios"),
               frozenset()),
-    "backends": (("usm_dyn.compiled", "usm_dyn.backends", "usm_dyn"), frozenset({"model"})),
+    "backends": (("usm_dyn.compiled", "usm_dyn.backends", "usm_dyn.rollout", "usm_dyn"), frozenset({"model"})),
     "figures": (("usm_dyn.plotting",), frozenset({"model"})),
     "peers": (("usm_dyn.mujoco_peer",), frozenset({"model"})),
     "controllers": (("usm_dyn.controllers", "usm_dyn.controllers.*"), frozenset({"model", "backends", "figures"})),
@@ -35,8 +35,8 @@ LAYERS: dict[str, tuple[tuple[str, ...], frozenset[str]]] = {
             frozenset({"model", "backends", "figures", "controllers", "codegen", "viewer"})),
 }
 
-#: The one upward import: the compiled backend builds its library through
-#: codegen, lazily, in ``usm_dyn.compiled.codegen_library``.
+#: The one upward import: the backends reach codegen's build, lazily, in
+#: ``usm_dyn.compiled._codegen`` alone.
 SEAMS = {("usm_dyn.compiled", "usm_dyn.codegen.build")}
 
 
@@ -122,7 +122,7 @@ def test_the_compiled_backend_reaches_codegen_only_through_its_seam():
     """One import of codegen from below it, in one function."""
     crossings = [(s, t) for s, t, _ in edges()
                  if layer_of(t) == "codegen" and layer_of(s) not in ("codegen", "cli")]
-    assert crossings == sorted(SEAMS)
+    assert crossings == sorted(SEAMS)  # one import statement, not one per use
 
 
 def test_the_import_graph_has_no_cycle():

@@ -25,6 +25,7 @@ from usm_dyn.errors import (
 )
 from usm_dyn.model import UsmModel
 from usm_dyn.parameters import THETA_NAMES, ChainSpec, HydroParams, load_parameters
+from usm_dyn.rollout import rollout
 from usm_dyn.simulation import SimulationResult, load_result, simulate
 from usm_dyn.state import StateLayout
 from usm_dyn.version import __version__
@@ -51,6 +52,7 @@ __all__ = [
     "load",
     "load_parameters",
     "load_result",
+    "rollout",
     "simulate",
     "variants",
 ]

@@ -13,43 +13,49 @@ code generator through one seam, :func:`codegen_library`.
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 
 from usm_dyn.errors import InputCheckError, NonFiniteError
-from usm_dyn.model import QUATERNION_GAIN, UsmModel
+from usm_dyn.model import QUATERNION_GAIN, DynamicsDerivatives, StateJacobian, UsmModel
 from usm_dyn.state import QUATERNION_TOL, STATE_BOUNDS, as_vector
 
 
-def codegen_library(usm: UsmModel, cache_dir=None, group: str = "model"):
-    """The compiled library of ``usm``: the one seam from the model layer to codegen.
+def _codegen():
+    """:mod:`usm_dyn.codegen.build`, imported here and nowhere else below it: the one seam.
 
-    The model layer imports nothing from :mod:`usm_dyn.codegen`, which is
-    built on top of it (it reads the Pinocchio model and evaluates the
-    controllers' laws symbolically). The compiled backend needs the library
-    codegen builds, so it imports codegen here, lazily, and nowhere else;
-    ``tests/test_layers.py`` holds the project to that.
+    The model layer imports nothing from :mod:`usm_dyn.codegen`, which is built
+    on top of it (it reads the Pinocchio model and evaluates the controllers'
+    laws symbolically). The backends need what codegen builds, so they import
+    it here, lazily; ``tests/test_layers.py`` holds the project to that.
+    """
+    from usm_dyn.codegen import build
+
+    return build
+
+
+def codegen_library(usm: UsmModel, cache_dir=None, group: str = "model"):
+    """The compiled library of ``usm``'s function ``group``, through the seam :func:`_codegen`.
 
     Args:
         usm: The model whose functions to generate and compile.
-        cache_dir: Codegen cache folder (default: :func:`usm_dyn.codegen.build.cache_root`).
+        cache_dir: Codegen cache folder (default: :func:`usm_dyn.codegen.toolchain.cache_root`).
         group: The function group (:data:`usm_dyn.codegen.build.GROUPS`).
 
     Returns:
         A :class:`usm_dyn.codegen.binding.Library`.
     """
-    from usm_dyn.codegen.build import load_library  # the seam (see above)
-
-    return load_library(usm, cache_dir, group)
+    return _codegen().load_library(usm, cache_dir, group)
 
 
 def codegen_functions(usm: UsmModel, group: str) -> dict:
     """The casadi Functions of ``usm``'s function ``group``, by short name, for
-    casadi's virtual machine (no compiler needed): the same seam as
-    :func:`codegen_library`, for the numpy backend's derivatives."""
-    from usm_dyn.codegen.build import GROUPS, build_functions, prefix_of  # the seam (see codegen_library)
-
-    prefix = prefix_of(usm)
-    return {f.name()[len(prefix):]: f for f in build_functions(usm, GROUPS[group])}
+    casadi's virtual machine (no compiler needed), through the seam
+    :func:`_codegen`: the numpy backend's derivatives and rollouts."""
+    build = _codegen()
+    prefix = build.prefix_of(usm)
+    return {f.name()[len(prefix):]: f for f in build.build_functions(usm, build.GROUPS[group])}
 
 
 class CompiledUsmModel(UsmModel):
@@ -63,7 +69,7 @@ class CompiledUsmModel(UsmModel):
     validation, so the errors are the same on both backends.
 
     Args:
-        cache_dir: Codegen cache folder (default: :func:`usm_dyn.codegen.build.cache_root`).
+        cache_dir: Codegen cache folder (default: :func:`usm_dyn.codegen.toolchain.cache_root`).
         Other arguments: as :class:`UsmModel`.
 
     Raises:
@@ -79,6 +85,7 @@ class CompiledUsmModel(UsmModel):
         L, f = self.layout, self.library.function
         state = {"bounds": [(getattr(L, part).start, getattr(L, part).stop, bound)
                             for part, bound in STATE_BOUNDS.items()], "unit": (L.p.start, L.p.stop, QUATERNION_TOL)}
+        self._state_check = state
 
         def checked(name, *constants, vectors=()):
             fn = f(name).bind(*constants).check("x", **state).check_outputs()
@@ -212,6 +219,70 @@ class CompiledUsmModel(UsmModel):
             self._forward_dynamics(x, u_T, u_J, h_ee, t)
             raise NonFiniteError(f"x_dot is not finite: {x_dot.tolist()}", t, "x_dot")
         return x_dot
+
+    # ------------------------------------------------------------ batches
+    def _batch(self, name, X, args, kwargs):
+        """One call in C for the whole batch; on a refusal (a bad row, an odd
+        argument) the numpy backend's loop validates row by row and names it."""
+        plan = self._batch_plan(name, X, args, kwargs)
+        if plan is not None:
+            fn, call_args, pick = plan
+            try:
+                return pick(fn.batch(*call_args))
+            except (InputCheckError, TypeError, ValueError):
+                pass
+        return super()._batch(name, X, args, kwargs)
+
+    def _batch_plan(self, name, X, args, kwargs):
+        """``(function, inputs, output picker)`` of a batch, or None to loop."""
+        a = inspect.signature(getattr(UsmModel, name).__wrapped__).bind(self, X, *args, **kwargs).arguments
+        if a.get("ee_inertia") is not None:
+            return None
+        zeta = X[:, self._zeta]
+        zr = a.get("zeta_r")
+        zr = zeta if zr is None else zr
+        eom = {"mass_matrix": 0, "coriolis": 1, "damping": 2, "restoring": 3, "thrust_matrix": 4}
+        if name in eom:
+            return self._eom, (X, zr), lambda out, k=eom[name]: out[k]
+        if name == "coriolis_matrix":
+            return self._C, (X,), lambda out: out[0]
+        if name == "drag_regressor":
+            return self._phi, (X, zr), lambda out: out[0]
+        if name == "inverse_dynamics":
+            return self._id, (X, a["zeta_r"], a["zeta_r_dot"]), lambda out: out[0]
+        u_T, u_J, h_ee = (self._zero_T if a.get("u_T") is None else a["u_T"],
+                          self._zero_J if a.get("u_J") is None else a["u_J"],
+                          self._no_wrench if a.get("h_ee") is None else a["h_ee"])
+        if name == "forward_dynamics":
+            return self._fd, (X, u_T, u_J, h_ee), lambda out: out[0]
+        gamma = a.get("gamma", QUATERNION_GAIN)
+        if name == "state_derivative" and type(gamma) is float and 0 <= gamma < float("inf"):
+            return self._xdot, (X, u_T, u_J, h_ee, gamma), lambda out: out[0]
+        if name == "forward_dynamics_derivatives":
+            return (self._checked_derivative("fd_derivatives"), (X, u_T, u_J, h_ee),
+                    lambda out: DynamicsDerivatives(*out))
+        if name == "state_derivative_jacobian" and type(gamma) is float and 0 <= gamma < float("inf"):
+            u = a.get("u")
+            m = self.n_thrusters
+            if u is None:
+                u_T, u_J = self._zero_T, self._zero_J
+            else:
+                u = np.asarray(u, dtype=float)
+                u_T, u_J = u[..., :m], u[..., m:]
+            return (self._checked_derivative("xdot_jacobian"), (X, u_T, u_J, h_ee, gamma),
+                    lambda out: StateJacobian(*out))
+        return None
+
+    def _checked_derivative(self, name):
+        """The derivative function with the public methods' state and input checks (for batches)."""
+        key = name + ":checked"
+        if key not in self._derivatives:
+            fn = self.library_of("derivatives").function(name).bind(self._theta, self._current)
+            fn.check("x", **self._state_check).check_outputs()
+            for v in ("u_T", "u_J", "h_ee"):
+                fn.check(v)
+            self._derivatives[key] = fn
+        return self._derivatives[key]
 
     def describe(self) -> dict:
         out = super().describe()

@@ -13,6 +13,7 @@ algorithm is written here.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -21,7 +22,7 @@ import numpy as np
 import pinocchio as pin
 import yourdfpy
 
-from usm_dyn.errors import ModelError, NonFiniteError, ParameterError, StateError, at_time, require_finite
+from usm_dyn.errors import ModelError, NonFiniteError, ParameterError, StateError, UsmError, at_time, require_finite
 from usm_dyn.hydrodynamics import AddedMass, LinkDrag
 from usm_dyn.parameters import ChainSpec, LinkKind, UsmParameters, load_parameters, param_vector, positive_number
 from usm_dyn.state import StateLayout, as_real_array, as_vector, euler_xyz, quaternion_rate
@@ -34,6 +35,29 @@ QUATERNION_GAIN = 1.0
 def check_quaternion_gain(gamma) -> float:
     """``gamma`` of (2.19) as a float >= 0 [1/s], or a ParameterError."""
     return positive_number("quaternion gain gamma [1/s]", gamma, allow_zero=True)
+
+
+#: The public methods that take a batch: ``x`` of shape (N, nx), and any other
+#: vector argument either shared (its own shape) or per state (N, size). They
+#: return their outputs with a leading N. The numpy backend loops over the
+#: states; the compiled backend evaluates the batch in one call in C.
+BATCHED_METHODS = ("mass_matrix", "coriolis", "coriolis_matrix", "damping", "drag_regressor", "restoring",
+                   "thrust_matrix", "inverse_dynamics", "forward_dynamics", "state_derivative",
+                   "forward_dynamics_derivatives", "state_derivative_jacobian", "kinetic_energy", "potential_energy")
+
+
+def _batchable(method):
+    """``method`` taking either one state or a batch of them (see :data:`BATCHED_METHODS`)."""
+    name = method.__name__
+
+    @functools.wraps(method)
+    def wrapper(self, x, *args, **kwargs):
+        if type(x) is np.ndarray and x.ndim == 2:
+            return self._batch(name, x, args, kwargs)
+        return method(self, x, *args, **kwargs)
+
+    wrapper._batchable = True
+    return wrapper
 
 
 class DynamicsDerivatives(NamedTuple):
@@ -96,6 +120,10 @@ class UsmModel:
 
     #: Which implementation evaluates the hydrodynamic terms (``"numpy"`` or ``"compiled"``).
     backend = "numpy"
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        _make_batchable(cls)
 
     def __init__(
         self,
@@ -718,6 +746,28 @@ class UsmModel:
         raise ModelError(f"this {type(self).__name__} has no derivative functions: load the model with "
                          "usm_dyn.load or usm_dyn.from_chain (either backend)")
 
+    # ------------------------------------------------------------ batches
+    def _batch(self, name: str, X: np.ndarray, args: tuple, kwargs: dict):
+        """A batch of :data:`BATCHED_METHODS` ``name``: one call per state, its
+        per-state arguments (a leading N) taken row by row. Backends with a
+        batched evaluation override this. Errors name the row."""
+        n = X.shape[0]
+        method = getattr(type(self), name).__wrapped__
+        rows = []
+        for i in range(n):
+            row_args = [a[i] if _per_state(a, n) else a for a in args]
+            row_kwargs = {k: (v[i] if k not in ("ee_inertia", "gamma") and _per_state(v, n) else v)
+                          for k, v in kwargs.items()}
+            try:
+                rows.append(method(self, X[i], *row_args, **row_kwargs))
+            except UsmError as exc:
+                exc.args = (f"state {i} of the batch: {exc}", *exc.args[1:])
+                raise
+        first = rows[0]
+        if isinstance(first, tuple):
+            return type(first)(*(np.array([r[k] for r in rows]) for k in range(len(first))))
+        return np.array(rows)
+
     # ------------------------------------------------------------ describe
     def describe(self) -> dict:
         """JSON-ready description for result metadata."""
@@ -741,6 +791,21 @@ class UsmModel:
             f"axes={self.chain.joint_axes!r}, "
             f"nv={self.nv}, n_thrusters={self.n_thrusters}, theta={self._theta.tolist()})"
         )
+
+
+def _per_state(value, n: int) -> bool:
+    """Whether a vector argument of a batch holds one row per state."""
+    return type(value) is np.ndarray and value.ndim == 2 and value.shape[0] == n
+
+
+def _make_batchable(cls) -> None:
+    for name in BATCHED_METHODS:
+        method = cls.__dict__.get(name)
+        if method is not None and not getattr(method, "_batchable", False):
+            setattr(cls, name, _batchable(method))
+
+
+_make_batchable(UsmModel)
 
 
 def _stacked(A: np.ndarray) -> np.ndarray:
