@@ -21,42 +21,22 @@ from __future__ import annotations
 
 import casadi as ca
 
-from usm_dyn.codegen.symbolic import SymbolicUsm, quaternion_rotation, solve_spd
+from usm_dyn.codegen.symbolic import CASADI, SymbolicUsm, solve_spd
 from usm_dyn.controllers.aidc import adaptation_law
 from usm_dyn.controllers.inverse_dynamics import control_law
-from usm_dyn.controllers.projection import Clip
-from usm_dyn.controllers.tracking import VectorOps, tracking_errors
+from usm_dyn.controllers.tracking import tracking_errors
 from usm_dyn.model import UsmModel
-
-
-class CasadiClip(Clip):
-    fmin = staticmethod(ca.fmin)
-    fmax = staticmethod(ca.fmax)
-
-
-CASADI_CLIP = CasadiClip()
-
-
-class CasadiVectorOps(VectorOps):
-    cross = staticmethod(ca.cross)
-    dot = staticmethod(ca.dot)
-    norm = staticmethod(ca.norm_2)
-    rotation = staticmethod(quaternion_rotation)
-
-    @staticmethod
-    def concat(parts):
-        return ca.vertcat(*parts)
 
 
 def aidc_step_expressions(usm: UsmModel, sym: SymbolicUsm, x, x_d, zeta_d_dot, theta_hat, current,
                           K_D, K_P, Lam, K_theta_inv, theta_lower, theta_upper, theta_width) -> dict:
     """The AIDC step's outputs as expressions of its inputs (see :func:`aidc_step_function`)."""
-    errors = tracking_errors(usm.layout, x, x_d, zeta_d_dot, CasadiVectorOps())
+    errors = tracking_errors(usm.layout, x, x_d, zeta_d_dot, CASADI)
 
     def damping(zeta_r, s):
         phi = sym.drag_regressor(x, zeta_r, current)
         return phi @ theta_hat, (adaptation_law(theta_hat, phi, s, K_theta_inv, theta_lower, theta_upper,
-                                                theta_width, CASADI_CLIP),
+                                                theta_width, CASADI),
                                  phi @ theta_hat)
 
     tau, s, zeta_r, (theta_hat_dot, D_hat) = control_law(

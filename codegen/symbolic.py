@@ -15,7 +15,7 @@ linearly with the number of links, except where a dense (nv, nv) output is
 asked for.
 
 Drag formulas are not repeated here: :class:`usm_dyn.hydrodynamics.DragTerm`
-writes each once against an :class:`~usm_dyn.hydrodynamics.ArrayOps`, which
+writes each once against an :class:`~usm_dyn.ops.Ops`, which
 this module evaluates with casadi operations, link by link.
 """
 
@@ -27,21 +27,51 @@ import casadi as ca
 import numpy as np
 
 from usm_dyn.errors import ModelError
-from usm_dyn.hydrodynamics import ArrayOps
 from usm_dyn.model import UsmModel
+from usm_dyn.ops import Ops
 
 _AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
 
 
-class CasadiOps(ArrayOps):
-    """:class:`ArrayOps` on casadi expressions: one link, stations as a column."""
+class CasadiOps(Ops):
+    """:class:`usm_dyn.ops.Ops` on casadi expressions (a drag formula: one link,
+    stations as a column): the generated code evaluates the laws written against it."""
 
     abs = staticmethod(ca.fabs)
     sqrt = staticmethod(ca.sqrt)
+    sign = staticmethod(ca.sign)
+    sin = staticmethod(ca.sin)
+    cos = staticmethod(ca.cos)
+    atan2 = staticmethod(ca.atan2)
+    fmin = staticmethod(ca.fmin)
+    fmax = staticmethod(ca.fmax)
+    dot = staticmethod(ca.dot)
+    norm = staticmethod(ca.norm_2)
+    cross = staticmethod(ca.cross)
     sum_stations = staticmethod(ca.sum1)
 
+    @staticmethod
+    def solve(A, b):
+        return ca.solve(A, b)
 
-CASADI_OPS = CasadiOps()
+    @staticmethod
+    def where(condition, a, b):
+        return ca.if_else(condition, a, b)
+
+    @staticmethod
+    def concat(parts):
+        return ca.vertcat(*parts)
+
+    @staticmethod
+    def matrix(rows):
+        return ca.vertcat(*[ca.horzcat(*row) for row in rows])
+
+    @staticmethod
+    def rotation(p):
+        return quaternion_rotation(p)
+
+
+CASADI = CasadiOps()
 
 
 # ------------------------------------------------------------ spatial algebra
@@ -321,7 +351,7 @@ class SymbolicUsm:
         cols = [None] * 4
         mag, rel = ca.vertsplit(nu_mag), ca.vertsplit(nu_r)
         for term in self.drag_terms:
-            comps = term.components(CASADI_OPS, term.link_constants(k, ca.DM), mag, rel)
+            comps = term.components(CASADI, term.link_constants(k, ca.DM), mag, rel)
             cols[term.theta_index] = ca.vertcat(*[ca.SX(0) if c is None else c for c in comps])
         return ca.horzcat(*cols)
 

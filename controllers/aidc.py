@@ -25,8 +25,9 @@ import numpy as np
 from usm_dyn.controllers.base import ControlContext
 from usm_dyn.controllers.gains import positive_definite
 from usm_dyn.controllers.inverse_dynamics import InverseDynamicsBase, InverseDynamicsGains
-from usm_dyn.controllers.projection import NUMPY_CLIP, Clip, ParameterBox, project_update
+from usm_dyn.controllers.projection import ParameterBox, project_update
 from usm_dyn.errors import ParameterError
+from usm_dyn.ops import NUMPY, Ops
 from usm_dyn.parameters import positive_number
 
 #: The box of spec §6 for thesis-valve: a slender cylinder's drag
@@ -203,7 +204,7 @@ class AIDC(InverseDynamicsBase):
         return out
 
 
-def adaptation_law(theta_hat, phi, s, K_theta_inv, lower, upper, width, ops: Clip = NUMPY_CLIP):
+def adaptation_law(theta_hat, phi, s, K_theta_inv, lower, upper, width, ops: Ops = NUMPY):
     """``theta_hat_dot`` of (4.11), projected onto ``[lower, upper]`` with the
     boundary layer ``width`` (``+-inf``: the unprojected update), for numpy
     arrays or (with casadi's ``ops``) casadi expressions."""

@@ -26,9 +26,8 @@ face likewise), so each addition is <= 0. A non-diagonal ``Gamma`` would
 need the projection in its own metric; :class:`ParameterBox` users require
 a diagonal.
 
-:func:`project_update` takes the elementwise ``fmin``/``fmax`` of numpy or of
-casadi (:data:`NUMPY_CLIP`, :class:`Clip`), so the same definition evaluates
-numpy arrays and the generated AIDC step and closed loop.
+:func:`project_update` is written against :mod:`usm_dyn.ops`, so the same
+definition evaluates numpy arrays and the generated AIDC step and closed loop.
 """
 
 from __future__ import annotations
@@ -38,19 +37,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from usm_dyn.errors import ParameterError
+from usm_dyn.ops import NUMPY, Ops
 
 
-class Clip:
-    """The elementwise minimum and maximum :func:`project_update` needs, with numpy."""
-
-    fmin = staticmethod(np.fmin)
-    fmax = staticmethod(np.fmax)
-
-
-NUMPY_CLIP = Clip()
-
-
-def project_update(theta_hat, update, lower, upper, width, ops: Clip = NUMPY_CLIP):
+def project_update(theta_hat, update, lower, upper, width, ops: Ops = NUMPY):
     """``update`` with its outward components faded out past the box's faces.
 
     Args:
@@ -58,7 +48,7 @@ def project_update(theta_hat, update, lower, upper, width, ops: Clip = NUMPY_CLI
         update: Unprojected ``theta_hat_dot`` (k,).
         lower, upper: Bounds (k,), ``lower < upper``; +-inf for an open side.
         width: Boundary layer ``eps`` (k,) > 0, in the parameters' units.
-        ops: ``fmin``/``fmax`` of numpy (default) or of casadi.
+        ops: :mod:`usm_dyn.ops` (numpy by default, or casadi's).
 
     Returns:
         The projected ``theta_hat_dot`` (k,), numpy or casadi like the inputs.

@@ -27,35 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usm_dyn.hydrodynamics import cross
-from usm_dyn.state import StateLayout, quaternion_to_rotation
+from usm_dyn.ops import NUMPY, Ops
+from usm_dyn.state import StateLayout
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return cross(a[None, :], b[None, :])[0]
-
-
-class VectorOps:
-    """The vector operations the error formulas use, with numpy.
-
-    :mod:`usm_dyn.codegen.aidc_step` passes casadi's, so the generated controller
-    evaluates these same formulas.
-    """
-
-    cross = staticmethod(_cross)
-    dot = staticmethod(np.dot)
-    norm = staticmethod(np.linalg.norm)
-    rotation = staticmethod(quaternion_to_rotation)  # of a unit quaternion
-
-    @staticmethod
-    def concat(parts):
-        return np.concatenate(parts)
-
-
-NUMPY_VECTOR_OPS = VectorOps()
-
-
-def quaternion_error(p, p_d, ops: VectorOps = NUMPY_VECTOR_OPS):
+def quaternion_error(p, p_d, ops: Ops = NUMPY):
     """Body-frame quaternion error ``p^-1 (x) p_d`` as ``(eta_t, eps_t)``."""
     eta, eps = p[0], p[1:]
     eta_d, eps_d = p_d[0], p_d[1:]
@@ -86,7 +62,7 @@ class TrackingErrors:
     eta1_tilde: np.ndarray
 
 
-def tracking_errors(layout: StateLayout, x, x_d, zeta_d_dot, ops: VectorOps = NUMPY_VECTOR_OPS) -> TrackingErrors:
+def tracking_errors(layout: StateLayout, x, x_d, zeta_d_dot, ops: Ops = NUMPY) -> TrackingErrors:
     """Errors of state ``x`` against desired state ``x_d`` (whose ``zeta`` is ``zeta_d``).
 
     Args:

@@ -43,16 +43,16 @@ def test_the_projection_is_continuous_across_the_face_and_the_sign_of_the_update
 
 
 def test_the_same_projection_evaluates_casadi_expressions():
-    from usm_dyn.codegen.aidc_step import CASADI_CLIP
+    from usm_dyn.codegen.symbolic import CASADI
 
     th, u = ca.SX.sym("th", 6), ca.SX.sym("u", 6)
     f = ca.Function("p", [th, u], [project_update(th, u, ca.DM.zeros(6), ca.DM.ones(6) * 1.2, ca.DM.ones(6) * 0.01,
-                                                  CASADI_CLIP)])
+                                                  CASADI)])
     theta_hat = np.array([1.2, 1.205, 1.21, -0.0025, 0.0, 0.5])
     update = np.array([1.0, 2.0, -1.0, -4.0, 2.0, -3.0])
     np.testing.assert_allclose(np.array(f(theta_hat, update)).ravel(), [1.0, 1.0, -1.0, -3.0, 2.0, -3.0], rtol=1e-12)
     g = ca.Function("q", [th, u], [project_update(th, u, -ca.inf * ca.DM.ones(6), ca.inf * ca.DM.ones(6),
-                                                  ca.DM.ones(6), CASADI_CLIP)])
+                                                  ca.DM.ones(6), CASADI)])
     np.testing.assert_array_equal(np.array(g(theta_hat, update)).ravel(), update)
 
 

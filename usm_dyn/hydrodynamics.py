@@ -21,30 +21,8 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from usm_dyn.ops import NUMPY, Ops
 from usm_dyn.parameters import THETA_NAMES, HydroParams
-
-
-class ArrayOps:
-    """The few elementwise operations a drag formula needs, for one array library.
-
-    Drag formulas are written once against this interface
-    (:meth:`DragTerm.components`) and evaluated with numpy here, for K links
-    at once, and with casadi in :mod:`usm_dyn.codegen.symbolic`, for one link. Each
-    velocity component is a column (``(K, 1)`` array, or a casadi scalar)
-    and quadrature stations run along the last axis (``(K, N)``, or an
-    ``(N, 1)`` casadi column).
-    """
-
-    abs = staticmethod(np.abs)
-    sqrt = staticmethod(np.sqrt)
-
-    @staticmethod
-    def sum_stations(a):
-        """Sum over quadrature stations, keeping a column."""
-        return np.sum(a, axis=-1, keepdims=True)
-
-
-NUMPY_OPS = ArrayOps()
 
 
 class DragTerm(ABC):
@@ -78,11 +56,11 @@ class DragTerm(ABC):
         """The per-link constants :meth:`components` uses."""
 
     @abstractmethod
-    def components(self, ops: ArrayOps, c: dict, nu_mag, nu_r) -> list:
+    def components(self, ops: Ops, c: dict, nu_mag, nu_r) -> list:
         """The six wrench components per unit coefficient (``None`` for zero).
 
         Args:
-            ops: Array operations (:class:`ArrayOps`).
+            ops: Array operations (:class:`usm_dyn.ops.Ops`).
             c: Constants from :attr:`constants`, for the links evaluated.
             nu_mag, nu_r: Six velocity components each, relative to the water
                 [m/s, rad/s].
@@ -100,7 +78,7 @@ class DragTerm(ABC):
 
     def _fill(self, out: np.ndarray, mag, rel) -> None:
         """Write the components into ``out[:, i]`` (a (K, 6) view)."""
-        for i, col in enumerate(self.components(NUMPY_OPS, self._columns, mag, rel)):
+        for i, col in enumerate(self.components(NUMPY, self._columns, mag, rel)):
             if col is not None:
                 out[:, i] = col[:, 0]
 
