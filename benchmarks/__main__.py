@@ -5,15 +5,18 @@ Sections, all measured in one run:
 1. Per-call cost on the thesis variant of the drag regressor ``phi``, of all
    equations-of-motion terms together and of forward dynamics: numpy backend,
    the casadi VM (a casadi Function called from Python) and the compiled C
-   (ctypes), with Pinocchio's ``computeAllTerms`` as the rigid-body floor and
+   (the binding), with Pinocchio's ``computeAllTerms`` as the rigid-body floor and
    MuJoCo's ``mj_forward`` (rigid, and with its ellipsoid fluid model) as the
    peer.
-2. Wall time and real-time factor of the 100 s thesis-motion AIDC run on
-   each backend (skipped with ``--quick``).
+2. (The 100 s runs are section 6.)
 3. Cost per forward-dynamics evaluation over generated chains of 5 to 40
    links, with the fitted exponent.
+4.-6. The compiled path of issue 14 (:mod:`benchmarks.compiled_path`): every
+   generated function in C and from Python; batches, rollouts, derivatives;
+   the 100 s thesis-motion run of every controller on both backends (skipped
+   with ``--quick``) and the compiled motion report.
 
-The targets of issue 4 are checked at the end, as hit or missed.
+The targets of issues 4 and 14 are checked at the end, as hit or missed.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import numpy as np
 import pinocchio as pin
 
 import usm_dyn
-from benchmarks import peers
+from benchmarks import compiled_path, peers
 from benchmarks.timing import per_call_us, power_law, random_states
 from usm_dyn.codegen.binding import Library
 from usm_dyn.codegen.build import build_functions, compile_shared, generate
@@ -88,32 +91,6 @@ def per_call_section(number: int) -> dict:
     return t
 
 
-def closed_loop_section() -> dict:
-    """Section 2: wall time [s] of the 100 s thesis-motion AIDC run per backend."""
-    from usm_dyn.controllers.closed_loop import ClosedLoop
-    from usm_dyn.controllers.reference import StepReference
-    from usm_dyn.controllers.scenario import THESIS_STEP_TIME, THESIS_TARGET, make_controller, thesis_motion
-    from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
-
-    out = {}
-    for backend in ("numpy", "compiled"):
-        start = time.perf_counter()
-        result = thesis_motion("aidc", backend=backend)
-        plant = usm_dyn.load("thesis", backend=backend)
-        loop = ClosedLoop(plant, make_controller("aidc", plant), StepReference(THESIS_TARGET, THESIS_STEP_TIME))
-        z = loop.initial_state(state_with_ee_at(plant, thesis_initial_joints(plant)))
-        rhs_us = per_call_us(lambda t: loop.rhs(t, z), [11.0, 12.0], 200 if backend == "numpy" else 2000)
-        out[backend] = {
-            "wall_s": time.perf_counter() - start,
-            "integration_s": result.meta["wall_time_s"],
-            "record_s": result.meta["record_time_s"],
-            "nfev": result.meta["solver"]["nfev"],
-            "rhs_us": rhs_us,
-            "final_ee_error_m": float(np.linalg.norm(result.signals["eta_ee"][-1, :3] - [2.0, 0.0, 3.0])),
-        }
-    return out
-
-
 def scaling_section(number: int) -> dict:
     """Section 3: forward dynamics per evaluation [us] against the number of links."""
     rows = {}
@@ -140,7 +117,7 @@ def scaling_section(number: int) -> dict:
     return rows
 
 
-def render(t: dict, loop: dict | None, scale: dict) -> str:
+def render(t: dict, loop: dict | None, scale: dict, functions: list[dict], batch: dict) -> str:
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
         "# Benchmark results",
@@ -184,27 +161,6 @@ def render(t: dict, loop: dict | None, scale: dict) -> str:
             f"| MuJoCo `mj_forward`, ellipsoid fluid model | {t['mujoco', 'mj_forward fluid']:.2f} | "
             f"{fd / t['mujoco', 'mj_forward fluid']:.2f} |",
         ]
-    lines += ["", "## 2. The 100 s thesis-motion AIDC run", ""]
-    if loop:
-        lines += ["| backend | wall [s] | real-time factor | integration [s] | recording [s] | RHS evaluations | "
-                  "one RHS [us] | RHS share of integration | final ee error [m] |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
-        for backend, r in loop.items():
-            share = r["nfev"] * r["rhs_us"] * 1e-6 / r["integration_s"]
-            lines.append(
-                f"| {backend} | {r['wall_s']:.1f} | {100.0 / r['wall_s']:.1f} | {r['integration_s']:.2f} | "
-                f"{r['record_s']:.2f} | {r['nfev']} | {r['rhs_us']:.1f} | {share:.0%} | {r['final_ee_error_m']:.2e} |"
-            )
-        lines += [
-            "",
-            f"Speed-up of the compiled backend: {loop['numpy']['wall_s'] / loop['compiled']['wall_s']:.1f}x. On it the",
-            "whole closed loop (filter, IK, AIDC, allocation, plant) is one generated function, and the rest of the",
-            "integration time is scipy's BDF itself (Python: Newton iterations, LU solves, error norms, and the "
-            "finite-",
-            "difference Jacobians that make up most of the RHS evaluations).",
-        ]
-    else:
-        lines.append("Skipped (`--quick`).")
     sizes = sorted(scale)
     k_c = power_law(sizes, [scale[n]["compiled_us"] for n in sizes])
     k_n = power_law(sizes, [scale[n]["numpy_us"] for n in sizes])
@@ -231,6 +187,7 @@ def render(t: dict, loop: dict | None, scale: dict) -> str:
         "call; Pinocchio passes and numpy dispatch for numpy) is a large share of each call.",
         "",
     ]
+    lines += compiled_path.render(functions, batch, loop)
     lines += _targets(t, loop)
     return "\n".join(lines) + "\n"
 
@@ -257,23 +214,15 @@ def _targets(t: dict, loop: dict | None) -> list[str]:
     else:
         out.append("| compiled forward dynamics <= 1.5x MuJoCo with fluid | mujoco not installed | not measured |")
     if loop:
-        w = loop["compiled"]["wall_s"]
+        w = loop["aidc", "compiled"]["wall_s"]
         out.append(f"| 100 s AIDC run under 2 s wall, compiled backend | {w:.1f} s | {verdict(w < 2.0)} |")
     else:
         out.append("| 100 s AIDC run under 2 s wall, compiled backend | skipped (--quick) | not measured |")
     out += [
         "",
-        f"- phi: compiled C costs {t['phi', 'compiled C']:.1f} us a call from Python. That is mostly the fixed cost of",
-        "  three input copies, the ctypes call and one output copy: the generated function itself is about 2,500",
-        f"  instructions. 100x would need {t['phi', 'numpy'] / 100:.1f} us, below that floor.",
+        f"- phi: compiled C costs {t['phi', 'compiled C']:.2f} us a call from Python (section 4 gives its time in C);",
+        f"  100x would need {t['phi', 'numpy'] / 100:.2f} us.",
     ]
-    if loop:
-        c = loop["compiled"]
-        out.append(
-            f"- The AIDC run: its {c['nfev']} right-hand sides cost {c['nfev'] * c['rhs_us'] * 1e-6:.2f} s of the "
-            f"{c['integration_s']:.2f} s integration; scipy's BDF takes the rest. Going below 2 s needs a compiled "
-            "integrator as well; casadi's CVODES on the same expressions, run in casadi's virtual machine, took 8 s."
-        )
     return out
 
 
@@ -283,13 +232,17 @@ def main(argv=None) -> int:
     parser.add_argument("--number", type=int, default=2000, help="calls per timing repeat (default: %(default)s)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="results file (default: benchmarks/results.md)")
     args = parser.parse_args(argv)
-    print("1/3 per-call cost ...", flush=True)
+    print("1/5 per-call cost ...", flush=True)
     t = per_call_section(args.number)
-    print("2/3 thesis-motion AIDC, 100 s, per backend ...", flush=True)
-    loop = None if args.quick else closed_loop_section()
-    print("3/3 scaling over 5-40 links ...", flush=True)
+    print("2/5 scaling over 5-40 links ...", flush=True)
     scale = scaling_section(args.number)
-    text = render(t, loop, scale)
+    print("3/5 every generated function, in C and from Python ...", flush=True)
+    functions = compiled_path.function_section(args.number)
+    print("4/5 batches, rollouts, derivatives ...", flush=True)
+    batch = compiled_path.batch_rollout_derivative_section(args.number)
+    print("5/5 thesis-motion, 100 s, every controller and backend ...", flush=True)
+    loop = None if args.quick else compiled_path.closed_loop_section()
+    text = render(t, loop, scale, functions, batch)
     print(text)
     print(f"wrote {write_text_atomic(args.out, text)}")
     return 0

@@ -43,10 +43,22 @@ from usm_dyn.version import __version__
 
 #: Flags every generated file must compile with (issue 4: embedded C99, libm only).
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
+#: Groups compiled at -O1 instead: long straight-line Jacobians, where -O2 took
+#: four times as long to compile and bought nothing (thesis ``derivatives``:
+#: 125 s at -O2, 30 s at -O1; fd_derivatives 60 against 65 us, xdot_jacobian 66
+#: against 44 us, one run each, in C).
+O1_GROUPS = ("derivatives", "id_loop_jacobian", "aidc_loop_jacobian", "sta_loop_jacobian", "nrac_loop_jacobian")
+
+
+def cflags(group: str) -> tuple[str, ...]:
+    """The compiler flags of a function group's library (:data:`CFLAGS`, :data:`O1_GROUPS`)."""
+    return tuple("-O1" if f == "-O2" and group in O1_GROUPS else f for f in CFLAGS)
 #: Modules whose source the generated code depends on; their bytes enter the cache key.
 _SOURCES = ("usm_dyn.codegen.symbolic", "usm_dyn.codegen.build", "usm_dyn.codegen.aidc_step",
-            "usm_dyn.codegen.closed_loop", "usm_dyn.hydrodynamics", "usm_dyn.controllers.tracking",
-            "usm_dyn.controllers.inverse_dynamics", "usm_dyn.controllers.aidc", "usm_dyn.controllers.projection")
+            "usm_dyn.codegen.closed_loop", "usm_dyn.codegen.derivatives", "usm_dyn.hydrodynamics", "usm_dyn.ops",
+            "usm_dyn.controllers.base", "usm_dyn.controllers.tracking", "usm_dyn.controllers.inverse_dynamics",
+            "usm_dyn.controllers.aidc", "usm_dyn.controllers.sta", "usm_dyn.controllers.nrac",
+            "usm_dyn.controllers.projection", "usm_dyn.controllers.closed_loop", "usm_dyn.controllers.scenario")
 
 
 def prefix_of(usm: UsmModel) -> str:
@@ -65,8 +77,9 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
     - ``forward_dynamics(x, u_T, u_J, h_ee, theta, current) -> zeta_dot``: thesis (2.48);
     - ``state_derivative(x, u_T, u_J, h_ee, gamma, theta, current) -> x_dot``: with (2.19);
     - ``aidc_step(...)``: one AIDC controller step, see :mod:`usm_dyn.codegen.aidc_step`;
-    - ``aidc_loop_rhs``, ``aidc_loop_signals``: the whole AIDC closed loop, see
-      :mod:`usm_dyn.codegen.closed_loop`;
+    - ``<loop>_rhs`` and ``<loop>_signals`` (builder and group ``<loop>``)
+      and ``<loop>_jacobian`` (``<loop>_jacobian``) for each of :data:`LOOPS`:
+      a whole closed loop, see :mod:`usm_dyn.codegen.closed_loop`;
     - ``fd_derivatives``, ``xdot_jacobian`` (``"derivatives"`` builds both) and
       ``rk4_step``, ``euler_step`` (``"steps"``): see :mod:`usm_dyn.codegen.derivatives`.
 
@@ -74,10 +87,9 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
         usm: The model.
         only: Builder names to build (default those of the ``"model"`` group,
             :data:`GROUPS`), e.g. ``("forward_dynamics",)``; ``"aidc_loop"``
-            builds both closed-loop functions.
+            builds the AIDC loop's functions.
     """
     from usm_dyn.codegen.aidc_step import aidc_step_function
-    from usm_dyn.codegen.closed_loop import closed_loop_functions
     from usm_dyn.codegen.derivatives import derivative_functions, step_functions
 
     sym = SymbolicUsm(usm)
@@ -124,7 +136,8 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
             {"x_dot": ca.vertcat(sym.configuration_rate(x, gamma), zeta_dot())},
         ),
         "aidc_step": lambda: [aidc_step_function(usm, sym, pre + "aidc_step")],
-        "aidc_loop": lambda: closed_loop_functions(usm, sym, pre),  # aidc_loop_rhs and aidc_loop_signals
+        **{loop: functools.partial(_loop, usm, sym, pre, loop, "loop") for loop in LOOPS},
+        **{loop + "_jacobian": functools.partial(_loop, usm, sym, pre, loop, "jacobian") for loop in LOOPS},
         "derivatives": lambda: derivative_functions(sym, pre),  # fd_derivatives and xdot_jacobian
         "steps": lambda: step_functions(sym, pre),  # rk4_step and euler_step
     }
@@ -135,14 +148,36 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
     return [f for name, build in builders.items() if name in only for f in build()]
 
 
+#: The generated closed loops (:mod:`usm_dyn.codegen.closed_loop`), each by
+#: its controller's command-line name (the class's ``name``; its ``loop`` is the key).
+#: Each loop is a group of its own, its exact Jacobian another (``<loop>_jacobian``):
+#: that one is 20 times the right-hand side's code (12.9 MB of C for AIDC on
+#: thesis, 3 min at -O1), so it is built only when a run asks for it.
+LOOPS: dict[str, str] = {"id_loop": "id", "aidc_loop": "aidc", "sta_loop": "sta", "nrac_loop": "nrac"}
+
+
+def _loop(usm: UsmModel, sym: SymbolicUsm, prefix: str, loop: str, part: str) -> list[ca.Function]:
+    from usm_dyn.codegen.closed_loop import loop_functions
+    from usm_dyn.controllers.aidc import AIDC
+    from usm_dyn.controllers.inverse_dynamics import InverseDynamics
+    from usm_dyn.controllers.nrac import NRAC
+    from usm_dyn.controllers.sta import STA
+
+    cls = {c.name: c for c in (InverseDynamics, AIDC, STA, NRAC)}[LOOPS[loop]]
+    # The thesis's gains give the parameters' shapes; their values are inputs.
+    return loop_functions(sym, cls.with_thesis_gains(usm), prefix, part)
+
+
 #: The generated functions in groups, each compiled into a library of its own
 #: when first needed (the compiled backend loads ``model`` at once, the others
 #: on first use), so that a build compiles only what is used.
 GROUPS: dict[str, tuple[str, ...]] = {
     "model": ("phi", "eom", "coriolis_matrix", "inverse_dynamics", "forward_dynamics", "state_derivative",
-              "aidc_step", "aidc_loop"),
+              "aidc_step"),
     "derivatives": ("derivatives",),
     "steps": ("steps",),
+    **{loop: (loop,) for loop in LOOPS},
+    **{loop + "_jacobian": (loop + "_jacobian",) for loop in LOOPS},
 }
 
 
@@ -189,7 +224,7 @@ def identity(usm: UsmModel, group: str = "model") -> dict:
         "params_sha256": usm.params.digest(),
         "hydrodynamics": usm.hydrodynamics,
         "generator_sources_sha256": sources.hexdigest(),
-        "cflags": list(CFLAGS),
+        "cflags": list(cflags(group)),
     }
 
 
@@ -274,9 +309,9 @@ def generate(usm: UsmModel, out_dir: str | os.PathLike, group: str = "model", on
     return manifest
 
 
-def compile_shared(src: Path, lib: Path) -> None:
-    """Compile ``src`` into the shared library ``lib`` with :data:`CFLAGS`."""
-    cmd = compiler() + list(CFLAGS) + ["-fPIC", "-shared", str(src), "-o", str(lib), "-lm"]
+def compile_shared(src: Path, lib: Path, flags: tuple[str, ...] = CFLAGS) -> None:
+    """Compile ``src`` into the shared library ``lib`` with ``flags`` (default :data:`CFLAGS`)."""
+    cmd = compiler() + list(flags) + ["-fPIC", "-shared", str(src), "-o", str(lib), "-lm"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
     except (OSError, subprocess.TimeoutExpired) as exc:
@@ -335,7 +370,7 @@ def _build_entry(usm: UsmModel, root: Path, key: str, group: str) -> None:
         raise CodegenError(f"cannot write the codegen cache {root}: {exc}") from exc
     try:
         manifest = generate(usm, tmp, group)
-        compile_shared(tmp / manifest["source"], tmp / "libusm.so")
+        compile_shared(tmp / manifest["source"], tmp / "libusm.so", cflags(group))
         write_text_atomic(tmp / CHECKSUMS, json.dumps({"manifest.json": _sha256(tmp / "manifest.json"),
                                                        "libusm.so": _sha256(tmp / "libusm.so")}, indent=2) + "\n")
         try:

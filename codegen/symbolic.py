@@ -26,9 +26,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from usm_dyn.errors import ModelError
+from usm_dyn.errors import CodegenError, ModelError
 from usm_dyn.model import UsmModel
-from usm_dyn.ops import Ops
+from usm_dyn.ops import Ops, euler_xyz
 
 _AXES = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
 
@@ -42,6 +42,7 @@ class CasadiOps(Ops):
     sign = staticmethod(ca.sign)
     sin = staticmethod(ca.sin)
     cos = staticmethod(ca.cos)
+    asin = staticmethod(ca.asin)
     atan2 = staticmethod(ca.atan2)
     fmin = staticmethod(ca.fmin)
     fmax = staticmethod(ca.fmax)
@@ -65,6 +66,14 @@ class CasadiOps(Ops):
     @staticmethod
     def matrix(rows):
         return ca.vertcat(*[ca.horzcat(*row) for row in rows])
+
+    @staticmethod
+    def columns(*cols):
+        return ca.horzcat(*cols)
+
+    @staticmethod
+    def empty():
+        return ca.SX(0, 1)
 
     @staticmethod
     def rotation(p):
@@ -465,3 +474,31 @@ class SymbolicUsm:
         zeta = x[self.nq :]
         R = quaternion_rotation(x[3:7])
         return ca.vertcat(R @ zeta[:3], quaternion_rate(x[3:7], zeta[3:6], gamma), zeta[6:])
+
+
+class SymbolicModel:
+    """The model terms a control law may use (see :mod:`usm_dyn.controllers.base`),
+    as casadi expressions, for drag coefficients ``theta`` (4) and a current (3)
+    [m/s] that are symbols: the controller's model, or the plant's."""
+
+    def __init__(self, sym: SymbolicUsm, theta, current):
+        self.sym, self.theta, self.current = sym, theta, current
+
+    def inverse_dynamics(self, x, zeta_r, zeta_r_dot):
+        return self.sym.inverse_dynamics(x, zeta_r, zeta_r_dot)
+
+    def drag_regressor(self, x, zeta_r):
+        return self.sym.drag_regressor(x, zeta_r, self.current)
+
+    def damping(self, x, zeta_r):
+        return self.drag_regressor(x, zeta_r) @ self.theta
+
+    def ee_pose(self, x):
+        pos, R_ee, _ = self.sym.ee_pose_jacobian(self.sym.kinematics(x))
+        return ca.vertcat(pos, euler_xyz(R_ee, CASADI))
+
+    def ee_jacobian_world(self, x):
+        return self.sym.ee_pose_jacobian(self.sym.kinematics(x))[2]
+
+    def ee_jacobian_world_derivative(self, x):
+        raise CodegenError("the generated closed loops do not model a gripped valve (ee_jacobian_world_derivative)")

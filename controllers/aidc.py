@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usm_dyn.controllers.base import ControlContext
 from usm_dyn.controllers.gains import positive_definite
 from usm_dyn.controllers.inverse_dynamics import InverseDynamicsBase, InverseDynamicsGains
 from usm_dyn.controllers.projection import ParameterBox, project_update
@@ -157,46 +156,60 @@ class AIDC(InverseDynamicsBase):
 
     name = "aidc"
     label = "Adaptive inverse dynamics (AIDC)"
+    loop = "aidc_loop"
+
+    @classmethod
+    def with_thesis_gains(cls, usm):
+        return cls(usm, AIDCGains.thesis(usm.n_joints))
 
     def __init__(self, usm, gains: AIDCGains, valve: ValveAdaptation | None = None):
         super().__init__(usm, gains)
         self.valve = valve
-        K_inv, (lower, upper, width) = np.linalg.inv(gains.K_theta), gains.bounds()
-        if valve is not None:
-            K_inv = np.diag(np.append(np.diag(K_inv), 1.0 / valve.K_k))
-            lower, upper = np.append(lower, 0.0), np.append(upper, valve.k_mu_max)
-            width = np.append(width, 1e-3 * valve.k_mu_max)
-            self._load = valve.load_inertia()
-            self._axis = np.array(valve.axis)
-        self._K_theta_inv, self._bounds = K_inv, (lower, upper, width)
 
     def initial_state(self) -> np.ndarray:
         th = np.array(self.gains.theta_hat0)
         return th if self.valve is None else np.append(th, self.valve.k_mu_hat0)
 
-    def model_terms(self, ctx, zeta_r, zeta_r_dot):
-        tau = super().model_terms(ctx, zeta_r, zeta_r_dot)
-        if self.valve is None:
-            return tau
-        J, J_dot = self.usm.ee_jacobian_world(ctx.x), self.usm.ee_jacobian_world_derivative(ctx.x)
-        return tau + J.T @ (self._load @ (J @ zeta_r_dot + J_dot @ zeta_r))
-
-    def regressor(self, x, zeta_r) -> np.ndarray:
-        """``phi`` (nv, 4) of (4.18)-(4.21), with the valve's column appended (nv, 5) when modelled."""
-        phi = self.usm.drag_regressor(x, zeta_r)
-        if self.valve is None:
-            return phi
-        J = self.usm.ee_jacobian_world(x)
-        wrench = np.concatenate([np.zeros(3), self._axis * (self._axis @ (J[3:] @ zeta_r))])
-        return np.column_stack([phi, J.T @ wrench])
-
-    def damping_term(self, ctx: ControlContext, zeta_r, s, theta_hat):
-        phi = self.regressor(ctx.x, zeta_r)
-        D_hat = phi @ theta_hat
-        signals = {"theta_hat": theta_hat[:4].copy(), "D_hat": phi[:, :4] @ theta_hat[:4]}
+    def law_parameters(self) -> dict[str, np.ndarray]:
+        """The gains; ``K_theta_inv`` and the box ``theta_lower``, ``theta_upper``,
+        ``theta_width`` (5 entries with a modelled valve, whose ``valve_load``
+        and ``valve_axis`` join)."""
+        K_inv, (lower, upper, width) = np.linalg.inv(self.gains.K_theta), self.gains.bounds()
+        p = {**super().law_parameters()}
         if self.valve is not None:
-            signals["k_mu_hat"] = float(theta_hat[4])
-        return D_hat, adaptation_law(theta_hat, phi, s, self._K_theta_inv, *self._bounds), signals
+            v = self.valve
+            K_inv = np.diag(np.append(np.diag(K_inv), 1.0 / v.K_k))
+            lower, upper = np.append(lower, 0.0), np.append(upper, v.k_mu_max)
+            width = np.append(width, 1e-3 * v.k_mu_max)
+            p.update(valve_load=v.load_inertia(), valve_axis=np.array(v.axis))
+        return {**p, "K_theta_inv": K_inv, "theta_lower": lower, "theta_upper": upper, "theta_width": width}
+
+    def model_terms(self, model, x, zeta_r, zeta_r_dot, p, ops):
+        tau = super().model_terms(model, x, zeta_r, zeta_r_dot, p, ops)
+        if "valve_load" not in p:
+            return tau
+        J, J_dot = model.ee_jacobian_world(x), model.ee_jacobian_world_derivative(x)
+        return tau + J.T @ (p["valve_load"] @ (J @ zeta_r_dot + J_dot @ zeta_r))
+
+    def regressor(self, x, zeta_r, model=None, p: dict | None = None, ops: Ops = NUMPY):
+        """``phi`` (nv, 4) of (4.18)-(4.21), with the valve's column appended (nv, 5) when modelled."""
+        model = self.usm if model is None else model
+        p = self.parameters if p is None else p
+        phi = model.drag_regressor(x, zeta_r)
+        if "valve_axis" not in p:
+            return phi
+        J, a = model.ee_jacobian_world(x), p["valve_axis"]
+        wrench = ops.concat([0.0 * a, a * ops.dot(a, J[3:, :] @ zeta_r)])
+        return ops.columns(phi, J.T @ wrench)
+
+    def damping_term(self, model, x, zeta_r, s, theta_hat, p, ops):
+        phi = self.regressor(x, zeta_r, model, p, ops)
+        D_hat = phi @ theta_hat
+        signals = {"theta_hat": theta_hat[:4], "D_hat": phi[:, :4] @ theta_hat[:4]}
+        if "valve_axis" in p:
+            signals["k_mu_hat"] = theta_hat[4]
+        return D_hat, adaptation_law(theta_hat, phi, s, p["K_theta_inv"], p["theta_lower"], p["theta_upper"],
+                                     p["theta_width"], ops), signals
 
     def describe(self) -> dict:
         out = super().describe()

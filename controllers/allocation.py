@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from usm_dyn.ops import NUMPY, Ops
 from usm_dyn.parameters import positive_number
 
 
@@ -46,3 +47,23 @@ class ThrustAllocation:
         u_J = tau[6:] - B_J @ u_T
         cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
         return u_T, u_J, np.concatenate([tau[:6], u_J]), cond
+
+
+def allocate_full_rank(B, tau, ops: Ops = NUMPY):
+    """Thesis (4.3) with the pseudo-inverse of a full-rank ``B_b`` in closed
+    form, for numpy or casadi: ``B_b^T (B_b B_b^T)^-1`` with six thrusters or
+    more (full row rank), ``(B_b^T B_b)^-1 B_b^T`` with fewer (full column
+    rank; the least-squares base wrench). It equals
+    :meth:`ThrustAllocation.allocate` whenever ``B_b`` has full rank; the
+    generated closed loops use it (no SVD in the generated code).
+
+    Returns:
+        ``(u_T [N], u_J [N m], tau_c)``.
+    """
+    B_b, B_J = B[:6, :], B[6:, :]
+    if B_b.shape[1] >= 6:
+        u_T = B_b.T @ ops.solve(B_b @ B_b.T, tau[:6])
+    else:
+        u_T = ops.solve(B_b.T @ B_b, B_b.T @ tau[:6])
+    u_J = tau[6:] - B_J @ u_T
+    return u_T, u_J, ops.concat([tau[:6], u_J])

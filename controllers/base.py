@@ -4,18 +4,29 @@ A controller maps the :class:`ControlContext` (state, desired state, tracking
 errors) and its own internal state ``xc`` to a desired generalized force
 ``tau`` and ``xc_dot``; the closed loop integrates ``xc`` with the plant and
 allocates ``tau`` to thrusters and joints (thesis figure 3.4).
+
+Each controller writes its law once, in :meth:`Controller.law`, against the
+operations of :mod:`usm_dyn.ops` and a *model* that offers the terms the law
+may use (``inverse_dynamics``, ``damping``, ``drag_regressor``,
+``ee_jacobian_world``, ``ee_jacobian_world_derivative``, as
+:class:`~usm_dyn.UsmModel`). :meth:`Controller.control` evaluates it with
+numpy on the controller's model; :mod:`usm_dyn.codegen.closed_loop` evaluates
+the same method on casadi symbols, with :meth:`Controller.law_parameters` as
+inputs, to generate the compiled closed loop.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import ClassVar
 
 import numpy as np
 
 from usm_dyn.controllers.tracking import TrackingErrors
 from usm_dyn.model import UsmModel
+from usm_dyn.ops import NUMPY, Ops
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,6 +83,11 @@ class Controller(ABC):
         self.gains = gains
         gains.check_for(usm.nv)
 
+    @classmethod
+    def with_thesis_gains(cls, usm: UsmModel) -> "Controller":
+        """The controller with the gains of thesis (4.90)-(4.92) / spec §5 for ``usm``."""
+        raise NotImplementedError(f"{cls.__name__} has no thesis gains")
+
     @property
     def n_states(self) -> int:
         return self.initial_state().size
@@ -80,9 +96,40 @@ class Controller(ABC):
         """Initial internal state (adaptive estimates, integrators)."""
         return np.zeros(0)
 
+    #: Name of the generated closed loop of this law (``usm_dyn.codegen.build.LOOPS``), None: none.
+    loop: ClassVar[str | None] = None
+
+    def law_parameters(self) -> dict[str, np.ndarray]:
+        """The numbers :meth:`law` reads from ``p``: gains and bounds, by name
+        (scalars as floats, vectors and matrices as arrays). The generated
+        closed loop takes them as inputs, so one library serves every gain."""
+        return {}
+
+    @cached_property
+    def parameters(self) -> dict[str, np.ndarray]:
+        """:meth:`law_parameters`, evaluated once (the gains are frozen)."""
+        return self.law_parameters()
+
     @abstractmethod
+    def law(self, model, x, errors: TrackingErrors, xc, p: dict, ops: Ops) -> ControlOutput:
+        """The control law, written once for numpy and casadi.
+
+        Args:
+            model: The model terms (a :class:`~usm_dyn.UsmModel`, or the
+                symbolic model of :mod:`usm_dyn.codegen.closed_loop`).
+            x: Plant state, unit quaternion.
+            errors: Tracking errors (:func:`~usm_dyn.controllers.tracking.tracking_errors`).
+            xc: The controller's internal state.
+            p: :meth:`law_parameters` (numbers or symbols).
+            ops: :data:`usm_dyn.ops.NUMPY` or ``usm_dyn.codegen.symbolic.CASADI``.
+
+        Returns:
+            ``tau`` [N, N m], ``xc_dot``, ``s`` and the signals to record.
+        """
+
     def control(self, ctx: ControlContext, xc: np.ndarray) -> ControlOutput:
-        """Desired generalized force and internal-state derivative."""
+        """Desired generalized force and internal-state derivative: :meth:`law` with numpy."""
+        return self.law(self.usm, ctx.x, ctx.errors, xc, self.parameters, NUMPY)
 
     def describe(self) -> dict:
         """JSON-ready gains for result metadata."""

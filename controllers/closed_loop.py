@@ -29,6 +29,7 @@ import time
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from usm_dyn.contact import Contact, EndEffectorMotion
@@ -44,7 +45,14 @@ from usm_dyn.model import QUATERNION_GAIN, UsmModel
 from usm_dyn.observer import RunObserver, step_callback
 from usm_dyn.progress import RunProgress
 from usm_dyn.sensor import ForceTorqueSensor
-from usm_dyn.simulation import SimulationResult, check_observers, check_solver_options, integrate, run_metadata
+from usm_dyn.simulation import (
+    IMPLICIT_METHODS,
+    SimulationResult,
+    check_observers,
+    check_solver_options,
+    integrate,
+    run_metadata,
+)
 from usm_dyn.state import quaternion_rate
 
 
@@ -68,6 +76,11 @@ class ClosedLoop:
         contact: What the end-effector touches (None: free motion).
         sensor: Force/torque sensor; default :class:`ForceTorqueSensor` with
             its default parameters whenever there is a contact.
+        exact_jacobian: On a compiled loop, give the implicit solvers the
+            generated exact Jacobian of the right-hand side
+            (``<loop>_jacobian``) instead of scipy's finite differences of the
+            generated right-hand side. Its library is large (AIDC on thesis:
+            12.9 MB of C, minutes to compile on first use), hence off by default.
     """
 
     plant: UsmModel
@@ -81,6 +94,7 @@ class ClosedLoop:
     outer: OuterLoop | None = None
     contact: Contact | None = None
     sensor: ForceTorqueSensor | None = None
+    exact_jacobian: bool = False
 
     def __post_init__(self) -> None:
         if self.ik_at not in ("desired", "actual"):
@@ -105,12 +119,13 @@ class ClosedLoop:
             0 if self.sensor is None else ForceTorqueSensor.n_states,
         )
         self._splits = np.cumsum(self._sizes)[:-1]
-        self._compiled = _CompiledAidcLoop(self) if _CompiledAidcLoop.applies(self) else None
+        self._compiled = _CompiledLoop.of(self)
 
     @property
     def compiled(self) -> bool:
-        """Whether the right-hand side and the recorded signals run as one
-        generated function (compiled backend, AIDC, IK at the desired
+        """Whether the right-hand side, its Jacobian and the recorded signals run
+        as generated functions (compiled backend, a controller with a ``loop``,
+        its parameters of the generated shapes, IK at the desired
         configuration, no outer loop or contact; see :mod:`usm_dyn.codegen.closed_loop`)."""
         return self._compiled is not None
 
@@ -244,10 +259,15 @@ class ClosedLoop:
         if self._compiled is not None:
             return self._compiled.signals(t, z)
         _, ctx, sig = self.evaluate(t, z)
-        sig["eta_ee"] = self.plant.ee_pose(ctx.x)
-        if isinstance(self.controller, AIDC):
-            sig["D_true"] = self.plant.damping(ctx.x, sig["zeta_r"])
+        sig.update(recorded_extras(self.controller, self.plant, ctx.x, sig))
         return sig
+
+    def jacobian(self, t: float, z: np.ndarray) -> np.ndarray | None:
+        """The exact ``d z_dot / d z`` of the generated loop at ``z``, for the
+        implicit solvers; None when the loop is not compiled or has no Jacobian."""
+        if self._compiled is None or not self._compiled.has_jacobian:
+            return None
+        return self._compiled.jacobian(t, z)
 
     # ---------------------------------------------------------------- run
     def run(
@@ -269,7 +289,9 @@ class ClosedLoop:
         Args:
             x0: Plant initial state.
             t_final: Duration [s].
-            method, rtol, atol, max_step: Solver options (:func:`usm_dyn.simulation.integrate`).
+            method, rtol, atol, max_step: Solver options (:func:`usm_dyn.simulation.integrate`);
+                ``"CVODES"`` on a compiled loop integrates the generated
+                right-hand side in C (:mod:`usm_dyn.sundials`).
             atol_velocity: Absolute tolerance of the plant's velocities ``zeta``
                 [m/s, rad/s]; default ``atol``. At rest, ``zeta_dot`` carries a
                 rounding floor of about 1e-10 (forces of hundreds of newtons
@@ -314,9 +336,14 @@ class ClosedLoop:
         with RunProgress(t_final, self.controller.name if self.outer is None else self.outer.name) if progress \
                 else nullcontext() as bar:
             on_step = step_callback((bar, *observers), self.plant_state, self.signals)
+            jac = self.jacobian if self._compiled is not None and self._compiled.has_jacobian else None
+            ode = None
+            if method == "CVODES" and self._compiled is not None:
+                ode = (self._compiled.ode_function(), self.reference)
             t, Z, nfev, wall = integrate(
                 self.rhs, z0, t_final, method, rtol, atol_z, max_step, dt_out,
                 breakpoints=self.breakpoints, fixed_step=fixed_step, on_step=on_step, on_segment=self.begin_segment,
+                jac=jac, ode=ode,
             )
         X = self.plant_state(Z)
         record_start = time.perf_counter()
@@ -326,6 +353,7 @@ class ClosedLoop:
                             dt_out=dt_out, quaternion_gain=self.quaternion_gain, nfev=nfev, fixed_step=fixed_step)
         meta["solver"]["atol_velocity"] = atol if atol_velocity is None else atol_velocity
         meta["compiled_loop"] = self.compiled
+        meta["solver"]["exact_jacobian"] = jac is not None and method in IMPLICIT_METHODS and fixed_step is None
         meta["record_time_s"] = time.perf_counter() - record_start
         meta["controller"] = self.controller.describe()
         meta["reference"] = self.reference.describe()
@@ -338,34 +366,94 @@ class ClosedLoop:
         return SimulationResult(t=t, x=X, layout=L, meta=meta, signals=signals)
 
 
-class _CompiledAidcLoop:
-    """The generated ``aidc_loop_rhs`` and ``aidc_loop_signals`` of a loop,
-    with every constant input bound once."""
+def recorded_extras(controller: Controller, plant, x, signals: dict) -> dict:
+    """What a run records beyond the law's signals: the end-effector pose
+    ``eta_ee`` [m, rad] and, for AIDC, the plant's true damping ``D_true =
+    D(q, zeta) zeta_r`` that ``D_hat`` estimates. ``plant`` is the plant's
+    model (numpy) or its symbolic terms (:mod:`usm_dyn.codegen.closed_loop`)."""
+    out = {"eta_ee": plant.ee_pose(x)}
+    if isinstance(controller, AIDC):
+        out["D_true"] = plant.damping(x, signals["zeta_r"])
+    return out
 
-    @staticmethod
-    def applies(loop: ClosedLoop) -> bool:
-        lib = getattr(loop.plant, "library", None)
-        return (lib is not None and isinstance(loop.controller, AIDC) and loop.ik_at == "desired"
-                and loop.outer is None and loop.contact is None
-                and getattr(loop.controller.usm, "library", None) is lib)
 
-    def __init__(self, loop: ClosedLoop):
-        plant, g, fg = loop.plant, loop.controller.gains, loop.ref_filter.gains
+class _CompiledLoop:
+    """The generated ``<loop>_rhs``, ``<loop>_signals`` and ``<loop>_jacobian``
+    of a loop (:mod:`usm_dyn.codegen.closed_loop`), with every constant input bound once."""
+
+    @classmethod
+    def of(cls, loop: ClosedLoop) -> "_CompiledLoop | None":
+        """The compiled loop of ``loop``, or None where it does not apply."""
+        plant, ctrl = loop.plant, loop.controller
+        if (not hasattr(plant, "library_of") or ctrl.loop is None or loop.ik_at != "desired"
+                or loop.outer is not None or loop.contact is not None
+                or getattr(ctrl.usm, "library", None) is not plant.library):
+            return None
+        lib = plant.library_of(ctrl.loop)
+        rhs = lib.function(ctrl.loop + "_rhs")
+        params = ctrl.parameters
+        # The law's parameters must be the generated inputs, by name and shape
+        # (e.g. AIDC with a modelled valve has more: it stays in Python).
+        generated = {name: (rows, cols) for name, rows, cols in rhs.inputs[11:]}
+        shapes = {k: _shape(v) for k, v in params.items()}
+        if generated != shapes:
+            return None
+        return cls(loop, lib, plant.library_of(ctrl.loop + "_jacobian") if loop.exact_jacobian else None)
+
+    def __init__(self, loop: ClosedLoop, lib, jacobian_lib=None):
+        plant, ctrl, fg = loop.plant, loop.controller, loop.ref_filter.gains
         M_inv = np.linalg.inv(fg.M_d)
         w_inv = np.ones(plant.nv) if loop.ik.weights is None else 1.0 / np.array(loop.ik.weights)
-        constants = (plant.theta, plant.current, loop.controller.usm.current, loop.quaternion_gain,
-                     M_inv @ fg.G_d, M_inv @ fg.D_d, w_inv, loop.ik.damping, g.K_D, g.K_P, g.Lambda,
-                     np.linalg.inv(g.K_theta), *g.bounds())
-        self._rhs = plant.library.function("aidc_loop_rhs").bind(*constants)
-        self._signals = plant.library.function("aidc_loop_signals").bind(*constants)
-        self._names = [name for name, _, _ in self._signals.outputs]
+        constants = (plant.theta, plant.current, ctrl.usm.theta, ctrl.usm.current, loop.quaternion_gain,
+                     M_inv @ fg.G_d, M_inv @ fg.D_d, w_inv, loop.ik.damping, *ctrl.parameters.values())
+        name = ctrl.loop
+        self._lib, self._name, self._constants = lib, name, constants
+        self._nz = sum(loop._sizes)
+        self._rhs = lib.function(name + "_rhs").bind(*constants)
+        self._signals = lib.function(name + "_signals").bind(*constants)
+        self.has_jacobian = jacobian_lib is not None
+        self._jac = jacobian_lib.function(name + "_jacobian").bind(*constants) if self.has_jacobian else None
+        self._names = [n for n, _, _ in self._signals.outputs]
         self._reference = loop.reference
+        self._fallbacks = 0
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
         return self._rhs(z, self._reference(t))[0]
 
+    def ode_function(self) -> ca.Function:
+        """``(z, r) -> z_dot``: the generated right-hand side as a casadi
+        Function calling the library in C, for CVODES (:mod:`usm_dyn.sundials`).
+        Its Jacobian is casadi's forward differences, in C."""
+        ext = ca.external(self._lib.manifest["prefix"] + self._name + "_rhs", self._lib.path,
+                          {"enable_fd": True, "fd_method": "forward"})
+        z, r = ca.MX.sym("z", self._nz), ca.MX.sym("r", 6)
+        constants = [ca.DM(np.asarray(c, dtype=float)) for c in self._constants]
+        return ca.Function("loop_ode", [z, r], [ext(z, r, *constants)])
+
+    def jacobian(self, t: float, z: np.ndarray) -> np.ndarray:
+        r = self._reference(t)
+        J = self._jac(z, r)[0]
+        if np.all(np.isfinite(J)):
+            return J
+        # A law's norm at exactly zero (NRAC's |s| at rest) has no derivative
+        # there: forward differences of the generated right-hand side instead.
+        self._fallbacks += 1
+        f0 = self._rhs(z, r)[0]
+        J = np.empty((f0.size, z.size))
+        for k in range(z.size):
+            h = 1e-7 * max(1.0, abs(z[k]))
+            zk = z.copy()
+            zk[k] += h
+            J[:, k] = (self._rhs(zk, r)[0] - f0) / h
+        return J
+
     def signals(self, t: float, z: np.ndarray) -> dict:
-        out = dict(zip(self._names, self._signals(z, self._reference(t))))
+        out = dict(zip(self._names, self._signals(z, self._reference(t)), strict=True))
         sv = np.linalg.svd(out.pop("B_b"), compute_uv=False)
         out["cond_B_b"] = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
         return out
+
+
+def _shape(value) -> tuple[int, int]:
+    shape = np.shape(value)
+    return (shape + (1,) * (2 - len(shape)))[:2] if len(shape) <= 2 else shape

@@ -192,6 +192,14 @@ class ForceImpedanceControl(ImpedanceControl):
     def breakpoints(self) -> tuple[float, ...]:
         return self.wrench.breakpoints
 
+    def law_parameters(self) -> dict:
+        """The impedance gains, and the force gains as ``F_P``, ``F_I``."""
+        return {**super().law_parameters(), "F_P": self.force_gains.K_P, "F_I": self.force_gains.K_I}
+
+    def exogenous(self, t: float) -> dict:
+        h_d, h_d_dot = self.wrench(t)
+        return {"h_d": h_d, "h_d_dot": h_d_dot}
+
     def describe(self) -> dict:
         out = super().describe()
         out["force"] = {k: getattr(self.force_gains, k).tolist() for k in ("K_P", "K_I")}
@@ -224,13 +232,13 @@ class RateForceControl(ForceImpedanceControl):
     def initial_law_state(self, eta_ee0):
         return np.concatenate([super().initial_law_state(eta_ee0), eta_ee0, np.zeros(6)])
 
-    def target(self, t, state, ref, fb):
-        g = self.force_gains
-        h_d, _ = self.wrench(t)
+    @classmethod
+    def target(cls, p, state, ref, fb, exo, ops):
+        h_d = exo["h_d"]
         h_tilde = h_d - fb.h_m
         eta_star, h_int = state[:6], state[6:]
-        eta_star_dot = g.K_P @ h_tilde + g.K_I @ h_int
-        return eta_star, eta_star_dot, np.concatenate([eta_star_dot, h_tilde]), {"h_ee_d": h_d}
+        eta_star_dot = p["F_P"] @ h_tilde + p["F_I"] @ h_int
+        return eta_star, eta_star_dot, ops.concat([eta_star_dot, h_tilde]), {"h_ee_d": h_d}
 
 
 class PositionForceControl(ForceImpedanceControl):
@@ -251,12 +259,12 @@ class PositionForceControl(ForceImpedanceControl):
         h_d0, _ = self.wrench(0.0)
         return np.concatenate([super().initial_law_state(eta_ee0), np.linalg.solve(g.K_I, eta_ee0 - g.K_P @ h_d0)])
 
-    def target(self, t, state, ref, fb):
-        g = self.force_gains
-        h_d, h_d_dot = self.wrench(t)
+    @classmethod
+    def target(cls, p, state, ref, fb, exo, ops):
+        h_d, h_d_dot = exo["h_d"], exo["h_d_dot"]
         h_tilde = h_d - fb.h_m
-        eta_star = g.K_P @ h_tilde + g.K_I @ state
-        eta_star_dot = g.K_P @ h_d_dot + g.K_I @ h_tilde  # no h_m_dot: see the module docstring
+        eta_star = p["F_P"] @ h_tilde + p["F_I"] @ state
+        eta_star_dot = p["F_P"] @ h_d_dot + p["F_I"] @ h_tilde  # no h_m_dot: see the module docstring
         return eta_star, eta_star_dot, h_tilde, {"h_ee_d": h_d}
 
 

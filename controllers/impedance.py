@@ -25,9 +25,8 @@ import numpy as np
 
 from usm_dyn.contact import EndEffectorMotion
 from usm_dyn.controllers.gains import positive_definite
-from usm_dyn.controllers.kinematics import euler_rate_matrix
 from usm_dyn.controllers.outer_loop import FilteredPose, InteractionFeedback, OuterLoop
-from usm_dyn.state import quaternion_from_euler_xyz, rotation_to_quaternion
+from usm_dyn.ops import NUMPY, Ops, euler_rate_matrix, rotation_error_vector, rotation_xyz
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,17 +48,17 @@ class ImpedanceGains:
             object.__setattr__(self, name, positive_definite(name, getattr(self, name), 6))
 
 
-def impedance_errors(eta_star: np.ndarray, eta_star_dot: np.ndarray, motion: EndEffectorMotion):
-    """``(eta_tilde, v_tilde)`` of (5.3)-(5.4) [m, -; m/s, rad/s]."""
-    p = rotation_to_quaternion(motion.R_ee_to_world)
-    p_d = quaternion_from_euler_xyz(eta_star[3:])
-    eta, eps, eta_d, eps_d = p[0], p[1:], p_d[0], p_d[1:]
-    eps_tilde = eta * eps_d - eta_d * eps + np.cross(eps, eps_d)
-    if eta * eta_d + eps @ eps_d < 0:  # p_d and -p_d are the same rotation
-        eps_tilde = -eps_tilde
-    omega_d = euler_rate_matrix(eta_star[3:]) @ eta_star_dot[3:]
-    eta_tilde = np.concatenate([eta_star[:3] - motion.position, eps_tilde])
-    v_tilde = np.concatenate([eta_star_dot[:3] - motion.twist_world[:3], omega_d - motion.twist_world[3:]])
+def impedance_errors(eta_star, eta_star_dot, motion: EndEffectorMotion, ops: Ops = NUMPY):
+    """``(eta_tilde, v_tilde)`` of (5.3)-(5.4) [m, -; m/s, rad/s], for numpy or casadi.
+
+    ``eps_tilde`` is the vector part of ``p_d (x) p^-1``, the quaternion of
+    ``R_d R_ee^T`` with its scalar part >= 0 (:func:`usm_dyn.ops.rotation_error_vector`).
+    """
+    R_d = rotation_xyz(eta_star[3:], ops)
+    eps_tilde = rotation_error_vector(R_d @ motion.R_ee_to_world.T, ops)
+    omega_d = euler_rate_matrix(eta_star[3:], ops) @ eta_star_dot[3:]
+    eta_tilde = ops.concat([eta_star[:3] - motion.position, eps_tilde])
+    v_tilde = ops.concat([eta_star_dot[:3] - motion.twist_world[:3], omega_d - motion.twist_world[3:]])
     return eta_tilde, v_tilde
 
 
@@ -78,21 +77,25 @@ class ImpedanceControl(OuterLoop):
         super().__init__(command_filter)
         self.gains = gains or ImpedanceGains()
 
-    def target(self, t: float, state: np.ndarray, ref: FilteredPose, fb: InteractionFeedback):
+    @classmethod
+    def target(cls, p: dict, state, ref: FilteredPose, fb: InteractionFeedback, exo: dict, ops: Ops):
         """``(eta*, eta*_dot, state_dot, signals)``: the desired pose and its rate,
         and the rates of any states the target has (after the 6 of the integral)."""
-        return ref.eta, ref.eta_dot, np.zeros(0), {}
+        return ref.eta, ref.eta_dot, ops.empty(), {}
 
     def initial_law_state(self, eta_ee0):
         return np.linalg.solve(self.gains.K_I, eta_ee0)
 
-    def law(self, t, law_state, ref, fb):
-        g = self.gains
-        eta_star, eta_star_dot, target_dot, signals = self.target(t, law_state[6:], ref, fb)
-        eta_tilde, v_tilde = impedance_errors(eta_star, eta_star_dot, fb.motion)
-        u = g.K_S @ eta_tilde + g.K_D @ v_tilde + g.K_I @ law_state[:6]
+    def law_parameters(self) -> dict:
+        return {k: getattr(self.gains, k) for k in ("K_S", "K_D", "K_I")}
+
+    @classmethod
+    def law_expression(cls, p, law_state, ref, fb, exo, ops):
+        eta_star, eta_star_dot, target_dot, signals = cls.target(p, law_state[6:], ref, fb, exo, ops)
+        eta_tilde, v_tilde = impedance_errors(eta_star, eta_star_dot, fb.motion, ops)
+        u = p["K_S"] @ eta_tilde + p["K_D"] @ v_tilde + p["K_I"] @ law_state[:6]
         signals["eta_ee_d_star"] = eta_star
-        return u, np.concatenate([eta_tilde, target_dot]), signals
+        return u, ops.concat([eta_tilde, target_dot]), signals
 
     def describe(self) -> dict:
         return {

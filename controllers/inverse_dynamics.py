@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import block_diag
 
-from usm_dyn.controllers.base import ControlContext, Controller, ControlOutput
+from usm_dyn.controllers.base import Controller, ControlOutput
 from usm_dyn.controllers.gains import check_size, positive_definite
+from usm_dyn.ops import Ops
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,20 +80,23 @@ def control_law(K_D, K_P, Lambda, errors, model_terms, damping_term):
 class InverseDynamicsBase(Controller):
     """Shared law of thesis (4.7) and (4.10); subclasses supply the damping term."""
 
-    @abstractmethod
-    def damping_term(self, ctx: ControlContext, zeta_r: np.ndarray, s: np.ndarray, xc: np.ndarray):
-        """``(D_hat zeta_r, xc_dot, signals)``."""
-
-    def model_terms(self, ctx: ControlContext, zeta_r: np.ndarray, zeta_r_dot: np.ndarray) -> np.ndarray:
-        """The known part ``M zeta_r_dot + C zeta_r + g`` [N, N m] (the model's inverse dynamics)."""
-        return self.usm.inverse_dynamics(ctx.x, zeta_r, zeta_r_dot)
-
-    def control(self, ctx: ControlContext, xc: np.ndarray) -> ControlOutput:
+    def law_parameters(self) -> dict[str, np.ndarray]:
         g = self.gains
+        return {"K_D": g.K_D, "K_P": g.K_P, "Lambda": g.Lambda}
+
+    @abstractmethod
+    def damping_term(self, model, x, zeta_r, s, xc, p: dict, ops: Ops):
+        """``(D_hat zeta_r, xc_dot, signals)``, for numpy or casadi (see :meth:`law`)."""
+
+    def model_terms(self, model, x, zeta_r, zeta_r_dot, p: dict, ops: Ops):
+        """The known part ``M zeta_r_dot + C zeta_r + g`` [N, N m] (the model's inverse dynamics)."""
+        return model.inverse_dynamics(x, zeta_r, zeta_r_dot)
+
+    def law(self, model, x, errors, xc, p, ops):
         tau, s, zeta_r, (xc_dot, signals) = control_law(
-            g.K_D, g.K_P, g.Lambda, ctx.errors,
-            lambda zr, zrd: self.model_terms(ctx, zr, zrd),
-            lambda zr, s_: _split(self.damping_term(ctx, zr, s_, xc)),
+            p["K_D"], p["K_P"], p["Lambda"], errors,
+            lambda zr, zrd: self.model_terms(model, x, zr, zrd, p, ops),
+            lambda zr, s_: _split(self.damping_term(model, x, zr, s_, xc, p, ops)),
         )
         return ControlOutput(tau=tau, xc_dot=xc_dot, s=s, signals={"zeta_r": zeta_r, **signals})
 
@@ -107,6 +111,11 @@ class InverseDynamics(InverseDynamicsBase):
 
     name = "id"
     label = "Inverse dynamics (exact model)"
+    loop = "id_loop"
 
-    def damping_term(self, ctx, zeta_r, s, xc):
-        return self.usm.damping(ctx.x, zeta_r), np.zeros(0), {}
+    @classmethod
+    def with_thesis_gains(cls, usm):
+        return cls(usm, InverseDynamicsGains.thesis(usm.n_joints))
+
+    def damping_term(self, model, x, zeta_r, s, xc, p, ops):
+        return model.damping(x, zeta_r), ops.empty(), {}

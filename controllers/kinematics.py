@@ -26,13 +26,7 @@ import numpy as np
 
 from usm_dyn.errors import NonFiniteError, ParameterError
 from usm_dyn.model import UsmModel
-
-
-def euler_rate_matrix(euler: np.ndarray) -> np.ndarray:
-    """``J_k,o(eta_2)`` of thesis (2.9): ``omega_inertial = J_k,o eta_2_dot``."""
-    phi, theta = euler[0], euler[1]
-    sf, cf, st, ct = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
-    return np.array([[1.0, 0.0, st], [0.0, cf, -ct * sf], [0.0, sf, ct * cf]])
+from usm_dyn.ops import euler_rate_matrix
 
 
 def euler_rate_matrix_derivative(euler: np.ndarray, euler_dot: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usm_dyn.controllers.base import ControlContext, Controller, ControlOutput
+from usm_dyn.controllers.base import Controller, ControlOutput
 from usm_dyn.controllers.gains import positive_vector
 from usm_dyn.errors import ParameterError
 from usm_dyn.parameters import positive_number
@@ -59,21 +59,28 @@ class NRAC(Controller):
 
     name = "nrac"
     label = "Non-regressor-based adaptive (NRAC)"
+    loop = "nrac_loop"
+
+    @classmethod
+    def with_thesis_gains(cls, usm):
+        return cls(usm, NRACGains())
 
     def initial_state(self) -> np.ndarray:
         return np.array(self.gains.theta_hat0)
 
-    def control(self, ctx: ControlContext, theta_hat: np.ndarray) -> ControlOutput:
-        g, e = self.gains, ctx.errors
-        s = e.zeta_tilde + g.sigma * e.y_tilde
-        zeta = ctx.x[self.usm.layout.zeta]
-        phis = (e.zeta_d_star_dot, zeta, np.array([g.kappa]), e.y_tilde_dot, e.y_tilde)
-        s_norm = np.linalg.norm(s)
-        tau = np.zeros_like(s)
-        rates = np.empty(5)
+    def law_parameters(self) -> dict[str, np.ndarray]:
+        g = self.gains
+        return {"sigma": g.sigma, "kappa": g.kappa, "f": np.array(g.f), "delta": np.array(g.delta)}
+
+    def law(self, model, x, errors, theta_hat, p, ops):
+        e = errors
+        s = e.zeta_tilde + p["sigma"] * e.y_tilde
+        phis = (e.zeta_d_star_dot, x[self.usm.layout.zeta], ops.concat([p["kappa"]]), e.y_tilde_dot, e.y_tilde)
+        s_norm = ops.norm(s)
+        tau, rates = 0.0 * s, []
         for i, phi in enumerate(phis):
-            phi_norm = np.linalg.norm(phi)
+            phi_norm = ops.norm(phi)
             # K_i phi_i = theta_i s (phi_i . phi_i) / max(|s||phi_i|, delta_i)   (4.79)
-            tau += theta_hat[i] * s * (phi @ phi) / max(s_norm * phi_norm, g.delta[i])
-            rates[i] = g.f[i] * s_norm * phi_norm
-        return ControlOutput(tau=tau, xc_dot=rates, s=s, signals={"theta_hat": theta_hat.copy()})
+            tau = tau + theta_hat[i] * s * ops.dot(phi, phi) / ops.fmax(s_norm * phi_norm, p["delta"][i])
+            rates.append(p["f"][i] * s_norm * phi_norm)
+        return ControlOutput(tau=tau, xc_dot=ops.concat(rates), s=s, signals={"theta_hat": theta_hat})

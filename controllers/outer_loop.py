@@ -31,6 +31,7 @@ from typing import ClassVar
 import numpy as np
 
 from usm_dyn.contact import EndEffectorMotion
+from usm_dyn.ops import NUMPY, Ops
 from usm_dyn.parameters import positive_number
 
 
@@ -74,6 +75,13 @@ class CommandFilterGains:
         object.__setattr__(self, "bandwidth", positive_number("command filter bandwidth [rad/s]", self.bandwidth))
 
 
+def command_filter_rates(w, s, u, ops: Ops = NUMPY):
+    """The rate of the filter state ``s = (c, c', c'')`` driven by ``u`` at
+    bandwidth ``w`` [rad/s] (see the module docstring), for numpy or casadi."""
+    c, c1, c2 = s[:6], s[6:12], s[12:18]
+    return ops.concat([c1, c2, w**3 * (u - c) - 3 * w**2 * c1 - 3 * w * c2])
+
+
 class CommandFilter:
     """The third-order filter of this module on the 6 pose coordinates; 18 states ``(c, c', c'')``."""
 
@@ -88,9 +96,7 @@ class CommandFilter:
         return s[:6], s[6:12], s[12:18]
 
     def rates(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
-        w = self.gains.bandwidth
-        c, c1, c2 = self.outputs(s)
-        return np.concatenate([c1, c2, w**3 * (u - c) - 3 * w**2 * c1 - 3 * w * c2])
+        return command_filter_rates(self.gains.bandwidth, s, u)
 
     @staticmethod
     def initial_state(c0: np.ndarray) -> np.ndarray:
@@ -101,6 +107,12 @@ class CommandFilter:
 class OuterLoop(ABC):
     """An interaction controller: a law whose output ``u`` (a pose) reaches
     the inner loop through the :class:`CommandFilter`.
+
+    The law is written once, in :meth:`law_expression`, against
+    :mod:`usm_dyn.ops` and a dictionary of its parameters
+    (:meth:`parameters`) and of its time-dependent inputs (:meth:`exogenous`):
+    numpy evaluates it here, and the generated closed loop with casadi
+    (:mod:`usm_dyn.codegen.closed_loop`).
 
     State layout: ``[law states, command filter (18)]``.
     """
@@ -130,10 +142,28 @@ class OuterLoop(ABC):
 
     def rates(self, t: float, s: np.ndarray, ref: FilteredPose, fb: InteractionFeedback):
         """``(s_dot, signals)`` once the plant has been evaluated."""
-        law = s[: self.n_law_states]
-        u, law_dot, signals = self.law(t, law, ref, fb)
+        return self.rates_expression(self.parameters(), s, ref, fb, self.exogenous(t), NUMPY)
+
+    @classmethod
+    def rates_expression(cls, p: dict, s, ref: FilteredPose, fb: InteractionFeedback, exo: dict, ops: Ops):
+        """``(s_dot, signals)`` of the law and the command filter, for numpy or casadi."""
+        law = s[: cls.n_law_states]
+        u, law_dot, signals = cls.law_expression(p, law, ref, fb, exo, ops)
         signals["eta_ee_outer"] = u
-        return np.concatenate([law_dot, self.command_filter.rates(s[self.n_law_states:], u)]), signals
+        return ops.concat([law_dot, command_filter_rates(p["w_c"], s[cls.n_law_states:], u, ops)]), signals
+
+    def law(self, t: float, law_state: np.ndarray, ref: FilteredPose, fb: InteractionFeedback):
+        """``(u, law_state_dot, signals)``: the output pose [m, rad] (6,) at time ``t`` [s]."""
+        return self.law_expression(self.parameters(), law_state, ref, fb, self.exogenous(t), NUMPY)
+
+    def parameters(self) -> dict:
+        """The numbers the law reads, by name (the generated loop's inputs):
+        the command filter's bandwidth ``w_c`` and the law's gains."""
+        return {"w_c": np.array(self.command_filter.gains.bandwidth), **self.law_parameters()}
+
+    def exogenous(self, t: float) -> dict:
+        """The law's inputs that depend on time alone (e.g. a desired wrench) at ``t`` [s]."""
+        return {}
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
@@ -145,8 +175,14 @@ class OuterLoop(ABC):
         """The law's states at t = 0 such that its output is ``eta_ee0``."""
 
     @abstractmethod
-    def law(self, t: float, law_state: np.ndarray, ref: FilteredPose, fb: InteractionFeedback):
-        """``(u, law_state_dot, signals)``: the output pose [m, rad] (6,)."""
+    def law_parameters(self) -> dict:
+        """The law's gains, by name, as float arrays."""
+
+    @classmethod
+    @abstractmethod
+    def law_expression(cls, p: dict, law_state, ref: FilteredPose, fb: InteractionFeedback, exo: dict, ops: Ops):
+        """``(u, law_state_dot, signals)`` from the parameters ``p``, the
+        time-dependent inputs ``exo`` and ``ops`` (numpy or casadi)."""
 
     @abstractmethod
     def describe(self) -> dict:

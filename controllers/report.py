@@ -29,9 +29,12 @@ def thesis_motion_report(
     t_final: float = 100.0,
     controllers=("id", "aidc", "sta", "nrac"),
     log: Callable[[str], None] = lambda m: None,
+    backend: str = "numpy",
 ) -> list[Path]:
     """Run :data:`RUNS` of the chosen controllers, save each run, write the
     figures and the tables. AIDC is always run: the others are compared with it.
+    ``backend="compiled"`` runs every closed loop as generated C
+    (:mod:`usm_dyn.codegen.closed_loop`).
 
     Returns:
         Every path written.
@@ -43,7 +46,7 @@ def thesis_motion_report(
         if controller not in wanted:
             continue
         log(f"running {tag} ...")
-        res = thesis_motion(controller, theta=theta, theta0=theta0, t_final=t_final)
+        res = thesis_motion(controller, theta=theta, theta0=theta0, t_final=t_final, backend=backend)
         log(f"  {t_final:g} s in {res.meta['wall_time_s']:.1f} s wall, {res.meta['solver']['nfev']} evaluations")
         results[tag] = res
         written.append(res.save(out / f"{tag}.npz"))
@@ -117,11 +120,11 @@ def _valve_run(case: tuple) -> tuple:
     from usm_dyn.controllers.valve import ValveTask, thesis_valve
     from usm_dyn.errors import UsmError
 
-    tag, controller, options, t_final = case
+    tag, controller, options, t_final, backend = case
     options = dict(options)
     task = ValveTask(fc_law=options.pop("fc_law", "rate"))
     try:
-        return tag, thesis_valve(controller, task=task, t_final=t_final, **options), None
+        return tag, thesis_valve(controller, task=task, t_final=t_final, backend=backend, **options), None
     except UsmError as exc:  # an unstable case is a result too: keep the others
         return tag, None, str(exc)
 
@@ -184,7 +187,7 @@ def fc_gain_rule(out_dir: str | Path, log: Callable[[str], None] = lambda m: Non
 
 
 def thesis_valve_report(out_dir: str | Path, t_final: float = 100.0, log: Callable[[str], None] = lambda m: None,
-                        jobs: int = 1) -> list[Path]:
+                        jobs: int = 1, backend: str = "numpy") -> list[Path]:
     """Run :data:`VALVE_RUNS`, save each run, write the figures of thesis
     5.5-5.13, the stuck-valve figure, the force-gain rule (:func:`fc_gain_rule`)
     and the summary table (with a row per failed run saying why).
@@ -194,6 +197,7 @@ def thesis_valve_report(out_dir: str | Path, t_final: float = 100.0, log: Callab
         t_final: Duration of the runs without their own [s].
         log: Progress messages.
         jobs: Runs in parallel (processes); each run is single-threaded.
+        backend: ``"numpy"`` or ``"compiled"`` (the model as generated C).
 
     Returns:
         Every path written.
@@ -205,7 +209,7 @@ def thesis_valve_report(out_dir: str | Path, t_final: float = 100.0, log: Callab
     from usm_dyn.storage import write_text_atomic
 
     out = Path(out_dir)
-    cases = [(tag, c, options, t_final if t is None else min(t, t_final)) for tag, c, options, t in VALVE_RUNS]
+    cases = [(tag, c, options, t_final if t is None else min(t, t_final), backend) for tag, c, options, t in VALVE_RUNS]
     results, failures, written = {}, {}, []
     log(f"running {', '.join(c[0] for c in cases)} ({jobs} at a time) ...")
     with ProcessPoolExecutor(max_workers=max(1, int(jobs))) as pool:

@@ -15,11 +15,11 @@ from usm_dyn.backends import load
 from usm_dyn.controllers.aidc import AIDC, AIDCGains
 from usm_dyn.controllers.base import Controller
 from usm_dyn.controllers.closed_loop import ClosedLoop
-from usm_dyn.controllers.inverse_dynamics import InverseDynamics, InverseDynamicsGains
+from usm_dyn.controllers.inverse_dynamics import InverseDynamics
 from usm_dyn.controllers.nrac import NRAC, NRACGains
 from usm_dyn.controllers.projection import ParameterBox
 from usm_dyn.controllers.reference import StepReference
-from usm_dyn.controllers.sta import STA, STAGains
+from usm_dyn.controllers.sta import STA
 from usm_dyn.errors import ParameterError, VariantError
 from usm_dyn.model import UsmModel
 from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
@@ -42,20 +42,26 @@ class SolverChoice:
     (sgn): an adaptive step collapses at the sliding surface (measured: about
     6e5 evaluations per simulated second with RK45), so it runs at a fixed
     5 ms step, as a sampled controller would. The implicit runs resolve the
-    plant velocities to ``atol_velocity`` (see :meth:`ClosedLoop.run`)."""
+    plant velocities to ``atol_velocity`` (see :meth:`ClosedLoop.run`).
+
+    On a compiled loop the implicit runs use ``compiled_method``: CVODES, the
+    same variable-order BDF family, stepping in C over the generated loop
+    (:mod:`usm_dyn.sundials`) at the same ``rtol`` and ``atol`` (one
+    tolerance for every state there: ``atol``)."""
 
     method: str
     rtol: float
     atol: float
     fixed_step: float | None = None
     atol_velocity: float | None = None
+    compiled_method: str | None = None
 
 
 SOLVERS = {
-    "id": SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6),
-    "aidc": SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6),
+    "id": SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6, compiled_method="CVODES"),
+    "aidc": SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6, compiled_method="CVODES"),
     "sta": SolverChoice("RK23", 1e-4, 1e-6, fixed_step=5e-3),
-    "nrac": SolverChoice("BDF", 1e-4, 1e-6),
+    "nrac": SolverChoice("BDF", 1e-4, 1e-6, compiled_method="CVODES"),
 }
 
 
@@ -74,15 +80,14 @@ def make_controller(name: str, usm: UsmModel, theta0=None, projection: Parameter
         raise ParameterError(f"--theta0 applies to aidc and nrac only, not {name!r}")
     if projection is not None and name != "aidc":
         raise ParameterError(f"projection applies to aidc only, not {name!r}")
-    if name == "id":
-        return InverseDynamics(usm, InverseDynamicsGains.thesis(n))
-    if name == "aidc":
+    if name == "aidc" and (theta0 is not None or projection is not None):
         return AIDC(usm, AIDCGains.thesis(n, theta_hat0=(0.0,) * 4 if theta0 is None else theta0,
                                           projection=projection))
-    if name == "sta":
-        return STA(usm, STAGains())
-    if name == "nrac":
-        return NRAC(usm, NRACGains() if theta0 is None else NRACGains(theta_hat0=theta0))
+    if name == "nrac" and theta0 is not None:
+        return NRAC(usm, NRACGains(theta_hat0=theta0))
+    classes = {c.name: c for c in (InverseDynamics, AIDC, STA, NRAC)}
+    if name in classes:
+        return classes[name].with_thesis_gains(usm)
     raise VariantError(f"unknown controller {name!r}; expected one of {list(CONTROLLERS)}")
 
 
@@ -124,10 +129,11 @@ def thesis_motion(
     loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME))
     x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
     explicit = method is not None or rtol is not None or atol is not None
+    default_method = solver.compiled_method if loop.compiled and solver.compiled_method else solver.method
     result = loop.run(
         x0,
         t_final,
-        method=solver.method if method is None else method,
+        method=default_method if method is None else method,
         rtol=solver.rtol if rtol is None else rtol,
         atol=solver.atol if atol is None else atol,
         dt_out=dt_out,

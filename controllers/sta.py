@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usm_dyn.controllers.base import ControlContext, Controller, ControlOutput
+from usm_dyn.controllers.base import Controller, ControlOutput
 from usm_dyn.parameters import positive_number
 
 
@@ -58,34 +58,35 @@ class STAGains:
         """``omega sqrt(gamma / 2)`` [1/s]."""
         return self.omega * np.sqrt(self.gamma / 2)
 
-    def beta(self, alpha: np.ndarray) -> np.ndarray:
-        """Thesis (4.40)."""
-        return 2 * self.epsilon * alpha + self.lambda_ + 4 * self.epsilon**2
-
 
 class STA(Controller):
     """Super-twisting algorithm with adaptive gains, thesis (4.39)-(4.44)."""
 
     name = "sta"
     label = "Adaptive super-twisting (STA)"
+    loop = "sta_loop"
+
+    @classmethod
+    def with_thesis_gains(cls, usm):
+        return cls(usm, STAGains())
 
     def initial_state(self) -> np.ndarray:
         nv = self.usm.nv
         return np.concatenate([np.zeros(nv), np.full(nv, self.gains.alpha0)])
 
-    def control(self, ctx: ControlContext, xc: np.ndarray) -> ControlOutput:
-        g, usm, x, e = self.gains, self.usm, ctx.x, ctx.errors
-        nv = usm.nv
+    def law_parameters(self) -> dict[str, np.ndarray]:
+        g = self.gains
+        return {"lambda": g.lambda_, "epsilon": g.epsilon, "alpha_m": g.alpha_m, "alpha_rate": float(g.alpha_rate)}
+
+    def law(self, model, x, errors, xc, p, ops):
+        e, nv, lam, eps = errors, self.usm.nv, p["lambda"], p["epsilon"]
         v, alpha = xc[:nv], xc[nv:]
-        s = e.y_tilde + g.lambda_ * e.zeta_tilde
-        sgn = np.sign(s)
-        beta = g.beta(alpha)
-        u_st = -alpha * np.sqrt(np.abs(s)) * sgn + v
-        alpha_dot = np.where(np.abs(s) > g.alpha_m, g.alpha_rate, 0.0)
-        tau = (
-            usm.mass_matrix(x) @ (e.zeta_d_star_dot + (e.y_tilde_dot - u_st) / g.lambda_)
-            + usm.coriolis(x)
-            + usm.restoring(x)
-        )
-        xc_dot = np.concatenate([-0.5 * beta * sgn, alpha_dot])
-        return ControlOutput(tau=tau, xc_dot=xc_dot, s=s, signals={"alpha": alpha.copy(), "beta": beta, "u_ST": u_st})
+        s = e.y_tilde + lam * e.zeta_tilde
+        sgn = ops.sign(s)
+        beta = 2 * eps * alpha + lam + 4 * eps * eps  # (4.40)
+        u_st = -alpha * ops.sqrt(ops.abs(s)) * sgn + v
+        alpha_dot = p["alpha_rate"] * (ops.abs(s) > p["alpha_m"])  # (4.41)
+        # M a + C zeta + g (4.44): the inverse dynamics at zeta_r = zeta.
+        tau = model.inverse_dynamics(x, x[self.usm.layout.zeta], e.zeta_d_star_dot + (e.y_tilde_dot - u_st) / lam)
+        xc_dot = ops.concat([-0.5 * beta * sgn, alpha_dot])
+        return ControlOutput(tau=tau, xc_dot=xc_dot, s=s, signals={"alpha": alpha, "beta": beta, "u_ST": u_st})

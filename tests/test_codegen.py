@@ -26,6 +26,7 @@ from usm_dyn.codegen.symbolic import SymbolicUsm
 from usm_dyn.controllers.closed_loop import ClosedLoop
 from usm_dyn.controllers.reference import StepReference
 from usm_dyn.controllers.scenario import THESIS_TARGET, make_controller
+from usm_dyn.observer import RunObserver
 from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
 
 CHAIN20 = ("LS" * 10, "yz" * 9 + "y")  # a generated 20-link chain
@@ -323,18 +324,49 @@ def test_generated_sources_are_reproducible_and_documented(tmp_path):
     assert phi["outputs"] == [{"name": "phi", "rows": usm.nv, "cols": 4}]
 
 
-def test_compiled_closed_loop_matches_numpy():
-    """AIDC after a step at t = 0, fixed 1 ms RK23 steps: the Python loop on
-    numpy and the generated loop (filter, IK with its jtimes derivative, AIDC,
-    allocation, plant) give the same run; a fixed step keeps rounding from
-    changing step choices."""
-    runs = {}
+#: The robot of each compiled-loop check: AIDC on thesis (the CLI tests build
+#: the same library), the others on a small chain that compiles quickly.
+LOOP_ROBOTS = {"aidc": "thesis", "id": ("LSL", "yz"), "sta": ("LSL", "yz"), "nrac": ("LSL", "yz")}
+
+
+def _loop_pair(name):
+    loops = {}
     for backend in ("numpy", "compiled"):
-        plant = usm_dyn.load("thesis", backend=backend)
-        loop = ClosedLoop(plant, make_controller("aidc", plant), StepReference(THESIS_TARGET, 0.0))
-        assert loop.compiled == (backend == "compiled")
-        x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
-        runs[backend] = loop.run(x0, 0.3, method="RK23", fixed_step=1e-3, dt_out=0.05)
+        robot = LOOP_ROBOTS[name]
+        plant = usm_dyn.load(robot, backend=backend) if isinstance(robot, str) \
+            else usm_dyn.from_chain(robot, backend=backend)
+        loops[backend] = ClosedLoop(plant, make_controller(name, plant), StepReference(THESIS_TARGET, 0.0))
+    return loops
+
+
+@pytest.mark.parametrize("name", sorted(LOOP_ROBOTS))
+def test_compiled_closed_loop_matches_numpy(name):
+    """Each controller's generated loop (filter, IK with its jtimes
+    derivative, the law, allocation, plant) against the Python loop on numpy,
+    at perturbed states: the right-hand side and every recorded signal. The
+    smooth laws also give the same run (fixed 1 ms RK23 steps, so that
+    rounding cannot change step choices); STA's sgn turns rounding into
+    different switching, so its runs are compared by the states alone."""
+    loops = _loop_pair(name)
+    num, comp = loops["numpy"], loops["compiled"]
+    assert comp.compiled and not num.compiled
+    x0 = state_with_ee_at(num.plant, thesis_initial_joints(num.plant))
+    z0 = num.initial_state(x0)
+    rng = np.random.default_rng(3)
+    L = num.plant.layout
+    for t in (0.1, 0.7, 2.0):
+        z = z0 + 0.05 * rng.standard_normal(z0.size)
+        z[L.p] /= np.linalg.norm(z[L.p])
+        z_dot, _, expected = num.evaluate(t, z)
+        expected.update(num.signals(t, z))
+        close(comp.rhs(t, z), z_dot, 1e-9)
+        got = comp.signals(t, z)
+        assert sorted(got) == sorted(expected)
+        for key in expected:
+            close(got[key], expected[key], 1e-9)
+    if name == "sta":
+        return
+    runs = {b: loop.run(x0, 0.3, method="RK23", fixed_step=1e-3, dt_out=0.05) for b, loop in loops.items()}
     a, b = runs["compiled"], runs["numpy"]
     assert np.max(np.abs(b.x[-1] - b.x[0])) > 1e-3  # the robot moved
     close(a.x, b.x, 1e-9)
@@ -350,3 +382,57 @@ def test_cli_codegen_writes_sources(tmp_path, capsys):
     names = sorted(p.name for p in tmp_path.iterdir())
     assert names == ["manifest.json", "usm_gripper_model.c", "usm_gripper_model.h"]
     assert "usm_gripper_aidc_step" in capsys.readouterr().out
+
+
+def test_loop_jacobian_is_the_derivative_of_the_python_loop():
+    """The generated ``<loop>_jacobian`` (evaluated in casadi's virtual
+    machine: the same Function the C is generated from) against central
+    differences of the Python loop on numpy, at a perturbed state."""
+    usm = usm_dyn.from_chain(LOOP_ROBOTS["id"])
+    loop = ClosedLoop(usm, make_controller("id", usm), StepReference(THESIS_TARGET, 0.0))
+    (jac,) = build_functions(usm, ("id_loop_jacobian",))
+    z0 = loop.initial_state(state_with_ee_at(usm, thesis_initial_joints(usm)))
+    z = z0 + 0.05 * np.random.default_rng(4).standard_normal(z0.size)
+    L = usm.layout
+    z[L.p] /= np.linalg.norm(z[L.p])
+    fg, ctrl = loop.ref_filter.gains, loop.controller
+    M_inv = np.linalg.inv(fg.M_d)
+    J = np.array(jac(z, loop.reference(1.0), usm.theta, usm.current, usm.theta, usm.current, loop.quaternion_gain,
+                     M_inv @ fg.G_d, M_inv @ fg.D_d, np.ones(usm.nv), loop.ik.damping, *ctrl.parameters.values()))
+    h = 1e-6
+    J_fd = np.column_stack([(loop.rhs(1.0, z + h * e) - loop.rhs(1.0, z - h * e)) / (2 * h) for e in np.eye(z.size)])
+    assert np.max(np.abs(J)) > 1.0
+    close(J, J_fd, 1e-5)
+
+
+def test_cvodes_on_the_generated_loop_matches_scipy_bdf():
+    """CVODES stepping in C over the generated AIDC loop against scipy's BDF
+    over the same loop, to the tolerances; with an observer (chunks of 1 s)
+    the samples agree too and the observer sees every output time."""
+    plant = usm_dyn.load("thesis", backend="compiled")
+    loop = ClosedLoop(plant, make_controller("aidc", plant), StepReference(THESIS_TARGET, 0.5))
+    x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
+    options = dict(rtol=1e-8, atol=1e-10, dt_out=0.1)
+    bdf = loop.run(x0, 2.5, method="BDF", **options)
+    cvodes = loop.run(x0, 2.5, method="CVODES", **options)
+    seen = []
+
+    class Watch(RunObserver):
+        def update(self, t, x, signals):
+            seen.append((t, signals["u_T"].copy()))
+
+    watched = loop.run(x0, 2.5, method="CVODES", observers=(Watch(),), **options)
+    np.testing.assert_array_equal(cvodes.t, bdf.t)
+    assert np.max(np.abs(bdf.x[-1, :3] - bdf.x[0, :3])) > 1e-2  # the base moved
+    assert np.max(np.abs(cvodes.x - bdf.x)) < 1e-6
+    assert np.max(np.abs(watched.x - cvodes.x)) < 1e-6
+    np.testing.assert_allclose([t for t, _ in seen], bdf.t)  # every output time, in order
+    np.testing.assert_allclose(seen[-1][1], watched.signals["u_T"][-1])
+    assert cvodes.meta["solver"]["method"] == "CVODES" and cvodes.meta["compiled_loop"]
+
+
+def test_cvodes_needs_a_compiled_loop():
+    usm = usm_dyn.from_chain(LOOP_ROBOTS["id"])
+    loop = ClosedLoop(usm, make_controller("id", usm), StepReference(THESIS_TARGET, 0.0))
+    with pytest.raises(usm_dyn.ParameterError, match="CVODES integrates a generated right-hand side"):
+        loop.run(state_with_ee_at(usm, thesis_initial_joints(usm)), 0.1, method="CVODES")

@@ -19,6 +19,7 @@ from usm_dyn.controllers.force import (
 from usm_dyn.controllers.impedance import ImpedanceControl, ImpedanceGains, impedance_errors
 from usm_dyn.controllers.outer_loop import CommandFilter, CommandFilterGains, FilteredPose, InteractionFeedback
 from usm_dyn.errors import ParameterError
+from usm_dyn.ops import NUMPY
 from usm_dyn.state import rotation_from_euler_xyz
 
 
@@ -105,7 +106,7 @@ def test_pose_form_rate_is_the_derivative_of_its_output_at_a_steady_measurement(
     t, dt = 1.7, 1e-6
 
     def target(t, chi):
-        return fc.target(t, chi, None, feedback(eta_ee, h_m, h_m_dot))
+        return fc.target(fc.parameters(), chi, None, feedback(eta_ee, h_m, h_m_dot), fc.exogenous(t), NUMPY)
 
     _, rate, chi_dot, _ = target(t, chi)
     plus = target(t + dt, chi + dt * chi_dot)[0]
@@ -130,11 +131,11 @@ def test_rate_form_integrates_to_the_closed_form_under_a_constant_error():
     state0 = fc.initial_law_state(eta0)[6:]
 
     def rates(t, s):
-        return fc.target(t, s, None, fb)[2]
+        return fc.target(fc.parameters(), s, None, fb, fc.exogenous(t), NUMPY)[2]
 
     T = 3.0
     sol = solve_ivp(rates, (0, T), state0, rtol=1e-12, atol=1e-14)
-    eta_T, rate_T, _, _ = fc.target(T, sol.y[:, -1], None, fb)
+    eta_T, rate_T, _, _ = fc.target(fc.parameters(), sol.y[:, -1], None, fb, fc.exogenous(T), NUMPY)
     np.testing.assert_allclose(eta_T, eta0 + g.K_P @ h_tilde * T + g.K_I @ h_tilde * T**2 / 2, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(rate_T, g.K_P @ h_tilde + g.K_I @ h_tilde * T, rtol=1e-9, atol=1e-12)
 

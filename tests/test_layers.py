@@ -21,9 +21,11 @@ PACKAGE_DIRS = {"usm_dyn": "usm_dyn", "usm_dyn.controllers": "controllers", "usm
 #: The layers, lowest first: the modules in each, and the layers each may import
 #: (its own always). Nothing may import the CLI.
 LAYERS: dict[str, tuple[tuple[str, ...], frozenset[str]]] = {
-    "model": (("usm_dyn.errors", "usm_dyn.version", "usm_dyn.data", "usm_dyn.parameters", "usm_dyn.state",
+    "model": (("usm_dyn.errors", "usm_dyn.version", "usm_dyn.data", "usm_dyn.ops", "usm_dyn.parameters",
+               "usm_dyn.state",
                "usm_dyn.storage", "usm_dyn.hydrodynamics", "usm_dyn.urdf", "usm_dyn.model", "usm_dyn.observer",
-               "usm_dyn.progress", "usm_dyn.simulation", "usm_dyn.contact", "usm_dyn.sensor", "usm_dyn.scenarios"),
+               "usm_dyn.progress", "usm_dyn.simulation", "usm_dyn.sundials", "usm_dyn.contact", "usm_dyn.sensor",
+               "usm_dyn.scenarios"),
               frozenset()),
     "backends": (("usm_dyn.compiled", "usm_dyn.backends", "usm_dyn.rollout", "usm_dyn"), frozenset({"model"})),
     "figures": (("usm_dyn.plotting",), frozenset({"model"})),

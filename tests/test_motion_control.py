@@ -69,16 +69,24 @@ def test_aidc_lyapunov_function_is_non_increasing(plant, x0):
 TRACKING_TOL = {"id": 1e-4, "aidc": 1e-4, "sta": 1e-3, "nrac": 5e-3}
 
 
+@pytest.fixture(scope="module")
+def compiled_plant():
+    return usm_dyn.load("thesis", backend="compiled")
+
+
 @pytest.mark.parametrize("name", ["id", "aidc", "sta", "nrac"])
-def test_controller_reaches_the_reference_in_a_short_scenario(plant, x0, name):
+def test_controller_reaches_the_reference_in_a_short_scenario(compiled_plant, x0, name):
     """The thesis-motion step, moved to t = 1 s and run for 25 s, each with its
-    scenario solver: the end-effector tracks the filtered reference within
-    TRACKING_TOL and ends within 3 cm / 0.01 rad of [2, 0, 3, 0, 0, -0.5]
-    (the filter itself is 1.5 cm short of it at 25 s)."""
-    solver = SOLVERS[name]
+    scenario solver on the compiled backend (the same laws as numpy's, checked
+    against them in test_codegen; 25 s on numpy cost 2.5 min of the suite):
+    the end-effector tracks the filtered reference within TRACKING_TOL and ends
+    within 3 cm / 0.01 rad of [2, 0, 3, 0, 0, -0.5] (the filter itself is
+    1.5 cm short of it at 25 s)."""
+    plant, solver = compiled_plant, SOLVERS[name]
     loop = ClosedLoop(plant, make_controller(name, plant), StepReference(THESIS_TARGET, t_step=1.0))
-    result = loop.run(x0, 25.0, method=solver.method, rtol=solver.rtol, atol=solver.atol, dt_out=0.25,
-                      fixed_step=solver.fixed_step)
+    assert loop.compiled
+    result = loop.run(x0, 25.0, method=solver.compiled_method or solver.method, rtol=solver.rtol,
+                      atol=solver.atol, dt_out=0.25, fixed_step=solver.fixed_step)
     S = result.signals
     err = np.abs(S["eta_ee"] - S["eta_ee_d"])[result.t >= 20.0]
     assert err.max() < TRACKING_TOL[name]

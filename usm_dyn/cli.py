@@ -132,7 +132,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--method",
         default=None,
         choices=_METHODS,
-        help="scipy.integrate solver (default: RK45; per controller in closed loop)",
+        help="scipy.integrate solver, or CVODES for a compiled closed loop "
+             "(default: RK45; per controller and backend in closed loop)",
     )
     sim.add_argument(
         "--rtol",
@@ -252,6 +253,9 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LIST",
         help="thesis-motion only: comma-separated subset of id,aidc,sta,nrac (default: all; aidc always runs)",
     )
+    rep.add_argument("--backend", choices=["numpy", "compiled"], default="numpy",
+                     help="model evaluation: numpy, or generated C (the motion loops then run compiled) "
+                     "(default: %(default)s)")
     rep.set_defaults(func=_cmd_report)
 
     sc = sub.add_parser("scenarios", help="list the scenarios and their controllers",
@@ -275,7 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
     cg.add_argument("--variant", default="thesis", metavar="NAME", help="robot variant (default: %(default)s)")
     cg.add_argument("--group", default="model", metavar="NAME",
                     help="function group: model (the equations of motion and AIDC), derivatives (exact Jacobians), "
-                    "steps (RK4 and semi-implicit Euler), or all (default: %(default)s)")
+                    "steps (RK4 and semi-implicit Euler), a closed loop (id_loop, aidc_loop, sta_loop, nrac_loop), "
+                    "its exact Jacobian (<loop>_jacobian), or all (default: %(default)s)")
     cg.add_argument("--out", type=_path, required=True, metavar="DIR", help="output folder")
     cg.set_defaults(func=_cmd_codegen)
     return parser
@@ -477,7 +482,7 @@ def _cmd_report(args) -> int:
             raise UsmError(
                 "--controllers applies to thesis-motion only; the valve report runs every case of thesis 5.5"
             )
-        paths = thesis_valve_report(args.out, t_final=args.t_final, log=log, jobs=args.jobs)
+        paths = thesis_valve_report(args.out, t_final=args.t_final, log=log, jobs=args.jobs, backend=args.backend)
     else:
         from usm_dyn.controllers.report import thesis_motion_report
 
@@ -487,7 +492,8 @@ def _cmd_report(args) -> int:
         unknown = sorted(set(chosen) - {"id", "aidc", "sta", "nrac"})
         if unknown:
             raise UsmError(f"--controllers: unknown {unknown}; expected a subset of id,aidc,sta,nrac")
-        paths = thesis_motion_report(args.out, t_final=args.t_final, controllers=chosen, log=log)
+        paths = thesis_motion_report(args.out, t_final=args.t_final, controllers=chosen, log=log,
+                                     backend=args.backend)
     for path in paths:
         print(f"saved {path}")
     return 0

@@ -273,6 +273,26 @@ class CompiledUsmModel(UsmModel):
                     lambda out: StateJacobian(*out))
         return None
 
+    def forward_dynamics_derivatives(self, x, u_T=None, u_J=None, h_ee=None):
+        try:
+            return DynamicsDerivatives(*self._checked_derivative("fd_derivatives")(
+                x, self._zero_T if u_T is None else u_T, self._zero_J if u_J is None else u_J,
+                self._no_wrench if h_ee is None else h_ee))
+        except (InputCheckError, TypeError):
+            return super().forward_dynamics_derivatives(x, u_T, u_J, h_ee)
+
+    def state_derivative_jacobian(self, x, u=None, h_ee=None, *, gamma: float = QUATERNION_GAIN):
+        m = self.n_thrusters
+        if type(gamma) is float and 0.0 <= gamma < float("inf") and (u is None or (
+                type(u) is np.ndarray and u.shape == (m + self.n_joints,))):
+            try:
+                u_T, u_J = (self._zero_T, self._zero_J) if u is None else (u[:m], u[m:])
+                return StateJacobian(*self._checked_derivative("xdot_jacobian")(
+                    x, u_T, u_J, self._no_wrench if h_ee is None else h_ee, gamma))
+            except (InputCheckError, TypeError):
+                pass
+        return super().state_derivative_jacobian(x, u, h_ee, gamma=gamma)
+
     def _checked_derivative(self, name):
         """The derivative function with the public methods' state and input checks (for batches)."""
         key = name + ":checked"
@@ -291,5 +311,6 @@ class CompiledUsmModel(UsmModel):
 
 
 for _name in ("mass_matrix", "coriolis", "coriolis_matrix", "damping", "restoring", "thrust_matrix", "drag_regressor",
-              "inverse_dynamics", "forward_dynamics", "state_derivative", "state_derivative_unchecked"):
+              "inverse_dynamics", "forward_dynamics", "state_derivative", "state_derivative_unchecked",
+              "forward_dynamics_derivatives", "state_derivative_jacobian"):
     getattr(CompiledUsmModel, _name).__doc__ = getattr(UsmModel, _name).__doc__

@@ -26,6 +26,7 @@ class Ops:
     sign = staticmethod(np.sign)
     sin = staticmethod(np.sin)
     cos = staticmethod(np.cos)
+    asin = staticmethod(np.arcsin)
     atan2 = staticmethod(np.arctan2)
     fmin = staticmethod(np.fmin)
     fmax = staticmethod(np.fmax)
@@ -52,6 +53,16 @@ class Ops:
         return np.array(rows, dtype=float)
 
     @staticmethod
+    def columns(*cols):
+        """A matrix from columns (each an (n,) vector or an (n, k) matrix)."""
+        return np.column_stack(cols)
+
+    @staticmethod
+    def empty():
+        """A vector of no entries (the state derivative of a law without states)."""
+        return np.zeros(0)
+
+    @staticmethod
     def rotation(p):
         """Rotation (base -> inertial) of a scalar-first quaternion, normalised first."""
         w, x, y, z = p / np.linalg.norm(p)
@@ -65,3 +76,49 @@ class Ops:
 
 
 NUMPY = Ops()
+
+
+# ----------------------------------------------------------------- rotations
+# Written once against the operations, for numpy and for the generated code.
+def euler_xyz(R, ops: Ops = NUMPY):
+    """Euler angles ``[phi, theta, psi]`` with ``R = Rx(phi) Ry(theta) Rz(psi)``,
+    the XYZ convention of thesis (2.5)-(2.6) [rad], theta in [-pi/2, pi/2]."""
+    theta = ops.asin(ops.fmin(1.0, ops.fmax(-1.0, R[0, 2])))
+    return ops.concat([ops.atan2(-R[1, 2], R[2, 2]), theta, ops.atan2(-R[0, 1], R[0, 0])])
+
+
+def rotation_xyz(angles, ops: Ops = NUMPY):
+    """``R = Rx(phi) Ry(theta) Rz(psi)`` of XYZ Euler angles (thesis 2.5) [rad]."""
+    cf, sf = ops.cos(angles[0]), ops.sin(angles[0])
+    ct, st = ops.cos(angles[1]), ops.sin(angles[1])
+    cp, sp = ops.cos(angles[2]), ops.sin(angles[2])
+    return ops.matrix([
+        [ct * cp, -ct * sp, st],
+        [cf * sp + sf * st * cp, cf * cp - sf * st * sp, -sf * ct],
+        [sf * sp - cf * st * cp, sf * cp + cf * st * sp, cf * ct],
+    ])
+
+
+def euler_rate_matrix(euler, ops: Ops = NUMPY):
+    """``J_k,o(eta_2)`` of thesis (2.9): ``omega_inertial = J_k,o eta_2_dot``."""
+    sf, cf, st, ct = ops.sin(euler[0]), ops.cos(euler[0]), ops.sin(euler[1]), ops.cos(euler[1])
+    return ops.matrix([[1.0, 0.0, st], [0.0, cf, -ct * sf], [0.0, sf, ct * cf]])
+
+
+def vee_skew(A, ops: Ops = NUMPY):
+    """``vee(A - A^T)`` = ``(A32 - A23, A13 - A31, A21 - A12)``."""
+    return ops.concat([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
+
+
+def rotation_error_vector(E, ops: Ops = NUMPY):
+    """Vector part of the unit quaternion of the rotation ``E``, the one with a
+    scalar part >= 0 (the short way round): ``vee(E - E^T) / (2 sqrt(1 + tr E))``.
+    Defined for rotations by less than pi."""
+    return vee_skew(E, ops) / (2.0 * ops.sqrt(1.0 + E[0, 0] + E[1, 1] + E[2, 2]))
+
+
+def twist_angle(R, axis, ops: Ops = NUMPY):
+    """Angle of the twist of ``R`` about the unit ``axis`` (swing-twist
+    decomposition, the twist's quaternion taken with a scalar part >= 0), in
+    (-pi, pi]: ``2 atan2(axis . vee(R - R^T), 1 + tr R)``."""
+    return 2.0 * ops.atan2(ops.dot(axis, vee_skew(R, ops)), 1.0 + R[0, 0] + R[1, 1] + R[2, 2])

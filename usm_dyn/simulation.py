@@ -40,7 +40,10 @@ MAX_STEPS = 10_000_000
 
 #: The ``scipy.integrate`` solvers by name (those of ``solve_ivp``).
 _SOLVERS = {"RK45": RK45, "RK23": RK23, "DOP853": DOP853, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}
-_METHODS = tuple(_SOLVERS)
+#: scipy's solvers, and CVODES for the generated closed loops (:mod:`usm_dyn.sundials`).
+_METHODS = tuple(_SOLVERS) + ("CVODES",)
+#: The scipy methods that use a Jacobian of the right-hand side.
+IMPLICIT_METHODS = ("Radau", "BDF", "LSODA")
 
 
 @dataclass(frozen=True)
@@ -328,7 +331,7 @@ def output_times(t_final: float, dt_out: float) -> np.ndarray:
 
 
 def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=(), fixed_step=None, on_step=None,
-              on_segment=None):
+              on_segment=None, jac=None, ode=None):
     """Integrate ``z_dot = rhs(t, z)`` from 0 to ``t_final`` with a
     ``scipy.integrate`` solver, restarted at every breakpoint (a known
     discontinuity of ``rhs``, such as a reference step), sampled at
@@ -349,6 +352,17 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
     called at 0 and at every breakpoint, before the solver restarts there (a
     contact that latches its state at a breakpoint uses it).
 
+    ``jac(t, z)``, if given, is the exact Jacobian ``d rhs / d z`` that the
+    implicit methods (:data:`IMPLICIT_METHODS`) use instead of finite
+    differences; the explicit ones ignore it.
+
+    ``method="CVODES"`` integrates ``ode = (function, parameter)`` instead of
+    ``rhs``: a casadi Function ``(z, p) -> z_dot`` and ``t -> p``, constant
+    between breakpoints, in SUNDIALS' CVODES with no Python in the loop
+    (:func:`usm_dyn.sundials.integrate_cvodes`; ``max_step`` applies,
+    ``atol`` is the smallest of its entries). It needs a generated right-hand
+    side, such as a compiled closed loop's.
+
     Returns:
         ``(t, z, nfev, wall_time_s)`` with ``z`` of shape (N, len(z0)).
 
@@ -356,6 +370,14 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
         UsmError: the solver failed; NonFiniteError from ``rhs`` propagates.
     """
     t_out = output_times(t_final, dt_out)
+    if method == "CVODES":
+        if ode is None:
+            raise ParameterError("method CVODES integrates a generated right-hand side only: run a compiled "
+                                 "closed loop (backend 'compiled', a controller with a generated loop)")
+        from usm_dyn.sundials import integrate_cvodes
+
+        return integrate_cvodes(ode[0], ode[1], z0, t_out, rtol, float(np.min(atol)), max_step, breakpoints,
+                                on_step, on_segment)
     edges = [0.0] + sorted(b for b in breakpoints if 0.0 < b < t_final) + [float(t_final)]
     z = np.asarray(z0, dtype=float)
     ts, zs, nfev, steps = [], [], 0, 0
@@ -368,6 +390,8 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
             on_segment(a, z)
         if fixed_step is None:
             options = dict(rtol=rtol, atol=atol, max_step=max_step)
+            if jac is not None and method in IMPLICIT_METHODS:
+                options["jac"] = jac
         else:
             options = dict(rtol=1.0, atol=1e30, first_step=min(fixed_step, b - a), max_step=fixed_step)
         solver = _SOLVERS[method](rhs, a, z, b, **options)

@@ -24,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial.transform import Rotation
 
+from usm_dyn import ops
 from usm_dyn.errors import StateError
 
 #: Largest accepted ``| |p| - 1 |`` of a quaternion given at a public interface.
@@ -193,11 +194,11 @@ def euler_xyz(R: np.ndarray) -> np.ndarray:
     """Euler angles ``[phi, theta, psi]`` with ``R = Rx(phi) Ry(theta) Rz(psi)``,
     the XYZ convention of thesis (2.5)-(2.6) [rad], theta in [-pi/2, pi/2].
 
-    Closed form (``R[0, 2] = sin theta``): ``Rotation.as_euler("XYZ")`` gives the
-    same angles (tested) but costs ~300 us a call on this hot path.
+    Closed form (``R[0, 2] = sin theta``; :func:`usm_dyn.ops.euler_xyz`, which the
+    generated code evaluates too): ``Rotation.as_euler("XYZ")`` gives the same
+    angles (tested) but costs ~300 us a call on this hot path.
     """
-    theta = np.arcsin(np.clip(R[0, 2], -1.0, 1.0))
-    return np.array([np.arctan2(-R[1, 2], R[2, 2]), theta, np.arctan2(-R[0, 1], R[0, 0])])
+    return ops.euler_xyz(R)
 
 
 def rotation_from_euler_xyz(angles) -> np.ndarray:

@@ -1,0 +1,112 @@
+"""Integration in SUNDIALS' CVODES (through casadi), with no Python in the loop.
+
+A right-hand side that is a casadi Function ``ode(z, p) -> z_dot`` (a
+generated closed loop of :mod:`usm_dyn.codegen.closed_loop`, called in C
+through ``casadi.external``) is integrated by CVODES' variable-order BDF with
+Newton iterations on a dense direct linear solver. casadi gives CVODES the
+Jacobian by forward differences of the generated function, in C. Between two
+breakpoints the parameter ``p`` (the reference pose) is constant; the
+integration restarts at every breakpoint, as :func:`usm_dyn.simulation.integrate`
+does. The samples at the output times are CVODES' own interpolation (its
+dense output).
+
+Observers (progress bar, live view) need the state while the run goes on; with
+``on_step`` the integration advances in chunks of ``chunk`` seconds of
+simulated time and calls it at every output time of a chunk when the chunk
+is done. Each chunk restarts the BDF history (measured on thesis-motion
+AIDC: chunks of 1 s cost about a quarter more steps than none).
+"""
+
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from usm_dyn.errors import UsmError
+
+#: The simulated time between observer calls when there are observers [s].
+OBSERVER_CHUNK = 1.0
+
+
+def _integrator(ode: ca.Function, nz: int, npar: int, grid: np.ndarray, rtol, atol, max_step) -> ca.Function:
+    z, p = ca.MX.sym("z", nz), ca.MX.sym("p", npar)
+    options = {"reltol": float(rtol), "abstol": float(atol), "max_num_steps": 10**7}
+    if np.isfinite(max_step):
+        options["max_step_size"] = float(max_step)
+    return ca.integrator("cvodes_loop", "cvodes", {"x": z, "p": p, "ode": ode(z, p)}, 0.0, grid, options)
+
+
+def integrate_cvodes(ode: ca.Function, parameter, z0, t_out, rtol: float, atol: float, max_step: float = np.inf,
+                     breakpoints=(), on_step=None, on_segment=None, chunk: float | None = None):
+    """Integrate ``z_dot = ode(z, parameter(t))`` and sample it at ``t_out``.
+
+    Args:
+        ode: ``(z, p) -> z_dot``, a casadi Function.
+        parameter: ``t -> p``, constant between breakpoints (evaluated at each segment's start).
+        z0: Initial state at ``t = 0``.
+        t_out: Output times, increasing, from 0 [s]; the last is the final time.
+        rtol: Relative tolerance.
+        atol: Absolute tolerance, one for every state (CVODES through casadi takes a scalar).
+        max_step: Largest step [s].
+        breakpoints: Times [s] at which ``parameter`` jumps; the integration restarts there.
+        on_step: Called as ``on_step(t, z)`` at every output time (see the module docstring).
+        on_segment: Called as ``on_segment(t, z)`` at 0 and every breakpoint, before the restart.
+        chunk: Simulated time between observer calls [s]; default :data:`OBSERVER_CHUNK` with ``on_step``.
+
+    Returns:
+        ``(t, z, nfev, wall_time_s)`` as :func:`usm_dyn.simulation.integrate`;
+        ``nfev`` counts the right-hand-side calls of CVODES and of its
+        difference Jacobians.
+
+    Raises:
+        UsmError: CVODES failed (e.g. a non-finite right-hand side, or too many steps).
+    """
+    t_out = np.asarray(t_out, dtype=float)
+    t_final = float(t_out[-1])
+    z = np.asarray(z0, dtype=float).copy()
+    npar = np.size(parameter(0.0))
+    if chunk is None and on_step is not None:
+        chunk = OBSERVER_CHUNK
+    edges = [0.0] + sorted(b for b in breakpoints if 0.0 < b < t_final) + [t_final]
+    zs, nfev, wall = [], 0, time.perf_counter()
+    integrators: dict[tuple, ca.Function] = {}
+    for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+        if on_segment is not None:
+            on_segment(a, z)
+        p = np.asarray(parameter(a), dtype=float)
+        last = k == len(edges) - 2
+        t_seg = t_out[(t_out >= a) & ((t_out <= b) if last else (t_out < b))]
+        if t_seg.size and t_seg[0] == a:
+            zs.append(z[None, :].copy())
+            if on_step is not None:
+                on_step(a, z)
+            t_seg = t_seg[1:]
+        starts = [a] if chunk is None else list(np.arange(a, b, chunk))
+        for c, start in enumerate(starts):
+            stop = b if c == len(starts) - 1 else starts[c + 1]
+            inside = t_seg[(t_seg > start) & (t_seg <= stop)]
+            # The state at the chunk's end, where the next chunk starts, is the last grid point.
+            grid = np.append(inside, stop) if not inside.size or inside[-1] < stop else inside
+            key = tuple(np.round(grid - start, 12))
+            if key not in integrators:
+                integrators[key] = _integrator(ode, z.size, npar, grid - start, rtol, atol, max_step)
+            integ = integrators[key]
+            try:
+                Z = np.array(integ(x0=z, p=p)["xf"]).T
+            except RuntimeError as exc:
+                raise UsmError(f"integration failed between t = {start:.6g} s and {stop:.6g} s (CVODES): "
+                               f"{str(exc).splitlines()[-1][:300]}") from None
+            stats = integ.stats()
+            nfev += int(stats.get("nfevals", 0)) + int(stats.get("n_call_jacF", 0)) * z.size
+            if not np.all(np.isfinite(Z)):
+                raise UsmError(f"integration between t = {start:.6g} s and {stop:.6g} s (CVODES) "
+                               "gave non-finite states")
+            Z_out = Z[: inside.size]
+            zs.append(Z_out)
+            if on_step is not None:
+                for tk, zk in zip(inside, Z_out):
+                    on_step(float(tk), zk)
+            z = Z[-1].copy()
+    return t_out, np.concatenate(zs).copy(), nfev, time.perf_counter() - wall
