@@ -42,6 +42,7 @@ from usm_dyn.controllers.reference import ReferenceFilter, StepReference
 from usm_dyn.controllers.tracking import tracking_errors
 from usm_dyn.errors import ParameterError, require_finite
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
+from usm_dyn.native_integration import fixed_step_aligned
 from usm_dyn.observer import RunObserver, step_callback
 from usm_dyn.progress import RunProgress
 from usm_dyn.sensor import ForceTorqueSensor
@@ -51,6 +52,7 @@ from usm_dyn.simulation import (
     check_observers,
     check_solver_options,
     integrate,
+    output_times,
     run_metadata,
 )
 from usm_dyn.state import quaternion_rate
@@ -291,7 +293,8 @@ class ClosedLoop:
             t_final: Duration [s].
             method, rtol, atol, max_step: Solver options (:func:`usm_dyn.simulation.integrate`);
                 ``"CVODES"`` on a compiled loop integrates the generated
-                right-hand side in C (:mod:`usm_dyn.sundials`).
+                right-hand side in C (:mod:`usm_dyn.native_integration`), and so
+                does ``"RK23"`` at a ``fixed_step`` on which the output times fall.
             atol_velocity: Absolute tolerance of the plant's velocities ``zeta``
                 [m/s, rad/s]; default ``atol``. At rest, ``zeta_dot`` carries a
                 rounding floor of about 1e-10 (forces of hundreds of newtons
@@ -338,7 +341,7 @@ class ClosedLoop:
             on_step = step_callback((bar, *observers), self.plant_state, self.signals)
             jac = self.jacobian if self._compiled is not None and self._compiled.has_jacobian else None
             ode = None
-            if method == "CVODES" and self._compiled is not None:
+            if self._compiled is not None and (method == "CVODES" or (method == "RK23" and fixed_step is not None)):
                 ode = (self._compiled.ode_function(), self.reference)
             t, Z, nfev, wall = integrate(
                 self.rhs, z0, t_final, method, rtol, atol_z, max_step, dt_out,
@@ -354,6 +357,10 @@ class ClosedLoop:
         meta["solver"]["atol_velocity"] = atol if atol_velocity is None else atol_velocity
         meta["compiled_loop"] = self.compiled
         meta["solver"]["exact_jacobian"] = jac is not None and method in IMPLICIT_METHODS and fixed_step is None
+        # Where the stepping ran: in C / casadi over the generated loop, or in scipy.
+        native = ode is not None and (method == "CVODES" or fixed_step_aligned(
+            output_times(t_final, dt_out), fixed_step, self.breakpoints))
+        meta["solver"]["stepping"] = "native" if native else "scipy"
         meta["record_time_s"] = time.perf_counter() - record_start
         meta["controller"] = self.controller.describe()
         meta["reference"] = self.reference.describe()
@@ -422,7 +429,7 @@ class _CompiledLoop:
 
     def ode_function(self) -> ca.Function:
         """``(z, r) -> z_dot``: the generated right-hand side as a casadi
-        Function calling the library in C, for CVODES (:mod:`usm_dyn.sundials`).
+        Function calling the library in C, for CVODES (:mod:`usm_dyn.native_integration`).
         Its Jacobian is casadi's forward differences, in C."""
         ext = ca.external(self._lib.manifest["prefix"] + self._name + "_rhs", self._lib.path,
                           {"enable_fd": True, "fd_method": "forward"})

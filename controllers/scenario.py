@@ -46,7 +46,7 @@ class SolverChoice:
 
     On a compiled loop the implicit runs use ``compiled_method``: CVODES, the
     same variable-order BDF family, stepping in C over the generated loop
-    (:mod:`usm_dyn.sundials`) at the same ``rtol`` and ``atol`` (one
+    (:mod:`usm_dyn.native_integration`) at the same ``rtol`` and ``atol`` (one
     tolerance for every state there: ``atol``)."""
 
     method: str

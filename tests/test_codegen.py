@@ -436,3 +436,26 @@ def test_cvodes_needs_a_compiled_loop():
     loop = ClosedLoop(usm, make_controller("id", usm), StepReference(THESIS_TARGET, 0.0))
     with pytest.raises(usm_dyn.ParameterError, match="CVODES integrates a generated right-hand side"):
         loop.run(state_with_ee_at(usm, thesis_initial_joints(usm)), 0.1, method="CVODES")
+
+
+def test_fixed_step_rk23_in_casadi_is_scipys_scheme():
+    """The generated AIDC loop stepped at a fixed 1 ms by the Bogacki-Shampine
+    scheme in casadi against scipy's RK23 with its error control off, over the
+    same generated right-hand side: the same scheme, so the same numbers to
+    rounding; a reference step at 0.5 s is a breakpoint of both."""
+    from usm_dyn.simulation import integrate
+
+    plant = usm_dyn.load("thesis", backend="compiled")
+    loop = ClosedLoop(plant, make_controller("aidc", plant), StepReference(THESIS_TARGET, 0.5))
+    z0 = loop.initial_state(state_with_ee_at(plant, thesis_initial_joints(plant)))
+    ode = (loop._compiled.ode_function(), loop.reference)
+    common = dict(rtol=1e-6, atol=1e-8, max_step=np.inf, dt_out=0.1, breakpoints=loop.breakpoints, fixed_step=1e-3)
+    t_s, Z_s, nfev_s, _ = integrate(loop.rhs, z0, 1.0, "RK23", **common)
+    t_n, Z_n, nfev_n, _ = integrate(loop.rhs, z0, 1.0, "RK23", ode=ode, **common)
+    np.testing.assert_allclose(t_n, t_s)
+    assert np.max(np.abs(Z_s[-1] - Z_s[0])) > 1e-3
+    close(Z_n, Z_s, 1e-10)
+    assert nfev_n == 3 * 1000
+    run = loop.run(loop.plant_state(z0), 1.0, method="RK23", fixed_step=1e-3, dt_out=0.1)
+    assert run.meta["solver"]["stepping"] == "native"
+    close(run.x, loop.plant_state(Z_s), 1e-10)

@@ -4,7 +4,7 @@ An observer (the progress bar, the live meshcat view) is called after every
 step the solver accepts, never on the trial states of its stages, rejected
 steps or Jacobian probes, so what it shows is the solution. (CVODES, which
 steps in C, calls it at the output times instead, chunk by chunk:
-:mod:`usm_dyn.sundials`.) It first says
+:mod:`usm_dyn.native_integration`.) It first says
 whether it wants this step (:meth:`RunObserver.due`, e.g. to draw at most 25
 frames per second of wall time); the signals of a step (``u_T``, ...) are
 computed only if a due observer reads them.

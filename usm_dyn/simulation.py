@@ -40,7 +40,7 @@ MAX_STEPS = 10_000_000
 
 #: The ``scipy.integrate`` solvers by name (those of ``solve_ivp``).
 _SOLVERS = {"RK45": RK45, "RK23": RK23, "DOP853": DOP853, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}
-#: scipy's solvers, and CVODES for the generated closed loops (:mod:`usm_dyn.sundials`).
+#: scipy's solvers, and CVODES for the generated closed loops (:mod:`usm_dyn.native_integration`).
 _METHODS = tuple(_SOLVERS) + ("CVODES",)
 #: The scipy methods that use a Jacobian of the right-hand side.
 IMPLICIT_METHODS = ("Radau", "BDF", "LSODA")
@@ -359,9 +359,12 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
     ``method="CVODES"`` integrates ``ode = (function, parameter)`` instead of
     ``rhs``: a casadi Function ``(z, p) -> z_dot`` and ``t -> p``, constant
     between breakpoints, in SUNDIALS' CVODES with no Python in the loop
-    (:func:`usm_dyn.sundials.integrate_cvodes`; ``max_step`` applies,
+    (:func:`usm_dyn.native_integration.integrate_cvodes`; ``max_step`` applies,
     ``atol`` is the smallest of its entries). It needs a generated right-hand
-    side, such as a compiled closed loop's.
+    side, such as a compiled closed loop's. With ``ode`` given, ``RK23`` at a
+    ``fixed_step`` on which the output times and breakpoints fall runs the
+    same scheme over ``ode`` in casadi
+    (:func:`usm_dyn.native_integration.integrate_fixed_rk23`).
 
     Returns:
         ``(t, z, nfev, wall_time_s)`` with ``z`` of shape (N, len(z0)).
@@ -374,10 +377,15 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
         if ode is None:
             raise ParameterError("method CVODES integrates a generated right-hand side only: run a compiled "
                                  "closed loop (backend 'compiled', a controller with a generated loop)")
-        from usm_dyn.sundials import integrate_cvodes
+        from usm_dyn.native_integration import integrate_cvodes
 
         return integrate_cvodes(ode[0], ode[1], z0, t_out, rtol, float(np.min(atol)), max_step, breakpoints,
                                 on_step, on_segment)
+    if ode is not None and method == "RK23" and fixed_step is not None:
+        from usm_dyn.native_integration import fixed_step_aligned, integrate_fixed_rk23
+
+        if fixed_step_aligned(t_out, fixed_step, breakpoints):
+            return integrate_fixed_rk23(ode[0], ode[1], z0, t_out, fixed_step, breakpoints, on_step, on_segment)
     edges = [0.0] + sorted(b for b in breakpoints if 0.0 < b < t_final) + [float(t_final)]
     z = np.asarray(z0, dtype=float)
     ts, zs, nfev, steps = [], [], 0, 0

@@ -1,20 +1,27 @@
-"""Integration in SUNDIALS' CVODES (through casadi), with no Python in the loop.
+"""Integration of a generated right-hand side with no Python in the loop.
 
 A right-hand side that is a casadi Function ``ode(z, p) -> z_dot`` (a
 generated closed loop of :mod:`usm_dyn.codegen.closed_loop`, called in C
-through ``casadi.external``) is integrated by CVODES' variable-order BDF with
-Newton iterations on a dense direct linear solver. casadi gives CVODES the
-Jacobian by forward differences of the generated function, in C. Between two
-breakpoints the parameter ``p`` (the reference pose) is constant; the
-integration restarts at every breakpoint, as :func:`usm_dyn.simulation.integrate`
-does. The samples at the output times are CVODES' own interpolation (its
-dense output).
+through ``casadi.external``) is integrated by one of two steppers:
+
+- :func:`integrate_cvodes`: SUNDIALS' CVODES, variable-order BDF with Newton
+  iterations on a dense direct linear solver. casadi gives CVODES the
+  Jacobian by forward differences of the generated function, in C. The samples
+  at the output times are CVODES' own interpolation (its dense output).
+- :func:`integrate_fixed_rk23`: the fixed-step Bogacki-Shampine scheme of
+  scipy's ``RK23`` with its error control off (what
+  :func:`usm_dyn.simulation.integrate` runs for ``fixed_step``), as a casadi
+  ``fold`` of steps: the same scheme, stepped in casadi's virtual machine
+  over the C function. The output times must fall on steps.
+
+Between two breakpoints the parameter ``p`` (the reference pose) is constant;
+the integration restarts at every breakpoint, as
+:func:`usm_dyn.simulation.integrate` does.
 
 Observers (progress bar, live view) need the state while the run goes on; with
 ``on_step`` the integration advances in chunks of ``chunk`` seconds of
 simulated time and calls it at every output time of a chunk when the chunk
-is done. Each chunk restarts the BDF history (measured on thesis-motion
-AIDC: chunks of 1 s cost about a quarter more steps than none).
+is done. For CVODES each chunk restarts the BDF history.
 """
 
 from __future__ import annotations
@@ -110,3 +117,70 @@ def integrate_cvodes(ode: ca.Function, parameter, z0, t_out, rtol: float, atol: 
                     on_step(float(tk), zk)
             z = Z[-1].copy()
     return t_out, np.concatenate(zs).copy(), nfev, time.perf_counter() - wall
+
+
+def _steps(span: float, h: float) -> int | None:
+    """``span / h`` if it is a whole number of steps (to 1e-9 of a step), else None."""
+    n = span / h
+    return int(round(n)) if abs(n - round(n)) < 1e-9 and round(n) >= 1 else None
+
+
+def fixed_step_aligned(t_out, fixed_step: float, breakpoints=()) -> bool:
+    """Whether :func:`integrate_fixed_rk23` applies: every output spacing and
+    every segment between breakpoints is a whole number of steps."""
+    t_out = np.asarray(t_out, dtype=float)
+    t_final = float(t_out[-1])
+    edges = [0.0] + sorted(b for b in breakpoints if 0.0 < b < t_final) + [t_final]
+    return all(_steps(float(b), fixed_step) is not None for b in np.diff(np.union1d(t_out, edges)))
+
+
+def integrate_fixed_rk23(ode: ca.Function, parameter, z0, t_out, fixed_step: float, breakpoints=(), on_step=None,
+                         on_segment=None, chunk: float | None = None):
+    """Integrate ``z_dot = ode(z, parameter(t))`` at the constant step ``fixed_step`` [s]
+    with the Bogacki-Shampine scheme (three evaluations a step) and sample it at ``t_out``.
+
+    Arguments and returns as :func:`integrate_cvodes`; the output times and the
+    breakpoints must fall on steps (:func:`fixed_step_aligned`).
+    """
+    t_out = np.asarray(t_out, dtype=float)
+    if not fixed_step_aligned(t_out, fixed_step, breakpoints):
+        raise UsmError("integrate_fixed_rk23: the output times and breakpoints must fall on steps")
+    t_final = float(t_out[-1])
+    z = np.asarray(z0, dtype=float).copy()
+    npar = np.size(parameter(0.0))
+    zs, p_sym = ca.MX.sym("z", z.size), ca.MX.sym("p", npar)
+    h = float(fixed_step)
+    k1 = ode(zs, p_sym)
+    k2 = ode(zs + (h / 2) * k1, p_sym)
+    k3 = ode(zs + (3 * h / 4) * k2, p_sym)
+    step = ca.Function("rk23_step", [zs, p_sym], [zs + h * ((2 / 9) * k1 + (1 / 3) * k2 + (4 / 9) * k3)])
+    folds: dict[int, ca.Function] = {}
+    if chunk is None and on_step is not None:
+        chunk = OBSERVER_CHUNK
+    points = np.union1d(t_out, [0.0] + sorted(b for b in breakpoints if 0.0 < b < t_final) + [t_final])
+    wanted = set(np.round(t_out, 12))
+    edges = set(np.round([0.0] + list(breakpoints), 12))
+    out, nfev, wall = [z[None, :].copy()], 0, time.perf_counter()
+    if on_segment is not None:
+        on_segment(0.0, z)
+    if on_step is not None:
+        on_step(0.0, z)
+    for a, b in zip(points[:-1], points[1:]):
+        if a > 0 and round(a, 12) in edges and on_segment is not None:
+            on_segment(float(a), z)
+        n = _steps(float(b - a), h)
+        if n not in folds:
+            folds[n] = step.fold(n)
+        try:
+            z = np.array(folds[n](z, np.asarray(parameter(float(a)), dtype=float))).ravel()
+        except RuntimeError as exc:
+            raise UsmError(f"integration failed between t = {a:.6g} s and {b:.6g} s (RK23 in casadi): "
+                           f"{str(exc).splitlines()[-1][:300]}") from None
+        nfev += 3 * n
+        if not np.all(np.isfinite(z)):
+            raise UsmError(f"integration between t = {a:.6g} s and {b:.6g} s (RK23 in casadi) gave non-finite states")
+        if round(float(b), 12) in wanted:
+            out.append(z[None, :].copy())
+            if on_step is not None:
+                on_step(float(b), z)
+    return t_out, np.concatenate(out), nfev, time.perf_counter() - wall
