@@ -118,7 +118,9 @@ def function_section(number: int) -> list[dict]:
             for part in ("_rhs", "_signals"):
                 fn = lib.function(loop_name + part)
                 args = [z, r, *constants]
-                raw = per_call_us(lambda a: fn(*a), [args], number)
+                # Raw: the function with its constants bound once, as the loop calls it.
+                bound = lib.function(loop_name + part).bind(*constants)
+                raw = per_call_us(lambda a: bound(z, r), [None], number)
                 public = per_call_us(lambda t: loop.rhs(t, z), [1.0], number) if part == "_rhs" else None
                 sig = next(s for s in lib.manifest["functions"] if s["name"].endswith(loop_name + part))
                 rows.append({"group": loop_name, "function": loop_name + part, "instructions": sig["instructions"],
@@ -196,8 +198,18 @@ def closed_loop_section() -> dict:
                                   "compiled_loop": result.meta["compiled_loop"],
                                   "final_ee_error_m": float(np.linalg.norm(result.signals["eta_ee"][-1, :3]
                                                                            - [2.0, 0.0, 3.0]))}
+    # The same generated AIDC loop stepped by scipy's BDF (its default options, atol_velocity included).
+    from usm_dyn.controllers.closed_loop import ClosedLoop
+    from usm_dyn.controllers.reference import StepReference
+    from usm_dyn.controllers.scenario import SOLVERS, THESIS_STEP_TIME, THESIS_TARGET, make_controller
+    from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
+
+    plant = usm_dyn.load("thesis", backend="compiled")
+    loop = ClosedLoop(plant, make_controller("aidc", plant), StepReference(THESIS_TARGET, THESIS_STEP_TIME))
+    s = SOLVERS["aidc"]
     start = time.perf_counter()
-    result = thesis_motion("aidc", backend="compiled", method="BDF", rtol=1e-6, atol=1e-8)
+    result = loop.run(state_with_ee_at(plant, thesis_initial_joints(plant)), 100.0, method=s.method, rtol=s.rtol,
+                      atol=s.atol, atol_velocity=s.atol_velocity)
     out["aidc", "compiled, scipy BDF"] = {"wall_s": time.perf_counter() - start,
                                           "integration_s": result.meta["wall_time_s"], "method": "BDF",
                                           "nfev": result.meta["solver"]["nfev"], "compiled_loop": True,
@@ -215,9 +227,13 @@ def render(functions: list[dict], batch: dict, loops: dict | None) -> list[str]:
         return "**hit**" if ok else "**missed**"
 
     lines = ["## 4. Every generated function: in C and from Python (thesis variant)", "",
-             "In C: a plain C loop over the cached library (`benchmarks/c_timer.c`). Raw: the binding's call "
-             "from Python with every input given. Public: the `UsmModel` method (or `ClosedLoop.rhs`), which "
-             "validates its inputs once. Target: from Python at most 3 x the in-C time + 1 us.", "",
+             "In C: a plain C loop over the cached library (`benchmarks/c_timer.c`), on one set of inputs. Raw: "
+             "the binding's call from Python with every input given (for the loops: with the constants bound "
+             "once, as the loop calls it), cycling through 64 states. Public: the `UsmModel` method (or "
+             "`ClosedLoop.rhs`, which adds the reference r(t) and a finiteness check), which validates its "
+             "inputs once. Target: from Python at most 3 x the in-C time + 1 us. The in-C and the from-Python "
+             "columns are separate timings on a shared machine: where a raw call comes out faster than its "
+             "in-C time, that is the noise between them.", "",
              "| function | instructions | in C [us] | raw from Python [us] | public [us] | public method | "
              "3 x C + 1 us | verdict |",
              "|---|---:|---:|---:|---:|---|---:|---|"]
