@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from usm_dyn.codegen.closed_loop import law_symbols
 from usm_dyn.codegen.symbolic import CASADI, SymbolicModel, SymbolicUsm
 from usm_dyn.controllers.aidc import AIDC, AIDCGains
 from usm_dyn.controllers.allocation import allocate_full_rank
@@ -42,7 +43,7 @@ def aidc_step_function(usm: UsmModel, sym: SymbolicUsm, name: str) -> ca.Functio
     x, x_d = ca.SX.sym("x", sym.nx), ca.SX.sym("x_d", sym.nx)
     zeta_d_dot, theta_hat, current = ca.SX.sym("zeta_d_dot", nv), ca.SX.sym("theta_hat", 4), ca.SX.sym("current", 3)
     aidc = AIDC(usm, AIDCGains.thesis(usm.n_joints))
-    params = {k: ca.SX.sym(k, *(v.shape + (1,) * (2 - v.ndim))) for k, v in aidc.law_parameters().items()}
+    params = law_symbols(aidc)
     errors = tracking_errors(usm.layout, x, x_d, zeta_d_dot, CASADI)
     out = aidc.law(SymbolicModel(sym, ca.SX.zeros(4), current), x, errors, theta_hat, params, CASADI)
     u_T, u_J, tau_c = allocate_full_rank(sym.thrust_matrix(x), out.tau, CASADI)

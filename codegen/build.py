@@ -158,12 +158,9 @@ LOOPS: dict[str, str] = {"id_loop": "id", "aidc_loop": "aidc", "sta_loop": "sta"
 
 def _loop(usm: UsmModel, sym: SymbolicUsm, prefix: str, loop: str, part: str) -> list[ca.Function]:
     from usm_dyn.codegen.closed_loop import loop_functions
-    from usm_dyn.controllers.aidc import AIDC
-    from usm_dyn.controllers.inverse_dynamics import InverseDynamics
-    from usm_dyn.controllers.nrac import NRAC
-    from usm_dyn.controllers.sta import STA
+    from usm_dyn.controllers.registry import MOTION_CONTROLLERS
 
-    cls = {c.name: c for c in (InverseDynamics, AIDC, STA, NRAC)}[LOOPS[loop]]
+    cls = MOTION_CONTROLLERS[LOOPS[loop]]
     # The thesis's gains give the parameters' shapes; their values are inputs.
     return loop_functions(sym, cls.with_thesis_gains(usm), prefix, part)
 

@@ -33,11 +33,10 @@ compiled; the Python loop keeps them.
 from __future__ import annotations
 
 import casadi as ca
-import numpy as np
 
 from usm_dyn.codegen.symbolic import CASADI, SymbolicModel, SymbolicUsm, quaternion_rate, quaternion_rotation, solve_spd
 from usm_dyn.controllers.allocation import allocate_full_rank
-from usm_dyn.controllers.base import Controller
+from usm_dyn.controllers.base import Controller, parameter_shape
 from usm_dyn.controllers.closed_loop import recorded_extras
 from usm_dyn.controllers.tracking import tracking_errors
 from usm_dyn.errors import CodegenError
@@ -65,9 +64,9 @@ def _ik_function(sym: SymbolicUsm) -> ca.Function:
     return ca.Function("ik", [cfg, eta_dot, eta_ddot, w_inv, mu], [zeta_d, zeta_d_dot])
 
 
-def _symbol(name: str, value) -> ca.SX:
-    shape = np.shape(value)
-    return ca.SX.sym(name, *(shape + (1,) * (2 - len(shape))))
+def law_symbols(controller) -> dict[str, ca.SX]:
+    """A symbol for each of the controller's ``law_parameters()``, of its shape."""
+    return {k: ca.SX.sym(k, *parameter_shape(v)) for k, v in controller.law_parameters().items()}
 
 
 def loop_functions(sym: SymbolicUsm, controller: Controller, prefix: str, part: str = "loop") -> list[ca.Function]:
@@ -90,7 +89,7 @@ def loop_functions(sym: SymbolicUsm, controller: Controller, prefix: str, part: 
               "theta_model": ca.SX.sym("theta_model", 4), "current_model": ca.SX.sym("current_model", 3),
               "gamma": ca.SX.sym("gamma"), "A_f": ca.SX.sym("A_f", 6, 6), "B_f": ca.SX.sym("B_f", 6, 6),
               "w_inv": ca.SX.sym("w_inv", nv), "mu": ca.SX.sym("mu")}
-    params = {k: _symbol(k, v) for k, v in controller.law_parameters().items()}
+    params = law_symbols(controller)
     if set(params) & set(inputs):
         raise CodegenError(f"law parameters {sorted(set(params) & set(inputs))} clash with the loop's inputs")
     inputs.update(params)
@@ -117,9 +116,12 @@ def loop_functions(sym: SymbolicUsm, controller: Controller, prefix: str, part: 
                "tau_c": tau_c, **out.signals}
     signals.update(recorded_extras(controller, plant, x, signals), B_b=B[:6, :])
 
+    # The law, the allocation, the plant and the signals each pass over the same
+    # kinematics; casadi's common-subexpression elimination evaluates it once.
     def fn(suffix, outputs):
         return ca.Function(prefix + controller.loop + suffix, list(inputs.values()),
-                           [ca.densify(ca.SX(v)) for v in outputs.values()], list(inputs), list(outputs))
+                           [ca.densify(ca.SX(v)) for v in outputs.values()], list(inputs), list(outputs),
+                           {"cse": True})
 
     if part == "jacobian":
         return [fn("_jacobian", {"dz_dot_dz": ca.jacobian(z_dot, z)})]

@@ -64,6 +64,13 @@ class ControlOutput:
     signals: dict = field(default_factory=dict)
 
 
+def parameter_shape(value) -> tuple[int, int]:
+    """``(rows, cols)`` of a law parameter (a float is (1, 1), a vector (n, 1)):
+    the shape of its input in the generated functions."""
+    shape = np.shape(value)
+    return tuple(shape + (1,) * (2 - len(shape)))
+
+
 class Controller(ABC):
     """A dynamic motion controller (thesis ch. 4).
 

@@ -35,14 +35,14 @@ import numpy as np
 from usm_dyn.contact import Contact, EndEffectorMotion
 from usm_dyn.controllers.aidc import AIDC
 from usm_dyn.controllers.allocation import ThrustAllocation
-from usm_dyn.controllers.base import ControlContext, Controller
+from usm_dyn.controllers.base import ControlContext, Controller, parameter_shape
 from usm_dyn.controllers.kinematics import DifferentialIK, IKOptions
 from usm_dyn.controllers.outer_loop import FilteredPose, InteractionFeedback, OuterLoop
 from usm_dyn.controllers.reference import ReferenceFilter, StepReference
 from usm_dyn.controllers.tracking import tracking_errors
 from usm_dyn.errors import ParameterError, require_finite
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
-from usm_dyn.native_integration import fixed_step_aligned
+from usm_dyn.native_integration import native_stepping
 from usm_dyn.observer import RunObserver, step_callback
 from usm_dyn.progress import RunProgress
 from usm_dyn.sensor import ForceTorqueSensor
@@ -264,13 +264,6 @@ class ClosedLoop:
         sig.update(recorded_extras(self.controller, self.plant, ctx.x, sig))
         return sig
 
-    def jacobian(self, t: float, z: np.ndarray) -> np.ndarray | None:
-        """The exact ``d z_dot / d z`` of the generated loop at ``z``, for the
-        implicit solvers; None when the loop is not compiled or has no Jacobian."""
-        if self._compiled is None or not self._compiled.has_jacobian:
-            return None
-        return self._compiled.jacobian(t, z)
-
     # ---------------------------------------------------------------- run
     def run(
         self,
@@ -339,7 +332,7 @@ class ClosedLoop:
         with RunProgress(t_final, self.controller.name if self.outer is None else self.outer.name) if progress \
                 else nullcontext() as bar:
             on_step = step_callback((bar, *observers), self.plant_state, self.signals)
-            jac = self.jacobian if self._compiled is not None and self._compiled.has_jacobian else None
+            jac = self._compiled.jacobian if self._compiled is not None and self._compiled.has_jacobian else None
             ode = None
             if self._compiled is not None and (method == "CVODES" or (method == "RK23" and fixed_step is not None)):
                 ode = (self._compiled.ode_function(), self.reference)
@@ -358,8 +351,8 @@ class ClosedLoop:
         meta["compiled_loop"] = self.compiled
         meta["solver"]["exact_jacobian"] = jac is not None and method in IMPLICIT_METHODS and fixed_step is None
         # Where the stepping ran: in C / casadi over the generated loop, or in scipy.
-        native = ode is not None and (method == "CVODES" or fixed_step_aligned(
-            output_times(t_final, dt_out), fixed_step, self.breakpoints))
+        native = ode is not None and native_stepping(method, fixed_step, output_times(t_final, dt_out),
+                                                     self.breakpoints)
         meta["solver"]["stepping"] = "native" if native else "scipy"
         meta["record_time_s"] = time.perf_counter() - record_start
         meta["controller"] = self.controller.describe()
@@ -397,23 +390,22 @@ class _CompiledLoop:
                 or getattr(ctrl.usm, "library", None) is not plant.library):
             return None
         lib = plant.library_of(ctrl.loop)
-        rhs = lib.function(ctrl.loop + "_rhs")
-        params = ctrl.parameters
-        # The law's parameters must be the generated inputs, by name and shape
-        # (e.g. AIDC with a modelled valve has more: it stays in Python).
-        generated = {name: (rows, cols) for name, rows, cols in rhs.inputs[11:]}
-        shapes = {k: _shape(v) for k, v in params.items()}
-        if generated != shapes:
-            return None
-        return cls(loop, lib, plant.library_of(ctrl.loop + "_jacobian") if loop.exact_jacobian else None)
-
-    def __init__(self, loop: ClosedLoop, lib, jacobian_lib=None):
-        plant, ctrl, fg = loop.plant, loop.controller, loop.ref_filter.gains
+        fg = loop.ref_filter.gains
         M_inv = np.linalg.inv(fg.M_d)
         w_inv = np.ones(plant.nv) if loop.ik.weights is None else 1.0 / np.array(loop.ik.weights)
-        constants = (plant.theta, plant.current, ctrl.usm.theta, ctrl.usm.current, loop.quaternion_gain,
-                     M_inv @ fg.G_d, M_inv @ fg.D_d, w_inv, loop.ik.damping, *ctrl.parameters.values())
-        name = ctrl.loop
+        fixed = (plant.theta, plant.current, ctrl.usm.theta, ctrl.usm.current, loop.quaternion_gain,
+                 M_inv @ fg.G_d, M_inv @ fg.D_d, w_inv, loop.ik.damping)
+        # The law's parameters must be the generated inputs after z, r and the
+        # fixed ones, by name and shape (e.g. AIDC with a modelled valve has
+        # more: it stays in Python).
+        generated = {n: (rows, cols) for n, rows, cols in lib.function(ctrl.loop + "_rhs").inputs[2 + len(fixed):]}
+        if generated != {k: parameter_shape(v) for k, v in ctrl.parameters.items()}:
+            return None
+        jacobian_lib = plant.library_of(ctrl.loop + "_jacobian") if loop.exact_jacobian else None
+        return cls(loop, lib, (*fixed, *ctrl.parameters.values()), jacobian_lib)
+
+    def __init__(self, loop: ClosedLoop, lib, constants: tuple, jacobian_lib=None):
+        name = loop.controller.loop
         self._lib, self._name, self._constants = lib, name, constants
         self._nz = sum(loop._sizes)
         self._rhs = lib.function(name + "_rhs").bind(*constants)
@@ -422,7 +414,6 @@ class _CompiledLoop:
         self._jac = jacobian_lib.function(name + "_jacobian").bind(*constants) if self.has_jacobian else None
         self._names = [n for n, _, _ in self._signals.outputs]
         self._reference = loop.reference
-        self._fallbacks = 0
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
         return self._rhs(z, self._reference(t))[0]
@@ -444,7 +435,6 @@ class _CompiledLoop:
             return J
         # A law's norm at exactly zero (NRAC's |s| at rest) has no derivative
         # there: forward differences of the generated right-hand side instead.
-        self._fallbacks += 1
         f0 = self._rhs(z, r)[0]
         J = np.empty((f0.size, z.size))
         for k in range(z.size):
@@ -460,7 +450,3 @@ class _CompiledLoop:
         out["cond_B_b"] = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
         return out
 
-
-def _shape(value) -> tuple[int, int]:
-    shape = np.shape(value)
-    return (shape + (1,) * (2 - len(shape)))[:2] if len(shape) <= 2 else shape

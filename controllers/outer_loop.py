@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from functools import cached_property
 from typing import ClassVar
 
 import numpy as np
@@ -158,7 +159,12 @@ class OuterLoop(ABC):
 
     def parameters(self) -> dict:
         """The numbers the law reads, by name (the generated loop's inputs):
-        the command filter's bandwidth ``w_c`` and the law's gains."""
+        the command filter's bandwidth ``w_c`` and the law's gains (made once:
+        the gains are frozen, and this runs at every evaluation)."""
+        return self._parameters
+
+    @cached_property
+    def _parameters(self) -> dict:
         return {"w_c": np.array(self.command_filter.gains.bandwidth), **self.law_parameters()}
 
     def exogenous(self, t: float) -> dict:

@@ -15,11 +15,10 @@ from usm_dyn.backends import load
 from usm_dyn.controllers.aidc import AIDC, AIDCGains
 from usm_dyn.controllers.base import Controller
 from usm_dyn.controllers.closed_loop import ClosedLoop
-from usm_dyn.controllers.inverse_dynamics import InverseDynamics
 from usm_dyn.controllers.nrac import NRAC, NRACGains
 from usm_dyn.controllers.projection import ParameterBox
 from usm_dyn.controllers.reference import StepReference
-from usm_dyn.controllers.sta import STA
+from usm_dyn.controllers.registry import MOTION_CONTROLLERS
 from usm_dyn.errors import ParameterError, VariantError
 from usm_dyn.model import UsmModel
 from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
@@ -85,9 +84,8 @@ def make_controller(name: str, usm: UsmModel, theta0=None, projection: Parameter
                                           projection=projection))
     if name == "nrac" and theta0 is not None:
         return NRAC(usm, NRACGains(theta_hat0=theta0))
-    classes = {c.name: c for c in (InverseDynamics, AIDC, STA, NRAC)}
-    if name in classes:
-        return classes[name].with_thesis_gains(usm)
+    if name in MOTION_CONTROLLERS:
+        return MOTION_CONTROLLERS[name].with_thesis_gains(usm)
     raise VariantError(f"unknown controller {name!r}; expected one of {list(CONTROLLERS)}")
 
 

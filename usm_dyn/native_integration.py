@@ -27,17 +27,35 @@ is done. For CVODES each chunk restarts the BDF history.
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
-import casadi as ca
 import numpy as np
 
 from usm_dyn.errors import UsmError
+
+if TYPE_CHECKING:  # casadi is imported by the steppers only, so that importing usm_dyn stays light
+    import casadi as ca
 
 #: The simulated time between observer calls when there are observers [s].
 OBSERVER_CHUNK = 1.0
 
 
+def segment_edges(breakpoints, t_final: float) -> list[float]:
+    """``[0, b_1, ..., t_final]``: the times where an integration (re)starts, and its end [s]."""
+    return [0.0] + sorted(b for b in breakpoints if 0.0 < b < t_final) + [float(t_final)]
+
+
+def native_stepping(method: str, fixed_step, t_out, breakpoints=()) -> bool:
+    """Whether a generated right-hand side is stepped here rather than by scipy:
+    CVODES always; RK23 at a ``fixed_step`` on which the output times and
+    breakpoints fall (:func:`fixed_step_aligned`)."""
+    return method == "CVODES" or (method == "RK23" and fixed_step is not None
+                                  and fixed_step_aligned(t_out, fixed_step, breakpoints))
+
+
 def _integrator(ode: ca.Function, nz: int, npar: int, grid: np.ndarray, rtol, atol, max_step) -> ca.Function:
+    import casadi as ca
+
     z, p = ca.MX.sym("z", nz), ca.MX.sym("p", npar)
     options = {"reltol": float(rtol), "abstol": float(atol), "max_num_steps": 10**7}
     if np.isfinite(max_step):
@@ -76,7 +94,7 @@ def integrate_cvodes(ode: ca.Function, parameter, z0, t_out, rtol: float, atol: 
     npar = np.size(parameter(0.0))
     if chunk is None and on_step is not None:
         chunk = OBSERVER_CHUNK
-    edges = [0.0] + sorted(b for b in breakpoints if 0.0 < b < t_final) + [t_final]
+    edges = segment_edges(breakpoints, t_final)
     zs, nfev, wall = [], 0, time.perf_counter()
     integrators: dict[tuple, ca.Function] = {}
     for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
@@ -129,19 +147,21 @@ def fixed_step_aligned(t_out, fixed_step: float, breakpoints=()) -> bool:
     """Whether :func:`integrate_fixed_rk23` applies: every output spacing and
     every segment between breakpoints is a whole number of steps."""
     t_out = np.asarray(t_out, dtype=float)
-    t_final = float(t_out[-1])
-    edges = [0.0] + sorted(b for b in breakpoints if 0.0 < b < t_final) + [t_final]
+    edges = segment_edges(breakpoints, float(t_out[-1]))
     return all(_steps(float(b), fixed_step) is not None for b in np.diff(np.union1d(t_out, edges)))
 
 
 def integrate_fixed_rk23(ode: ca.Function, parameter, z0, t_out, fixed_step: float, breakpoints=(), on_step=None,
-                         on_segment=None, chunk: float | None = None):
+                         on_segment=None):
     """Integrate ``z_dot = ode(z, parameter(t))`` at the constant step ``fixed_step`` [s]
     with the Bogacki-Shampine scheme (three evaluations a step) and sample it at ``t_out``.
 
     Arguments and returns as :func:`integrate_cvodes`; the output times and the
-    breakpoints must fall on steps (:func:`fixed_step_aligned`).
+    breakpoints must fall on steps (:func:`fixed_step_aligned`). ``on_step`` is
+    called at every output time, as each output interval ends.
     """
+    import casadi as ca
+
     t_out = np.asarray(t_out, dtype=float)
     if not fixed_step_aligned(t_out, fixed_step, breakpoints):
         raise UsmError("integrate_fixed_rk23: the output times and breakpoints must fall on steps")
@@ -155,9 +175,7 @@ def integrate_fixed_rk23(ode: ca.Function, parameter, z0, t_out, fixed_step: flo
     k3 = ode(zs + (3 * h / 4) * k2, p_sym)
     step = ca.Function("rk23_step", [zs, p_sym], [zs + h * ((2 / 9) * k1 + (1 / 3) * k2 + (4 / 9) * k3)])
     folds: dict[int, ca.Function] = {}
-    if chunk is None and on_step is not None:
-        chunk = OBSERVER_CHUNK
-    points = np.union1d(t_out, [0.0] + sorted(b for b in breakpoints if 0.0 < b < t_final) + [t_final])
+    points = np.union1d(t_out, segment_edges(breakpoints, t_final))
     wanted = set(np.round(t_out, 12))
     edges = set(np.round([0.0] + list(breakpoints), 12))
     out, nfev, wall = [z[None, :].copy()], 0, time.perf_counter()

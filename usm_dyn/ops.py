@@ -116,9 +116,3 @@ def rotation_error_vector(E, ops: Ops = NUMPY):
     Defined for rotations by less than pi."""
     return vee_skew(E, ops) / (2.0 * ops.sqrt(1.0 + E[0, 0] + E[1, 1] + E[2, 2]))
 
-
-def twist_angle(R, axis, ops: Ops = NUMPY):
-    """Angle of the twist of ``R`` about the unit ``axis`` (swing-twist
-    decomposition, the twist's quaternion taken with a scalar part >= 0), in
-    (-pi, pi]: ``2 atan2(axis . vee(R - R^T), 1 + tr R)``."""
-    return 2.0 * ops.atan2(ops.dot(axis, vee_skew(R, ops)), 1.0 + R[0, 0] + R[1, 1] + R[2, 2])

@@ -23,6 +23,7 @@ from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
 
 from usm_dyn.errors import ParameterError, ResultFileError, StateError, UsmError, at_time, require_finite
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
+from usm_dyn.native_integration import integrate_cvodes, integrate_fixed_rk23, native_stepping, segment_edges
 from usm_dyn.observer import RunObserver, step_callback
 from usm_dyn.parameters import positive_number
 from usm_dyn.progress import RunProgress
@@ -377,16 +378,11 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
         if ode is None:
             raise ParameterError("method CVODES integrates a generated right-hand side only: run a compiled "
                                  "closed loop (backend 'compiled', a controller with a generated loop)")
-        from usm_dyn.native_integration import integrate_cvodes
-
         return integrate_cvodes(ode[0], ode[1], z0, t_out, rtol, float(np.min(atol)), max_step, breakpoints,
                                 on_step, on_segment)
-    if ode is not None and method == "RK23" and fixed_step is not None:
-        from usm_dyn.native_integration import fixed_step_aligned, integrate_fixed_rk23
-
-        if fixed_step_aligned(t_out, fixed_step, breakpoints):
-            return integrate_fixed_rk23(ode[0], ode[1], z0, t_out, fixed_step, breakpoints, on_step, on_segment)
-    edges = [0.0] + sorted(b for b in breakpoints if 0.0 < b < t_final) + [float(t_final)]
+    if ode is not None and native_stepping(method, fixed_step, t_out, breakpoints):
+        return integrate_fixed_rk23(ode[0], ode[1], z0, t_out, fixed_step, breakpoints, on_step, on_segment)
+    edges = segment_edges(breakpoints, t_final)
     z = np.asarray(z0, dtype=float)
     ts, zs, nfev, steps = [], [], 0, 0
     wall = time.perf_counter()

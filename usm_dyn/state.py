@@ -22,7 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from scipy.spatial.transform import Rotation
 
 from usm_dyn import ops
 from usm_dyn.errors import StateError
@@ -202,15 +201,14 @@ def euler_xyz(R: np.ndarray) -> np.ndarray:
 
 
 def rotation_from_euler_xyz(angles) -> np.ndarray:
-    """Inverse of :func:`euler_xyz`."""
-    return Rotation.from_euler("XYZ", as_vector(angles, 3, "euler angles")).as_matrix()
+    """Inverse of :func:`euler_xyz` (:func:`usm_dyn.ops.rotation_xyz`, which the generated code evaluates too)."""
+    return ops.rotation_xyz(as_vector(angles, 3, "euler angles"))
 
 
 def quaternion_from_euler_xyz(angles) -> np.ndarray:
     """Scalar-first unit quaternion of :func:`rotation_from_euler_xyz`, with
     ``eta >= 0``: the product ``q_x(phi) q_y(theta) q_z(psi)`` in closed form
-    (scipy's ``Rotation.from_euler`` gives the same, tested, at ~50 times the
-    cost on the interaction controllers' hot path)."""
+    (scipy's ``Rotation.from_euler`` gives the same, tested, at ~50 times the cost)."""
     phi, theta, psi = 0.5 * as_vector(angles, 3, "euler angles")
     cf, sf, ct, st, cp, sp = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta), np.cos(psi), np.sin(psi)
     a0, a1, a2, a3 = cf * ct, sf * ct, cf * st, sf * st  # q_x q_y
