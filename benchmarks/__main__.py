@@ -15,6 +15,8 @@ Sections, all measured in one run:
    generated function in C and from Python; batches, rollouts, derivatives;
    the 100 s thesis-motion run of every controller on both backends (skipped
    with ``--quick``) and the compiled motion report.
+7. The 100 s thesis-valve runs on both backends (skipped with ``--quick``;
+   the numpy runs take minutes each).
 
 The targets of issues 4 and 14 are checked at the end, as hit or missed.
 """
@@ -117,7 +119,8 @@ def scaling_section(number: int) -> dict:
     return rows
 
 
-def render(t: dict, loop: dict | None, scale: dict, functions: list[dict], batch: dict) -> str:
+def render(t: dict, loop: dict | None, scale: dict, functions: list[dict], batch: dict,
+           valve: dict | None = None) -> str:
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
         "# Benchmark results",
@@ -188,6 +191,7 @@ def render(t: dict, loop: dict | None, scale: dict, functions: list[dict], batch
         "",
     ]
     lines += compiled_path.render(functions, batch, loop)
+    lines += compiled_path.render_valve(valve)
     lines += _targets(t, loop)
     return "\n".join(lines) + "\n"
 
@@ -232,17 +236,19 @@ def main(argv=None) -> int:
     parser.add_argument("--number", type=int, default=2000, help="calls per timing repeat (default: %(default)s)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="results file (default: benchmarks/results.md)")
     args = parser.parse_args(argv)
-    print("1/5 per-call cost ...", flush=True)
+    print("1/6 per-call cost ...", flush=True)
     t = per_call_section(args.number)
-    print("2/5 scaling over 5-40 links ...", flush=True)
+    print("2/6 scaling over 5-40 links ...", flush=True)
     scale = scaling_section(args.number)
-    print("3/5 every generated function, in C and from Python ...", flush=True)
+    print("3/6 every generated function, in C and from Python ...", flush=True)
     functions = compiled_path.function_section(args.number)
-    print("4/5 batches, rollouts, derivatives ...", flush=True)
+    print("4/6 batches, rollouts, derivatives ...", flush=True)
     batch = compiled_path.batch_rollout_derivative_section(args.number)
-    print("5/5 thesis-motion, 100 s, every controller and backend ...", flush=True)
+    print("5/6 thesis-motion, 100 s, every controller and backend ...", flush=True)
     loop = None if args.quick else compiled_path.closed_loop_section()
-    text = render(t, loop, scale, functions, batch)
+    print("6/6 thesis-valve, 100 s, every controller and backend ...", flush=True)
+    valve = None if args.quick else compiled_path.valve_section()
+    text = render(t, loop, scale, functions, batch, valve)
     print(text)
     print(f"wrote {write_text_atomic(args.out, text)}")
     return 0

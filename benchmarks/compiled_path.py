@@ -9,6 +9,9 @@
    ``forward_dynamics_derivatives`` against Pinocchio's ``computeABADerivatives``.
 6. The 100 s thesis-motion runs of every controller on both backends, and
    ``usm report thesis-motion --backend compiled``.
+7. The 100 s thesis-valve runs (AIDC alone, IC, FC, and FC on the stuck
+   valve) on both backends: the interaction loops generated with the contact,
+   the valve's inertia and the sensor.
 """
 
 from __future__ import annotations
@@ -220,6 +223,49 @@ def closed_loop_section() -> dict:
         usm_main(["report", "thesis-motion", "--backend", "compiled", "--out", tmp])
         out["report_s"] = time.perf_counter() - start
     return out
+
+
+#: The thesis-valve runs of section 7: (label, controller, stuck).
+VALVE_RUNS = (("AIDC alone", "aidc", False), ("IC", "ic", False), ("FC", "fc", False), ("FC, stuck valve", "fc", True))
+
+
+def valve_section() -> dict:
+    """Section 7: 100 s thesis-valve per controller and backend (the numpy runs take minutes each)."""
+    from usm_dyn.controllers.valve import thesis_valve
+
+    out = {}
+    for label, name, stuck in VALVE_RUNS:
+        for backend in ("compiled", "numpy"):
+            print(f"   thesis-valve {label} on {backend} ...", flush=True)
+            start = time.perf_counter()
+            result = thesis_valve(name, stuck=stuck, backend=backend)
+            out[label, backend] = {"wall_s": time.perf_counter() - start, "integration_s": result.meta["wall_time_s"],
+                                   "method": result.meta["solver"]["method"], "nfev": result.meta["solver"]["nfev"],
+                                   "compiled_loop": result.meta["compiled_loop"],
+                                   "final_angle_rad": float(result.signals["valve_angle"][-1]),
+                                   "peak_moment_Nm": float(np.max(np.abs(result.signals["h_ee"][:, 3])))}
+    return out
+
+
+def render_valve(valve: dict | None) -> list[str]:
+    lines = ["## 7. The 100 s thesis-valve runs", ""]
+    if not valve:
+        return lines + ["Skipped (`--quick`).", ""]
+    lines += ["Wall time includes the loop's setup (the library is cached); the targets are IC and FC at most "
+              "10 s each on the compiled backend. The final angle and the peak valve moment show that both "
+              "backends ran the same loop.", "",
+              "| run | backend | method | compiled loop | wall [s] | integration [s] | RHS evaluations | "
+              "speed-up over numpy | target [s] | verdict | final valve angle [rad] | peak moment [N m] |",
+              "|---|---|---|---|---:|---:|---:|---:|---:|---|---:|---:|"]
+    for (label, backend), r in valve.items():
+        speed = valve[label, "numpy"]["wall_s"] / r["wall_s"]
+        target = 10.0 if backend == "compiled" and label.split(",")[0] in ("IC", "FC") else None
+        verdict = ("**hit**" if r["wall_s"] <= target else "**missed**") if target else "-"
+        lines.append(
+            f"| {label} | {backend} | {r['method']} | {'yes' if r['compiled_loop'] else 'no'} | {r['wall_s']:.2f} | "
+            f"{r['integration_s']:.2f} | {r['nfev']} | {speed:.1f}x | {target if target else '-'} | {verdict} | "
+            f"{r['final_angle_rad']:.5f} | {r['peak_moment_Nm']:.3f} |")
+    return lines + [""]
 
 
 def render(functions: list[dict], batch: dict, loops: dict | None) -> list[str]:

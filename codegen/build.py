@@ -36,6 +36,7 @@ import pinocchio as pin
 
 from usm_dyn.codegen.symbolic import SymbolicUsm
 from usm_dyn.codegen.toolchain import cache_root, compiler
+from usm_dyn.controllers.closed_loop import compose_loop_name
 from usm_dyn.errors import CodegenError
 from usm_dyn.model import UsmModel
 from usm_dyn.storage import write_text_atomic
@@ -43,22 +44,26 @@ from usm_dyn.version import __version__
 
 #: Flags every generated file must compile with (issue 4: embedded C99, libm only).
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
-#: Groups compiled at -O1 instead: long straight-line Jacobians, where -O2 took
+#: Compiled at -O1 instead: long straight-line Jacobians, where -O2 took
 #: four times as long to compile and bought nothing (thesis ``derivatives``:
 #: 125 s at -O2, 30 s at -O1; fd_derivatives 60 against 65 us, xdot_jacobian 66
 #: against 44 us, one run each, in C).
-O1_GROUPS = ("derivatives", "id_loop_jacobian", "aidc_loop_jacobian", "sta_loop_jacobian", "nrac_loop_jacobian")
 
 
 def cflags(group: str) -> tuple[str, ...]:
-    """The compiler flags of a function group's library (:data:`CFLAGS`, :data:`O1_GROUPS`)."""
-    return tuple("-O1" if f == "-O2" and group in O1_GROUPS else f for f in CFLAGS)
+    """The compiler flags of a function group's library (:data:`CFLAGS`; -O1 for
+    ``derivatives`` and every loop's Jacobian, see above)."""
+    o1 = group == "derivatives" or group.endswith("_loop_jacobian")
+    return tuple("-O1" if f == "-O2" and o1 else f for f in CFLAGS)
+
 #: Modules whose source the generated code depends on; their bytes enter the cache key.
 _SOURCES = ("usm_dyn.codegen.symbolic", "usm_dyn.codegen.build", "usm_dyn.codegen.aidc_step",
             "usm_dyn.codegen.closed_loop", "usm_dyn.codegen.derivatives", "usm_dyn.hydrodynamics", "usm_dyn.ops",
             "usm_dyn.controllers.base", "usm_dyn.controllers.tracking", "usm_dyn.controllers.inverse_dynamics",
             "usm_dyn.controllers.aidc", "usm_dyn.controllers.sta", "usm_dyn.controllers.nrac",
-            "usm_dyn.controllers.projection", "usm_dyn.controllers.closed_loop", "usm_dyn.controllers.scenario")
+            "usm_dyn.controllers.projection", "usm_dyn.controllers.closed_loop", "usm_dyn.controllers.scenario",
+            "usm_dyn.controllers.allocation", "usm_dyn.controllers.outer_loop", "usm_dyn.controllers.impedance",
+            "usm_dyn.controllers.force", "usm_dyn.controllers.registry", "usm_dyn.contact", "usm_dyn.sensor")
 
 
 def prefix_of(usm: UsmModel) -> str:
@@ -136,8 +141,8 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
             {"x_dot": ca.vertcat(sym.configuration_rate(x, gamma), zeta_dot())},
         ),
         "aidc_step": lambda: [aidc_step_function(usm, sym, pre + "aidc_step")],
-        **{loop: functools.partial(_loop, usm, sym, pre, loop, "loop") for loop in LOOPS},
-        **{loop + "_jacobian": functools.partial(_loop, usm, sym, pre, loop, "jacobian") for loop in LOOPS},
+        **{loop: functools.partial(_loop, usm, sym, pre, loop, "loop") for loop in ALL_LOOPS},
+        **{loop + "_jacobian": functools.partial(_loop, usm, sym, pre, loop, "jacobian") for loop in ALL_LOOPS},
         "derivatives": lambda: derivative_functions(sym, pre),  # fd_derivatives and xdot_jacobian
         "steps": lambda: step_functions(sym, pre),  # rk4_step and euler_step
     }
@@ -155,14 +160,31 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
 #: thesis, 3 min at -O1), so it is built only when a run asks for it.
 LOOPS: dict[str, str] = {"id_loop": "id", "aidc_loop": "aidc", "sta_loop": "sta", "nrac_loop": "nrac"}
 
+#: The generated interaction loops (thesis ch. 5): every motion loop inside
+#: every outer loop (or none), on spec §6's valve and wall or in free motion,
+#: by name -> ``(motion loop, outer loop key or None, contact key)``
+#: (:func:`usm_dyn.codegen.closed_loop.compose_loop_name`). Built on first use only.
+INTERACTION_LOOPS: dict[str, tuple[str, str | None, str]] = {
+    compose_loop_name(loop, outer, contact): (loop, outer, contact)
+    for loop in LOOPS for outer in (None, "ic", "fc_rate", "fc_position") for contact in ("valve_wall", "")
+    if outer is not None or contact
+}
+
+
+#: Every generated loop: the motion loops, then the interaction loops.
+ALL_LOOPS: tuple[str, ...] = (*LOOPS, *INTERACTION_LOOPS)
+
 
 def _loop(usm: UsmModel, sym: SymbolicUsm, prefix: str, loop: str, part: str) -> list[ca.Function]:
     from usm_dyn.codegen.closed_loop import loop_functions
-    from usm_dyn.controllers.registry import MOTION_CONTROLLERS
+    from usm_dyn.controllers.registry import CONTACTS, MOTION_CONTROLLERS, OUTER_LOOPS
 
-    cls = MOTION_CONTROLLERS[LOOPS[loop]]
-    # The thesis's gains give the parameters' shapes; their values are inputs.
-    return loop_functions(sym, cls.with_thesis_gains(usm), prefix, part)
+    motion, outer, contact = INTERACTION_LOOPS.get(loop, (loop, None, None))
+    cls = MOTION_CONTROLLERS[LOOPS[motion]]
+    # The default gains and parameters give the inputs' shapes; their values are inputs.
+    outer_loop = None if outer is None else OUTER_LOOPS[outer]()
+    return loop_functions(sym, cls.with_thesis_gains(usm), prefix, part, outer_loop,
+                          None if contact is None else CONTACTS[contact]())
 
 
 #: The generated functions in groups, each compiled into a library of its own
@@ -173,8 +195,8 @@ GROUPS: dict[str, tuple[str, ...]] = {
               "aidc_step"),
     "derivatives": ("derivatives",),
     "steps": ("steps",),
-    **{loop: (loop,) for loop in LOOPS},
-    **{loop + "_jacobian": (loop + "_jacobian",) for loop in LOOPS},
+    **{loop: (loop,) for loop in ALL_LOOPS},
+    **{loop + "_jacobian": (loop + "_jacobian",) for loop in ALL_LOOPS},
 }
 
 

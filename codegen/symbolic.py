@@ -64,6 +64,10 @@ class CasadiOps(Ops):
         return ca.vertcat(*parts)
 
     @staticmethod
+    def outer(a, b):
+        return a @ b.T
+
+    @staticmethod
     def matrix(rows):
         return ca.vertcat(*[ca.horzcat(*row) for row in rows])
 
@@ -421,10 +425,23 @@ class SymbolicUsm:
         f, mu = R.T @ h_ee[:3], R.T @ h_ee[3:]
         return ca.vertcat(f, ca.cross(ca.DM(self.ee_p), f) + mu)
 
-    def forward_dynamics(self, x, u_T, u_J, h_ee, theta, current) -> ca.SX:
+    def forward_dynamics(self, x, u_T, u_J, h_ee, theta, current, ee_inertia=None, ee_acceleration=False):
         """``zeta_dot`` of thesis (2.48) by the articulated-body algorithm
         (Featherstone 2008, table 7.1) with added mass in each link's
-        inertia and every other term as an external wrench: O(n), no M^-1."""
+        inertia and every other term as an external wrench: O(n), no M^-1.
+
+        Args:
+            ee_inertia: A rotational inertia ``Lambda_o`` (3x3, inertial
+                frame) [kg m^2] that the end-effector carries (a gripped
+                valve, :mod:`usm_dyn.contact`): its moment ``Lambda_o
+                omega_ee_dot`` joins ``h_ee``. It enters the end-effector
+                link's articulated inertia as ``R^T Lambda_o R`` on the
+                angular block, which is ``J_w^T blockdiag(0, Lambda_o) J_w``
+                in the mass matrix, as :meth:`UsmModel.forward_dynamics
+                <usm_dyn.model.UsmModel.forward_dynamics>` puts it.
+            ee_acceleration: Also return ``omega_ee_dot``, the end-effector's
+                angular acceleration in the inertial frame [rad/s^2].
+        """
         kin = self.kinematics(x)
         zeta = x[self.nq :]
         n = len(self.links)
@@ -442,6 +459,8 @@ class SymbolicUsm:
             if i in drag:
                 p += drag[i] @ theta
             IA.append(ca.SX(ca.DM(Y)))
+            if ee_inertia is not None and i == self.ee_link:
+                IA[i][3:, 3:] = IA[i][3:, 3:] + kin.R[i].T @ ee_inertia @ kin.R[i]
             pA.append(p)
             c.append(None if link.parent < 0 else motion_cross(nu, self._S(link) * zeta[link.iv]))
         U, D, u = [None] * n, [None] * n, [None] * n
@@ -466,6 +485,9 @@ class SymbolicUsm:
             qdd = (u[i] - ca.dot(U[i], ai)) / D[i]
             a[i] = ai + self._S(link) * qdd
             zeta_dot[link.iv] = qdd
+        if ee_acceleration:
+            # The angular part of a body's spatial acceleration in its own frame is its omega_dot.
+            return ca.vertcat(*zeta_dot), kin.R[self.ee_link] @ a[self.ee_link][3:]
         return ca.vertcat(*zeta_dot)
 
     def configuration_rate(self, x, gamma) -> ca.SX:

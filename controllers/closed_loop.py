@@ -21,6 +21,13 @@ the end-effector reference asks (``J(x_d) zeta_d = eta_ee_d_dot``),
 (the reference's acceleration and Pinocchio's Jacobian time variation).
 ``ik_at="actual"`` evaluates it at the plant's configuration instead, as the
 thesis's block diagram can also be read.
+
+On the compiled backend the whole right-hand side, motion or interaction
+loop alike, runs as one generated function (:attr:`ClosedLoop.compiled`;
+:mod:`usm_dyn.codegen.closed_loop`), evaluated from the same law, contact,
+sensor and outer-loop methods as this module's Python path. The inputs that
+depend on time (the reference, a desired wrench, a valve's lock) are
+evaluated here at each call (:func:`time_input_values`).
 """
 
 from __future__ import annotations
@@ -126,9 +133,11 @@ class ClosedLoop:
     @property
     def compiled(self) -> bool:
         """Whether the right-hand side, its Jacobian and the recorded signals run
-        as generated functions (compiled backend, a controller with a ``loop``,
-        its parameters of the generated shapes, IK at the desired
-        configuration, no outer loop or contact; see :mod:`usm_dyn.codegen.closed_loop`)."""
+        as generated functions: compiled backend, a controller with a ``loop``
+        and its parameters of the generated shapes (not AIDC with a modelled
+        valve), IK at the desired configuration, and, with an interaction
+        loop, a generated outer loop and contact (:data:`usm_dyn.codegen.build.INTERACTION_LOOPS`)
+        and a noise-free sensor; see :mod:`usm_dyn.codegen.closed_loop`."""
         return self._compiled is not None
 
     @property
@@ -334,8 +343,14 @@ class ClosedLoop:
             on_step = step_callback((bar, *observers), self.plant_state, self.signals)
             jac = self._compiled.jacobian if self._compiled is not None and self._compiled.has_jacobian else None
             ode = None
-            if self._compiled is not None and (method == "CVODES" or (method == "RK23" and fixed_step is not None)):
-                ode = (self._compiled.ode_function(), self.reference)
+            if method == "CVODES" and self._compiled is not None and not self._compiled.piecewise_constant:
+                raise ParameterError(
+                    "method CVODES holds the loop's time-dependent inputs constant between breakpoints, but this "
+                    "loop's reference or desired wrench moves between them (a ramp): use an implicit scipy method "
+                    "(BDF), which steps the same generated loop")
+            if (self._compiled is not None and self._compiled.piecewise_constant
+                    and (method == "CVODES" or (method == "RK23" and fixed_step is not None))):
+                ode = (self._compiled.ode_function(), self._compiled.time_parameter)
             t, Z, nfev, wall = integrate(
                 self.rhs, z0, t_final, method, rtol, atol_z, max_step, dt_out,
                 breakpoints=self.breakpoints, fixed_step=fixed_step, on_step=on_step, on_segment=self.begin_segment,
@@ -366,6 +381,47 @@ class ClosedLoop:
         return SimulationResult(t=t, x=X, layout=L, meta=meta, signals=signals)
 
 
+def compose_loop_name(controller_loop: str, outer_key: str | None = None, contact_key: str | None = None) -> str:
+    """``aidc_loop`` + ``ic`` + ``valve_wall`` -> ``aidc_ic_valve_wall_loop``:
+    the name of a generated loop from its parts (no parts: the motion loop's own)."""
+    if outer_key is None and contact_key is None:
+        return controller_loop
+    parts = [controller_loop.removesuffix("_loop"), outer_key, contact_key]
+    return "_".join(p for p in parts if p) + "_loop"
+
+
+def loop_name(controller: Controller, outer: OuterLoop | None = None, contact: Contact | None = None) -> str | None:
+    """The generated loop of a controller inside an outer loop, with a contact
+    (None: the controller has none)."""
+    if controller.loop is None:
+        return None
+    return compose_loop_name(controller.loop, None if outer is None else outer.key,
+                             None if contact is None else contact.key)
+
+
+def time_input_values(reference, outer: OuterLoop | None, contact: Contact | None, t: float) -> dict:
+    """The time-dependent inputs of a loop at ``t`` [s], by input name, in the
+    generated functions' order: ``r``, the outer loop's exogenous inputs
+    (prefixed ``outer_``) and the contact's time inputs."""
+    out = {"r": reference(t)}
+    if outer is not None:
+        out.update({"outer_" + k: v for k, v in outer.exogenous(t).items()})
+    if contact is not None:
+        out.update(contact.time_inputs(t))
+    return out
+
+
+def interaction_constants(outer: OuterLoop | None, contact: Contact | None, sensor) -> dict:
+    """The constant inputs of an interaction loop, by name: the sensor's
+    ``tau_s`` [s], the contact's parameters and the outer loop's (prefixed ``outer_``)."""
+    if contact is None:
+        return {}
+    out = {"tau_s": sensor.params.time_constant, **contact.parameters()}
+    if outer is not None:
+        out.update({"outer_" + k: v for k, v in outer.parameters().items()})
+    return out
+
+
 def recorded_extras(controller: Controller, plant, x, signals: dict) -> dict:
     """What a run records beyond the law's signals: the end-effector pose
     ``eta_ee`` [m, rad] and, for AIDC, the plant's true damping ``D_true =
@@ -379,33 +435,39 @@ def recorded_extras(controller: Controller, plant, x, signals: dict) -> dict:
 
 class _CompiledLoop:
     """The generated ``<loop>_rhs``, ``<loop>_signals`` and ``<loop>_jacobian``
-    of a loop (:mod:`usm_dyn.codegen.closed_loop`), with every constant input bound once."""
+    of a loop (:mod:`usm_dyn.codegen.closed_loop`), with every constant input
+    bound once; the time-dependent inputs (:func:`time_input_values`) are
+    evaluated at each call."""
 
     @classmethod
     def of(cls, loop: ClosedLoop) -> "_CompiledLoop | None":
         """The compiled loop of ``loop``, or None where it does not apply."""
         plant, ctrl = loop.plant, loop.controller
         if (not hasattr(plant, "library_of") or ctrl.loop is None or loop.ik_at != "desired"
-                or loop.outer is not None or loop.contact is not None
+                or (loop.sensor is not None and loop.sensor.noisy)
                 or getattr(ctrl.usm, "library", None) is not plant.library):
             return None
-        lib = plant.library_of(ctrl.loop)
+        name = loop_name(ctrl, loop.outer, loop.contact)
+        if name not in plant.function_groups():  # e.g. a contact of other terms
+            return None
         fg = loop.ref_filter.gains
         M_inv = np.linalg.inv(fg.M_d)
         w_inv = np.ones(plant.nv) if loop.ik.weights is None else 1.0 / np.array(loop.ik.weights)
-        fixed = (plant.theta, plant.current, ctrl.usm.theta, ctrl.usm.current, loop.quaternion_gain,
-                 M_inv @ fg.G_d, M_inv @ fg.D_d, w_inv, loop.ik.damping)
-        # The law's parameters must be the generated inputs after z, r and the
-        # fixed ones, by name and shape (e.g. AIDC with a modelled valve has
-        # more: it stays in Python).
-        generated = {n: (rows, cols) for n, rows, cols in lib.function(ctrl.loop + "_rhs").inputs[2 + len(fixed):]}
-        if generated != {k: parameter_shape(v) for k, v in ctrl.parameters.items()}:
+        constants = {"theta": plant.theta, "current": plant.current, "theta_model": ctrl.usm.theta,
+                     "current_model": ctrl.usm.current, "gamma": loop.quaternion_gain, "A_f": M_inv @ fg.G_d,
+                     "B_f": M_inv @ fg.D_d, "w_inv": w_inv, "mu": loop.ik.damping,
+                     **interaction_constants(loop.outer, loop.contact, loop.sensor), **ctrl.parameters}
+        times = time_input_values(loop.reference, loop.outer, loop.contact, 0.0)
+        # The generated constants must be these, by name and shape (e.g. AIDC
+        # with a modelled valve has more: it stays in Python).
+        lib = plant.library_of(name)
+        generated = lib.function(name + "_rhs").inputs[1 + len(times):]
+        if {n: (r, c) for n, r, c in generated} != {k: parameter_shape(v) for k, v in constants.items()}:
             return None
-        jacobian_lib = plant.library_of(ctrl.loop + "_jacobian") if loop.exact_jacobian else None
-        return cls(loop, lib, (*fixed, *ctrl.parameters.values()), jacobian_lib)
+        jacobian_lib = plant.library_of(name + "_jacobian") if loop.exact_jacobian else None
+        return cls(loop, name, lib, tuple(constants[n] for n, _, _ in generated), jacobian_lib)
 
-    def __init__(self, loop: ClosedLoop, lib, constants: tuple, jacobian_lib=None):
-        name = loop.controller.loop
+    def __init__(self, loop: ClosedLoop, name: str, lib, constants: tuple, jacobian_lib=None):
         self._lib, self._name, self._constants = lib, name, constants
         self._nz = sum(loop._sizes)
         self._rhs = lib.function(name + "_rhs").bind(*constants)
@@ -413,39 +475,61 @@ class _CompiledLoop:
         self.has_jacobian = jacobian_lib is not None
         self._jac = jacobian_lib.function(name + "_jacobian").bind(*constants) if self.has_jacobian else None
         self._names = [n for n, _, _ in self._signals.outputs]
-        self._reference = loop.reference
+        self._scalars = [n for n, r, c in self._signals.outputs if (r, c) == (1, 1)]  # recorded as floats, as numpy's
+        self._parts = (loop.reference, loop.outer, loop.contact)
+        self._sizes = [int(np.size(v)) for v in self._time_inputs(0.0)]
+        #: Whether the time-dependent inputs are constant between breakpoints,
+        #: so that a native stepper may hold them there (:func:`usm_dyn.native_integration`).
+        self.piecewise_constant = (getattr(loop.reference, "piecewise_constant", False)
+                                   and (loop.outer is None or loop.outer.piecewise_constant_inputs))
+
+    @property
+    def name(self) -> str:
+        """The generated loop's name (:func:`loop_name`)."""
+        return self._name
+
+    def _time_inputs(self, t: float) -> list:
+        return list(time_input_values(*self._parts, t).values())
+
+    def time_parameter(self, t: float) -> np.ndarray:
+        """The time-dependent inputs at ``t`` [s], flattened into one vector (the ``p`` of :meth:`ode_function`)."""
+        return np.concatenate([np.ravel(v) for v in self._time_inputs(t)])
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
-        return self._rhs(z, self._reference(t))[0]
+        return self._rhs(z, *self._time_inputs(t))[0]
 
     def ode_function(self) -> ca.Function:
-        """``(z, r) -> z_dot``: the generated right-hand side as a casadi
-        Function calling the library in C, for CVODES (:mod:`usm_dyn.native_integration`).
-        Its Jacobian is casadi's forward differences, in C."""
+        """``(z, p) -> z_dot`` with ``p`` the :meth:`time_parameter`: the
+        generated right-hand side as a casadi Function calling the library in C,
+        for CVODES (:mod:`usm_dyn.native_integration`). Its Jacobian is casadi's
+        forward differences, in C."""
         ext = ca.external(self._lib.manifest["prefix"] + self._name + "_rhs", self._lib.path,
                           {"enable_fd": True, "fd_method": "forward"})
-        z, r = ca.MX.sym("z", self._nz), ca.MX.sym("r", 6)
+        z, p = ca.MX.sym("z", self._nz), ca.MX.sym("p", sum(self._sizes))
+        parts = ca.vertsplit(p, np.cumsum([0, *self._sizes]).tolist())
         constants = [ca.DM(np.asarray(c, dtype=float)) for c in self._constants]
-        return ca.Function("loop_ode", [z, r], [ext(z, r, *constants)])
+        return ca.Function("loop_ode", [z, p], [ext(z, *parts, *constants)])
 
     def jacobian(self, t: float, z: np.ndarray) -> np.ndarray:
-        r = self._reference(t)
-        J = self._jac(z, r)[0]
+        inputs = self._time_inputs(t)
+        J = self._jac(z, *inputs)[0]
         if np.all(np.isfinite(J)):
             return J
         # A law's norm at exactly zero (NRAC's |s| at rest) has no derivative
         # there: forward differences of the generated right-hand side instead.
-        f0 = self._rhs(z, r)[0]
+        f0 = self._rhs(z, *inputs)[0]
         J = np.empty((f0.size, z.size))
         for k in range(z.size):
             h = 1e-7 * max(1.0, abs(z[k]))
             zk = z.copy()
             zk[k] += h
-            J[:, k] = (self._rhs(zk, r)[0] - f0) / h
+            J[:, k] = (self._rhs(zk, *inputs)[0] - f0) / h
         return J
 
     def signals(self, t: float, z: np.ndarray) -> dict:
-        out = dict(zip(self._names, self._signals(z, self._reference(t)), strict=True))
+        out = dict(zip(self._names, self._signals(z, *self._time_inputs(t)), strict=True))
+        for k in self._scalars:
+            out[k] = float(out[k][0])
         sv = np.linalg.svd(out.pop("B_b"), compute_uv=False)
         out["cond_B_b"] = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
         return out

@@ -114,6 +114,9 @@ class WrenchProfile:
             return 0.5 * (1.0 + np.cos(s)), -0.5 * a * np.sin(s)
         return (1.0 if self.t_rise + self.rise_time <= t <= self.t_fall else 0.0), 0.0
 
+    #: h_d moves between breakpoints.
+    piecewise_constant: ClassVar[bool] = False
+
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """``(h_d, h_d_dot)`` [N, N m; N/s, N m/s]."""
         s, s_dot = self._shape(t)
@@ -150,6 +153,8 @@ class ConstantWrench:
         if v.size != 6 or not np.all(np.isfinite(v)):
             raise ParameterError(f"constant wrench: expected 6 finite values [N, N m], got {self.value!r}")
         object.__setattr__(self, "value", tuple(v.tolist()))
+
+    piecewise_constant: ClassVar[bool] = True
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         return np.array(self.value), np.zeros(6)
@@ -191,6 +196,14 @@ class ForceImpedanceControl(ImpedanceControl):
     @property
     def breakpoints(self) -> tuple[float, ...]:
         return self.wrench.breakpoints
+
+    @property
+    def key(self) -> str:
+        return f"{self.name}_{self.law_name}"
+
+    @property
+    def piecewise_constant_inputs(self) -> bool:
+        return self.wrench.piecewise_constant
 
     def law_parameters(self) -> dict:
         """The impedance gains, and the force gains as ``F_P``, ``F_I``."""

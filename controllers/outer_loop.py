@@ -176,6 +176,16 @@ class OuterLoop(ABC):
         """Times at which the law's inputs change discontinuously [s]."""
         return ()
 
+    @property
+    def key(self) -> str:
+        """The law's part of a generated loop's name (:mod:`usm_dyn.codegen.closed_loop`)."""
+        return self.name
+
+    @property
+    def piecewise_constant_inputs(self) -> bool:
+        """Whether :meth:`exogenous` is constant between breakpoints."""
+        return True
+
     @abstractmethod
     def initial_law_state(self, eta_ee0: np.ndarray) -> np.ndarray:
         """The law's states at t = 0 such that its output is ``eta_ee0``."""

@@ -9,6 +9,7 @@ acceleration is algebraic in that state, so the IK derivative is exact.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -78,6 +79,9 @@ class StepReference:
         if not np.isfinite(self.t_step) or self.t_step < 0:
             raise ParameterError(f"step reference t_step: expected a time >= 0, got {self.t_step!r}")
 
+    #: r is constant between breakpoints (a compiled loop may then be stepped natively).
+    piecewise_constant: ClassVar[bool] = True
+
     def __call__(self, t: float) -> np.ndarray:
         return np.array(self.after if t >= self.t_step else self.before)
 
@@ -113,6 +117,9 @@ class RampReference:
             raise ParameterError(
                 f"ramp reference: expected 0 <= t_start < t_end [s], got {self.t_start!r}, {self.t_end!r}"
             )
+
+    #: r moves between breakpoints.
+    piecewise_constant: ClassVar[bool] = False
 
     def __call__(self, t: float) -> np.ndarray:
         w = min(max((t - self.t_start) / (self.t_end - self.t_start), 0.0), 1.0)

@@ -375,6 +375,78 @@ def test_compiled_closed_loop_matches_numpy(name):
         close(a.signals[key], b.signals[key], 1e-9)
 
 
+def _interaction_pair(make_outer, stuck_time: float | None, reference):
+    """Numpy and compiled loops of AIDC inside ``make_outer()`` on the spec §6
+    valve and wall (small chain; the valve placed at its end-effector's start)."""
+    from usm_dyn.contact import thesis_valve_contact
+    from usm_dyn.controllers.aidc import AIDC, DRAG_BOX, AIDCGains
+
+    loops = {}
+    for backend in ("numpy", "compiled"):
+        plant = usm_dyn.from_chain(LOOP_ROBOTS["id"], backend=backend)
+        aidc = AIDC(plant, AIDCGains.thesis(plant.n_joints, projection=DRAG_BOX))
+        contact = thesis_valve_contact(stuck_time)
+        loops[backend] = ClosedLoop(plant, aidc, reference, outer=make_outer(), contact=contact)
+    return loops
+
+
+@pytest.mark.parametrize("outer", ["ic", "fc_rate"])
+def test_compiled_interaction_loop_matches_numpy(outer):
+    """AIDC inside impedance control (a step of roll, the valve locking at
+    0.2 s) and inside rate-form force control (spec §6's rising moment, scaled
+    to the short run), with the valve's inertia, its viscosity and lock, the
+    wall and the sensor, generated (``aidc_<outer>_valve_wall_loop``) against
+    the Python loop on numpy: the right-hand side and every signal at
+    perturbed states, before and after the lock, then a run. IC's inputs are
+    piecewise constant, so it runs in CVODES against scipy's BDF on numpy, to
+    the tolerances; FC's desired wrench moves, so both run fixed 1 ms RK23 steps."""
+    from usm_dyn.controllers.force import RateForceControl, WrenchProfile
+    from usm_dyn.controllers.impedance import ImpedanceControl
+
+    if outer == "ic":
+        reference, stuck, make_outer = StepReference((0.0, 0.0, 0.0, 0.3, 0.0, 0.0), 0.05), 0.2, ImpedanceControl
+    else:
+        reference, stuck = StepReference((0.0,) * 6, 0.0), None
+
+        def make_outer():
+            return RateForceControl(WrenchProfile((0.0, 0.0, 0.0, 20.0, 0.0, 0.0), 0.02, 0.1, 0.2, 0.1))
+    loops = _interaction_pair(make_outer, stuck, reference)
+    num, comp = loops["numpy"], loops["compiled"]
+    assert comp.compiled and not num.compiled
+    assert comp._compiled.name == f"aidc_{outer}_valve_wall_loop"
+    x0 = state_with_ee_at(num.plant, thesis_initial_joints(num.plant))
+    z0 = num.initial_state(x0)
+    rng = np.random.default_rng(5)
+    L = num.plant.layout
+    for loop in loops.values():
+        loop.contact.term("valve").lock_at(0.05)
+    for t in (0.03, 0.1, 0.25):
+        z = z0 + 0.02 * rng.standard_normal(z0.size)
+        z[L.p] /= np.linalg.norm(z[L.p])
+        z_dot, _, expected = num.evaluate(t, z)
+        expected.update(num.signals(t, z))
+        close(comp.rhs(t, z), z_dot, 1e-9)
+        got = comp.signals(t, z)
+        assert sorted(got) == sorted(expected)
+        for key in expected:
+            close(got[key], expected[key], 1e-9)
+    if outer == "ic":
+        a = comp.run(x0, 0.4, method="CVODES", rtol=1e-9, atol=1e-11, dt_out=0.05)
+        b = num.run(x0, 0.4, method="BDF", rtol=1e-9, atol=1e-11, dt_out=0.05)
+        assert a.meta["solver"]["stepping"] == "native"
+        tol = 1e-6
+    else:
+        a, b = (loop.run(x0, 0.4, method="RK23", fixed_step=1e-3, dt_out=0.05) for loop in (comp, num))
+        tol = 1e-9
+    assert np.max(np.abs(b.signals["h_ee"][:, 3])) > 0.02  # the valve was turned
+    locks = [run.meta["contact"][0]["lock_angle"] for run in (a, b)]
+    assert locks == [None, None] if stuck is None else locks[0] == pytest.approx(locks[1], abs=1e-6)
+    close(a.x, b.x, tol)
+    assert sorted(a.signals) == sorted(b.signals)
+    for key in b.signals:
+        close(a.signals[key], b.signals[key], tol)
+
+
 def test_cli_codegen_writes_sources(tmp_path, capsys):
     from usm_dyn.cli import main
 

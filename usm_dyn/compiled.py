@@ -118,6 +118,10 @@ class CompiledUsmModel(UsmModel):
             self._libraries[group] = codegen_library(self, self._cache_dir, group)
         return self._libraries[group]
 
+    def function_groups(self) -> tuple[str, ...]:
+        """The names of every generated function group (:data:`usm_dyn.codegen.build.GROUPS`)."""
+        return tuple(_codegen().GROUPS)
+
     def _derivative_function(self, name):
         if name not in self._derivatives:
             self._derivatives[name] = self.library_of("derivatives").function(name).bind(self._theta, self._current)

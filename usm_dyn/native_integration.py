@@ -14,7 +14,9 @@ through ``casadi.external``) is integrated by one of two steppers:
   ``fold`` of steps: the same scheme, stepped in casadi's virtual machine
   over the C function. The output times must fall on steps.
 
-Between two breakpoints the parameter ``p`` (the reference pose) is constant;
+Between two breakpoints the parameter ``p`` (the reference pose, and what a
+contact latched) is constant, and is read inside the segment, at its
+midpoint, so that a value that changes at a breakpoint is the one after it;
 the integration restarts at every breakpoint, as
 :func:`usm_dyn.simulation.integrate` does.
 
@@ -69,7 +71,7 @@ def integrate_cvodes(ode: ca.Function, parameter, z0, t_out, rtol: float, atol: 
 
     Args:
         ode: ``(z, p) -> z_dot``, a casadi Function.
-        parameter: ``t -> p``, constant between breakpoints (evaluated at each segment's start).
+        parameter: ``t -> p``, constant between breakpoints (evaluated at each segment's midpoint).
         z0: Initial state at ``t = 0``.
         t_out: Output times, increasing, from 0 [s]; the last is the final time.
         rtol: Relative tolerance.
@@ -100,7 +102,7 @@ def integrate_cvodes(ode: ca.Function, parameter, z0, t_out, rtol: float, atol: 
     for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
         if on_segment is not None:
             on_segment(a, z)
-        p = np.asarray(parameter(a), dtype=float)
+        p = np.asarray(parameter(0.5 * (a + b)), dtype=float)
         last = k == len(edges) - 2
         t_seg = t_out[(t_out >= a) & ((t_out <= b) if last else (t_out < b))]
         if t_seg.size and t_seg[0] == a:
@@ -190,7 +192,7 @@ def integrate_fixed_rk23(ode: ca.Function, parameter, z0, t_out, fixed_step: flo
         if n not in folds:
             folds[n] = step.fold(n)
         try:
-            z = np.array(folds[n](z, np.asarray(parameter(float(a)), dtype=float))).ravel()
+            z = np.array(folds[n](z, np.asarray(parameter(0.5 * float(a + b)), dtype=float))).ravel()
         except RuntimeError as exc:
             raise UsmError(f"integration failed between t = {a:.6g} s and {b:.6g} s (RK23 in casadi): "
                            f"{str(exc).splitlines()[-1][:300]}") from None

@@ -48,6 +48,11 @@ class Ops:
         return np.concatenate([np.atleast_1d(p) for p in parts])
 
     @staticmethod
+    def outer(a, b):
+        """Outer product ``a b^T`` of two vectors."""
+        return np.outer(a, b)
+
+    @staticmethod
     def matrix(rows):
         """A matrix from rows of scalars (or expressions)."""
         return np.array(rows, dtype=float)

@@ -64,6 +64,12 @@ class SensorParameters:
             raise ParameterError(f"sensor seed: expected an integer >= 0, got {self.seed!r}")
 
 
+def filter_rate(h_in, h_m, time_constant):
+    """``h_m_dot = (h_in - h_m) / tau_s`` of the low-pass filter [N/s, N m/s]
+    (``h_in`` the true wrench plus noise), for numpy arrays or casadi expressions."""
+    return (h_in - h_m) / time_constant
+
+
 class ForceTorqueSensor:
     """The sensor of this module; ``n_states = 6`` (the filtered wrench ``h_m``)."""
 
@@ -91,9 +97,14 @@ class ForceTorqueSensor:
         w = s - k
         return self._std * ((1.0 - w) * self._samples(k) + w * self._samples(k + 1))
 
+    @property
+    def noisy(self) -> bool:
+        """Whether the measurement has noise."""
+        return self._noisy
+
     def rate(self, t: float, h_ee: np.ndarray, h_m: np.ndarray) -> np.ndarray:
         """``h_m_dot`` [N/s, N m/s] from the true wrench ``h_ee`` and the filter state ``h_m``."""
-        return (h_ee + self.noise(t) - h_m) / self.params.time_constant
+        return filter_rate(h_ee + self.noise(t), h_m, self.params.time_constant)
 
     def initial_state(self) -> np.ndarray:
         return np.zeros(6)
