@@ -17,6 +17,8 @@ Sections, all measured in one run:
    with ``--quick``) and the compiled motion report.
 7. The 100 s thesis-valve runs on both backends (skipped with ``--quick``;
    the numpy runs take minutes each).
+8. One thrust allocation, ``pinv`` against the QP of spec §9
+   (:mod:`benchmarks.allocation`).
 
 The targets of issues 4 and 14 are checked at the end, as hit or missed.
 """
@@ -37,7 +39,7 @@ import numpy as np
 import pinocchio as pin
 
 import usm_dyn
-from benchmarks import compiled_path, peers
+from benchmarks import allocation, compiled_path, peers
 from benchmarks.timing import per_call_us, power_law, random_states
 from usm_dyn.codegen.binding import Library
 from usm_dyn.codegen.build import build_functions, compile_shared, generate
@@ -120,7 +122,7 @@ def scaling_section(number: int) -> dict:
 
 
 def render(t: dict, loop: dict | None, scale: dict, functions: list[dict], batch: dict,
-           valve: dict | None = None) -> str:
+           valve: dict | None = None, alloc: list[dict] | None = None) -> str:
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
         "# Benchmark results",
@@ -192,6 +194,7 @@ def render(t: dict, loop: dict | None, scale: dict, functions: list[dict], batch
     ]
     lines += compiled_path.render(functions, batch, loop)
     lines += compiled_path.render_valve(valve)
+    lines += allocation.render_allocation(alloc) if alloc else []
     lines += _targets(t, loop)
     return "\n".join(lines) + "\n"
 
@@ -236,19 +239,21 @@ def main(argv=None) -> int:
     parser.add_argument("--number", type=int, default=2000, help="calls per timing repeat (default: %(default)s)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="results file (default: benchmarks/results.md)")
     args = parser.parse_args(argv)
-    print("1/6 per-call cost ...", flush=True)
+    print("1/7 per-call cost ...", flush=True)
     t = per_call_section(args.number)
-    print("2/6 scaling over 5-40 links ...", flush=True)
+    print("2/7 scaling over 5-40 links ...", flush=True)
     scale = scaling_section(args.number)
-    print("3/6 every generated function, in C and from Python ...", flush=True)
+    print("3/7 every generated function, in C and from Python ...", flush=True)
     functions = compiled_path.function_section(args.number)
-    print("4/6 batches, rollouts, derivatives ...", flush=True)
+    print("4/7 batches, rollouts, derivatives ...", flush=True)
     batch = compiled_path.batch_rollout_derivative_section(args.number)
-    print("5/6 thesis-motion, 100 s, every controller and backend ...", flush=True)
+    print("5/7 thesis-motion, 100 s, every controller and backend ...", flush=True)
     loop = None if args.quick else compiled_path.closed_loop_section()
-    print("6/6 thesis-valve, 100 s, every controller and backend ...", flush=True)
+    print("6/7 thesis-valve, 100 s, every controller and backend ...", flush=True)
     valve = None if args.quick else compiled_path.valve_section()
-    text = render(t, loop, scale, functions, batch, valve)
+    print("7/7 thrust allocation ...", flush=True)
+    alloc = allocation.allocation_section(args.number)
+    text = render(t, loop, scale, functions, batch, valve, alloc)
     print(text)
     print(f"wrote {write_text_atomic(args.out, text)}")
     return 0

@@ -60,7 +60,8 @@ def cases(usm: UsmModel, n: int = 3, seed: int = SEED) -> list[dict]:
         theta_hat[rng.integers(4)] = DRAG_BOX.lower[0] - 0.3 * DRAG_BOX.width[0]
         errors = tracking_errors(usm.layout, x, x_d, zeta_d_dot)
         ctrl = controller.control(ControlContext(0.0, x, x_d, zeta_d_dot, errors), theta_hat)
-        u_T, u_J, tau_c, _ = allocation.allocate(usm.thrust_matrix(x), ctrl.tau)
+        a = allocation.allocate(usm.thrust_matrix(x), ctrl.tau)
+        u_T, u_J, tau_c = a.u_T, a.u_J, a.tau_c
         out.append({
             "function": "aidc_step",
             "inputs": [("x", x), ("x_d", x_d), ("zeta_d_dot", zeta_d_dot), ("theta_hat", theta_hat),

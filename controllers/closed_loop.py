@@ -32,25 +32,29 @@ evaluated here at each call (:func:`time_input_values`).
 
 from __future__ import annotations
 
+import bisect
 import time
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+from scipy.integrate import cumulative_trapezoid
 
+from usm_dyn.actuators import Actuators
 from usm_dyn.contact import Contact, EndEffectorMotion
 from usm_dyn.controllers.aidc import AIDC
-from usm_dyn.controllers.allocation import ThrustAllocation
+from usm_dyn.controllers.allocation import ThrustAllocation, achieved_force
 from usm_dyn.controllers.base import ControlContext, Controller, parameter_shape
 from usm_dyn.controllers.kinematics import DifferentialIK, IKOptions
 from usm_dyn.controllers.outer_loop import FilteredPose, InteractionFeedback, OuterLoop
 from usm_dyn.controllers.reference import ReferenceFilter, StepReference
 from usm_dyn.controllers.tracking import tracking_errors
-from usm_dyn.errors import ParameterError, require_finite
+from usm_dyn.errors import ParameterError, UsmError, require_finite
 from usm_dyn.model import QUATERNION_GAIN, UsmModel
 from usm_dyn.native_integration import native_stepping
 from usm_dyn.observer import RunObserver, step_callback
+from usm_dyn.parameters import positive_number
 from usm_dyn.progress import RunProgress
 from usm_dyn.sensor import ForceTorqueSensor
 from usm_dyn.simulation import (
@@ -104,8 +108,28 @@ class ClosedLoop:
     contact: Contact | None = None
     sensor: ForceTorqueSensor | None = None
     exact_jacobian: bool = False
+    actuators: Actuators | None = None
+    control_rate: float | None = None
+    delay_samples: int = 0
 
     def __post_init__(self) -> None:
+        if self.control_rate is not None:
+            self.control_rate = positive_number("control_rate [Hz]", self.control_rate)
+        if isinstance(self.delay_samples, bool) or not isinstance(self.delay_samples, (int, np.integer)) \
+                or self.delay_samples < 0:
+            raise ParameterError(f"delay_samples: expected an integer >= 0, got {self.delay_samples!r}")
+        if self.delay_samples and self.control_rate is None:
+            raise ParameterError("delay_samples: a delay counts samples, so it needs a control_rate")
+        self._holds, self._hold_times, self._commands = [], [], []
+        if self.actuators is None:
+            self.actuators = Actuators.of(self.plant, "ideal")
+        if not isinstance(self.actuators, Actuators):
+            raise ParameterError("actuators: expected usm_dyn.actuators.Actuators, got "
+                                 f"{type(self.actuators).__name__}")
+        if (self.actuators.n_thrusters, self.actuators.n_joints) != (self.plant.n_thrusters, self.plant.n_joints):
+            raise ParameterError(f"actuators: made for {self.actuators.n_thrusters} thrusters and "
+                                 f"{self.actuators.n_joints} joints, the plant has {self.plant.n_thrusters} and "
+                                 f"{self.plant.n_joints}")
         if self.ik_at not in ("desired", "actual"):
             raise ParameterError(f"ik_at: expected 'desired' or 'actual', got {self.ik_at!r}")
         if self.controller.usm.nv != self.plant.nv:
@@ -126,6 +150,7 @@ class ClosedLoop:
             L.size, ReferenceFilter.n_states, L.nq, self.controller.n_states,
             0 if self.outer is None else self.outer.n_states,
             0 if self.sensor is None else ForceTorqueSensor.n_states,
+            self.actuators.n_states,
         )
         self._splits = np.cumsum(self._sizes)[:-1]
         self._compiled = _CompiledLoop.of(self)
@@ -159,6 +184,7 @@ class ClosedLoop:
             parts.append(self.outer.initial_state(eta_ee))
         if self.sensor is not None:
             parts.append(self.sensor.initial_state())
+        parts.append(self.actuators.initial_state())
         return np.concatenate(parts)
 
     def plant_state(self, z: np.ndarray) -> np.ndarray:
@@ -169,16 +195,24 @@ class ClosedLoop:
         return x
 
     def split(self, z: np.ndarray):
-        """``[x, filter, desired configuration, controller, outer, sensor]``."""
+        """``[x, filter, desired configuration, controller, outer, sensor, actuators]``."""
         return np.split(z, self._splits)
 
     # ------------------------------------------------------------ evaluation
-    def evaluate(self, t: float, z: np.ndarray):
-        """Derivative of ``z`` and every signal at one instant."""
+    def evaluate(self, t: float, z: np.ndarray, hold: "_Hold | None" = None):
+        """Derivative of ``z`` and every signal at one instant.
+
+        With ``hold`` (sampled control, :attr:`control_rate`), the controller
+        side is not evaluated: its states advance with the derivatives held
+        from the last sample, and the actuators receive the held (and
+        delayed) command; the plant, the contact, the sensor and the
+        actuators stay continuous.
+        """
         L = self.plant.layout
-        x_raw, f, xd_cfg, xc, s_outer, h_m = self.split(z)
+        x_raw, f, xd_cfg, xc, s_outer, h_m, s_act = self.split(z)
         for name, part in (("state", x_raw), ("reference filter", f), ("desired configuration", xd_cfg),
-                           ("controller state", xc), ("outer loop state", s_outer), ("sensor state", h_m)):
+                           ("controller state", xc), ("outer loop state", s_outer), ("sensor state", h_m),
+                           ("actuator state", s_act)):
             require_finite(part, name, t)
         # Solver iterates (and implicit methods' Jacobian probes) leave the
         # quaternions slightly off unit norm: the controller and the IK see
@@ -186,6 +220,32 @@ class ClosedLoop:
         # that the norm feedback of thesis (2.19) acts.
         x = x_raw.copy()
         x[L.p] /= np.linalg.norm(x[L.p])
+        if hold is None:
+            ctx, ref, controller_rates, u_cmd, signals = self._controller(t, x, f, xd_cfg, xc, s_outer)
+        else:  # the outer loop's rates are held too: they are part of hold.rates
+            ctx, ref, controller_rates, u_cmd = hold.ctx, None, hold.rates, hold.command
+            signals = dict(hold.signals)
+        # The plant receives what the actuators apply, never the commands (spec §9).
+        u_T, u_J = self.actuators.applied(s_act, *u_cmd)
+        signals.update(u_T=u_T, u_J=u_J, power=self.actuators.power(u_T, u_J, x[L.zeta][6:]))
+        # The dynamics see only the normalised quaternion, so evaluating them at x
+        # reuses the terms the controller just computed (one Pinocchio pass per
+        # call); only p_dot needs the raw quaternion, for the norm feedback (2.19).
+        if self.contact is None:
+            x_dot = self.plant.state_derivative_unchecked(x, u_T, u_J, None, self.quaternion_gain, t)
+            outer_rates, sensor_rates = [], []
+        else:
+            x_dot, outer_rates, sensor_rates = self._interaction(t, x, u_T, u_J, ref, s_outer, h_m, signals,
+                                                                 outer=hold is None)
+        x_dot[L.p] = quaternion_rate(x_raw[L.p], x[L.zeta][3:6], self.quaternion_gain)
+        z_dot = np.concatenate([x_dot, controller_rates, *outer_rates, *sensor_rates,
+                                self.actuators.rates(s_act, *u_cmd)])
+        return z_dot, ctx, signals
+
+    def _controller(self, t, x, f, xd_cfg, xc, s_outer):
+        """The controller side at one instant: ``(ctx, filtered reference,
+        rates of [filter, desired configuration, controller], (u_T_cmd, u_J_cmd), signals)``."""
+        L = self.plant.layout
         xd_unit = xd_cfg.copy()
         xd_unit[L.p] /= np.linalg.norm(xd_unit[L.p])
         ref = FilteredPose(f[:6], f[6:], self.ref_filter.acceleration(f[:6], f[6:], self.reference(t)))
@@ -199,7 +259,7 @@ class ClosedLoop:
         else:  # the IK's configuration moves with the plant
             zeta_d, zeta_d_dot = self._ik.solve(x, eta_d_dot, eta_d_ddot, motion=x[L.zeta])
         x_d[L.zeta] = zeta_d
-        # As for the plant below: the cached IK state, and the raw p_d for (2.19).
+        # As for the plant: the cached IK state, and the raw p_d for (2.19).
         xd_dot = self._kin.configuration_rate_unchecked(x_d, self.quaternion_gain)
         xd_dot[L.p] = quaternion_rate(xd_cfg[L.p], zeta_d[3:6], self.quaternion_gain)
 
@@ -207,32 +267,27 @@ class ClosedLoop:
         ctx = ControlContext(t=t, x=x, x_d=x_d, zeta_d_dot=zeta_d_dot, errors=errors)
         out = self.controller.control(ctx, xc)
         require_finite(out.tau, f"{self.controller.name} control force", t)
-        u_T, u_J, tau_c, cond = self.allocation.allocate(self.plant.thrust_matrix(x), out.tau)
+        alloc = self.allocation.allocate(self.plant.thrust_matrix(x), out.tau, self.actuators)
         signals = {
             "eta_ee_d": eta_d,
             "zeta_d": zeta_d,
             "s": out.s,
             "y_tilde": errors.y_tilde,
-            "u_T": u_T,
-            "u_J": u_J,
-            "tau_c": tau_c,
-            "cond_B_b": cond,
+            "tau_c": alloc.tau_c,
+            "cond_B_b": alloc.cond,
             **out.signals,
+            "u_T_cmd": alloc.u_T,
+            "u_J_cmd": alloc.u_J,
+            "tau_achieved": alloc.achieved,
+            "allocation_slack": alloc.slack,
+            "saturated": alloc.active,
         }
-        # The dynamics see only the normalised quaternion, so evaluating them at x
-        # reuses the terms the controller just computed (one Pinocchio pass per
-        # call); only p_dot needs the raw quaternion, for the norm feedback (2.19).
-        if self.contact is None:
-            x_dot = self.plant.state_derivative_unchecked(x, u_T, u_J, None, self.quaternion_gain, t)
-            interaction = []
-        else:
-            x_dot, interaction = self._interaction(t, x, u_T, u_J, ref, s_outer, h_m, signals)
-        x_dot[L.p] = quaternion_rate(x_raw[L.p], x[L.zeta][3:6], self.quaternion_gain)
-        z_dot = np.concatenate([x_dot, ref.eta_dot, ref.eta_ddot, xd_dot, out.xc_dot, *interaction])
-        return z_dot, ctx, signals
+        rates = np.concatenate([ref.eta_dot, ref.eta_ddot, xd_dot, out.xc_dot])
+        return ctx, ref, rates, (alloc.u_T, alloc.u_J), signals
 
-    def _interaction(self, t, x, u_T, u_J, ref, s_outer, h_m, signals):
-        """Plant with contact, sensor and outer loop: ``(x_dot, [outer, sensor rates])``."""
+    def _interaction(self, t, x, u_T, u_J, ref, s_outer, h_m, signals, outer: bool = True):
+        """Plant with contact, sensor and (``outer``: evaluated here) outer loop:
+        ``(x_dot, [outer loop rates], [sensor rates])``."""
         plant, contact = self.plant, self.contact
         motion = EndEffectorMotion.of(plant, x)
         wrench = contact.wrench(t, motion)
@@ -241,24 +296,60 @@ class ClosedLoop:
         h_ee = contact.true_wrench(wrench, a_ee)
         h_m_dot = self.sensor.rate(t, h_ee, h_m)
         rates = []
-        if self.outer is not None:
+        if outer and self.outer is not None:
             outer_dot, outer_signals = self.outer.rates(t, s_outer, ref, InteractionFeedback(motion, h_m, h_m_dot))
             rates.append(outer_dot)
             signals.update(outer_signals)
-        else:
+        elif outer:
             signals["eta_ee_d_star"] = ref.eta
         signals["h_ee"] = h_ee
         signals["h_ee_m"] = h_m.copy()
         signals.update(contact.signals(motion))
-        return x_dot, rates + [h_m_dot]
+        return x_dot, rates, [h_m_dot]
 
     def begin_segment(self, t: float, z: np.ndarray) -> None:
         """Let the contact latch what it needs at ``t`` [s], where the integration
-        (re)starts: 0 or a breakpoint (e.g. the lock angle of a stuck valve)."""
+        (re)starts: 0 or a breakpoint (e.g. the lock angle of a stuck valve);
+        with sampled control, take the controller's sample there."""
         if self.contact is not None:
             self.contact.on_breakpoint(t, EndEffectorMotion.of(self.plant, self.plant_state(z)))
+        if self.control_rate is not None and abs(t * self.control_rate - round(t * self.control_rate)) < 1e-6:
+            self._take_sample(t, z)
+
+    # ------------------------------------------------------- sampled control
+    def sample_times(self, t_final: float) -> np.ndarray:
+        """The controller's sample times ``k / control_rate`` in ``[0, t_final)`` [s] (empty: continuous control)."""
+        if self.control_rate is None:
+            return np.zeros(0)
+        k = np.arange(int(np.ceil(t_final * self.control_rate - 1e-9)))
+        return k / self.control_rate
+
+    def _take_sample(self, t: float, z: np.ndarray) -> None:
+        """Evaluate the controller at the sample ``t`` and hold its outputs until the next."""
+        z_dot, ctx, signals = self.evaluate(t, z)
+        L = self.plant.layout
+        self._commands.append((signals["u_T_cmd"].copy(), signals["u_J_cmd"].copy()))
+        d = self.delay_samples
+        # Before the first command has passed the delay, the actuators receive nothing.
+        command = self._commands[-1 - d] if len(self._commands) > d else \
+            (np.zeros(self.plant.n_thrusters), np.zeros(self.plant.n_joints))
+        self._commands = self._commands[-(d + 1):]
+        signals.update(u_T_cmd=command[0], u_J_cmd=command[1])
+        n_controller = sum(self._sizes[1:5])  # filter, desired configuration, controller, outer loop
+        hold = _Hold(t, ctx, z_dot[L.size: L.size + n_controller].copy(), command, signals)
+        self._holds.append(hold)
+        self._hold_times.append(t)
+
+    def _hold_at(self, t: float) -> "_Hold":
+        """The hold in force at ``t`` (a sample's own time belongs to it)."""
+        k = bisect.bisect_right(self._hold_times, t + 1e-9) - 1
+        if k < 0:
+            raise UsmError(f"sampled control: no sample taken at or before t = {t:g} s (run the loop through run())")
+        return self._holds[k]
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
+        if self.control_rate is not None:
+            return self.evaluate(t, z, self._holds[-1])[0]
         if self._compiled is not None:
             z_dot = self._compiled.rhs(t, z)
             if np.all(np.isfinite(z_dot)):
@@ -268,9 +359,20 @@ class ClosedLoop:
     def signals(self, t: float, z: np.ndarray) -> dict:
         """The recorded signals at one instant (see :meth:`run`)."""
         if self._compiled is not None:
-            return self._compiled.signals(t, z)
-        _, ctx, sig = self.evaluate(t, z)
-        sig.update(recorded_extras(self.controller, self.plant, ctx.x, sig))
+            return self._ideal_actuator_signals(self._compiled.signals(t, z), self.plant_state(z))
+        _, _, sig = self.evaluate(t, z, None if self.control_rate is None else self._hold_at(t))
+        sig.update(recorded_extras(self.controller, self.plant, self.plant_state(z), sig))
+        return sig
+
+    def _ideal_actuator_signals(self, sig: dict, x: np.ndarray) -> dict:
+        """The actuator signals of a compiled loop, whose actuators are ideal:
+        the commands are applied as they are (:meth:`evaluate` records the same)."""
+        u_T, u_J = sig["u_T"], sig["u_J"]
+        achieved = achieved_force(self.plant.thrust_matrix(x), u_T, u_J)
+        L = self.plant.layout
+        sig.update(u_T_cmd=u_T.copy(), u_J_cmd=u_J.copy(), tau_achieved=achieved,
+                   allocation_slack=achieved[:6] - sig["tau_c"][:6], saturated=np.zeros(u_T.size + u_J.size, bool),
+                   power=self.actuators.power(u_T, u_J, x[L.zeta][6:]))
         return sig
 
     # ---------------------------------------------------------------- run
@@ -335,6 +437,7 @@ class ClosedLoop:
         z0 = self.initial_state(x0)
         if self.contact is not None:
             self.contact.reset()
+        self._holds, self._hold_times, self._commands = [], [], []
         L = self.plant.layout
         atol_z = np.full(z0.size, float(atol))
         atol_z[L.zeta] = atol if atol_velocity is None else atol_velocity
@@ -353,13 +456,15 @@ class ClosedLoop:
                 ode = (self._compiled.ode_function(), self._compiled.time_parameter)
             t, Z, nfev, wall = integrate(
                 self.rhs, z0, t_final, method, rtol, atol_z, max_step, dt_out,
-                breakpoints=self.breakpoints, fixed_step=fixed_step, on_step=on_step, on_segment=self.begin_segment,
-                jac=jac, ode=ode,
+                breakpoints=tuple(sorted({*self.breakpoints, *self.sample_times(t_final)[1:]})),
+                fixed_step=fixed_step, on_step=on_step, on_segment=self.begin_segment, jac=jac, ode=ode,
             )
         X = self.plant_state(Z)
         record_start = time.perf_counter()
         rows = [self.signals(float(tk), zk) for tk, zk in zip(t, Z)]
         signals = {k: np.array([row[k] for row in rows]) for k in rows[0]}
+        # The energy from the power at the output times (trapezoidal rule).
+        signals["energy"] = cumulative_trapezoid(signals["power"], t, initial=0.0)
         meta = run_metadata(self.plant, t_final, wall, method=method, rtol=rtol, atol=atol, max_step=max_step,
                             dt_out=dt_out, quaternion_gain=self.quaternion_gain, nfev=nfev, fixed_step=fixed_step)
         meta["solver"]["atol_velocity"] = atol if atol_velocity is None else atol_velocity
@@ -378,6 +483,11 @@ class ClosedLoop:
             meta["contact"] = self.contact.describe()
             meta["sensor"] = self.sensor.describe()
         meta["ik"] = {"method": self.ik.method, "evaluated_at": self.ik_at}
+        meta["actuators"] = self.actuators.describe()
+        meta["control"] = ({"sampled": False} if self.control_rate is None else
+                           {"sampled": True, "rate_hz": self.control_rate, "delay_samples": self.delay_samples,
+                            "hold": "zero-order on the commands; the controller's states by forward Euler"})
+        meta["allocation"] = {"method": self.allocation.method, "slack_weight": self.allocation.slack_weight}
         return SimulationResult(t=t, x=X, layout=L, meta=meta, signals=signals)
 
 
@@ -422,6 +532,28 @@ def interaction_constants(outer: OuterLoop | None, contact: Contact | None, sens
     return out
 
 
+@dataclass(frozen=True, eq=False)
+class _Hold:
+    """What a sampled controller holds from one sample to the next (zero-order hold).
+
+    Attributes:
+        t: The sample's time [s].
+        ctx: What the controller saw there.
+        rates: The derivatives of the controller's states (filter, desired
+            configuration, controller, outer loop) there: held, they advance
+            the states by forward Euler over the sample period.
+        command: ``(u_T_cmd, u_J_cmd)`` that the actuators receive until the
+            next sample (that of ``delay_samples`` samples before).
+        signals: The controller's signals there.
+    """
+
+    t: float
+    ctx: ControlContext
+    rates: np.ndarray
+    command: tuple
+    signals: dict
+
+
 def recorded_extras(controller: Controller, plant, x, signals: dict) -> dict:
     """What a run records beyond the law's signals: the end-effector pose
     ``eta_ee`` [m, rad] and, for AIDC, the plant's true damping ``D_true =
@@ -444,6 +576,7 @@ class _CompiledLoop:
         """The compiled loop of ``loop``, or None where it does not apply."""
         plant, ctrl = loop.plant, loop.controller
         if (not hasattr(plant, "library_of") or ctrl.loop is None or loop.ik_at != "desired"
+                or not loop.actuators.ideal or loop.control_rate is not None
                 or (loop.sensor is not None and loop.sensor.noisy)
                 or getattr(ctrl.usm, "library", None) is not plant.library):
             return None

@@ -9,7 +9,10 @@ Definitions (stated in every table):
   ``s_threshold`` (each controller's own ``s``);
 - effort: trapezoidal integrals of ``|u_T|^2`` [N^2 s] and ``|u_J|^2`` [N^2 m^2 s];
 - chattering: total variation of ``u_T`` at the output times, summed over
-  thrusters [N].
+  thrusters [N];
+- energy: the run's electrical (thrusters) plus mechanical (joints) energy
+  [J] (spec §9, :class:`usm_dyn.actuators.Actuators`); time saturated: the
+  time during which any actuator's command lay at or beyond its limit [s].
 """
 
 from __future__ import annotations
@@ -43,7 +46,18 @@ class RunMetrics:
     effort_joints_N2m2s: float
     chattering_thrusters_N: float
     max_abs_u_T_N: float
+    energy_J: float
+    time_saturated_s: float
     wall_time_s: float
+
+
+def actuation_metrics(result: SimulationResult) -> tuple[float, float]:
+    """``(energy [J], time saturated [s])`` of a run (nan for a run saved without them)."""
+    t, S = result.t, result.signals
+    energy = float(S["energy"][-1]) if "energy" in S else float("nan")
+    saturated = float(np.trapezoid(np.any(S["saturated"], axis=1).astype(float), t)) if "saturated" in S \
+        else float("nan")
+    return energy, saturated
 
 
 def settling_time(t: np.ndarray, s: np.ndarray, threshold: float) -> float:
@@ -66,6 +80,7 @@ def run_metrics(
     pos = np.linalg.norm(err[after, :3], axis=1)
     ori = np.abs(err[after, 3:]).max(axis=1)
     u_T, u_J = S["u_T"], S["u_J"]
+    energy, saturated = actuation_metrics(result)
     return RunMetrics(
         label=label,
         rms_position_error_m=float(np.sqrt(np.mean(pos**2))),
@@ -77,6 +92,8 @@ def run_metrics(
         effort_joints_N2m2s=float(np.trapezoid(np.sum(u_J**2, axis=1), t)),
         chattering_thrusters_N=float(np.abs(np.diff(u_T, axis=0)).sum()),
         max_abs_u_T_N=float(np.abs(u_T).max()),
+        energy_J=energy,
+        time_saturated_s=saturated,
         wall_time_s=float(result.meta.get("wall_time_s", float("nan"))),
     )
 
@@ -92,6 +109,8 @@ _HEADERS = [
     ("effort_joints_N2m2s", "int |u_J|^2 [N^2 m^2 s]", "{:.4g}"),
     ("chattering_thrusters_N", "TV(u_T) [N]", "{:.4g}"),
     ("max_abs_u_T_N", "max |u_T| [N]", "{:.3g}"),
+    ("energy_J", "energy [J]", "{:.4g}"),
+    ("time_saturated_s", "saturated [s]", "{:.2f}"),
     ("wall_time_s", "wall [s]", "{:.1f}"),
 ]
 
@@ -99,7 +118,8 @@ _HEADERS = [
 def _motion_note(t_transient: float = T_TRANSIENT, s_threshold: float = S_THRESHOLD) -> str:
     return (
         f"Errors against the filtered reference for t >= {t_transient:g} s; settling threshold "
-        f"max|s_i| < {s_threshold:g} (each controller's own s); TV = total variation at the output times."
+        f"max|s_i| < {s_threshold:g} (each controller's own s); TV = total variation at the output times; energy "
+        "electrical plus mechanical (spec 9); saturated: time with any actuator command at or beyond its limit."
     )
 
 
@@ -159,6 +179,8 @@ class ValveMetrics:
     effort_thrusters_N2s: float
     effort_joints_N2m2s: float
     final_C_dL_hat: float
+    energy_J: float
+    time_saturated_s: float
     wall_time_s: float
 
 
@@ -175,7 +197,8 @@ def valve_note(t_from: float, target: float, tail: float) -> str:
         f"eta_ee - eta*_ee_d for t >= {t_from:g} s, position as the Euclidean norm, "
         "orientation as the largest pitch or "
         "yaw error. Max step of u_T: largest change of any thrust between output samples (an oscillation shows "
-        "here). Effort as in the motion table. C_dL_hat: AIDC's linear drag estimate at the end (true 0.1)."
+        "here). Effort, energy and time saturated as in the motion table. C_dL_hat: AIDC's linear drag estimate at the "
+        "end (true 0.1)."
     )
 
 
@@ -200,6 +223,8 @@ _VALVE_HEADERS = [
     ("effort_thrusters_N2s", "int |u_T|^2 [N^2 s]", "{:.4g}"),
     ("effort_joints_N2m2s", "int |u_J|^2 [N^2 m^2 s]", "{:.4g}"),
     ("final_C_dL_hat", "C_dL_hat at end", "{:.3g}"),
+    ("energy_J", "energy [J]", "{:.4g}"),
+    ("time_saturated_s", "saturated [s]", "{:.2f}"),
     ("wall_time_s", "wall [s]", "{:.1f}"),
 ]
 
@@ -233,6 +258,7 @@ def valve_metrics(label: str, result: SimulationResult, t_from: float = 10.0, ta
     after = t >= min(t_from, t[-1] / 2)
     pos = np.linalg.norm(err[after, :3], axis=1)
     u_T, u_J = S["u_T"], S["u_J"]
+    energy, saturated = actuation_metrics(result)
     return ValveMetrics(
         label=label,
         final_valve_angle_rad=float(angle[-1]),
@@ -254,6 +280,8 @@ def valve_metrics(label: str, result: SimulationResult, t_from: float = 10.0, ta
         effort_thrusters_N2s=float(np.trapezoid(np.sum(u_T**2, axis=1), t)),
         effort_joints_N2m2s=float(np.trapezoid(np.sum(u_J**2, axis=1), t)),
         final_C_dL_hat=float(S["theta_hat"][-1, 3]) if "theta_hat" in S else nan,
+        energy_J=energy,
+        time_saturated_s=saturated,
         wall_time_s=float(result.meta.get("wall_time_s", nan)),
     )
 

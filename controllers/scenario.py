@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from usm_dyn.backends import load
+from usm_dyn.controllers.actuation import Actuation
 from usm_dyn.controllers.aidc import AIDC, AIDCGains
 from usm_dyn.controllers.base import Controller
 from usm_dyn.controllers.closed_loop import ClosedLoop
@@ -102,6 +103,7 @@ def thesis_motion(
     max_step: float = np.inf,
     backend: str = "numpy",
     projection: ParameterBox | None = None,
+    actuation: Actuation | None = None,
     progress: bool = False,
     observers: tuple = (),
 ) -> SimulationResult:
@@ -118,13 +120,16 @@ def thesis_motion(
         backend: ``"numpy"`` or ``"compiled"`` (see :func:`usm_dyn.load`),
             for the plant and the controller's model alike.
         projection: Box of AIDC's update (default none, the thesis's update).
+        actuation: Actuators, allocation and sampled control (default: the
+            thesis's ideal actuators, ``pinv``, continuous control).
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.observer`).
     """
     plant = load("thesis", theta=theta, backend=backend)
     ctrl = make_controller(controller, plant, theta0, projection)
     solver = SOLVERS[controller]
-    loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME))
+    loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME),
+                      **(actuation or Actuation()).loop_options(plant))
     x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
     explicit = method is not None or rtol is not None or atol is not None
     default_method = solver.compiled_method if loop.compiled and solver.compiled_method else solver.method

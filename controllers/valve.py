@@ -36,6 +36,7 @@ import numpy as np
 
 from usm_dyn.backends import load
 from usm_dyn.contact import ValveParameters, thesis_valve_contact
+from usm_dyn.controllers.actuation import Actuation
 from usm_dyn.controllers.aidc import AIDC, DRAG_BOX, AIDCGains, ValveAdaptation
 from usm_dyn.controllers.closed_loop import ClosedLoop
 from usm_dyn.controllers.force import FC_LAWS, ForceGains, WrenchProfile
@@ -165,6 +166,7 @@ def valve_loop(
     backend: str = "numpy",
     projection=DRAG_BOX,
     adapt_valve: ValveAdaptation | bool = False,
+    actuation: Actuation | None = None,
 ) -> tuple[ClosedLoop, np.ndarray]:
     """The closed loop of spec §6 and its initial plant state.
 
@@ -183,6 +185,8 @@ def valve_loop(
         adapt_valve: Put the valve in AIDC's model, its viscosity adapted
             (:class:`~usm_dyn.controllers.aidc.ValveAdaptation`; True: the
             default weights for the spec valve). Default off, as spec §6.
+        actuation: Actuators, allocation and sampled control (default: the
+            thesis's ideal actuators, ``pinv``, continuous control).
     """
     if controller not in CONTROLLERS:
         raise VariantError(f"unknown controller {controller!r} for thesis-valve; expected one of {list(CONTROLLERS)}")
@@ -206,7 +210,7 @@ def valve_loop(
     loop = ClosedLoop(
         plant, aidc, task.reference(), ref_filter=ReferenceFilter(task.reference_filter),
         ik=IKOptions(weights=ik_weights(n)), outer=outer, contact=contact,
-        sensor=None if contact is None else ForceTorqueSensor(sensor),
+        sensor=None if contact is None else ForceTorqueSensor(sensor), **(actuation or Actuation()).loop_options(plant),
     )
     return loop, state_with_ee_at(plant, thesis_initial_joints(plant))
 
@@ -230,6 +234,7 @@ def thesis_valve(
     backend: str = "numpy",
     projection=DRAG_BOX,
     adapt_valve: ValveAdaptation | bool = False,
+    actuation: Actuation | None = None,
     progress: bool = False,
     observers: tuple = (),
 ) -> SimulationResult:
@@ -243,6 +248,7 @@ def thesis_valve(
             :class:`~usm_dyn.controllers.outer_loop.CommandFilterGains`).
         method, rtol, atol, max_step, dt_out: Integrator; default AIDC's
             (:data:`usm_dyn.controllers.scenario.SOLVERS`).
+        actuation: Actuators, allocation and sampled control (:class:`~usm_dyn.controllers.actuation.Actuation`).
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.observer`).
     """
@@ -251,7 +257,7 @@ def thesis_valve(
         controller, task=task, stuck=stuck, with_valve=with_valve,
         sensor=SensorParameters(noise_std=sensor_noise, seed=seed),
         command_filter=None if command_bandwidth is None else CommandFilterGains(command_bandwidth),
-        theta=theta, backend=backend, projection=projection, adapt_valve=adapt_valve,
+        theta=theta, backend=backend, projection=projection, adapt_valve=adapt_valve, actuation=actuation,
     )
     solver = SOLVERS["aidc"]
     explicit = method is not None or rtol is not None or atol is not None

@@ -147,7 +147,8 @@ def test_allocation_reproduces_the_generalized_force(thesis, rng):
         x = random_state(thesis, rng)
         B = thesis.thrust_matrix(x)
         tau = rng.normal(size=thesis.nv)
-        u_T, u_J, tau_c, cond = alloc.allocate(B, tau)
+        a = alloc.allocate(B, tau)
+        u_T, u_J, tau_c, cond = a.u_T, a.u_J, a.tau_c, a.cond
         np.testing.assert_allclose(B @ u_T + np.concatenate([np.zeros(6), u_J]), tau, atol=1e-9)
         np.testing.assert_allclose(u_T, np.linalg.pinv(B[:6]) @ tau[:6], atol=1e-10)  # minimum norm (3.7)
         assert cond == pytest.approx(np.linalg.cond(B[:6]), rel=1e-10)

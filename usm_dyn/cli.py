@@ -178,6 +178,17 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--seed", type=int, default=None, metavar="N", help="thesis-valve: seed of the sensor noise (default: 0)"
     )
+    sim.add_argument("--actuators", default=None, metavar="SET",
+                     help="thesis-motion, thesis-valve: actuator set of spec 9, ideal (the thesis: instant, unlimited) "
+                     "or t200 (T200 thrusters at 16 V: limits, dead band, lag; joint motors) (default: ideal)")
+    sim.add_argument("--allocation", choices=["pinv", "qp"], default=None,
+                     help="thesis-motion, thesis-valve: thrust allocation, the pseudo-inverse (4.3) or the QP of "
+                     "spec 9 within the thrust limits (DAQP) (default: pinv)")
+    sim.add_argument("--control-rate", type=float, default=None, metavar="HZ",
+                     help="thesis-motion, thesis-valve: run the controller and the allocation at this rate with a "
+                     "zero-order hold (default: continuous)")
+    sim.add_argument("--delay-samples", type=int, default=None, metavar="N",
+                     help="with --control-rate: samples of computational delay (default: 0)")
     sim.add_argument(
         "--backend",
         choices=["numpy", "compiled"],
@@ -299,6 +310,11 @@ def _cmd_simulate(args) -> int:
         raise UsmError(
             f"scenario {scenario.name!r} has no controller; --controller, --theta0 and --fixed-step do not apply"
         )
+    actuation = [flag for flag, value in (("--actuators", args.actuators), ("--allocation", args.allocation),
+                                          ("--control-rate", args.control_rate),
+                                          ("--delay-samples", args.delay_samples)) if value is not None]
+    if actuation:
+        raise UsmError(f"scenario {scenario.name!r} commands no actuators; {', '.join(actuation)} do not apply")
     _valve_only(args, scenario)
     usm = usm_dyn.load(scenario.variant, theta=args.theta, current=args.current, backend=args.backend)
     live = _live_view(args, scenario)
@@ -414,6 +430,8 @@ def _simulate_closed_loop(args, scenario, t_final) -> int:
         raise UsmError(f"{scenario.name} runs without current (spec 5-6); --current does not apply")
     _valve_only(args, scenario)
     live = _live_view(args, scenario)
+    from usm_dyn.controllers.actuation import Actuation
+
     solver = dict(
         method=args.method,
         rtol=args.rtol,
@@ -423,6 +441,8 @@ def _simulate_closed_loop(args, scenario, t_final) -> int:
         backend=args.backend,
         progress=not args.quiet,
         observers=() if live is None else (live,),
+        actuation=Actuation(args.actuators or "ideal", args.allocation or "pinv", args.control_rate,
+                            args.delay_samples or 0),
     )
     if scenario.name == "thesis-valve":
         from usm_dyn.controllers.aidc import DRAG_BOX

@@ -242,6 +242,66 @@ class VariantSpec:
     chain: ChainSpec
 
 
+def _limit(name: str, value, sign: int) -> float:
+    """A thrust or torque limit: a number (inf allowed) of the given sign (0 allowed)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or math.isnan(value):
+        raise ParameterError(f"{name}: expected a number (inf for none), got {value!r}")
+    if value * sign < 0:
+        raise ParameterError(f"{name}: expected a number {'>= 0' if sign > 0 else '<= 0'}, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class ActuatorSet:
+    """One set of actuator parameters, spec §9 (``[actuators.<name>]`` in the file).
+
+    Every thruster of a robot gets the thruster values, every joint the joint
+    values (:class:`usm_dyn.actuators.Actuators`).
+
+    Attributes:
+        name: The set's name (``ideal``, ``t200``).
+        thrust_max: Largest forward thrust, along the thruster's direction [N] (>= 0; inf: none).
+        thrust_min: Largest reverse thrust, negative [N] (<= 0; -inf: none).
+        dead_band: Commands with ``|u| <`` this give no thrust [N] (>= 0).
+        thrust_time_constant: First-order lag of the thrust [s] (0: none).
+        power_forward: ``c`` of ``P = c |T|^exponent`` forward [W / N^exponent].
+        power_reverse: The same in reverse.
+        power_exponent: The exponent of the power fit [-].
+        joint_torque_max: Joint torque limit, symmetric [N m] (> 0; inf: none).
+        joint_time_constant: First-order lag of the joint torque [s] (0: none).
+    """
+
+    name: str
+    thrust_max: float
+    thrust_min: float
+    dead_band: float
+    thrust_time_constant: float
+    power_forward: float
+    power_reverse: float
+    power_exponent: float
+    joint_torque_max: float
+    joint_time_constant: float
+
+    def __post_init__(self) -> None:
+        where = f"actuators {self.name!r}"
+        object.__setattr__(self, "thrust_max", _limit(f"{where} thrust_max [N]", self.thrust_max, +1))
+        object.__setattr__(self, "thrust_min", _limit(f"{where} thrust_min [N]", self.thrust_min, -1))
+        if self.thrust_min >= self.thrust_max:
+            raise ParameterError(f"{where}: thrust_min {self.thrust_min:g} N must lie below thrust_max "
+                                 f"{self.thrust_max:g} N")
+        for field in ("dead_band", "thrust_time_constant", "power_forward", "power_reverse", "joint_time_constant"):
+            object.__setattr__(self, field, positive_number(f"{where} {field}", getattr(self, field),
+                                                            allow_zero=True))
+        object.__setattr__(self, "power_exponent", positive_number(f"{where} power_exponent",
+                                                                   self.power_exponent))
+        torque = _limit(f"{where} joint_torque_max [N m]", self.joint_torque_max, +1)
+        if torque == 0:
+            raise ParameterError(f"{where} joint_torque_max [N m]: expected a number > 0, got 0")
+        object.__setattr__(self, "joint_torque_max", torque)
+        if self.dead_band >= min(self.thrust_max, -self.thrust_min):
+            raise ParameterError(f"{where} dead_band: {self.dead_band:g} N leaves no thrust below the limits")
+
+
 @dataclass(frozen=True)
 class UsmParameters:
     """Everything in ``usm_params.toml``."""
@@ -251,10 +311,12 @@ class UsmParameters:
     link_kinds: Mapping[str, LinkKind]
     variants: Mapping[str, VariantSpec]
     source: str = ""
+    actuator_sets: Mapping[str, ActuatorSet] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "link_kinds", MappingProxyType(dict(self.link_kinds)))
         object.__setattr__(self, "variants", MappingProxyType(dict(self.variants)))
+        object.__setattr__(self, "actuator_sets", MappingProxyType(dict(self.actuator_sets)))
         for v in self.variants.values():
             self.check_chain(v.chain)
 
@@ -266,6 +328,13 @@ class UsmParameters:
                 f"chain {chain.links!r}: unknown link kinds {unknown}; "
                 f"known kinds are {sorted(self.link_kinds)}"
             )
+
+    def actuator_set(self, name: str) -> ActuatorSet:
+        """The actuator set ``name`` (spec §9), or a ParameterError listing the known ones."""
+        if name not in self.actuator_sets:
+            raise ParameterError(f"actuators: unknown set {name!r}; {self.source or 'the parameter file'} defines "
+                                 f"{sorted(self.actuator_sets)}")
+        return self.actuator_sets[name]
 
     def kinds_of(self, chain: ChainSpec) -> list[LinkKind]:
         self.check_chain(chain)
@@ -357,6 +426,8 @@ def load_parameters(path: str | os.PathLike | None = None) -> UsmParameters:
         except (ParameterError, TypeError, ValueError) as exc:
             raise ParameterFileError(f"{path}: [{where}] {exc}") from exc
         variants[name] = _build(VariantSpec, v, path, where, name=name, chain=chain)
+    actuator_sets = {name: _build(ActuatorSet, a, path, f"actuators.{name}", name=name)
+                     for name, a in _table(raw.get("actuators", {}), path, "actuators").items()}
     try:
         return UsmParameters(
             environment=_build(Environment, raw["environment"], path, "environment"),
@@ -364,6 +435,7 @@ def load_parameters(path: str | os.PathLike | None = None) -> UsmParameters:
             link_kinds=kinds,
             variants=variants,
             source=str(path),
+            actuator_sets=actuator_sets,
         )
     except ParameterFileError:
         raise
