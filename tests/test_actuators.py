@@ -223,3 +223,16 @@ def test_cli_records_the_actuation_signals(tmp_path, capsys):
         assert key in result.signals, key
     assert result.signals["saturated"].dtype == bool
     assert result.meta["control"]["delay_samples"] == 1
+
+
+def test_the_sampled_loop_tends_to_the_continuous_one_as_the_rate_grows():
+    """Zero-order hold and forward Euler are first order in the sample period:
+    the end state's distance to the continuous run shrinks about fourfold
+    from 50 to 200 Hz (an independent check of the hold's bookkeeping)."""
+    loop, x0 = _small_loop(Actuation(), soft=True)
+    reference = loop.run(x0, 0.4, dt_out=0.1, rtol=1e-9, atol=1e-11).x[-1]
+    errors = []
+    for rate in (50.0, 200.0):
+        sampled, _ = _small_loop(Actuation(control_rate=rate), soft=True)
+        errors.append(np.abs(sampled.run(x0, 0.4, dt_out=0.1, rtol=1e-9, atol=1e-11).x[-1] - reference).max())
+    assert errors[1] < errors[0] / 3 and errors[0] > 1e-6
