@@ -63,7 +63,8 @@ _SOURCES = ("usm_dyn.codegen.symbolic", "usm_dyn.codegen.build", "usm_dyn.codege
             "usm_dyn.controllers.aidc", "usm_dyn.controllers.sta", "usm_dyn.controllers.nrac",
             "usm_dyn.controllers.projection", "usm_dyn.controllers.closed_loop", "usm_dyn.controllers.scenario",
             "usm_dyn.controllers.allocation", "usm_dyn.controllers.outer_loop", "usm_dyn.controllers.impedance",
-            "usm_dyn.controllers.force", "usm_dyn.controllers.registry", "usm_dyn.contact", "usm_dyn.sensor")
+            "usm_dyn.controllers.force", "usm_dyn.controllers.registry", "usm_dyn.controllers.kinematics",
+            "usm_dyn.contact", "usm_dyn.sensor")
 
 
 def prefix_of(usm: UsmModel) -> str:

@@ -32,11 +32,11 @@ Python loop:
 1. the reference filter (3.1): ``eta_ddot = A_f (r - eta) - B_f eta_dot`` with
    ``A_f = M_d^-1 G_d`` and ``B_f = M_d^-1 D_d``;
 2. the differential IK at the desired configuration,
-   ``zeta_d = W^-1 J^T (J W^-1 J^T + mu^2 I)^-1 eta_dot`` with the task
-   Jacobian of :mod:`usm_dyn.controllers.kinematics`. Its exact time derivative is
-   the directional derivative (casadi ``jtimes``) along the configuration
-   rate and the filter acceleration; the Python loop uses Pinocchio's
-   Jacobian time variation for the same quantity.
+   ``zeta_d = W^-1 J^T (J W^-1 J^T + mu^2 I)^-1 eta_dot``, and its exact time
+   derivative: the laws of :mod:`usm_dyn.controllers.kinematics`, the Python
+   loop's, with the world Jacobian's time variation that the Python loop takes
+   from Pinocchio here the directional derivative (casadi ``jtimes``) of
+   ``J_w(q)`` along the configuration rate;
 3. the tracking errors of :func:`usm_dyn.controllers.tracking.tracking_errors`
    and the controller's own :meth:`~usm_dyn.controllers.base.Controller.law`,
    the same methods the Python loop runs, here on casadi symbols, with the
@@ -56,15 +56,16 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from usm_dyn.codegen.symbolic import CASADI, SymbolicModel, SymbolicUsm, quaternion_rate, quaternion_rotation, solve_spd
+from usm_dyn.codegen.symbolic import CASADI, SymbolicModel, SymbolicUsm
 from usm_dyn.contact import Contact, EndEffectorMotion
 from usm_dyn.controllers.allocation import allocate_full_rank
 from usm_dyn.controllers.base import Controller, parameter_shape
 from usm_dyn.controllers.closed_loop import interaction_constants, loop_name, recorded_extras, time_input_values
+from usm_dyn.controllers.kinematics import ik_law, ik_rate, task_jacobian_expression
 from usm_dyn.controllers.outer_loop import FilteredPose, InteractionFeedback, OuterLoop
 from usm_dyn.controllers.tracking import tracking_errors
 from usm_dyn.errors import CodegenError
-from usm_dyn.ops import euler_rate_matrix, euler_xyz
+from usm_dyn.ops import euler_xyz
 from usm_dyn.sensor import ForceTorqueSensor, filter_rate
 
 
@@ -73,20 +74,15 @@ def _normalised(x):
     return ca.vertcat(x[:3], p / ca.norm_2(p), x[7:])
 
 
-def _ik_function(sym: SymbolicUsm) -> ca.Function:
-    """``(cfg, eta_dot, eta_ddot, w_inv, mu) -> (zeta_d, zeta_d_dot)`` at a unit-quaternion configuration."""
-    nq, nv = sym.nq, sym.nv
-    cfg, eta_dot, eta_ddot = ca.SX.sym("cfg", nq), ca.SX.sym("eta_dot", 6), ca.SX.sym("eta_ddot", 6)
-    w_inv, mu = ca.SX.sym("w_inv", nv), ca.SX.sym("mu")
-    kin = sym.kinematics(ca.vertcat(cfg, ca.SX.zeros(nv)))
-    _, R_ee, J_w = sym.ee_pose_jacobian(kin)
-    J = ca.vertcat(J_w[:3, :], ca.solve(euler_rate_matrix(euler_xyz(R_ee, CASADI), CASADI), J_w[3:, :]))
-    JW = J * ca.repmat(w_inv.T, 6, 1)
-    zeta_d = w_inv * (J.T @ solve_spd(JW @ J.T + mu * mu * ca.SX.eye(6), eta_dot))
-    # Configuration rate of a motion with zeta_d (2.3, 2.17), on the unit quaternion.
-    rate = ca.vertcat(quaternion_rotation(cfg[3:7]) @ zeta_d[:3], quaternion_rate(cfg[3:7], zeta_d[3:6], 0), zeta_d[6:])
-    zeta_d_dot = ca.jtimes(zeta_d, ca.vertcat(cfg, eta_dot), ca.vertcat(rate, eta_ddot))
-    return ca.Function("ik", [cfg, eta_dot, eta_ddot, w_inv, mu], [zeta_d, zeta_d_dot])
+def _ik(model: SymbolicModel, cfg, eta_dot, eta_ddot, w_inv, mu):
+    """``(zeta_d, zeta_d_dot)`` at a unit-quaternion configuration: the laws of
+    :mod:`usm_dyn.controllers.kinematics` (the Python loop's) on the symbolic model."""
+    x = ca.vertcat(cfg, ca.SX.zeros(model.sym.nv))
+    _, R_ee, J_w = model.sym.ee_pose_jacobian(model.sym.kinematics(x))
+    euler = euler_xyz(R_ee, CASADI)
+    J = task_jacobian_expression(J_w, euler, CASADI)
+    zeta_d, A, w = ik_law(J, eta_dot, w_inv, mu, CASADI)
+    return zeta_d, ik_rate(model, ca.vertcat(cfg, zeta_d), J, A, w, zeta_d, euler, eta_ddot, w_inv, CASADI)
 
 
 def _symbols(values: dict) -> dict[str, ca.SX]:
@@ -146,7 +142,7 @@ def loop_functions(sym: SymbolicUsm, controller: Controller, prefix: str, part: 
     ref = FilteredPose(eta_f, eta_f_dot, i["A_f"] @ (i["r"] - eta_f) - i["B_f"] @ eta_f_dot)
     eta_d, eta_d_dot, eta_d_ddot = (ref.eta, ref.eta_dot, ref.eta_ddot) if outer is None else outer.command(s_outer)
     xd_unit = _normalised(ca.vertcat(xd_cfg, ca.SX.zeros(nv)))[:nq]
-    zeta_d, zeta_d_dot = _ik_function(sym)(xd_unit, eta_d_dot, eta_d_ddot, i["w_inv"], i["mu"])
+    zeta_d, zeta_d_dot = _ik(model, xd_unit, eta_d_dot, eta_d_ddot, i["w_inv"], i["mu"])
     errors = tracking_errors(usm.layout, x, ca.vertcat(xd_unit, zeta_d), zeta_d_dot, CASADI)
     out = controller.law(model, x, errors, xc, params, CASADI)
     B = sym.thrust_matrix(x)

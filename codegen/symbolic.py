@@ -21,12 +21,13 @@ this module evaluates with casadi operations, link by link.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from usm_dyn.errors import CodegenError, ModelError
+from usm_dyn.errors import ModelError
 from usm_dyn.model import UsmModel
 from usm_dyn.ops import Ops, euler_xyz
 
@@ -66,6 +67,18 @@ class CasadiOps(Ops):
     @staticmethod
     def outer(a, b):
         return a @ b.T
+
+    @staticmethod
+    def concat_rows(blocks):
+        return ca.vertcat(*blocks)
+
+    @staticmethod
+    def scale_columns(A, w):
+        return A @ ca.diag(w)
+
+    @staticmethod
+    def eye(n):
+        return ca.SX.eye(n)
 
     @staticmethod
     def matrix(rows):
@@ -490,6 +503,15 @@ class SymbolicUsm:
             return ca.vertcat(*zeta_dot), kin.R[self.ee_link] @ a[self.ee_link][3:]
         return ca.vertcat(*zeta_dot)
 
+    @functools.cache
+    def ee_jacobian_world_derivative_function(self) -> ca.Function:
+        """``(q, zeta) -> d/dt J_w``: ``jtimes`` of :meth:`ee_pose_jacobian`'s ``J_w``
+        along the configuration rate of ``zeta`` (2.3, 2.17; no norm feedback)."""
+        q, zeta = ca.SX.sym("q", self.nq), ca.SX.sym("zeta", self.nv)
+        _, _, J_w = self.ee_pose_jacobian(self.kinematics(ca.vertcat(q, zeta)))
+        rate = self.configuration_rate(ca.vertcat(q, zeta), 0.0)
+        return ca.Function("ee_jacobian_world_derivative", [q, zeta], [ca.jtimes(J_w, q, rate)])
+
     def configuration_rate(self, x, gamma) -> ca.SX:
         """``[R nu1, p_dot, q_dot]``, thesis (2.3), (2.19), as
         :meth:`UsmModel.configuration_rate_unchecked`."""
@@ -523,4 +545,7 @@ class SymbolicModel:
         return self.sym.ee_pose_jacobian(self.sym.kinematics(x))[2]
 
     def ee_jacobian_world_derivative(self, x):
-        raise CodegenError("the generated closed loops do not model a gripped valve (ee_jacobian_world_derivative)")
+        """``d/dt J_w`` along the ``zeta`` of ``x`` (Pinocchio's LOCAL_WORLD_ALIGNED
+        frame Jacobian time variation): the directional derivative of ``J_w(q)``
+        along the configuration rate, on the unit quaternion."""
+        return self.sym.ee_jacobian_world_derivative_function()(x[: self.sym.nq], x[self.sym.nq:])

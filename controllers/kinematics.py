@@ -14,8 +14,16 @@ Euler angles in the tests).
 ``zeta_d = W^-1 J^T (J W^-1 J^T + mu^2 I)^-1 eta_dot`` covers the
 pseudo-inverse (3.2), the weighted pseudo-inverse (3.4) and damped least
 squares (``mu > 0``). Its time derivative is exact: it uses the reference
-filter's acceleration and Pinocchio's Jacobian time variation (spec §7), never
+filter's acceleration and the Jacobian's time variation (spec §7), never
 finite differences.
+
+The task Jacobian, its derivative and the least-squares law are written once
+(:func:`task_jacobian_expression`, :func:`task_jacobian_derivative_expression`,
+:func:`ik_law`) against :mod:`usm_dyn.ops` and a model that offers
+``ee_pose``, ``ee_jacobian_world`` and ``ee_jacobian_world_derivative``: the
+numpy path runs them on :class:`~usm_dyn.UsmModel` (Pinocchio's Jacobian and
+its time variation), the generated closed loops on the symbolic model
+(:mod:`usm_dyn.codegen.closed_loop`).
 """
 
 from __future__ import annotations
@@ -26,15 +34,15 @@ import numpy as np
 
 from usm_dyn.errors import NonFiniteError, ParameterError
 from usm_dyn.model import UsmModel
-from usm_dyn.ops import euler_rate_matrix
+from usm_dyn.ops import NUMPY, Ops, euler_rate_matrix
 
 
-def euler_rate_matrix_derivative(euler: np.ndarray, euler_dot: np.ndarray) -> np.ndarray:
-    """Time derivative of :func:`euler_rate_matrix`."""
+def euler_rate_matrix_derivative(euler, euler_dot, ops: Ops = NUMPY):
+    """Time derivative of :func:`euler_rate_matrix`, for numpy or casadi."""
     phi, theta = euler[0], euler[1]
     dphi, dtheta = euler_dot[0], euler_dot[1]
-    sf, cf, st, ct = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
-    return np.array(
+    sf, cf, st, ct = ops.sin(phi), ops.cos(phi), ops.sin(theta), ops.cos(theta)
+    return ops.matrix(
         [
             [0.0, 0.0, ct * dtheta],
             [0.0, -sf * dphi, st * sf * dtheta - ct * cf * dphi],
@@ -43,13 +51,56 @@ def euler_rate_matrix_derivative(euler: np.ndarray, euler_dot: np.ndarray) -> np
     )
 
 
+def task_jacobian_expression(J_w, euler, ops: Ops = NUMPY):
+    """``J = blockdiag(I_3, J_k,o^-1(euler)) J_w`` (6, nv) from the world Jacobian and the Euler angles."""
+    return ops.concat_rows([J_w[:3, :], ops.solve(euler_rate_matrix(euler, ops), J_w[3:, :])])
+
+
+def task_jacobian_derivative_expression(J_w, J_w_dot, euler, euler_dot, ops: Ops = NUMPY):
+    """Time derivative of :func:`task_jacobian_expression` along a motion with
+    Euler rates ``euler_dot`` and world-Jacobian rate ``J_w_dot``."""
+    E = euler_rate_matrix(euler, ops)
+    # d(E^-1 J_o) = E^-1 (J_o_dot - E_dot E^-1 J_o)
+    E_inv_J_o = ops.solve(E, J_w[3:, :])
+    angular = ops.solve(E, J_w_dot[3:, :] - euler_rate_matrix_derivative(euler, euler_dot, ops) @ E_inv_J_o)
+    return ops.concat_rows([J_w_dot[:3, :], angular])
+
+
+def ik_law(J, eta_dot, w_inv, mu, ops: Ops = NUMPY):
+    """``(zeta_d, A, w)``: ``zeta_d = W^-1 J^T A^-1 eta_dot`` with ``A = J W^-1 J^T + mu^2 I``
+    and ``w = A^-1 eta_dot`` (thesis 3.2-3.4), for numpy or casadi."""
+    A = ops.scale_columns(J, w_inv) @ J.T + mu**2 * ops.eye(6)
+    w = ops.solve(A, eta_dot)
+    return w_inv * (J.T @ w), A, w
+
+
+def ik_rate(model, moving, J, A, w, zeta_d, euler, eta_ddot, w_inv, ops: Ops = NUMPY):
+    """``zeta_d_dot`` of :func:`ik_law` at the configuration of ``moving``,
+    which moves with its ``zeta`` (``zeta_d`` on the desired configuration),
+    from the model's ``ee_jacobian_world`` and ``ee_jacobian_world_derivative``."""
+    nq = moving.shape[0] - zeta_d.shape[0]
+    J_dot = task_jacobian_derivative_expression(model.ee_jacobian_world(moving),
+                                                model.ee_jacobian_world_derivative(moving), euler,
+                                                J[3:, :] @ moving[nq:], ops)
+    return ik_law_derivative(J, J_dot, A, w, zeta_d, eta_ddot, w_inv, ops)
+
+
+def ik_law_derivative(J, J_dot, A, w, zeta_d, eta_ddot, w_inv, ops: Ops = NUMPY):
+    """``zeta_d_dot``: the time derivative of :func:`ik_law`,
+    ``W^-1 J_dot^T w + W^-1 J^T A^-1 (eta_ddot - A_dot w)`` with
+    ``A_dot w = J_dot zeta_d + J W^-1 J_dot^T w``."""
+    wJdw = w_inv * (J_dot.T @ w)
+    return wJdw + w_inv * (J.T @ ops.solve(A, eta_ddot - J_dot @ zeta_d - J @ wJdw))
+
+
 #: Smallest |cos(pitch)| of the end-effector before the XYZ Euler rates are
 #: declared singular (representation singularity, thesis 2.1.2.1).
 EULER_SINGULARITY_TOL = 1e-6
 
 
 def task_jacobian(usm: UsmModel, x: np.ndarray):
-    """``J(R_ee, q)`` (6, nv) and the end-effector pose ``eta_ee`` [m, rad]."""
+    """``J(R_ee, q)`` (6, nv) and the end-effector pose ``eta_ee`` [m, rad] (numpy;
+    the Euler singularity raises)."""
     eta_ee = usm.ee_pose(x)
     euler = eta_ee[3:]
     if abs(np.cos(euler[1])) < EULER_SINGULARITY_TOL:
@@ -58,21 +109,7 @@ def task_jacobian(usm: UsmModel, x: np.ndarray):
             f"(|cos| < {EULER_SINGULARITY_TOL:g})",
             term="euler rates",
         )
-    Jw = usm.ee_jacobian_world(x)
-    E_inv = np.linalg.inv(euler_rate_matrix(euler))
-    return np.vstack([Jw[:3], E_inv @ Jw[3:]]), eta_ee
-
-
-def task_jacobian_derivative(usm: UsmModel, x: np.ndarray, J: np.ndarray) -> np.ndarray:
-    """Time derivative of ``J(R_ee, q)`` along the ``zeta`` of ``x``; ``J`` is
-    :func:`task_jacobian` at the same configuration."""
-    euler = usm.ee_pose(x)[3:]
-    E_inv = np.linalg.inv(euler_rate_matrix(euler))
-    Jw_ang = usm.ee_jacobian_world(x)[3:]
-    dJw = usm.ee_jacobian_world_derivative(x)
-    euler_dot = J[3:] @ x[usm.layout.zeta]
-    dE_inv = -E_inv @ euler_rate_matrix_derivative(euler, euler_dot) @ E_inv
-    return np.vstack([dJw[:3], dE_inv @ Jw_ang + E_inv @ dJw[3:]])
+    return task_jacobian_expression(usm.ee_jacobian_world(x), euler), eta_ee
 
 
 @dataclass(frozen=True, eq=False)
@@ -160,8 +197,8 @@ class DifferentialIK:
     def _solve(self, x, eta_dot, eta_ddot, motion):
         L = self.usm.layout
         Wi = self._w_inv
-        J, _ = task_jacobian(self.usm, x)
-        A = (J * Wi) @ J.T + self.options.damping**2 * np.eye(6)
+        J, eta_ee = task_jacobian(self.usm, x)
+        zeta_d, A, w = ik_law(J, eta_dot, Wi, self.options.damping)
         cond = np.linalg.cond(A)
         if not np.isfinite(cond) or cond > self.options.max_condition:
             raise NonFiniteError(
@@ -169,14 +206,8 @@ class DifferentialIK:
                 "use damped least squares (IKOptions(damping > 0))",
                 term="inverse kinematics",
             )
-        w = np.linalg.solve(A, eta_dot)
-        zeta_d = Wi * (J.T @ w)
         if eta_ddot is None:
             return zeta_d
         moving = x.copy()
         moving[L.zeta] = zeta_d if motion is None else motion
-        J_dot = task_jacobian_derivative(self.usm, moving, J)
-        # d/dt [W^-1 J^T A^-1 eta_dot] with A_dot = J_dot W^-1 J^T + J W^-1 J_dot^T.
-        rhs = eta_ddot - J_dot @ zeta_d - J @ (Wi * (J_dot.T @ w))
-        zeta_d_dot = Wi * (J_dot.T @ w) + Wi * (J.T @ np.linalg.solve(A, rhs))
-        return zeta_d, zeta_d_dot
+        return zeta_d, ik_rate(self.usm, moving, J, A, w, zeta_d, eta_ee[3:], eta_ddot, Wi)

@@ -53,6 +53,20 @@ class Ops:
         return np.outer(a, b)
 
     @staticmethod
+    def concat_rows(blocks):
+        """Matrices stacked on top of each other."""
+        return np.vstack(blocks)
+
+    @staticmethod
+    def scale_columns(A, w):
+        """``A diag(w)``."""
+        return A * w
+
+    @staticmethod
+    def eye(n):
+        return np.eye(n)
+
+    @staticmethod
     def matrix(rows):
         """A matrix from rows of scalars (or expressions)."""
         return np.array(rows, dtype=float)
