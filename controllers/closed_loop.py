@@ -94,6 +94,13 @@ class ClosedLoop:
             (``<loop>_jacobian``) instead of scipy's finite differences of the
             generated right-hand side. Its library is large (AIDC on thesis:
             12.9 MB of C, minutes to compile on first use), hence off by default.
+        actuators: Thrusters and joint motors between the commands and the
+            plant (:class:`usm_dyn.actuators.Actuators`; default the plant's
+            ``ideal`` set, the thesis's).
+        control_rate: Sample rate of the controller and the allocation [Hz],
+            with a zero-order hold (:mod:`usm_dyn.controllers.actuation`);
+            None: continuous control.
+        delay_samples: Samples of computational delay of the held command.
     """
 
     plant: UsmModel
@@ -162,7 +169,7 @@ class ClosedLoop:
         and its parameters of the generated shapes (not AIDC with a modelled
         valve), IK at the desired configuration, and, with an interaction
         loop, a generated outer loop and contact (:data:`usm_dyn.codegen.build.INTERACTION_LOOPS`)
-        and a noise-free sensor; see :mod:`usm_dyn.codegen.closed_loop`."""
+        and a noise-free sensor; ideal actuators and continuous control; see :mod:`usm_dyn.codegen.closed_loop`."""
         return self._compiled is not None
 
     @property
@@ -176,7 +183,7 @@ class ClosedLoop:
     def initial_state(self, x0: np.ndarray) -> np.ndarray:
         """Augmented initial state: filter (and outer loop) at the current
         end-effector pose at rest, desired configuration equal to the actual
-        one, sensor at zero."""
+        one, sensor at zero, lagged actuators at zero thrust and torque."""
         x0 = self.plant.layout.check(x0, "x0")
         eta_ee = self.plant.ee_pose(x0)
         parts = [x0, eta_ee, np.zeros(6), x0[: self.plant.layout.nq], self.controller.initial_state()]

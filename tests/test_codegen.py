@@ -324,6 +324,23 @@ def test_generated_sources_are_reproducible_and_documented(tmp_path):
     assert phi["outputs"] == [{"name": "phi", "rows": usm.nv, "cols": 4}]
 
 
+def _same_at_perturbed_states(num, comp, z0, times, scale, seed):
+    """The compiled loop's right-hand side and signals equal the numpy loop's
+    (1e-9) at ``z0`` perturbed by ``scale`` normal noise, at each time."""
+    rng = np.random.default_rng(seed)
+    L = num.plant.layout
+    for t in times:
+        z = z0 + scale * rng.standard_normal(z0.size)
+        z[L.p] /= np.linalg.norm(z[L.p])
+        z_dot, _, expected = num.evaluate(t, z)
+        expected.update(num.signals(t, z))
+        close(comp.rhs(t, z), z_dot, 1e-9)
+        got = comp.signals(t, z)
+        assert sorted(got) == sorted(expected)
+        for key in expected:
+            close(got[key], expected[key], 1e-9)
+
+
 #: The robot of each compiled-loop check: AIDC on thesis (the CLI tests build
 #: the same library), the others on a small chain that compiles quickly.
 LOOP_ROBOTS = {"aidc": "thesis", "id": ("LSL", "yz"), "sta": ("LSL", "yz"), "nrac": ("LSL", "yz")}
@@ -351,19 +368,7 @@ def test_compiled_closed_loop_matches_numpy(name):
     num, comp = loops["numpy"], loops["compiled"]
     assert comp.compiled and not num.compiled
     x0 = state_with_ee_at(num.plant, thesis_initial_joints(num.plant))
-    z0 = num.initial_state(x0)
-    rng = np.random.default_rng(3)
-    L = num.plant.layout
-    for t in (0.1, 0.7, 2.0):
-        z = z0 + 0.05 * rng.standard_normal(z0.size)
-        z[L.p] /= np.linalg.norm(z[L.p])
-        z_dot, _, expected = num.evaluate(t, z)
-        expected.update(num.signals(t, z))
-        close(comp.rhs(t, z), z_dot, 1e-9)
-        got = comp.signals(t, z)
-        assert sorted(got) == sorted(expected)
-        for key in expected:
-            close(got[key], expected[key], 1e-9)
+    _same_at_perturbed_states(num, comp, num.initial_state(x0), (0.1, 0.7, 2.0), 0.05, seed=3)
     if name == "sta":
         return
     runs = {b: loop.run(x0, 0.3, method="RK23", fixed_step=1e-3, dt_out=0.05) for b, loop in loops.items()}
@@ -415,21 +420,9 @@ def test_compiled_interaction_loop_matches_numpy(outer):
     assert comp.compiled and not num.compiled
     assert comp._compiled.name == f"aidc_{outer}_valve_wall_loop"
     x0 = state_with_ee_at(num.plant, thesis_initial_joints(num.plant))
-    z0 = num.initial_state(x0)
-    rng = np.random.default_rng(5)
-    L = num.plant.layout
     for loop in loops.values():
         loop.contact.term("valve").lock_at(0.05)
-    for t in (0.03, 0.1, 0.25):
-        z = z0 + 0.02 * rng.standard_normal(z0.size)
-        z[L.p] /= np.linalg.norm(z[L.p])
-        z_dot, _, expected = num.evaluate(t, z)
-        expected.update(num.signals(t, z))
-        close(comp.rhs(t, z), z_dot, 1e-9)
-        got = comp.signals(t, z)
-        assert sorted(got) == sorted(expected)
-        for key in expected:
-            close(got[key], expected[key], 1e-9)
+    _same_at_perturbed_states(num, comp, num.initial_state(x0), (0.03, 0.1, 0.25), 0.02, seed=5)
     if outer == "ic":
         a = comp.run(x0, 0.4, method="CVODES", rtol=1e-9, atol=1e-11, dt_out=0.05)
         b = num.run(x0, 0.4, method="BDF", rtol=1e-9, atol=1e-11, dt_out=0.05)
