@@ -10,6 +10,7 @@
 | 4.10-4.11, 4.17-4.18 | ``{run}_inputs.png``: u_J, u_T against AIDC's |
 | 4.12 | ``sta_alpha_beta.png`` |
 | 4.15 | ``nrac_theta_hat.png`` |
+| (spec §9) | ``{run}_actuation.png``: applied against commanded thrust and torque, power and energy |
 """
 
 from __future__ import annotations
@@ -134,6 +135,41 @@ def plot_alpha_beta(result: SimulationResult, path: Path) -> Path:
     return save_figure(fig, path)
 
 
+def realistic_actuation(result: SimulationResult) -> bool:
+    """Whether a run's commands reach the robot other than at once and
+    unlimited (non-ideal actuators or sampled control, spec §9)."""
+    meta = result.meta
+    return (meta.get("actuators") or {}).get("name", "ideal") != "ideal" or bool((meta.get("control") or {}).get(
+        "sampled"))
+
+
+def plot_actuation(result: SimulationResult, label: str, path: Path) -> Path:
+    """Applied (solid) against commanded (dashed) thrust and joint torque,
+    with the limits, and the power and cumulative energy (spec §9)."""
+    t, S = result.t, result.signals
+    act = result.meta.get("actuators") or {}
+    fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
+    for name, ax, unit in (("u_T", axes[0], "N"), ("u_J", axes[1], "N m")):
+        for i in range(S[name].shape[1]):
+            line, = ax.plot(t, S[name][:, i], lw=0.9)
+            ax.plot(t, S[name + "_cmd"][:, i], color=line.get_color(), ls="--", lw=0.7)
+        ax.set(ylabel=f"{name} [{unit}]")
+    for limit in (act.get("thrust_max"), act.get("thrust_min")):
+        if limit is not None and np.isfinite(limit):
+            axes[0].axhline(limit, color="k", lw=1, ls=":")
+    torque = act.get("joint_torque_max")
+    if torque is not None and np.isfinite(torque):
+        for b in (torque, -torque):
+            axes[1].axhline(b, color="k", lw=1, ls=":")
+    axes[0].set_title(f"{label}: applied (solid) and commanded (dashed), actuators {act.get('name', '?')}")
+    axes[2].plot(t, S["power"], color="tab:red", lw=0.9)
+    axes[2].set(ylabel="power [W]", xlabel="t [s]")
+    energy = axes[2].twinx()
+    energy.plot(t, S["energy"], color="k", lw=1.2)
+    energy.set_ylabel("energy [J] (black)")
+    return save_figure(fig, path)
+
+
 def plot_run(
     result: SimulationResult, out_dir: str | Path, tag: str | None = None, aidc: SimulationResult | None = None
 ) -> list[Path]:
@@ -157,4 +193,6 @@ def plot_run(
         paths.append(plot_damping([(tag, result)], out / f"{tag}_D.png"))
     if "alpha" in S:
         paths.append(plot_alpha_beta(result, out / f"{tag}_alpha_beta.png"))
+    if realistic_actuation(result):
+        paths.append(plot_actuation(result, label, out / f"{tag}_actuation.png"))
     return paths

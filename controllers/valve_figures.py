@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from usm_dyn.controllers.figures import plot_actuation, realistic_actuation
 from usm_dyn.plotting import plt, save_figure
 from usm_dyn.simulation import SimulationResult
 
@@ -144,4 +145,6 @@ def plot_valve_run(result: SimulationResult, out_dir: str | Path, tag: str | Non
         ]
     if "h_ee_d" in result.signals:
         paths.append(plot_wrench_tracking(result, out / f"{tag}_wrench_tracking.png"))
+    if realistic_actuation(result):
+        paths.append(plot_actuation(result, tag, out / f"{tag}_actuation.png"))
     return paths

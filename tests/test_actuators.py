@@ -217,8 +217,13 @@ def test_cli_records_the_actuation_signals(tmp_path, capsys):
     out = tmp_path / "run.npz"
     assert main(["simulate", "thesis-motion", "--controller", "id", "--t-final", "0.2", "--actuators", "t200",
                  "--allocation", "qp", "--control-rate", "50", "--delay-samples", "1", "--quiet",
-                 "--save", str(out)]) == 0
+                 "--save", str(out), "--plot", str(tmp_path / "plots")]) == 0
     result = load_result(out)
+    assert (tmp_path / "plots" / "id_actuation.png").stat().st_size > 10_000
+    summary = (tmp_path / "plots" / "id_summary.csv").read_text().splitlines()
+    row = dict(zip(summary[0].split(","), summary[1].split(",")))
+    assert float(row["energy_J"]) == pytest.approx(result.signals["energy"][-1])
+    assert float(row["time_saturated_s"]) >= 0
     for key in ("u_T", "u_J", "u_T_cmd", "u_J_cmd", "tau_achieved", "allocation_slack", "saturated", "power", "energy"):
         assert key in result.signals, key
     assert result.signals["saturated"].dtype == bool
