@@ -391,25 +391,30 @@ def _interaction_pair(make_outer, stuck_time: float | None, reference):
         plant = usm_dyn.from_chain(LOOP_ROBOTS["id"], backend=backend)
         aidc = AIDC(plant, AIDCGains.thesis(plant.n_joints, projection=DRAG_BOX))
         contact = thesis_valve_contact(stuck_time)
-        loops[backend] = ClosedLoop(plant, aidc, reference, outer=make_outer(), contact=contact)
+        loops[backend] = ClosedLoop(plant, aidc, reference, outer=None if make_outer is None else make_outer(),
+                                    contact=contact)
     return loops
 
 
-@pytest.mark.parametrize("outer", ["ic", "fc_rate"])
+@pytest.mark.parametrize("outer", ["ic", "fc_rate", None])
 def test_compiled_interaction_loop_matches_numpy(outer):
     """AIDC inside impedance control (a step of roll, the valve locking at
-    0.2 s) and inside rate-form force control (spec §6's rising moment, scaled
-    to the short run), with the valve's inertia, its viscosity and lock, the
-    wall and the sensor, generated (``aidc_<outer>_valve_wall_loop``) against
-    the Python loop on numpy: the right-hand side and every signal at
-    perturbed states, before and after the lock, then a run. IC's inputs are
-    piecewise constant, so it runs in CVODES against scipy's BDF on numpy, to
-    the tolerances; FC's desired wrench moves, so both run fixed 1 ms RK23 steps."""
+    0.2 s), inside rate-form force control (spec §6's rising moment, scaled
+    to the short run) and alone on the valve (a step of roll), with the
+    valve's inertia, its viscosity and lock, the wall and the sensor,
+    generated (``aidc_[<outer>_]valve_wall_loop``) against the Python loop on
+    numpy: the right-hand side and every signal at perturbed states, before
+    and after the lock, then a run. IC's inputs are piecewise constant, so it
+    runs in CVODES against scipy's BDF on numpy, to the tolerances; FC's
+    desired wrench moves, so both run fixed 1 ms RK23 steps (scipy's), and
+    AIDC alone runs the same scheme stepped in casadi against scipy's."""
     from usm_dyn.controllers.force import RateForceControl, WrenchProfile
     from usm_dyn.controllers.impedance import ImpedanceControl
 
     if outer == "ic":
         reference, stuck, make_outer = StepReference((0.0, 0.0, 0.0, 0.3, 0.0, 0.0), 0.05), 0.2, ImpedanceControl
+    elif outer is None:
+        reference, stuck, make_outer = StepReference((0.0, 0.0, 0.0, 0.3, 0.0, 0.0), 0.05), None, None
     else:
         reference, stuck = StepReference((0.0,) * 6, 0.0), None
 
@@ -418,7 +423,7 @@ def test_compiled_interaction_loop_matches_numpy(outer):
     loops = _interaction_pair(make_outer, stuck, reference)
     num, comp = loops["numpy"], loops["compiled"]
     assert comp.compiled and not num.compiled
-    assert comp._compiled.name == f"aidc_{outer}_valve_wall_loop"
+    assert comp._compiled.name == ("aidc_valve_wall_loop" if outer is None else f"aidc_{outer}_valve_wall_loop")
     x0 = state_with_ee_at(num.plant, thesis_initial_joints(num.plant))
     for loop in loops.values():
         loop.contact.term("valve").lock_at(0.05)
@@ -430,6 +435,7 @@ def test_compiled_interaction_loop_matches_numpy(outer):
         tol = 1e-6
     else:
         a, b = (loop.run(x0, 0.4, method="RK23", fixed_step=1e-3, dt_out=0.05) for loop in (comp, num))
+        assert a.meta["solver"]["stepping"] == ("native" if outer is None else "scipy")
         tol = 1e-9
     assert np.max(np.abs(b.signals["h_ee"][:, 3])) > 0.02  # the valve was turned
     locks = [run.meta["contact"][0]["lock_angle"] for run in (a, b)]
