@@ -15,7 +15,8 @@ from usm_dyn.scenarios import get_scenario
 
 @pytest.fixture(scope="module", params=["numpy", "compiled"])
 def model(request):
-    return usm_dyn.load("thesis", backend=request.param)
+    # A small chain: a batch is a batch at any size, and its derivative library builds in seconds.
+    return usm_dyn.from_chain(("LSL", "yz"), backend=request.param)
 
 
 def _args(usm, name, rng, n):

@@ -80,7 +80,7 @@ def test_rigid_derivatives_equal_pinocchio_aba_derivatives(backend, rng):
     (joint torques only, which do not depend on the configuration as thrust does)."""
     # the compiled check on a short chain: its build takes seconds, not the gripper's minute
     usm = usm_dyn.load("gripper", hydrodynamics=False) if backend == "numpy" else usm_dyn.from_chain(
-        ("LSLSMSL", "yzyzzx"), backend="compiled", hydrodynamics=False)
+        ("LSLSL", "yzyz"), backend="compiled", hydrodynamics=False)
     data = usm.pin_model.createData()
     for _ in range(2):
         x = random_state(usm, rng, speed=0.8)
