@@ -19,16 +19,18 @@ def backend(request):
 
 
 @pytest.fixture(scope="module")
-def thesis_model(backend):
-    return usm_dyn.load("thesis", backend=backend)
+def chain_model(backend):
+    """Every link kind (L, S, M) and both joint axes, with hydrodynamics: the
+    generator's every path, and a derivative library that builds in seconds."""
+    return usm_dyn.from_chain(("LSMSL", "yzyz"), backend=backend)
 
 
 def _inputs(usm, rng):
     return rng.normal(size=usm.n_thrusters), rng.normal(size=usm.n_joints), rng.normal(size=6)
 
 
-def test_forward_dynamics_derivatives_match_finite_differences_on_the_manifold(thesis_model, rng):
-    usm = thesis_model
+def test_forward_dynamics_derivatives_match_finite_differences_on_the_manifold(chain_model, rng):
+    usm = chain_model
     L = usm.layout
     for _ in range(2):
         x = random_state(usm, rng, speed=0.8)
@@ -56,8 +58,8 @@ def test_forward_dynamics_derivatives_match_finite_differences_on_the_manifold(t
                                    rtol=1e-9, atol=1e-12)
 
 
-def test_state_derivative_jacobian_matches_finite_differences(thesis_model, rng):
-    usm = thesis_model
+def test_state_derivative_jacobian_matches_finite_differences(chain_model, rng):
+    usm = chain_model
     x = random_state(usm, rng, speed=0.8)
     u = rng.normal(size=usm.n_thrusters + usm.n_joints)
     jac = usm.state_derivative_jacobian(x, u, gamma=2.0)
