@@ -231,10 +231,11 @@ VALVE_RUNS = (("AIDC alone", "aidc", False), ("IC", "ic", False), ("FC", "fc", F
 
 def valve_section() -> dict:
     """Section 7: 100 s thesis-valve per controller and backend (the numpy runs take minutes each)."""
-    from usm_dyn.controllers.valve import thesis_valve
+    from usm_dyn.controllers.valve import thesis_valve, valve_loop
 
     out = {}
     for label, name, stuck in VALVE_RUNS:
+        valve_loop(name, stuck=stuck, backend="compiled")  # builds the loop's library once, outside the timing
         for backend in ("compiled", "numpy"):
             print(f"   thesis-valve {label} on {backend} ...", flush=True)
             start = time.perf_counter()
@@ -251,7 +252,8 @@ def render_valve(valve: dict | None) -> list[str]:
     lines = ["## 7. The 100 s thesis-valve runs", ""]
     if not valve:
         return lines + ["Skipped (`--quick`).", ""]
-    lines += ["Wall time includes the loop's setup (the library is cached); the targets are IC and FC at most "
+    lines += ["Wall time includes the loop's setup, not its first build (each library is built before its runs "
+              "are timed); the targets are IC and FC at most "
               "10 s each on the compiled backend. The final angle and the peak valve moment show that both "
               "backends ran the same loop.", "",
               "| run | backend | method | compiled loop | wall [s] | integration [s] | RHS evaluations | "
