@@ -234,7 +234,7 @@ class ClosedLoop:
             signals = dict(hold.signals)
         # The plant receives what the actuators apply, never the commands (spec §9).
         u_T, u_J = self.actuators.applied(s_act, *u_cmd)
-        signals.update(u_T=u_T, u_J=u_J, power=self.actuators.power(u_T, u_J, x[L.zeta][6:]))
+        signals.update(u_T=u_T, u_J=u_J)
         # The dynamics see only the normalised quaternion, so evaluating them at x
         # reuses the terms the controller just computed (one Pinocchio pass per
         # call); only p_dot needs the raw quaternion, for the norm feedback (2.19).
@@ -365,10 +365,14 @@ class ClosedLoop:
 
     def signals(self, t: float, z: np.ndarray) -> dict:
         """The recorded signals at one instant (see :meth:`run`)."""
+        x = self.plant_state(z)
         if self._compiled is not None:
-            return self._ideal_actuator_signals(self._compiled.signals(t, z), self.plant_state(z))
-        _, _, sig = self.evaluate(t, z, None if self.control_rate is None else self._hold_at(t))
-        sig.update(recorded_extras(self.controller, self.plant, self.plant_state(z), sig))
+            sig = self._ideal_actuator_signals(self._compiled.signals(t, z), x)
+        else:
+            _, _, sig = self.evaluate(t, z, None if self.control_rate is None else self._hold_at(t))
+            sig.update(recorded_extras(self.controller, self.plant, x, sig))
+        # Recorded only, so not evaluated on the integrator's calls of the right-hand side.
+        sig["power"] = self.actuators.power(sig["u_T"], sig["u_J"], x[self.plant.layout.zeta][6:])
         return sig
 
     def _ideal_actuator_signals(self, sig: dict, x: np.ndarray) -> dict:
@@ -376,10 +380,8 @@ class ClosedLoop:
         the commands are applied as they are (:meth:`evaluate` records the same)."""
         u_T, u_J = sig["u_T"], sig["u_J"]
         achieved = achieved_force(self.plant.thrust_matrix(x), u_T, u_J)
-        L = self.plant.layout
         sig.update(u_T_cmd=u_T.copy(), u_J_cmd=u_J.copy(), tau_achieved=achieved,
-                   allocation_slack=achieved[:6] - sig["tau_c"][:6], saturated=np.zeros(u_T.size + u_J.size, bool),
-                   power=self.actuators.power(u_T, u_J, x[L.zeta][6:]))
+                   allocation_slack=achieved[:6] - sig["tau_c"][:6], saturated=np.zeros(u_T.size + u_J.size, bool))
         return sig
 
     # ---------------------------------------------------------------- run
