@@ -1,4 +1,4 @@
-"""The measurements of ``docs/actuators.md`` that need no long run (issue 15).
+"""The measurements of ``docs/actuators.md`` (issue 15).
 
 - :func:`allocation_comparison`: ``qp`` against ``pinv`` with clipping on
   seeded random wrenches at random states: how often the T200 limits are hit
@@ -6,19 +6,36 @@
 - :func:`eigenvalues_with_lags`: the thesis-motion closed loop linearised at
   rest with each part of the T200's dynamics, the actuators at their steady
   state: the largest real parts.
+- :data:`STUDY_RUNS`, :func:`run_study` and :func:`study_table`: the 100 s
+  thesis-motion runs of the four motion controllers on each actuation of
+  :data:`ACTUATIONS`, saved one result file per run (a run that fails is
+  kept as a JSON record of its error and the time it reached), and their
+  table and figures.
 
-``python -m usm_dyn.controllers.actuator_study`` prints both tables.
+``python -m usm_dyn.controllers.actuator_study`` prints the first two
+tables; ``... runs DIR [--jobs K]`` makes the runs that are not in ``DIR``
+yet, and ``... table DIR [--figures FIGDIR]`` prints the table of what is
+there and draws the figures.
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
 
 from usm_dyn.actuators import Actuators
+from usm_dyn.controllers.actuation import Actuation
 from usm_dyn.controllers.allocation import ThrustAllocation
+from usm_dyn.errors import UsmError
+from usm_dyn.observer import RunObserver
 from usm_dyn.state import random_state
+from usm_dyn.storage import write_text_atomic
 
 
 def allocation_comparison(usm, actuators: Actuators, scales=(20.0, 50.0, 100.0, 200.0), draws: int = 200,
@@ -81,7 +98,164 @@ def eigenvalues_with_lags(controller: str = "aidc") -> list[tuple[str, np.ndarra
     return out
 
 
-def main() -> None:
+#: The actuations of the study (spec §9), by label.
+ACTUATIONS = {
+    "ideal": Actuation(),
+    "t200-qp": Actuation("t200", "qp"),
+    "t200-pinv": Actuation("t200", "pinv"),
+    "ideal-100Hz-d1": Actuation(control_rate=100.0, delay_samples=1),
+    "t200-qp-100Hz-d1": Actuation("t200", "qp", control_rate=100.0, delay_samples=1),
+}
+
+#: ``(controller, projected)`` of the study. AIDC runs with spec §6's box
+#: projection of its drag estimate (an option of AIDC everywhere, spec §6)
+#: and, to show what saturation does to the thesis's unprojected update,
+#: without it.
+CONTROLLERS = (("id", False), ("aidc", True), ("aidc", False), ("sta", False), ("nrac", False))
+
+#: Every run of the study: ``(name, controller, projected, actuation label)``.
+STUDY_RUNS = tuple((f"{c}{'' if p or c != 'aidc' else '-unprojected'}_{a}", c, p, a)
+                   for a in ACTUATIONS for c, p in CONTROLLERS)
+
+#: Duration of the study's runs [s] (spec §5's).
+STUDY_T_FINAL = 100.0
+
+
+class _LastTime(RunObserver):
+    """The time of the last accepted step [s]: where a failed run got to."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def update(self, t, x, signals) -> None:
+        self.t = float(t)
+
+
+def _run_one(name: str, controller: str, projected: bool, actuation: str, out_dir: str, backend: str) -> str:
+    from usm_dyn.controllers.aidc import DRAG_BOX
+    from usm_dyn.controllers.scenario import thesis_motion
+
+    last = _LastTime()
+    start = time.perf_counter()
+    try:
+        result = thesis_motion(controller, t_final=STUDY_T_FINAL, backend=backend, actuation=ACTUATIONS[actuation],
+                               projection=DRAG_BOX if projected else None, observers=(last,))
+    except UsmError as exc:
+        # A run that diverges is a result of the study: keep where and why it stopped.
+        record = {"name": name, "status": "failed", "t_reached_s": last.t, "error": str(exc),
+                  "wall_time_s": time.perf_counter() - start}
+        write_text_atomic(Path(out_dir) / f"{name}.json", json.dumps(record, indent=1))
+        return f"{name}: failed at t = {last.t:.2f} s ({exc})"
+    result.save(Path(out_dir) / f"{name}.npz")
+    return f"{name}: done in {time.perf_counter() - start:.0f} s"
+
+
+def _done(out_dir: Path, name: str) -> bool:
+    return (out_dir / f"{name}.npz").exists() or (out_dir / f"{name}.json").exists()
+
+
+def run_study(out_dir: str | Path, jobs: int = 1, backend: str = "compiled", only: tuple[str, ...] = ()) -> None:
+    """Make the study's runs missing from ``out_dir``, ``jobs`` at a time (one process each).
+
+    Args:
+        out_dir: Folder of the result files (``<name>.npz``; ``<name>.json`` for a failed run).
+        jobs: Runs at once.
+        backend: Model evaluation (``compiled``: the generated model functions).
+        only: Run names to make (default all of :data:`STUDY_RUNS`).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    todo = [r for r in STUDY_RUNS if not _done(out, r[0]) and (not only or r[0] in only)]
+    with ProcessPoolExecutor(max_workers=max(int(jobs), 1)) as pool:
+        futures = [pool.submit(_run_one, *r, str(out), backend) for r in todo]
+        for f in futures:
+            print(f.result(), flush=True)
+
+
+def study_rows(out_dir: str | Path) -> list[dict]:
+    """Per run of :data:`STUDY_RUNS` found in ``out_dir``: its metrics
+    (:func:`usm_dyn.controllers.metrics.run_metrics`, the final end-effector
+    error against the target, the largest applied thrust), or where it failed."""
+    from usm_dyn.controllers.metrics import run_metrics
+    from usm_dyn.controllers.scenario import THESIS_TARGET
+    from usm_dyn.simulation import load_result
+
+    out, rows = Path(out_dir), []
+    for name, controller, projected, actuation in STUDY_RUNS:
+        row = {"name": name, "controller": controller + ("" if projected or controller != "aidc" else
+                                                         " (unprojected)"), "actuation": actuation}
+        if (out / f"{name}.json").exists():
+            rows.append({**row, **json.loads((out / f"{name}.json").read_text())})
+            continue
+        if not (out / f"{name}.npz").exists():
+            continue
+        result = load_result(out / f"{name}.npz")
+        m = run_metrics(name, result)
+        final = result.signals["eta_ee"][-1] - np.asarray(THESIS_TARGET)
+        rows.append({**row, "status": "ok", **dataclasses.asdict(m),
+                     "final_position_error_m": float(np.linalg.norm(final[:3])),
+                     "final_orientation_error_rad": float(np.abs(final[3:]).max())})
+    return rows
+
+
+def study_table(rows: list[dict]) -> str:
+    """The markdown table of :func:`study_rows`."""
+    lines = ["| controller | actuation | RMS pos. err t >= 40 s [m] | final pos. / orient. err [m, rad] | "
+             r"energy [J] | max applied \|u_T\| [N] | saturated [s] | TV(u_T) [N] | wall [s] |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        if r["status"] != "ok":
+            lines.append(f"| {r['controller']} | {r['actuation']} | diverged at t = {r['t_reached_s']:.2f} s | "
+                         f"- | - | - | - | - | {r['wall_time_s']:.0f} |")
+            continue
+        lines.append(f"| {r['controller']} | {r['actuation']} | {r['rms_position_error_m']:.2e} | "
+                     f"{r['final_position_error_m']:.1e} / {r['final_orientation_error_rad']:.1e} | "
+                     f"{r['energy_J']:.4g} | {r['max_abs_u_T_N']:.3g} | {r['time_saturated_s']:.2f} | "
+                     f"{r['chattering_thrusters_N']:.4g} | {r['wall_time_s']:.0f} |")
+    return "\n".join(lines)
+
+
+def study_figures(out_dir: str | Path, fig_dir: str | Path) -> list[Path]:
+    """Applied against commanded thrust, torque and the power of AIDC and STA
+    on ``t200-qp`` (:func:`usm_dyn.controllers.figures.plot_actuation`)."""
+    from usm_dyn.controllers.figures import plot_actuation
+    from usm_dyn.simulation import load_result
+
+    out, figs = Path(out_dir), Path(fig_dir)
+    figs.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name in ("aidc_t200-qp", "sta_t200-qp", "aidc_t200-pinv", "sta_t200-pinv"):
+        if (out / f"{name}.npz").exists():
+            paths.append(plot_actuation(load_result(out / f"{name}.npz"), name, figs / f"{name}_actuation.png"))
+    return paths
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m usm_dyn.controllers.actuator_study", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command")
+    runs = sub.add_parser("runs", help="make the study's runs missing from DIR")
+    runs.add_argument("dir")
+    runs.add_argument("--jobs", type=int, default=1, help="runs at once (default 1)")
+    runs.add_argument("--only", nargs="*", default=(), help="run names (default: all)")
+    table = sub.add_parser("table", help="the table of the runs in DIR")
+    table.add_argument("dir")
+    table.add_argument("--figures", default=None, help="draw the figures into this folder")
+    args = parser.parse_args(argv)
+    if args.command == "runs":
+        run_study(args.dir, jobs=args.jobs, only=tuple(args.only))
+        return
+    if args.command == "table":
+        print(study_table(study_rows(args.dir)))
+        if args.figures:
+            for path in study_figures(args.dir, args.figures):
+                print(f"wrote {path}")
+        return
+    static_tables()
+
+
+def static_tables() -> None:
+    """The allocation and eigenvalue tables."""
     from usm_dyn.backends import load
 
     usm = load("thesis")

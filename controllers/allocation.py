@@ -8,7 +8,8 @@ triangular with identity blocks, so its pseudo-inverse is its inverse), and
     u_T = B_b^+ tau_c,T,        u_J = tau_c,J = tau_J - B_J u_T.
 
 The applied force ``B u_T + [0; u_J]`` then equals ``tau`` whenever ``B_b``
-has full row rank. ``B_b^+`` is an SVD pseudo-inverse with relative tolerance
+has full row rank. ``B_b^+`` comes from the normal equations where ``B_b``
+is well conditioned and otherwise from an SVD with relative tolerance
 ``rcond``; the condition number of ``B_b`` is reported with every sample.
 
 Two methods (``ThrustAllocation.method``):
@@ -27,12 +28,14 @@ Two methods (``ThrustAllocation.method``):
   ``O(1/q_s)``.
 
 :class:`Allocation` records, besides the commands, the achieved generalized
-force, the slack ``B_b u_T - tau_c,b`` and which limits are active.
+force, the slack ``B_b u_T - tau_c,b`` and which limits are active,
+computed when they are read.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -40,33 +43,64 @@ from usm_dyn.errors import ParameterError, UsmError
 from usm_dyn.ops import NUMPY, Ops
 from usm_dyn.parameters import positive_number
 
+#: Largest bound on cond(B_b B_b^T) for which the pseudo-inverse is taken
+#: from the normal equations (:meth:`ThrustAllocation.allocate`).
+_GRAM_COND_MAX = 1e6
+
 #: The allocation methods (``--allocation``).
 ALLOCATION_METHODS = ("pinv", "qp")
 
 
 @dataclass(frozen=True, eq=False)
 class Allocation:
-    """One allocation.
+    """One allocation: the commands, and the records derived from them.
+
+    The records (``cond``, ``achieved``, ``slack``, ``active``) are computed
+    on first access, so a closed loop pays for them only at the samples it
+    records, not at every right-hand-side evaluation of its integrator.
 
     Attributes:
         u_T: Thruster commands [N] (m,).
         u_J: Joint torque commands [N m] (n,).
         tau_c: Commanded ``[tau_c,b; u_J]`` of (4.3) [N, N m] (nv,).
-        cond: Condition number of ``B_b``.
-        achieved: ``B u_T + [0; u_J]`` with the commands clipped to the
-            actuators' limits: what the actuators can deliver [N, N m] (nv,).
-        slack: ``B_b u_T - tau_c,b`` with the clipped thrusts: the base
-            wrench not met [N, N m] (6,).
-        active: Per actuator (m, then n), whether its command sits at or beyond a limit.
+        B: ``B(q)`` the allocation was made for (nv, m).
+        actuators: The limits it was made within (None: none).
     """
 
     u_T: np.ndarray
     u_J: np.ndarray
     tau_c: np.ndarray
-    cond: float
-    achieved: np.ndarray
-    slack: np.ndarray
-    active: np.ndarray
+    B: np.ndarray
+    actuators: object = None
+
+    @property
+    def _limited(self) -> bool:
+        return self.actuators is not None and self.actuators.limited
+
+    @cached_property
+    def cond(self) -> float:
+        """Condition number of ``B_b`` (inf where it is rank deficient)."""
+        sv = np.linalg.svd(self.B[:6], compute_uv=False)
+        return float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+
+    @cached_property
+    def achieved(self) -> np.ndarray:
+        """``B u_T + [0; u_J]`` with the commands clipped to the actuators'
+        limits: what the actuators can deliver [N, N m] (nv,)."""
+        u_T, u_J = self.actuators.clip(self.u_T, self.u_J) if self._limited else (self.u_T, self.u_J)
+        return achieved_force(self.B, u_T, u_J)
+
+    @cached_property
+    def slack(self) -> np.ndarray:
+        """``B_b u_T - tau_c,b`` with the clipped thrusts: the base wrench not met [N, N m] (6,)."""
+        return self.achieved[:6] - self.tau_c[:6]
+
+    @cached_property
+    def active(self) -> np.ndarray:
+        """Per actuator (m, then n): whether its command sits at or beyond a limit."""
+        if self._limited:
+            return self.actuators.saturated(self.u_T, self.u_J)
+        return np.zeros(self.u_T.size + self.u_J.size, dtype=bool)
 
 
 def achieved_force(B: np.ndarray, u_T: np.ndarray, u_J: np.ndarray) -> np.ndarray:
@@ -105,23 +139,35 @@ class ThrustAllocation:
                 (their limits); None: none.
         """
         B_b, B_J = B[:6], B[6:]
-        U, sv, Vt = np.linalg.svd(B_b, full_matrices=False)
-        keep = sv > self.rcond * sv[0]
-        u_T = Vt[keep].T @ ((U[:, keep].T @ tau[:6]) / sv[keep])
-        cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+        tau_b = tau[:6]
+        u_T = self._pinv(B_b, tau_b)
         limited = actuators is not None and actuators.limited
-        if self.method == "qp" and limited and not np.all((u_T >= actuators.thrust_min)
-                                                          & (u_T <= actuators.thrust_max)):
-            u_T = self._qp(B_b, tau[:6], actuators)
+        if self.method == "qp" and limited and ((u_T < actuators.thrust_min).any()
+                                                or (u_T > actuators.thrust_max).any()):
+            u_T = self._qp(B_b, tau_b, actuators)
         u_J = tau[6:] - B_J @ u_T
         if self.method == "qp" and limited:
             u_J = actuators.torque_target(u_J)
-        tau_c = np.concatenate([tau[:6], u_J])
-        u_T_lim, u_J_lim = (u_T, u_J) if not limited else actuators.clip(u_T, u_J)
-        achieved = achieved_force(B, u_T_lim, u_J_lim)
-        active = (actuators.saturated(u_T, u_J) if limited
-                  else np.zeros(u_T.size + u_J.size, dtype=bool))
-        return Allocation(u_T, u_J, tau_c, cond, achieved, achieved[:6] - tau[:6], active)
+        return Allocation(u_T, u_J, np.concatenate([tau_b, u_J]), B, actuators)
+
+    def _pinv(self, B_b: np.ndarray, tau_b: np.ndarray) -> np.ndarray:
+        """``B_b^+ tau_b``: through the 6 x 6 normal equations where ``B_b``
+        is well conditioned (the robot's usual case, and several times
+        cheaper than an SVD), else by the SVD with tolerance ``rcond``."""
+        if B_b.shape[1] >= 6:
+            G = B_b @ B_b.T
+            try:
+                G_inv = np.linalg.inv(G)
+            except np.linalg.LinAlgError:
+                G_inv = None
+            # |G|_F |G^-1|_F bounds cond(G) = cond(B_b)^2 from above: below
+            # 1e6 the normal equations lose at most about 1e-10 relative, so
+            # they agree with the SVD; a worse conditioned B_b takes the SVD.
+            if G_inv is not None and np.linalg.norm(G) * np.linalg.norm(G_inv) < _GRAM_COND_MAX:
+                return B_b.T @ (G_inv @ tau_b)
+        U, sv, Vt = np.linalg.svd(B_b, full_matrices=False)
+        keep = sv > self.rcond * sv[0]
+        return Vt[keep].T @ ((U[:, keep].T @ tau_b) / sv[keep])
 
     def _qp(self, B_b: np.ndarray, tau_b: np.ndarray, actuators) -> np.ndarray:
         """The QP of spec §9 with the slack eliminated (``s = B_b u - tau_b``):

@@ -88,6 +88,26 @@ def test_qp_equals_pinv_when_no_limit_is_active(thesis, t200, rng):
         np.testing.assert_allclose(a.achieved, tau, atol=1e-9)
 
 
+def test_the_pseudo_inverse_is_numpys_on_well_and_ill_conditioned_thrust_matrices(thesis, rng):
+    """The normal-equation pseudo-inverse of the usual case and the SVD of a
+    rank-deficient ``B_b`` (ten thrusters pushing in a 3-dimensional subspace)
+    both give numpy's ``pinv`` with the same tolerance, and the recorded
+    condition number is numpy's."""
+    alloc = ThrustAllocation()
+    for _ in range(5):
+        B = thesis.thrust_matrix(random_state(thesis, rng))
+        tau = rng.normal(0.0, 5.0, thesis.nv)
+        a = alloc.allocate(B, tau)
+        np.testing.assert_allclose(a.u_T, np.linalg.pinv(B[:6]) @ tau[:6], rtol=1e-12, atol=1e-12)
+        assert a.cond == pytest.approx(np.linalg.cond(B[:6]), rel=1e-12)
+    B = thesis.thrust_matrix(random_state(thesis, rng))
+    B[:6] = rng.normal(size=(6, 3)) @ rng.normal(size=(3, B.shape[1]))
+    tau = rng.normal(0.0, 5.0, thesis.nv)
+    a = alloc.allocate(B, tau)
+    np.testing.assert_allclose(a.u_T, np.linalg.pinv(B[:6], rcond=alloc.rcond) @ tau[:6], rtol=1e-9, atol=1e-9)
+    assert a.cond > 1e12
+
+
 def test_qp_respects_the_limits_and_its_slack_is_the_least_squares_remainder(thesis, t200, rng):
     """Beyond the limits the QP's thrusts stay within them, and its slack is
     the bounded least-squares remainder (scipy's ``lsq_linear``) to O(1/q_s);
