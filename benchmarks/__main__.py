@@ -19,6 +19,8 @@ Sections, all measured in one run:
    the numpy runs take minutes each).
 8. One thrust allocation, ``pinv`` against the QP of spec §9
    (:mod:`benchmarks.allocation`).
+9. The regressor of every dynamic parameter against the drag regressor
+   (:mod:`benchmarks.regressor`).
 
 The targets of issues 4 and 14 are checked at the end, as hit or missed.
 """
@@ -39,7 +41,7 @@ import numpy as np
 import pinocchio as pin
 
 import usm_dyn
-from benchmarks import allocation, compiled_path, peers
+from benchmarks import allocation, compiled_path, peers, regressor
 from benchmarks.timing import per_call_us, power_law, random_states
 from usm_dyn.codegen.binding import Library
 from usm_dyn.codegen.build import build_functions, compile_shared, generate
@@ -122,7 +124,7 @@ def scaling_section(number: int) -> dict:
 
 
 def render(t: dict, loop: dict | None, scale: dict, functions: list[dict], batch: dict,
-           valve: dict | None = None, alloc: list[dict] | None = None) -> str:
+           valve: dict | None = None, alloc: list[dict] | None = None, reg: dict | None = None) -> str:
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
         "# Benchmark results",
@@ -195,6 +197,7 @@ def render(t: dict, loop: dict | None, scale: dict, functions: list[dict], batch
     lines += compiled_path.render(functions, batch, loop)
     lines += compiled_path.render_valve(valve)
     lines += allocation.render_allocation(alloc) if alloc else []
+    lines += regressor.render_regressor(reg) if reg else []
     lines += _targets(t, loop)
     return "\n".join(lines) + "\n"
 
@@ -239,21 +242,23 @@ def main(argv=None) -> int:
     parser.add_argument("--number", type=int, default=2000, help="calls per timing repeat (default: %(default)s)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="results file (default: benchmarks/results.md)")
     args = parser.parse_args(argv)
-    print("1/7 per-call cost ...", flush=True)
+    print("1/8 per-call cost ...", flush=True)
     t = per_call_section(args.number)
-    print("2/7 scaling over 5-40 links ...", flush=True)
+    print("2/8 scaling over 5-40 links ...", flush=True)
     scale = scaling_section(args.number)
-    print("3/7 every generated function, in C and from Python ...", flush=True)
+    print("3/8 every generated function, in C and from Python ...", flush=True)
     functions = compiled_path.function_section(args.number)
-    print("4/7 batches, rollouts, derivatives ...", flush=True)
+    print("4/8 batches, rollouts, derivatives ...", flush=True)
     batch = compiled_path.batch_rollout_derivative_section(args.number)
-    print("5/7 thesis-motion, 100 s, every controller and backend ...", flush=True)
+    print("5/8 thesis-motion, 100 s, every controller and backend ...", flush=True)
     loop = None if args.quick else compiled_path.closed_loop_section()
-    print("6/7 thesis-valve, 100 s, every controller and backend ...", flush=True)
+    print("6/8 thesis-valve, 100 s, every controller and backend ...", flush=True)
     valve = None if args.quick else compiled_path.valve_section()
-    print("7/7 thrust allocation ...", flush=True)
+    print("7/8 thrust allocation ...", flush=True)
     alloc = allocation.allocation_section(args.number)
-    text = render(t, loop, scale, functions, batch, valve, alloc)
+    print("8/8 the dynamics regressor ...", flush=True)
+    reg = regressor.regressor_section(args.number)
+    text = render(t, loop, scale, functions, batch, valve, alloc, reg)
     print(text)
     print(f"wrote {write_text_atomic(args.out, text)}")
     return 0

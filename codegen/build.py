@@ -59,6 +59,7 @@ def cflags(group: str) -> tuple[str, ...]:
 #: Modules whose source the generated code depends on; their bytes enter the cache key.
 _SOURCES = ("usm_dyn.codegen.symbolic", "usm_dyn.codegen.build", "usm_dyn.codegen.aidc_step",
             "usm_dyn.codegen.closed_loop", "usm_dyn.codegen.derivatives", "usm_dyn.hydrodynamics", "usm_dyn.ops",
+            "usm_dyn.dynamic_parameters",
             "usm_dyn.controllers.base", "usm_dyn.controllers.tracking", "usm_dyn.controllers.inverse_dynamics",
             "usm_dyn.controllers.aidc", "usm_dyn.controllers.sta", "usm_dyn.controllers.nrac",
             "usm_dyn.controllers.projection", "usm_dyn.controllers.closed_loop", "usm_dyn.controllers.scenario",
@@ -83,6 +84,8 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
     - ``forward_dynamics(x, u_T, u_J, h_ee, theta, current) -> zeta_dot``: thesis (2.48);
     - ``state_derivative(x, u_T, u_J, h_ee, gamma, theta, current) -> x_dot``: with (2.19);
     - ``aidc_step(...)``: one AIDC controller step, see :mod:`usm_dyn.codegen.aidc_step`;
+    - ``dynamics_regressor(x, zeta_r, zeta_r_dot, current) -> Y`` (group ``"regressor"``):
+      the regressor of every dynamic parameter, see :mod:`usm_dyn.dynamic_parameters`;
     - ``<loop>_rhs`` and ``<loop>_signals`` (builder and group ``<loop>``)
       and ``<loop>_jacobian`` (``<loop>_jacobian``) for each of :data:`LOOPS`:
       a whole closed loop, see :mod:`usm_dyn.codegen.closed_loop`;
@@ -142,6 +145,9 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
             {"x_dot": ca.vertcat(sym.configuration_rate(x, gamma), zeta_dot())},
         ),
         "aidc_step": lambda: [aidc_step_function(usm, sym, pre + "aidc_step")],
+        "dynamics_regressor": lambda: fn("dynamics_regressor",
+                                         {"x": x, "zeta_r": zr, "zeta_r_dot": zrd, "current": cur},
+                                         {"Y": sym.dynamics_regressor(x, zr, zrd, cur)}),
         **{loop: functools.partial(_loop, usm, sym, pre, loop, "loop") for loop in ALL_LOOPS},
         **{loop + "_jacobian": functools.partial(_loop, usm, sym, pre, loop, "jacobian") for loop in ALL_LOOPS},
         "derivatives": lambda: derivative_functions(sym, pre),  # fd_derivatives and xdot_jacobian
@@ -195,6 +201,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "model": ("phi", "eom", "coriolis_matrix", "inverse_dynamics", "forward_dynamics", "state_derivative",
               "aidc_step"),
     "derivatives": ("derivatives",),
+    "regressor": ("dynamics_regressor",),
     "steps": ("steps",),
     **{loop: (loop,) for loop in ALL_LOOPS},
     **{loop + "_jacobian": (loop + "_jacobian",) for loop in ALL_LOOPS},

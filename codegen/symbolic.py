@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from usm_dyn.dynamic_parameters import parameter_layout
 from usm_dyn.errors import ModelError
 from usm_dyn.model import UsmModel
 from usm_dyn.ops import Ops, euler_xyz
@@ -125,6 +126,28 @@ def motion_transform(R, p) -> ca.SX:
     child frame at ``p`` with rotation ``R`` (child -> parent) in the parent."""
     Rt = R.T
     return ca.vertcat(ca.horzcat(Rt, -Rt @ skew(p)), ca.horzcat(ca.SX.zeros(3, 3), Rt))
+
+
+def spatial_inertia(pi) -> ca.SX:
+    """The 6 x 6 spatial inertia ``[[m I, -S(h)], [S(h), I_o]]`` ([linear;
+    angular], Pinocchio's ``Inertia.matrix()``) of Pinocchio's dynamic
+    parameters ``pi = [m, h = m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]`` (10,),
+    the inertia ``I_o`` about the frame's origin; linear in ``pi``."""
+    m, h = pi[0], pi[1:4]
+    I_o = ca.vertcat(ca.horzcat(pi[4], pi[5], pi[7]), ca.horzcat(pi[5], pi[6], pi[8]),
+                     ca.horzcat(pi[7], pi[8], pi[9]))
+    return ca.vertcat(ca.horzcat(m * ca.SX.eye(3), -skew(h)), ca.horzcat(skew(h), I_o))
+
+
+def symmetric_from_entries(values, entries) -> ca.SX:
+    """The symmetric 6 x 6 matrix with ``values`` at the upper-triangle
+    ``entries`` (and their mirrors), zero elsewhere."""
+    A = ca.SX.zeros(6, 6)
+    for k, (r, c) in enumerate(entries):
+        A[r, c] = values[k]
+        if r != c:
+            A[c, r] = values[k]
+    return A
 
 
 def axis_rotation(axis: int, angle) -> ca.SX:
@@ -269,6 +292,8 @@ class SymbolicUsm:
         self.ee_R, self.ee_p = ee.placement.rotation.copy(), ee.placement.translation.copy()
         self.thrusters = [(int(i), w) for i, w in zip(usm.thruster_links, usm.thruster_wrenches)]
         self.drag_terms = usm.drag_model.terms
+        #: The parameter vector's layout (:mod:`usm_dyn.dynamic_parameters`).
+        self.parameters = parameter_layout(usm)
 
     # ------------------------------------------------------------ symbols
     def symbols(self) -> dict[str, ca.SX]:
@@ -359,13 +384,16 @@ class SymbolicUsm:
         return ca.vertcat(*[rows[i] for i in order])
 
     # ------------------------------------------------------------- wrenches
-    def _restoring_wrench(self, kin: Kinematics, i: int):
-        """Weight plus buoyancy on link i as an applied wrench in its frame (spec §2)."""
+    def _restoring_wrench(self, kin: Kinematics, i: int, p=None):
+        """Weight plus buoyancy on link i as an applied wrench in its frame
+        (spec §2): ``[w g_b; mr x g_b]`` with ``g_b`` gravity in the link frame and
+        ``p = [w, mr] = [m - rho V, m r_g - rho V r_b]`` (default the link's own)."""
         link = self.links[i]
         g_link = kin.R[i].T @ ca.DM(self.gravity)
-        (m, r_g), (m_b, r_b) = link.weight, link.buoyancy
-        f_w, f_b = m * g_link, -m_b * g_link
-        return ca.vertcat(f_w + f_b, ca.cross(ca.DM(r_g), f_w) + ca.cross(ca.DM(r_b), f_b))
+        if p is None:
+            (m, r_g), (m_b, r_b) = link.weight, link.buoyancy
+            p = ca.DM(np.r_[m - m_b, m * r_g - m_b * r_b])
+        return ca.vertcat(p[0] * g_link, ca.cross(p[1:4], g_link))
 
     def _water_twist(self, kin: Kinematics, i: int, current):
         """Twist of the water in link i's frame, ``[R_i^T v_c; 0]``."""
@@ -396,7 +424,7 @@ class SymbolicUsm:
         W, _ = self.link_motion(kin, zeta_r)
         return self.generalized_force(kin, self._drag_regressors(kin, W, current), k=4)
 
-    def inverse_dynamics(self, x, zeta_r, zeta_r_dot) -> ca.SX:
+    def inverse_dynamics(self, x, zeta_r, zeta_r_dot, pi=None) -> ca.SX:
         """``M zeta_r_dot + C(q, zeta) zeta_r + g`` without drag, (nv,).
 
         ``C`` is Pinocchio's ``computeCoriolisMatrix`` for the rigid part,
@@ -404,21 +432,42 @@ class SymbolicUsm:
         ``B(v) = 1/2 (v x* Y + Y v x + (Y v) xbar*)``, plus the added mass's
         ``J_i^T (M_A J_dot_i + C_A(nu_i) J_i)`` (spec §3), as
         :meth:`UsmModel.coriolis_matrix`. ``(f xbar*) v = v x* f``.
+
+        Args:
+            pi: The parameter vector (:mod:`usm_dyn.dynamic_parameters`),
+                e.g. a symbol; default the model's own values, as constants.
         """
         kin = self.kinematics(x)
         W, A = self.link_motion(kin, zeta_r)
         acc_extra, _ = self.link_motion(kin, zeta_r_dot)
+        blocks = self.parameters.blocks
         wrenches = {}
         for i, link in enumerate(self.links):
             a = acc_extra[i] + A[i]  # J_i zeta_r_dot + J_dot_i zeta_r
-            Y = ca.DM(link.inertia)
+            b = blocks[i]
+            Y = ca.DM(link.inertia) if pi is None else spatial_inertia(pi[b.rigid])
             nu, w = kin.nu[i], W[i]
             f = Y @ a + 0.5 * (force_cross(nu, Y @ w) + Y @ motion_cross(nu, w) + force_cross(w, Y @ nu))
             if link.added is not None:
-                MA = ca.DM(link.added)
+                MA = (ca.DM(link.added) if pi is None
+                      else symmetric_from_entries(pi[b.added], self.parameters.added_entries))
                 f += MA @ a + force_cross(w, MA @ nu)
-            wrenches[i] = f - self._restoring_wrench(kin, i)
+            wrenches[i] = f - self._restoring_wrench(kin, i, None if pi is None else pi[b.restoring])
         return self.generalized_force(kin, wrenches)
+
+    def dynamics_regressor(self, x, zeta_r, zeta_r_dot, current) -> ca.SX:
+        """``Y`` (nv, P) with ``Y pi = M zeta_r_dot + C(q, zeta) zeta_r +
+        D(q, zeta) zeta_r + g`` for every parameter vector ``pi``
+        (:mod:`usm_dyn.dynamic_parameters`): the Jacobian of that sum with
+        respect to ``pi``, exact since it is linear in ``pi``. Drag with each
+        link's own ``theta``; ``current`` (3) the water velocity [m/s]."""
+        pi = ca.SX.sym("pi", self.parameters.size)
+        kin = self.kinematics(x)
+        W, _ = self.link_motion(kin, zeta_r)
+        drag = {i: phi @ pi[self.parameters.blocks[i].drag]
+                for i, phi in self._drag_regressors(kin, W, current).items()}
+        tau = self.inverse_dynamics(x, zeta_r, zeta_r_dot, pi) + self.generalized_force(kin, drag, k=1)
+        return ca.jacobian(tau, pi)
 
     def thrust_matrix(self, x) -> ca.SX:
         """``B(q)``, (nv, m), thesis (2.30)-(2.33)."""

@@ -25,7 +25,7 @@ LAYERS: dict[str, tuple[tuple[str, ...], frozenset[str]]] = {
                "usm_dyn.state",
                "usm_dyn.storage", "usm_dyn.hydrodynamics", "usm_dyn.urdf", "usm_dyn.model", "usm_dyn.observer",
                "usm_dyn.progress", "usm_dyn.simulation", "usm_dyn.native_integration", "usm_dyn.contact",
-               "usm_dyn.sensor", "usm_dyn.scenarios", "usm_dyn.actuators"),
+               "usm_dyn.sensor", "usm_dyn.scenarios", "usm_dyn.actuators", "usm_dyn.dynamic_parameters"),
               frozenset()),
     "backends": (("usm_dyn.compiled", "usm_dyn.backends", "usm_dyn.rollout", "usm_dyn"), frozenset({"model"})),
     "figures": (("usm_dyn.plotting",), frozenset({"model"})),

@@ -23,14 +23,14 @@ class NumpyUsmModel(UsmModel):
     with its exact derivatives evaluated by casadi's virtual machine from the
     same generated expressions as the compiled backend's (no C compiler)."""
 
-    def _derivative_function(self, name):
+    def _generated_function(self, group, name, *constants):
         cache = self.__dict__.setdefault("_vm_functions", {})
-        if not cache:
-            cache.update(codegen_functions(self, "derivatives"))
-        f, theta, current = cache[name], self._theta, self._current
+        if group not in cache:
+            cache[group] = codegen_functions(self, group)
+        f = cache[group][name]
 
         def call(*args):
-            return tuple(np.array(out) for out in f(*args, theta, current))
+            return tuple(np.array(out) for out in f.call([*args, *constants]))
 
         return call
 

@@ -103,7 +103,7 @@ class CompiledUsmModel(UsmModel):
         self._xdot_raw = f("state_derivative").bind(self._theta, self._current)
         self._fd_raw = f("forward_dynamics").bind(self._theta, self._current)
         self._zeta = L.zeta
-        self._libraries, self._derivatives = {}, {}
+        self._libraries, self._generated = {}, {}
         self._zero_T, self._zero_J, self._no_wrench = np.zeros(self.n_thrusters), np.zeros(self.n_joints), np.zeros(6)
 
     def _backend_options(self) -> dict:
@@ -122,10 +122,11 @@ class CompiledUsmModel(UsmModel):
         """The names of every generated function group (:data:`usm_dyn.codegen.build.GROUPS`)."""
         return tuple(_codegen().GROUPS)
 
-    def _derivative_function(self, name):
-        if name not in self._derivatives:
-            self._derivatives[name] = self.library_of("derivatives").function(name).bind(self._theta, self._current)
-        return self._derivatives[name]
+    def _generated_function(self, group, name, *constants):
+        key = (group, name, tuple(np.asarray(c).tobytes() for c in constants))
+        if key not in self._generated:
+            self._generated[key] = self.library_of(group).function(name).bind(*constants)
+        return self._generated[key]
 
     # The docstrings are UsmModel's; only the evaluation differs. Each method
     # tries the generated function on the arguments as given, and on anything
@@ -176,6 +177,19 @@ class CompiledUsmModel(UsmModel):
             x = self._check(x)
             zeta_r = x[self._zeta] if zeta_r is None else as_vector(zeta_r, self.nv, "zeta_r")
             return self._call(self._phi, x, zeta_r)[0]
+
+    def dynamics_regressor(self, x, zeta_r, zeta_r_dot):
+        fn = self._generated.get("checked regressor")
+        if fn is None:  # the regressor's library is built on first use
+            fn = self.library_of("regressor").function("dynamics_regressor").bind(self._current)
+            fn.check("x", **self._state_check).check_outputs().check("zeta_r").check("zeta_r_dot")
+            self._generated["checked regressor"] = fn
+        try:
+            return fn(x, zeta_r, zeta_r_dot)[0], self.parameter_layout.names
+        except (InputCheckError, TypeError):
+            x = self._check(x)
+            return self._call(fn, x, as_vector(zeta_r, self.nv, "zeta_r"),
+                              as_vector(zeta_r_dot, self.nv, "zeta_r_dot"))[0], self.parameter_layout.names
 
     def inverse_dynamics(self, x, zeta_r, zeta_r_dot):
         try:
@@ -299,14 +313,14 @@ class CompiledUsmModel(UsmModel):
 
     def _checked_derivative(self, name):
         """The derivative function with the public methods' state and input checks (for batches)."""
-        key = name + ":checked"
-        if key not in self._derivatives:
+        key = ("checked", name)
+        if key not in self._generated:
             fn = self.library_of("derivatives").function(name).bind(self._theta, self._current)
             fn.check("x", **self._state_check).check_outputs()
             for v in ("u_T", "u_J", "h_ee"):
                 fn.check(v)
-            self._derivatives[key] = fn
-        return self._derivatives[key]
+            self._generated[key] = fn
+        return self._generated[key]
 
     def describe(self) -> dict:
         out = super().describe()

@@ -22,6 +22,7 @@ import numpy as np
 import pinocchio as pin
 import yourdfpy
 
+from usm_dyn.dynamic_parameters import BaseParameters, ParameterLayout, base_parameters, parameter_layout
 from usm_dyn.errors import ModelError, NonFiniteError, ParameterError, StateError, UsmError, at_time, require_finite
 from usm_dyn.hydrodynamics import AddedMass, LinkDrag
 from usm_dyn.parameters import ChainSpec, LinkKind, UsmParameters, load_parameters, param_vector, positive_number
@@ -741,10 +742,58 @@ class UsmModel:
         return StateJacobian(*f(x, u_T, u_J, np.zeros(6) if h_ee is None else h_ee, check_quaternion_gain(gamma)))
 
     def _derivative_function(self, name: str):
-        """The function ``name`` of the ``derivatives`` group, with theta and the
-        current bound; a backend supplies it (:mod:`usm_dyn.backends`)."""
-        raise ModelError(f"this {type(self).__name__} has no derivative functions: load the model with "
+        """The function ``name`` of the ``derivatives`` group, with theta and the current bound."""
+        return self._generated_function("derivatives", name, self._theta, self._current)
+
+    def _generated_function(self, group: str, name: str, *constants):
+        """The generated function ``name`` of ``group`` (:data:`usm_dyn.codegen.build.GROUPS`)
+        with its last inputs bound to ``constants``, returning a tuple of arrays;
+        a backend supplies it (:mod:`usm_dyn.backends`): casadi's virtual
+        machine on the numpy backend, the compiled C on the compiled one."""
+        raise ModelError(f"this {type(self).__name__} has no generated functions: load the model with "
                          "usm_dyn.load or usm_dyn.from_chain (either backend)")
+
+    # ------------------------------------------------- public: parameters
+    @functools.cached_property
+    def parameter_layout(self) -> ParameterLayout:
+        """Layout and values of the parameter vector ``pi`` (:mod:`usm_dyn.dynamic_parameters`)."""
+        return parameter_layout(self)
+
+    def dynamic_parameters(self) -> np.ndarray:
+        """The model's parameter vector ``pi`` (P,): per link its rigid-body,
+        added-mass, restoring and drag parameters (:mod:`usm_dyn.dynamic_parameters`;
+        names in :attr:`parameter_layout`)."""
+        return self.parameter_layout.values.copy()
+
+    def dynamics_regressor(self, x, zeta_r, zeta_r_dot) -> tuple[np.ndarray, tuple[str, ...]]:
+        """The regressor ``Y`` (nv, P) of the whole model, with its column names:
+        ``Y @ dynamic_parameters() == M zeta_r_dot + C(q, zeta) zeta_r + D(q, zeta) zeta_r + g``
+        (thesis 4.10 on every parameter; issue 16), ``C`` the factorisation of
+        :meth:`coriolis_matrix` (``M_dot - 2C`` skew) and ``D`` the drag of
+        :meth:`damping` with each link's own ``theta``.
+
+        Exact: casadi's Jacobian of the symbolic dynamics with respect to
+        ``pi`` (:meth:`usm_dyn.codegen.symbolic.SymbolicUsm.dynamics_regressor`),
+        in C on the compiled backend and in casadi's virtual machine on the
+        numpy one.
+
+        Args:
+            x: State (``zeta`` sets ``C`` and the drag magnitudes).
+            zeta_r: Reference velocity (4.14) [m/s, rad/s].
+            zeta_r_dot: Its time derivative [m/s^2, rad/s^2].
+        """
+        x = self._check(x)
+        zeta_r = as_vector(zeta_r, self.nv, "zeta_r")
+        zeta_r_dot = as_vector(zeta_r_dot, self.nv, "zeta_r_dot")
+        Y = self._generated_function("regressor", "dynamics_regressor", self._current)(x, zeta_r, zeta_r_dot)[0]
+        return Y, self.parameter_layout.names
+
+    def base_parameters(self) -> BaseParameters:
+        """The identifiable combinations of :meth:`dynamic_parameters`
+        (:func:`usm_dyn.dynamic_parameters.base_parameters`), found once per model."""
+        if "_base_parameters" not in self.__dict__:
+            self.__dict__["_base_parameters"] = base_parameters(self)
+        return self.__dict__["_base_parameters"]
 
     # ------------------------------------------------------------ batches
     def _batch(self, name: str, X: np.ndarray, args: tuple, kwargs: dict):
