@@ -249,6 +249,7 @@ def identity(usm: UsmModel, group: str = "model") -> dict:
         "chain": {"links": usm.chain.links, "joint_axes": usm.chain.joint_axes},
         "urdf_sha256": hashlib.sha256(usm.urdf_text.encode()).hexdigest(),
         "params_sha256": usm.params.digest(),
+        "inertial_sha256": None if usm.inertial is None else usm.inertial.digest(),
         "hydrodynamics": usm.hydrodynamics,
         "generator_sources_sha256": sources.hexdigest(),
         "cflags": list(cflags(group)),

@@ -121,31 +121,49 @@ STUDY_RUNS = tuple((f"{c}{'' if p or c != 'aidc' else '-unprojected'}_{a}", c, p
 STUDY_T_FINAL = 100.0
 
 
-class _LastTime(RunObserver):
-    """The time of the last accepted step [s]: where a failed run got to."""
+#: Wall-time budget of one study run [s]: a run still going then is stopped
+#: and recorded as such, with the simulated time it reached.
+STUDY_BUDGET_S = 900.0
 
-    def __init__(self):
-        self.t = 0.0
+
+class StudyBudgetExceeded(UsmError):
+    """A study run used up its wall-time budget."""
+
+
+class _LastTime(RunObserver):
+    """The time of the last accepted step [s] (where a failed run got to), and
+    the run's wall-time budget."""
+
+    def __init__(self, budget_s: float):
+        self.t, self.budget_s, self.start = 0.0, budget_s, time.perf_counter()
 
     def update(self, t, x, signals) -> None:
         self.t = float(t)
+        if time.perf_counter() - self.start > self.budget_s:
+            raise StudyBudgetExceeded(f"stopped after its wall-time budget of {self.budget_s:g} s")
 
 
-def _run_one(name: str, controller: str, projected: bool, actuation: str, out_dir: str, backend: str) -> str:
+def _run_one(name: str, controller: str, projected: bool, actuation: str, out_dir: str, backend: str,
+             budget_s: float) -> str:
     from usm_dyn.controllers.aidc import DRAG_BOX
-    from usm_dyn.controllers.scenario import thesis_motion
+    from usm_dyn.controllers.scenario import SOLVERS, thesis_motion
 
-    last = _LastTime()
+    last = _LastTime(budget_s)
     start = time.perf_counter()
+    act = ACTUATIONS[actuation]
+    # A sampled loop restarts its integrator at every sample; an implicit
+    # method would rebuild its Jacobian each time, so the sampled runs step
+    # explicitly (STA keeps its fixed step).
+    method = "RK23" if act.control_rate is not None and SOLVERS[controller].fixed_step is None else None
     try:
-        result = thesis_motion(controller, t_final=STUDY_T_FINAL, backend=backend, actuation=ACTUATIONS[actuation],
+        result = thesis_motion(controller, t_final=STUDY_T_FINAL, backend=backend, actuation=act, method=method,
                                projection=DRAG_BOX if projected else None, observers=(last,))
     except UsmError as exc:
         # A run that diverges is a result of the study: keep where and why it stopped.
-        record = {"name": name, "status": "failed", "t_reached_s": last.t, "error": str(exc),
-                  "wall_time_s": time.perf_counter() - start}
+        record = {"name": name, "status": "stopped" if isinstance(exc, StudyBudgetExceeded) else "failed",
+                  "t_reached_s": last.t, "error": str(exc), "wall_time_s": time.perf_counter() - start}
         write_text_atomic(Path(out_dir) / f"{name}.json", json.dumps(record, indent=1))
-        return f"{name}: failed at t = {last.t:.2f} s ({exc})"
+        return f"{name}: {record['status']} at t = {last.t:.2f} s ({exc})"
     result.save(Path(out_dir) / f"{name}.npz")
     return f"{name}: done in {time.perf_counter() - start:.0f} s"
 
@@ -154,7 +172,8 @@ def _done(out_dir: Path, name: str) -> bool:
     return (out_dir / f"{name}.npz").exists() or (out_dir / f"{name}.json").exists()
 
 
-def run_study(out_dir: str | Path, jobs: int = 1, backend: str = "compiled", only: tuple[str, ...] = ()) -> None:
+def run_study(out_dir: str | Path, jobs: int = 1, backend: str = "compiled", only: tuple[str, ...] = (),
+              budget_s: float = STUDY_BUDGET_S) -> None:
     """Make the study's runs missing from ``out_dir``, ``jobs`` at a time (one process each).
 
     Args:
@@ -162,12 +181,13 @@ def run_study(out_dir: str | Path, jobs: int = 1, backend: str = "compiled", onl
         jobs: Runs at once.
         backend: Model evaluation (``compiled``: the generated model functions).
         only: Run names to make (default all of :data:`STUDY_RUNS`).
+        budget_s: Wall-time budget of each run [s].
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     todo = [r for r in STUDY_RUNS if not _done(out, r[0]) and (not only or r[0] in only)]
     with ProcessPoolExecutor(max_workers=max(int(jobs), 1)) as pool:
-        futures = [pool.submit(_run_one, *r, str(out), backend) for r in todo]
+        futures = [pool.submit(_run_one, *r, str(out), backend, budget_s) for r in todo]
         for f in futures:
             print(f.result(), flush=True)
 
@@ -205,7 +225,8 @@ def study_table(rows: list[dict]) -> str:
              "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         if r["status"] != "ok":
-            lines.append(f"| {r['controller']} | {r['actuation']} | diverged at t = {r['t_reached_s']:.2f} s | "
+            what = "diverged" if r["status"] == "failed" else "not done in the budget"
+            lines.append(f"| {r['controller']} | {r['actuation']} | {what} at t = {r['t_reached_s']:.2f} s | "
                          f"- | - | - | - | - | {r['wall_time_s']:.0f} |")
             continue
         lines.append(f"| {r['controller']} | {r['actuation']} | {r['rms_position_error_m']:.2e} | "
@@ -238,12 +259,14 @@ def main(argv=None) -> None:
     runs.add_argument("dir")
     runs.add_argument("--jobs", type=int, default=1, help="runs at once (default 1)")
     runs.add_argument("--only", nargs="*", default=(), help="run names (default: all)")
+    runs.add_argument("--budget", type=float, default=STUDY_BUDGET_S,
+                      help="wall-time budget of each run [s] (default %(default)s)")
     table = sub.add_parser("table", help="the table of the runs in DIR")
     table.add_argument("dir")
     table.add_argument("--figures", default=None, help="draw the figures into this folder")
     args = parser.parse_args(argv)
     if args.command == "runs":
-        run_study(args.dir, jobs=args.jobs, only=tuple(args.only))
+        run_study(args.dir, jobs=args.jobs, only=tuple(args.only), budget_s=args.budget)
         return
     if args.command == "table":
         print(study_table(study_rows(args.dir)))

@@ -22,6 +22,7 @@ from usm_dyn.controllers.reference import StepReference
 from usm_dyn.controllers.registry import MOTION_CONTROLLERS
 from usm_dyn.errors import ParameterError, VariantError
 from usm_dyn.model import UsmModel
+from usm_dyn.model_error import ModelMismatch
 from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
 from usm_dyn.simulation import SimulationResult
 
@@ -65,6 +66,15 @@ SOLVERS = {
 }
 
 
+def plant_and_model(usm, model_error: ModelMismatch | None):
+    """``(plant, the controller's model)``: ``usm`` twice, or spec §10's pair."""
+    if model_error is None:
+        return usm, usm
+    if not isinstance(model_error, ModelMismatch):
+        raise ParameterError(f"model_error: expected a ModelMismatch, got {type(model_error).__name__}")
+    return model_error.plant(usm), model_error.controller_model(usm)
+
+
 def make_controller(name: str, usm: UsmModel, theta0=None, projection: ParameterBox | None = None) -> Controller:
     """A controller of spec §5 with the thesis's gains.
 
@@ -104,6 +114,7 @@ def thesis_motion(
     backend: str = "numpy",
     projection: ParameterBox | None = None,
     actuation: Actuation | None = None,
+    model_error: ModelMismatch | None = None,
     progress: bool = False,
     observers: tuple = (),
 ) -> SimulationResult:
@@ -122,11 +133,13 @@ def thesis_motion(
         projection: Box of AIDC's update (default none, the thesis's update).
         actuation: Actuators, allocation and sampled control (default: the
             thesis's ideal actuators, ``pinv``, continuous control).
+        model_error: The controller's model differs from the plant (spec §10,
+            :class:`~usm_dyn.model_error.ModelMismatch`); default none, as the thesis.
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.observer`).
     """
-    plant = load("thesis", theta=theta, backend=backend)
-    ctrl = make_controller(controller, plant, theta0, projection)
+    plant, model = plant_and_model(load("thesis", theta=theta, backend=backend), model_error)
+    ctrl = make_controller(controller, model, theta0, projection)
     solver = SOLVERS[controller]
     loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME),
                       **(actuation or Actuation()).loop_options(plant))
@@ -145,5 +158,6 @@ def thesis_motion(
         atol_velocity=None if explicit else solver.atol_velocity,
         progress=progress, observers=observers,
     )
-    meta = {**result.meta, "scenario": "thesis-motion"}
+    meta = {**result.meta, "scenario": "thesis-motion",
+            "model_error": None if model_error is None else model_error.describe()}
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)

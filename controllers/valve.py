@@ -44,8 +44,9 @@ from usm_dyn.controllers.impedance import ImpedanceControl
 from usm_dyn.controllers.kinematics import IKOptions
 from usm_dyn.controllers.outer_loop import CommandFilterGains
 from usm_dyn.controllers.reference import RampReference, ReferenceFilter, ReferenceFilterGains
-from usm_dyn.controllers.scenario import SOLVERS
+from usm_dyn.controllers.scenario import SOLVERS, plant_and_model
 from usm_dyn.errors import ParameterError, VariantError
+from usm_dyn.model_error import ModelMismatch
 from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
 from usm_dyn.sensor import ForceTorqueSensor, SensorParameters
 from usm_dyn.simulation import SimulationResult
@@ -167,6 +168,7 @@ def valve_loop(
     projection=DRAG_BOX,
     adapt_valve: ValveAdaptation | bool = False,
     actuation: Actuation | None = None,
+    model_error: ModelMismatch | None = None,
 ) -> tuple[ClosedLoop, np.ndarray]:
     """The closed loop of spec §6 and its initial plant state.
 
@@ -185,6 +187,8 @@ def valve_loop(
         adapt_valve: Put the valve in AIDC's model, its viscosity adapted
             (:class:`~usm_dyn.controllers.aidc.ValveAdaptation`; True: the
             default weights for the spec valve). Default off, as spec §6.
+        model_error: The controller's model differs from the plant (spec §10,
+            :class:`~usm_dyn.model_error.ModelMismatch`); default none.
         actuation: Actuators, allocation and sampled control (default: the
             thesis's ideal actuators, ``pinv``, continuous control).
     """
@@ -193,14 +197,14 @@ def valve_loop(
     if stuck and not with_valve:
         raise ParameterError("stuck applies to the valve; it cannot be combined with with_valve=False")
     task = task or ValveTask()
-    plant = load("gripper", theta=theta, backend=backend)
+    plant, model = plant_and_model(load("gripper", theta=theta, backend=backend), model_error)
     n = plant.n_joints
     contact = thesis_valve_contact(task.stuck_time if stuck else None) if with_valve else None
     if adapt_valve is True:
         if contact is None:
             raise ParameterError("adapt_valve needs the valve (with_valve=True)")
         adapt_valve = ValveAdaptation.of(contact.term("valve").params)
-    aidc = AIDC(plant, AIDCGains.thesis(n, projection=projection), valve=adapt_valve or None)
+    aidc = AIDC(model, AIDCGains.thesis(n, projection=projection), valve=adapt_valve or None)
     outer = None
     if controller == "ic":
         outer = ImpedanceControl(command_filter=command_filter)
@@ -235,6 +239,7 @@ def thesis_valve(
     projection=DRAG_BOX,
     adapt_valve: ValveAdaptation | bool = False,
     actuation: Actuation | None = None,
+    model_error: ModelMismatch | None = None,
     progress: bool = False,
     observers: tuple = (),
 ) -> SimulationResult:
@@ -249,6 +254,7 @@ def thesis_valve(
         method, rtol, atol, max_step, dt_out: Integrator; default AIDC's
             (:data:`usm_dyn.controllers.scenario.SOLVERS`).
         actuation: Actuators, allocation and sampled control (:class:`~usm_dyn.controllers.actuation.Actuation`).
+        model_error: The controller's model differs from the plant (spec §10).
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.observer`).
     """
@@ -258,6 +264,7 @@ def thesis_valve(
         sensor=SensorParameters(noise_std=sensor_noise, seed=seed),
         command_filter=None if command_bandwidth is None else CommandFilterGains(command_bandwidth),
         theta=theta, backend=backend, projection=projection, adapt_valve=adapt_valve, actuation=actuation,
+        model_error=model_error,
     )
     solver = SOLVERS["aidc"]
     explicit = method is not None or rtol is not None or atol is not None
@@ -273,5 +280,6 @@ def thesis_valve(
         "task": task.describe(),
         "stuck": stuck,
         "with_valve": with_valve,
+        "model_error": None if model_error is None else model_error.describe(),
     }
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)

@@ -176,8 +176,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="thesis-valve: white noise on the force/torque sensor, standard deviation [N, N m] (default: 0)",
     )
     sim.add_argument(
-        "--seed", type=int, default=None, metavar="N", help="thesis-valve: seed of the sensor noise (default: 0)"
+        "--seed", type=int, default=None, metavar="N",
+        help="seed of thesis-valve's sensor noise and of --model-error's draws (default: 0)"
     )
+    sim.add_argument("--model-error", type=float, default=None, metavar="E",
+                     help="thesis-motion, thesis-valve: the controller's model differs from the plant (spec 10): "
+                     "an unknown 2 kg payload at the end-effector, and each link's mass, inertia and added mass "
+                     "scaled by factors drawn from U(1-E, 1+E), its centre of gravity shifted by U(-E r, E r), "
+                     "buoyancy true; drawn from --seed (default: none, the thesis's exact model)")
     sim.add_argument("--actuators", default=None, metavar="SET",
                      help="thesis-motion, thesis-valve: actuator set of spec 9, ideal (the thesis: instant, unlimited) "
                      "or t200 (T200 thrusters at 16 V: limits, dead band, lag; joint motors) (default: ideal)")
@@ -315,6 +321,9 @@ def _cmd_simulate(args) -> int:
                                           ("--delay-samples", args.delay_samples)) if value is not None]
     if actuation:
         raise UsmError(f"scenario {scenario.name!r} commands no actuators; {', '.join(actuation)} do not apply")
+    if args.model_error is not None:
+        raise UsmError(f"scenario {scenario.name!r} has no controller whose model could be wrong; "
+                       "--model-error does not apply")
     _valve_only(args, scenario)
     usm = usm_dyn.load(scenario.variant, theta=args.theta, current=args.current, backend=args.backend)
     live = _live_view(args, scenario)
@@ -412,7 +421,8 @@ def _report_run(name: str, t_final: float, result) -> None:
 def _valve_only(args, scenario) -> None:
     used = [
         flag
-        for flag, value in (("--stuck", args.stuck), ("--sensor-noise", args.sensor_noise), ("--seed", args.seed),
+        for flag, value in (("--stuck", args.stuck), ("--sensor-noise", args.sensor_noise),
+                            ("--seed", None if args.model_error is not None else args.seed),
                             ("--fc-law", args.fc_law), ("--adapt-valve", args.adapt_valve))
         if value not in (None, False)
     ]
@@ -431,6 +441,7 @@ def _simulate_closed_loop(args, scenario, t_final) -> int:
     _valve_only(args, scenario)
     live = _live_view(args, scenario)
     from usm_dyn.controllers.actuation import Actuation
+    from usm_dyn.model_error import ModelMismatch
 
     solver = dict(
         method=args.method,
@@ -443,6 +454,7 @@ def _simulate_closed_loop(args, scenario, t_final) -> int:
         observers=() if live is None else (live,),
         actuation=Actuation(args.actuators or "ideal", args.allocation or "pinv", args.control_rate,
                             args.delay_samples or 0),
+        model_error=None if args.model_error is None else ModelMismatch(args.model_error, args.seed or 0),
     )
     if scenario.name == "thesis-valve":
         from usm_dyn.controllers.aidc import DRAG_BOX

@@ -25,7 +25,15 @@ import yourdfpy
 from usm_dyn.dynamic_parameters import BaseParameters, ParameterLayout, base_parameters, parameter_layout
 from usm_dyn.errors import ModelError, NonFiniteError, ParameterError, StateError, UsmError, at_time, require_finite
 from usm_dyn.hydrodynamics import AddedMass, LinkDrag
-from usm_dyn.parameters import ChainSpec, LinkKind, UsmParameters, load_parameters, param_vector, positive_number
+from usm_dyn.parameters import (
+    ChainSpec,
+    InertialOverride,
+    LinkKind,
+    UsmParameters,
+    load_parameters,
+    param_vector,
+    positive_number,
+)
 from usm_dyn.state import StateLayout, as_real_array, as_vector, euler_xyz, quaternion_rate
 from usm_dyn.urdf import EE_FRAME, link_name, urdf_xml
 
@@ -137,6 +145,7 @@ class UsmModel:
         variant: str = "custom",
         urdf_source: str = "<generated>",
         hydrodynamics: bool = True,
+        inertial: InertialOverride | None = None,
     ):
         if not isinstance(hydrodynamics, bool):
             raise ParameterError(f"hydrodynamics: expected True or False, got {hydrodynamics!r}")
@@ -162,6 +171,15 @@ class UsmModel:
         self._data_aux = self.pin_model.createData()
         self._check_against_urdf(urdf_text, urdf_source)
         self._joint_ids = np.array([self._link_joint_id(i) for i in range(self.n_links)])
+        if inertial is not None and not isinstance(inertial, InertialOverride):
+            raise ParameterError(f"inertial: expected an InertialOverride, got {type(inertial).__name__}")
+        if inertial is not None and inertial.dynamic_parameters.shape[0] != self.n_links:
+            raise ParameterError(f"inertial: {inertial.dynamic_parameters.shape[0]} links given, "
+                                 f"the chain has {self.n_links}")
+        self.inertial = inertial
+        if inertial is not None:
+            for jid, dp in zip(self._joint_ids, inertial.dynamic_parameters):
+                self.pin_model.inertias[int(jid)] = pin.Inertia.FromDynamicParameters(dp)
         self._ee_frame = self.pin_model.getFrameId(EE_FRAME, pin.FrameType.BODY)
 
         rho = params.environment.rho
@@ -172,6 +190,8 @@ class UsmModel:
         radii = np.array([k.radius for k in self.kinds])
         self._drag = LinkDrag(lengths[hyd], radii[hyd], rho, hydro)
         self._added = AddedMass(lengths[hyd], radii[hyd], rho, hydro.C_a, hydro.alpha_A)
+        if inertial is not None:
+            self._added.matrices = self._added.matrices * inertial.added_mass_scale[hyd][:, None, None]
 
         self._buoyancy_model = self._build_buoyancy_model(rho)
         self._buoyancy_data = self._buoyancy_model.createData()
@@ -212,6 +232,15 @@ class UsmModel:
     def replace(self, *, theta=None, current=None) -> "UsmModel":
         """A copy with other drag coefficients or current (``None`` keeps them),
         on the same backend."""
+        return self._copy(theta=theta, current=current, inertial=self.inertial)
+
+    def with_inertial(self, inertial: InertialOverride | None) -> "UsmModel":
+        """A copy whose links' rigid bodies and added mass are ``inertial``'s
+        (None: the URDF's and the parameter file's), on the same backend;
+        buoyancy, drag and thrusters stay (spec §10, :mod:`usm_dyn.model_error`)."""
+        return self._copy(theta=None, current=None, inertial=inertial)
+
+    def _copy(self, *, theta, current, inertial) -> "UsmModel":
         return type(self)(
             self.urdf_text,
             self.chain,
@@ -221,6 +250,7 @@ class UsmModel:
             variant=self.variant,
             urdf_source=self.urdf_source,
             hydrodynamics=self.hydrodynamics,
+            inertial=inertial,
             **self._backend_options(),
         )
 
@@ -832,6 +862,7 @@ class UsmModel:
             "environment": dataclasses.asdict(self.params.environment),
             "urdf": self.urdf_source,
             "params_sha256": self.params.digest(),
+            "inertial_sha256": None if self.inertial is None else self.inertial.digest(),
         }
 
     def __repr__(self) -> str:

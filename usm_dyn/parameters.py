@@ -302,6 +302,50 @@ class ActuatorSet:
             raise ParameterError(f"{where} dead_band: {self.dead_band:g} N leaves no thrust below the limits")
 
 
+@dataclass(frozen=True, eq=False)
+class InertialOverride:
+    """Per-link rigid bodies and added mass that replace those of the URDF and
+    the parameter file (spec §10: a model that differs from the plant, a
+    carried payload), with the displaced volumes (hence buoyancy) kept.
+
+    Attributes:
+        dynamic_parameters: Per link, Pinocchio's dynamic parameters ``[m, m c,
+            I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]`` of its rigid body, the inertia
+            about the link frame's origin [kg, kg m, kg m^2], shape (n_links, 10).
+        added_mass_scale: Per link, the factor on its added-mass matrix (the
+            ``C_a`` of spec §3 scaled) [-], shape (n_links,); 1 for a link without.
+    """
+
+    dynamic_parameters: np.ndarray
+    added_mass_scale: np.ndarray
+
+    def __post_init__(self):
+        dp = np.array(self.dynamic_parameters, dtype=float)
+        scale = np.array(self.added_mass_scale, dtype=float)
+        if dp.ndim != 2 or dp.shape[1] != 10 or scale.shape != (dp.shape[0],):
+            raise ParameterError(f"inertial override: expected dynamic_parameters (n_links, 10) and "
+                                 f"added_mass_scale (n_links,), got {dp.shape} and {scale.shape}")
+        if not (np.all(np.isfinite(dp)) and np.all(np.isfinite(scale))):
+            raise ParameterError("inertial override: the values must be finite")
+        if np.any(scale <= 0):
+            raise ParameterError(f"inertial override: added_mass_scale must be positive, got {scale.tolist()}")
+        for i, row in enumerate(dp):
+            # Physical consistency: the pseudo-inertia [[Sigma, h], [h^T, m]],
+            # Sigma = tr(I_o)/2 1 - I_o, is positive definite (Wensing et al. 2017).
+            m, h = row[0], row[1:4]
+            I_o = np.array([[row[4], row[5], row[7]], [row[5], row[6], row[8]], [row[7], row[8], row[9]]])
+            J = np.block([[0.5 * np.trace(I_o) * np.eye(3) - I_o, h[:, None]], [h[None, :], np.array([[m]])]])
+            if m <= 0 or np.linalg.eigvalsh(J).min() <= 0:
+                raise ParameterError(f"inertial override: link {i}'s rigid body is not physical (mass {m} kg, "
+                                     "or its pseudo-inertia is not positive definite)")
+        object.__setattr__(self, "dynamic_parameters", dp)
+        object.__setattr__(self, "added_mass_scale", scale)
+
+    def digest(self) -> str:
+        """SHA-256 of the values (the compiled backend's cache key)."""
+        return hashlib.sha256(self.dynamic_parameters.tobytes() + self.added_mass_scale.tobytes()).hexdigest()
+
+
 @dataclass(frozen=True)
 class UsmParameters:
     """Everything in ``usm_params.toml``."""
