@@ -583,6 +583,9 @@ class SymbolicModel:
     def drag_regressor(self, x, zeta_r):
         return self.sym.drag_regressor(x, zeta_r, self.current)
 
+    def dynamics_regressor(self, x, zeta_r, zeta_r_dot):
+        return self.sym.dynamics_regressor(x, zeta_r, zeta_r_dot, self.current), self.sym.parameters.names
+
     def damping(self, x, zeta_r):
         return self.drag_regressor(x, zeta_r) @ self.theta
 

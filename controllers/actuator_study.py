@@ -98,32 +98,49 @@ def eigenvalues_with_lags(controller: str = "aidc") -> list[tuple[str, np.ndarra
     return out
 
 
-#: The actuations of the study (spec §9), by label.
+#: The actuations of the study (spec §9), by label: the thesis's, the T200
+#: set with each allocation, and the T200 set with ``qp`` sampled at 100 Hz
+#: with one sample of computational delay.
 ACTUATIONS = {
     "ideal": Actuation(),
     "t200-qp": Actuation("t200", "qp"),
     "t200-pinv": Actuation("t200", "pinv"),
-    "ideal-100Hz-d1": Actuation(control_rate=100.0, delay_samples=1),
     "t200-qp-100Hz-d1": Actuation("t200", "qp", control_rate=100.0, delay_samples=1),
 }
 
-#: ``(controller, projected)`` of the study. AIDC runs with spec §6's box
-#: projection of its drag estimate (an option of AIDC everywhere, spec §6)
-#: and, to show what saturation does to the thesis's unprojected update,
-#: without it.
-CONTROLLERS = (("id", False), ("aidc", True), ("aidc", False), ("sta", False), ("nrac", False))
+#: The four motion controllers (AIDC with spec §6's box projection of its
+#: drag estimate, an option of AIDC everywhere, spec §6).
+CONTROLLERS = (("id", False), ("aidc", True), ("sta", False), ("nrac", False))
 
-#: Every run of the study: ``(name, controller, projected, actuation label)``.
-STUDY_RUNS = tuple((f"{c}{'' if p or c != 'aidc' else '-unprojected'}_{a}", c, p, a)
-                   for a in ACTUATIONS for c, p in CONTROLLERS)
+#: Every run of the study: ``(name, controller, projected, actuation label)``:
+#: each controller on each actuation, and AIDC with the thesis's unprojected
+#: update on the ideal and ``t200-qp`` actuators, to show what saturation does
+#: to it. In order of what the study needs most (the runs go in this order).
+STUDY_RUNS = (
+    tuple((f"{c}_ideal", c, p, "ideal") for c, p in CONTROLLERS)
+    + (("aidc-unprojected_ideal", "aidc", False, "ideal"),)
+    + tuple((f"{c}_{a}", c, p, a) for c in ("aidc", "sta") for a in ("t200-qp", "t200-pinv") for p in (c == "aidc",))
+    + (("id_t200-qp", "id", False, "t200-qp"), ("nrac_t200-qp", "nrac", False, "t200-qp"),
+       ("aidc-unprojected_t200-qp", "aidc", False, "t200-qp"))
+    + tuple((f"{c}_t200-qp-100Hz-d1", c, p, "t200-qp-100Hz-d1") for c, p in CONTROLLERS)
+    + (("id_t200-pinv", "id", False, "t200-pinv"), ("nrac_t200-pinv", "nrac", False, "t200-pinv"))
+)
 
-#: Duration of the study's runs [s] (spec §5's).
-STUDY_T_FINAL = 100.0
+#: Duration of the study's runs [s]: spec §5's 100 s on the ideal actuators;
+#: 60 s on the others, whose Python loop resolves every crossing of the
+#: T200's dead band (minutes per simulated second once the robot holds still).
+STUDY_T_FINAL = {"ideal": 100.0}
+REALISTIC_T_FINAL = 60.0
+
+
+def study_t_final(actuation: str) -> float:
+    """Duration of a study run on ``actuation`` [s]."""
+    return STUDY_T_FINAL.get(actuation, REALISTIC_T_FINAL)
 
 
 #: Wall-time budget of one study run [s]: a run still going then is stopped
 #: and recorded as such, with the simulated time it reached.
-STUDY_BUDGET_S = 900.0
+STUDY_BUDGET_S = 600.0
 
 
 class StudyBudgetExceeded(UsmError):
@@ -156,8 +173,8 @@ def _run_one(name: str, controller: str, projected: bool, actuation: str, out_di
     # explicitly (STA keeps its fixed step).
     method = "RK23" if act.control_rate is not None and SOLVERS[controller].fixed_step is None else None
     try:
-        result = thesis_motion(controller, t_final=STUDY_T_FINAL, backend=backend, actuation=act, method=method,
-                               projection=DRAG_BOX if projected else None, observers=(last,))
+        result = thesis_motion(controller, t_final=study_t_final(actuation), backend=backend, actuation=act,
+                               method=method, projection=DRAG_BOX if projected else None, observers=(last,))
     except UsmError as exc:
         # A run that diverges is a result of the study: keep where and why it stopped.
         record = {"name": name, "status": "stopped" if isinstance(exc, StudyBudgetExceeded) else "failed",

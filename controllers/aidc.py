@@ -243,14 +243,15 @@ def lyapunov(usm, gains: AIDCGains, x, s, y_tilde, theta_hat, theta, valve: Valv
         extra = 0.5 * valve.K_k * (k_mu - k_mu_hat) ** 2
         ee_inertia = valve.load_inertia()
     th = np.asarray(theta) - np.asarray(theta_hat)
+    return float(0.5 * s @ usm.mass_matrix(x, ee_inertia) @ s + 0.5 * th @ gains.K_theta @ th + extra
+                 + pose_terms(gains, y_tilde))
+
+
+def pose_terms(gains: InverseDynamicsGains, y_tilde) -> float:
+    """The pose part of (4.22): ``1/2 k_p |eta1_t|^2 + k_o z_t^T z_t + 1/2 q_t^T K_q q_t``
+    with ``z_t^T z_t = (1 - eta_t)^2 + |eps_t|^2`` and ``eta_t >= 0``."""
     k_p, k_o = gains.K_P[0, 0], gains.K_P[3, 3]
     pos, eps, q_t = y_tilde[:3], y_tilde[3:6], y_tilde[6:]
     eta_t = np.sqrt(max(0.0, 1.0 - eps @ eps))
-    return float(
-        0.5 * s @ usm.mass_matrix(x, ee_inertia) @ s
-        + 0.5 * th @ gains.K_theta @ th
-        + extra
-        + 0.5 * k_p * pos @ pos
-        + k_o * ((1.0 - eta_t) ** 2 + eps @ eps)
-        + 0.5 * q_t @ gains.K_P[6:, 6:] @ q_t
-    )
+    return float(0.5 * k_p * pos @ pos + k_o * ((1.0 - eta_t) ** 2 + eps @ eps)
+                 + 0.5 * q_t @ gains.K_P[6:, 6:] @ q_t)

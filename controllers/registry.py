@@ -6,14 +6,15 @@ from __future__ import annotations
 
 from usm_dyn.contact import Contact, thesis_valve_contact
 from usm_dyn.controllers.aidc import AIDC
+from usm_dyn.controllers.aidc_full import AIDCFull
 from usm_dyn.controllers.force import PositionForceControl, RateForceControl, WrenchProfile
 from usm_dyn.controllers.impedance import ImpedanceControl
 from usm_dyn.controllers.inverse_dynamics import InverseDynamics
 from usm_dyn.controllers.nrac import NRAC
 from usm_dyn.controllers.sta import STA
 
-#: ``{"id": InverseDynamics, "aidc": AIDC, "sta": STA, "nrac": NRAC}``.
-MOTION_CONTROLLERS = {c.name: c for c in (InverseDynamics, AIDC, STA, NRAC)}
+#: ``{"id": InverseDynamics, "aidc": AIDC, "sta": STA, "nrac": NRAC, "aidc-full": AIDCFull}``.
+MOTION_CONTROLLERS = {c.name: c for c in (InverseDynamics, AIDC, STA, NRAC, AIDCFull)}
 
 
 def _force_law(cls):

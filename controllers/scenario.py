@@ -31,7 +31,7 @@ THESIS_TARGET = (2.0, 0.0, 3.0, 0.0, 0.0, -0.5)
 #: Step time of spec §5 [s].
 THESIS_STEP_TIME = 10.0
 
-CONTROLLERS = ("id", "aidc", "sta", "nrac")
+CONTROLLERS = ("id", "aidc", "sta", "nrac", "aidc-full")
 
 
 @dataclass(frozen=True)
@@ -63,6 +63,7 @@ SOLVERS = {
     "aidc": SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6, compiled_method="CVODES"),
     "sta": SolverChoice("RK23", 1e-4, 1e-6, fixed_step=5e-3),
     "nrac": SolverChoice("BDF", 1e-4, 1e-6, compiled_method="CVODES"),
+    "aidc-full": SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6),
 }
 
 

@@ -98,7 +98,7 @@ SCENARIOS: dict[str, Scenario] = {
         variant="thesis",
         t_final=100.0,
         initial_state=_thesis_initial_state,
-        controllers=("id", "aidc", "sta", "nrac"),
+        controllers=("id", "aidc", "sta", "nrac", "aidc-full"),
         default_controller="aidc",
     ),
     "thesis-valve": Scenario(
