@@ -165,7 +165,8 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
 #: Each loop is a group of its own, its exact Jacobian another (``<loop>_jacobian``):
 #: that one is 20 times the right-hand side's code (12.9 MB of C for AIDC on
 #: thesis, 3 min at -O1), so it is built only when a run asks for it.
-LOOPS: dict[str, str] = {"id_loop": "id", "aidc_loop": "aidc", "sta_loop": "sta", "nrac_loop": "nrac"}
+LOOPS: dict[str, str] = {"id_loop": "id", "aidc_loop": "aidc", "sta_loop": "sta", "nrac_loop": "nrac",
+                         "aidc_full_loop": "aidc-full"}
 
 #: The generated interaction loops (thesis ch. 5): every motion loop inside
 #: every outer loop (or none), on spec §6's valve and wall or in free motion,

@@ -6,11 +6,10 @@
 - :func:`eigenvalues_with_lags`: the thesis-motion closed loop linearised at
   rest with each part of the T200's dynamics, the actuators at their steady
   state: the largest real parts.
-- :data:`STUDY_RUNS`, :func:`run_study` and :func:`study_table`: the 100 s
+- :data:`STUDY_RUNS`, :func:`study_table` and :func:`study_figures`: the
   thesis-motion runs of the four motion controllers on each actuation of
-  :data:`ACTUATIONS`, saved one result file per run (a run that fails is
-  kept as a JSON record of its error and the time it reached), and their
-  table and figures.
+  :data:`ACTUATIONS` (made by :mod:`usm_dyn.controllers.study`), their table
+  and figures.
 
 ``python -m usm_dyn.controllers.actuator_study`` prints the first two
 tables; ``... runs DIR [--jobs K]`` makes the runs that are not in ``DIR``
@@ -22,9 +21,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -32,10 +28,8 @@ import numpy as np
 from usm_dyn.actuators import Actuators
 from usm_dyn.controllers.actuation import Actuation
 from usm_dyn.controllers.allocation import ThrustAllocation
-from usm_dyn.errors import UsmError
-from usm_dyn.observer import RunObserver
+from usm_dyn.controllers.study import BUDGET_S, StudyRun, load_run, run_study
 from usm_dyn.state import random_state
-from usm_dyn.storage import write_text_atomic
 
 
 def allocation_comparison(usm, actuators: Actuators, scales=(20.0, 50.0, 100.0, 200.0), draws: int = 200,
@@ -112,101 +106,38 @@ ACTUATIONS = {
 #: drag estimate, an option of AIDC everywhere, spec §6).
 CONTROLLERS = (("id", False), ("aidc", True), ("sta", False), ("nrac", False))
 
-#: Every run of the study: ``(name, controller, projected, actuation label)``:
-#: each controller on each actuation, and AIDC with the thesis's unprojected
-#: update on the ideal and ``t200-qp`` actuators, to show what saturation does
-#: to it. In order of what the study needs most (the runs go in this order).
-STUDY_RUNS = (
-    tuple((f"{c}_ideal", c, p, "ideal") for c, p in CONTROLLERS)
-    + (("aidc-unprojected_ideal", "aidc", False, "ideal"),)
-    + tuple((f"{c}_{a}", c, p, a) for c in ("aidc", "sta") for a in ("t200-qp", "t200-pinv") for p in (c == "aidc",))
-    + (("id_t200-qp", "id", False, "t200-qp"), ("nrac_t200-qp", "nrac", False, "t200-qp"),
-       ("aidc-unprojected_t200-qp", "aidc", False, "t200-qp"))
-    + tuple((f"{c}_t200-qp-100Hz-d1", c, p, "t200-qp-100Hz-d1") for c, p in CONTROLLERS)
-    + (("id_t200-pinv", "id", False, "t200-pinv"), ("nrac_t200-pinv", "nrac", False, "t200-pinv"))
-)
-
 #: Duration of the study's runs [s]: spec §5's 100 s on the ideal actuators;
 #: 60 s on the others, whose Python loop resolves every crossing of the
 #: T200's dead band (minutes per simulated second once the robot holds still).
-STUDY_T_FINAL = {"ideal": 100.0}
-REALISTIC_T_FINAL = 60.0
+IDEAL_T_FINAL, REALISTIC_T_FINAL = 100.0, 60.0
 
 
-def study_t_final(actuation: str) -> float:
-    """Duration of a study run on ``actuation`` [s]."""
-    return STUDY_T_FINAL.get(actuation, REALISTIC_T_FINAL)
-
-
-#: Wall-time budget of one study run [s]: a run still going then is stopped
-#: and recorded as such, with the simulated time it reached.
-STUDY_BUDGET_S = 600.0
-
-
-class StudyBudgetExceeded(UsmError):
-    """A study run used up its wall-time budget."""
-
-
-class _LastTime(RunObserver):
-    """The time of the last accepted step [s] (where a failed run got to), and
-    the run's wall-time budget."""
-
-    def __init__(self, budget_s: float):
-        self.t, self.budget_s, self.start = 0.0, budget_s, time.perf_counter()
-
-    def update(self, t, x, signals) -> None:
-        self.t = float(t)
-        if time.perf_counter() - self.start > self.budget_s:
-            raise StudyBudgetExceeded(f"stopped after its wall-time budget of {self.budget_s:g} s")
-
-
-def _run_one(name: str, controller: str, projected: bool, actuation: str, out_dir: str, backend: str,
-             budget_s: float) -> str:
+def _run(controller: str, projected: bool, actuation: str) -> StudyRun:
     from usm_dyn.controllers.aidc import DRAG_BOX
-    from usm_dyn.controllers.scenario import SOLVERS, thesis_motion
+    from usm_dyn.controllers.scenario import SOLVERS
 
-    last = _LastTime(budget_s)
-    start = time.perf_counter()
     act = ACTUATIONS[actuation]
+    options = {"actuation": act, "projection": DRAG_BOX if projected else None}
     # A sampled loop restarts its integrator at every sample; an implicit
     # method would rebuild its Jacobian each time, so the sampled runs step
     # explicitly (STA keeps its fixed step).
-    method = "RK23" if act.control_rate is not None and SOLVERS[controller].fixed_step is None else None
-    try:
-        result = thesis_motion(controller, t_final=study_t_final(actuation), backend=backend, actuation=act,
-                               method=method, projection=DRAG_BOX if projected else None, observers=(last,))
-    except UsmError as exc:
-        # A run that diverges is a result of the study: keep where and why it stopped.
-        record = {"name": name, "status": "stopped" if isinstance(exc, StudyBudgetExceeded) else "failed",
-                  "t_reached_s": last.t, "error": str(exc), "wall_time_s": time.perf_counter() - start}
-        write_text_atomic(Path(out_dir) / f"{name}.json", json.dumps(record, indent=1))
-        return f"{name}: {record['status']} at t = {last.t:.2f} s ({exc})"
-    result.save(Path(out_dir) / f"{name}.npz")
-    return f"{name}: done in {time.perf_counter() - start:.0f} s"
+    if act.control_rate is not None and SOLVERS[controller].fixed_step is None:
+        options["method"] = "RK23"
+    tag = controller + ("-unprojected" if controller == "aidc" and not projected else "")
+    return StudyRun(f"{tag}_{actuation}", controller, IDEAL_T_FINAL if actuation == "ideal" else REALISTIC_T_FINAL,
+                    options, label=controller + (" (unprojected)" if tag != controller else ""), case=actuation)
 
 
-def _done(out_dir: Path, name: str) -> bool:
-    return (out_dir / f"{name}.npz").exists() or (out_dir / f"{name}.json").exists()
-
-
-def run_study(out_dir: str | Path, jobs: int = 1, backend: str = "compiled", only: tuple[str, ...] = (),
-              budget_s: float = STUDY_BUDGET_S) -> None:
-    """Make the study's runs missing from ``out_dir``, ``jobs`` at a time (one process each).
-
-    Args:
-        out_dir: Folder of the result files (``<name>.npz``; ``<name>.json`` for a failed run).
-        jobs: Runs at once.
-        backend: Model evaluation (``compiled``: the generated model functions).
-        only: Run names to make (default all of :data:`STUDY_RUNS`).
-        budget_s: Wall-time budget of each run [s].
-    """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    todo = [r for r in STUDY_RUNS if not _done(out, r[0]) and (not only or r[0] in only)]
-    with ProcessPoolExecutor(max_workers=max(int(jobs), 1)) as pool:
-        futures = [pool.submit(_run_one, *r, str(out), backend, budget_s) for r in todo]
-        for f in futures:
-            print(f.result(), flush=True)
+#: Every run of the study: each controller on each actuation, and AIDC with
+#: the thesis's unprojected update on the ideal and ``t200-qp`` actuators, to
+#: show what saturation does to it; in the order the study needs them most.
+STUDY_RUNS = (
+    tuple(_run(c, p, "ideal") for c, p in CONTROLLERS) + (_run("aidc", False, "ideal"),)
+    + tuple(_run(c, c == "aidc", a) for c in ("aidc", "sta") for a in ("t200-qp", "t200-pinv"))
+    + (_run("id", False, "t200-qp"), _run("nrac", False, "t200-qp"), _run("aidc", False, "t200-qp"))
+    + tuple(_run(c, p, "t200-qp-100Hz-d1") for c, p in CONTROLLERS)
+    + (_run("id", False, "t200-pinv"), _run("nrac", False, "t200-pinv"))
+)
 
 
 def study_rows(out_dir: str | Path) -> list[dict]:
@@ -215,20 +146,18 @@ def study_rows(out_dir: str | Path) -> list[dict]:
     error against the target, the largest applied thrust), or where it failed."""
     from usm_dyn.controllers.metrics import run_metrics
     from usm_dyn.controllers.scenario import THESIS_TARGET
-    from usm_dyn.simulation import load_result
 
-    out, rows = Path(out_dir), []
-    for name, controller, projected, actuation in STUDY_RUNS:
-        row = {"name": name, "controller": controller + ("" if projected or controller != "aidc" else
-                                                         " (unprojected)"), "actuation": actuation}
-        if (out / f"{name}.json").exists():
-            rows.append({**row, **json.loads((out / f"{name}.json").read_text())})
+    rows = []
+    for run in STUDY_RUNS:
+        row = {"name": run.name, "controller": run.label, "actuation": run.case, "t_final": run.t_final}
+        saved = load_run(out_dir, run.name)
+        if saved is None:
             continue
-        if not (out / f"{name}.npz").exists():
+        if isinstance(saved, dict):
+            rows.append({**row, **saved})
             continue
-        result = load_result(out / f"{name}.npz")
-        m = run_metrics(name, result)
-        final = result.signals["eta_ee"][-1] - np.asarray(THESIS_TARGET)
+        m = run_metrics(run.name, saved)
+        final = saved.signals["eta_ee"][-1] - np.asarray(THESIS_TARGET)
         rows.append({**row, "status": "ok", **dataclasses.asdict(m),
                      "final_position_error_m": float(np.linalg.norm(final[:3])),
                      "final_orientation_error_rad": float(np.abs(final[3:]).max())})
@@ -257,14 +186,14 @@ def study_figures(out_dir: str | Path, fig_dir: str | Path) -> list[Path]:
     """Applied against commanded thrust, torque and the power of AIDC and STA
     on ``t200-qp`` (:func:`usm_dyn.controllers.figures.plot_actuation`)."""
     from usm_dyn.controllers.figures import plot_actuation
-    from usm_dyn.simulation import load_result
 
-    out, figs = Path(out_dir), Path(fig_dir)
+    figs = Path(fig_dir)
     figs.mkdir(parents=True, exist_ok=True)
     paths = []
     for name in ("aidc_t200-qp", "sta_t200-qp", "aidc_t200-pinv", "sta_t200-pinv"):
-        if (out / f"{name}.npz").exists():
-            paths.append(plot_actuation(load_result(out / f"{name}.npz"), name, figs / f"{name}_actuation.png"))
+        saved = load_run(out_dir, name)
+        if saved is not None and not isinstance(saved, dict):
+            paths.append(plot_actuation(saved, name, figs / f"{name}_actuation.png"))
     return paths
 
 
@@ -276,14 +205,14 @@ def main(argv=None) -> None:
     runs.add_argument("dir")
     runs.add_argument("--jobs", type=int, default=1, help="runs at once (default 1)")
     runs.add_argument("--only", nargs="*", default=(), help="run names (default: all)")
-    runs.add_argument("--budget", type=float, default=STUDY_BUDGET_S,
+    runs.add_argument("--budget", type=float, default=BUDGET_S,
                       help="wall-time budget of each run [s] (default %(default)s)")
     table = sub.add_parser("table", help="the table of the runs in DIR")
     table.add_argument("dir")
     table.add_argument("--figures", default=None, help="draw the figures into this folder")
     args = parser.parse_args(argv)
     if args.command == "runs":
-        run_study(args.dir, jobs=args.jobs, only=tuple(args.only), budget_s=args.budget)
+        run_study(STUDY_RUNS, args.dir, jobs=args.jobs, only=tuple(args.only), budget_s=args.budget)
         return
     if args.command == "table":
         print(study_table(study_rows(args.dir)))

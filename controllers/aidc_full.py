@@ -104,7 +104,11 @@ class AIDCFull(Controller):
 
     name = "aidc-full"
     label = "Complete adaptive inverse dynamics (AIDC, every parameter)"
-    loop = None  # no generated loop yet: it runs the regressor's generated C from the Python loop
+    loop = "aidc_full_loop"
+    #: The law reads its model only through the regressor, whose structure is
+    #: the plant's; the model's values enter as the initial estimate. So the
+    #: generated loop of the plant serves a controller whose model is wrong.
+    model_values_in_state = True
 
     @classmethod
     def with_thesis_gains(cls, usm):

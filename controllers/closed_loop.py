@@ -574,6 +574,17 @@ def recorded_extras(controller: Controller, plant, x, signals: dict) -> dict:
     return out
 
 
+def _same_model(ctrl, plant) -> bool:
+    """Whether the generated loop of ``plant`` computes ``ctrl``'s law: its model
+    is the plant's library, or it reads its model's values only from its own
+    state (``model_values_in_state``, e.g. the complete AIDC, whose regressor
+    has the plant's structure) and shares the plant's chain."""
+    if getattr(ctrl.usm, "library", None) is plant.library:
+        return True
+    return (getattr(ctrl, "model_values_in_state", False) and ctrl.usm.chain == plant.chain
+            and ctrl.usm.hydrodynamics == plant.hydrodynamics)
+
+
 class _CompiledLoop:
     """The generated ``<loop>_rhs``, ``<loop>_signals`` and ``<loop>_jacobian``
     of a loop (:mod:`usm_dyn.codegen.closed_loop`), with every constant input
@@ -587,7 +598,7 @@ class _CompiledLoop:
         if (not hasattr(plant, "library_of") or ctrl.loop is None or loop.ik_at != "desired"
                 or not loop.actuators.ideal or loop.control_rate is not None
                 or (loop.sensor is not None and loop.sensor.noisy)
-                or getattr(ctrl.usm, "library", None) is not plant.library):
+                or not _same_model(ctrl, plant)):
             return None
         name = loop_name(ctrl, loop.outer, loop.contact)
         if name not in plant.function_groups():  # e.g. a contact of other terms

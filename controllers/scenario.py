@@ -63,7 +63,7 @@ SOLVERS = {
     "aidc": SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6, compiled_method="CVODES"),
     "sta": SolverChoice("RK23", 1e-4, 1e-6, fixed_step=5e-3),
     "nrac": SolverChoice("BDF", 1e-4, 1e-6, compiled_method="CVODES"),
-    "aidc-full": SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6),
+    "aidc-full": SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6, compiled_method="CVODES"),
 }
 
 

@@ -343,7 +343,8 @@ def _same_at_perturbed_states(num, comp, z0, times, scale, seed):
 
 #: The robot of each compiled-loop check: AIDC on thesis (the CLI tests build
 #: the same library), the others on a small chain that compiles quickly.
-LOOP_ROBOTS = {"aidc": "thesis", "id": ("LSL", "yz"), "sta": ("LSL", "yz"), "nrac": ("LSL", "yz")}
+LOOP_ROBOTS = {"aidc": "thesis", "id": ("LSL", "yz"), "sta": ("LSL", "yz"), "nrac": ("LSL", "yz"),
+               "aidc-full": ("LSL", "yz")}
 
 
 def _loop_pair(name):
@@ -378,6 +379,25 @@ def test_compiled_closed_loop_matches_numpy(name):
     assert sorted(a.signals) == sorted(b.signals)
     for key in b.signals:
         close(a.signals[key], b.signals[key], 1e-9)
+
+
+def test_the_generated_complete_aidc_loop_serves_a_controller_with_a_wrong_model():
+    """aidc-full reads its model only through the regressor (the plant's
+    structure) and its initial estimate, so the plant's generated loop runs it
+    when its model is wrong (spec §10): right-hand side and signals as the
+    Python loop on numpy, whose controller evaluates the wrong model itself."""
+    from usm_dyn.model_error import ModelMismatch
+
+    me = ModelMismatch(0.3, seed=1)
+    loops = {}
+    for backend in ("numpy", "compiled"):
+        base = usm_dyn.from_chain(LOOP_ROBOTS["aidc-full"], backend=backend)
+        plant, model = me.plant(base), me.controller_model(base)
+        loops[backend] = ClosedLoop(plant, make_controller("aidc-full", model), StepReference(THESIS_TARGET, 0.0))
+    num, comp = loops["numpy"], loops["compiled"]
+    assert comp.compiled and not num.compiled
+    x0 = state_with_ee_at(num.plant, thesis_initial_joints(num.plant))
+    _same_at_perturbed_states(num, comp, num.initial_state(x0), (0.1, 0.7), 0.05, seed=4)
 
 
 def _interaction_pair(make_outer, stuck_time: float | None, reference):
