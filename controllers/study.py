@@ -2,8 +2,9 @@
 
 Each run is saved as ``<name>.npz`` in the study's folder, atomically; a run
 that fails (it diverges, or uses up its wall-time budget) is kept as
-``<name>.json`` with its error and the simulated time it reached, because a
-divergence is a result too. :func:`run_study` makes only the runs missing
+``<name>.json`` with its error and the simulated time it reached, and
+``<name>.partial.npz`` with samples of what it got to, because a divergence
+is a result too. :func:`run_study` makes only the runs missing
 from the folder, several at once in separate processes, so an interrupted
 study resumes where it stopped.
 """
@@ -16,9 +17,11 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from usm_dyn.errors import UsmError
 from usm_dyn.observer import RunObserver
-from usm_dyn.storage import write_text_atomic
+from usm_dyn.storage import write_atomic, write_text_atomic
 
 #: Default wall-time budget of one run [s].
 BUDGET_S = 600.0
@@ -50,24 +53,35 @@ class StudyBudgetExceeded(UsmError):
     """A study run used up its wall-time budget."""
 
 
-class _LastTime(RunObserver):
-    """The time of the last accepted step [s] (where a failed run got to), and
-    the run's wall-time budget."""
+class _Watch(RunObserver):
+    """The run's wall-time budget, and what a run that fails got to: the time
+    of its last accepted step [s] and samples of its state, end-effector pose
+    and applied thrust every ``every`` seconds of simulated time."""
 
-    def __init__(self, budget_s: float):
-        self.t, self.budget_s, self.start = 0.0, budget_s, time.perf_counter()
+    def __init__(self, budget_s: float, every: float = 0.05):
+        self.t, self.budget_s, self.start, self.every = 0.0, budget_s, time.perf_counter(), every
+        self.samples: dict[str, list] = {"t": [], "x": [], "eta_ee": [], "eta_ee_d": [], "u_T": []}
 
     def update(self, t, x, signals) -> None:
         self.t = float(t)
+        if not self.samples["t"] or t >= self.samples["t"][-1] + self.every:
+            for key, value in (("t", float(t)), ("x", np.array(x)), ("eta_ee", signals["eta_ee"]),
+                               ("eta_ee_d", signals["eta_ee_d"]), ("u_T", signals["u_T"])):
+                self.samples[key].append(np.array(value))
         if time.perf_counter() - self.start > self.budget_s:
             raise StudyBudgetExceeded(f"stopped after its wall-time budget of {self.budget_s:g} s")
+
+    def save(self, path: Path) -> None:
+        """The samples as an ``.npz`` (atomically)."""
+        arrays = {k: np.array(v) for k, v in self.samples.items() if v}
+        write_atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
 
 
 def run_one(run: StudyRun, out_dir: str, backend: str, budget_s: float) -> str:
     """Make one run and write its file; returns a one-line report."""
     from usm_dyn.controllers.scenario import thesis_motion
 
-    last = _LastTime(budget_s)
+    last = _Watch(budget_s)
     start = time.perf_counter()
     try:
         result = thesis_motion(run.controller, t_final=run.t_final, backend=backend, observers=(last,),
@@ -75,6 +89,8 @@ def run_one(run: StudyRun, out_dir: str, backend: str, budget_s: float) -> str:
     except UsmError as exc:
         record = {"name": run.name, "status": "stopped" if isinstance(exc, StudyBudgetExceeded) else "failed",
                   "t_reached_s": last.t, "error": str(exc), "wall_time_s": time.perf_counter() - start}
+        # What the run reached is kept beside the record (the partial samples first: the record marks it done).
+        last.save(Path(out_dir) / f"{run.name}.partial.npz")
         write_text_atomic(Path(out_dir) / f"{run.name}.json", json.dumps(record, indent=1))
         return f"{run.name}: {record['status']} at t = {last.t:.2f} s ({exc})"
     result.save(Path(out_dir) / f"{run.name}.npz")
@@ -110,12 +126,18 @@ def run_study(runs, out_dir: str | Path, jobs: int = 1, backend: str = "compiled
 
 def load_run(out_dir: str | Path, name: str):
     """The saved run ``name``: a :class:`~usm_dyn.simulation.SimulationResult`,
-    its failure record (a dict), or None when it has not been made."""
+    its failure record (a dict; ``"partial"`` holds the samples it got to, by
+    name, when they were saved), or None when it has not been made."""
     from usm_dyn.simulation import load_result
 
     out = Path(out_dir)
     if (out / f"{name}.json").exists():
-        return json.loads((out / f"{name}.json").read_text())
+        record = json.loads((out / f"{name}.json").read_text())
+        partial = out / f"{name}.partial.npz"
+        if partial.exists():
+            with np.load(partial) as data:
+                record["partial"] = {k: data[k] for k in data.files}
+        return record
     if (out / f"{name}.npz").exists():
         return load_result(out / f"{name}.npz")
     return None

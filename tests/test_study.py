@@ -17,7 +17,7 @@ def test_a_study_keeps_each_run_and_each_failure_and_resumes(tmp_path, capsys):
     result, record = load_run(tmp_path, "id_short"), load_run(tmp_path, "id_bad")
     assert isinstance(result, SimulationResult) and result.t[-1] == 0.1
     assert record["status"] == "failed" and "control_rate" in record["error"] and record["t_reached_s"] == 0.0
-    assert json.loads((tmp_path / "id_bad.json").read_text()) == record
+    assert json.loads((tmp_path / "id_bad.json").read_text()) == {k: v for k, v in record.items() if k != "partial"}
     assert load_run(tmp_path, "never_made") is None
     capsys.readouterr()
     # A second call makes nothing: both runs have their files.
@@ -29,3 +29,7 @@ def test_a_run_over_its_budget_is_stopped_and_recorded(tmp_path):
     run_study((StudyRun("id_slow", "id", 5.0),), tmp_path, jobs=1, backend="numpy", budget_s=0.0)
     record = load_run(tmp_path, "id_slow")
     assert record["status"] == "stopped" and "budget" in record["error"] and 0.0 < record["t_reached_s"] < 5.0
+    # What it got to is kept: the samples end at the step where it stopped.
+    partial = record["partial"]
+    assert partial["t"][-1] <= record["t_reached_s"] and partial["x"].shape == (partial["t"].size, 29)
+    assert partial["u_T"].shape == (partial["t"].size, 10)
