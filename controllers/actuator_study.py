@@ -106,10 +106,14 @@ ACTUATIONS = {
 #: drag estimate, an option of AIDC everywhere, spec §6).
 CONTROLLERS = (("id", False), ("aidc", True), ("sta", False), ("nrac", False))
 
-#: Duration of the study's runs [s]: spec §5's 100 s on the ideal actuators;
-#: 60 s on the others, whose Python loop resolves every crossing of the
-#: T200's dead band (minutes per simulated second once the robot holds still).
+#: Duration of the study's runs [s]: spec §5's 100 s on the ideal actuators
+#: (compiled loops); 60 s on the others, which run the Python loop.
 IDEAL_T_FINAL, REALISTIC_T_FINAL = 100.0, 60.0
+
+#: Fixed step of the realistic runs [s]: the lagged loop's fastest mode is
+#: about 318 rad/s (:func:`eigenvalues_with_lags`), so ``|lambda h| = 0.64``,
+#: well inside RK23's stability region; the 100 Hz samples fall on steps.
+REALISTIC_STEP = 2e-3
 
 
 def _run(controller: str, projected: bool, actuation: str) -> StudyRun:
@@ -118,11 +122,13 @@ def _run(controller: str, projected: bool, actuation: str) -> StudyRun:
 
     act = ACTUATIONS[actuation]
     options = {"actuation": act, "projection": DRAG_BOX if projected else None}
-    # A sampled loop restarts its integrator at every sample; an implicit
-    # method would rebuild its Jacobian each time, so the sampled runs step
-    # explicitly (STA keeps its fixed step).
-    if act.control_rate is not None and SOLVERS[controller].fixed_step is None:
-        options["method"] = "RK23"
+    # The T200's dead band makes the right-hand side discontinuous, and BDF
+    # resolves every crossing of it: 25 s of AIDC's run in 10 min of wall
+    # time. A sampled loop restarts the integrator at every sample, where an
+    # implicit method rebuilds its Jacobian. So the realistic runs step at a
+    # fixed REALISTIC_STEP with RK23, as STA always does (it keeps its 5 ms).
+    if actuation != "ideal" and SOLVERS[controller].fixed_step is None:
+        options.update(method="RK23", fixed_step=REALISTIC_STEP)
     tag = controller + ("-unprojected" if controller == "aidc" and not projected else "")
     return StudyRun(f"{tag}_{actuation}", controller, IDEAL_T_FINAL if actuation == "ideal" else REALISTIC_T_FINAL,
                     options, label=controller + (" (unprojected)" if tag != controller else ""), case=actuation)

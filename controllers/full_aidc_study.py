@@ -24,14 +24,18 @@ T_FINAL = 100.0
 T_AFTER = 40.0
 
 
-def _run(controller: str, error: float) -> StudyRun:
+def _run(controller: str, error: float | None) -> StudyRun:
+    if error is None:
+        return StudyRun(f"{controller}_exact", controller, T_FINAL, {}, label=controller,
+                        case="exact model (no payload)")
     return StudyRun(f"{controller}_e{error:g}", controller, T_FINAL, {"model_error": ModelMismatch(error, seed=0)},
                     label=controller, case=f"model error {error:g}, seed 0")
 
 
-#: The study's runs, in order.
+#: The study's runs, in order: spec §10's error at 0.3 and at 0 (the payload
+#: alone), and the exact model of the thesis.
 STUDY_RUNS = (tuple(_run(c, 0.3) for c in ("aidc-full", "aidc", "id", "nrac"))
-              + tuple(_run(c, 0.0) for c in ("aidc-full", "aidc")))
+              + tuple(_run(c, e) for e in (0.0, None) for c in ("aidc-full", "aidc")))
 
 
 def run_metrics(result) -> dict:
@@ -65,6 +69,20 @@ def estimate_motion(result, plant) -> dict:
     move = P[-1] - P[0]
     return {"identifiable_error_start": float(start), "identifiable_error_end": float(end),
             "moved": float(np.linalg.norm(move)), "moved_unidentifiable": float(np.linalg.norm(null @ move))}
+
+
+def lyapunov_along(result, error: float, seed: int = 0) -> np.ndarray:
+    """aidc-full's Lyapunov function (:func:`usm_dyn.controllers.aidc_full.lyapunov`)
+    at every output time of a thesis-motion run with that model error."""
+    from usm_dyn.backends import load
+    from usm_dyn.controllers.aidc_full import AIDCFull, lyapunov
+
+    me = ModelMismatch(error, seed=seed)
+    base = load("thesis")
+    plant, ctrl = me.plant(base), AIDCFull.with_thesis_gains(me.controller_model(base))
+    S = result.signals
+    return np.array([lyapunov(plant, ctrl, x, s, y, p) for x, s, y, p in zip(result.x, S["s"], S["y_tilde"],
+                                                                           S["pi_hat"])])
 
 
 def study_table(out_dir) -> str:
