@@ -98,3 +98,20 @@ def test_report_on_a_short_horizon_writes_runs_figures_and_the_table(tmp_path, c
     csv_rows = (tmp_path / "comparison.csv").read_text().splitlines()
     assert csv_rows[1].split(",")[0] == "id"
     assert json.loads(str(np.load(tmp_path / "id.npz")["meta"]))["scenario"] == "thesis-motion"
+
+
+def test_simulate_with_model_error_records_it_and_wrongs_the_controller(tmp_path, capsys):
+    """--model-error with --seed on both scenarios: the metadata names it, and
+    the same seed gives the same run while another seed gives another."""
+    runs = {}
+    for tag, argv in (("a", ["thesis-motion", "--controller", "id", "--seed", "3"]),
+                      ("b", ["thesis-motion", "--controller", "id", "--seed", "3"]),
+                      ("c", ["thesis-motion", "--controller", "id", "--seed", "4"]),
+                      ("valve", ["thesis-valve", "--controller", "ic", "--seed", "3"])):
+        path = tmp_path / f"{tag}.npz"
+        run(["simulate", *argv, "--model-error", "0.3", "--t-final", "0.1", "--quiet", "--save", str(path)], capsys)
+        runs[tag] = load_result(path)
+    assert runs["a"].meta["model_error"] == {"error": 0.3, "seed": 3, "payload_mass_kg": 2.0}
+    assert runs["valve"].meta["model_error"]["seed"] == 3
+    np.testing.assert_array_equal(runs["a"].signals["tau_c"], runs["b"].signals["tau_c"])
+    assert np.abs(runs["a"].signals["tau_c"] - runs["c"].signals["tau_c"]).max() > 0.1
