@@ -116,12 +116,34 @@ IDEAL_T_FINAL, REALISTIC_T_FINAL = 100.0, 60.0
 REALISTIC_STEP = 2e-3
 
 
-def _run(controller: str, projected: bool, actuation: str) -> StudyRun:
+def t200_gains(n_joints: int = 8):
+    """AIDC gains for the T200 set: ``K_D = 50 I`` and ``Lambda = 4 I``, the
+    thesis's ``K_P`` and ``K_theta``, spec §6's box projection.
+
+    The rule: a PD loop on an inertia ``M`` through a first-order lag of time
+    constant ``tau`` has the characteristic polynomial ``tau M s^3 + M s^2 +
+    (M Lambda + K_D) s + K_D Lambda``, stable (Routh) if and only if ``tau <
+    1 / Lambda + M / K_D``; at the light joint modules (``M / K_D`` small) that
+    is ``tau Lambda < 1``. The thesis's ``Lambda = 40`` gives ``tau_T Lambda =
+    4``; ``Lambda = 4`` gives 0.4. ``K_D = 50`` puts the fastest mode of ``s``
+    at ``K_D / lambda_min(M) = 198 1/s``, ten times below the thesis's.
+    """
+    from usm_dyn.controllers.aidc import DRAG_BOX, AIDCGains
+
+    thesis = AIDCGains.thesis(n_joints)
+    nv = 6 + n_joints
+    return AIDCGains(K_D=50.0 * np.eye(nv), K_P=thesis.K_P, Lambda=4.0 * np.eye(nv), K_theta=thesis.K_theta,
+                     projection=DRAG_BOX)
+
+
+def _run(controller: str, projected: bool, actuation: str, t200: bool = False) -> StudyRun:
     from usm_dyn.controllers.aidc import DRAG_BOX
     from usm_dyn.controllers.scenario import SOLVERS
 
     act = ACTUATIONS[actuation]
     options = {"actuation": act, "projection": DRAG_BOX if projected else None}
+    if t200:
+        options = {"actuation": act, "gains": t200_gains()}
     # The T200's dead band makes the right-hand side discontinuous, and BDF
     # resolves every crossing of it: 25 s of AIDC's run in 10 min of wall
     # time. A sampled loop restarts the integrator at every sample, where an
@@ -129,16 +151,19 @@ def _run(controller: str, projected: bool, actuation: str) -> StudyRun:
     # fixed REALISTIC_STEP with RK23, as STA always does (it keeps its 5 ms).
     if actuation != "ideal" and SOLVERS[controller].fixed_step is None:
         options.update(method="RK23", fixed_step=REALISTIC_STEP)
-    tag = controller + ("-unprojected" if controller == "aidc" and not projected else "")
+    tag = controller + ("-t200gains" if t200 else "-unprojected" if controller == "aidc" and not projected else "")
+    label = controller + (" (T200 gains)" if t200 else " (unprojected)" if tag != controller else "")
     return StudyRun(f"{tag}_{actuation}", controller, IDEAL_T_FINAL if actuation == "ideal" else REALISTIC_T_FINAL,
-                    options, label=controller + (" (unprojected)" if tag != controller else ""), case=actuation)
+                    options, label=label, case=actuation)
 
 
-#: Every run of the study: each controller on each actuation, and AIDC with
-#: the thesis's unprojected update on the ideal and ``t200-qp`` actuators, to
-#: show what saturation does to it; in the order the study needs them most.
+#: Every run of the study: each controller on each actuation, AIDC with the
+#: thesis's unprojected update on the ideal and ``t200-qp`` actuators (what
+#: saturation does to it), and AIDC with :func:`t200_gains`; in the order the
+#: study needs them most.
 STUDY_RUNS = (
     tuple(_run(c, p, "ideal") for c, p in CONTROLLERS) + (_run("aidc", False, "ideal"),)
+    + tuple(_run("aidc", True, a, t200=True) for a in ("t200-qp", "t200-pinv", "t200-qp-100Hz-d1", "ideal"))
     + tuple(_run(c, c == "aidc", a) for c in ("aidc", "sta") for a in ("t200-qp", "t200-pinv"))
     + (_run("id", False, "t200-qp"), _run("nrac", False, "t200-qp"), _run("aidc", False, "t200-qp"))
     + tuple(_run(c, p, "t200-qp-100Hz-d1") for c, p in CONTROLLERS)

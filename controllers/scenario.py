@@ -116,6 +116,7 @@ def thesis_motion(
     projection: ParameterBox | None = None,
     actuation: Actuation | None = None,
     model_error: ModelMismatch | None = None,
+    gains=None,
     progress: bool = False,
     observers: tuple = (),
 ) -> SimulationResult:
@@ -136,11 +137,20 @@ def thesis_motion(
             thesis's ideal actuators, ``pinv``, continuous control).
         model_error: The controller's model differs from the plant (spec §10,
             :class:`~usm_dyn.model_error.ModelMismatch`); default none, as the thesis.
+        gains: The controller's gains dataclass (e.g. :class:`~usm_dyn.controllers.aidc.AIDCGains`),
+            instead of the thesis's; ``theta0`` and ``projection`` are then the gains' own.
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.observer`).
     """
     plant, model = plant_and_model(load("thesis", theta=theta, backend=backend), model_error)
-    ctrl = make_controller(controller, model, theta0, projection)
+    if gains is None:
+        ctrl = make_controller(controller, model, theta0, projection)
+    elif theta0 is not None or projection is not None:
+        raise ParameterError("gains: give theta0 and projection in the gains, not beside them")
+    elif controller not in MOTION_CONTROLLERS:
+        raise VariantError(f"unknown controller {controller!r}; expected one of {list(CONTROLLERS)}")
+    else:
+        ctrl = MOTION_CONTROLLERS[controller](model, gains)
     solver = SOLVERS[controller]
     loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME),
                       **(actuation or Actuation()).loop_options(plant))

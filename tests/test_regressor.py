@@ -15,6 +15,7 @@ import pytest
 from conftest import random_state
 
 import usm_dyn
+from usm_dyn.compiled import codegen_library
 from usm_dyn.dynamic_parameters import RIGID_NAMES
 
 
@@ -34,22 +35,27 @@ def _rigid_pinocchio(usm):
     return model, model.createData()
 
 
-@pytest.fixture(scope="module")
-def compiled_variants():
-    return {v: usm_dyn.load(v, backend="compiled") for v in ("thesis", "gripper")}
+def _generated_regressor(usm):
+    """The regressor's generated C alone (its library, not the whole compiled
+    model's: the gripper's model library is not otherwise built by the suite)."""
+    fn = codegen_library(usm, group="regressor").function("dynamics_regressor").bind(usm.current)
+    return lambda x, zr, zrd: (fn(x, zr, zrd)[0], usm.parameter_layout.names)
 
 
 @pytest.mark.parametrize("variant", ["thesis", "gripper"])
-def test_the_regressor_times_the_parameters_is_the_model_on_both_backends(variant, compiled_variants, rng):
+def test_the_regressor_times_the_parameters_is_the_model_on_both_backends(variant, rng):
     """``Y pi = M zeta_r_dot + C zeta_r + D zeta_r + g`` to 1e-9 relative, with a
-    current too, on the numpy backend (casadi's VM) and the generated C."""
-    for usm in (usm_dyn.load(variant), compiled_variants[variant]):
-        for current in (None, np.array([0.3, -0.2, 0.1])):
-            model = usm if current is None else usm.replace(current=current)
-            pi = model.dynamic_parameters()
+    current too, on the numpy backend (casadi's VM) and in the generated C
+    (thesis: through the compiled backend's public method)."""
+    for current in (None, np.array([0.3, -0.2, 0.1])):
+        model = usm_dyn.load(variant, current=current)
+        compiled = (usm_dyn.load(variant, backend="compiled", current=current).dynamics_regressor
+                    if variant == "thesis" else _generated_regressor(model))
+        pi = model.dynamic_parameters()
+        for regressor in (model.dynamics_regressor, compiled):
             for _ in range(3):
                 x, zr, zrd = _inputs(model, rng)
-                Y, names = model.dynamics_regressor(x, zr, zrd)
+                Y, names = regressor(x, zr, zrd)
                 assert Y.shape == (model.nv, len(pi)) and len(names) == len(pi)
                 expected = _model_sum(model, x, zr, zrd)
                 assert np.abs(Y @ pi - expected).max() <= 1e-9 * np.abs(expected).max()
