@@ -37,7 +37,9 @@ def allocation_section(number: int) -> list[dict]:
 def render_allocation(rows: list[dict]) -> list[str]:
     lines = ["## 8. Thrust allocation from Python (issue 15)", "",
              "Thesis variant, T200 limits (spec §9), 64 random states and wrenches; the whole `allocate` call "
-             "(the SVD pseudo-inverse, the QP where a limit is hit, the records). Target: `qp` at most 30 us.", "",
+             "(the pseudo-inverse from the normal equations, or the SVD for an ill-conditioned `B_b`; the QP where "
+             "a limit is hit; the records of the achieved force, the slack and the active limits are computed when "
+             "read, at the recorded samples, and are not in these times). Target: `qp` at most 30 us.", "",
              "| case | per call [us] | draws with a limit active | target [us] | verdict |", "|---|---:|---:|---:|---|"]
     for r in rows:
         target = 30.0 if r["case"].startswith("qp") else None

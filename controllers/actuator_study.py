@@ -195,6 +195,21 @@ def study_rows(out_dir: str | Path) -> list[dict]:
     return rows
 
 
+def allocation_error(out_dir: str | Path, name: str) -> dict | None:
+    """Over a saved run: the base-wrench error of the allocation ``|allocation_slack|``
+    [N, N m, mixed] while any actuator is saturated (mean and largest), and the
+    largest and smallest applied thrust [N] (the limits hold by construction)."""
+    saved = load_run(out_dir, name)
+    if saved is None or isinstance(saved, dict):
+        return None
+    S = saved.signals
+    sat = np.any(S["saturated"], axis=1)
+    err = np.linalg.norm(S["allocation_slack"], axis=1)
+    return {"mean_error_saturated": float(err[sat].mean()) if sat.any() else 0.0,
+            "max_error": float(err.max()), "u_T_max": float(S["u_T"].max()), "u_T_min": float(S["u_T"].min()),
+            "theta_hat_end": S["theta_hat"][-1].tolist() if "theta_hat" in S else None}
+
+
 def study_table(rows: list[dict]) -> str:
     """The markdown table of :func:`study_rows`."""
     lines = ["| controller | actuation | RMS pos. err t >= 40 s [m] | final pos. / orient. err [m, rad] | "
@@ -221,7 +236,8 @@ def study_figures(out_dir: str | Path, fig_dir: str | Path) -> list[Path]:
     figs = Path(fig_dir)
     figs.mkdir(parents=True, exist_ok=True)
     paths = []
-    for name in ("aidc_t200-qp", "sta_t200-qp", "aidc_t200-pinv", "sta_t200-pinv"):
+    for name in ("aidc-t200gains_t200-qp", "aidc-t200gains_t200-pinv", "aidc_t200-qp", "sta_t200-qp",
+                 "sta_t200-pinv"):
         saved = load_run(out_dir, name)
         if saved is not None and not isinstance(saved, dict):
             paths.append(plot_actuation(saved, name, figs / f"{name}_actuation.png"))
