@@ -19,6 +19,8 @@ variant.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import functools
 import hashlib
 import importlib.util
@@ -355,7 +357,11 @@ class BuiltLibrary:
 
     path: Path  # the shared object
     manifest: dict
+    built: bool = False  # whether this call generated and compiled it (False: found in the cache)
 
+
+#: The cache's folder of build locks, one file per entry (:func:`_entry_lock`).
+LOCKS = ".locks"
 
 #: The file of a cache entry that records the SHA-256 of its manifest and library.
 CHECKSUMS = "checksums.json"
@@ -414,32 +420,56 @@ def _build_entry(usm: UsmModel, root: Path, key: str, group: str) -> None:
 def ensure_library(usm: UsmModel, cache_dir: str | os.PathLike | None = None, group: str = "model") -> BuiltLibrary:
     """The compiled library of ``usm``'s function ``group``, generated and compiled on a cache miss.
 
-    The build happens in a temporary folder that is renamed into place, so
-    concurrent processes and interrupted builds never leave a partial entry.
-    An entry that is incomplete or altered (its checksums do not match) is
-    moved aside and rebuilt.
+    A miss takes the entry's lock (:func:`_entry_lock`), so that processes
+    that need the same entry at once (Dask workers, parallel studies) compile
+    it once: the first builds, the others wait and then find it. The build
+    happens in a temporary folder that is renamed into place, so an
+    interrupted build never leaves a partial entry. An entry that is
+    incomplete or altered (its checksums do not match) is moved aside and
+    rebuilt.
     """
     root = Path(cache_dir) if cache_dir is not None else cache_root()
     key = cache_key(usm, group)
     entry = root / key
-    for attempt in range(2):
+    manifest = _valid_entry(entry, key) if entry.exists() else None
+    if manifest is not None:  # the usual case: no lock needed to read a finished entry
+        return BuiltLibrary(entry / "libusm.so", manifest)
+    compiler()  # fail early, before anything is written to the cache
+    with _entry_lock(root, key):
         if entry.exists():
             manifest = _valid_entry(entry, key)
-            if manifest is not None:
+            if manifest is not None:  # another process built it while this one waited
                 return BuiltLibrary(entry / "libusm.so", manifest)
-            # Corrupt: move it out of the way atomically (another process may
-            # be doing the same), then build a fresh one.
-            aside = root / f".{key}.corrupt.{os.getpid()}.{attempt}"
+            # Corrupt: move it out of the way atomically, then build a fresh one.
+            aside = root / f".{key}.corrupt.{os.getpid()}"
             try:
                 os.rename(entry, aside)
             except OSError:
                 pass
             shutil.rmtree(aside, ignore_errors=True)
         _build_entry(usm, root, key, group)
-    manifest = _valid_entry(entry, key)
+        manifest = _valid_entry(entry, key)
     if manifest is None:
         raise CodegenError(f"codegen cache entry {entry} is still incomplete after a rebuild")
-    return BuiltLibrary(entry / "libusm.so", manifest)
+    return BuiltLibrary(entry / "libusm.so", manifest, built=True)
+
+
+@contextlib.contextmanager
+def _entry_lock(root: Path, key: str):
+    """An exclusive lock on building the cache entry ``key``, across processes
+    (``flock`` on ``<root>/.locks/<key>``; released when the process exits,
+    however it exits)."""
+    try:
+        (root / LOCKS).mkdir(parents=True, exist_ok=True)
+        handle = open(root / LOCKS / key, "a+")
+    except OSError as exc:
+        raise CodegenError(f"cannot write the codegen cache {root}: {exc}") from exc
+    with handle:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
 
 
 @functools.lru_cache(maxsize=None)

@@ -255,8 +255,8 @@ def test_the_suite_builds_in_its_own_cache(compiled, isolated_codegen_cache):
 
 
 def test_cache_key_tracks_parameters_and_urdf(tmp_path, rng):
-    def entries():  # the libraries' entries (the binding's extension has one of its own)
-        return [p.name for p in tmp_path.iterdir() if not p.name.startswith("fastcall-")]
+    def entries():  # the libraries' entries (the binding's extension has one of its own; the build locks theirs)
+        return [p.name for p in tmp_path.iterdir() if not p.name.startswith("fastcall-") and p.name != ".locks"]
 
     small = usm_dyn.from_chain(("LSL", "yz"), backend="compiled", cache_dir=tmp_path)
     assert entries() == [cache_key(small)]
