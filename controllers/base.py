@@ -105,6 +105,10 @@ class Controller(ABC):
 
     #: Name of the generated closed loop of this law (``usm_dyn.codegen.build.LOOPS``), None: none.
     loop: ClassVar[str | None] = None
+    #: Whether the law reads its model's values only from its own state (its
+    #: estimate) and the model's structure otherwise, so that the plant's
+    #: generated loop serves it even when its model is not the plant's.
+    model_values_in_state: ClassVar[bool] = False
 
     def law_parameters(self) -> dict[str, np.ndarray]:
         """The numbers :meth:`law` reads from ``p``: gains and bounds, by name

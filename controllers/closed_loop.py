@@ -581,7 +581,7 @@ def _same_model(ctrl, plant) -> bool:
     has the plant's structure) and shares the plant's chain."""
     if getattr(ctrl.usm, "library", None) is plant.library:
         return True
-    return (getattr(ctrl, "model_values_in_state", False) and ctrl.usm.chain == plant.chain
+    return (ctrl.model_values_in_state and ctrl.usm.chain == plant.chain
             and ctrl.usm.hydrodynamics == plant.hydrodynamics)
 
 

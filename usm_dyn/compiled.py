@@ -123,7 +123,8 @@ class CompiledUsmModel(UsmModel):
         return tuple(_codegen().GROUPS)
 
     def _generated_function(self, group, name, *constants):
-        key = (group, name, tuple(np.asarray(c).tobytes() for c in constants))
+        # The constants are the model's own (theta, current): fixed per model, so the name is the key.
+        key = (group, name)
         if key not in self._generated:
             self._generated[key] = self.library_of(group).function(name).bind(*constants)
         return self._generated[key]
@@ -179,11 +180,11 @@ class CompiledUsmModel(UsmModel):
             return self._call(self._phi, x, zeta_r)[0]
 
     def dynamics_regressor(self, x, zeta_r, zeta_r_dot):
-        fn = self._generated.get("checked regressor")
+        fn = self._generated.get(("checked", "dynamics_regressor"))
         if fn is None:  # the regressor's library is built on first use
             fn = self.library_of("regressor").function("dynamics_regressor").bind(self._current)
             fn.check("x", **self._state_check).check_outputs().check("zeta_r").check("zeta_r_dot")
-            self._generated["checked regressor"] = fn
+            self._generated[("checked", "dynamics_regressor")] = fn
         try:
             return fn(x, zeta_r, zeta_r_dot)[0], self.parameter_layout.names
         except (InputCheckError, TypeError):

@@ -20,6 +20,7 @@ from types import MappingProxyType
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+import pinocchio as pin
 
 from usm_dyn.errors import ParameterError, ParameterFileError
 from usm_dyn.state import as_real_array
@@ -330,12 +331,9 @@ class InertialOverride:
         if np.any(scale <= 0):
             raise ParameterError(f"inertial override: added_mass_scale must be positive, got {scale.tolist()}")
         for i, row in enumerate(dp):
-            # Physical consistency: the pseudo-inertia [[Sigma, h], [h^T, m]],
-            # Sigma = tr(I_o)/2 1 - I_o, is positive definite (Wensing et al. 2017).
-            m, h = row[0], row[1:4]
-            I_o = np.array([[row[4], row[5], row[7]], [row[5], row[6], row[8]], [row[7], row[8], row[9]]])
-            J = np.block([[0.5 * np.trace(I_o) * np.eye(3) - I_o, h[:, None]], [h[None, :], np.array([[m]])]])
-            if m <= 0 or np.linalg.eigvalsh(J).min() <= 0:
+            # Physical consistency: the pseudo-inertia is positive definite (Wensing et al. 2017).
+            m = row[0]
+            if m <= 0 or np.linalg.eigvalsh(pin.PseudoInertia.FromDynamicParameters(row).toMatrix()).min() <= 0:
                 raise ParameterError(f"inertial override: link {i}'s rigid body is not physical (mass {m} kg, "
                                      "or its pseudo-inertia is not positive definite)")
         object.__setattr__(self, "dynamic_parameters", dp)
