@@ -21,6 +21,8 @@ Sections, all measured in one run:
    (:mod:`benchmarks.allocation`).
 9. The regressor of every dynamic parameter against the drag regressor
    (:mod:`benchmarks.regressor`).
+10. A 64-sample sweep serially and on 1 and 2 Dask workers (:mod:`benchmarks.sweep`;
+    skipped with ``--quick``).
 
 The targets of issues 4 and 14 are checked at the end, as hit or missed.
 """
@@ -41,7 +43,7 @@ import numpy as np
 import pinocchio as pin
 
 import usm_dyn
-from benchmarks import allocation, compiled_path, peers, regressor
+from benchmarks import allocation, compiled_path, peers, regressor, sweep
 from benchmarks.timing import per_call_us, power_law, random_states
 from usm_dyn.codegen.binding import Library
 from usm_dyn.codegen.build import build_functions, compile_shared, generate
@@ -124,7 +126,8 @@ def scaling_section(number: int) -> dict:
 
 
 def render(t: dict, loop: dict | None, scale: dict, functions: list[dict], batch: dict,
-           valve: dict | None = None, alloc: list[dict] | None = None, reg: dict | None = None) -> str:
+           valve: dict | None = None, alloc: list[dict] | None = None, reg: dict | None = None,
+           sweeps: dict | None = None) -> str:
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
         "# Benchmark results",
@@ -198,6 +201,7 @@ def render(t: dict, loop: dict | None, scale: dict, functions: list[dict], batch
     lines += compiled_path.render_valve(valve)
     lines += allocation.render_allocation(alloc) if alloc else []
     lines += regressor.render_regressor(reg) if reg else []
+    lines += sweep.render_sweep(sweeps) if sweeps else []
     lines += _targets(t, loop)
     return "\n".join(lines) + "\n"
 
@@ -242,23 +246,25 @@ def main(argv=None) -> int:
     parser.add_argument("--number", type=int, default=2000, help="calls per timing repeat (default: %(default)s)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="results file (default: benchmarks/results.md)")
     args = parser.parse_args(argv)
-    print("1/8 per-call cost ...", flush=True)
+    print("1/9 per-call cost ...", flush=True)
     t = per_call_section(args.number)
-    print("2/8 scaling over 5-40 links ...", flush=True)
+    print("2/9 scaling over 5-40 links ...", flush=True)
     scale = scaling_section(args.number)
-    print("3/8 every generated function, in C and from Python ...", flush=True)
+    print("3/9 every generated function, in C and from Python ...", flush=True)
     functions = compiled_path.function_section(args.number)
-    print("4/8 batches, rollouts, derivatives ...", flush=True)
+    print("4/9 batches, rollouts, derivatives ...", flush=True)
     batch = compiled_path.batch_rollout_derivative_section(args.number)
-    print("5/8 thesis-motion, 100 s, every controller and backend ...", flush=True)
+    print("5/9 thesis-motion, 100 s, every controller and backend ...", flush=True)
     loop = None if args.quick else compiled_path.closed_loop_section()
-    print("6/8 thesis-valve, 100 s, every controller and backend ...", flush=True)
+    print("6/9 thesis-valve, 100 s, every controller and backend ...", flush=True)
     valve = None if args.quick else compiled_path.valve_section()
-    print("7/8 thrust allocation ...", flush=True)
+    print("7/9 thrust allocation ...", flush=True)
     alloc = allocation.allocation_section(args.number)
-    print("8/8 the dynamics regressor ...", flush=True)
+    print("8/9 the dynamics regressor ...", flush=True)
     reg = regressor.regressor_section(args.number)
-    text = render(t, loop, scale, functions, batch, valve, alloc, reg)
+    print("9/9 a 64-sample sweep on 1 and 2 Dask workers ...", flush=True)
+    sweeps = None if args.quick else sweep.sweep_section()
+    text = render(t, loop, scale, functions, batch, valve, alloc, reg, sweeps)
     print(text)
     print(f"wrote {write_text_atomic(args.out, text)}")
     return 0

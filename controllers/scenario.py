@@ -67,13 +67,44 @@ SOLVERS = {
 }
 
 
-def plant_and_model(usm, model_error: ModelMismatch | None):
-    """``(plant, the controller's model)``: ``usm`` twice, or spec §10's pair."""
-    if model_error is None:
-        return usm, usm
-    if not isinstance(model_error, ModelMismatch):
+def plant_and_model(usm, model_error: ModelMismatch | None, current=None):
+    """``(plant, the controller's model)``: ``usm`` twice, or spec §10's pair.
+
+    Args:
+        usm: The model, without a current.
+        model_error: Spec §10's model error, or None.
+        current: Water velocity in the inertial frame [m/s] that the plant
+            meets and the controller's model lacks (None: still water).
+    """
+    if model_error is not None and not isinstance(model_error, ModelMismatch):
         raise ParameterError(f"model_error: expected a ModelMismatch, got {type(model_error).__name__}")
-    return model_error.plant(usm), model_error.controller_model(usm)
+    model = usm if model_error is None else model_error.controller_model(usm)
+    plant = usm if current is None else usm.replace(current=current)
+    return (plant if model_error is None else model_error.plant(plant)), model
+
+
+def thesis_gains(controller: str, overrides=None):
+    """The thesis gains of a thesis-motion controller (spec §5), with the
+    fields in ``overrides`` replaced.
+
+    Args:
+        controller: A name of :data:`CONTROLLERS`.
+        overrides: Field name to value (a matrix field takes a matrix: scale
+            the thesis's, ``thesis_gains("aidc").K_D``).
+
+    Raises:
+        ParameterError: an unknown controller or field, or a value the gains refuse.
+    """
+    import dataclasses
+
+    if controller not in MOTION_CONTROLLERS:
+        raise VariantError(f"unknown controller {controller!r}; expected one of {list(CONTROLLERS)}")
+    gains = MOTION_CONTROLLERS[controller].with_thesis_gains(load("thesis")).gains
+    fields = [f.name for f in dataclasses.fields(gains)]
+    unknown = sorted(set(overrides or {}) - set(fields))
+    if unknown:
+        raise ParameterError(f"gains of {controller}: unknown {unknown}; expected some of {fields}")
+    return dataclasses.replace(gains, **dict(overrides or {}))
 
 
 def make_controller(name: str, usm: UsmModel, theta0=None, projection: ParameterBox | None = None) -> Controller:
@@ -117,6 +148,7 @@ def thesis_motion(
     actuation: Actuation | None = None,
     model_error: ModelMismatch | None = None,
     gains=None,
+    current=None,
     progress: bool = False,
     observers: tuple = (),
 ) -> SimulationResult:
@@ -139,10 +171,12 @@ def thesis_motion(
             :class:`~usm_dyn.model_error.ModelMismatch`); default none, as the thesis.
         gains: The controller's gains dataclass (e.g. :class:`~usm_dyn.controllers.aidc.AIDCGains`),
             instead of the thesis's; ``theta0`` and ``projection`` are then the gains' own.
+        current: Constant water velocity in the inertial frame [m/s] (default
+            none, as spec §5); the plant meets it, the controller's model does not know it.
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.observer`).
     """
-    plant, model = plant_and_model(load("thesis", theta=theta, backend=backend), model_error)
+    plant, model = plant_and_model(load("thesis", theta=theta, backend=backend), model_error, current)
     if gains is None:
         ctrl = make_controller(controller, model, theta0, projection)
     elif theta0 is not None or projection is not None:
@@ -169,6 +203,6 @@ def thesis_motion(
         atol_velocity=None if explicit else solver.atol_velocity,
         progress=progress, observers=observers,
     )
-    meta = {**result.meta, "scenario": "thesis-motion",
+    meta = {**result.meta, "scenario": "thesis-motion", "current": plant.current.tolist(),
             "model_error": None if model_error is None else model_error.describe()}
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)

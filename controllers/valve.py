@@ -169,6 +169,7 @@ def valve_loop(
     adapt_valve: ValveAdaptation | bool = False,
     actuation: Actuation | None = None,
     model_error: ModelMismatch | None = None,
+    current=None,
 ) -> tuple[ClosedLoop, np.ndarray]:
     """The closed loop of spec §6 and its initial plant state.
 
@@ -191,13 +192,15 @@ def valve_loop(
             :class:`~usm_dyn.model_error.ModelMismatch`); default none.
         actuation: Actuators, allocation and sampled control (default: the
             thesis's ideal actuators, ``pinv``, continuous control).
+        current: Constant water velocity in the inertial frame [m/s] (default
+            none, as spec §6); the plant meets it, the controller's model does not know it.
     """
     if controller not in CONTROLLERS:
         raise VariantError(f"unknown controller {controller!r} for thesis-valve; expected one of {list(CONTROLLERS)}")
     if stuck and not with_valve:
         raise ParameterError("stuck applies to the valve; it cannot be combined with with_valve=False")
     task = task or ValveTask()
-    plant, model = plant_and_model(load("gripper", theta=theta, backend=backend), model_error)
+    plant, model = plant_and_model(load("gripper", theta=theta, backend=backend), model_error, current)
     n = plant.n_joints
     contact = thesis_valve_contact(task.stuck_time if stuck else None) if with_valve else None
     if adapt_valve is True:
@@ -240,6 +243,7 @@ def thesis_valve(
     adapt_valve: ValveAdaptation | bool = False,
     actuation: Actuation | None = None,
     model_error: ModelMismatch | None = None,
+    current=None,
     progress: bool = False,
     observers: tuple = (),
 ) -> SimulationResult:
@@ -255,6 +259,7 @@ def thesis_valve(
             (:data:`usm_dyn.controllers.scenario.SOLVERS`).
         actuation: Actuators, allocation and sampled control (:class:`~usm_dyn.controllers.actuation.Actuation`).
         model_error: The controller's model differs from the plant (spec §10).
+        current: Water velocity in the inertial frame [m/s] (see :func:`valve_loop`).
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.observer`).
     """
@@ -264,7 +269,7 @@ def thesis_valve(
         sensor=SensorParameters(noise_std=sensor_noise, seed=seed),
         command_filter=None if command_bandwidth is None else CommandFilterGains(command_bandwidth),
         theta=theta, backend=backend, projection=projection, adapt_valve=adapt_valve, actuation=actuation,
-        model_error=model_error,
+        model_error=model_error, current=current,
     )
     solver = SOLVERS["aidc"]
     explicit = method is not None or rtol is not None or atol is not None
@@ -280,6 +285,7 @@ def thesis_valve(
         "task": task.describe(),
         "stuck": stuck,
         "with_valve": with_valve,
+        "current": loop.plant.current.tolist(),
         "model_error": None if model_error is None else model_error.describe(),
     }
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)

@@ -10,7 +10,7 @@ import pytest
 from usm_dyn import cli
 from usm_dyn.scenarios import SCENARIOS
 
-COMMANDS = {"simulate", "view", "report", "scenarios", "urdf", "codegen"}
+COMMANDS = {"simulate", "view", "report", "scenarios", "urdf", "codegen", "sweep"}
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 

@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: Where each installed package lives in the repository (pyproject's package-dir).
 PACKAGE_DIRS = {"usm_dyn": "usm_dyn", "usm_dyn.controllers": "controllers", "usm_dyn.codegen": "codegen",
-                "usm_dyn.data": "urdf"}
+                "usm_dyn.data": "urdf", "usm_dyn.sweep": "usm_dyn/sweep"}
 
 #: The layers, lowest first: the modules in each, and the layers each may import
 #: (its own always). Nothing may import the CLI.
@@ -34,8 +34,10 @@ LAYERS: dict[str, tuple[tuple[str, ...], frozenset[str]]] = {
     "controllers": (("usm_dyn.controllers", "usm_dyn.controllers.*"), frozenset({"model", "backends", "figures"})),
     "codegen": (("usm_dyn.codegen", "usm_dyn.codegen.*"), frozenset({"model", "backends", "controllers"})),
     "viewer": (("usm_dyn.scene", "usm_dyn.viewer", "usm_dyn.screenshot"), frozenset({"model", "backends"})),
+    "runs": (("usm_dyn.scenario_runs", "usm_dyn.sweep", "usm_dyn.sweep.*"),
+             frozenset({"model", "backends", "figures", "controllers"})),
     "cli": (("usm_dyn.cli", "usm_dyn.__main__"),
-            frozenset({"model", "backends", "figures", "controllers", "codegen", "viewer"})),
+            frozenset({"model", "backends", "figures", "controllers", "codegen", "viewer", "runs"})),
 }
 
 #: The one upward import: the backends reach codegen's build, lazily, in

@@ -11,6 +11,7 @@
 ``usm scenarios``
 ``usm urdf [--check] [--out DIR]``
 ``usm codegen --variant thesis --out DIR``
+``usm sweep thesis-motion --controller aidc --samples 200 --vary theta=scale:uniform:0.5:2 --out DIR``
 
 Errors print as one line (``error: ...``) and exit with status 2; ``--debug``
 shows the traceback instead.
@@ -91,9 +92,123 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+def add_run_options(parser: argparse.ArgumentParser, controllers: str, seed_flag: str = "--seed") -> None:
+    """The options of :class:`usm_dyn.scenario_runs.RunOptions`, shared by ``simulate`` and ``sweep``."""
+    from usm_dyn.simulation import _METHODS
+
+    parser.add_argument("--controller", default=None, metavar="NAME",
+                     help=f"controller of a closed-loop scenario ({controllers}; aidc in thesis-valve is AIDC alone)")
+    parser.add_argument("--theta0", type=_floats, default=None, metavar="C,...",
+                     help="initial drag estimate: 4 values (aidc) or 5 (nrac)")
+    parser.add_argument(
+        "--t-final", type=float, default=None, metavar="SECONDS", help="duration [s] (default: the scenario's)"
+    )
+    parser.add_argument("--theta", type=_floats, default=None, metavar="C_d1,C_d4,C_dC,C_dL",
+                     help="true drag coefficients [-] (default: spec 3)")
+    parser.add_argument("--current", type=_floats, default=None, metavar="VX,VY,VZ",
+                     help="water velocity in the inertial frame [m/s]; in closed loop the controller does not know it "
+                        "(default: none)")
+    parser.add_argument(
+        "--method",
+        default=None,
+        choices=_METHODS,
+        help="scipy.integrate solver, or CVODES for a compiled closed loop "
+             "(default: RK45; per controller and backend in closed loop)",
+    )
+    parser.add_argument(
+        "--rtol",
+        type=float,
+        default=None,
+        metavar="TOL",
+        help="relative tolerance (default: 1e-6; per controller in closed loop)",
+    )
+    parser.add_argument(
+        "--atol",
+        type=float,
+        default=None,
+        metavar="TOL",
+        help="absolute tolerance (default: 1e-8; per controller in closed loop)",
+    )
+    parser.add_argument(
+        "--max-step", type=float, default=float("inf"), metavar="SECONDS", help="largest step [s] (default: none)"
+    )
+    parser.add_argument("--fixed-step", type=float, default=None, metavar="SECONDS",
+                     help="closed loop: constant step [s] for an explicit method (default: 5 ms for sta)")
+    parser.add_argument("--dt-out", type=float, default=None, metavar="SECONDS",
+                     help="output sample spacing [s] (default: 0.01; 0.05 in closed loop)")
+    parser.add_argument("--stuck", action="store_true",
+                     help="thesis-valve: the valve's shaft locks elastically from t = 30 s (k_lock = 1000 N m/rad)")
+    parser.add_argument("--fc-law", choices=["rate", "position"], default=None,
+                     help="thesis-valve fc: the force law, the rate form of spec 6 or the pose form (5.5) with the "
+                     "gains (5.8), unstable on this valve (default: rate)")
+    parser.add_argument("--adapt-valve", action="store_true",
+                     help="thesis-valve: put the valve in AIDC's model (its inertia known, its viscosity adapted as "
+                     "a fifth parameter; default off, as spec 6)")
+    parser.add_argument("--projection", action=argparse.BooleanOptionalAction, default=None,
+                     help="aidc (and the motion loop of thesis-valve): project the drag estimate onto "
+                     "0 <= theta_hat_i <= 1.2, or not (default: on in thesis-valve, off in thesis-motion, as the "
+                     "thesis)")
+    parser.add_argument(
+        "--sensor-noise",
+        type=float,
+        default=None,
+        metavar="SIGMA",
+        help="thesis-valve: white noise on the force/torque sensor, standard deviation [N, N m] (default: 0)",
+    )
+    parser.add_argument(
+        seed_flag, dest="seed", type=int, default=None, metavar="N",
+        help="seed of thesis-valve's sensor noise and of --model-error's draws (default: 0)"
+    )
+    parser.add_argument("--model-error", type=float, default=None, metavar="E",
+                     help="thesis-motion, thesis-valve: the controller's model differs from the plant (spec 10): "
+                     "an unknown 2 kg payload at the end-effector, and each link's mass, inertia and added mass "
+                     "scaled by factors drawn from U(1-E, 1+E), its centre of gravity shifted by U(-E r, E r), "
+                     "buoyancy true; drawn from --seed (default: none, the thesis's exact model)")
+    parser.add_argument("--actuators", default=None, metavar="SET",
+                     help="thesis-motion, thesis-valve: actuator set of spec 9, ideal (the thesis: instant, unlimited) "
+                     "or t200 (T200 thrusters at 16 V: limits, dead band, lag; joint motors) (default: ideal)")
+    parser.add_argument("--allocation", choices=["pinv", "qp"], default=None,
+                     help="thesis-motion, thesis-valve: thrust allocation, the pseudo-inverse (4.3) or the QP of "
+                     "spec 9 within the thrust limits (DAQP) (default: pinv)")
+    parser.add_argument("--control-rate", type=float, default=None, metavar="HZ",
+                     help="thesis-motion, thesis-valve: run the controller and the allocation at this rate with a "
+                     "zero-order hold (default: continuous)")
+    parser.add_argument("--delay-samples", type=int, default=None, metavar="N",
+                     help="with --control-rate: samples of computational delay (default: 0)")
+    parser.add_argument(
+        "--backend",
+        choices=["numpy", "compiled"],
+        default="numpy",
+        help="model evaluation: numpy, or generated C compiled on first use (default: %(default)s)",
+    )
+
+
+_VARY_HELP = """--vary NAME=SPEC. NAME: theta (4 drag coefficients, spec 3), current (3, m/s), run_seed,
+model_error, sensor_noise, controller, actuators, allocation, control_rate, delay_samples,
+stuck, projection, fc_law, or gain.FIELD (thesis-motion: a field of the controller's gains,
+e.g. gain.K_D, gain.Lambda, gain.lambda_). SPEC:
+  uniform:A:B        one draw from U[A, B]
+  loguniform:A:B     one draw, uniform in log between A and B (0 < A < B)
+  normal:MU:SIGMA    one draw from N(MU, SIGMA^2)
+  randint:A:B        one integer in [A, B], both included
+  choice:V1,V2,...   one of the values, each as likely
+  grid:V1,V2,...     every value in turn; grids are crossed with each other
+  linspace:A:B:N     a grid of N values from A to B
+  scale:SPEC         the base value (the fixed option, else the default) times one factor
+A vector without scale: draws each component (current=normal:0:0.1). Samples: the grid
+points times --samples random draws each; sample i is grid point i // N, draw i % N.
+
+examples:
+  usm sweep thesis-motion --controller aidc --samples 200 --seed 0 \\
+      --vary theta=scale:uniform:0.5:2 --vary current=normal:0:0.1 --t-final 100 \\
+      --backend compiled --out sweeps/aidc-theta
+  usm sweep thesis-motion --controller aidc --backend compiled --t-final 60 \\
+      --vary model_error=grid:0,0.1,0.3 --vary run_seed=randint:0:999999 --samples 20 --out sweeps/e
+  usm sweep thesis-motion --scheduler tcp://10.0.0.5:8786 ... (an existing Dask cluster)"""
+
+
 def build_parser() -> argparse.ArgumentParser:
     from usm_dyn.scenarios import SCENARIOS
-    from usm_dyn.simulation import _METHODS
 
     parser = _Parser(prog="usm", description="Model, simulate, control and view underwater swimming "
                                      "manipulators (USMs).", epilog=_EPILOG,
@@ -117,90 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="run a scenario",
                          description="Run a named scenario (see `usm scenarios`); save, plot and view the run.")
     sim.add_argument("scenario", help="scenario name: " + ", ".join(SCENARIOS))
-    sim.add_argument("--controller", default=None, metavar="NAME",
-                     help=f"controller of a closed-loop scenario ({controllers}; aidc in thesis-valve is AIDC alone)")
-    sim.add_argument("--theta0", type=_floats, default=None, metavar="C,...",
-                     help="initial drag estimate: 4 values (aidc) or 5 (nrac)")
-    sim.add_argument(
-        "--t-final", type=float, default=None, metavar="SECONDS", help="duration [s] (default: the scenario's)"
-    )
-    sim.add_argument("--theta", type=_floats, default=None, metavar="C_d1,C_d4,C_dC,C_dL",
-                     help="true drag coefficients [-] (default: spec 3)")
-    sim.add_argument("--current", type=_floats, default=None, metavar="VX,VY,VZ",
-                     help="water velocity in the inertial frame [m/s] (default: none)")
-    sim.add_argument(
-        "--method",
-        default=None,
-        choices=_METHODS,
-        help="scipy.integrate solver, or CVODES for a compiled closed loop "
-             "(default: RK45; per controller and backend in closed loop)",
-    )
-    sim.add_argument(
-        "--rtol",
-        type=float,
-        default=None,
-        metavar="TOL",
-        help="relative tolerance (default: 1e-6; per controller in closed loop)",
-    )
-    sim.add_argument(
-        "--atol",
-        type=float,
-        default=None,
-        metavar="TOL",
-        help="absolute tolerance (default: 1e-8; per controller in closed loop)",
-    )
-    sim.add_argument(
-        "--max-step", type=float, default=float("inf"), metavar="SECONDS", help="largest step [s] (default: none)"
-    )
-    sim.add_argument("--fixed-step", type=float, default=None, metavar="SECONDS",
-                     help="closed loop: constant step [s] for an explicit method (default: 5 ms for sta)")
-    sim.add_argument("--dt-out", type=float, default=None, metavar="SECONDS",
-                     help="output sample spacing [s] (default: 0.01; 0.05 in closed loop)")
-    sim.add_argument("--stuck", action="store_true",
-                     help="thesis-valve: the valve's shaft locks elastically from t = 30 s (k_lock = 1000 N m/rad)")
-    sim.add_argument("--fc-law", choices=["rate", "position"], default=None,
-                     help="thesis-valve fc: the force law, the rate form of spec 6 or the pose form (5.5) with the "
-                     "gains (5.8), unstable on this valve (default: rate)")
-    sim.add_argument("--adapt-valve", action="store_true",
-                     help="thesis-valve: put the valve in AIDC's model (its inertia known, its viscosity adapted as "
-                     "a fifth parameter; default off, as spec 6)")
-    sim.add_argument("--projection", action=argparse.BooleanOptionalAction, default=None,
-                     help="aidc (and the motion loop of thesis-valve): project the drag estimate onto "
-                     "0 <= theta_hat_i <= 1.2, or not (default: on in thesis-valve, off in thesis-motion, as the "
-                     "thesis)")
-    sim.add_argument(
-        "--sensor-noise",
-        type=float,
-        default=None,
-        metavar="SIGMA",
-        help="thesis-valve: white noise on the force/torque sensor, standard deviation [N, N m] (default: 0)",
-    )
-    sim.add_argument(
-        "--seed", type=int, default=None, metavar="N",
-        help="seed of thesis-valve's sensor noise and of --model-error's draws (default: 0)"
-    )
-    sim.add_argument("--model-error", type=float, default=None, metavar="E",
-                     help="thesis-motion, thesis-valve: the controller's model differs from the plant (spec 10): "
-                     "an unknown 2 kg payload at the end-effector, and each link's mass, inertia and added mass "
-                     "scaled by factors drawn from U(1-E, 1+E), its centre of gravity shifted by U(-E r, E r), "
-                     "buoyancy true; drawn from --seed (default: none, the thesis's exact model)")
-    sim.add_argument("--actuators", default=None, metavar="SET",
-                     help="thesis-motion, thesis-valve: actuator set of spec 9, ideal (the thesis: instant, unlimited) "
-                     "or t200 (T200 thrusters at 16 V: limits, dead band, lag; joint motors) (default: ideal)")
-    sim.add_argument("--allocation", choices=["pinv", "qp"], default=None,
-                     help="thesis-motion, thesis-valve: thrust allocation, the pseudo-inverse (4.3) or the QP of "
-                     "spec 9 within the thrust limits (DAQP) (default: pinv)")
-    sim.add_argument("--control-rate", type=float, default=None, metavar="HZ",
-                     help="thesis-motion, thesis-valve: run the controller and the allocation at this rate with a "
-                     "zero-order hold (default: continuous)")
-    sim.add_argument("--delay-samples", type=int, default=None, metavar="N",
-                     help="with --control-rate: samples of computational delay (default: 0)")
-    sim.add_argument(
-        "--backend",
-        choices=["numpy", "compiled"],
-        default="numpy",
-        help="model evaluation: numpy, or generated C compiled on first use (default: %(default)s)",
-    )
+    add_run_options(sim, controllers)
     sim.add_argument("--quiet", action="store_true",
                      help="no progress bar (it shows only on a terminal, for runs longer than 2 s)")
     sim.add_argument("--save", type=_path, default=None, metavar="FILE", help="write the run to this .npz file")
@@ -216,6 +248,36 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-browser", action="store_true", help="with --view: print the viewer's address, do not open a browser"
     )
     sim.set_defaults(func=_cmd_simulate)
+
+    sweep = sub.add_parser(
+        "sweep", help="run a scenario many times over varied parameters (Dask)",
+        description="Run a closed-loop scenario over drawn or gridded parameters: every option of `usm simulate` "
+        "can be fixed, and --vary draws others per sample, all up front from --seed. The samples run on a Dask "
+        "LocalCluster (--workers), an existing Dask cluster (--scheduler) or in this process (--serial); the "
+        "rows stream into OUT/results.parquet, then OUT/summary.md and figures are written. An interrupted sweep "
+        "keeps its rows; --resume runs only the missing samples. The exit status is 0 when every sample has its row, "
+        "failed samples included (their status and message are in the table and in summary.md).",
+        epilog=_VARY_HELP, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sweep.add_argument("scenario", choices=["thesis-motion", "thesis-valve"], help="the scenario to sweep")
+    sweep.add_argument("--vary", action="append", default=[], metavar="NAME=SPEC",
+                       help="a varied parameter (repeatable; grammar below)")
+    sweep.add_argument("--samples", type=int, default=None, metavar="N",
+                       help="random draws (per grid point, with grids); needed with a random --vary")
+    sweep.add_argument("--seed", dest="sweep_seed", type=int, default=0, metavar="N",
+                       help="seed of the draws (default: %(default)s); the run's own seed is --run-seed")
+    sweep.add_argument("--out", type=_path, required=True, metavar="DIR", help="the sweep's folder")
+    engine = sweep.add_mutually_exclusive_group()
+    engine.add_argument("--workers", type=int, default=None, metavar="K",
+                        help="worker processes of a local Dask cluster (default: the number of cores)")
+    engine.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                        help="run on an existing Dask cluster through its scheduler")
+    engine.add_argument("--serial", action="store_true", help="run every sample in this process, without Dask")
+    sweep.add_argument("--resume", action="store_true", help="finish the sweep in --out: run the missing samples")
+    sweep.add_argument("--keep-runs", action="store_true", help="also write every run as OUT/runs/*.npz")
+    sweep.add_argument("--quiet", action="store_true", help="no progress bar (it shows only on a terminal)")
+    add_run_options(sweep, controllers, seed_flag="--run-seed")
+    sweep.set_defaults(func=_cmd_sweep)
 
     view = sub.add_parser(
         "view", help="replay a saved run in the browser (meshcat)",
@@ -303,58 +365,64 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _cmd_simulate(args) -> int:
-    import usm_dyn
-    from usm_dyn.scenarios import get_scenario
+def run_options(args):
+    """The :class:`~usm_dyn.scenario_runs.RunOptions` of parsed arguments."""
+    import dataclasses
 
-    scenario = get_scenario(args.scenario)
+    from usm_dyn.scenario_runs import RunOptions
+
+    return RunOptions(**{f.name: getattr(args, f.name) for f in dataclasses.fields(RunOptions) if f.name != "gains"})
+
+
+def _cmd_simulate(args) -> int:
+    from usm_dyn.scenario_runs import check_run, run_scenario
+
+    options = run_options(args)
+    scenario, controller = check_run(args.scenario, options)
     _check_outputs(args, files=("--save", "--html"), folders=("--plot",))
     t_final = scenario.t_final if args.t_final is None else args.t_final
-    if scenario.controllers:
-        return _simulate_closed_loop(args, scenario, t_final)
-    if args.controller is not None or args.theta0 is not None or args.fixed_step is not None:
-        raise UsmError(
-            f"scenario {scenario.name!r} has no controller; --controller, --theta0 and --fixed-step do not apply"
-        )
-    actuation = [flag for flag, value in (("--actuators", args.actuators), ("--allocation", args.allocation),
-                                          ("--control-rate", args.control_rate),
-                                          ("--delay-samples", args.delay_samples)) if value is not None]
-    if actuation:
-        raise UsmError(f"scenario {scenario.name!r} commands no actuators; {', '.join(actuation)} do not apply")
-    if args.model_error is not None:
-        raise UsmError(f"scenario {scenario.name!r} has no controller whose model could be wrong; "
-                       "--model-error does not apply")
-    _valve_only(args, scenario)
-    usm = usm_dyn.load(scenario.variant, theta=args.theta, current=args.current, backend=args.backend)
     live = _live_view(args, scenario)
-    result = usm_dyn.simulate(
-        usm,
-        scenario.initial_state(usm),
-        t_final,
-        method=_given(args.method, "RK45"),
-        rtol=_given(args.rtol, 1e-6),
-        atol=_given(args.atol, 1e-8),
-        max_step=args.max_step,
-        dt_out=_given(args.dt_out, 0.01),
-        progress=not args.quiet,
-        observers=() if live is None else (live,),
-    )
-    result = type(result)(result.t, result.x, result.layout, {**result.meta, "scenario": scenario.name}, result.signals)
-    _report_run(scenario.name, t_final, result)
+    result = run_scenario(scenario.name, options, progress=not args.quiet, observers=() if live is None else (live,))
+    tag = (controller or "") + ("_stuck" if args.stuck else "")
+    what = scenario.name if not scenario.controllers else \
+        f"{scenario.name} with {controller}" + (" (stuck valve)" if args.stuck else "")
+    _report_run(what, t_final, result)
     if args.save is not None:
         print(f"saved {result.save(args.save)}")
     if args.plot is not None:
-        from usm_dyn.plotting import plot_passive
+        if scenario.controllers:
+            paths = _plot_closed_loop(scenario.name, tag, result, args.plot)
+        else:
+            import usm_dyn
+            from usm_dyn.plotting import plot_passive
 
-        for path in plot_passive(usm, result, args.plot):
+            paths = plot_passive(usm_dyn.load(scenario.variant, theta=args.theta, current=args.current), result,
+                                 args.plot)
+        for path in paths:
             print(f"saved {path}")
     _after_run(args, result, live)
     return 0
 
 
-def _given(value, default):
-    """The option's value when given (0 included), else the default."""
-    return default if value is None else value
+def _cmd_sweep(args) -> int:
+    from usm_dyn.sweep import LocalEngine, SchedulerEngine, SerialEngine, SweepDefinition, run_sweep
+
+    definition = SweepDefinition(args.scenario, run_options(args), tuple(args.vary), args.samples, args.sweep_seed)
+    n = definition.size()
+    if args.serial:
+        engine = SerialEngine()
+    elif args.scheduler is not None:
+        engine = SchedulerEngine(args.scheduler)
+    else:
+        engine = LocalEngine(args.workers)
+    print(f"sweep of {args.scenario}: {n} samples into {args.out} ({engine.label})", flush=True)
+    result = run_sweep(definition, args.out, engine=engine, resume=args.resume, keep_runs=args.keep_runs,
+                       progress=not args.quiet)
+    print(f"ran {result.n_ran} samples in {result.wall_time_s:.1f} s on {result.engine}: {result.n_ok} ok, "
+          f"{result.n_failed} failed of {result.n_samples}")
+    for path in (result.table, *result.files):
+        print(f"saved {path}")
+    return 0
 
 
 def _live_view(args, scenario):
@@ -416,75 +484,6 @@ def _report_run(name: str, t_final: float, result) -> None:
         f"simulated {name}: {t_final:g} s in {result.meta['wall_time_s']:.2f} s wall "
         f"({result.meta['solver']['nfev']} evaluations)"
     )
-
-
-def _valve_only(args, scenario) -> None:
-    used = [
-        flag
-        for flag, value in (("--stuck", args.stuck), ("--sensor-noise", args.sensor_noise),
-                            ("--seed", None if args.model_error is not None else args.seed),
-                            ("--fc-law", args.fc_law), ("--adapt-valve", args.adapt_valve))
-        if value not in (None, False)
-    ]
-    if used and scenario.name != "thesis-valve":
-        raise UsmError(f"{', '.join(used)}: for thesis-valve only, not {scenario.name!r}")
-
-
-def _simulate_closed_loop(args, scenario, t_final) -> int:
-    controller = args.controller or scenario.default_controller
-    if controller not in scenario.controllers:
-        raise UsmError(
-            f"unknown controller {controller!r} for {scenario.name}; expected one of {list(scenario.controllers)}"
-        )
-    if args.current is not None:
-        raise UsmError(f"{scenario.name} runs without current (spec 5-6); --current does not apply")
-    _valve_only(args, scenario)
-    live = _live_view(args, scenario)
-    from usm_dyn.controllers.actuation import Actuation
-    from usm_dyn.model_error import ModelMismatch
-
-    solver = dict(
-        method=args.method,
-        rtol=args.rtol,
-        atol=args.atol,
-        dt_out=_given(args.dt_out, 0.05),
-        max_step=args.max_step,
-        backend=args.backend,
-        progress=not args.quiet,
-        observers=() if live is None else (live,),
-        actuation=Actuation(args.actuators or "ideal", args.allocation or "pinv", args.control_rate,
-                            args.delay_samples or 0),
-        model_error=None if args.model_error is None else ModelMismatch(args.model_error, args.seed or 0),
-    )
-    if scenario.name == "thesis-valve":
-        from usm_dyn.controllers.aidc import DRAG_BOX
-        from usm_dyn.controllers.valve import ValveTask, thesis_valve
-
-        if args.theta0 is not None or args.fixed_step is not None:
-            raise UsmError("--theta0 and --fixed-step do not apply to thesis-valve")
-        if args.fc_law is not None and controller != "fc":
-            raise UsmError(f"--fc-law applies to the fc controller, not {controller!r}")
-        result = thesis_valve(controller, task=ValveTask(fc_law=args.fc_law or "rate"), stuck=args.stuck,
-                              sensor_noise=args.sensor_noise or 0.0, seed=args.seed or 0, t_final=t_final,
-                              theta=args.theta, projection=None if args.projection is False else DRAG_BOX,
-                              adapt_valve=args.adapt_valve, **solver)
-    else:
-        from usm_dyn.controllers.aidc import DRAG_BOX
-        from usm_dyn.controllers.scenario import thesis_motion
-
-        if args.projection and controller != "aidc":
-            raise UsmError(f"--projection applies to aidc, not {controller!r}")
-        result = thesis_motion(controller, theta=args.theta, theta0=args.theta0, t_final=t_final,
-                               fixed_step=args.fixed_step, projection=DRAG_BOX if args.projection else None, **solver)
-    tag = controller + ("_stuck" if args.stuck else "")
-    _report_run(f"{scenario.name} with {controller}" + (" (stuck valve)" if args.stuck else ""), t_final, result)
-    if args.save is not None:
-        print(f"saved {result.save(args.save)}")
-    if args.plot is not None:
-        for path in _plot_closed_loop(scenario.name, tag, result, args.plot):
-            print(f"saved {path}")
-    _after_run(args, result, live)
-    return 0
 
 
 def _plot_closed_loop(scenario: str, tag: str, result, out_dir) -> list:

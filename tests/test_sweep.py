@@ -1,0 +1,306 @@
+"""Sweeps (``usm sweep``, :mod:`usm_dyn.sweep`) on real Dask processes: a
+``dask scheduler`` and ``dask worker`` processes on 127.0.0.1 started and
+stopped here, and ``distributed.LocalCluster``. No mocks."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import usm_dyn
+from usm_dyn.cli import main
+from usm_dyn.errors import UsmError
+from usm_dyn.scenario_runs import RunOptions
+from usm_dyn.sweep import (
+    LocalEngine,
+    SchedulerEngine,
+    SerialEngine,
+    SweepDefinition,
+    VaryError,
+    parse_vary,
+    read_table,
+    run_sweep,
+)
+
+BIN = Path(sys.executable).parent
+#: 6 samples of 12 s thesis-motion AIDC (compiled, about 0.3 s each; the step
+#: is at 10 s): three drag scalings, the second of them negative, which the
+#: model refuses, times two current draws.
+FIXED = dict(controller="aidc", t_final=12.0, backend="compiled")
+VARY = ("theta=scale:grid:0.8,-1,1.5", "current=normal:0:0.05")
+#: Columns that measure the machine, not the sample.
+MEASURED = {"wall_time_s", "sample_wall_time_s", "worker"}
+
+
+def definition(**changes) -> SweepDefinition:
+    args = dict(scenario="thesis-motion", fixed=RunOptions(**FIXED), vary=VARY, samples=2, seed=7) | changes
+    return SweepDefinition(**args)
+
+
+def comparable(rows):
+    return [{k: v for k, v in r.items() if k not in MEASURED} for r in rows]
+
+
+# ------------------------------------------------------------------ the grammar and the draws
+def test_the_issue_forms_draw_what_they_say():
+    """theta=scale:uniform:0.5:2 multiplies spec 3's theta by one factor in [0.5, 2];
+    current=normal:0:0.1 draws each component from N(0, 0.1^2): checked on 4000 draws."""
+    d = SweepDefinition("thesis-motion", RunOptions(controller="aidc"),
+                        ("theta=scale:uniform:0.5:2", "current=normal:0:0.1"), samples=4000, seed=3)
+    samples = d.draw()
+    default = usm_dyn.load("thesis").theta
+    theta = np.array([s.options["theta"] for s in samples])
+    factor = np.array([s.columns["theta_scale"] for s in samples])
+    np.testing.assert_allclose(theta, factor[:, None] * default, rtol=1e-15)
+    assert 0.5 <= factor.min() and factor.max() <= 2.0
+    assert abs(factor.mean() - 1.25) < 0.02 and abs(factor.std() - 1.5 / 12**0.5) < 0.02  # U(0.5, 2)
+    current = np.array([s.options["current"] for s in samples])
+    assert np.all(np.abs(current.mean(axis=0)) < 0.005) and np.all(np.abs(current.std(axis=0) - 0.1) < 0.005)
+    assert abs(np.corrcoef(current.T)[0, 1]) < 0.05  # components drawn apart
+    # the same seed gives the same samples, another seed others
+    assert [s.sample_id for s in d.draw()] == [s.sample_id for s in samples]
+    other = SweepDefinition("thesis-motion", RunOptions(controller="aidc"), d.vary, samples=4000, seed=4).draw()
+    assert other[0].sample_id != samples[0].sample_id
+
+
+def test_grids_are_crossed_and_draws_repeat_per_point():
+    d = SweepDefinition("thesis-motion", RunOptions(),
+                        ("model_error=grid:0,0.3", "controller=grid:aidc,nrac,id"), seed=0)
+    assert d.size() == 6
+    assert [(s.options["model_error"], s.options["controller"]) for s in d.draw()] == [
+        (0.0, "aidc"), (0.0, "nrac"), (0.0, "id"), (0.3, "aidc"), (0.3, "nrac"), (0.3, "id")]
+    d = SweepDefinition("thesis-motion", RunOptions(controller="aidc", model_error=0.2),
+                        ("run_seed=randint:0:9", "actuators=grid:ideal,t200"), samples=3, seed=0)
+    drawn = d.draw()
+    assert [s.options["actuators"] for s in drawn] == ["ideal"] * 3 + ["t200"] * 3
+    assert all(0 <= s.options["seed"] <= 9 and isinstance(s.options["seed"], int) for s in drawn)
+
+
+def test_a_gain_scales_the_thesis_value():
+    from usm_dyn.controllers.scenario import thesis_gains
+
+    d = SweepDefinition("thesis-motion", RunOptions(controller="aidc"), ("gain.K_D=scale:grid:0.5,2",))
+    K_D = thesis_gains("aidc").K_D
+    for s, f in zip(d.draw(), (0.5, 2.0)):
+        np.testing.assert_array_equal(np.array(s.options["gains"]["K_D"]), f * K_D)
+        np.testing.assert_array_equal(thesis_gains("aidc", s.options["gains"]).K_D, f * K_D)
+
+
+def test_a_sample_id_is_the_hash_of_its_parameters():
+    a = definition().draw()
+    assert len({s.sample_id for s in a}) == len(a)
+    # 12 and 12.0 are one run; another fixed option is another sample
+    assert [s.sample_id for s in definition(fixed=RunOptions(**{**FIXED, "t_final": 12})).draw()] == \
+        [s.sample_id for s in a]
+    assert definition(fixed=RunOptions(**{**FIXED, "t_final": 13.0})).draw()[0].sample_id != a[0].sample_id
+
+
+@pytest.mark.parametrize("text, says", [
+    ("theta", "expected NAME=SPEC"),
+    ("thetta=uniform:0:1", "did you mean 'theta'"),
+    ("theta=uniform:2:1", "needs A < B"),
+    ("theta=gauss:0:1", "unknown distribution 'gauss'"),
+    ("theta=grid:0.5,1", "is a vector"),
+    ("current=normal:0", "expected normal:MU:SIGMA"),
+    ("current=normal:0:-1", "SIGMA >= 0"),
+    ("run_seed=uniform:0:10", "takes int values"),
+    ("controller=uniform:0:1", "takes str values"),
+    ("controller=scale:uniform:0:1", "scale applies to numbers"),
+    ("model_error=grid:0.1,0.1", "repeat"),
+    ("model_error=loguniform:0:1", "0 < A < B"),
+    ("stuck=grid:yes,maybe", "expected true or false"),
+    ("model_error=linspace:0:1:1", "N >= 2"),
+])
+def test_a_bad_vary_says_what_was_expected(text, says):
+    with pytest.raises(VaryError, match=says):
+        parse_vary(text)
+
+
+@pytest.mark.parametrize("changes, says", [
+    (dict(vary=("current=scale:uniform:0.5:2",), samples=2), "base value of current is zero"),
+    (dict(vary=("theta=scale:uniform:0.5:2",), samples=None), "--samples: needed"),
+    (dict(vary=("model_error=grid:0,0.1",), samples=5), "applies to random draws"),
+    (dict(vary=("gain.K_X=scale:grid:1,2",), samples=None), "no such gain"),
+    (dict(vary=("gain.K_D=scale:grid:1,2", "controller=grid:aidc,id"), samples=None, fixed=RunOptions()),
+     "one controller"),
+    (dict(vary=("stuck=grid:true,false",), samples=None), "for thesis-valve only"),
+    (dict(vary=(), samples=None), "nothing varies"),
+])
+def test_a_bad_sweep_fails_before_anything_runs(changes, says):
+    with pytest.raises(UsmError, match=says):
+        definition(**changes).draw()
+
+
+def test_the_cli_refuses_a_bad_vary_before_it_runs(tmp_path, capsys):
+    out = tmp_path / "never"
+    code = main(["sweep", "thesis-motion", "--samples", "2", "--vary", "theta=uniform:2:1", "--serial",
+                 "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("error: --vary theta=uniform:2:1: uniform:A:B needs A < B")
+    assert not out.exists()
+
+
+# ------------------------------------------------------------------ real Dask processes
+def _wait_for(predicate, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.1)
+    pytest.fail(f"timed out waiting for {what}")
+
+
+class DaskProcesses:
+    """``dask scheduler`` and ``dask worker`` processes on 127.0.0.1 (no nannies: a
+    killed worker stays dead, as a machine that fails)."""
+
+    def __init__(self, folder: Path, n_workers: int):
+        self.file = folder / "scheduler.json"
+        self.logs = folder
+        self.scheduler = self._start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                      "--scheduler-file", str(self.file)], "scheduler")
+        _wait_for(self.file.is_file, 60, "the scheduler file")
+        self.address = json.loads(self.file.read_text())["address"]
+        self.workers = [self._start(["worker", self.address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                                     "--preload", "usm_dyn.sweep.task", "--name", f"w{i}"], f"worker{i}")
+                        for i in range(n_workers)]
+        from distributed import Client
+
+        self.client = Client(self.address, timeout=30)
+        self.client.wait_for_workers(n_workers, timeout=60)
+
+    def _start(self, args, name):
+        log = open(self.logs / f"{name}.log", "wb")
+        return subprocess.Popen([str(BIN / "dask"), *args], stdout=log, stderr=subprocess.STDOUT,
+                                env={**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"})
+
+    def close(self):
+        self.client.close()
+        # The workers first: a worker stopping while its scheduler stops can hang in its close.
+        for group in (self.workers, [self.scheduler]):
+            for p in group:
+                if p.poll() is None:
+                    p.terminate()
+            for p in group:
+                try:
+                    p.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+
+
+@pytest.fixture
+def dask_processes(tmp_path):
+    procs = DaskProcesses(tmp_path, 2)
+    yield procs
+    procs.close()
+
+
+@pytest.fixture(scope="module")
+def serial_sweep(tmp_path_factory):
+    """The reference: every sample in this process, without Dask."""
+    out = tmp_path_factory.mktemp("serial")
+    return run_sweep(definition(), out, engine=SerialEngine(), keep_runs=True, progress=False)
+
+
+def test_serial_sweep_rows_are_the_samples_and_a_bad_one_fails_alone(serial_sweep):
+    rows = read_table(serial_sweep.out_dir)
+    samples = definition().draw()
+    assert [r["sample"] for r in rows] == list(range(6)) and [r["sample_id"] for r in rows] == \
+        [s.sample_id for s in samples]
+    failed = [r for r in rows if r["status"] == "failed"]
+    assert [r["sample"] for r in failed] == [2, 3]  # the grid's -1 point
+    assert all("ParameterError: C_d1: expected a number >= 0" in r["error"] and r["rms_position_error_m"] is None
+               for r in failed)
+    ok = [r for r in rows if r["status"] == "ok"]
+    assert len(ok) == 4 and all(r["error"] == "" and 0 < r["rms_position_error_m"] < 0.05 for r in ok)
+    # the row is the run's: its metrics recomputed from the kept npz, and its parameters
+    from usm_dyn.controllers.metrics import run_metrics
+
+    for r in ok:
+        run = usm_dyn.load_result(serial_sweep.out_dir / "runs" / f"{r['sample']:06d}-{r['sample_id']}.npz")
+        assert run_metrics("x", run).rms_position_error_m == r["rms_position_error_m"]
+        assert run.meta["current"] == json.loads(r["params"])["current"] == [r["current_x"], r["current_y"],
+                                                                              r["current_z"]]
+        np.testing.assert_allclose(run.meta["model"]["theta"], r["theta_scale"] * usm_dyn.load("thesis").theta)
+    summary = (serial_sweep.out_dir / "summary.md").read_text()
+    assert "6 of 6 (4 ok, 2 failed)" in summary and "| rms_position_error_m | 4 |" in summary
+    assert {p.name for p in serial_sweep.files} >= {"summary.md", "metrics.png", "vs_theta_scale.png",
+                                                      "vs_current_x.png"}
+
+
+def test_local_cluster_and_external_scheduler_give_the_serial_table(serial_sweep, dask_processes, tmp_path):
+    reference = comparable(read_table(serial_sweep.out_dir))
+    local = run_sweep(definition(), tmp_path / "local", engine=LocalEngine(2), progress=False)
+    assert local.n_ok == 4 and comparable(read_table(local.out_dir)) == reference
+    external = run_sweep(definition(), tmp_path / "external", engine=SchedulerEngine(dask_processes.address),
+                         progress=False)
+    rows = read_table(external.out_dir)
+    assert comparable(rows) == reference
+    assert len({r["worker"] for r in rows}) == 2  # both workers ran samples
+
+
+def test_a_killed_worker_loses_no_sample_and_repeats_none(dask_processes, tmp_path):
+    """SIGKILL one worker while it runs a sample: the scheduler reruns it on the
+    other, and the table has every sample exactly once."""
+    # 30 s samples (about 0.7 s each), so that one is surely running when the worker dies
+    d = definition(fixed=RunOptions(**{**FIXED, "t_final": 30.0}), vary=("theta=scale:uniform:0.8:1.2",), samples=4)
+    client = dask_processes.client
+    result = {}
+    thread = threading.Thread(target=lambda: result.setdefault(
+        "sweep", run_sweep(d, tmp_path / "killed", engine=SchedulerEngine(dask_processes.address), progress=False)))
+    thread.start()
+
+    def busy():  # a worker with a sample in hand, and that sample's key
+        for address, keys in client.processing().items():
+            if any(str(k).startswith("usm-sample-") for k in keys):
+                return address, keys
+        return None
+
+    address, keys = _wait_for(busy, 120, "a worker running a sample")
+    name = client.scheduler_info()["workers"][address]["name"]
+    victim = dask_processes.workers[int(str(name)[1:])]
+    victim.send_signal(signal.SIGKILL)
+    thread.join(timeout=300)
+    assert not thread.is_alive() and result["sweep"].complete
+    rows = read_table(tmp_path / "killed")
+    assert [r["sample"] for r in rows] == [0, 1, 2, 3] and all(r["status"] == "ok" for r in rows)
+    assert len((tmp_path / "killed" / "rows.jsonl").read_text().splitlines()) == 4  # no row twice
+    (survivor,) = [p for p in dask_processes.workers if p is not victim]
+    assert len(client.scheduler_info()["workers"]) == 1
+    rerun = int(str(keys[0]).split("-")[2])
+    assert rows[rerun]["worker"].endswith(f":{survivor.pid}")  # the killed worker's sample ran again
+
+
+def test_resume_after_an_interrupted_sweep_runs_only_the_missing(serial_sweep, tmp_path):
+    out = tmp_path / "interrupted"
+    cmd = [str(BIN / "usm"), "sweep", "thesis-motion", "--controller", "aidc", "--t-final", "12", "--backend",
+           "compiled", "--vary", VARY[0], "--vary", VARY[1], "--samples", "2", "--seed", "7", "--serial",
+           "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    journal = out / "rows.jsonl"
+    _wait_for(lambda: journal.is_file() and len(journal.read_text().splitlines()) >= 1, 120, "a first row")
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in err
+    kept = read_table(out)
+    assert 1 <= len(kept) < 6, "the sweep finished before it was interrupted"
+    with open(journal, "ab") as fh:  # and a crash in the middle of writing a row
+        fh.write(b'{"sample": 5, "sample_id": "0123')
+    # another definition may not resume it; a plain rerun may not overwrite it
+    assert main([*cmd[1:-3], "--seed", "8", "--out", str(out), "--resume"]) == 2
+    assert main([*cmd[1:]]) == 2
+    resumed = run_sweep(definition(), out, engine=SerialEngine(), resume=True, progress=False)
+    assert resumed.n_ran == 6 - len(kept) and resumed.complete
+    assert comparable(read_table(out)) == comparable(read_table(serial_sweep.out_dir))
+    assert len(journal.read_text().splitlines()) == 6
