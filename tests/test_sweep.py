@@ -304,3 +304,16 @@ def test_resume_after_an_interrupted_sweep_runs_only_the_missing(serial_sweep, t
     assert resumed.n_ran == 6 - len(kept) and resumed.complete
     assert comparable(read_table(out)) == comparable(read_table(serial_sweep.out_dir))
     assert len(journal.read_text().splitlines()) == 6
+
+
+def test_in_closed_loop_the_current_is_the_plants_alone():
+    """The plant meets the current; the controller's model, exact or wrong, does not know it."""
+    from usm_dyn.controllers.scenario import plant_and_model
+    from usm_dyn.model_error import ModelMismatch
+
+    usm = usm_dyn.load("thesis")
+    plant, model = plant_and_model(usm, None, (0.1, 0.0, -0.05))
+    assert plant.current.tolist() == [0.1, 0.0, -0.05] and not model.current.any()
+    plant, model = plant_and_model(usm, ModelMismatch(0.2, seed=1), (0.1, 0.0, -0.05))
+    assert plant.current.tolist() == [0.1, 0.0, -0.05] and not model.current.any()
+    assert plant.dynamic_parameters()[0] != model.dynamic_parameters()[0]  # and the model error stays

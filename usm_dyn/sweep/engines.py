@@ -157,8 +157,10 @@ class DaskEngine(Engine):
         if now - self._last_poll >= 1.0:
             self._last_poll = now
             try:
-                processing = self.client.processing()
-                self._running = sum(1 for keys in processing.values() for k in keys if k in self._keys)
+                # processing() lists what each worker holds, queued included: at most nthreads run.
+                threads = self.client.nthreads()
+                self._running = sum(min(threads.get(worker, 1), sum(1 for k in keys if k in self._keys))
+                                    for worker, keys in self.client.processing().items())
             except Exception:  # a progress count is not worth failing the sweep
                 pass
         return self._running
@@ -186,9 +188,11 @@ class LocalEngine(DaskEngine):
 
         try:
             with dask.config.set(WORKER_CONFIG):
+                # No dashboard; the scheduler's HTTP routes (health, metrics) on a free port, not
+                # on 8787, which another cluster on the machine may hold.
                 self._cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1, processes=True,
-                                             dashboard_address=None, silence_logs=logging.ERROR,
-                                             preload=list(WORKER_PRELOAD))
+                                             dashboard_address=None, scheduler_kwargs={"dashboard_address": ":0"},
+                                             silence_logs=logging.ERROR, preload=list(WORKER_PRELOAD))
         except Exception as exc:
             raise UsmError(f"cannot start a Dask LocalCluster of {self.n_workers} workers ({exc}); a script that "
                            "starts one must run it under `if __name__ == \"__main__\":` (the workers are new "

@@ -101,7 +101,7 @@ def run_sweep(definition: SweepDefinition, out_dir, *, engine: Engine | None = N
                                      lambda fh, data=run: fh.write(data))
                     table.add(row)
                     n_ran += 1
-                    bar.update(row, engine.running())
+                    bar.update(row, min(engine.running(), len(todo) - n_ran))
                     run_time = time.perf_counter() - begin
     finally:
         table.close()
@@ -146,7 +146,7 @@ class _Progress:
         tty = bool(getattr(stream, "isatty", lambda: False)())
         self.failed = 0
         self._bar = tqdm(total=total, desc="samples", file=stream, disable=not (enabled and tty), unit="sample",
-                         mininterval=0.5, bar_format="{desc}: {n}/{total} done |{bar}| {postfix} "
+                         mininterval=0.5, bar_format="{desc}: {n}/{total} done |{bar}|{postfix} "
                          "[{elapsed}, ETA {remaining}]")
         self._bar.set_postfix_str(f"0 failed, {already} done before")
 
