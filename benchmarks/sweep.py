@@ -54,19 +54,30 @@ def _timed(engine, out: Path) -> dict:
             "metrics": [r["rms_position_error_m"] for r in rows]}
 
 
+#: Runs of each cluster size, alternated; the best wall time counts (the machine is shared).
+REPEATS = 2
+
+
 def sweep_section() -> dict:
     with tempfile.TemporaryDirectory(prefix="usm-bench-sweep-") as tmp:
         tmp = Path(tmp)
         run_sweep(definition(1), tmp / "warm", engine=SerialEngine(), progress=False)  # builds the library
-        out = {key: _timed(engine, tmp / key)
-               for key, engine in (("serial", SerialEngine()), ("1", LocalEngine(1)), ("2", LocalEngine(2)))}
-        out["same_metrics"] = out["serial"]["metrics"] == out["1"]["metrics"] == out["2"]["metrics"]
+        out = {"serial": _timed(SerialEngine(), tmp / "serial")}
+        runs = {"1": [], "2": []}
+        for repeat in range(REPEATS):
+            for key in runs:
+                runs[key].append(_timed(LocalEngine(int(key)), tmp / f"{key}-{repeat}"))
+        for key, timed in runs.items():
+            out[key] = min(timed, key=lambda v: v["wall_s"])
+            out[key]["all_wall_s"] = [v["wall_s"] for v in timed]
+        out["same_metrics"] = all(v["metrics"] == out["serial"]["metrics"] for timed in runs.values() for v in timed)
         return out
 
 
 def render_sweep(r: dict) -> list[str]:
     serial, one, two = r["serial"], r["1"], r["2"]
     efficiency = one["wall_s"] / (2 * two["wall_s"])
+    running = one["run_s"] / (2 * two["run_s"])
     per_sample = one["sample_s"] / SAMPLES
     overhead = (one["run_s"] - one["sample_s"]) / SAMPLES
     verdict = lambda ok: "**hit**" if ok else "**missed**"  # noqa: E731
@@ -79,7 +90,8 @@ def render_sweep(r: dict) -> list[str]:
         "(`usm sweep thesis-motion --controller aidc --backend compiled --t-final 20 --samples 64 --seed 0 "
         "--vary theta=scale:uniform:0.5:2 --vary current=normal:0:0.1`), the library built before. Wall time "
         "of `run_sweep` (draw, run, journal and table, summary and figures); the LocalCluster started before the "
-        "clock.", "",
+        f"clock. Each cluster size ran {REPEATS} times, alternated, and the best counts (as the per-call times "
+        "above: the machine is shared).", "",
         "| engine | start-up [s] | sweep wall [s] | of which running samples [s] | sum of sample times [s] | "
         "wall per sample [s] |",
         "|---|---:|---:|---:|---:|---:|",
@@ -90,7 +102,10 @@ def render_sweep(r: dict) -> list[str]:
         "",
         f"- Parallel efficiency, 2 workers against 1: T_1 / (2 T_2) = {one['wall_s']:.1f} / (2 x "
         f"{two['wall_s']:.1f}) = **{100 * efficiency:.1f} %** (target > {100 * EFFICIENCY_TARGET:g} %): "
-        f"{verdict(efficiency > EFFICIENCY_TARGET)}.",
+        f"{verdict(efficiency > EFFICIENCY_TARGET)}. Every run's wall: 1 worker "
+        f"{', '.join(f'{w:.1f}' for w in one['all_wall_s'])} s, 2 workers "
+        f"{', '.join(f'{w:.1f}' for w in two['all_wall_s'])} s. On the running of the samples alone (without the "
+        f"summary and figures, the same for both): {100 * running:.1f} %.",
         f"- Engine overhead per sample (scheduling, transfer, the row's journal line and table rewrite), on 1 "
         f"worker: (time running samples - sum of the samples' own times) / {SAMPLES} = {1e3 * overhead:.1f} ms, "
         f"**{100 * overhead / per_sample:.1f} %** of a sample's {per_sample:.3f} s (target <= "

@@ -62,11 +62,6 @@ class Engine(ABC):
     def close(self) -> None:
         """Release them."""
 
-    @property
-    @abstractmethod
-    def workers(self) -> int:
-        """Samples that can run at once."""
-
     @abstractmethod
     def rows(self, tasks: Iterable[SampleTask]) -> Iterator[dict]:
         """The rows of ``tasks``, as they finish."""
@@ -80,10 +75,6 @@ class SerialEngine(Engine):
     """Every sample in this process, one after the other (no Dask)."""
 
     label = "serial (this process)"
-
-    @property
-    def workers(self) -> int:
-        return 1
 
     def rows(self, tasks):
         self._running = 1
@@ -125,10 +116,6 @@ class DaskEngine(Engine):
         if self._client is None:
             raise UsmError(f"{type(self).__name__}: not started (use it as a context manager)")
         return self._client
-
-    @property
-    def workers(self) -> int:
-        return max(1, sum(self.client.nthreads().values()))
 
     def rows(self, tasks):
         from distributed import as_completed
