@@ -9,6 +9,7 @@ message, so that the sweep goes on; only the interpreter's own exits
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import socket
 import tempfile
@@ -55,8 +56,6 @@ def run_sample(task: SampleTask) -> dict:
 
 def base_row(sample: Sample) -> dict:
     """A row with the sample's identity and parameters, status ok and no metrics yet."""
-    import json
-
     return {"sample": sample.index, "sample_id": sample.sample_id, **sample.columns,
             "params": json.dumps(sample.options, sort_keys=True), **dict.fromkeys(metric_names(sample.scenario)),
             "sample_wall_time_s": float("nan"), "status": STATUS_OK, "error": "",
