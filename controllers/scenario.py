@@ -7,6 +7,7 @@ end-effector frame at the origin. At t = 10 s the reference steps to
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,7 +84,7 @@ def plant_and_model(usm, model_error: ModelMismatch | None, current=None):
     return (plant if model_error is None else model_error.plant(plant)), model
 
 
-def thesis_gains(controller: str, overrides=None):
+def thesis_gains(controller: str, overrides=None, usm: UsmModel | None = None):
     """The thesis gains of a thesis-motion controller (spec §5), with the
     fields in ``overrides`` replaced.
 
@@ -91,6 +92,7 @@ def thesis_gains(controller: str, overrides=None):
         controller: A name of :data:`CONTROLLERS`.
         overrides: Field name to value (a matrix field takes a matrix: scale
             the thesis's, ``thesis_gains("aidc").K_D``).
+        usm: The model the gains are for (default: the thesis variant, loaded).
 
     Raises:
         ParameterError: an unknown controller or field, or a value the gains refuse.
@@ -99,7 +101,7 @@ def thesis_gains(controller: str, overrides=None):
 
     if controller not in MOTION_CONTROLLERS:
         raise VariantError(f"unknown controller {controller!r}; expected one of {list(CONTROLLERS)}")
-    gains = MOTION_CONTROLLERS[controller].with_thesis_gains(load("thesis")).gains
+    gains = MOTION_CONTROLLERS[controller].with_thesis_gains(usm or load("thesis")).gains
     fields = [f.name for f in dataclasses.fields(gains)]
     unknown = sorted(set(overrides or {}) - set(fields))
     if unknown:
@@ -170,7 +172,8 @@ def thesis_motion(
         model_error: The controller's model differs from the plant (spec §10,
             :class:`~usm_dyn.model_error.ModelMismatch`); default none, as the thesis.
         gains: The controller's gains dataclass (e.g. :class:`~usm_dyn.controllers.aidc.AIDCGains`),
-            instead of the thesis's; ``theta0`` and ``projection`` are then the gains' own.
+            instead of the thesis's, or a mapping of fields that replace the thesis's
+            (:func:`thesis_gains`); ``theta0`` and ``projection`` are then the gains' own.
         current: Constant water velocity in the inertial frame [m/s] (default
             none, as spec §5); the plant meets it, the controller's model does not know it.
         progress: Show a progress bar on a terminal.
@@ -184,6 +187,8 @@ def thesis_motion(
     elif controller not in MOTION_CONTROLLERS:
         raise VariantError(f"unknown controller {controller!r}; expected one of {list(CONTROLLERS)}")
     else:
+        if isinstance(gains, Mapping):
+            gains = thesis_gains(controller, gains, model)
         ctrl = MOTION_CONTROLLERS[controller](model, gains)
     solver = SOLVERS[controller]
     loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME),

@@ -255,11 +255,10 @@ def run_scenario(scenario: str, options: RunOptions | None = None, *, progress: 
                             sensor_noise=o.sensor_noise or 0.0, seed=o.seed or 0, t_final=t_final,
                             theta=o.theta, projection=None if o.projection is False else DRAG_BOX,
                             adapt_valve=o.adapt_valve, **solver)
-    from usm_dyn.controllers.scenario import thesis_gains, thesis_motion
+    from usm_dyn.controllers.scenario import thesis_motion
 
     return thesis_motion(controller, theta=o.theta, theta0=o.theta0, t_final=t_final, fixed_step=o.fixed_step,
-                         projection=DRAG_BOX if o.projection else None,
-                         gains=thesis_gains(controller, o.gains) if o.gains else None, **solver)
+                         projection=DRAG_BOX if o.projection else None, gains=o.gains or None, **solver)
 
 
 def summary_metrics(scenario: str, label: str, result: SimulationResult):

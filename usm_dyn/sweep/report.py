@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from usm_dyn.storage import write_atomic, write_text_atomic
+from usm_dyn.scenario_runs import RunOptions
+from usm_dyn.storage import write_text_atomic
 from usm_dyn.sweep.task import STATUS_OK
 
 #: The metrics a summary and its figures show, per scenario (all are in the table).
@@ -49,8 +50,8 @@ def summary_markdown(definition: dict, rows: list[dict], varied: list[str], engi
     scenario = definition["scenario"]
     ok = [r for r in rows if r.get("status") == STATUS_OK]
     failed = [r for r in rows if r.get("status") != STATUS_OK]
-    fixed = {k: v for k, v in definition["fixed"].items() if v not in (None, False) and k != "max_step"
-             or (k == "max_step" and v != math.inf)}
+    defaults = RunOptions().to_dict()
+    fixed = {k: v for k, v in definition["fixed"].items() if v != defaults[k]}
     lines = [
         f"# Sweep of {scenario}",
         "",
@@ -102,19 +103,10 @@ def _log_scale(v: np.ndarray) -> bool:
     return v.size > 1 and v.min() > 0 and v.max() / v.min() > 100
 
 
-def _save(fig, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=110))
-    plt.close(fig)
-    return path
-
-
 def _figures(out_dir: Path, scenario: str, rows: list[dict], varied: list[str]) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from usm_dyn.plotting import save_figure
 
     metrics = MAIN_METRICS[scenario]
     ok = [r for r in rows if r.get("status") == STATUS_OK]
@@ -134,7 +126,7 @@ def _figures(out_dir: Path, scenario: str, rows: list[dict], varied: list[str]) 
         ax.set_visible(False)
     fig.suptitle(f"{scenario}: {len(ok)} samples")
     fig.tight_layout()
-    paths = [_save(fig, out_dir / "metrics.png")]
+    paths = [save_figure(fig, out_dir / "metrics.png")]
     for column in varied:
         fig, axes = plt.subplots(*grid, figsize=(4 * cols, 3.2 * grid[0]), squeeze=False)
         x = [r.get(column) for r in ok]
@@ -152,5 +144,5 @@ def _figures(out_dir: Path, scenario: str, rows: list[dict], varied: list[str]) 
             ax.set_visible(False)
         fig.suptitle(f"{scenario}: main metrics against {column}")
         fig.tight_layout()
-        paths.append(_save(fig, out_dir / f"vs_{column}.png"))
+        paths.append(save_figure(fig, out_dir / f"vs_{column}.png"))
     return paths
