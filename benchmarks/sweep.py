@@ -6,8 +6,11 @@ ways in one run of this module: in this process without Dask (the serial
 engine: the work alone), on a LocalCluster of 1 worker and of 2 workers.
 The clusters are started before the clock starts (their start-up is reported
 apart). Targets: parallel efficiency ``T_1 / (2 T_2)`` above 80 % on 2 cores;
-engine overhead per sample ``(T_1 - T_serial) / 64`` at most 5 % of a
-sample's serial time.
+engine overhead per sample at most 5 % of a sample. The overhead is measured
+two ways: on 1 worker, the time running samples less the sum of the samples'
+own times (scheduling, transfer, the row's writing), and against the serial
+engine, ``(T_1 - T_serial) / 64``, which also counts any slowing of a sample
+by running it in a worker process.
 
 ``python -m benchmarks.sweep`` runs this section alone and replaces it in
 ``benchmarks/results.md`` (``python -m benchmarks`` runs it as section 10).
@@ -54,7 +57,7 @@ def _timed(engine, out: Path) -> dict:
             "metrics": [r["rms_position_error_m"] for r in rows]}
 
 
-#: Runs of each cluster size, alternated; the best wall time counts (the machine is shared).
+#: Runs of each engine, alternated; the best wall time counts (the machine is shared).
 REPEATS = 2
 
 
@@ -62,15 +65,17 @@ def sweep_section() -> dict:
     with tempfile.TemporaryDirectory(prefix="usm-bench-sweep-") as tmp:
         tmp = Path(tmp)
         run_sweep(definition(1), tmp / "warm", engine=SerialEngine(), progress=False)  # builds the library
-        out = {"serial": _timed(SerialEngine(), tmp / "serial")}
-        runs = {"1": [], "2": []}
+        runs = {"serial": [], "1": [], "2": []}
         for repeat in range(REPEATS):
             for key in runs:
-                runs[key].append(_timed(LocalEngine(int(key)), tmp / f"{key}-{repeat}"))
+                engine = SerialEngine() if key == "serial" else LocalEngine(int(key))
+                runs[key].append(_timed(engine, tmp / f"{key}-{repeat}"))
+        out = {}
         for key, timed in runs.items():
             out[key] = min(timed, key=lambda v: v["wall_s"])
             out[key]["all_wall_s"] = [v["wall_s"] for v in timed]
-        out["same_metrics"] = all(v["metrics"] == out["serial"]["metrics"] for timed in runs.values() for v in timed)
+        reference = runs["serial"][0]["metrics"]
+        out["same_metrics"] = all(v["metrics"] == reference for timed in runs.values() for v in timed)
         return out
 
 
@@ -80,6 +85,8 @@ def render_sweep(r: dict) -> list[str]:
     running = one["run_s"] / (2 * two["run_s"])
     per_sample = one["sample_s"] / SAMPLES
     overhead = (one["run_s"] - one["sample_s"]) / SAMPLES
+    in_worker = (one["run_s"] - serial["run_s"]) / SAMPLES
+    in_worker_share = in_worker / (serial["sample_s"] / SAMPLES)
     verdict = lambda ok: "**hit**" if ok else "**missed**"  # noqa: E731
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     return [
@@ -90,7 +97,7 @@ def render_sweep(r: dict) -> list[str]:
         "(`usm sweep thesis-motion --controller aidc --backend compiled --t-final 20 --samples 64 --seed 0 "
         "--vary theta=scale:uniform:0.5:2 --vary current=normal:0:0.1`), the library built before. Wall time "
         "of `run_sweep` (draw, run, journal and table, summary and figures); the LocalCluster started before the "
-        f"clock. Each cluster size ran {REPEATS} times, alternated, and the best counts (as the per-call times "
+        f"clock. Each engine ran {REPEATS} times, alternated, and the best counts (as the per-call times "
         "above: the machine is shared).", "",
         "| engine | start-up [s] | sweep wall [s] | of which running samples [s] | sum of sample times [s] | "
         "wall per sample [s] |",
@@ -111,7 +118,11 @@ def render_sweep(r: dict) -> list[str]:
         f"**{100 * overhead / per_sample:.1f} %** of a sample's {per_sample:.3f} s (target <= "
         f"{100 * OVERHEAD_TARGET:g} %): {verdict(overhead / per_sample <= OVERHEAD_TARGET)}. A sample's own time is "
         f"measured in the worker around the whole sample (model load, run, metrics). The serial floor (journal and "
-        f"table alone): {1e3 * (serial['run_s'] - serial['sample_s']) / SAMPLES:.1f} ms. Once per sweep: the "
+        f"table alone): {1e3 * (serial['run_s'] - serial['sample_s']) / SAMPLES:.1f} ms. Against the serial "
+        f"engine, which also counts any slowing of the sample itself in a worker process: (T_1 - T_serial) / "
+        f"{SAMPLES}, on the time running samples, = {1e3 * in_worker:.0f} ms, **{100 * in_worker_share:.1f} %** "
+        f"of a serial sample's {serial['sample_s'] / SAMPLES:.3f} s: {verdict(in_worker_share <= OVERHEAD_TARGET)}. "
+        f"Every serial run's wall: {', '.join(f'{w:.1f}' for w in serial['all_wall_s'])} s. Once per sweep: the "
         f"LocalCluster's start-up ({one['startup_s']:.1f} s for 1 worker, {two['startup_s']:.1f} s for 2, the "
         f"workers' imports included), the draw, the summary and figures "
         f"({one['wall_s'] - one['run_s']:.1f} s).",

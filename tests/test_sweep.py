@@ -243,10 +243,14 @@ def test_local_cluster_and_external_scheduler_give_the_serial_table(serial_sweep
     reference = comparable(read_table(serial_sweep.out_dir))
     local = run_sweep(definition(), tmp_path / "local", engine=LocalEngine(2), progress=False)
     assert local.n_ok == 4 and comparable(read_table(local.out_dir)) == reference
-    external = run_sweep(definition(), tmp_path / "external", engine=SchedulerEngine(dask_processes.address),
-                         progress=False)
+    engine = SchedulerEngine(dask_processes.address)
+    with engine:  # the caller's engine: run_sweep leaves it up for the next sweep, and the caller's block closes it
+        external = run_sweep(definition(), tmp_path / "external", engine=engine, progress=False)
+        assert engine.started
+        again = run_sweep(definition(), tmp_path / "again", engine=engine, progress=False)
+    assert not engine.started
     rows = read_table(external.out_dir)
-    assert comparable(rows) == reference
+    assert comparable(rows) == reference and comparable(read_table(again.out_dir)) == reference
     assert len({r["worker"] for r in rows}) == 2  # both workers ran samples
 
 

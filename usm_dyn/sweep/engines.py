@@ -42,14 +42,17 @@ class Engine(ABC):
     label: str = ""
 
     def __enter__(self) -> "Engine":
-        # An engine started by the caller stays up for the caller's next sweep.
-        self._owned = not self.started
-        if self._owned:
+        # Nested ``with`` blocks (the caller's, then run_sweep's): the one that
+        # started the engine closes it, so a caller's engine stays up for its next sweep.
+        owned = not self.started
+        if owned:
             self.start()
+        self._owned = [*getattr(self, "_owned", []), owned]
         return self
 
     def __exit__(self, *exc) -> None:
-        if getattr(self, "_owned", True):
+        owned = getattr(self, "_owned", [])
+        if not owned or owned.pop():
             self.close()
 
     @property

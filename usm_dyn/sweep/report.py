@@ -45,6 +45,10 @@ def _design(definition: dict) -> str:
     return f"{points} grid points" + (f" x {draws} random draws each" if definition["samples"] else "")
 
 
+def _total(values) -> float:
+    return float(sum(v for v in values if isinstance(v, (int, float)) and math.isfinite(v)))
+
+
 def summary_markdown(definition: dict, rows: list[dict], varied: list[str], engine: str, wall_time_s: float) -> str:
     """The text of ``summary.md``."""
     scenario = definition["scenario"]
@@ -59,7 +63,8 @@ def summary_markdown(definition: dict, rows: list[dict], varied: list[str], engi
         f"- seed {definition['seed']}; {_design(definition)}",
         f"- varied: {', '.join('`' + v + '`' for v in definition['vary'])}",
         f"- fixed: {', '.join(f'{k} = {json.dumps(v)}' for k, v in fixed.items()) or 'the scenario defaults'}",
-        f"- engine: {engine}; wall time {wall_time_s:.1f} s this session",
+        f"- engine: {engine}; wall time of the last call {wall_time_s:.1f} s (a resumed sweep's last call only); "
+        f"the samples' own wall times sum to {_total(r.get('sample_wall_time_s') for r in rows):.1f} s",
         "",
         "## Main metrics over the samples that finished",
         "",

@@ -65,7 +65,8 @@ def run_sweep(definition: SweepDefinition, out_dir, *, engine: Engine | None = N
         out_dir: The sweep's folder; it must be new or empty, or hold this
             same sweep with ``resume``.
         engine: Where the samples run (default :class:`~usm_dyn.sweep.engines.LocalEngine`,
-            one worker process per core). Started and closed here.
+            one worker process per core). One that is not started is started
+            and closed here; one the caller started (``with engine:``) stays up.
         resume: Run only the samples missing from the folder's table.
         keep_runs: Also write each run's ``.npz`` under ``runs/``.
         progress: Show a progress bar (on a terminal only).
@@ -105,6 +106,8 @@ def run_sweep(definition: SweepDefinition, out_dir, *, engine: Engine | None = N
                     run_time = time.perf_counter() - begin
     finally:
         table.close()
+        # The journal is the record: a row it took just before an interrupt goes into the table too.
+        table.load()
         if table.rows:
             table.write()
     rows = [table.rows[k] for k in sorted(table.rows)]

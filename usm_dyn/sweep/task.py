@@ -17,7 +17,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from usm_dyn.errors import UsmError
 from usm_dyn.scenario_runs import RunOptions, metric_names, run_scenario, summary_metrics
 from usm_dyn.sweep.definition import Sample
 
@@ -46,9 +45,7 @@ def run_sample(task: SampleTask) -> dict:
             row["_run"] = _npz_bytes(result)
     except (KeyboardInterrupt, SystemExit):
         raise
-    except UsmError as exc:
-        row.update(status=STATUS_FAILED, error=f"{type(exc).__name__}: {exc}")
-    except Exception as exc:  # a sweep records a sample's bug too, and goes on
+    except Exception as exc:  # a UsmError, a failed integration, or a bug of the run: recorded, and the sweep goes on
         row.update(status=STATUS_FAILED, error=f"{type(exc).__name__}: {exc}")
     row["sample_wall_time_s"] = time.perf_counter() - start
     return row
