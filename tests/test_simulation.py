@@ -265,3 +265,44 @@ def test_inputs_of_every_kind_do_the_work_the_energy_balance_says():
     work = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(run.t))])
     assert np.abs(energy[-1] - energy[0]) > 0.1  # the inputs really do work
     np.testing.assert_allclose(energy - energy[0], work, atol=1e-4 * np.abs(work).max())
+
+
+def test_a_signal_inside_cvodes_interrupts_the_run_and_is_no_failed_integration():
+    """casadi turns the KeyboardInterrupt of a Ctrl-C (or of the command line's
+    SIGTERM) inside CVODES into a failed right-hand side; the run raises the
+    KeyboardInterrupt, not an integration error, and the handlers are restored."""
+    import os
+    import signal
+    import threading
+
+    import casadi as ca
+
+    from usm_dyn.errors import UsmError
+    from usm_dyn.native_integration import integrate_cvodes
+
+    z, p = ca.MX.sym("z", 2), ca.MX.sym("p", 1)
+    oscillator = ca.Function("oscillator", [z, p], [ca.vertcat(z[1], -p[0] * z[0])])
+    run = lambda: integrate_cvodes(oscillator, lambda t: [1e6], [1.0, 0.0], [0.0, 1e4], 1e-12, 1e-14)  # noqa: E731
+    armed = threading.Event()
+
+    def terminate(signum, frame):  # the command line's SIGTERM handler, disarmed outside the block below
+        if armed.is_set():
+            raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        armed.set()
+        timer = threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGTERM))
+        timer.start()
+        with pytest.raises(KeyboardInterrupt):
+            run()  # 1e4 s of a 1000 rad/s oscillator at rtol 1e-12: minutes of CVODES
+        armed.clear()
+        timer.join()
+        assert signal.getsignal(signal.SIGTERM) is terminate
+    finally:
+        armed.clear()
+        signal.signal(signal.SIGTERM, previous)
+    # without a signal, a failing integration is still an integration error: sqrt(z_0) is NaN after t = 1 s
+    past_its_domain = ca.Function("past_its_domain", [z, p], [ca.vertcat(-1.0, ca.sqrt(z[0]))])
+    with pytest.raises(UsmError, match="integration failed between t = 0 s and 2 s"):
+        integrate_cvodes(past_its_domain, lambda t: [0.0], [1.0, 1.0], [0.0, 2.0], 1e-8, 1e-10)

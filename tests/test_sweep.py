@@ -4,9 +4,11 @@ stopped here, and ``distributed.LocalCluster``. No mocks."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -147,6 +149,23 @@ def test_the_cli_refuses_a_bad_vary_before_it_runs(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and err.startswith("error: --vary theta=uniform:2:1: uniform:A:B needs A < B")
     assert not out.exists()
+
+
+def test_a_sweep_whose_scheduler_is_unreachable_runs_again_into_its_folder(tmp_path):
+    """Nothing ran, so the folder may take the same sweep again without --resume; not another one."""
+    out = tmp_path / "again"
+    one = definition(vary=("theta=scale:grid:1",), samples=None, fixed=RunOptions(**{**FIXED, "t_final": 0.5}))
+    with socket.socket() as sock:  # a port that nothing listens on
+        sock.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{sock.getsockname()[1]}"
+    with pytest.raises(UsmError, match="cannot reach the Dask scheduler"):
+        run_sweep(one, out, engine=SchedulerEngine(address, timeout=1.0), progress=False)
+    assert not (out / "rows.jsonl").exists()
+    with pytest.raises(UsmError, match="holds a sweep already"):
+        run_sweep(dataclasses.replace(one, seed=8), out, engine=SerialEngine(), progress=False)
+    assert run_sweep(one, out, engine=SerialEngine(), progress=False).n_ok == 1
+    with pytest.raises(UsmError, match="holds a sweep already"):  # now it has its row
+        run_sweep(one, out, engine=SerialEngine(), progress=False)
 
 
 # ------------------------------------------------------------------ real Dask processes

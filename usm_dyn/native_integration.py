@@ -28,6 +28,8 @@ is done. For CVODES each chunk restarts the BDF history.
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
 from typing import TYPE_CHECKING
 
@@ -120,11 +122,8 @@ def integrate_cvodes(ode: ca.Function, parameter, z0, t_out, rtol: float, atol: 
             if key not in integrators:
                 integrators[key] = _integrator(ode, z.size, npar, grid - start, rtol, atol, max_step)
             integ = integrators[key]
-            try:
-                Z = np.array(integ(x0=z, p=p)["xf"]).T
-            except RuntimeError as exc:
-                raise UsmError(f"integration failed between t = {start:.6g} s and {stop:.6g} s (CVODES): "
-                               f"{str(exc).splitlines()[-1][:300]}") from None
+            where = f"between t = {start:.6g} s and {stop:.6g} s (CVODES)"
+            Z = np.array(_solve(lambda: integ(x0=z, p=p)["xf"], where)).T
             stats = integ.stats()
             nfev += int(stats.get("nfevals", 0)) + int(stats.get("n_call_jacF", 0)) * z.size
             if not np.all(np.isfinite(Z)):
@@ -137,6 +136,35 @@ def integrate_cvodes(ode: ca.Function, parameter, z0, t_out, rtol: float, atol: 
                     on_step(float(tk), zk)
             z = Z[-1].copy()
     return t_out, np.concatenate(zs).copy(), nfev, time.perf_counter() - wall
+
+
+def _solve(call, where: str):
+    """``call()``, a call of a casadi integrator; its failure as a UsmError that says ``where``.
+
+    casadi polls for signals inside its solvers, and turns the KeyboardInterrupt
+    that a Ctrl-C raises (or SIGTERM, which the command line handles as Ctrl-C)
+    into a failed right-hand side (``CV_RHSFUNC_FAIL``). The signal is recorded
+    here, and the failed call raises the KeyboardInterrupt it was, not an
+    integration error: an interrupted run is not a failed one (a sweep would
+    record it as a failed sample).
+    """
+    received: list[int] = []
+    previous = {}
+    if threading.current_thread() is threading.main_thread():  # only the main thread gets signals
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            handler = signal.getsignal(signum)
+            if callable(handler):  # a Python handler: the default SIGINT's raises KeyboardInterrupt
+                previous[signum] = handler
+                signal.signal(signum, lambda num, frame, h=handler: (received.append(num), h(num, frame)))
+    try:
+        return call()
+    except RuntimeError as exc:
+        if received:
+            raise KeyboardInterrupt from None
+        raise UsmError(f"integration failed {where}: {str(exc).splitlines()[-1][:300]}") from None
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def _steps(span: float, h: float) -> int | None:
@@ -191,11 +219,8 @@ def integrate_fixed_rk23(ode: ca.Function, parameter, z0, t_out, fixed_step: flo
         n = _steps(float(b - a), h)
         if n not in folds:
             folds[n] = step.fold(n)
-        try:
-            z = np.array(folds[n](z, np.asarray(parameter(0.5 * float(a + b)), dtype=float))).ravel()
-        except RuntimeError as exc:
-            raise UsmError(f"integration failed between t = {a:.6g} s and {b:.6g} s (RK23 in casadi): "
-                           f"{str(exc).splitlines()[-1][:300]}") from None
+        p = np.asarray(parameter(0.5 * float(a + b)), dtype=float)
+        z = np.array(_solve(lambda: folds[n](z, p), f"between t = {a:.6g} s and {b:.6g} s (RK23 in casadi)")).ravel()
         nfev += 3 * n
         if not np.all(np.isfinite(z)):
             raise UsmError(f"integration between t = {a:.6g} s and {b:.6g} s (RK23 in casadi) gave non-finite states")

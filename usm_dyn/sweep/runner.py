@@ -63,7 +63,7 @@ def run_sweep(definition: SweepDefinition, out_dir, *, engine: Engine | None = N
     Args:
         definition: What to run.
         out_dir: The sweep's folder; it must be new or empty, or hold this
-            same sweep with ``resume``.
+            same sweep: with ``resume``, or without when it has no row yet.
         engine: Where the samples run (default :class:`~usm_dyn.sweep.engines.LocalEngine`,
             one worker process per core). One that is not started is started
             and closed here; one the caller started (``with engine:``) stays up.
@@ -126,9 +126,10 @@ def _claim(out: Path, spec: dict, resume: bool) -> None:
             stored = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise UsmError(f"{path}: not a sweep definition ({exc})") from exc
-        if not resume:
-            raise UsmError(f"--out {out}: holds a sweep already; --resume finishes it, or choose another folder")
         differ = sorted(k for k in set(stored) | set(spec) if stored.get(k) != spec.get(k))
+        # The same sweep without a row (its engine never started, say) may simply run again.
+        if not resume and (differ or (out / JOURNAL).exists()):
+            raise UsmError(f"--out {out}: holds a sweep already; --resume finishes it, or choose another folder")
         if differ:
             raise UsmError(f"--resume {out}: the folder's sweep differs in {differ}; give the same options")
         return
