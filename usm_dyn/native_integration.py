@@ -31,6 +31,7 @@ from __future__ import annotations
 import signal
 import threading
 import time
+from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -101,52 +102,54 @@ def integrate_cvodes(ode: ca.Function, parameter, z0, t_out, rtol: float, atol: 
     edges = segment_edges(breakpoints, t_final)
     zs, nfev, wall = [], 0, time.perf_counter()
     integrators: dict[tuple, ca.Function] = {}
-    for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
-        if on_segment is not None:
-            on_segment(a, z)
-        p = np.asarray(parameter(0.5 * (a + b)), dtype=float)
-        last = k == len(edges) - 2
-        t_seg = t_out[(t_out >= a) & ((t_out <= b) if last else (t_out < b))]
-        if t_seg.size and t_seg[0] == a:
-            zs.append(z[None, :].copy())
-            if on_step is not None:
-                on_step(a, z)
-            t_seg = t_seg[1:]
-        starts = [a] if chunk is None else list(np.arange(a, b, chunk))
-        for c, start in enumerate(starts):
-            stop = b if c == len(starts) - 1 else starts[c + 1]
-            inside = t_seg[(t_seg > start) & (t_seg <= stop)]
-            # The state at the chunk's end, where the next chunk starts, is the last grid point.
-            grid = np.append(inside, stop) if not inside.size or inside[-1] < stop else inside
-            key = tuple(np.round(grid - start, 12))
-            if key not in integrators:
-                integrators[key] = _integrator(ode, z.size, npar, grid - start, rtol, atol, max_step)
-            integ = integrators[key]
-            where = f"between t = {start:.6g} s and {stop:.6g} s (CVODES)"
-            Z = np.array(_solve(lambda: integ(x0=z, p=p)["xf"], where)).T
-            stats = integ.stats()
-            nfev += int(stats.get("nfevals", 0)) + int(stats.get("n_call_jacF", 0)) * z.size
-            if not np.all(np.isfinite(Z)):
-                raise UsmError(f"integration between t = {start:.6g} s and {stop:.6g} s (CVODES) "
-                               "gave non-finite states")
-            Z_out = Z[: inside.size]
-            zs.append(Z_out)
-            if on_step is not None:
-                for tk, zk in zip(inside, Z_out):
-                    on_step(float(tk), zk)
-            z = Z[-1].copy()
+    with _interrupts_kept() as received:
+        for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+            if on_segment is not None:
+                on_segment(a, z)
+            p = np.asarray(parameter(0.5 * (a + b)), dtype=float)
+            last = k == len(edges) - 2
+            t_seg = t_out[(t_out >= a) & ((t_out <= b) if last else (t_out < b))]
+            if t_seg.size and t_seg[0] == a:
+                zs.append(z[None, :].copy())
+                if on_step is not None:
+                    on_step(a, z)
+                t_seg = t_seg[1:]
+            starts = [a] if chunk is None else list(np.arange(a, b, chunk))
+            for c, start in enumerate(starts):
+                stop = b if c == len(starts) - 1 else starts[c + 1]
+                inside = t_seg[(t_seg > start) & (t_seg <= stop)]
+                # The state at the chunk's end, where the next chunk starts, is the last grid point.
+                grid = np.append(inside, stop) if not inside.size or inside[-1] < stop else inside
+                key = tuple(np.round(grid - start, 12))
+                if key not in integrators:
+                    integrators[key] = _integrator(ode, z.size, npar, grid - start, rtol, atol, max_step)
+                integ = integrators[key]
+                where = f"between t = {start:.6g} s and {stop:.6g} s (CVODES)"
+                Z = np.array(_solve(lambda: integ(x0=z, p=p)["xf"], where, received)).T
+                stats = integ.stats()
+                nfev += int(stats.get("nfevals", 0)) + int(stats.get("n_call_jacF", 0)) * z.size
+                if not np.all(np.isfinite(Z)):
+                    raise UsmError(f"integration between t = {start:.6g} s and {stop:.6g} s (CVODES) "
+                                   "gave non-finite states")
+                Z_out = Z[: inside.size]
+                zs.append(Z_out)
+                if on_step is not None:
+                    for tk, zk in zip(inside, Z_out):
+                        on_step(float(tk), zk)
+                z = Z[-1].copy()
     return t_out, np.concatenate(zs).copy(), nfev, time.perf_counter() - wall
 
 
-def _solve(call, where: str):
-    """``call()``, a call of a casadi integrator; its failure as a UsmError that says ``where``.
+@contextmanager
+def _interrupts_kept():
+    """Record the SIGINT and SIGTERM that arrive in the block (yields their list).
 
     casadi polls for signals inside its solvers, and turns the KeyboardInterrupt
     that a Ctrl-C raises (or SIGTERM, which the command line handles as Ctrl-C)
-    into a failed right-hand side (``CV_RHSFUNC_FAIL``). The signal is recorded
-    here, and the failed call raises the KeyboardInterrupt it was, not an
+    into a failed right-hand side (``CV_RHSFUNC_FAIL``). With the signal
+    recorded, :func:`_solve` raises the KeyboardInterrupt it was, not an
     integration error: an interrupted run is not a failed one (a sweep would
-    record it as a failed sample).
+    record it as a failed sample). The handlers run as before.
     """
     received: list[int] = []
     previous = {}
@@ -157,14 +160,22 @@ def _solve(call, where: str):
                 previous[signum] = handler
                 signal.signal(signum, lambda num, frame, h=handler: (received.append(num), h(num, frame)))
     try:
+        yield received
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _solve(call, where: str, received: list[int]):
+    """``call()``, a call of a casadi integrator; its failure as a UsmError that
+    says ``where``, or as a KeyboardInterrupt when a signal was ``received``
+    (:func:`_interrupts_kept`)."""
+    try:
         return call()
     except RuntimeError as exc:
         if received:
             raise KeyboardInterrupt from None
         raise UsmError(f"integration failed {where}: {str(exc).splitlines()[-1][:300]}") from None
-    finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
 
 
 def _steps(span: float, h: float) -> int | None:
@@ -213,19 +224,22 @@ def integrate_fixed_rk23(ode: ca.Function, parameter, z0, t_out, fixed_step: flo
         on_segment(0.0, z)
     if on_step is not None:
         on_step(0.0, z)
-    for a, b in zip(points[:-1], points[1:]):
-        if a > 0 and round(a, 12) in edges and on_segment is not None:
-            on_segment(float(a), z)
-        n = _steps(float(b - a), h)
-        if n not in folds:
-            folds[n] = step.fold(n)
-        p = np.asarray(parameter(0.5 * float(a + b)), dtype=float)
-        z = np.array(_solve(lambda: folds[n](z, p), f"between t = {a:.6g} s and {b:.6g} s (RK23 in casadi)")).ravel()
-        nfev += 3 * n
-        if not np.all(np.isfinite(z)):
-            raise UsmError(f"integration between t = {a:.6g} s and {b:.6g} s (RK23 in casadi) gave non-finite states")
-        if round(float(b), 12) in wanted:
-            out.append(z[None, :].copy())
-            if on_step is not None:
-                on_step(float(b), z)
+    with _interrupts_kept() as received:
+        for a, b in zip(points[:-1], points[1:]):
+            if a > 0 and round(a, 12) in edges and on_segment is not None:
+                on_segment(float(a), z)
+            n = _steps(float(b - a), h)
+            if n not in folds:
+                folds[n] = step.fold(n)
+            p = np.asarray(parameter(0.5 * float(a + b)), dtype=float)
+            where = f"between t = {a:.6g} s and {b:.6g} s (RK23 in casadi)"
+            z = np.array(_solve(lambda: folds[n](z, p), where, received)).ravel()
+            nfev += 3 * n
+            if not np.all(np.isfinite(z)):
+                raise UsmError(f"integration between t = {a:.6g} s and {b:.6g} s (RK23 in casadi) gave "
+                               "non-finite states")
+            if round(float(b), 12) in wanted:
+                out.append(z[None, :].copy())
+                if on_step is not None:
+                    on_step(float(b), z)
     return t_out, np.concatenate(out), nfev, time.perf_counter() - wall

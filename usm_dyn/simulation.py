@@ -185,16 +185,16 @@ def versions() -> dict[str, str]:
     return dict(_versions())
 
 
-@functools.lru_cache(maxsize=1)
-def _versions() -> tuple[tuple[str, str], ...]:
+@functools.cache
+def _versions() -> dict[str, str]:
     # Read once per process: the package metadata lookups cost about 12 ms, 2 % of a 20 s compiled run.
-    out = [("python", platform.python_version())]
+    out = {"python": platform.python_version()}
     for dist in ("usm-dyn", "pin", "numpy", "scipy", "casadi"):
         try:
-            out.append((dist, metadata.version(dist)))
+            out[dist] = metadata.version(dist)
         except metadata.PackageNotFoundError:
-            out.append((dist, "not installed"))
-    return tuple(out)
+            out[dist] = "not installed"
+    return out
 
 
 def _zero_inputs(usm: UsmModel) -> InputFunction:

@@ -32,8 +32,9 @@ QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
 MAX_FAILURES_LISTED = 20
 
 
-def _values(rows, column) -> np.ndarray:
-    out = [r.get(column) for r in rows if r.get("status") == STATUS_OK]
+def _values(rows, column, ok_only: bool = True) -> np.ndarray:
+    """The finite values of ``column`` (of the rows that finished, with ``ok_only``)."""
+    out = [r.get(column) for r in rows if not ok_only or r.get("status") == STATUS_OK]
     return np.array([v for v in out if isinstance(v, (int, float)) and math.isfinite(v)], dtype=float)
 
 
@@ -43,10 +44,6 @@ def _design(definition: dict) -> str:
     if points <= 1:
         return f"{draws} random draws"
     return f"{points} grid points" + (f" x {draws} random draws each" if definition["samples"] else "")
-
-
-def _total(values) -> float:
-    return float(sum(v for v in values if isinstance(v, (int, float)) and math.isfinite(v)))
 
 
 def summary_markdown(definition: dict, rows: list[dict], varied: list[str], engine: str, wall_time_s: float) -> str:
@@ -64,7 +61,7 @@ def summary_markdown(definition: dict, rows: list[dict], varied: list[str], engi
         f"- varied: {', '.join('`' + v + '`' for v in definition['vary'])}",
         f"- fixed: {', '.join(f'{k} = {json.dumps(v)}' for k, v in fixed.items()) or 'the scenario defaults'}",
         f"- engine: {engine}; wall time of the last call {wall_time_s:.1f} s (a resumed sweep's last call only); "
-        f"the samples' own wall times sum to {_total(r.get('sample_wall_time_s') for r in rows):.1f} s",
+        f"the samples' own wall times sum to {_values(rows, 'sample_wall_time_s', ok_only=False).sum():.1f} s",
         "",
         "## Main metrics over the samples that finished",
         "",

@@ -106,8 +106,6 @@ def run_sweep(definition: SweepDefinition, out_dir, *, engine: Engine | None = N
                     run_time = time.perf_counter() - begin
     finally:
         table.close()
-        # The journal is the record: a row it took just before an interrupt goes into the table too.
-        table.load()
         if table.rows:
             table.write()
     rows = [table.rows[k] for k in sorted(table.rows)]

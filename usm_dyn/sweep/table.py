@@ -2,7 +2,7 @@
 
 Every row is appended to ``rows.jsonl`` (flushed and synced) the moment it
 arrives; ``results.parquet`` is then rewritten atomically (temporary file,
-then rename) from the journal, at most every ``rewrite_every`` seconds and
+then rename) from the rows, at most every ``rewrite_every`` seconds and
 at the end. An interrupted sweep thus keeps every finished row, and its
 table is whole at every instant. The journal is what ``--resume`` reads;
 a last line cut short by a crash is dropped.
@@ -64,6 +64,9 @@ class ResultsTable:
 
     def add(self, row: dict) -> None:
         """Append ``row`` to the journal, then rewrite the table if it is due."""
+        # In memory first: an interrupt before the journal has it still leaves it in the table
+        # (and --resume, which reads the journal, runs it again).
+        self.rows[int(row["sample"])] = row
         if self._journal is None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             self._journal = open(self.out_dir / JOURNAL, "ab")
@@ -73,7 +76,6 @@ class ResultsTable:
             os.fsync(self._journal.fileno())
         except OSError as exc:
             raise UsmError(f"cannot write {self.out_dir / JOURNAL}: {exc.strerror or exc}") from exc
-        self.rows[int(row["sample"])] = row
         if time.monotonic() - self._last_write >= self._rewrite_every:
             self.write()
 
