@@ -45,8 +45,10 @@ import pinocchio as pin
 import usm_dyn
 from benchmarks import allocation, compiled_path, peers, regressor, sweep
 from benchmarks.timing import per_call_us, power_law, random_states
-from usm_dyn.codegen.binding import Library
-from usm_dyn.codegen.build import build_functions, compile_shared, generate
+from usm_dyn.codegen.build import generate
+from usm_dyn.codegen.compiler.binding import Library
+from usm_dyn.codegen.compiler.cache import compile_shared
+from usm_dyn.codegen.generators.groups import build_functions
 from usm_dyn.storage import write_text_atomic
 
 RESULTS = Path(__file__).resolve().parent / "results.md"

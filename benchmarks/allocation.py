@@ -2,7 +2,7 @@
 
 Thesis variant, the T200 limits of spec §9, at random states: wrenches small
 enough that no limit is active (``qp`` then returns the pseudo-inverse, as
-:mod:`usm_dyn.controllers.allocation` explains) and large enough that the
+:mod:`usm_dyn.controllers.loop.allocation` explains) and large enough that the
 QP runs. Target: one ``qp`` allocation at most 30 us from Python.
 """
 
@@ -12,8 +12,8 @@ import numpy as np
 
 import usm_dyn
 from benchmarks.timing import per_call_us, random_states
-from usm_dyn.actuators import Actuators
-from usm_dyn.controllers.allocation import ThrustAllocation
+from usm_dyn.controllers.loop.allocation import ThrustAllocation
+from usm_dyn.plant.actuators import Actuators
 
 
 def allocation_section(number: int) -> list[dict]:

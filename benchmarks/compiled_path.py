@@ -28,9 +28,9 @@ import pinocchio as pin
 import usm_dyn
 from benchmarks import peers
 from benchmarks.timing import per_call_us, random_states
-from usm_dyn.codegen.build import LOOPS
-from usm_dyn.codegen.toolchain import compiler
-from usm_dyn.controllers.aidc import AIDC, AIDCGains
+from usm_dyn.codegen.compiler.toolchain import compiler
+from usm_dyn.codegen.generators.groups import LOOPS
+from usm_dyn.controllers.motion.aidc import AIDC, AIDCGains
 
 C_TIMER = Path(__file__).resolve().parent / "c_timer.c"
 #: The public method that calls each model function (None: no public method of its own).
@@ -76,10 +76,10 @@ def _model_arguments(usm, x, short_name: str, lib) -> list:
 
 def function_section(number: int) -> list[dict]:
     """Section 4: rows of (group, function, instructions, in C, raw from Python, public from Python) [us]."""
-    from usm_dyn.controllers.closed_loop import ClosedLoop
-    from usm_dyn.controllers.reference import StepReference
-    from usm_dyn.controllers.scenario import THESIS_TARGET, make_controller
-    from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
+    from usm_dyn.controllers.loop.closed_loop import ClosedLoop
+    from usm_dyn.controllers.loop.reference import StepReference
+    from usm_dyn.experiments.thesis_motion import THESIS_TARGET, make_controller
+    from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
 
     usm = usm_dyn.load("thesis", backend="compiled")
     states = random_states(usm, 64)
@@ -159,7 +159,7 @@ def batch_rollout_derivative_section(number: int) -> dict:
         import mujoco
         from mujoco import rollout as mj_rollout
 
-        from usm_dyn.mujoco_peer import mujoco_model
+        from usm_dyn.plant.mujoco_model import mujoco_model
 
         model, data = mujoco_model(usm, fluid=True)
         model.opt.timestep = dt
@@ -188,8 +188,8 @@ def batch_rollout_derivative_section(number: int) -> dict:
 
 def closed_loop_section() -> dict:
     """Section 6: 100 s thesis-motion per controller and backend, and the compiled motion report."""
-    from usm_dyn.cli import main as usm_main
-    from usm_dyn.controllers.scenario import thesis_motion
+    from usm_dyn.cli.commands import main as usm_main
+    from usm_dyn.experiments.thesis_motion import thesis_motion
 
     out = {}
     for name in CONTROLLERS:
@@ -202,10 +202,10 @@ def closed_loop_section() -> dict:
                                   "final_ee_error_m": float(np.linalg.norm(result.signals["eta_ee"][-1, :3]
                                                                            - [2.0, 0.0, 3.0]))}
     # The same generated AIDC loop stepped by scipy's BDF (its default options, atol_velocity included).
-    from usm_dyn.controllers.closed_loop import ClosedLoop
-    from usm_dyn.controllers.reference import StepReference
-    from usm_dyn.controllers.scenario import SOLVERS, THESIS_STEP_TIME, THESIS_TARGET, make_controller
-    from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
+    from usm_dyn.controllers.loop.closed_loop import ClosedLoop
+    from usm_dyn.controllers.loop.reference import StepReference
+    from usm_dyn.experiments.thesis_motion import SOLVERS, THESIS_STEP_TIME, THESIS_TARGET, make_controller
+    from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
 
     plant = usm_dyn.load("thesis", backend="compiled")
     loop = ClosedLoop(plant, make_controller("aidc", plant), StepReference(THESIS_TARGET, THESIS_STEP_TIME))
@@ -231,7 +231,7 @@ VALVE_RUNS = (("AIDC alone", "aidc", False), ("IC", "ic", False), ("FC", "fc", F
 
 def valve_section() -> dict:
     """Section 7: 100 s thesis-valve per controller and backend (the numpy runs take minutes each)."""
-    from usm_dyn.controllers.valve import thesis_valve, valve_loop
+    from usm_dyn.experiments.thesis_valve import thesis_valve, valve_loop
 
     out = {}
     for label, name, stuck in VALVE_RUNS:

@@ -1,4 +1,4 @@
-"""MuJoCo, the peer, on the same URDF (:mod:`usm_dyn.mujoco_peer`)."""
+"""MuJoCo, the peer, on the same URDF (:mod:`usm_dyn.plant.mujoco_model`)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import timeit
 
 import numpy as np
 
-from usm_dyn.mujoco_peer import available, mujoco_model
+from usm_dyn.plant.mujoco_model import available, mujoco_model
 
 __all__ = ["available", "forward_us"]
 

@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from usm_dyn.scenario_runs import RunOptions
+from usm_dyn.experiments.options import RunOptions
+from usm_dyn.experiments.sweep import LocalEngine, SerialEngine, SweepDefinition, run_sweep
 from usm_dyn.storage import write_text_atomic
-from usm_dyn.sweep import LocalEngine, SerialEngine, SweepDefinition, run_sweep
 
 SAMPLES = 64
 T_FINAL = 20.0
@@ -43,7 +43,7 @@ def definition(samples: int = SAMPLES) -> SweepDefinition:
 
 
 def _timed(engine, out: Path) -> dict:
-    from usm_dyn.sweep import read_table
+    from usm_dyn.experiments.sweep import read_table
 
     start = time.perf_counter()
     with engine:

@@ -7,11 +7,11 @@ import timeit
 
 import numpy as np
 
-from usm_dyn.state import random_state
+from usm_dyn.plant.state import random_state
 
 
 def random_states(usm, n: int, seed: int = 0) -> list[np.ndarray]:
-    """``n`` seeded random states (:func:`usm_dyn.state.random_state`)."""
+    """``n`` seeded random states (:func:`usm_dyn.plant.state.random_state`)."""
     rng = np.random.default_rng(seed)
     return [random_state(usm.layout, rng) for _ in range(n)]
 

@@ -1,1 +1,32 @@
-"""casadi symbolic model and generated C for the fast inner loop (issue 4)."""
+"""Generated C: casadi expressions of the model and the controllers, their C code, the compiled libraries.
+
+- :mod:`~usm_dyn.codegen.generators`: the expressions (the symbolic model read
+  off Pinocchio, the derivatives, the AIDC step, the closed loops) and the
+  groups they are compiled in;
+- :mod:`~usm_dyn.codegen.compiler`: the C compiler, the cache and the binding;
+- :mod:`~usm_dyn.codegen.build`: the entry points, :func:`generate` (the C
+  sources of a group, for an embedded project) and :func:`load_library`
+  (the compiled library, through the cache), and the generator that
+  :func:`usm_dyn.load` hands the backends.
+
+The entry points are attributes of this package (imported on first use).
+``codegen/README.md`` documents the functions, memory and thread safety.
+
+Layer: codegen may import the core, the plant, simulation and the
+controllers (it compiles their laws); the backends never import it.
+"""
+
+from __future__ import annotations
+
+_EXPORTS = ("generate", "load_library", "GROUPS", "Generator")
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        from usm_dyn.codegen import build
+
+        return getattr(build, name)
+    raise AttributeError(f"module 'usm_dyn.codegen' has no attribute {name!r}")
+
+
+__all__ = list(_EXPORTS)

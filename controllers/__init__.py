@@ -1,6 +1,52 @@
-"""Control framework and motion controllers of the thesis (chapters 3.4-5).
+"""Control of a USM (thesis ch. 3-5): the motion and interaction laws, the framework around them, the closed loop.
 
-Reference filter, differential inverse kinematics, thrust allocation and the
-AIDC, adaptive super-twisting and NRAC controllers land here (issue 3);
-interaction controllers follow (issue 5).
+- :mod:`~usm_dyn.controllers.motion`: ID, AIDC, the complete AIDC, STA, NRAC (thesis ch. 4);
+- :mod:`~usm_dyn.controllers.interaction`: impedance and force control (thesis ch. 5);
+- :mod:`~usm_dyn.controllers.loop`: the reference filter, the IK, the allocation, the closed loop (fig. 3.4);
+- the controller base (:mod:`~usm_dyn.controllers.base`), gain validation,
+  the box projection of an adaptation law, and the registry of every
+  controller by its command-line name (:mod:`~usm_dyn.controllers.registry`).
+
+The names below are attributes of this package (imported on first use), e.g.
+``from usm_dyn.controllers import AIDC, ClosedLoop``.
+
+Layer: controllers may import the core, the plant and simulation; codegen
+evaluates their laws on casadi symbols, so they never import codegen.
 """
+
+from __future__ import annotations
+
+import importlib
+
+#: Public name -> the module that defines it.
+_EXPORTS = {
+    **dict.fromkeys(("Controller", "ControlContext", "ControlOutput"), "base"),
+    "ParameterBox": "projection",
+    **dict.fromkeys(("MOTION_CONTROLLERS", "OUTER_LOOPS", "CONTACTS"), "registry"),
+    **dict.fromkeys(("InverseDynamics", "InverseDynamicsGains"), "motion.inverse_dynamics"),
+    **dict.fromkeys(("AIDC", "AIDCGains", "ValveAdaptation", "DRAG_BOX"), "motion.aidc"),
+    **dict.fromkeys(("AIDCFull", "AIDCFullGains"), "motion.aidc_full"),
+    **dict.fromkeys(("STA", "STAGains"), "motion.sta"),
+    **dict.fromkeys(("NRAC", "NRACGains"), "motion.nrac"),
+    **dict.fromkeys(("OuterLoop", "CommandFilterGains"), "interaction.outer_loop"),
+    **dict.fromkeys(("ImpedanceControl", "ImpedanceGains"), "interaction.impedance"),
+    **dict.fromkeys(("RateForceControl", "PositionForceControl", "ForceGains", "WrenchProfile"), "interaction.force"),
+    **dict.fromkeys(("ReferenceFilter", "ReferenceFilterGains", "StepReference", "RampReference"), "loop.reference"),
+    **dict.fromkeys(("DifferentialIK", "IKOptions"), "loop.kinematics"),
+    "ThrustAllocation": "loop.allocation",
+    "Actuation": "loop.actuation",
+    "ClosedLoop": "loop.closed_loop",
+}
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f"usm_dyn.controllers.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module 'usm_dyn.controllers' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted([*globals(), *_EXPORTS])
+
+
+__all__ = sorted(_EXPORTS)

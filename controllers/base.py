@@ -10,7 +10,7 @@ operations of :mod:`usm_dyn.ops` and a *model* that offers the terms the law
 may use (``inverse_dynamics``, ``damping``, ``drag_regressor``,
 ``ee_jacobian_world``, ``ee_jacobian_world_derivative``, as
 :class:`~usm_dyn.UsmModel`). :meth:`Controller.control` evaluates it with
-numpy on the controller's model; :mod:`usm_dyn.codegen.closed_loop` evaluates
+numpy on the controller's model; :mod:`usm_dyn.codegen.generators.closed_loop` evaluates
 the same method on casadi symbols, with :meth:`Controller.law_parameters` as
 inputs, to generate the compiled closed loop.
 """
@@ -24,9 +24,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from usm_dyn.controllers.tracking import TrackingErrors
-from usm_dyn.model import UsmModel
+from usm_dyn.controllers.loop.tracking import TrackingErrors
 from usm_dyn.ops import NUMPY, Ops
+from usm_dyn.plant.model import UsmModel
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,7 +103,7 @@ class Controller(ABC):
         """Initial internal state (adaptive estimates, integrators)."""
         return np.zeros(0)
 
-    #: Name of the generated closed loop of this law (``usm_dyn.codegen.build.LOOPS``), None: none.
+    #: Name of the generated closed loop of this law (``usm_dyn.codegen.generators.groups.LOOPS``), None: none.
     loop: ClassVar[str | None] = None
     #: Whether the law reads its model's values only from its own state (its
     #: estimate) and the model's structure otherwise, so that the plant's
@@ -127,12 +127,12 @@ class Controller(ABC):
 
         Args:
             model: The model terms (a :class:`~usm_dyn.UsmModel`, or the
-                symbolic model of :mod:`usm_dyn.codegen.closed_loop`).
+                symbolic model of :mod:`usm_dyn.codegen.generators.closed_loop`).
             x: Plant state, unit quaternion.
-            errors: Tracking errors (:func:`~usm_dyn.controllers.tracking.tracking_errors`).
+            errors: Tracking errors (:func:`~usm_dyn.controllers.loop.tracking.tracking_errors`).
             xc: The controller's internal state.
             p: :meth:`law_parameters` (numbers or symbols).
-            ops: :data:`usm_dyn.ops.NUMPY` or ``usm_dyn.codegen.symbolic.CASADI``.
+            ops: :data:`usm_dyn.ops.NUMPY` or ``usm_dyn.codegen.generators.symbolic.CASADI``.
 
         Returns:
             ``tau`` [N, N m], ``xc_dot``, ``s`` and the signals to record.

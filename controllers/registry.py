@@ -1,17 +1,17 @@
 """The controllers by name: the motion controllers of thesis ch. 4 (``Controller.name``),
 the outer loops of ch. 5 and the contacts they act on (by the keys of the
-generated loops' names, :func:`usm_dyn.codegen.closed_loop.loop_name`)."""
+generated loops' names, :func:`usm_dyn.codegen.generators.closed_loop.loop_name`)."""
 
 from __future__ import annotations
 
-from usm_dyn.contact import Contact, thesis_valve_contact
-from usm_dyn.controllers.aidc import AIDC
-from usm_dyn.controllers.aidc_full import AIDCFull
-from usm_dyn.controllers.force import PositionForceControl, RateForceControl, WrenchProfile
-from usm_dyn.controllers.impedance import ImpedanceControl
-from usm_dyn.controllers.inverse_dynamics import InverseDynamics
-from usm_dyn.controllers.nrac import NRAC
-from usm_dyn.controllers.sta import STA
+from usm_dyn.controllers.interaction.force import PositionForceControl, RateForceControl, WrenchProfile
+from usm_dyn.controllers.interaction.impedance import ImpedanceControl
+from usm_dyn.controllers.motion.aidc import AIDC
+from usm_dyn.controllers.motion.aidc_full import AIDCFull
+from usm_dyn.controllers.motion.inverse_dynamics import InverseDynamics
+from usm_dyn.controllers.motion.nrac import NRAC
+from usm_dyn.controllers.motion.sta import STA
+from usm_dyn.plant.contact import Contact, thesis_valve_contact
 
 #: ``{"id": InverseDynamics, "aidc": AIDC, "sta": STA, "nrac": NRAC, "aidc-full": AIDCFull}``.
 MOTION_CONTROLLERS = {c.name: c for c in (InverseDynamics, AIDC, STA, NRAC, AIDCFull)}

@@ -9,7 +9,7 @@ import pinocchio as pin
 import pytest
 
 import usm_dyn
-from usm_dyn import state
+from usm_dyn.plant import state
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -42,7 +42,7 @@ def rng():
 
 
 def random_state(usm, rng, speed: float = 0.5) -> np.ndarray:
-    """A random state of ``usm`` (:func:`usm_dyn.state.random_state`)."""
+    """A random state of ``usm`` (:func:`usm_dyn.plant.state.random_state`)."""
     return state.random_state(usm.layout, rng, speed)
 
 
@@ -64,7 +64,7 @@ def chromium():
     import subprocess
 
     from usm_dyn.errors import ViewerError
-    from usm_dyn.screenshot import find_chromium
+    from usm_dyn.viewer.screenshot import find_chromium
 
     try:
         return find_chromium()

@@ -16,16 +16,16 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import lsq_linear
 
 import usm_dyn
-from usm_dyn.actuators import Actuators
-from usm_dyn.controllers.actuation import Actuation
-from usm_dyn.controllers.allocation import ThrustAllocation
-from usm_dyn.controllers.closed_loop import ClosedLoop
-from usm_dyn.controllers.inverse_dynamics import InverseDynamics, InverseDynamicsGains
-from usm_dyn.controllers.reference import StepReference
-from usm_dyn.controllers.scenario import make_controller
-from usm_dyn.parameters import ActuatorSet, load_parameters
-from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
-from usm_dyn.simulation import load_result
+from usm_dyn.controllers.loop.actuation import Actuation
+from usm_dyn.controllers.loop.allocation import ThrustAllocation
+from usm_dyn.controllers.loop.closed_loop import ClosedLoop
+from usm_dyn.controllers.loop.reference import StepReference
+from usm_dyn.controllers.motion.inverse_dynamics import InverseDynamics, InverseDynamicsGains
+from usm_dyn.experiments.thesis_motion import make_controller
+from usm_dyn.plant.actuators import Actuators
+from usm_dyn.plant.parameters import ActuatorSet, load_parameters
+from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
+from usm_dyn.simulation.result import load_result
 
 SMALL = ("LSL", "yz")
 
@@ -210,7 +210,7 @@ def test_bad_actuator_parameters_name_the_field(field, value, match):
 
 
 def test_bad_actuator_parameters_in_the_file_name_the_table(tmp_path):
-    from usm_dyn.parameters import data_dir
+    from usm_dyn.plant.parameters import data_dir
 
     text = (data_dir() / "usm_params.toml").read_text().replace("joint_time_constant = 0.02",
                                                                   "joint_time_constant = -0.02")
@@ -232,7 +232,7 @@ def test_unknown_actuator_set_and_allocation_are_refused(thesis):
 
 
 def test_cli_records_the_actuation_signals(tmp_path, capsys):
-    from usm_dyn.cli import main
+    from usm_dyn.cli.commands import main
 
     out = tmp_path / "run.npz"
     assert main(["simulate", "thesis-motion", "--controller", "id", "--t-final", "0.2", "--actuators", "t200",

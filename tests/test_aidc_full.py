@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 
 import usm_dyn
-from usm_dyn.codegen.symbolic import CASADI, SymbolicModel, SymbolicUsm
-from usm_dyn.controllers.aidc_full import AIDCFull, AIDCFullGains, lyapunov
-from usm_dyn.controllers.closed_loop import ClosedLoop
-from usm_dyn.controllers.reference import StepReference
-from usm_dyn.controllers.scenario import THESIS_TARGET
-from usm_dyn.controllers.tracking import TrackingErrors
-from usm_dyn.model_error import ModelMismatch
+from usm_dyn.codegen.generators.symbolic import CASADI, SymbolicModel, SymbolicUsm
+from usm_dyn.controllers.loop.closed_loop import ClosedLoop
+from usm_dyn.controllers.loop.reference import StepReference
+from usm_dyn.controllers.loop.tracking import TrackingErrors
+from usm_dyn.controllers.motion.aidc_full import AIDCFull, AIDCFullGains, lyapunov
+from usm_dyn.experiments.thesis_motion import THESIS_TARGET
 from usm_dyn.ops import NUMPY
-from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
+from usm_dyn.plant.model_error import ModelMismatch
+from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
 
 
 @pytest.fixture(scope="module")

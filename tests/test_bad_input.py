@@ -17,9 +17,9 @@ import pytest
 from conftest import random_state
 
 import usm_dyn
-from usm_dyn import cli
+from usm_dyn.cli import commands as cli
 from usm_dyn.errors import ParameterError, ResultFileError, StateError, UsmError
-from usm_dyn.scenarios import get_scenario
+from usm_dyn.experiments.scenarios import get_scenario
 from usm_dyn.storage import STALE_AFTER_S, write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,7 +91,7 @@ def passive_npz(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def valve_npz(tmp_path_factory) -> Path:
-    from usm_dyn.controllers.valve import thesis_valve
+    from usm_dyn.experiments.thesis_valve import thesis_valve
 
     run = thesis_valve("ic", t_final=0.1, dt_out=0.05)
     return run.save(tmp_path_factory.mktemp("runs") / "valve.npz")
@@ -163,7 +163,7 @@ def test_api_entry_points_refuse_wrong_types():
     with pytest.raises(UsmError, match="unknown variant"):
         usm_dyn.load(["thesis"])
     with pytest.raises(ParameterError, match="chain: expected a ChainSpec"):
-        usm_dyn.UsmModel.from_chain(None)
+        usm_dyn.from_chain(None)
     with pytest.raises(ResultFileError, match="expected a file path"):
         usm_dyn.load_result(None)
     with pytest.raises(ParameterError, match="usm: expected a UsmModel"):
@@ -281,7 +281,7 @@ def test_a_stale_temporary_file_of_a_killed_writer_is_removed_on_the_next_write(
 _SLOW_SAVE = """
 import sys, time
 import numpy as np
-from usm_dyn import cli
+from usm_dyn.cli import commands as cli
 write = np.savez_compressed
 def slow(fh, **arrays):
     write(fh, **arrays)
@@ -315,11 +315,11 @@ def test_sigterm_during_a_save_leaves_no_temporary_file(tmp_path):
 def test_a_corrupt_codegen_cache_entry_is_rebuilt(tmp_path, damage, rng):
     """Detected by the checksums recorded at build time and rebuilt, never
     loaded (a truncated library would kill the process with SIGBUS)."""
-    from usm_dyn.codegen.build import cache_key, ensure_library
+    from usm_dyn.codegen.build import cache_key, ensure_built
 
     chain = ("LSL", "yz")
-    usm = usm_dyn.UsmModel.from_chain(chain)
-    built = ensure_library(usm, tmp_path)
+    usm = usm_dyn.from_chain(chain)
+    built = ensure_built(usm, tmp_path)
     entry = tmp_path / cache_key(usm)
     manifest = entry / "manifest.json"
     if damage == "empty manifest":

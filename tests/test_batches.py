@@ -9,8 +9,8 @@ from conftest import random_state
 
 import usm_dyn
 from usm_dyn.errors import InputCheckError, NonFiniteError, ParameterError, StateError
-from usm_dyn.model import BATCHED_METHODS
-from usm_dyn.scenarios import get_scenario
+from usm_dyn.experiments.scenarios import get_scenario
+from usm_dyn.plant.model import BATCHED_METHODS
 
 
 @pytest.fixture(scope="module", params=["numpy", "compiled"])

@@ -10,10 +10,10 @@ from conftest import chromium_processes
 from PIL import Image
 
 import usm_dyn
-from usm_dyn.scenarios import get_scenario
-from usm_dyn.screenshot import rendered_dom, screenshot
-from usm_dyn.simulation import SimulationResult
-from usm_dyn.viewer import export_html
+from usm_dyn.experiments.scenarios import get_scenario
+from usm_dyn.simulation.result import SimulationResult
+from usm_dyn.viewer.meshcat_viewer import export_html
+from usm_dyn.viewer.screenshot import rendered_dom, screenshot
 
 
 @pytest.fixture(autouse=True)
@@ -72,8 +72,8 @@ def test_the_replay_opens_paused_at_the_time_in_its_address(chromium, replay_htm
 def test_the_served_replay_draws_the_robot_and_moves_it(chromium, moving_run, tmp_path, viewers):
     """``usm view``'s server, pictured at two times of the replay, compared as
     the offline page's pictures are."""
-    from usm_dyn.screenshot import screenshot_url
-    from usm_dyn.viewer import replay
+    from usm_dyn.viewer.meshcat_viewer import replay
+    from usm_dyn.viewer.screenshot import screenshot_url
 
     server = viewers(replay(moving_run, open_browser=False))
     early, late = (_pixels(screenshot_url(f"{server.url}#t={t}", tmp_path / f"served{t}.png", size=(640, 480)))

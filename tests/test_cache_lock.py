@@ -10,9 +10,9 @@ from pathlib import Path
 _BUILD = """
 import hashlib, json, sys
 import usm_dyn
-from usm_dyn.codegen.build import ensure_library
+from usm_dyn.codegen.build import ensure_built
 usm = usm_dyn.from_chain(("LSL", "yz"))
-built = ensure_library(usm, sys.argv[1], "model")
+built = ensure_built(usm, sys.argv[1], "model")
 sha = hashlib.sha256(built.path.read_bytes()).hexdigest()
 print(json.dumps({"built": built.built, "path": str(built.path), "sha": sha}))
 """

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from usm_dyn import cli
-from usm_dyn.simulation import load_result
+from usm_dyn.cli import commands as cli
+from usm_dyn.simulation.result import load_result
 
 
 def run(argv, capsys) -> str:
@@ -61,7 +61,7 @@ def test_simulate_thesis_motion_on_the_compiled_backend(tmp_path, capsys):
 
 
 def test_urdf_writes_the_files_and_check_tells_stale_from_current(tmp_path, capsys):
-    from usm_dyn.parameters import data_dir
+    from usm_dyn.plant.parameters import data_dir
 
     printed = run(["urdf", "--out", str(tmp_path)], capsys)
     for name in ("usm_thesis.urdf", "usm_gripper.urdf"):

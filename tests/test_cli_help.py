@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from usm_dyn import cli
-from usm_dyn.scenarios import SCENARIOS
+from usm_dyn.cli import commands as cli
+from usm_dyn.experiments.scenarios import SCENARIOS
 
 COMMANDS = {"simulate", "view", "report", "scenarios", "urdf", "codegen", "sweep"}
 README = Path(__file__).resolve().parents[1] / "README.md"

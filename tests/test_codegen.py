@@ -20,14 +20,15 @@ import pytest
 from conftest import random_state
 
 import usm_dyn
-from usm_dyn.codegen import reference
-from usm_dyn.codegen.build import build_functions, cache_key, generate
-from usm_dyn.codegen.symbolic import SymbolicUsm
-from usm_dyn.controllers.closed_loop import ClosedLoop
-from usm_dyn.controllers.reference import StepReference
-from usm_dyn.controllers.scenario import THESIS_TARGET, make_controller
-from usm_dyn.observer import RunObserver
-from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
+from usm_dyn.codegen.build import cache_key, generate
+from usm_dyn.codegen.generators.groups import build_functions
+from usm_dyn.codegen.generators.symbolic import SymbolicUsm
+from usm_dyn.controllers.loop.closed_loop import ClosedLoop
+from usm_dyn.controllers.loop.reference import StepReference
+from usm_dyn.experiments import c_example as reference
+from usm_dyn.experiments.thesis_motion import THESIS_TARGET, make_controller
+from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
+from usm_dyn.simulation.observers import RunObserver
 
 CHAIN20 = ("LS" * 10, "yz" * 9 + "y")  # a generated 20-link chain
 EXAMPLE = Path(__file__).resolve().parents[1] / "codegen" / "example"
@@ -51,7 +52,7 @@ def compiled():
 def model(request):
     current = [0.2, -0.1, 0.05]
     if request.param == "chain20":
-        return usm_dyn.UsmModel.from_chain(CHAIN20, current=current)
+        return usm_dyn.from_chain(CHAIN20, current=current)
     return usm_dyn.load(request.param, current=current)
 
 
@@ -270,7 +271,7 @@ def test_cache_key_tracks_parameters_and_urdf(tmp_path, rng):
                     dataclasses.replace(params, environment=dataclasses.replace(params.environment, rho=1025.0))):
         other = usm_dyn.from_chain(("LSL", "yz"), params=changed, backend="compiled", cache_dir=tmp_path)
         assert cache_key(other) != cache_key(small)
-        ref = usm_dyn.UsmModel.from_chain(("LSL", "yz"), params=changed)
+        ref = usm_dyn.from_chain(("LSL", "yz"), params=changed)
         x = random_state(ref, rng)
         close(other.mass_matrix(x), ref.mass_matrix(x), 1e-9)
         close(other.forward_dynamics(x), ref.forward_dynamics(x), 1e-9)
@@ -285,9 +286,10 @@ def test_cache_key_tracks_the_generator_sources(tmp_path, monkeypatch):
     copied, one copy is edited, and the key is recomputed over the copies."""
     from usm_dyn.codegen import build
 
-    usm = usm_dyn.UsmModel.from_chain(("LSL", "yz"))
+    usm = usm_dyn.from_chain(("LSL", "yz"))
     originals = build.generator_sources()
-    assert {p.name for p in originals} >= {"symbolic.py", "aidc.py", "projection.py", "hydrodynamics.py"}
+    assert {p.name for p in originals} >= {"symbolic.py", "aidc.py", "aidc_full.py", "projection.py",
+                                           "hydrodynamics.py"}
     copies = []
     for i, path in enumerate(originals):
         copy = tmp_path / f"{i}_{path.name}"
@@ -296,8 +298,30 @@ def test_cache_key_tracks_the_generator_sources(tmp_path, monkeypatch):
     key = cache_key(usm)
     monkeypatch.setattr(build, "generator_sources", lambda: copies)
     assert cache_key(usm) == key  # the same bytes, the same key
-    copies[0].write_text(copies[0].read_text() + "\n# edited\n")
-    assert cache_key(usm) != key
+    for name in ("aidc_full.py", "force.py"):  # the complete AIDC's law, and a module deeper in the closure
+        edited = next(c for c, o in zip(copies, originals) if o.name == name)
+        before = edited.read_text()
+        edited.write_text(before + "\n# edited\n")
+        assert cache_key(usm) != key, name
+        edited.write_text(before)
+
+
+def test_the_key_sources_are_the_import_closure_of_the_generators():
+    """The generators' closure, found by codegen, equals the one the layer test's own
+    import reader finds from the same roots (every project import, lazy ones too)."""
+    from test_layers import MODULES, imports_of
+
+    from usm_dyn.codegen.generators.groups import GENERATOR_ROOTS, generator_modules
+
+    todo = [m for m in MODULES if any(m == r or m.startswith(r + ".") for r in GENERATOR_ROOTS)]
+    seen = set()
+    while todo:
+        name = todo.pop()
+        if name not in seen:
+            seen.add(name)
+            todo += [t for t, _ in imports_of(name, MODULES[name])]
+    assert set(generator_modules()) == seen
+    assert "usm_dyn.controllers.motion.aidc_full" in seen and "usm_dyn.viewer.scene" not in seen
 
 
 def test_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
@@ -308,7 +332,7 @@ def test_missing_compiler_is_a_clear_error(tmp_path, monkeypatch):
 
 
 def test_generated_sources_are_reproducible_and_documented(tmp_path):
-    usm = usm_dyn.UsmModel.from_chain(("LSL", "yz"))
+    usm = usm_dyn.from_chain(("LSL", "yz"))
     first, second = generate(usm, tmp_path / "a"), generate(usm, tmp_path / "b")
     assert first == second
     for name in (first["source"], first["header"], "manifest.json"):
@@ -386,7 +410,7 @@ def test_the_generated_complete_aidc_loop_serves_a_controller_with_a_wrong_model
     structure) and its initial estimate, so the plant's generated loop runs it
     when its model is wrong (spec §10): right-hand side and signals as the
     Python loop on numpy, whose controller evaluates the wrong model itself."""
-    from usm_dyn.model_error import ModelMismatch
+    from usm_dyn.plant.model_error import ModelMismatch
 
     me = ModelMismatch(0.3, seed=1)
     loops = {}
@@ -403,8 +427,8 @@ def test_the_generated_complete_aidc_loop_serves_a_controller_with_a_wrong_model
 def _interaction_pair(make_outer, stuck_time: float | None, reference):
     """Numpy and compiled loops of AIDC inside ``make_outer()`` on the spec §6
     valve and wall (small chain; the valve placed at its end-effector's start)."""
-    from usm_dyn.contact import thesis_valve_contact
-    from usm_dyn.controllers.aidc import AIDC, DRAG_BOX, AIDCGains
+    from usm_dyn.controllers.motion.aidc import AIDC, DRAG_BOX, AIDCGains
+    from usm_dyn.plant.contact import thesis_valve_contact
 
     loops = {}
     for backend in ("numpy", "compiled"):
@@ -428,8 +452,8 @@ def test_compiled_interaction_loop_matches_numpy(outer):
     runs in CVODES against scipy's BDF on numpy, to the tolerances; FC's
     desired wrench moves, so both run fixed 1 ms RK23 steps (scipy's), and
     AIDC alone runs the same scheme stepped in casadi against scipy's."""
-    from usm_dyn.controllers.force import RateForceControl, WrenchProfile
-    from usm_dyn.controllers.impedance import ImpedanceControl
+    from usm_dyn.controllers.interaction.force import RateForceControl, WrenchProfile
+    from usm_dyn.controllers.interaction.impedance import ImpedanceControl
 
     if outer == "ic":
         reference, stuck, make_outer = StepReference((0.0, 0.0, 0.0, 0.3, 0.0, 0.0), 0.05), 0.2, ImpedanceControl
@@ -467,7 +491,7 @@ def test_compiled_interaction_loop_matches_numpy(outer):
 
 
 def test_cli_codegen_writes_sources(tmp_path, capsys):
-    from usm_dyn.cli import main
+    from usm_dyn.cli.commands import main
 
     assert main(["codegen", "--variant", "gripper", "--out", str(tmp_path)]) == 0
     names = sorted(p.name for p in tmp_path.iterdir())
@@ -534,7 +558,7 @@ def test_fixed_step_rk23_in_casadi_is_scipys_scheme():
     scheme in casadi against scipy's RK23 with its error control off, over the
     same generated right-hand side: the same scheme, so the same numbers to
     rounding; a reference step at 0.5 s is a breakpoint of both."""
-    from usm_dyn.simulation import integrate
+    from usm_dyn.simulation.integrators import integrate
 
     plant = usm_dyn.load("thesis", backend="compiled")
     loop = ClosedLoop(plant, make_controller("aidc", plant), StepReference(THESIS_TARGET, 0.5))

@@ -9,7 +9,8 @@ import pytest
 from conftest import random_state
 from scipy.integrate import solve_ivp
 
-from usm_dyn.contact import (
+from usm_dyn.errors import ParameterError, StateError, UsmError
+from usm_dyn.plant.contact import (
     Contact,
     EndEffectorMotion,
     Valve,
@@ -18,8 +19,7 @@ from usm_dyn.contact import (
     WallParameters,
     thesis_valve_contact,
 )
-from usm_dyn.errors import ParameterError, StateError, UsmError
-from usm_dyn.sensor import ForceTorqueSensor, SensorParameters
+from usm_dyn.plant.sensor import ForceTorqueSensor, SensorParameters
 
 
 def ee_angular_velocity(usm, x) -> np.ndarray:
@@ -176,7 +176,7 @@ def test_stuck_valve_locks_elastically_at_the_angle_it_had_when_it_stuck():
 def test_a_stuck_valve_run_latches_the_lock_angle_at_the_stuck_time():
     """The lock moment at rest equals k_lock (phi - phi_stick) along a run:
     the integration restarts at the stuck time and the valve latches there."""
-    from usm_dyn.controllers.valve import ValveTask, valve_loop
+    from usm_dyn.experiments.thesis_valve import ValveTask, valve_loop
 
     loop, x0 = valve_loop("ic", task=ValveTask(ramp_start=0.0, ramp_end=1.0, stuck_time=0.5), stuck=True)
     run = loop.run(x0, 1.0, method="BDF", rtol=1e-6, atol=1e-8, dt_out=0.002)
@@ -251,7 +251,7 @@ def test_sensor_noise_is_seeded_white_and_reproducible():
 def test_valve_angle_is_the_end_effector_rotation_about_the_valve_axis():
     """Twist angle about x: exact for a pure roll, insensitive to a small swing
     to first order, and its rate is ``w`` (finite differences along a motion)."""
-    from usm_dyn.state import rotation_from_euler_xyz
+    from usm_dyn.plant.state import rotation_from_euler_xyz
 
     valve = Valve()
     at = lambda R, omega=np.zeros(3): EndEffectorMotion(np.zeros(3), R, np.r_[np.zeros(3), omega])  # noqa: E731

@@ -8,15 +8,15 @@ import pytest
 from conftest import advance, random_state
 
 import usm_dyn
-from usm_dyn.controllers.aidc import AIDCGains
-from usm_dyn.controllers.allocation import ThrustAllocation
-from usm_dyn.controllers.inverse_dynamics import InverseDynamicsGains
-from usm_dyn.controllers.kinematics import DifferentialIK, IKOptions, task_jacobian
-from usm_dyn.controllers.nrac import NRACGains
-from usm_dyn.controllers.reference import ReferenceFilter, StepReference
-from usm_dyn.controllers.sta import STA, STAGains
-from usm_dyn.controllers.tracking import quaternion_error, tracking_errors
-from usm_dyn.state import euler_xyz, quaternion_from_euler_xyz, quaternion_to_rotation, rotation_to_quaternion
+from usm_dyn.controllers.loop.allocation import ThrustAllocation
+from usm_dyn.controllers.loop.kinematics import DifferentialIK, IKOptions, task_jacobian
+from usm_dyn.controllers.loop.reference import ReferenceFilter, StepReference
+from usm_dyn.controllers.loop.tracking import quaternion_error, tracking_errors
+from usm_dyn.controllers.motion.aidc import AIDCGains
+from usm_dyn.controllers.motion.inverse_dynamics import InverseDynamicsGains
+from usm_dyn.controllers.motion.nrac import NRACGains
+from usm_dyn.controllers.motion.sta import STA, STAGains
+from usm_dyn.plant.state import euler_xyz, quaternion_from_euler_xyz, quaternion_to_rotation, rotation_to_quaternion
 
 
 def moderate_state(usm, rng):
@@ -207,7 +207,7 @@ def test_bad_gains_are_rejected_naming_the_gain(make, match):
 
 
 def test_gains_of_the_wrong_size_for_the_robot(thesis, gripper):
-    from usm_dyn.controllers.aidc import AIDC
+    from usm_dyn.controllers.motion.aidc import AIDC
 
     with pytest.raises(usm_dyn.ParameterError, match=r"K_D: expected a 15x15 matrix for this robot \(nv = 15\)"):
         AIDC(gripper, AIDCGains.thesis(8))

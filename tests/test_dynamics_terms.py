@@ -319,7 +319,7 @@ def test_crossflow_quadrature_converges_to_the_integral():
     errors = {}
     for nodes in (10, 40, 160):
         params = dataclasses.replace(base, hydro=dataclasses.replace(base.hydro, quadrature_nodes=nodes))
-        model = usm_dyn.UsmModel.from_chain(("L", ""), theta=[0, 0, 1.0, 0], params=params)
+        model = usm_dyn.from_chain(("L", ""), theta=[0, 0, 1.0, 0], params=params)
         x = model.layout.pack([0, 0, 0], [1, 0, 0, 0], [], zeta)
         errors[nodes] = np.abs(model.damping(x)[[1, 2, 4, 5]] - exact).max() / np.abs(exact).max()
     # Measured relative errors: 2.4e-4 (10 nodes), 1.1e-6 (40), 4.3e-9 (160),
@@ -335,10 +335,10 @@ def test_current_enters_through_relative_velocity(rng):
     current = np.array([0.3, -0.2, 0.4])
     p = rng.normal(size=4)
     p /= np.linalg.norm(p)
-    in_current = usm_dyn.UsmModel.from_chain(("L", ""), current=current)
-    still = usm_dyn.UsmModel.from_chain(("L", ""))
+    in_current = usm_dyn.from_chain(("L", ""), current=current)
+    still = usm_dyn.from_chain(("L", ""))
     L = still.layout
-    R = usm_dyn.state.quaternion_to_rotation(p)
+    R = usm_dyn.plant.state.quaternion_to_rotation(p)
     at_rest = L.pack([0, 0, 0], p, [], np.zeros(6))
     moving = L.pack([0, 0, 0], p, [], np.concatenate([R.T @ -current, np.zeros(3)]))
     np.testing.assert_allclose(in_current.damping(at_rest), still.damping(moving), rtol=1e-12, atol=1e-14)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import usm_dyn
-from usm_dyn.parameters import data_dir
-from usm_dyn.scenarios import get_scenario
+from usm_dyn.experiments.scenarios import get_scenario
+from usm_dyn.plant.parameters import data_dir
 
 
 @pytest.fixture(scope="module")
@@ -101,11 +101,11 @@ def test_bad_theta_and_current():
 
 def test_bad_chain():
     with pytest.raises(usm_dyn.ParameterError, match="3 links need 2 joint axes, got 1"):
-        usm_dyn.UsmModel.from_chain(("LSL", "y"))
+        usm_dyn.from_chain(("LSL", "y"))
     with pytest.raises(usm_dyn.ParameterError, match=r"unknown link kinds \['Q'\]"):
-        usm_dyn.UsmModel.from_chain(("LQ", "y"))
+        usm_dyn.from_chain(("LQ", "y"))
     with pytest.raises(usm_dyn.ParameterError, match="joint axes must be x, y or z"):
-        usm_dyn.UsmModel.from_chain(("LL", "w"))
+        usm_dyn.from_chain(("LL", "w"))
 
 
 def test_bad_link_index_is_not_an_index_error(thesis, x0):
@@ -151,7 +151,7 @@ def test_missing_or_corrupt_result_file(tmp_path):
 
 @pytest.fixture
 def good_toml():
-    from usm_dyn.parameters import data_dir
+    from usm_dyn.plant.parameters import data_dir
 
     return (data_dir() / "usm_params.toml").read_text()
 
@@ -172,7 +172,7 @@ def good_toml():
         "zero-length", "unknown-kind"])
 def test_bad_parameter_files_name_the_file_and_the_field(tmp_path, good_toml, edit, where):
     from usm_dyn.errors import ParameterError, ParameterFileError
-    from usm_dyn.parameters import load_parameters
+    from usm_dyn.plant.parameters import load_parameters
 
     path = tmp_path / "params.toml"
     text = edit(good_toml)
@@ -188,7 +188,7 @@ def test_a_custom_parameter_file_is_used(tmp_path, good_toml, rng):
     follows the file, and so does the parameter digest."""
     from conftest import random_state
 
-    from usm_dyn.parameters import load_parameters
+    from usm_dyn.plant.parameters import load_parameters
 
     path = tmp_path / "params.toml"
     path.write_text(good_toml.replace("rho = 1000.0", "rho = 1025.0"))

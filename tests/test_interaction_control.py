@@ -8,19 +8,24 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
-from usm_dyn.contact import EndEffectorMotion
-from usm_dyn.controllers.force import (
+from usm_dyn.controllers.interaction.force import (
     ConstantWrench,
     ForceGains,
     PositionForceControl,
     RateForceControl,
     WrenchProfile,
 )
-from usm_dyn.controllers.impedance import ImpedanceControl, ImpedanceGains, impedance_errors
-from usm_dyn.controllers.outer_loop import CommandFilter, CommandFilterGains, FilteredPose, InteractionFeedback
+from usm_dyn.controllers.interaction.impedance import ImpedanceControl, ImpedanceGains, impedance_errors
+from usm_dyn.controllers.interaction.outer_loop import (
+    CommandFilter,
+    CommandFilterGains,
+    FilteredPose,
+    InteractionFeedback,
+)
 from usm_dyn.errors import ParameterError
 from usm_dyn.ops import NUMPY
-from usm_dyn.state import rotation_from_euler_xyz
+from usm_dyn.plant.contact import EndEffectorMotion
+from usm_dyn.plant.state import rotation_from_euler_xyz
 
 
 def test_command_filter_step_response_is_the_triple_pole_closed_form():
@@ -168,7 +173,7 @@ def test_interaction_gains_are_validated():
 
 def test_ramp_reference_values():
     """Spec §6's roll ramp: 0 up to 10 s, linear to pi/4 at 70 s, then held."""
-    from usm_dyn.controllers.reference import RampReference
+    from usm_dyn.controllers.loop.reference import RampReference
 
     r = RampReference((0, 0, 0, np.pi / 4, 0, 0), 10.0, 70.0, before=(0.1, 0, 0, 0, 0, 0))
     np.testing.assert_array_equal(r(0.0), [0.1, 0, 0, 0, 0, 0])

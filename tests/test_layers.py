@@ -2,55 +2,64 @@
 
 The graph is read from the sources with :mod:`ast` (nothing is imported), so a
 lazy import inside a function counts as much as one at the top of a module.
+A layer is a set of package prefixes: ``usm_dyn.plant`` holds every module
+below ``usm_dyn/plant/``. The README's layer table is checked against
+:data:`LAYERS`.
 """
 
 from __future__ import annotations
 
 import ast
-import fnmatch
+import re
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: Where each installed package lives in the repository (pyproject's package-dir).
+#: Where each installed package tree lives in the repository (pyproject's package-dir).
 PACKAGE_DIRS = {"usm_dyn": "usm_dyn", "usm_dyn.controllers": "controllers", "usm_dyn.codegen": "codegen",
-                "usm_dyn.data": "urdf", "usm_dyn.sweep": "usm_dyn/sweep"}
+                "usm_dyn.data": "urdf"}
 
-#: The layers, lowest first: the modules in each, and the layers each may import
-#: (its own always). Nothing may import the CLI.
+CORE = ("usm_dyn.errors", "usm_dyn.version", "usm_dyn.ops", "usm_dyn.storage", "usm_dyn._compat")
+
+#: The layers, lowest first: their package prefixes, and the layers each may
+#: import (its own always). ``usm_dyn`` itself is the package's face (its
+#: ``__init__``), not a prefix of the others. Nothing may import the CLI.
 LAYERS: dict[str, tuple[tuple[str, ...], frozenset[str]]] = {
-    "model": (("usm_dyn.errors", "usm_dyn.version", "usm_dyn.data", "usm_dyn.ops", "usm_dyn.parameters",
-               "usm_dyn.state",
-               "usm_dyn.storage", "usm_dyn.hydrodynamics", "usm_dyn.urdf", "usm_dyn.model", "usm_dyn.observer",
-               "usm_dyn.progress", "usm_dyn.simulation", "usm_dyn.native_integration", "usm_dyn.contact",
-               "usm_dyn.sensor", "usm_dyn.scenarios", "usm_dyn.actuators", "usm_dyn.dynamic_parameters",
-               "usm_dyn.model_error"),
-              frozenset()),
-    "backends": (("usm_dyn.compiled", "usm_dyn.backends", "usm_dyn.rollout", "usm_dyn"), frozenset({"model"})),
-    "figures": (("usm_dyn.plotting",), frozenset({"model"})),
-    "peers": (("usm_dyn.mujoco_peer",), frozenset({"model"})),
-    "controllers": (("usm_dyn.controllers", "usm_dyn.controllers.*"), frozenset({"model", "backends", "figures"})),
-    "codegen": (("usm_dyn.codegen", "usm_dyn.codegen.*"), frozenset({"model", "backends", "controllers"})),
-    "viewer": (("usm_dyn.scene", "usm_dyn.viewer", "usm_dyn.screenshot"), frozenset({"model", "backends"})),
-    "runs": (("usm_dyn.scenario_runs", "usm_dyn.sweep", "usm_dyn.sweep.*"),
-             frozenset({"model", "backends", "figures", "controllers"})),
+    "core": (CORE, frozenset()),
+    "plant": (("usm_dyn.plant", "usm_dyn.data"), frozenset({"core"})),
+    "simulation": (("usm_dyn.simulation",), frozenset({"core", "plant"})),
+    "backends": (("usm_dyn.backends",), frozenset({"core", "plant"})),
+    "controllers": (("usm_dyn.controllers",), frozenset({"core", "plant", "simulation"})),
+    "codegen": (("usm_dyn.codegen",), frozenset({"core", "plant", "simulation", "controllers"})),
+    "api": (("usm_dyn.api", "usm_dyn"), frozenset({"core", "plant", "simulation", "backends", "codegen"})),
+    "viewer": (("usm_dyn.viewer",), frozenset({"core", "plant", "simulation", "api"})),
+    "experiments": (("usm_dyn.experiments",),
+                    frozenset({"core", "plant", "simulation", "backends", "controllers", "codegen", "api", "viewer"})),
     "cli": (("usm_dyn.cli", "usm_dyn.__main__"),
-            frozenset({"model", "backends", "figures", "controllers", "codegen", "viewer", "runs"})),
+            frozenset({"core", "plant", "simulation", "backends", "controllers", "codegen", "api", "viewer",
+                       "experiments"})),
 }
 
-#: The one upward import: the backends reach codegen's build, lazily, in
-#: ``usm_dyn.compiled._codegen`` alone.
-SEAMS = {("usm_dyn.compiled", "usm_dyn.codegen.build")}
+#: Imports that run upward on purpose: the deprecated doors that forward to
+#: the front one (each a lazy import inside a function).
+SHIMS = {("usm_dyn.backends", "usm_dyn.api")}
 
 
 def project_modules() -> dict[str, Path]:
-    """Every module of the installed package, by its import name."""
+    """Every module of the installed package, by its import name, subpackages included."""
     modules = {}
     for package, folder in PACKAGE_DIRS.items():
-        for path in sorted((ROOT / folder).glob("*.py")):
-            modules[package if path.stem == "__init__" else f"{package}.{path.stem}"] = path
+        base = ROOT / folder
+        for path in sorted(base.rglob("*.py")):
+            rel = path.relative_to(base).with_suffix("")
+            parts = [p for p in rel.parts if p != "__init__"]
+            if any(p in PACKAGE_DIRS.values() for p in parts[:1]) and package == "usm_dyn":
+                continue
+            if not all((base.joinpath(*rel.parts[:k]) / "__init__.py").exists() for k in range(1, len(rel.parts))):
+                continue  # not inside a package (e.g. codegen/example)
+            modules[".".join([package, *parts])] = path
     return modules
 
 
@@ -94,10 +103,15 @@ def imports_of(name: str, path: Path) -> list[tuple[str, bool]]:
 
 
 def layer_of(module: str) -> str:
-    for layer, (patterns, _) in LAYERS.items():
-        if any(fnmatch.fnmatchcase(module, p) for p in patterns):
-            return layer
-    raise AssertionError(f"{module} is in no layer of LAYERS: add it to the table")
+    """The layer of the longest prefix that holds ``module`` (``usm_dyn`` itself holds only itself)."""
+    best, length = None, -1
+    for layer, (prefixes, _) in LAYERS.items():
+        for p in prefixes:
+            if (module == p or (p != "usm_dyn" and module.startswith(p + "."))) and len(p) > length:
+                best, length = layer, len(p)
+    if best is None:
+        raise AssertionError(f"{module} is in no layer of LAYERS: add its package to the table")
+    return best
 
 
 def edges() -> list[tuple[str, str, bool]]:
@@ -105,9 +119,10 @@ def edges() -> list[tuple[str, str, bool]]:
             if target != name]
 
 
-def test_every_module_has_a_layer():
+def test_every_module_has_a_layer_and_subpackages_are_walked():
     for module in MODULES:
         layer_of(module)
+    assert "usm_dyn.controllers.motion.aidc" in MODULES and "usm_dyn.experiments.sweep.vary" in MODULES
 
 
 def test_layers_import_downward_only():
@@ -116,25 +131,18 @@ def test_layers_import_downward_only():
         a, b = layer_of(source), layer_of(target)
         if a != b and b not in LAYERS[a][1]:
             upward.append((source, target, lazy))
-    seams = {(s, t) for s, t, _ in upward} & SEAMS
-    assert {(s, t) for s, t, _ in upward} == seams, (
-        "upward imports (source, target, lazy): " + repr([u for u in upward if (u[0], u[1]) not in SEAMS]))
+    assert {(s, t) for s, t, _ in upward} <= SHIMS, (
+        "upward imports (source, target, lazy): " + repr([u for u in upward if (u[0], u[1]) not in SHIMS]))
     for source, target, lazy in upward:
-        assert lazy, f"the seam {source} -> {target} must stay a lazy import inside a function"
-
-
-def test_the_compiled_backend_reaches_codegen_only_through_its_seam():
-    """One import of codegen from below it, in one function."""
-    crossings = [(s, t) for s, t, _ in edges()
-                 if layer_of(t) == "codegen" and layer_of(s) not in ("codegen", "cli")]
-    assert crossings == sorted(SEAMS)  # one import statement, not one per use
+        assert lazy, f"the shim {source} -> {target} must stay a lazy import inside a function"
 
 
 def test_the_import_graph_has_no_cycle():
     """Depth-first search over every import, lazy ones included."""
     graph: dict[str, set[str]] = {m: set() for m in MODULES}
     for source, target, _ in edges():
-        graph[source].add(target)
+        if (source, target) not in SHIMS:  # a deprecated door runs only when it is called
+            graph[source].add(target)
     state: dict[str, int] = {}  # 1 on the stack, 2 done
 
     def visit(node, stack):
@@ -150,6 +158,33 @@ def test_the_import_graph_has_no_cycle():
     for module in sorted(graph):
         if module not in state:
             visit(module, [module])
+
+
+def test_every_subpackage_says_what_its_layer_is_and_may_import():
+    """Each ``__init__`` opens with a docstring that names its layer and what it may import."""
+    for module, path in MODULES.items():
+        if path.name != "__init__.py" or module in ("usm_dyn", "usm_dyn.data"):
+            continue
+        doc = ast.get_docstring(ast.parse(path.read_text())) or ""
+        assert re.search(r"^Layer:", doc, re.M), f"{path.relative_to(ROOT)}: no 'Layer:' line in its docstring"
+        assert "import" in doc.split("Layer:", 1)[1], f"{path.relative_to(ROOT)}: say what the layer may import"
+
+
+def test_the_readme_layer_table_is_this_table():
+    text = (ROOT / "README.md").read_text()
+    rows = re.findall(r"^\| `(\w+)` \| ([^|]+) \| ([^|]+) \|$", text, re.M)
+    table = {name: ({p.strip("` ") for p in prefixes.split(",")},
+                    {m.strip("` ") for m in may.split(",") if m.strip() not in ("", "nothing")})
+             for name, prefixes, may in rows}
+    expected = {name: (set(prefixes), set(may)) for name, (prefixes, may) in LAYERS.items()}
+    assert table == expected, "README.md's layer table differs from tests/test_layers.py's LAYERS"
+
+
+def test_module_docstrings_cite_no_issue_numbers():
+    """Users cannot see the issues: a module cites the spec section or a doc page."""
+    offenders = [str(path.relative_to(ROOT)) for path in MODULES.values()
+                 if re.search(r"\b[Ii]ssues? #?\d+", ast.get_docstring(ast.parse(path.read_text())) or "")]
+    assert not offenders
 
 
 def test_nothing_imports_the_repository_folders_as_top_level_packages():
@@ -170,10 +205,10 @@ def test_nothing_imports_the_repository_folders_as_top_level_packages():
 
 
 def test_the_layer_test_sees_an_upward_import(tmp_path, monkeypatch):
-    """The checker itself: a model module importing the viewer is reported."""
+    """The checker itself: a plant module importing the viewer is reported."""
     fake = tmp_path / "model.py"
     fake.write_text("import numpy\n\ndef f():\n    from usm_dyn.viewer import replay\n")
-    assert imports_of("usm_dyn.model", fake) == [("usm_dyn.viewer", True)]
-    monkeypatch.setitem(MODULES, "usm_dyn.model", fake)
+    assert imports_of("usm_dyn.plant.model", fake) == [("usm_dyn.viewer", True)]
+    monkeypatch.setitem(MODULES, "usm_dyn.plant.model", fake)
     with pytest.raises(AssertionError, match="usm_dyn.viewer"):
         test_layers_import_downward_only()

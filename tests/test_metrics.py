@@ -9,7 +9,7 @@ import io
 import numpy as np
 import pytest
 
-from usm_dyn.controllers.metrics import (
+from usm_dyn.experiments.metrics import (
     csv_table,
     markdown_table,
     run_metrics,
@@ -18,8 +18,8 @@ from usm_dyn.controllers.metrics import (
     write_tables,
     write_valve_tables,
 )
-from usm_dyn.simulation import SimulationResult
-from usm_dyn.state import StateLayout
+from usm_dyn.plant.state import StateLayout
+from usm_dyn.simulation.result import SimulationResult
 
 N_JOINTS = 8
 LAYOUT = StateLayout(N_JOINTS)

@@ -13,9 +13,9 @@ import pytest
 from conftest import random_state
 
 import usm_dyn
-from usm_dyn.controllers.scenario import thesis_motion
-from usm_dyn.model_error import ModelMismatch
-from usm_dyn.parameters import InertialOverride
+from usm_dyn.experiments.thesis_motion import thesis_motion
+from usm_dyn.plant.model_error import ModelMismatch
+from usm_dyn.plant.parameters import InertialOverride
 
 
 def test_the_payload_is_a_point_mass_at_the_end_effector(thesis, rng):

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 import usm_dyn
-from usm_dyn.controllers.aidc import AIDC, AIDCGains, lyapunov
-from usm_dyn.controllers.closed_loop import ClosedLoop
-from usm_dyn.controllers.inverse_dynamics import InverseDynamics, InverseDynamicsGains
-from usm_dyn.controllers.nrac import NRAC, NRACGains
-from usm_dyn.controllers.reference import StepReference
-from usm_dyn.controllers.scenario import SOLVERS, THESIS_TARGET, make_controller
-from usm_dyn.controllers.sta import STA, STAGains
-from usm_dyn.scenarios import state_with_ee_at, thesis_initial_joints
+from usm_dyn.controllers.loop.closed_loop import ClosedLoop
+from usm_dyn.controllers.loop.reference import StepReference
+from usm_dyn.controllers.motion.aidc import AIDC, AIDCGains, lyapunov
+from usm_dyn.controllers.motion.inverse_dynamics import InverseDynamics, InverseDynamicsGains
+from usm_dyn.controllers.motion.nrac import NRAC, NRACGains
+from usm_dyn.controllers.motion.sta import STA, STAGains
+from usm_dyn.experiments.thesis_motion import SOLVERS, THESIS_TARGET, make_controller
+from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
 
 
 @pytest.fixture(scope="module")

@@ -19,8 +19,8 @@ import pinocchio as pin
 import pytest
 
 import usm_dyn
-from usm_dyn.mujoco_peer import mujoco_model
-from usm_dyn.state import quaternion_to_rotation, random_state
+from usm_dyn.plant.mujoco_model import mujoco_model
+from usm_dyn.plant.state import quaternion_to_rotation, random_state
 
 
 @pytest.fixture(scope="module", params=["thesis", "gripper"])

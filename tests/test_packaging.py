@@ -58,7 +58,8 @@ def test_the_wheel_holds_only_usm_dyn_with_its_data(wheel):
         if top_level:  # setuptools writes it; it must agree
             assert zf.read(top_level[0]).decode().split() == ["usm_dyn"]
     for member in ("usm_dyn/py.typed", "usm_dyn/data/usm_params.toml", "usm_dyn/data/usm_thesis.urdf",
-                   "usm_dyn/data/usm_gripper.urdf", "usm_dyn/controllers/aidc.py", "usm_dyn/codegen/build.py"):
+                   "usm_dyn/data/usm_gripper.urdf", "usm_dyn/controllers/motion/aidc.py", "usm_dyn/codegen/build.py",
+                   "usm_dyn/codegen/compiler/fastcall.c", "usm_dyn/experiments/sweep/task.py"):
         assert member in names, f"{member} missing from the wheel"
 
 
@@ -91,8 +92,9 @@ def _in_venv(venv: Path, *args, cwd: Path, check: bool = True):
 
 def test_the_installed_package_comes_from_the_wheel_and_controllers_is_not_top_level(venv, tmp_path):
     py = venv / "bin" / "python"
-    where = _in_venv(venv, py, "-c", "import usm_dyn, usm_dyn.controllers.aidc as a, usm_dyn.codegen.build as b;"
-                     "print(usm_dyn.__file__); print(a.__file__); print(usm_dyn.parameters.data_dir())", cwd=tmp_path)
+    where = _in_venv(venv, py, "-c", "import usm_dyn, usm_dyn.controllers.motion.aidc as a, usm_dyn.codegen.build as b;"
+                     "print(usm_dyn.__file__); print(a.__file__); print(usm_dyn.plant.parameters.data_dir())",
+                     cwd=tmp_path)
     for line in where.stdout.split():
         assert Path(line).resolve().is_relative_to(venv.resolve()), f"{line} is not from the wheel's venv"
     for name in ("controllers", "codegen"):
@@ -114,7 +116,7 @@ def test_usm_runs_from_the_wheel(venv, tmp_path):
 def test_the_installed_codegen_hashes_its_own_sources(venv, tmp_path):
     """The cache key of the installed package equals the checkout's: the
     generator finds its sources by module, wherever it is installed."""
-    from usm_dyn.backends import load
+    from usm_dyn.api import load
     from usm_dyn.codegen.build import cache_key
 
     out = _in_venv(

@@ -6,9 +6,9 @@ import io
 
 import pytest
 
-from usm_dyn import progress
-from usm_dyn.cli import main
-from usm_dyn.progress import RunProgress
+from usm_dyn.cli.commands import main
+from usm_dyn.simulation import progress
+from usm_dyn.simulation.progress import RunProgress
 
 
 class Terminal(io.StringIO):

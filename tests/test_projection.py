@@ -8,10 +8,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from usm_dyn.controllers.aidc import DRAG_BOX, AIDCGains, lyapunov
+from usm_dyn.controllers.motion.aidc import DRAG_BOX, AIDCGains, lyapunov
 from usm_dyn.controllers.projection import ParameterBox, project_update
-from usm_dyn.controllers.scenario import thesis_motion
 from usm_dyn.errors import ParameterError
+from usm_dyn.experiments.thesis_motion import thesis_motion
 
 
 def test_projection_fades_only_outward_components_across_the_boundary_layer():
@@ -43,7 +43,7 @@ def test_the_projection_is_continuous_across_the_face_and_the_sign_of_the_update
 
 
 def test_the_same_projection_evaluates_casadi_expressions():
-    from usm_dyn.codegen.symbolic import CASADI
+    from usm_dyn.codegen.generators.symbolic import CASADI
 
     th, u = ca.SX.sym("th", 6), ca.SX.sym("u", 6)
     f = ca.Function("p", [th, u], [project_update(th, u, ca.DM.zeros(6), ca.DM.ones(6) * 1.2, ca.DM.ones(6) * 0.01,
@@ -124,8 +124,8 @@ def test_lyapunov_function_is_non_increasing_along_a_valve_run_once_the_valve_is
     from test_valve import FAST
 
     import usm_dyn
-    from usm_dyn.controllers.aidc import ValveAdaptation
-    from usm_dyn.controllers.valve import thesis_valve
+    from usm_dyn.controllers.motion.aidc import ValveAdaptation
+    from usm_dyn.experiments.thesis_valve import thesis_valve
 
     usm = usm_dyn.load("gripper")
     gains, valve = AIDCGains.thesis(9, projection=DRAG_BOX), ValveAdaptation(J_v=3.0)

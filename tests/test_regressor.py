@@ -15,8 +15,8 @@ import pytest
 from conftest import random_state
 
 import usm_dyn
-from usm_dyn.compiled import codegen_library
-from usm_dyn.dynamic_parameters import RIGID_NAMES
+from usm_dyn.codegen.build import load_library
+from usm_dyn.plant.dynamic_parameters import RIGID_NAMES
 
 
 def _inputs(usm, rng):
@@ -38,7 +38,7 @@ def _rigid_pinocchio(usm):
 def _generated_regressor(usm):
     """The regressor's generated C alone (its library, not the whole compiled
     model's: the gripper's model library is not otherwise built by the suite)."""
-    fn = codegen_library(usm, group="regressor").function("dynamics_regressor").bind(usm.current)
+    fn = load_library(usm, group="regressor").function("dynamics_regressor").bind(usm.current)
     return lambda x, zr, zrd: (fn(x, zr, zrd)[0], usm.parameter_layout.names)
 
 

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 import usm_dyn
-from usm_dyn.cli import main as cli_main
-from usm_dyn.scenarios import get_scenario, state_with_ee_at, thesis_initial_joints
-from usm_dyn.state import quaternion_rate, quaternion_to_rotation
+from usm_dyn.cli.commands import main as cli_main
+from usm_dyn.experiments.scenarios import get_scenario
+from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
+from usm_dyn.plant.state import quaternion_rate, quaternion_to_rotation
 
 
 def mechanical_energy(usm, result):
@@ -46,7 +47,7 @@ def test_single_link_heave_decays_as_closed_form():
     the centre of gravity, so it stays in heave and obeys
     ``(m + m_A) w_dot = -(k_L w + k_N |w| w)`` with
     ``k_L = rho pi r l C_dL v_ref`` and ``k_N = rho r C_dC l``."""
-    usm = usm_dyn.UsmModel.from_chain(("L", ""))
+    usm = usm_dyn.from_chain(("L", ""))
     kind, h, rho = usm.kinds[0], usm.hydro, usm.params.environment.rho
     r, l = kind.radius, kind.length
     m_e = kind.mass + rho * np.pi * r**2 * h.C_a * l
@@ -96,7 +97,7 @@ def test_integrated_quaternion_norm_follows_the_feedback_of_2_19(gamma):
     the norm, and the feedback of (2.19) makes n = |p|^2 obey
     ``n_dot = gamma (1 - n) n``, so ``n(t) = 1 / (1 + (1/n0 - 1) e^(-gamma t))``.
     With gamma = 0 the perturbation stays (it drifts with the integration error)."""
-    from usm_dyn.simulation import integrate
+    from usm_dyn.simulation.integrators import integrate
 
     usm = usm_dyn.load("thesis")
     x0 = get_scenario("passive").initial_state(usm)
@@ -206,7 +207,7 @@ def test_integrate_matches_solve_ivp_and_shows_observers_every_accepted_step(met
     ``on_step`` sees exactly ``solve_ivp``'s accepted steps, in order."""
     from scipy.integrate import solve_ivp
 
-    from usm_dyn.simulation import integrate
+    from usm_dyn.simulation.integrators import integrate
 
     def rhs(t, z):
         return np.array([z[1], -4.0 * z[0] - 0.3 * z[1] + (1.0 if t >= 0.7 else 0.0)])
@@ -231,7 +232,7 @@ def test_a_passive_body_drifts_with_the_current_at_the_linear_drag_time_constant
     ``tau = (m + rho pi r^2 C_a l) / (rho pi r l C_dL v_ref)``, and
     ``z = w_c (t - tau (1 - e^(-t/tau)))``; nothing else moves."""
     w_c = 0.2
-    usm = usm_dyn.UsmModel.from_chain(("L", ""), theta=[0.0, 0.0, 0.0, 0.1], current=[0.0, 0.0, w_c])
+    usm = usm_dyn.from_chain(("L", ""), theta=[0.0, 0.0, 0.0, 0.1], current=[0.0, 0.0, w_c])
     kind, h, rho = usm.kinds[0], usm.hydro, usm.params.environment.rho
     r, l = kind.radius, kind.length
     tau = (kind.mass + rho * np.pi * r**2 * h.C_a * l) / (rho * np.pi * r * l * 0.1 * h.v_ref)
@@ -278,7 +279,7 @@ def test_a_signal_inside_cvodes_interrupts_the_run_and_is_no_failed_integration(
     import casadi as ca
 
     from usm_dyn.errors import UsmError
-    from usm_dyn.native_integration import integrate_cvodes
+    from usm_dyn.simulation.native import integrate_cvodes
 
     z, p = ca.MX.sym("z", 2), ca.MX.sym("p", 1)
     oscillator = ca.Function("oscillator", [z, p], [ca.vertcat(z[1], -p[0] * z[0])])

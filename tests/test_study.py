@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import json
 
-from usm_dyn.controllers.actuation import Actuation
-from usm_dyn.controllers.study import StudyRun, load_run, run_study
-from usm_dyn.simulation import SimulationResult
+from usm_dyn.controllers.loop.actuation import Actuation
+from usm_dyn.experiments.studies.study import StudyRun, load_run, run_study
+from usm_dyn.simulation.result import SimulationResult
 
 
 def test_a_study_keeps_each_run_and_each_failure_and_resumes(tmp_path, capsys):

@@ -1,4 +1,4 @@
-"""Sweeps (``usm sweep``, :mod:`usm_dyn.sweep`) on real Dask processes: a
+"""Sweeps (``usm sweep``, :mod:`usm_dyn.experiments.sweep`) on real Dask processes: a
 ``dask scheduler`` and ``dask worker`` processes on 127.0.0.1 started and
 stopped here, and ``distributed.LocalCluster``. No mocks."""
 
@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 import usm_dyn
-from usm_dyn.cli import main
+from usm_dyn.cli.commands import main
 from usm_dyn.errors import UsmError
-from usm_dyn.scenario_runs import RunOptions
-from usm_dyn.sweep import (
+from usm_dyn.experiments.options import RunOptions
+from usm_dyn.experiments.sweep import (
     LocalEngine,
     SchedulerEngine,
     SerialEngine,
@@ -88,7 +88,7 @@ def test_grids_are_crossed_and_draws_repeat_per_point():
 
 
 def test_a_gain_scales_the_thesis_value():
-    from usm_dyn.controllers.scenario import thesis_gains
+    from usm_dyn.experiments.thesis_motion import thesis_gains
 
     d = SweepDefinition("thesis-motion", RunOptions(controller="aidc"), ("gain.K_D=scale:grid:0.5,2",))
     K_D = thesis_gains("aidc").K_D
@@ -191,7 +191,7 @@ class DaskProcesses:
         _wait_for(self.file.is_file, 60, "the scheduler file")
         self.address = json.loads(self.file.read_text())["address"]
         self.workers = [self._start(["worker", self.address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                                     "--preload", "usm_dyn.sweep.task", "--name", f"w{i}"], f"worker{i}")
+                                     "--preload", "usm_dyn.experiments.sweep.task", "--name", f"w{i}"], f"worker{i}")
                         for i in range(n_workers)]
         from distributed import Client
 
@@ -244,7 +244,7 @@ def test_serial_sweep_rows_are_the_samples_and_a_bad_one_fails_alone(serial_swee
     ok = [r for r in rows if r["status"] == "ok"]
     assert len(ok) == 4 and all(r["error"] == "" and 0 < r["rms_position_error_m"] < 0.05 for r in ok)
     # the row is the run's: its metrics recomputed from the kept npz, and its parameters
-    from usm_dyn.controllers.metrics import run_metrics
+    from usm_dyn.experiments.metrics import run_metrics
 
     for r in ok:
         run = usm_dyn.load_result(serial_sweep.out_dir / "runs" / f"{r['sample']:06d}-{r['sample_id']}.npz")
@@ -331,8 +331,8 @@ def test_resume_after_an_interrupted_sweep_runs_only_the_missing(serial_sweep, t
 
 def test_in_closed_loop_the_current_is_the_plants_alone():
     """The plant meets the current; the controller's model, exact or wrong, does not know it."""
-    from usm_dyn.controllers.scenario import plant_and_model
-    from usm_dyn.model_error import ModelMismatch
+    from usm_dyn.experiments.thesis_motion import plant_and_model
+    from usm_dyn.plant.model_error import ModelMismatch
 
     usm = usm_dyn.load("thesis")
     plant, model = plant_and_model(usm, None, (0.1, 0.0, -0.05))

@@ -10,8 +10,8 @@ import pytest
 import yourdfpy
 
 import usm_dyn
-from usm_dyn.parameters import ChainSpec, data_dir, load_parameters
-from usm_dyn.urdf import urdf_xml, variant_urdfs
+from usm_dyn.plant.parameters import ChainSpec, data_dir, load_parameters
+from usm_dyn.plant.urdf import urdf_xml, variant_urdfs
 
 
 def test_regression_guard_committed_urdfs_equal_the_generator():
@@ -86,9 +86,9 @@ def test_urdf_loads_with_free_flyer_and_parses_with_yourdfpy(variant):
 
 
 def test_generator_builds_other_chains_in_one_call():
-    one = usm_dyn.UsmModel.from_chain(("L", ""))
+    one = usm_dyn.from_chain(("L", ""))
     assert (one.n_links, one.nv, one.n_thrusters) == (1, 6, 2)
-    long = usm_dyn.UsmModel.from_chain(ChainSpec("LS" * 10 + "L", "yz" * 10))
+    long = usm_dyn.from_chain(ChainSpec("LS" * 10 + "L", "yz" * 10))
     assert (long.n_links, long.n_joints) == (21, 20)
     robot = yourdfpy.URDF.load(io.BytesIO(urdf_xml(ChainSpec("MSM", "zy")).encode()), load_meshes=False)
     assert {"link_0", "link_1", "link_2", "ee"} <= set(robot.link_map)

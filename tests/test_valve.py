@@ -14,11 +14,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from usm_dyn.controllers.force import ConstantWrench
-from usm_dyn.controllers.linearization import eigenvalues_at_rest
-from usm_dyn.controllers.reference import ReferenceFilterGains
-from usm_dyn.controllers.valve import ValveTask, thesis_valve, valve_loop
+from usm_dyn.controllers.interaction.force import ConstantWrench
+from usm_dyn.controllers.loop.linearization import eigenvalues_at_rest
+from usm_dyn.controllers.loop.reference import ReferenceFilterGains
 from usm_dyn.errors import ParameterError, VariantError
+from usm_dyn.experiments.thesis_valve import ValveTask, thesis_valve, valve_loop
 
 #: Compressed timeline: ramp 1-5 s, filter settling in ~3 s, the valve sticks at 2 s.
 FAST = ValveTask(
@@ -53,7 +53,7 @@ def test_ic_loop_goes_unstable_once_aidc_overestimates_linear_drag(C_dL_hat, uns
     """The cause of the IC run's oscillation (docs/thesis-valve.md): AIDC's
     linear drag estimate absorbs the valve's viscous moment, and past about
     1.55 (true 0.1) the IC loop has an unstable mode near 36 rad/s, even at rest."""
-    from usm_dyn.controllers.aidc import AIDC, AIDCGains
+    from usm_dyn.controllers.motion.aidc import AIDC, AIDCGains
 
     loop, x0 = valve_loop("ic")
     g = loop.controller.gains
@@ -70,7 +70,7 @@ def test_the_box_keeps_the_ic_loop_stable_where_the_drift_made_it_unstable():
     """With the projection, C_dL_hat stops at 1.2: the estimate the 100 s IC run
     ends with (docs/thesis-valve.md) leaves the IC loop stable at rest, where
     1.8 (the drift's) is not (test above)."""
-    from usm_dyn.controllers.aidc import AIDC, DRAG_BOX, AIDCGains
+    from usm_dyn.controllers.motion.aidc import AIDC, DRAG_BOX, AIDCGains
 
     loop, x0 = valve_loop("ic")
     assert loop.controller.gains.projection == DRAG_BOX
@@ -128,7 +128,7 @@ def test_locked_valve_ic_moment_builds_up():
 def test_loss_of_contact_runs_through():
     """The end-effector is pulled back 5 cm past the wall and returns: the
     wall force drops to zero and comes back without the integration failing."""
-    from usm_dyn.controllers.reference import RampReference
+    from usm_dyn.controllers.loop.reference import RampReference
 
     loop, x0 = valve_loop("ic", task=FAST)
     loop.reference = RampReference((-0.05, 0.0, 0.0, 0.0, 0.0, 0.0), 0.5, 1.5)
@@ -150,7 +150,7 @@ def test_sensor_noise_with_a_fixed_seed_is_reproducible():
 
 
 def test_npz_has_the_interaction_keys(tmp_path):
-    from usm_dyn.simulation import load_result
+    from usm_dyn.simulation.result import load_result
 
     run = thesis_valve("fc", task=FAST, t_final=0.2, dt_out=0.1, **SOLVER)
     back = load_result(run.save(tmp_path / "run.npz"))
@@ -170,14 +170,14 @@ def test_bad_valve_options_are_refused():
         ValveTask(fc_peak_moment=1e4).desired_wrench()
     with pytest.raises(ParameterError, match="fc_law: expected one of"):
         ValveTask(fc_law="pid")
-    from usm_dyn.contact import ValveParameters
+    from usm_dyn.plant.contact import ValveParameters
 
     with pytest.raises(ParameterError, match="k_lock"):
         ValveParameters(k_lock=-1.0)
 
 
 def test_cli_simulate_thesis_valve_writes_run_figures_and_table(tmp_path, capsys):
-    from usm_dyn.cli import main
+    from usm_dyn.cli.commands import main
 
     out = tmp_path / "run.npz"
     argv = ["simulate", "thesis-valve", "--controller", "fc", "--stuck", "--sensor-noise", "0.1", "--seed", "5",
@@ -199,7 +199,7 @@ def test_cli_simulate_thesis_valve_writes_run_figures_and_table(tmp_path, capsys
 
 
 def test_cli_valve_errors_are_one_line(capsys):
-    from usm_dyn.cli import main
+    from usm_dyn.cli.commands import main
 
     assert main(["simulate", "thesis-valve", "--controller", "sta"]) == 2
     assert "unknown controller 'sta' for thesis-valve; expected one of ['aidc', 'ic', 'fc']" in capsys.readouterr().err
@@ -220,8 +220,8 @@ def test_cli_valve_errors_are_one_line(capsys):
 
 
 def test_cli_lists_every_scenario_on_one_line(capsys):
-    from usm_dyn.cli import main
-    from usm_dyn.scenarios import SCENARIOS
+    from usm_dyn.cli.commands import main
+    from usm_dyn.experiments.scenarios import SCENARIOS
 
     assert main(["scenarios"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
@@ -234,7 +234,7 @@ def test_cli_valve_options_reach_the_loop(tmp_path, capsys):
     """--fc-law, --no-projection and --adapt-valve end up in the run's metadata."""
     import json
 
-    from usm_dyn.cli import main
+    from usm_dyn.cli.commands import main
 
     cases = {
         "position": (["--controller", "fc", "--fc-law", "position"],

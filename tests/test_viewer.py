@@ -19,10 +19,11 @@ from conftest import random_state
 from scipy.spatial.transform import Rotation
 
 import usm_dyn
-from usm_dyn import cli
+from usm_dyn.cli import commands as cli
 from usm_dyn.errors import ParameterError, ResultFileError, UsmError
-from usm_dyn.scenarios import get_scenario
-from usm_dyn.scene import (
+from usm_dyn.experiments.scenarios import get_scenario
+from usm_dyn.simulation.result import SimulationResult
+from usm_dyn.viewer.scene import (
     EE,
     EE_REFERENCE,
     THRUSTERS,
@@ -33,7 +34,6 @@ from usm_dyn.scene import (
     frame_indices,
     run_frames,
 )
-from usm_dyn.simulation import SimulationResult
 
 
 @pytest.fixture
@@ -169,7 +169,7 @@ def _commands(page: str) -> list[dict]:
 
 
 def test_html_export_holds_the_scene_and_the_whole_animation(passive_run, tmp_path):
-    from usm_dyn.viewer import export_html
+    from usm_dyn.viewer.meshcat_viewer import export_html
 
     path = export_html(passive_run, tmp_path / "replay.html", SceneStyle(max_fps=25.0))
     page = path.read_text()
@@ -198,7 +198,7 @@ def test_html_export_holds_the_scene_and_the_whole_animation(passive_run, tmp_pa
 def test_replay_serves_the_run_and_stops_its_server(passive_run, viewers):
     import urllib.request
 
-    from usm_dyn.viewer import replay
+    from usm_dyn.viewer.meshcat_viewer import replay
 
     server = viewers(replay(passive_run, open_browser=False))
     assert server.running() and server.url.startswith("http://127.0.0.1:")
@@ -245,7 +245,7 @@ def test_usm_view_writes_the_html_and_serves_without_it(passive_run, tmp_path, c
 
 
 def test_simulate_view_streams_the_run_then_serves_its_replay(tmp_path, capsys, monkeypatch):
-    from usm_dyn import viewer as viewer_module
+    from usm_dyn.viewer import meshcat_viewer as viewer_module
 
     seen, served = [], []
     original = viewer_module.LiveView.update
@@ -268,7 +268,7 @@ def test_simulate_view_streams_the_run_then_serves_its_replay(tmp_path, capsys, 
 
 
 def test_live_arrows_are_scaled_to_the_largest_thrust_so_far(thesis, x0, viewers):
-    from usm_dyn.viewer import LiveView
+    from usm_dyn.viewer.meshcat_viewer import LiveView
 
     live = viewers(LiveView(thesis, SceneStyle(arrow_length=0.5, live_min_thrust=1.0), open_browser=False))
     u = np.zeros(thesis.n_thrusters)

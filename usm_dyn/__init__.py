@@ -11,7 +11,9 @@ and in ``shared/spec/usm-model.md``, which this package implements.
 Heavy optional parts (meshcat viewer, plotting) are imported on use only.
 """
 
-from usm_dyn.backends import BACKENDS, from_chain, load, variants
+from usm_dyn import _compat
+from usm_dyn.api import from_chain, load, variants
+from usm_dyn.backends import BACKENDS
 from usm_dyn.errors import (
     CodegenError,
     ModelError,
@@ -23,12 +25,16 @@ from usm_dyn.errors import (
     VariantError,
     ViewerError,
 )
-from usm_dyn.model import UsmModel
-from usm_dyn.parameters import THETA_NAMES, ChainSpec, HydroParams, load_parameters
-from usm_dyn.rollout import rollout
-from usm_dyn.simulation import SimulationResult, load_result, simulate
-from usm_dyn.state import StateLayout
+from usm_dyn.plant.model import UsmModel
+from usm_dyn.plant.parameters import THETA_NAMES, ChainSpec, HydroParams, load_parameters
+from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
+from usm_dyn.plant.state import StateLayout
+from usm_dyn.simulation.open_loop import simulate
+from usm_dyn.simulation.result import SimulationResult, load_result
+from usm_dyn.simulation.rollout import rollout
 from usm_dyn.version import __version__
+
+_compat.install()
 
 __all__ = [
     "BACKENDS",
@@ -54,5 +60,7 @@ __all__ = [
     "load_result",
     "rollout",
     "simulate",
+    "state_with_ee_at",
+    "thesis_initial_joints",
     "variants",
 ]

@@ -4,7 +4,7 @@ Every model term and control law that the compiled backend also evaluates
 (the drag formulas, the tracking errors, the controllers, the projection, the
 outer loops, the contact and the sensor) takes an ``ops`` argument and uses
 only these operations on its arrays. :data:`NUMPY` evaluates them with numpy;
-:data:`usm_dyn.codegen.symbolic.CASADI` with casadi expressions, from which
+:data:`usm_dyn.codegen.generators.symbolic.CASADI` with casadi expressions, from which
 the C is generated. No law has a second, hand-written copy for the compiled
 path.
 

@@ -1,5 +1,5 @@
 /* Checks the generated USM functions against reference values computed by
- * the numpy backend (reference_thesis.txt, written by `python -m usm_dyn.codegen.reference`).
+ * the numpy backend (reference_thesis.txt, written by `python -m usm_dyn.experiments.c_example`).
  *
  * It is also the smallest example of calling a generated function:
  *   1. ask the function for its work sizes (<f>_work),

@@ -1,0 +1,167 @@
+"""The codegen cache: one folder per key, built once under a lock, checked before it is trusted.
+
+An entry holds the generated sources, ``manifest.json``, the compiled
+``libusm.so`` and ``checksums.json``. It is built into a temporary folder
+that is renamed into place, under an exclusive ``flock`` per key, so that
+processes that need one entry at once compile it once, and an interrupted
+build never leaves a partial entry. An entry whose checksums do not match is
+moved aside and rebuilt.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from usm_dyn.codegen.compiler.toolchain import compiler
+from usm_dyn.errors import CodegenError
+from usm_dyn.storage import write_text_atomic
+
+#: Flags every generated file must compile with (embedded C99, libm only: ``codegen/README.md``).
+CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
+
+
+def cflags(group: str) -> tuple[str, ...]:
+    """The compiler flags of a function group's library (:data:`CFLAGS`; -O1 for
+    ``derivatives`` and every loop's Jacobian, see above)."""
+    o1 = group == "derivatives" or group.endswith("_loop_jacobian")
+    return tuple("-O1" if f == "-O2" and o1 else f for f in CFLAGS)
+
+
+def compile_shared(src: Path, lib: Path, flags: tuple[str, ...] = CFLAGS) -> None:
+    """Compile ``src`` into the shared library ``lib`` with ``flags`` (default :data:`CFLAGS`)."""
+    cmd = compiler() + list(flags) + ["-fPIC", "-shared", str(src), "-o", str(lib), "-lm"]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise CodegenError(f"compiling {src} failed: {exc}") from exc
+    if proc.returncode != 0:
+        raise CodegenError(f"compiling {src} failed ({' '.join(cmd)}):\n{proc.stderr[-2000:]}")
+
+
+@dataclass(frozen=True)
+class BuiltLibrary:
+    """A generated and compiled library in the cache."""
+
+    path: Path  # the shared object
+    manifest: dict
+    built: bool = False  # whether this call generated and compiled it (False: found in the cache)
+
+
+#: The cache's folder of build locks, one file per entry (:func:`_entry_lock`).
+LOCKS = ".locks"
+
+
+#: The file of a cache entry that records the SHA-256 of its manifest and library.
+CHECKSUMS = "checksums.json"
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _valid_entry(entry: Path, key: str) -> dict | None:
+    """The manifest of a complete, unaltered cache entry, else None.
+
+    An entry is trusted only if its checksums file matches the manifest and the
+    library byte for byte: a truncated library would crash the process when
+    loaded (SIGBUS), and altered work sizes in the manifest would make the
+    binding's buffers too small.
+    """
+    try:
+        sums = json.loads((entry / CHECKSUMS).read_text())
+        manifest_text = (entry / "manifest.json").read_text()
+        manifest_sum = hashlib.sha256(manifest_text.encode()).hexdigest()
+        if not isinstance(sums, dict) or sums.get("manifest.json") != manifest_sum \
+                or sums.get("libusm.so") != _sha256(entry / "libusm.so"):
+            return None
+        manifest = json.loads(manifest_text)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(manifest, dict) or manifest.get("cache_key") != key \
+            or not isinstance(manifest.get("functions"), list):
+        return None
+    return manifest
+
+
+def _build_entry(root: Path, key: str, build_into: Callable[[Path], None]) -> None:
+    """``build_into`` a temporary folder, checksum it, then rename it to the entry."""
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=root))
+    except OSError as exc:
+        raise CodegenError(f"cannot write the codegen cache {root}: {exc}") from exc
+    try:
+        build_into(tmp)
+        write_text_atomic(tmp / CHECKSUMS, json.dumps({"manifest.json": _sha256(tmp / "manifest.json"),
+                                                       "libusm.so": _sha256(tmp / "libusm.so")}, indent=2) + "\n")
+        try:
+            os.rename(tmp, root / key)
+        except OSError:  # another process finished first; its entry is checked by the caller
+            if not (root / key).exists():
+                raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def ensure_library(root: Path, key: str, build_into: Callable[[Path], None]) -> BuiltLibrary:
+    """The entry ``key`` of the cache ``root``, made on a miss by ``build_into(folder)``, which
+    writes ``manifest.json`` and compiles ``libusm.so`` into the (temporary) folder it is given.
+
+    A miss takes the entry's lock (:func:`_entry_lock`), so that processes
+    that need the same entry at once (Dask workers, parallel studies) compile
+    it once: the first builds, the others wait and then find it. The build
+    happens in a temporary folder that is renamed into place, so an
+    interrupted build never leaves a partial entry. An entry that is
+    incomplete or altered (its checksums do not match) is moved aside and
+    rebuilt.
+    """
+    entry = root / key
+    manifest = _valid_entry(entry, key) if entry.exists() else None
+    if manifest is not None:  # the usual case: no lock needed to read a finished entry
+        return BuiltLibrary(entry / "libusm.so", manifest)
+    compiler()  # fail early, before anything is written to the cache
+    with _entry_lock(root, key):
+        if entry.exists():
+            manifest = _valid_entry(entry, key)
+            if manifest is not None:  # another process built it while this one waited
+                return BuiltLibrary(entry / "libusm.so", manifest)
+            # Corrupt: move it out of the way atomically, then build a fresh one.
+            aside = root / f".{key}.corrupt.{os.getpid()}"
+            try:
+                os.rename(entry, aside)
+            except OSError:
+                pass
+            shutil.rmtree(aside, ignore_errors=True)
+        _build_entry(root, key, build_into)
+        manifest = _valid_entry(entry, key)
+    if manifest is None:
+        raise CodegenError(f"codegen cache entry {entry} is still incomplete after a rebuild")
+    return BuiltLibrary(entry / "libusm.so", manifest, built=True)
+
+
+@contextlib.contextmanager
+def _entry_lock(root: Path, key: str):
+    """An exclusive lock on building the cache entry ``key``, across processes
+    (``flock`` on ``<root>/.locks/<key>``; released when the process exits,
+    however it exits)."""
+    try:
+        (root / LOCKS).mkdir(parents=True, exist_ok=True)
+        handle = open(root / LOCKS / key, "a+")
+    except OSError as exc:
+        raise CodegenError(f"cannot write the codegen cache {root}: {exc}") from exc
+    with handle:
+        fcntl.flock(handle.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)

@@ -1,0 +1,205 @@
+"""Outer (interaction) loops around the motion loop, thesis figures 5.2-5.3.
+
+An outer loop turns what it is given (the filtered pose reference, the
+measured wrench) into the end-effector pose ``eta_ee_d`` that the inner loop
+(IK, motion controller, allocation; thesis fig. 3.4) tracks.
+
+**Why a command filter.** The inner loop needs ``eta_ee_d_dot`` for the IK
+and ``eta_ee_d_ddot`` for ``zeta_d_dot``. The impedance law (5.2) is
+algebraic in the *actual* pose and velocity, so its first derivative holds
+the end-effector acceleration and its second the jerk: differentiating it
+directly makes an algebraic loop through the plant. Here the law's output
+``u`` drives a critically damped third-order filter::
+
+    c''' = w_c^3 (u - c) - 3 w_c^2 c' - 3 w_c c''
+
+whose states ``(c, c', c'')`` are the inner loop's ``(eta_ee_d,
+eta_ee_d_dot, eta_ee_d_ddot)``: exact derivatives of one smooth signal.
+With relative degree three the inner loop's whole input is state, so the law
+is evaluated once per instant, after the plant, and may use what only the
+plant evaluation gives (the true wrench, the sensor rate). As ``w_c`` grows
+it tends to (5.2) differentiated, as the thesis's Simulink derivative block
+computed it; its cost is a lag of ``3 / w_c``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from functools import cached_property
+from typing import ClassVar
+
+import numpy as np
+
+from usm_dyn.ops import NUMPY, Ops
+from usm_dyn.plant.contact import EndEffectorMotion
+from usm_dyn.plant.parameters import positive_number
+
+
+@dataclass(frozen=True)
+class FilteredPose:
+    """The reference filter's output (thesis 3.1): pose, rate, acceleration
+    ``[m, rad; m/s, rad/s; m/s^2, rad/s^2]``, Euler angles XYZ."""
+
+    eta: np.ndarray
+    eta_dot: np.ndarray
+    eta_ddot: np.ndarray
+
+
+@dataclass(frozen=True)
+class InteractionFeedback:
+    """What an outer loop measures at one instant.
+
+    Attributes:
+        motion: End-effector pose and twist (inertial frame).
+        h_m: Measured wrench ``h_ee_m`` [N, N m] (the sensor's filter state).
+        h_m_dot: Its time derivative [N/s, N m/s].
+    """
+
+    motion: EndEffectorMotion
+    h_m: np.ndarray
+    h_m_dot: np.ndarray
+
+
+@dataclass(frozen=True)
+class CommandFilterGains:
+    """Attributes:
+    bandwidth: ``w_c`` of the command filter [rad/s]. Default 10 rad/s: 25
+        times faster than the reference filter (3.1) and a lag of 0.3 s;
+        ``docs/thesis-valve.md`` shows the results change by less than
+        its stated amount from 10 to 20 rad/s.
+    """
+
+    bandwidth: float = 10.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "bandwidth", positive_number("command filter bandwidth [rad/s]", self.bandwidth))
+
+
+def command_filter_rates(w, s, u, ops: Ops = NUMPY):
+    """The rate of the filter state ``s = (c, c', c'')`` driven by ``u`` at
+    bandwidth ``w`` [rad/s] (see the module docstring), for numpy or casadi."""
+    c, c1, c2 = s[:6], s[6:12], s[12:18]
+    return ops.concat([c1, c2, w**3 * (u - c) - 3 * w**2 * c1 - 3 * w * c2])
+
+
+class CommandFilter:
+    """The third-order filter of this module on the 6 pose coordinates; 18 states ``(c, c', c'')``."""
+
+    n_states = 18
+
+    def __init__(self, gains: CommandFilterGains | None = None):
+        self.gains = gains or CommandFilterGains()
+
+    @staticmethod
+    def outputs(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(c, c', c'')`` from the filter state."""
+        return s[:6], s[6:12], s[12:18]
+
+    def rates(self, s: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return command_filter_rates(self.gains.bandwidth, s, u)
+
+    @staticmethod
+    def initial_state(c0: np.ndarray) -> np.ndarray:
+        """At rest at ``c0``."""
+        return np.concatenate([c0, np.zeros(12)])
+
+
+class OuterLoop(ABC):
+    """An interaction controller: a law whose output ``u`` (a pose) reaches
+    the inner loop through the :class:`CommandFilter`.
+
+    The law is written once, in :meth:`law_expression`, against
+    :mod:`usm_dyn.ops` and a dictionary of its parameters
+    (:meth:`parameters`) and of its time-dependent inputs (:meth:`exogenous`):
+    numpy evaluates it here, and the generated closed loop with casadi
+    (:mod:`usm_dyn.codegen.generators.closed_loop`).
+
+    State layout: ``[law states, command filter (18)]``.
+    """
+
+    #: Command-line name.
+    name: ClassVar[str]
+    #: Human-readable name.
+    label: ClassVar[str]
+    #: Number of the law's own states.
+    n_law_states: ClassVar[int]
+
+    def __init__(self, command_filter: CommandFilterGains | None = None):
+        self.command_filter = CommandFilter(command_filter)
+
+    @property
+    def n_states(self) -> int:
+        return self.n_law_states + CommandFilter.n_states
+
+    def initial_state(self, eta_ee0: np.ndarray) -> np.ndarray:
+        """Bumpless start at the end-effector pose ``eta_ee0``: the law's
+        output and the filter both start there."""
+        return np.concatenate([self.initial_law_state(eta_ee0), CommandFilter.initial_state(eta_ee0)])
+
+    def command(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(eta_ee_d, eta_ee_d_dot, eta_ee_d_ddot)`` for the inner loop, from the state alone."""
+        return CommandFilter.outputs(s[self.n_law_states:])
+
+    def rates(self, t: float, s: np.ndarray, ref: FilteredPose, fb: InteractionFeedback):
+        """``(s_dot, signals)`` once the plant has been evaluated."""
+        return self.rates_expression(self.parameters(), s, ref, fb, self.exogenous(t), NUMPY)
+
+    @classmethod
+    def rates_expression(cls, p: dict, s, ref: FilteredPose, fb: InteractionFeedback, exo: dict, ops: Ops):
+        """``(s_dot, signals)`` of the law and the command filter, for numpy or casadi."""
+        law = s[: cls.n_law_states]
+        u, law_dot, signals = cls.law_expression(p, law, ref, fb, exo, ops)
+        signals["eta_ee_outer"] = u
+        return ops.concat([law_dot, command_filter_rates(p["w_c"], s[cls.n_law_states:], u, ops)]), signals
+
+    def law(self, t: float, law_state: np.ndarray, ref: FilteredPose, fb: InteractionFeedback):
+        """``(u, law_state_dot, signals)``: the output pose [m, rad] (6,) at time ``t`` [s]."""
+        return self.law_expression(self.parameters(), law_state, ref, fb, self.exogenous(t), NUMPY)
+
+    def parameters(self) -> dict:
+        """The numbers the law reads, by name (the generated loop's inputs):
+        the command filter's bandwidth ``w_c`` and the law's gains (made once:
+        the gains are frozen, and this runs at every evaluation)."""
+        return self._parameters
+
+    @cached_property
+    def _parameters(self) -> dict:
+        return {"w_c": np.array(self.command_filter.gains.bandwidth), **self.law_parameters()}
+
+    def exogenous(self, t: float) -> dict:
+        """The law's inputs that depend on time alone (e.g. a desired wrench) at ``t`` [s]."""
+        return {}
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        """Times at which the law's inputs change discontinuously [s]."""
+        return ()
+
+    @property
+    def key(self) -> str:
+        """The law's part of a generated loop's name (:mod:`usm_dyn.codegen.generators.closed_loop`)."""
+        return self.name
+
+    @property
+    def piecewise_constant_inputs(self) -> bool:
+        """Whether :meth:`exogenous` is constant between breakpoints."""
+        return True
+
+    @abstractmethod
+    def initial_law_state(self, eta_ee0: np.ndarray) -> np.ndarray:
+        """The law's states at t = 0 such that its output is ``eta_ee0``."""
+
+    @abstractmethod
+    def law_parameters(self) -> dict:
+        """The law's gains, by name, as float arrays."""
+
+    @classmethod
+    @abstractmethod
+    def law_expression(cls, p: dict, law_state, ref: FilteredPose, fb: InteractionFeedback, exo: dict, ops: Ops):
+        """``(u, law_state_dot, signals)`` from the parameters ``p``, the
+        time-dependent inputs ``exo`` and ``ops`` (numpy or casadi)."""
+
+    @abstractmethod
+    def describe(self) -> dict:
+        """JSON-ready gains."""

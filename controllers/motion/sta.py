@@ -1,0 +1,92 @@
+"""Super-twisting algorithm with adaptive gains (STA), thesis (4.33)-(4.44).
+
+Sliding surface ``s = y_tilde + lambda zeta_tilde`` (4.33). Per component::
+
+    u_ST,i = -alpha_i |s_i|^(1/2) sgn(s_i) + v_i,   v_i_dot = -beta_i / 2 sgn(s_i)   (4.39)
+    alpha_i_dot = omega sqrt(gamma / 2) if |s_i| > alpha_m else 0                  (4.41)
+    beta_i = 2 epsilon alpha_i + lambda + 4 epsilon^2                               (4.40)
+
+and ``tau = M (zeta_d_dot + lambda^-1 (y_tilde_dot - u_ST)) + C zeta + g``
+(4.44): the damping is left to the super-twisting terms.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from usm_dyn.controllers.base import Controller, ControlOutput
+from usm_dyn.plant.parameters import positive_number
+
+
+@dataclass(frozen=True)
+class STAGains:
+    """Gains of thesis (4.91) and the choices spec §7 leaves to us.
+
+    Attributes:
+        lambda_: lambda > 0 of the surface (4.33) and of beta (4.40) [s]
+            (spec §7: one value for both). Thesis: 15.
+        gamma: gamma_1 > 0 of (4.40) [-]. Thesis: 1.
+        omega: omega_1 > 0 of (4.40) [1/s]. Thesis: 0.5.
+        epsilon: epsilon > 0 of (4.40) [-]. Thesis: 1, kept although (4.68)
+            would give 0.5 for equal omegas and gammas (spec §7).
+        alpha_m: Boundary of (4.41): alpha grows only while |s_i| > alpha_m. Thesis: 0.02.
+        alpha0: alpha_i(0), not printed in the thesis (spec §7). Our choice:
+            1.0, so that beta(0) = 2 + 15 + 4 = 21 already dominates the
+            disturbance when the reference starts (chosen by simulation,
+            recorded in docs/thesis-motion.md).
+    """
+
+    lambda_: float = 15.0
+    gamma: float = 1.0
+    omega: float = 0.5
+    epsilon: float = 1.0
+    alpha_m: float = 0.02
+    alpha0: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("lambda_", "gamma", "omega", "epsilon", "alpha_m"):
+            positive_number(name, getattr(self, name))
+        positive_number("alpha0", self.alpha0, allow_zero=True)
+
+    def check_for(self, nv: int) -> None:
+        """Scalar gains fit any robot."""
+
+    @property
+    def alpha_rate(self) -> float:
+        """``omega sqrt(gamma / 2)`` [1/s]."""
+        return self.omega * np.sqrt(self.gamma / 2)
+
+
+class STA(Controller):
+    """Super-twisting algorithm with adaptive gains, thesis (4.39)-(4.44)."""
+
+    name = "sta"
+    label = "Adaptive super-twisting (STA)"
+    loop = "sta_loop"
+
+    @classmethod
+    def with_thesis_gains(cls, usm):
+        return cls(usm, STAGains())
+
+    def initial_state(self) -> np.ndarray:
+        nv = self.usm.nv
+        return np.concatenate([np.zeros(nv), np.full(nv, self.gains.alpha0)])
+
+    def law_parameters(self) -> dict[str, np.ndarray]:
+        g = self.gains
+        return {"lambda": g.lambda_, "epsilon": g.epsilon, "alpha_m": g.alpha_m, "alpha_rate": float(g.alpha_rate)}
+
+    def law(self, model, x, errors, xc, p, ops):
+        e, nv, lam, eps = errors, self.usm.nv, p["lambda"], p["epsilon"]
+        v, alpha = xc[:nv], xc[nv:]
+        s = e.y_tilde + lam * e.zeta_tilde
+        sgn = ops.sign(s)
+        beta = 2 * eps * alpha + lam + 4 * eps * eps  # (4.40)
+        u_st = -alpha * ops.sqrt(ops.abs(s)) * sgn + v
+        alpha_dot = p["alpha_rate"] * (ops.abs(s) > p["alpha_m"])  # (4.41)
+        # M a + C zeta + g (4.44): the inverse dynamics at zeta_r = zeta.
+        tau = model.inverse_dynamics(x, x[self.usm.layout.zeta], e.zeta_d_star_dot + (e.y_tilde_dot - u_st) / lam)
+        xc_dot = ops.concat([-0.5 * beta * sgn, alpha_dot])
+        return ControlOutput(tau=tau, xc_dot=xc_dot, s=s, signals={"alpha": alpha, "beta": beta, "u_ST": u_st})

@@ -1,0 +1,206 @@
+"""A sweep's definition, and its samples drawn up front from one seed.
+
+The samples of a definition are a function of the definition alone: the
+same seed gives the same parameters in the same order, whatever engine then
+runs them. A sample's identity (``sample_id``) is a hash of its full
+parameter set: the scenario and every option of its run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from usm_dyn.errors import ParameterError
+from usm_dyn.experiments.options import RunOptions
+from usm_dyn.experiments.runs import check_run, metric_names
+from usm_dyn.experiments.sweep.vary import Vary, VaryError, parse_vary, resolve
+
+#: Characters of the SHA-256 kept as a sample's id (64 bits).
+ID_LENGTH = 16
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One run of a sweep.
+
+    Attributes:
+        index: Its place in draw order (0, 1, ...).
+        sample_id: Hash of ``scenario`` and ``options``.
+        scenario: The scenario it runs.
+        options: Its :class:`~usm_dyn.experiments.options.RunOptions`, as JSON-ready values.
+        columns: The varied values by table column (a factor for ``scale:``).
+    """
+
+    index: int
+    sample_id: str
+    scenario: str
+    options: dict
+    columns: dict
+
+    def run_options(self) -> RunOptions:
+        return RunOptions.from_mapping(self.options)
+
+
+def sample_id(scenario: str, options: dict) -> str:
+    """The hash of a full parameter set (canonical JSON, SHA-256)."""
+    text = json.dumps({"scenario": scenario, "options": options}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:ID_LENGTH]
+
+
+@dataclass(frozen=True)
+class SweepDefinition:
+    """What a sweep runs.
+
+    Attributes:
+        scenario: ``thesis-motion`` or ``thesis-valve`` (the scenarios with a
+            summary table).
+        fixed: The options every sample shares (``usm simulate``'s).
+        vary: What varies (:func:`~usm_dyn.experiments.sweep.vary.parse_vary`; strings are parsed).
+        samples: Random draws per grid point; needed with a random ``vary``,
+            and none without one (the grid alone gives the samples).
+        seed: Seed of the draws.
+    """
+
+    scenario: str
+    fixed: RunOptions = field(default_factory=RunOptions)
+    vary: tuple[Vary, ...] = ()
+    samples: int | None = None
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.fixed, dict):
+            object.__setattr__(self, "fixed", RunOptions.from_mapping(self.fixed))
+        if not isinstance(self.fixed, RunOptions):
+            raise ParameterError(f"fixed: expected RunOptions or a mapping, got {type(self.fixed).__name__}")
+        vary = tuple(parse_vary(v) if isinstance(v, str) else v for v in self.vary)
+        if not all(isinstance(v, Vary) for v in vary):
+            raise ParameterError("vary: expected Vary objects or NAME=SPEC strings")
+        object.__setattr__(self, "vary", vary)
+        metric_names(self.scenario)  # a scenario without a summary table cannot be swept
+        names = [v.name for v in vary]
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        if repeated:
+            raise VaryError(f"--vary: {repeated} varied twice")
+        for v in vary:
+            if not v.is_gain and getattr(self.fixed, v.parameter.option) not in (None, False) and not v.scale:
+                raise VaryError(f"--vary {v.text}: {v.name} is also fixed; give it one way")
+        gains = [v for v in vary if v.is_gain]
+        if gains:
+            if self.scenario != "thesis-motion":
+                raise VaryError(f"--vary {gains[0].text}: gains vary in thesis-motion only")
+            if "controller" in names:
+                raise VaryError("--vary: gains need one controller; the controller cannot vary with them")
+            if self.fixed.gains:
+                raise VaryError("--vary gain.*: the fixed options already replace gains")
+        if not isinstance(self.seed, (int, np.integer)) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ParameterError(f"seed: expected an integer >= 0, got {self.seed!r}")
+        random = any(v.random for v in vary)
+        if random and self.samples is None:
+            raise VaryError("--samples: needed with a random --vary (the number of draws)")
+        if self.samples is not None:
+            if not isinstance(self.samples, (int, np.integer)) or isinstance(self.samples, bool) or self.samples < 1:
+                raise ParameterError(f"--samples: expected an integer >= 1, got {self.samples!r}")
+            if not random and self.samples != 1:
+                raise VaryError(f"--samples {self.samples}: applies to random draws; with grids alone the grid "
+                                f"gives the samples ({self.grid_size()})")
+        if not vary:
+            raise VaryError("--vary: nothing varies; a sweep needs at least one --vary")
+
+    def grid_size(self) -> int:
+        return int(np.prod([len(v.dist.values()) for v in self.vary if not v.random], dtype=int))
+
+    def size(self) -> int:
+        """The number of samples: grid points times draws."""
+        return self.grid_size() * (self.samples or 1)
+
+    def to_dict(self) -> dict:
+        """The definition as JSON (``sweep.json``): what ``--resume`` must match."""
+        return {"scenario": self.scenario, "fixed": self.fixed.to_dict(), "vary": [v.text for v in self.vary],
+                "samples": self.samples, "seed": int(self.seed)}
+
+    def _bases(self) -> dict[str, Any]:
+        """The base values of the scaled parameters: the fixed option, else the default."""
+        bases = {}
+        for v in self.vary:
+            if not v.scale:
+                continue
+            if v.is_gain:
+                from usm_dyn.experiments.thesis_motion import thesis_gains
+
+                bases[v.name] = getattr(thesis_gains(self.fixed.controller or "aidc"), v.name.split(".", 1)[1])
+            elif v.name == "theta":
+                import usm_dyn
+                from usm_dyn.experiments.scenarios import get_scenario
+
+                fixed = self.fixed.theta
+                bases[v.name] = fixed if fixed is not None else usm_dyn.load(get_scenario(self.scenario).variant).theta
+            elif v.name == "current":  # still water, unless fixed
+                bases[v.name] = self.fixed.current or (0.0, 0.0, 0.0)
+            else:
+                bases[v.name] = getattr(self.fixed, v.parameter.option)
+        return bases
+
+    def _check_gain_names(self) -> None:
+        names = [v.name.split(".", 1)[1] for v in self.vary if v.is_gain]
+        if names:
+            from usm_dyn.experiments.thesis_motion import thesis_gains
+
+            gains = thesis_gains(self.fixed.controller or "aidc")
+            fields = [f.name for f in dataclasses.fields(gains)]
+            unknown = [n for n in names if n not in fields]
+            if unknown:
+                raise VaryError(f"--vary gain.{unknown[0]}: no such gain of {self.fixed.controller or 'aidc'}; "
+                                f"expected one of {fields}")
+
+    def draw(self) -> list[Sample]:
+        """Every sample in draw order: grid point ``i // samples``, draw ``i % samples``.
+
+        Raises:
+            UsmError: a sample whose options do not apply to the scenario
+                (before anything runs).
+        """
+        rng = np.random.default_rng(int(self.seed))
+        grids = [v for v in self.vary if not v.random]
+        randoms = [v for v in self.vary if v.random]
+        self._check_gain_names()
+        bases = self._bases()
+        base_options = self.fixed.to_dict()
+        out = []
+        points = list(itertools.product(*(v.dist.values() for v in grids))) or [()]
+        for point in points:
+            for _ in range(self.samples or 1):
+                drawn = dict(zip((v.name for v in grids), point))
+                for v in randoms:
+                    value = v.dist.draw(rng, v.size())
+                    drawn[v.name] = value if v.size() > 1 else value[0]
+                options, columns = dict(base_options), {}
+                for v in self.vary:
+                    value = _plain(drawn[v.name])
+                    resolved = resolve(v, value, bases.get(v.name))
+                    if v.is_gain:
+                        options["gains"] = {**(options["gains"] or {}), v.name.split(".", 1)[1]: resolved}
+                    else:
+                        options[v.parameter.option] = list(resolved) if isinstance(resolved, tuple) else resolved
+                    values = value if isinstance(value, (list, tuple)) else [value]
+                    columns.update(zip(v.columns(len(values)), values))
+                opts = RunOptions.from_mapping(options)
+                check_run(self.scenario, opts)
+                clean = opts.to_dict()
+                out.append(Sample(len(out), sample_id(self.scenario, clean), self.scenario, clean, columns))
+        return out
+
+
+def _plain(value):
+    """numpy scalars and arrays as Python numbers and lists (JSON, hashing, parquet)."""
+    if isinstance(value, np.ndarray):
+        return [_plain(v) for v in value.tolist()]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value

@@ -1,0 +1,291 @@
+"""Scenario ``thesis-valve`` (spec §6, thesis 5.5): turn a gripped valve.
+
+The gripper variant starts at rest in the thesis-motion shape with its
+end-effector frame at the origin, gripping a valve whose axis is inertial x,
+against a compliant wall (:func:`usm_dyn.plant.contact.thesis_valve_contact`).
+The motion loop is the AIDC of spec §5 with the weighted IK of thesis (5.6).
+
+Controllers (``--controller``):
+
+- ``aidc``: AIDC alone, tracking the filtered roll ramp (thesis fig. 5.8);
+- ``ic``: impedance control (5.2) on the filtered roll ramp (thesis 5.5.1);
+- ``fc``: PI force control around impedance control, on a desired roll
+  moment (thesis 5.5.2): the rate form of spec §6 by default, or the pose
+  form (5.5) as printed with the gains (5.8) (``fc_law="position"``).
+
+The roll reference ``r(t)`` ramps from 0 at 10 s to pi/4 at 70 s and holds
+(spec §6), through the reference filter (3.1) as in thesis 5.5.1. The
+desired moment of ``fc`` rises over 10-20 s to 6 N m (the thesis's peak),
+holds, and falls over 10 s, ending at the time that makes
+``int h_d dt / k_mu = 0.85 rad``, the thesis's final valve angle: a moment
+tracked exactly turns the valve by that much, so the measured final angle
+checks the force tracking.
+
+``stuck=True`` locks the valve's shaft elastically from ``ValveTask.stuck_time``
+(:class:`usm_dyn.plant.contact.ValveParameters`). The motion loop's AIDC update is
+projected onto the box of spec §6 (:data:`~usm_dyn.controllers.motion.aidc.DRAG_BOX`)
+unless ``projection=None``. Every time and target is a field of
+:class:`ValveTask`; the tests run compressed timelines of the same task.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from usm_dyn.api import load
+from usm_dyn.controllers.interaction.force import FC_LAWS, ForceGains, WrenchProfile
+from usm_dyn.controllers.interaction.impedance import ImpedanceControl
+from usm_dyn.controllers.interaction.outer_loop import CommandFilterGains
+from usm_dyn.controllers.loop.actuation import Actuation
+from usm_dyn.controllers.loop.closed_loop import ClosedLoop
+from usm_dyn.controllers.loop.kinematics import IKOptions
+from usm_dyn.controllers.loop.reference import RampReference, ReferenceFilter, ReferenceFilterGains
+from usm_dyn.controllers.motion.aidc import AIDC, DRAG_BOX, AIDCGains, ValveAdaptation
+from usm_dyn.errors import ParameterError, VariantError
+from usm_dyn.experiments.thesis_motion import SOLVERS, plant_and_model
+from usm_dyn.plant.contact import ValveParameters, thesis_valve_contact
+from usm_dyn.plant.model_error import ModelMismatch
+from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
+from usm_dyn.plant.sensor import ForceTorqueSensor, SensorParameters
+from usm_dyn.simulation.result import SimulationResult
+
+CONTROLLERS = ("aidc", "ic", "fc")
+
+@dataclass(frozen=True)
+class ValveTask:
+    """Timeline and targets of thesis-valve; the defaults are spec §6.
+
+    Attributes:
+        target_angle: Valve angle the task asks for [rad]; thesis 5.2: pi/4.
+        ramp_start, ramp_end: The roll reference ramps from 0 to
+            ``target_angle`` between these times [s]; spec §6: 10 and 70.
+        reference_filter: Gains of the reference filter (3.1); spec §4.
+        fc_peak_moment: Plateau of ``fc``'s desired roll moment [N m]; 6,
+            the thesis's peak.
+        fc_final_angle: Valve angle an exactly tracked desired moment
+            produces, ``int h_d dt / k_mu`` [rad]; 0.85, thesis fig. 5.11.
+        fc_rise_start, fc_ramp_time: Start of the rise and duration of the
+            rise and of the fall of the desired moment [s]; 10 and 10.
+        stuck_time: When ``stuck`` runs lock the valve [s]; spec §6: 30, a
+            third into the ramp.
+        fc_law: ``"rate"`` (spec §6, the default) or ``"position"`` (thesis
+            (5.5) as printed; unstable on this valve with (5.8)), see
+            :mod:`usm_dyn.controllers.interaction.force`.
+        fc_gains: Force gains; default the law's own
+            (:data:`~usm_dyn.controllers.interaction.force.RATE_FORM_GAINS`, or (5.8)).
+    """
+
+    target_angle: float = np.pi / 4
+    ramp_start: float = 10.0
+    ramp_end: float = 70.0
+    reference_filter: ReferenceFilterGains = field(default_factory=ReferenceFilterGains)
+    fc_peak_moment: float = 6.0
+    fc_final_angle: float = 0.85
+    fc_rise_start: float = 10.0
+    fc_ramp_time: float = 10.0
+    stuck_time: float = 30.0
+    fc_law: str = "rate"
+    fc_gains: ForceGains | None = None
+
+    def __post_init__(self) -> None:
+        if self.fc_law not in FC_LAWS:
+            raise ParameterError(f"fc_law: expected one of {list(FC_LAWS)}, got {self.fc_law!r}")
+        if self.fc_gains is not None and not isinstance(self.fc_gains, ForceGains):
+            raise ParameterError(f"fc_gains: expected ForceGains or None, got {type(self.fc_gains).__name__}")
+        for name in ("target_angle", "ramp_start", "ramp_end", "fc_peak_moment", "fc_final_angle", "fc_rise_start",
+                     "fc_ramp_time", "stuck_time"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value)):
+                raise ParameterError(f"valve task {name}: expected a finite number, got {value!r}")
+        if not 0 <= self.ramp_start < self.ramp_end:
+            raise ParameterError(
+                f"valve task: expected 0 <= ramp_start < ramp_end [s], got {self.ramp_start}, {self.ramp_end}"
+            )
+        if self.fc_peak_moment == 0 or self.fc_ramp_time <= 0 or self.fc_rise_start < 0 or self.stuck_time < 0:
+            raise ParameterError("valve task: expected a non-zero fc_peak_moment, fc_ramp_time > 0, "
+                                 "fc_rise_start >= 0 and stuck_time >= 0")
+
+    def force_gains(self) -> ForceGains:
+        """The force gains ``fc`` runs with."""
+        return self.fc_gains or FC_LAWS[self.fc_law].default_gains()
+
+    def reference(self) -> RampReference:
+        """The roll ramp ``r(t)``."""
+        return RampReference((0.0, 0.0, 0.0, self.target_angle, 0.0, 0.0), self.ramp_start, self.ramp_end)
+
+    def desired_wrench(self, valve: ValveParameters | None = None) -> WrenchProfile:
+        """``fc``'s desired wrench: zero force and a roll moment lasting so that
+        ``int h_d dt = k_mu fc_final_angle``."""
+        k_mu = (valve or ValveParameters()).k_mu
+        # impulse = peak (rise/2 + plateau + fall/2) = peak (t_fall - t_rise) for equal ramps
+        t_fall = self.fc_rise_start + k_mu * self.fc_final_angle / self.fc_peak_moment
+        if t_fall < self.fc_rise_start + self.fc_ramp_time:
+            raise ParameterError(
+                f"valve task: a {self.fc_peak_moment:g} N m plateau reaches {self.fc_final_angle:g} rad before its "
+                f"{self.fc_ramp_time:g} s rise ends; lower fc_peak_moment or shorten fc_ramp_time"
+            )
+        return WrenchProfile((0.0, 0.0, 0.0, self.fc_peak_moment, 0.0, 0.0), self.fc_rise_start, self.fc_ramp_time,
+                             t_fall, self.fc_ramp_time)
+
+    def describe(self) -> dict:
+        out = {
+            k: getattr(self, k)
+            for k in (
+                "target_angle",
+                "ramp_start",
+                "ramp_end",
+                "fc_peak_moment",
+                "fc_final_angle",
+                "fc_rise_start",
+                "fc_ramp_time",
+                "stuck_time",
+                "fc_law",
+            )
+        }
+        out["fc_gains"] = {k: getattr(self.force_gains(), k).tolist() for k in ("K_P", "K_I")}
+        g = self.reference_filter
+        out["reference_filter"] = {"M_d": g.M_d.tolist(), "D_d": g.D_d.tolist(), "G_d": g.G_d.tolist()}
+        return out
+
+
+def ik_weights(n_joints: int) -> tuple[float, ...]:
+    """``W = blockdiag(I3, I3, I_{n-1}, 0.1)`` of thesis (5.6): the gripper joint is cheap."""
+    return (1.0,) * (6 + n_joints - 1) + (0.1,)
+
+
+def valve_loop(
+    controller: str = "ic",
+    *,
+    task: ValveTask | None = None,
+    stuck: bool = False,
+    with_valve: bool = True,
+    sensor: SensorParameters | None = None,
+    command_filter: CommandFilterGains | None = None,
+    theta=None,
+    backend: str = "numpy",
+    projection=DRAG_BOX,
+    adapt_valve: ValveAdaptation | bool = False,
+    actuation: Actuation | None = None,
+    model_error: ModelMismatch | None = None,
+    current=None,
+) -> tuple[ClosedLoop, np.ndarray]:
+    """The closed loop of spec §6 and its initial plant state.
+
+    Args:
+        controller: ``aidc``, ``ic`` or ``fc``.
+        task: Timeline and targets (default spec §6).
+        stuck: Stick the valve from ``task.stuck_time``.
+        with_valve: False drops the valve and the wall (the "without the
+            external moment" runs of thesis figs. 5.6-5.7).
+        sensor: Force/torque sensor parameters (noise, filter constant).
+        command_filter: Command filter of the outer loop.
+        theta: The plant's true drag coefficients (default spec §3).
+        backend: ``"numpy"`` or ``"compiled"`` for the plant and the AIDC's model.
+        projection: Box of the AIDC update (spec §6: :data:`DRAG_BOX`); None
+            runs the thesis's unprojected update.
+        adapt_valve: Put the valve in AIDC's model, its viscosity adapted
+            (:class:`~usm_dyn.controllers.motion.aidc.ValveAdaptation`; True: the
+            default weights for the spec valve). Default off, as spec §6.
+        model_error: The controller's model differs from the plant (spec §10,
+            :class:`~usm_dyn.plant.model_error.ModelMismatch`); default none.
+        actuation: Actuators, allocation and sampled control (default: the
+            thesis's ideal actuators, ``pinv``, continuous control).
+        current: Constant water velocity in the inertial frame [m/s] (default
+            none, as spec §6); the plant meets it, the controller's model does not know it.
+    """
+    if controller not in CONTROLLERS:
+        raise VariantError(f"unknown controller {controller!r} for thesis-valve; expected one of {list(CONTROLLERS)}")
+    if stuck and not with_valve:
+        raise ParameterError("stuck applies to the valve; it cannot be combined with with_valve=False")
+    task = task or ValveTask()
+    plant, model = plant_and_model(load("gripper", theta=theta, backend=backend), model_error, current)
+    n = plant.n_joints
+    contact = thesis_valve_contact(task.stuck_time if stuck else None) if with_valve else None
+    if adapt_valve is True:
+        if contact is None:
+            raise ParameterError("adapt_valve needs the valve (with_valve=True)")
+        adapt_valve = ValveAdaptation.of(contact.term("valve").params)
+    aidc = AIDC(model, AIDCGains.thesis(n, projection=projection), valve=adapt_valve or None)
+    outer = None
+    if controller == "ic":
+        outer = ImpedanceControl(command_filter=command_filter)
+    elif controller == "fc":
+        valve = contact.term("valve").params if contact is not None else None
+        outer = FC_LAWS[task.fc_law](task.desired_wrench(valve), task.force_gains(), command_filter=command_filter)
+    loop = ClosedLoop(
+        plant, aidc, task.reference(), ref_filter=ReferenceFilter(task.reference_filter),
+        ik=IKOptions(weights=ik_weights(n)), outer=outer, contact=contact,
+        sensor=None if contact is None else ForceTorqueSensor(sensor), **(actuation or Actuation()).loop_options(plant),
+    )
+    return loop, state_with_ee_at(plant, thesis_initial_joints(plant))
+
+
+def thesis_valve(
+    controller: str = "ic",
+    *,
+    task: ValveTask | None = None,
+    stuck: bool = False,
+    sensor_noise: float = 0.0,
+    seed: int = 0,
+    t_final: float = 100.0,
+    with_valve: bool = True,
+    command_bandwidth: float | None = None,
+    method: str | None = None,
+    rtol: float | None = None,
+    atol: float | None = None,
+    dt_out: float = 0.05,
+    max_step: float = np.inf,
+    theta=None,
+    backend: str = "numpy",
+    projection=DRAG_BOX,
+    adapt_valve: ValveAdaptation | bool = False,
+    actuation: Actuation | None = None,
+    model_error: ModelMismatch | None = None,
+    current=None,
+    progress: bool = False,
+    observers: tuple = (),
+) -> SimulationResult:
+    """Run spec §6 with one controller (see :func:`valve_loop`).
+
+    Args:
+        sensor_noise: Standard deviation of the sensor's white noise [N, N m].
+        seed: Seed of the sensor noise.
+        t_final: Duration [s].
+        command_bandwidth: Command filter bandwidth [rad/s] (default
+            :class:`~usm_dyn.controllers.interaction.outer_loop.CommandFilterGains`).
+        method, rtol, atol, max_step, dt_out: Integrator; default AIDC's
+            (:data:`usm_dyn.experiments.thesis_motion.SOLVERS`).
+        actuation: Actuators, allocation and sampled control (:class:`~usm_dyn.controllers.loop.actuation.Actuation`).
+        model_error: The controller's model differs from the plant (spec §10).
+        current: Water velocity in the inertial frame [m/s] (see :func:`valve_loop`).
+        progress: Show a progress bar on a terminal.
+        observers: Watch the run as it integrates (:mod:`usm_dyn.simulation.observers`).
+    """
+    task = task or ValveTask()
+    loop, x0 = valve_loop(
+        controller, task=task, stuck=stuck, with_valve=with_valve,
+        sensor=SensorParameters(noise_std=sensor_noise, seed=seed),
+        command_filter=None if command_bandwidth is None else CommandFilterGains(command_bandwidth),
+        theta=theta, backend=backend, projection=projection, adapt_valve=adapt_valve, actuation=actuation,
+        model_error=model_error, current=current,
+    )
+    solver = SOLVERS["aidc"]
+    explicit = method is not None or rtol is not None or atol is not None
+    result = loop.run(
+        x0, t_final, method=solver.method if method is None else method, rtol=solver.rtol if rtol is None else rtol,
+        atol=solver.atol if atol is None else atol,
+        dt_out=dt_out, max_step=max_step, atol_velocity=None if explicit else solver.atol_velocity,
+        progress=progress, observers=observers,
+    )
+    meta = {
+        **result.meta,
+        "scenario": "thesis-valve",
+        "task": task.describe(),
+        "stuck": stuck,
+        "with_valve": with_valve,
+        "current": loop.plant.current.tolist(),
+        "model_error": None if model_error is None else model_error.describe(),
+    }
+    return SimulationResult(result.t, result.x, result.layout, meta, result.signals)

@@ -1,0 +1,151 @@
+"""Thrusters and joint motors between the commands and the robot (spec §9).
+
+The thesis applies every command at once and without limit (its 4.1); its
+6.2 asks for actuator dynamics, saturation and power. Each thruster here
+
+1. ignores a command inside its dead band (``|u| < dead_band``: no thrust),
+2. saturates at its asymmetric limits ``thrust_min <= T <= thrust_max``
+   (forward along its direction ``beta``, positive ``u_T``), and
+3. follows the result through a first-order lag ``tau_T T_dot = T* - T``;
+
+each joint motor saturates at ``+-joint_torque_max`` and lags with
+``tau_J``. A lagged thrust or torque is a state of the plant, integrated with
+the rest (:class:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop`); without a lag
+the applied value is the shaped command itself. The plant's forward dynamics
+sees the applied values, never the commands.
+
+Power: a thruster draws ``P = c |T|^e`` [W] (``c`` forward or reverse, the
+T200 fit of spec §9), a joint delivers ``|u_J q_dot|`` [W] mechanical.
+
+:meth:`Actuators.of` makes the set of a robot from ``[actuators.<name>]`` in
+``urdf/usm_params.toml`` (:class:`usm_dyn.plant.parameters.ActuatorSet`): ``ideal``
+(the thesis, the default) or ``t200``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from usm_dyn.plant.parameters import ActuatorSet
+
+
+class Actuators:
+    """The thrusters and joint motors of one robot.
+
+    Args:
+        spec: The set's parameters (every thruster gets the thruster values,
+            every joint the joint values).
+        n_thrusters: ``m``.
+        n_joints: ``n``.
+    """
+
+    def __init__(self, spec: ActuatorSet, n_thrusters: int, n_joints: int):
+        self.spec = spec
+        self.n_thrusters, self.n_joints = int(n_thrusters), int(n_joints)
+        m, n = self.n_thrusters, self.n_joints
+        self.thrust_min = np.full(m, spec.thrust_min)
+        self.thrust_max = np.full(m, spec.thrust_max)
+        self.dead_band = np.full(m, spec.dead_band)
+        self.torque_max = np.full(n, spec.joint_torque_max)
+        self._lag_T, self._lag_J = spec.thrust_time_constant > 0, spec.joint_time_constant > 0
+        self._limited = bool(np.isfinite([spec.thrust_max, spec.thrust_min, spec.joint_torque_max]).any())
+        # The QP's constant inputs (controllers.allocation), made once.
+        self.qp_constants = (np.eye(m), np.zeros((0, m)), np.zeros(m, dtype=np.intc))
+
+    @classmethod
+    def of(cls, usm, name: str = "ideal") -> "Actuators":
+        """The set ``name`` of the parameter file, for ``usm``'s thrusters and joints."""
+        return cls(usm.params.actuator_set(name), usm.n_thrusters, usm.n_joints)
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def ideal(self) -> bool:
+        """Whether every command is applied at once and without limit (the thesis's actuators)."""
+        s = self.spec
+        return (s.thrust_max == np.inf and s.thrust_min == -np.inf and s.dead_band == 0 and not self._lag_T
+                and s.joint_torque_max == np.inf and not self._lag_J)
+
+    @property
+    def limited(self) -> bool:
+        """Whether any thrust or torque limit is finite."""
+        return self._limited
+
+    @property
+    def n_states(self) -> int:
+        """The lagged thrusts (m, if lagged) then the lagged torques (n, if lagged)."""
+        return self.n_thrusters * self._lag_T + self.n_joints * self._lag_J
+
+    def initial_state(self) -> np.ndarray:
+        """At rest: no thrust, no torque."""
+        return np.zeros(self.n_states)
+
+    # ------------------------------------------------------------ shaping
+    def thrust_target(self, u_T_cmd: np.ndarray) -> np.ndarray:
+        """``T*``: the command through the dead band and the limits [N]."""
+        u = np.where(np.abs(u_T_cmd) < self.dead_band, 0.0, u_T_cmd)
+        return np.clip(u, self.thrust_min, self.thrust_max)
+
+    def torque_target(self, u_J_cmd: np.ndarray) -> np.ndarray:
+        """The joint command through its limits [N m]."""
+        return np.clip(u_J_cmd, -self.torque_max, self.torque_max)
+
+    def clip(self, u_T: np.ndarray, u_J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Thrusts and torques clipped to the limits (no dead band): what
+        allocation may command (:class:`~usm_dyn.controllers.loop.allocation.ThrustAllocation`)."""
+        return np.clip(u_T, self.thrust_min, self.thrust_max), self.torque_target(u_J)
+
+    def saturated(self, u_T_cmd: np.ndarray, u_J_cmd: np.ndarray) -> np.ndarray:
+        """Per actuator (m thrusters, then n joints): whether its command lies
+        beyond its limits (to 1e-9 of the limit, so that a command allocated
+        exactly at a limit counts as saturated)."""
+        tol = 1e-9
+        over_T = (u_T_cmd >= self.thrust_max * (1 - tol)) | (u_T_cmd <= self.thrust_min * (1 - tol))
+        over_J = np.abs(u_J_cmd) >= self.torque_max * (1 - tol)
+        return np.concatenate([over_T, over_J])
+
+    # ----------------------------------------------------------- dynamics
+    def _split(self, state):
+        m = self.n_thrusters * self._lag_T
+        return state[:m], state[m:]
+
+    def applied(self, state: np.ndarray, u_T_cmd: np.ndarray, u_J_cmd: np.ndarray):
+        """``(u_T, u_J)`` that the robot receives [N, N m]: the lag states, or
+        the shaped commands where there is no lag."""
+        s_T, s_J = self._split(state)
+        return (s_T.copy() if self._lag_T else self.thrust_target(u_T_cmd),
+                s_J.copy() if self._lag_J else self.torque_target(u_J_cmd))
+
+    def rates(self, state: np.ndarray, u_T_cmd: np.ndarray, u_J_cmd: np.ndarray) -> np.ndarray:
+        """Derivative of the lag states [N/s, N m/s]."""
+        s_T, s_J = self._split(state)
+        parts = []
+        if self._lag_T:
+            parts.append((self.thrust_target(u_T_cmd) - s_T) / self.spec.thrust_time_constant)
+        if self._lag_J:
+            parts.append((self.torque_target(u_J_cmd) - s_J) / self.spec.joint_time_constant)
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    # -------------------------------------------------------------- power
+    def thruster_power(self, u_T: np.ndarray) -> np.ndarray:
+        """Electrical power of each thruster at thrust ``u_T`` [W], spec §9:
+        ``c_f |T|^e`` forward, ``c_r |T|^e`` reverse (``u_T`` may be a batch)."""
+        s = self.spec
+        coefficient = np.where(u_T >= 0, s.power_forward, s.power_reverse)
+        return coefficient * np.abs(u_T) ** s.power_exponent
+
+    @staticmethod
+    def joint_power(u_J: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
+        """Mechanical power of each joint motor, ``|u_J q_dot|`` [W]."""
+        return np.abs(u_J * q_dot)
+
+    def power(self, u_T: np.ndarray, u_J: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
+        """Total power, electrical plus mechanical [W] (one value, or one per row of a batch)."""
+        return self.thruster_power(u_T).sum(axis=-1) + self.joint_power(u_J, q_dot).sum(axis=-1)
+
+    def describe(self) -> dict:
+        from dataclasses import asdict
+
+        return {**asdict(self.spec), "states": self.n_states}

@@ -1,0 +1,171 @@
+"""Time integration with the ``scipy.integrate`` solvers, restarted at breakpoints, sampled at the output times.
+
+The solvers are stepped here rather than through ``solve_ivp`` so that an
+observer sees every accepted step; a generated right-hand side can instead
+be stepped with no Python in the loop (:mod:`usm_dyn.simulation.native`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
+
+from usm_dyn.errors import ParameterError, UsmError
+from usm_dyn.plant.model import QUATERNION_GAIN
+from usm_dyn.plant.parameters import positive_number
+from usm_dyn.plant.state import as_real_array
+from usm_dyn.simulation.native import integrate_cvodes, integrate_fixed_rk23, native_stepping, segment_edges
+
+#: Most output samples a run may record (``t_final / dt_out``), and most solver
+#: steps it may take (``t_final / max_step`` or ``/ fixed_step`` up front, and
+#: counted as it runs): a run past these would not finish or not fit in memory.
+MAX_SAMPLES = 10_000_000
+
+
+MAX_STEPS = 10_000_000
+
+
+#: The ``scipy.integrate`` solvers by name (those of ``solve_ivp``).
+_SOLVERS = {"RK45": RK45, "RK23": RK23, "DOP853": DOP853, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}
+
+
+#: scipy's solvers, and CVODES for the generated closed loops (:mod:`usm_dyn.simulation.native`).
+_METHODS = tuple(_SOLVERS) + ("CVODES",)
+
+
+#: The scipy methods that use a Jacobian of the right-hand side.
+IMPLICIT_METHODS = ("Radau", "BDF", "LSODA")
+
+
+def check_solver_options(
+    method: str, t_final, rtol, atol, max_step, dt_out, quaternion_gain=QUATERNION_GAIN, fixed_step=None
+) -> None:
+    """Raise :class:`ParameterError` for options the solver would reject or misuse,
+    or that would not finish (more than :data:`MAX_STEPS` steps) or not fit
+    (more than :data:`MAX_SAMPLES` output samples)."""
+    if method not in _METHODS:
+        raise ParameterError(f"method: expected one of {list(_METHODS)}, got {method!r}")
+    for name, value in (("t_final [s]", t_final), ("rtol", rtol), ("dt_out [s]", dt_out)):
+        positive_number(name, value)
+    if not (isinstance(max_step, (int, float)) and not isinstance(max_step, bool) and max_step > 0):
+        raise ParameterError(f"max_step: expected a number > 0 [s], got {max_step!r}")
+    atol_arr = as_real_array(atol, "atol", "a tolerance > 0 (or one per state)", ParameterError)
+    if not np.all(np.isfinite(atol_arr)) or np.any(atol_arr <= 0):
+        raise ParameterError(f"atol: expected finite tolerances > 0, got {atol!r}"[:200])
+    if rtol < 1e-13:
+        raise ParameterError(f"rtol: {rtol:g} is below what double precision resolves; give at least 1e-13")
+    positive_number("quaternion_gain", quaternion_gain, allow_zero=True)
+    if t_final / dt_out > MAX_SAMPLES:
+        raise ParameterError(f"t_final / dt_out = {t_final / dt_out:.3g} output samples; at most {MAX_SAMPLES:g}: "
+                             "give a larger dt_out or a shorter t_final")
+    if fixed_step is not None:
+        if method not in ("RK23", "RK45", "DOP853"):
+            raise ParameterError(
+                f"fixed_step needs an explicit Runge-Kutta method (RK23, RK45, DOP853), got {method!r}"
+            )
+        positive_number("fixed_step [s]", fixed_step)
+        if t_final / fixed_step > MAX_STEPS:
+            raise ParameterError(f"t_final / fixed_step = {t_final / fixed_step:.3g} steps; at most {MAX_STEPS:g}")
+    elif t_final / max_step > MAX_STEPS:
+        raise ParameterError(f"t_final / max_step = {t_final / max_step:.3g} steps at least; at most {MAX_STEPS:g}: "
+                             "give a larger max_step")
+
+
+def output_times(t_final: float, dt_out: float) -> np.ndarray:
+    """``0, dt_out, 2 dt_out, ...`` up to and including ``t_final`` [s]; 0 always
+    (a sample within 1e-9 dt_out of ``t_final`` gives way to it)."""
+    t = np.arange(0.0, t_final, dt_out)
+    t = t[(t == 0.0) | (t < t_final - 1e-9 * dt_out)]
+    return np.append(t, t_final)
+
+
+def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=(), fixed_step=None, on_step=None,
+              on_segment=None, jac=None, ode=None):
+    """Integrate ``z_dot = rhs(t, z)`` from 0 to ``t_final`` with a
+    ``scipy.integrate`` solver, restarted at every breakpoint (a known
+    discontinuity of ``rhs``, such as a reference step), sampled at
+    :func:`output_times` from the solver's dense output.
+
+    The solver is stepped here rather than through ``solve_ivp`` (which does
+    the same with the same classes) so that ``on_step`` sees every accepted
+    step as it happens.
+
+    ``fixed_step`` [s] runs an explicit method (RK23, RK45, DOP853) at that
+    constant step with its error control switched off (``first_step =
+    max_step = fixed_step``, every step accepted): the right way to simulate a
+    switching law such as super-twisting, whose ``sgn`` would otherwise drive
+    the adaptive step to zero; it is the plant under a sampled controller.
+
+    ``on_step(t, z)``, if given, is called after every accepted step (see
+    :func:`usm_dyn.simulation.observers.step_callback`). ``on_segment(t, z)``, if given, is
+    called at 0 and at every breakpoint, before the solver restarts there (a
+    contact that latches its state at a breakpoint uses it).
+
+    ``jac(t, z)``, if given, is the exact Jacobian ``d rhs / d z`` that the
+    implicit methods (:data:`IMPLICIT_METHODS`) use instead of finite
+    differences; the explicit ones ignore it.
+
+    ``method="CVODES"`` integrates ``ode = (function, parameter)`` instead of
+    ``rhs``: a casadi Function ``(z, p) -> z_dot`` and ``t -> p``, constant
+    between breakpoints, in SUNDIALS' CVODES with no Python in the loop
+    (:func:`usm_dyn.simulation.native.integrate_cvodes`; ``max_step`` applies,
+    ``atol`` is the smallest of its entries). It needs a generated right-hand
+    side, such as a compiled closed loop's. With ``ode`` given, ``RK23`` at a
+    ``fixed_step`` on which the output times and breakpoints fall runs the
+    same scheme over ``ode`` in casadi
+    (:func:`usm_dyn.simulation.native.integrate_fixed_rk23`).
+
+    Returns:
+        ``(t, z, nfev, wall_time_s)`` with ``z`` of shape (N, len(z0)).
+
+    Raises:
+        UsmError: the solver failed; NonFiniteError from ``rhs`` propagates.
+    """
+    t_out = output_times(t_final, dt_out)
+    if method == "CVODES":
+        if ode is None:
+            raise ParameterError("method CVODES integrates a generated right-hand side only: run a compiled "
+                                 "closed loop (backend 'compiled', a controller with a generated loop)")
+        return integrate_cvodes(ode[0], ode[1], z0, t_out, rtol, float(np.min(atol)), max_step, breakpoints,
+                                on_step, on_segment)
+    if ode is not None and native_stepping(method, fixed_step, t_out, breakpoints):
+        return integrate_fixed_rk23(ode[0], ode[1], z0, t_out, fixed_step, breakpoints, on_step, on_segment)
+    edges = segment_edges(breakpoints, t_final)
+    z = np.asarray(z0, dtype=float)
+    ts, zs, nfev, steps = [], [], 0, 0
+    wall = time.perf_counter()
+    for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+        last = k == len(edges) - 2
+        # A sample at a breakpoint belongs to the segment it starts.
+        t_seg = t_out[(t_out >= a) & ((t_out <= b) if last else (t_out < b))]
+        if on_segment is not None:
+            on_segment(a, z)
+        if fixed_step is None:
+            options = dict(rtol=rtol, atol=atol, max_step=max_step)
+            if jac is not None and method in IMPLICIT_METHODS:
+                options["jac"] = jac
+        else:
+            options = dict(rtol=1.0, atol=1e30, first_step=min(fixed_step, b - a), max_step=fixed_step)
+        solver = _SOLVERS[method](rhs, a, z, b, **options)
+        done = 0
+        while solver.status == "running":
+            message = solver.step()
+            if solver.status == "failed":
+                raise UsmError(f"integration failed at t = {solver.t:.6g} s ({method}): {message}")
+            steps += 1
+            if steps > MAX_STEPS:
+                raise UsmError(f"integration stopped after {MAX_STEPS:g} steps at t = {solver.t:.6g} s ({method}, "
+                               f"last step {solver.step_size:.3g} s): the run would not finish; loosen the "
+                               "tolerances or look for a stiff or unstable part of the model")
+            upto = int(np.searchsorted(t_seg, solver.t, side="right"))
+            if upto > done:
+                ts.append(t_seg[done:upto])
+                zs.append(solver.dense_output()(t_seg[done:upto]).T)
+                done = upto
+            if on_step is not None:
+                on_step(solver.t, solver.y)
+        nfev += int(solver.nfev)
+        z = solver.y.copy()
+    return np.concatenate(ts), np.concatenate(zs).copy(), nfev, time.perf_counter() - wall
