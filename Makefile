@@ -20,8 +20,10 @@ demo: install
 	$(VENV)/bin/usm simulate passive --t-final 10 --save out/passive.npz --plot out
 	$(VENV)/bin/usm simulate thesis-motion --controller aidc --save out/thesis-motion-aidc.npz --plot out
 
-# pyflakes, pycodestyle and import order (ruff; configured in pyproject.toml).
+# Formatting, then pyflakes, pycodestyle and import order (ruff; configured in pyproject.toml).
+# `$(VENV)/bin/ruff format .` applies the formatting.
 lint: install
+	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/ruff check .
 
 # Lint first, so CI enforces it.

@@ -72,8 +72,13 @@ def per_call_section(number: int) -> dict:
     phi_c, eom_c, fd_c = (fast.library.function(n) for n in ("phi", "eom", "forward_dynamics"))
 
     def numpy_eom(x):
-        return (plain.mass_matrix(x), plain.coriolis_matrix(x) @ zr, plain.damping(x, zr), plain.restoring(x),
-                plain.thrust_matrix(x))
+        return (
+            plain.mass_matrix(x),
+            plain.coriolis_matrix(x) @ zr,
+            plain.damping(x, zr),
+            plain.restoring(x),
+            plain.thrust_matrix(x),
+        )
 
     model, data = plain.pin_model, plain.pin_model.createData()
     pin_pool = {id(x): plain.layout.to_pinocchio(x) for x in states}
@@ -89,10 +94,12 @@ def per_call_section(number: int) -> dict:
     t["fd", "casadi VM"] = per_call_us(lambda x: vm["forward_dynamics"](x, uT, uJ, h0, theta, cur), states, number)
     t["fd", "compiled C"] = per_call_us(lambda x: fd_c(x, uT, uJ, h0, theta, cur), states, number)
     t["fd", "compiled, validated API"] = per_call_us(lambda x: fast.forward_dynamics(x, uT, uJ), states, number)
-    t["floor", "pin.computeAllTerms"] = per_call_us(lambda x: pin.computeAllTerms(model, data, *pin_pool[id(x)]),
-                                                    states, number)
-    t["floor", "pin.aba (rigid)"] = per_call_us(lambda x: pin.aba(model, data, *pin_pool[id(x)], np.zeros(plain.nv)),
-                                                states, number)
+    t["floor", "pin.computeAllTerms"] = per_call_us(
+        lambda x: pin.computeAllTerms(model, data, *pin_pool[id(x)]), states, number
+    )
+    t["floor", "pin.aba (rigid)"] = per_call_us(
+        lambda x: pin.aba(model, data, *pin_pool[id(x)], np.zeros(plain.nv)), states, number
+    )
     t["mujoco_version"] = None
     if peers.available():
         t["mujoco", "mj_forward rigid"], version = peers.forward_us(plain, fluid=False)
@@ -127,9 +134,17 @@ def scaling_section(number: int) -> dict:
     return rows
 
 
-def render(t: dict, loop: dict | None, scale: dict, functions: list[dict], batch: dict,
-           valve: dict | None = None, alloc: list[dict] | None = None, reg: dict | None = None,
-           sweeps: dict | None = None) -> str:
+def render(
+    t: dict,
+    loop: dict | None,
+    scale: dict,
+    functions: list[dict],
+    batch: dict,
+    valve: dict | None = None,
+    alloc: list[dict] | None = None,
+    reg: dict | None = None,
+    sweeps: dict | None = None,
+) -> str:
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
         "# Benchmark results",
@@ -148,8 +163,11 @@ def render(t: dict, loop: dict | None, scale: dict, functions: list[dict], batch
         "| quantity | numpy | casadi VM | compiled C | numpy / compiled |",
         "|---|---:|---:|---:|---:|",
     ]
-    labels = {"phi": "drag regressor phi(q, zeta, zeta_r)", "eom": "all EOM terms: M, C zeta_r, D zeta_r, g, B",
-              "fd": "forward dynamics zeta_dot (with hydrodynamics)"}
+    labels = {
+        "phi": "drag regressor phi(q, zeta, zeta_r)",
+        "eom": "all EOM terms: M, C zeta_r, D zeta_r, g, B",
+        "fd": "forward dynamics zeta_dot (with hydrodynamics)",
+    }
     for key, label in labels.items():
         a, b, c = t[key, "numpy"], t[key, "casadi VM"], t[key, "compiled C"]
         lines.append(f"| {label} | {a:.1f} us | {b:.1f} us | {c:.2f} us | {a / c:.0f}x |")

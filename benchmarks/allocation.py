@@ -22,10 +22,12 @@ def allocation_section(number: int) -> list[dict]:
     rng = np.random.default_rng(0)
     cases = [(x, usm.thrust_matrix(x)) for x in random_states(usm, 64)]
     rows = []
-    for label, method, scale, actuators in (("pinv, no limits", "pinv", 5.0, None),
-                                            ("pinv, clipped to the limits", "pinv", 150.0, t200),
-                                            ("qp, no limit active", "qp", 5.0, t200),
-                                            ("qp, limits active (DAQP)", "qp", 150.0, t200)):
+    for label, method, scale, actuators in (
+        ("pinv, no limits", "pinv", 5.0, None),
+        ("pinv, clipped to the limits", "pinv", 150.0, t200),
+        ("qp, no limit active", "qp", 5.0, t200),
+        ("qp, limits active (DAQP)", "qp", 150.0, t200),
+    ):
         alloc = ThrustAllocation(method=method)
         inputs = [(B, rng.normal(0.0, scale, usm.nv)) for _, B in cases]
         active = np.mean([alloc.allocate(B, tau, actuators).active.any() for B, tau in inputs])
@@ -35,15 +37,22 @@ def allocation_section(number: int) -> list[dict]:
 
 
 def render_allocation(rows: list[dict]) -> list[str]:
-    lines = ["## 8. Thrust allocation from Python (issue 15)", "",
-             "Thesis variant, T200 limits (spec §9), 64 random states and wrenches; the whole `allocate` call "
-             "(the pseudo-inverse from the normal equations, or the SVD for an ill-conditioned `B_b`; the QP where "
-             "a limit is hit; the records of the achieved force, the slack and the active limits are computed when "
-             "read, at the recorded samples, and are not in these times). Target: `qp` at most 30 us.", "",
-             "| case | per call [us] | draws with a limit active | target [us] | verdict |", "|---|---:|---:|---:|---|"]
+    lines = [
+        "## 8. Thrust allocation from Python (issue 15)",
+        "",
+        "Thesis variant, T200 limits (spec §9), 64 random states and wrenches; the whole `allocate` call "
+        "(the pseudo-inverse from the normal equations, or the SVD for an ill-conditioned `B_b`; the QP where "
+        "a limit is hit; the records of the achieved force, the slack and the active limits are computed when "
+        "read, at the recorded samples, and are not in these times). Target: `qp` at most 30 us.",
+        "",
+        "| case | per call [us] | draws with a limit active | target [us] | verdict |",
+        "|---|---:|---:|---:|---|",
+    ]
     for r in rows:
         target = 30.0 if r["case"].startswith("qp") else None
         verdict = ("**hit**" if r["us"] <= target else "**missed**") if target else "-"
-        lines.append(f"| {r['case']} | {r['us']:.1f} | {100 * r['active_fraction']:.0f} % | "
-                     f"{target if target else '-'} | {verdict} |")
+        lines.append(
+            f"| {r['case']} | {r['us']:.1f} | {100 * r['active_fraction']:.0f} % | "
+            f"{target if target else '-'} | {verdict} |"
+        )
     return lines + [""]

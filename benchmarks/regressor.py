@@ -35,32 +35,55 @@ def regressor_section(number: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         exe = build_timer(Path(tmp))
         for key, group, short, args, call, vm in (
-            ("regressor", "regressor", "dynamics_regressor", [zr, zrd, usm.current],
-             lambda x: usm.dynamics_regressor(x, zr, zrd), lambda x: numpy_usm.dynamics_regressor(x, zr, zrd)),
-            ("phi", "model", "phi", [zr, usm.current],
-             lambda x: usm.drag_regressor(x, zr), lambda x: numpy_usm.drag_regressor(x, zr)),
+            (
+                "regressor",
+                "regressor",
+                "dynamics_regressor",
+                [zr, zrd, usm.current],
+                lambda x: usm.dynamics_regressor(x, zr, zrd),
+                lambda x: numpy_usm.dynamics_regressor(x, zr, zrd),
+            ),
+            (
+                "phi",
+                "model",
+                "phi",
+                [zr, usm.current],
+                lambda x: usm.drag_regressor(x, zr),
+                lambda x: numpy_usm.drag_regressor(x, zr),
+            ),
         ):
             lib = usm.library_of(group)
             raw = lib.function(short).bind(usm.current)
-            out[key] = {"public_us": per_call_us(call, states, number),
-                        "raw_us": per_call_us(lambda x: raw(x, *args[:-1]), states, number),
-                        "c_us": in_c_us(exe, lib, short, [states[0], *args], Path(tmp), number * 5),
-                        "numpy_us": per_call_us(vm, states, max(number // 10, 50))}
+            out[key] = {
+                "public_us": per_call_us(call, states, number),
+                "raw_us": per_call_us(lambda x: raw(x, *args[:-1]), states, number),
+                "c_us": in_c_us(exe, lib, short, [states[0], *args], Path(tmp), number * 5),
+                "numpy_us": per_call_us(vm, states, max(number // 10, 50)),
+            }
     return out
 
 
 def render_regressor(r: dict) -> list[str]:
     ratio = r["regressor"]["public_us"] / r["phi"]["public_us"]
     verdict = "**hit**" if ratio <= TARGET_RATIO else "**missed**"
-    lines = ["## 9. The regressor of every dynamic parameter (issue 16)", "",
-             f"Thesis variant: `dynamics_regressor` is 14 x {r['P']} ({r['base']} base parameters), "
-             "`drag_regressor` 14 x 4. Per call [us]: the public method on the compiled backend, the generated "
-             "function with its constants bound (raw), in C, and the numpy backend (casadi's virtual machine for "
-             "the regressor, numpy for the drag regressor).", "",
-             "| function | public, compiled | raw | in C | numpy backend |", "|---|---:|---:|---:|---:|"]
+    lines = [
+        "## 9. The regressor of every dynamic parameter (issue 16)",
+        "",
+        f"Thesis variant: `dynamics_regressor` is 14 x {r['P']} ({r['base']} base parameters), "
+        "`drag_regressor` 14 x 4. Per call [us]: the public method on the compiled backend, the generated "
+        "function with its constants bound (raw), in C, and the numpy backend (casadi's virtual machine for "
+        "the regressor, numpy for the drag regressor).",
+        "",
+        "| function | public, compiled | raw | in C | numpy backend |",
+        "|---|---:|---:|---:|---:|",
+    ]
     for key, label in (("regressor", "`dynamics_regressor`"), ("phi", "`drag_regressor`")):
         v = r[key]
         lines.append(f"| {label} | {v['public_us']:.2f} | {v['raw_us']:.2f} | {v['c_us']:.2f} | {v['numpy_us']:.1f} |")
-    lines += ["", f"Target: the regressor at most {TARGET_RATIO:g} x the drag regressor from Python on the compiled "
-              f"backend: **{ratio:.2f} x**, {verdict}.", ""]
+    lines += [
+        "",
+        f"Target: the regressor at most {TARGET_RATIO:g} x the drag regressor from Python on the compiled "
+        f"backend: **{ratio:.2f} x**, {verdict}.",
+        "",
+    ]
     return lines

@@ -38,8 +38,13 @@ TITLE = "## 10. Sweeps on Dask (issue 17)"
 
 
 def definition(samples: int = SAMPLES) -> SweepDefinition:
-    return SweepDefinition("thesis-motion", RunOptions(controller="aidc", t_final=T_FINAL, backend="compiled"),
-                           ("theta=scale:uniform:0.5:2", "current=normal:0:0.1"), samples=samples, seed=0)
+    return SweepDefinition(
+        "thesis-motion",
+        RunOptions(controller="aidc", t_final=T_FINAL, backend="compiled"),
+        ("theta=scale:uniform:0.5:2", "current=normal:0:0.1"),
+        samples=samples,
+        seed=0,
+    )
 
 
 def _timed(engine, out: Path) -> dict:
@@ -52,9 +57,13 @@ def _timed(engine, out: Path) -> dict:
     if result.n_ok != SAMPLES:
         raise RuntimeError(f"{result.n_failed} samples failed; see {out / 'summary.md'}")
     rows = read_table(out)
-    return {"startup_s": up, "wall_s": result.wall_time_s, "run_s": result.run_time_s,
-            "sample_s": float(np.sum([r["sample_wall_time_s"] for r in rows])),
-            "metrics": [r["rms_position_error_m"] for r in rows]}
+    return {
+        "startup_s": up,
+        "wall_s": result.wall_time_s,
+        "run_s": result.run_time_s,
+        "sample_s": float(np.sum([r["sample_wall_time_s"] for r in rows])),
+        "metrics": [r["rms_position_error_m"] for r in rows],
+    }
 
 
 #: Runs of each engine, alternated; the best wall time counts (the machine is shared).
@@ -90,7 +99,8 @@ def render_sweep(r: dict) -> list[str]:
     verdict = lambda ok: "**hit**" if ok else "**missed**"  # noqa: E731
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     return [
-        TITLE, "",
+        TITLE,
+        "",
         f"Measured {now} (by `python -m benchmarks.sweep` when this differs from the date at the top: its three "
         f"runs are then one run of their own). {SAMPLES} samples of {T_FINAL:g} s thesis-motion with AIDC on the "
         "compiled backend "
@@ -98,14 +108,20 @@ def render_sweep(r: dict) -> list[str]:
         "--vary theta=scale:uniform:0.5:2 --vary current=normal:0:0.1`), the library built before. Wall time "
         "of `run_sweep` (draw, run, journal and table, summary and figures); the LocalCluster started before the "
         f"clock. Each engine ran {REPEATS} times, alternated, and the best counts (as the per-call times "
-        "above: the machine is shared).", "",
+        "above: the machine is shared).",
+        "",
         "| engine | start-up [s] | sweep wall [s] | of which running samples [s] | sum of sample times [s] | "
         "wall per sample [s] |",
         "|---|---:|---:|---:|---:|---:|",
-        *(f"| {label} | {v['startup_s']:.2f} | {v['wall_s']:.1f} | {v['run_s']:.1f} | {v['sample_s']:.1f} | "
-          f"{v['wall_s'] / SAMPLES:.3f} |"
-          for label, v in (("serial (this process, no Dask)", serial), ("LocalCluster, 1 worker", one),
-                           ("LocalCluster, 2 workers", two))),
+        *(
+            f"| {label} | {v['startup_s']:.2f} | {v['wall_s']:.1f} | {v['run_s']:.1f} | {v['sample_s']:.1f} | "
+            f"{v['wall_s'] / SAMPLES:.3f} |"
+            for label, v in (
+                ("serial (this process, no Dask)", serial),
+                ("LocalCluster, 1 worker", one),
+                ("LocalCluster, 2 workers", two),
+            )
+        ),
         "",
         f"- Parallel efficiency, 2 workers against 1: T_1 / (2 T_2) = {one['wall_s']:.1f} / (2 x "
         f"{two['wall_s']:.1f}) = **{100 * efficiency:.1f} %** (target > {100 * EFFICIENCY_TARGET:g} %): "
@@ -137,7 +153,7 @@ def replace_section(text: str, section: list[str]) -> str:
     if TITLE in text:
         head, rest = text.split(TITLE, 1)
         end = rest.find("\n## ")
-        return head + body + ("\n" + rest[end + 1:] if end >= 0 else "")
+        return head + body + ("\n" + rest[end + 1 :] if end >= 0 else "")
     marker = "## Targets of issue 4"
     return text.replace(marker, body + "\n" + marker, 1) if marker in text else text + "\n" + body
 

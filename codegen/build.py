@@ -25,7 +25,6 @@ generated functions, not constants, so one library serves every run of a
 variant.
 """
 
-
 from __future__ import annotations
 
 import functools
@@ -50,6 +49,7 @@ from usm_dyn.version import __version__
 
 def signature(f: ca.Function) -> dict:
     """Inputs, outputs (name, rows, cols; dense, column-major) and work sizes of ``f``."""
+
     def io(names, sparsity):
         return [{"name": n, "rows": sparsity(i).size1(), "cols": sparsity(i).size2()} for i, n in enumerate(names)]
 
@@ -118,8 +118,9 @@ def _mark_parameters_used(c_source: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def generate(usm: UsmModel, out_dir: str | os.PathLike, group: str = "model", only: tuple[str, ...] | None = None
-             ) -> dict:
+def generate(
+    usm: UsmModel, out_dir: str | os.PathLike, group: str = "model", only: tuple[str, ...] | None = None
+) -> dict:
     """Write ``<prefix><group>.c``, ``<prefix><group>.h`` and ``manifest.json`` into ``out_dir``.
 
     Args:
@@ -207,7 +208,7 @@ class Generator:
     def functions(self, usm: UsmModel, group: str) -> dict:
         """The casadi Functions of ``usm``'s ``group``, by short name (no compiler needed)."""
         prefix = prefix_of(usm)
-        return {f.name()[len(prefix):]: f for f in build_functions(usm, GROUPS[group_name(group)])}
+        return {f.name()[len(prefix) :]: f for f in build_functions(usm, GROUPS[group_name(group)])}
 
     def library(self, usm: UsmModel, cache_dir, group: str):
         """The compiled :class:`~usm_dyn.codegen.compiler.binding.Library` of ``usm``'s ``group``."""

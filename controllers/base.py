@@ -146,6 +146,11 @@ class Controller(ABC):
         """JSON-ready gains for result metadata."""
         out = {}
         for key, value in vars(self.gains).items():
-            out[key] = value.describe() if hasattr(value, "describe") else None if value is None \
+            out[key] = (
+                value.describe()
+                if hasattr(value, "describe")
+                else None
+                if value is None
                 else np.asarray(value).tolist()
+            )
         return {"name": self.name, "label": self.label, "gains": out}

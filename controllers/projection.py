@@ -53,6 +53,7 @@ def project_update(theta_hat, update, lower, upper, width, ops: Ops = NUMPY):
     Returns:
         The projected ``theta_hat_dot`` (k,), numpy or casadi like the inputs.
     """
+
     def ramp(distance):  # 0 inside the face, rising to 1 at eps past it
         return ops.fmin(1.0, ops.fmax(0.0, distance / width))
 
@@ -79,15 +80,17 @@ class ParameterBox:
     def __post_init__(self) -> None:
         lo, up = (np.asarray(v, dtype=float).reshape(-1) for v in (self.lower, self.upper))
         if lo.size != up.size or lo.size == 0:
-            raise ParameterError(f"parameter box: lower and upper need the same number of bounds, got "
-                                 f"{lo.size} and {up.size}")
+            raise ParameterError(
+                f"parameter box: lower and upper need the same number of bounds, got {lo.size} and {up.size}"
+            )
         if np.any(np.isnan(lo)) or np.any(np.isnan(up)):
             raise ParameterError("parameter box: bounds may be infinite but not nan")
         bad = np.flatnonzero(~(lo < up))
         if bad.size:
             i = int(bad[0])
-            raise ParameterError(f"parameter box: lower bound {lo[i]:g} is not below upper bound {up[i]:g} "
-                                 f"(parameter {i})")
+            raise ParameterError(
+                f"parameter box: lower bound {lo[i]:g} is not below upper bound {up[i]:g} (parameter {i})"
+            )
         object.__setattr__(self, "lower", tuple(lo.tolist()))
         object.__setattr__(self, "upper", tuple(up.tolist()))
         if not (isinstance(self.layer, (int, float)) and 0 < self.layer <= 0.1):
@@ -124,8 +127,10 @@ class ParameterBox:
         if np.size(theta) != self.size:
             raise ParameterError(f"{name}: expected {self.size} values for the parameter box, got {np.size(theta)}")
         if not self.contains(theta):
-            raise ParameterError(f"{name}: {np.asarray(theta).tolist()} lies outside the parameter box "
-                                 f"[{list(self.lower)}, {list(self.upper)}]")
+            raise ParameterError(
+                f"{name}: {np.asarray(theta).tolist()} lies outside the parameter box "
+                f"[{list(self.lower)}, {list(self.upper)}]"
+            )
 
     def describe(self) -> dict:
         return {"lower": list(self.lower), "upper": list(self.upper), "layer": self.layer}

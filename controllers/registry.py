@@ -26,8 +26,11 @@ def _force_law(cls):
 
 
 #: Outer loops by ``OuterLoop.key``, each made with its default (spec §6) gains.
-OUTER_LOOPS = {"ic": ImpedanceControl, "fc_rate": _force_law(RateForceControl),
-               "fc_position": _force_law(PositionForceControl)}
+OUTER_LOOPS = {
+    "ic": ImpedanceControl,
+    "fc_rate": _force_law(RateForceControl),
+    "fc_position": _force_law(PositionForceControl),
+}
 
 #: Contacts by ``Contact.key``: spec §6's valve and wall, and free motion.
 CONTACTS = {"valve_wall": thesis_valve_contact, "": lambda: Contact([])}

@@ -56,8 +56,9 @@ def test_lag_step_response_is_the_first_order_closed_form(t200):
     """From rest, a constant command: ``T(t) = T* (1 - exp(-t / tau))``."""
     m, n = t200.n_thrusters, t200.n_joints
     u_T, u_J = np.linspace(-45.0, 55.0, m), np.linspace(-80.0, 80.0, n)
-    sol = solve_ivp(lambda t, s: t200.rates(s, u_T, u_J), (0, 0.3), t200.initial_state(), rtol=1e-10, atol=1e-12,
-                    dense_output=True)
+    sol = solve_ivp(
+        lambda t, s: t200.rates(s, u_T, u_J), (0, 0.3), t200.initial_state(), rtol=1e-10, atol=1e-12, dense_output=True
+    )
     for t in (0.01, 0.05, 0.2, 0.3):
         T, tau_J = t200.applied(sol.sol(t), u_T, u_J)
         np.testing.assert_allclose(T, t200.thrust_target(u_T) * (1 - np.exp(-t / 0.1)), atol=1e-7)
@@ -146,12 +147,14 @@ def _small_loop(actuation: Actuation, soft: bool = False):
     plant = usm_dyn.from_chain(SMALL)
     if soft:
         nv = plant.nv
-        controller = InverseDynamics(plant, InverseDynamicsGains(K_D=2.0 * np.eye(nv), K_P=np.eye(nv),
-                                                                 Lambda=np.eye(nv)))
+        controller = InverseDynamics(
+            plant, InverseDynamicsGains(K_D=2.0 * np.eye(nv), K_P=np.eye(nv), Lambda=np.eye(nv))
+        )
     else:
         controller = make_controller("id", plant)
-    loop = ClosedLoop(plant, controller, StepReference((0.3, 0.0, 0.2, 0.0, 0.0, 0.2), 0.0),
-                      **actuation.loop_options(plant))
+    loop = ClosedLoop(
+        plant, controller, StepReference((0.3, 0.0, 0.2, 0.0, 0.0, 0.2), 0.0), **actuation.loop_options(plant)
+    )
     return loop, state_with_ee_at(plant, thesis_initial_joints(plant))
 
 
@@ -165,8 +168,12 @@ def test_zero_order_hold_keeps_the_commands_constant_between_samples():
         np.testing.assert_array_equal(rows, np.broadcast_to(rows[0], rows.shape))
     assert np.abs(np.diff(cmd[::5], axis=0)).max() > 1e-3  # and they change from sample to sample
     np.testing.assert_array_equal(r.signals["u_T"], cmd)  # ideal actuators apply the held command
-    assert r.meta["control"] == {"sampled": True, "rate_hz": 20.0, "delay_samples": 0,
-                                 "hold": "zero-order on the commands; the controller's states by forward Euler"}
+    assert r.meta["control"] == {
+        "sampled": True,
+        "rate_hz": 20.0,
+        "delay_samples": 0,
+        "hold": "zero-order on the commands; the controller's states by forward Euler",
+    }
 
 
 def test_one_sample_of_delay_shifts_the_command_by_one_sample():
@@ -197,12 +204,15 @@ def test_the_plant_receives_the_applied_thrust_within_the_limits():
     assert r.meta["actuators"]["name"] == "t200" and r.meta["allocation"]["method"] == "qp"
 
 
-@pytest.mark.parametrize("field, value, match", [
-    ("thrust_min", 60.0, "thrust_min"),
-    ("thrust_time_constant", -0.1, "thrust_time_constant"),
-    ("joint_torque_max", -1.0, "joint_torque_max"),
-    ("dead_band", 100.0, "dead_band"),
-])
+@pytest.mark.parametrize(
+    "field, value, match",
+    [
+        ("thrust_min", 60.0, "thrust_min"),
+        ("thrust_time_constant", -0.1, "thrust_time_constant"),
+        ("joint_torque_max", -1.0, "joint_torque_max"),
+        ("dead_band", 100.0, "dead_band"),
+    ],
+)
 def test_bad_actuator_parameters_name_the_field(field, value, match):
     base = load_parameters().actuator_set("t200")
     with pytest.raises(usm_dyn.UsmError, match=match):
@@ -212,8 +222,11 @@ def test_bad_actuator_parameters_name_the_field(field, value, match):
 def test_bad_actuator_parameters_in_the_file_name_the_table(tmp_path):
     from usm_dyn.plant.parameters import data_dir
 
-    text = (data_dir() / "usm_params.toml").read_text().replace("joint_time_constant = 0.02",
-                                                                  "joint_time_constant = -0.02")
+    text = (
+        (data_dir() / "usm_params.toml")
+        .read_text()
+        .replace("joint_time_constant = 0.02", "joint_time_constant = -0.02")
+    )
     path = tmp_path / "params.toml"
     path.write_text(text)
     with pytest.raises(usm_dyn.UsmError, match=r"actuators\.t200.*joint_time_constant"):
@@ -235,9 +248,32 @@ def test_cli_records_the_actuation_signals(tmp_path, capsys):
     from usm_dyn.cli.commands import main
 
     out = tmp_path / "run.npz"
-    assert main(["simulate", "thesis-motion", "--controller", "id", "--t-final", "0.2", "--actuators", "t200",
-                 "--allocation", "qp", "--control-rate", "50", "--delay-samples", "1", "--quiet",
-                 "--save", str(out), "--plot", str(tmp_path / "plots")]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "thesis-motion",
+                "--controller",
+                "id",
+                "--t-final",
+                "0.2",
+                "--actuators",
+                "t200",
+                "--allocation",
+                "qp",
+                "--control-rate",
+                "50",
+                "--delay-samples",
+                "1",
+                "--quiet",
+                "--save",
+                str(out),
+                "--plot",
+                str(tmp_path / "plots"),
+            ]
+        )
+        == 0
+    )
     result = load_result(out)
     assert (tmp_path / "plots" / "id_actuation.png").stat().st_size > 10_000
     summary = (tmp_path / "plots" / "id_summary.csv").read_text().splitlines()

@@ -34,8 +34,7 @@ def test_the_lyapunov_function_is_non_increasing_and_the_estimates_stay_in_their
     loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, 0.05))
     result = loop.run(x0, 0.25, rtol=1e-8, atol=1e-10, dt_out=0.01)
     S = result.signals
-    V = np.array([lyapunov(plant, ctrl, x, s, y, p) for x, s, y, p in zip(result.x, S["s"], S["y_tilde"],
-                                                                        S["pi_hat"])])
+    V = np.array([lyapunov(plant, ctrl, x, s, y, p) for x, s, y, p in zip(result.x, S["s"], S["y_tilde"], S["pi_hat"])])
     drag = plant.parameter_layout.indices("drag")
     assert V[0] == pytest.approx(0.5 * np.sum(ctrl.weights[drag] * plant.dynamic_parameters()[drag] ** 2), rel=1e-12)
     assert np.all(np.diff(V) <= 1e-8 * V[0]) and V[-1] < V[0]

@@ -39,26 +39,32 @@ def one_error_line(capsys, argv, expected: str) -> str:
 
 
 # ----------------------------------------------------------------- the CLI
-@pytest.mark.parametrize("argv, expected", [
-    (["simulate", "passive", "--t-final", "1e300"], "output samples; at most"),
-    (["simulate", "passive", "--dt-out", "1e-12"], "output samples; at most"),
-    (["simulate", "passive", "--dt-out", "0"], "dt_out [s]: expected a number > 0"),
-    (["simulate", "passive", "--rtol", "0"], "rtol: expected a number > 0"),
-    (["simulate", "passive", "--max-step", "1e-300"], "steps at least; at most"),
-    (["simulate", "thesis-motion", "--controller", "sta", "--fixed-step", "1e-300", "--method", "RK23"],
-     "fixed_step = "),
-    (["simulate", "thesis-motion", "--theta", "-1,0.1,0.8,0.1"], "C_d1: expected a number >= 0, got -1.0"),
-    (["simulate", "thesis-valve", "--sensor-noise", "1e300"], "sensor noise_std: at most"),
-    (["simulate", "passive", "--save", ""], "expected a path, got an empty string"),
-    (["simulate", "thesis-motion", "--model-error", "1.5"], "model error: expected 0 <= e < 1"),
-    (["simulate", "thesis-motion", "--model-error", "0.1", "--seed", "-2"], "model error seed: expected a whole"),
-    (["simulate", "thesis-motion", "--seed", "2"], "--seed: for thesis-valve only"),
-    (["simulate", "passive", "--model-error", "0.1"], "--model-error does not apply"),
-    (["simulate", "passive", "--bogus"], "unrecognized arguments: --bogus"),
-    (["urdf", "--check", "--out", "/nonexistent/folder"], "no such folder to check"),
-    (["codegen", "--out", "/proc/version"], "exists and is not a folder"),
-    (["codegen", "--out", "/proc/usm-dyn-test"], "cannot write in /proc"),
-], ids=lambda v: v if isinstance(v, str) else " ".join(v)[:40])
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["simulate", "passive", "--t-final", "1e300"], "output samples; at most"),
+        (["simulate", "passive", "--dt-out", "1e-12"], "output samples; at most"),
+        (["simulate", "passive", "--dt-out", "0"], "dt_out [s]: expected a number > 0"),
+        (["simulate", "passive", "--rtol", "0"], "rtol: expected a number > 0"),
+        (["simulate", "passive", "--max-step", "1e-300"], "steps at least; at most"),
+        (
+            ["simulate", "thesis-motion", "--controller", "sta", "--fixed-step", "1e-300", "--method", "RK23"],
+            "fixed_step = ",
+        ),
+        (["simulate", "thesis-motion", "--theta", "-1,0.1,0.8,0.1"], "C_d1: expected a number >= 0, got -1.0"),
+        (["simulate", "thesis-valve", "--sensor-noise", "1e300"], "sensor noise_std: at most"),
+        (["simulate", "passive", "--save", ""], "expected a path, got an empty string"),
+        (["simulate", "thesis-motion", "--model-error", "1.5"], "model error: expected 0 <= e < 1"),
+        (["simulate", "thesis-motion", "--model-error", "0.1", "--seed", "-2"], "model error seed: expected a whole"),
+        (["simulate", "thesis-motion", "--seed", "2"], "--seed: for thesis-valve only"),
+        (["simulate", "passive", "--model-error", "0.1"], "--model-error does not apply"),
+        (["simulate", "passive", "--bogus"], "unrecognized arguments: --bogus"),
+        (["urdf", "--check", "--out", "/nonexistent/folder"], "no such folder to check"),
+        (["codegen", "--out", "/proc/version"], "exists and is not a folder"),
+        (["codegen", "--out", "/proc/usm-dyn-test"], "cannot write in /proc"),
+    ],
+    ids=lambda v: v if isinstance(v, str) else " ".join(v)[:40],
+)
 def test_cli_refuses_bad_options_in_one_line(capsys, argv, expected):
     start = time.perf_counter()
     one_error_line(capsys, argv, expected)
@@ -108,16 +114,19 @@ def _edited(source: Path, dest: Path, meta=None, **arrays) -> Path:
     return dest
 
 
-@pytest.mark.parametrize("case, expected", [
-    ("n_joints", "model.n_joints must be a whole number"),
-    ("wall", "contact metadata is malformed"),
-    ("no samples", "has no samples"),
-    ("t strings", "t must be a 1-D array of times"),
-    ("t 2-D", "t must be a 1-D array of times"),
-    ("t nan", "finite, increasing times"),
-    ("eta strings", "signal 'eta_ee_d' must hold numbers"),
-    ("text file", "is not a .npz archive"),
-])
+@pytest.mark.parametrize(
+    "case, expected",
+    [
+        ("n_joints", "model.n_joints must be a whole number"),
+        ("wall", "contact metadata is malformed"),
+        ("no samples", "has no samples"),
+        ("t strings", "t must be a 1-D array of times"),
+        ("t 2-D", "t must be a 1-D array of times"),
+        ("t nan", "finite, increasing times"),
+        ("eta strings", "signal 'eta_ee_d' must hold numbers"),
+        ("text file", "is not a .npz archive"),
+    ],
+)
 def test_view_of_a_malformed_run_is_one_line(capsys, tmp_path, valve_npz, case, expected):
     data = dict(np.load(valve_npz))
     out = tmp_path / "bad.npz"
@@ -147,12 +156,15 @@ def test_view_with_a_controller_given_as_a_string_still_exports(tmp_path, valve_
     assert (tmp_path / "r.html").stat().st_size > 1000
 
 
-@pytest.mark.parametrize("argv, expected", [
-    (["--max-fps", "1e-300", "--html", "r.html"], "max_fps: expected 0.01 to 1000"),
-    (["--screenshot", "s.png", "--at", "nan"], "--at: expected a time in the run"),
-    (["--screenshot", "s.png", "--at", "-5"], "--at: expected a time in the run"),
-    (["--screenshot", "s.png", "--at", "1e9"], "--at: expected a time in the run"),
-])
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["--max-fps", "1e-300", "--html", "r.html"], "max_fps: expected 0.01 to 1000"),
+        (["--screenshot", "s.png", "--at", "nan"], "--at: expected a time in the run"),
+        (["--screenshot", "s.png", "--at", "-5"], "--at: expected a time in the run"),
+        (["--screenshot", "s.png", "--at", "1e9"], "--at: expected a time in the run"),
+    ],
+)
 def test_view_options_out_of_range(capsys, tmp_path, passive_npz, argv, expected, monkeypatch):
     monkeypatch.chdir(tmp_path)
     one_error_line(capsys, ["view", str(passive_npz), *argv], expected)
@@ -200,8 +212,10 @@ def test_inputs_are_checked_at_every_time_not_only_at_zero(backend):
     m, n = usm.n_thrusters, usm.n_joints
     x0 = get_scenario("passive").initial_state(usm)
     for late in (1.0, np.ones(m - 1), "1"):
+
         def inputs(t, x, late=late):
             return (np.zeros(m) if t == 0 else late), np.zeros(n)
+
         with pytest.raises(StateError, match="u_T"):
             usm_dyn.simulate(usm, x0, 0.1, inputs=inputs)
 
@@ -213,8 +227,19 @@ def test_states_beyond_the_bounds_are_refused_alike_on_both_backends(backend, rn
     every public method returns finite values at the bounds."""
     usm = usm_dyn.load("thesis", backend=backend)
     L = usm.layout
-    methods = ("mass_matrix", "coriolis", "coriolis_matrix", "damping", "restoring", "thrust_matrix",
-               "drag_regressor", "kinetic_energy", "potential_energy", "forward_dynamics", "state_derivative")
+    methods = (
+        "mass_matrix",
+        "coriolis",
+        "coriolis_matrix",
+        "damping",
+        "restoring",
+        "thrust_matrix",
+        "drag_regressor",
+        "kinetic_energy",
+        "potential_energy",
+        "forward_dynamics",
+        "state_derivative",
+    )
     for part, value in (("zeta", 1e160), ("eta1", 1e300), ("q", 1e7)):
         x = random_state(usm, rng)
         x[getattr(L, part).start] = value
@@ -294,8 +319,13 @@ sys.exit(cli.main(["simulate", "passive", "--t-final", "0.1", "--quiet", "--save
 
 def test_sigterm_during_a_save_leaves_no_temporary_file(tmp_path):
     target = tmp_path / "run.npz"
-    proc = subprocess.Popen([sys.executable, "-c", _SLOW_SAVE, str(target)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _SLOW_SAVE, str(target)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
     try:
         for line in proc.stdout:
             if "writing" in line:
@@ -336,9 +366,11 @@ def test_a_corrupt_codegen_cache_entry_is_rebuilt(tmp_path, damage, rng):
         lib = entry / "libusm.so"
         lib.write_bytes(lib.read_bytes()[: lib.stat().st_size // 3])
     # A fresh process loads the entry (this one has the old library mapped).
-    code = (f"import sys, numpy as np, usm_dyn; m = usm_dyn.from_chain({chain!r}, backend='compiled', "
-            f"cache_dir={str(tmp_path)!r}); x = m.layout.pack([0,0,0],[1,0,0,0],[0,0],np.zeros(8)); "
-            "print(float(m.kinetic_energy(x)), m.mass_matrix(x)[0, 0])")
+    code = (
+        f"import sys, numpy as np, usm_dyn; m = usm_dyn.from_chain({chain!r}, backend='compiled', "
+        f"cache_dir={str(tmp_path)!r}); x = m.layout.pack([0,0,0],[1,0,0,0],[0,0],np.zeros(8)); "
+        "print(float(m.kinetic_energy(x)), m.mass_matrix(x)[0, 0])"
+    )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     mass = float(proc.stdout.split()[1])

@@ -23,7 +23,8 @@ def _args(usm, name, rng, n):
     """Per-state arguments of a batched method (beyond x), as rows."""
     m, j, nv = usm.n_thrusters, usm.n_joints, usm.nv
     return {
-        "damping": (rng.normal(size=(n, nv)),), "drag_regressor": (rng.normal(size=(n, nv)),),
+        "damping": (rng.normal(size=(n, nv)),),
+        "drag_regressor": (rng.normal(size=(n, nv)),),
         "inverse_dynamics": (rng.normal(size=(n, nv)), rng.normal(size=(n, nv))),
         "forward_dynamics": (rng.normal(size=(n, m)), rng.normal(size=(n, j))),
         "state_derivative": (rng.normal(size=(n, m)), rng.normal(size=(n, j))),
@@ -75,8 +76,11 @@ def test_the_binding_rejects_wrong_shapes_and_non_finite_inputs(rng):
     x = random_state(usm, rng)
     zeros = np.zeros(usm.n_thrusters), np.zeros(usm.n_joints), np.zeros(6)
     np.testing.assert_allclose(fd(x, *zeros)[0], usm.forward_dynamics(x), rtol=1e-13, atol=1e-12)
-    for bad, reason in ((x[:-1], "wrong size"), (np.where(np.arange(x.size) == 0, np.inf, x), "not finite"),
-                        ("x", "not a contiguous float64 array")):
+    for bad, reason in (
+        (x[:-1], "wrong size"),
+        (np.where(np.arange(x.size) == 0, np.inf, x), "not finite"),
+        ("x", "not a contiguous float64 array"),
+    ):
         with pytest.raises(InputCheckError, match=reason):
             fd(bad, *zeros)
     with pytest.raises(InputCheckError, match="u_T: not finite"):
@@ -95,8 +99,16 @@ def held_input_run():
     usm = usm_dyn.load("thesis")
     x0 = get_scenario("passive").initial_state(usm)
     u = 2.0 * np.random.default_rng(3).normal(size=usm.n_thrusters + usm.n_joints)
-    ref = usm_dyn.simulate(usm, x0, 0.2, inputs=lambda t, x: (u[:usm.n_thrusters], u[usm.n_thrusters:]),
-                           method="DOP853", rtol=1e-11, atol=1e-13, dt_out=0.05)
+    ref = usm_dyn.simulate(
+        usm,
+        x0,
+        0.2,
+        inputs=lambda t, x: (u[: usm.n_thrusters], u[usm.n_thrusters :]),
+        method="DOP853",
+        rtol=1e-11,
+        atol=1e-13,
+        dt_out=0.05,
+    )
     return x0, u, ref
 
 
@@ -109,8 +121,10 @@ def test_rollout_agrees_with_simulate_at_a_small_step(backend, held_input_run):
     X = usm_dyn.rollout(usm, np.array([x0, x0, x0]), u, 1e-3, steps=200)
     assert X.shape == (3, 201, usm.layout.size)
     np.testing.assert_allclose(X[:, ::50], np.broadcast_to(ref.x, (3, *ref.x.shape)), rtol=0, atol=1e-9)
-    errors = [np.abs(usm_dyn.rollout(usm, x0, u, dt, steps=round(0.2 / dt), method="euler")[0, -1] - ref.x[-1]).max()
-              for dt in (1e-3, 5e-4)]
+    errors = [
+        np.abs(usm_dyn.rollout(usm, x0, u, dt, steps=round(0.2 / dt), method="euler")[0, -1] - ref.x[-1]).max()
+        for dt in (1e-3, 5e-4)
+    ]
     assert errors[1] == pytest.approx(errors[0] / 2, rel=0.05)
 
 

@@ -76,8 +76,9 @@ def test_the_served_replay_draws_the_robot_and_moves_it(chromium, moving_run, tm
     from usm_dyn.viewer.screenshot import screenshot_url
 
     server = viewers(replay(moving_run, open_browser=False))
-    early, late = (_pixels(screenshot_url(f"{server.url}#t={t}", tmp_path / f"served{t}.png", size=(640, 480)))
-                   for t in (0.1, 3.0))
+    early, late = (
+        _pixels(screenshot_url(f"{server.url}#t={t}", tmp_path / f"served{t}.png", size=(640, 480))) for t in (0.1, 3.0)
+    )
     assert _robot_drawn(early) and _robot_drawn(late)
     assert _moved(early, late) > 0.005
 

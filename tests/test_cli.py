@@ -30,9 +30,30 @@ def test_simulate_passive_in_a_current(tmp_path, capsys):
 
 def test_simulate_thesis_motion_with_solver_options(tmp_path, capsys):
     out = tmp_path / "rk45.npz"
-    printed = run(["simulate", "thesis-motion", "--controller", "id", "--t-final", "0.2", "--quiet", "--method", "RK45",
-                   "--rtol", "1e-5", "--atol", "1e-7", "--max-step", "0.01", "--dt-out", "0.02", "--save", str(out)],
-                  capsys)
+    printed = run(
+        [
+            "simulate",
+            "thesis-motion",
+            "--controller",
+            "id",
+            "--t-final",
+            "0.2",
+            "--quiet",
+            "--method",
+            "RK45",
+            "--rtol",
+            "1e-5",
+            "--atol",
+            "1e-7",
+            "--max-step",
+            "0.01",
+            "--dt-out",
+            "0.02",
+            "--save",
+            str(out),
+        ],
+        capsys,
+    )
     result = load_result(out)
     solver = result.meta["solver"]
     assert (solver["method"], solver["rtol"], solver["atol"], solver["max_step"]) == ("RK45", 1e-5, 1e-7, 0.01)
@@ -43,8 +64,24 @@ def test_simulate_thesis_motion_with_solver_options(tmp_path, capsys):
 
 def test_simulate_thesis_motion_at_a_fixed_step(tmp_path, capsys):
     out = tmp_path / "fixed.npz"
-    run(["simulate", "thesis-motion", "--controller", "sta", "--t-final", "0.1", "--quiet", "--method", "RK23",
-         "--fixed-step", "0.005", "--save", str(out)], capsys)
+    run(
+        [
+            "simulate",
+            "thesis-motion",
+            "--controller",
+            "sta",
+            "--t-final",
+            "0.1",
+            "--quiet",
+            "--method",
+            "RK23",
+            "--fixed-step",
+            "0.005",
+            "--save",
+            str(out),
+        ],
+        capsys,
+    )
     solver = load_result(out).meta["solver"]
     assert solver["fixed_step"] == 0.005 and solver["method"] == "RK23"
     steps = round(0.1 / 0.005)
@@ -53,8 +90,10 @@ def test_simulate_thesis_motion_at_a_fixed_step(tmp_path, capsys):
 
 def test_simulate_thesis_motion_on_the_compiled_backend(tmp_path, capsys):
     out = tmp_path / "compiled.npz"
-    run(["simulate", "thesis-motion", "--t-final", "0.3", "--quiet", "--backend", "compiled", "--save", str(out)],
-        capsys)
+    run(
+        ["simulate", "thesis-motion", "--t-final", "0.3", "--quiet", "--backend", "compiled", "--save", str(out)],
+        capsys,
+    )
     result = load_result(out)
     assert result.meta["model"]["backend"] == "compiled" and result.meta["compiled_loop"] is True
     assert result.meta["controller"]["name"] == "aidc" and np.all(np.isfinite(result.signals["u_T"]))
@@ -86,8 +125,7 @@ def test_view_screenshot_writes_a_picture_of_the_robot(tmp_path, capsys, chromiu
 
 
 def test_report_on_a_short_horizon_writes_runs_figures_and_the_table(tmp_path, capsys):
-    printed = run(["report", "thesis-motion", "--out", str(tmp_path), "--t-final", "2", "--controllers", "id"],
-                  capsys)
+    printed = run(["report", "thesis-motion", "--out", str(tmp_path), "--t-final", "2", "--controllers", "id"], capsys)
     table = (tmp_path / "comparison.md").read_text().splitlines()
     assert table[0].startswith("| run |") and table[2].startswith("| id |")
     cells = [c.strip() for c in table[2].strip("|").split("|")]
@@ -104,10 +142,12 @@ def test_simulate_with_model_error_records_it_and_wrongs_the_controller(tmp_path
     """--model-error with --seed on both scenarios: the metadata names it, and
     the same seed gives the same run while another seed gives another."""
     runs = {}
-    for tag, argv in (("a", ["thesis-motion", "--controller", "id", "--seed", "3"]),
-                      ("b", ["thesis-motion", "--controller", "id", "--seed", "3"]),
-                      ("c", ["thesis-motion", "--controller", "id", "--seed", "4"]),
-                      ("valve", ["thesis-valve", "--controller", "ic", "--seed", "3"])):
+    for tag, argv in (
+        ("a", ["thesis-motion", "--controller", "id", "--seed", "3"]),
+        ("b", ["thesis-motion", "--controller", "id", "--seed", "3"]),
+        ("c", ["thesis-motion", "--controller", "id", "--seed", "4"]),
+        ("valve", ["thesis-valve", "--controller", "ic", "--seed", "3"]),
+    ):
         path = tmp_path / f"{tag}.npz"
         run(["simulate", *argv, "--model-error", "0.3", "--t-final", "0.1", "--quiet", "--save", str(path)], capsys)
         runs[tag] = load_result(path)

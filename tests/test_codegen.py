@@ -97,8 +97,11 @@ def test_symbolic_terms_match_numpy_backend(model, functions, rng):
         close(functions["coriolis_matrix"](x), u.coriolis_matrix(x), 1e-10)
         close(functions["inverse_dynamics"](x, zr, zrd), u.inverse_dynamics(x, zr, zrd), 1e-10)
         close(functions["forward_dynamics"](x, uT, uJ, h, u.theta, u.current), u.forward_dynamics(x, uT, uJ, h), 1e-10)
-        close(functions["state_derivative"](x, uT, uJ, h, 0.7, u.theta, u.current),
-              u.state_derivative(x, uT, uJ, h, gamma=0.7), 1e-10)
+        close(
+            functions["state_derivative"](x, uT, uJ, h, 0.7, u.theta, u.current),
+            u.state_derivative(x, uT, uJ, h, gamma=0.7),
+            1e-10,
+        )
 
 
 def test_rigid_mass_matrix_matches_crba_without_added_mass(rng):
@@ -116,14 +119,23 @@ def test_rigid_mass_matrix_matches_crba_without_added_mass(rng):
 
 def test_compiled_backend_matches_numpy(compiled, rng):
     current = [0.1, 0.2, -0.1]
-    plain, fast = usm_dyn.load("thesis", theta=[0.3, 0.2, 0.6, 0.4], current=current), compiled.replace(
-        theta=[0.3, 0.2, 0.6, 0.4], current=current)
+    plain, fast = (
+        usm_dyn.load("thesis", theta=[0.3, 0.2, 0.6, 0.4], current=current),
+        compiled.replace(theta=[0.3, 0.2, 0.6, 0.4], current=current),
+    )
     assert fast.backend == "compiled" and fast.library is compiled.library
     for _ in range(3):
         x, zr, zrd = random_state(plain, rng), rng.normal(size=plain.nv), rng.normal(size=plain.nv)
         uT, uJ, h = rng.normal(size=plain.n_thrusters), rng.normal(size=plain.n_joints), rng.normal(size=6)
-        for name in ("mass_matrix", "coriolis", "coriolis_matrix", "restoring", "thrust_matrix", "damping",
-                     "drag_regressor"):
+        for name in (
+            "mass_matrix",
+            "coriolis",
+            "coriolis_matrix",
+            "restoring",
+            "thrust_matrix",
+            "damping",
+            "drag_regressor",
+        ):
             close(getattr(fast, name)(x), getattr(plain, name)(x), 1e-9)
         close(fast.damping(x, zr), plain.damping(x, zr), 1e-9)
         close(fast.drag_regressor(x, zr), plain.drag_regressor(x, zr), 1e-9)
@@ -204,17 +216,34 @@ def test_aidc_step_is_the_law_4_10_and_the_update_4_11_written_out(compiled, rng
     h = 1e-6
     zeta_r_dot = (zeta_r_at(h) - zeta_r_at(-h)) / (2 * h)
     phi = usm.drag_regressor(x, zeta_r)
-    tau = (g.K_D @ s + g.K_P @ y + usm.mass_matrix(x) @ zeta_r_dot + usm.coriolis_matrix(x) @ zeta_r
-           + usm.restoring(x) + phi @ theta_hat)  # (4.10)
+    tau = (
+        g.K_D @ s
+        + g.K_P @ y
+        + usm.mass_matrix(x) @ zeta_r_dot
+        + usm.coriolis_matrix(x) @ zeta_r
+        + usm.restoring(x)
+        + phi @ theta_hat
+    )  # (4.10)
     theta_hat_dot = K_theta_inv @ phi.T @ s  # (4.11)
     B = usm.thrust_matrix(x)
     u_T = np.linalg.pinv(B[:6]) @ tau[:6]  # (4.3)
     u_J = tau[6:] - B[6:] @ u_T
 
     step = compiled.library.function("aidc_step")
-    inputs = {"x": x, "x_d": x_d, "zeta_d_dot": zeta_d_dot, "theta_hat": theta_hat, "current": np.zeros(3),
-              "K_D": g.K_D, "K_P": g.K_P, "Lambda": g.Lambda, "K_theta_inv": K_theta_inv,
-              "theta_lower": np.full(4, -np.inf), "theta_upper": np.full(4, np.inf), "theta_width": np.ones(4)}
+    inputs = {
+        "x": x,
+        "x_d": x_d,
+        "zeta_d_dot": zeta_d_dot,
+        "theta_hat": theta_hat,
+        "current": np.zeros(3),
+        "K_D": g.K_D,
+        "K_P": g.K_P,
+        "Lambda": g.Lambda,
+        "K_theta_inv": K_theta_inv,
+        "theta_lower": np.full(4, -np.inf),
+        "theta_upper": np.full(4, np.inf),
+        "theta_width": np.ones(4),
+    }
     assert [name for name, _, _ in step.inputs] == list(inputs)
     got = _outputs_by_name(step, step(*inputs.values()))
     close(got["s"], s, 1e-12)
@@ -243,8 +272,9 @@ def test_c_harness_passes(compiled, tmp_path):
     """The embedded example, built with -std=c99 -Wall -Wextra -Werror -pedantic,
     reproduces the numpy reference values."""
     gen = Path(compiled.library.path).parent
-    proc = subprocess.run(["make", "-C", str(EXAMPLE), f"GEN={gen}", f"BUILD={tmp_path}"],
-                          capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        ["make", "-C", str(EXAMPLE), f"GEN={gen}", f"BUILD={tmp_path}"], capture_output=True, text=True, timeout=600
+    )
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert "6 of 6 cases passed" in proc.stdout
 
@@ -267,8 +297,10 @@ def test_cache_key_tracks_parameters_and_urdf(tmp_path, rng):
     # A parameter baked into the code (drag coefficients of the parameter file,
     # water density) gives a new key and a library with the new values.
     params = small.params
-    for changed in (dataclasses.replace(params, hydro=params.hydro.with_theta([0.5, 0.1, 0.8, 0.1])),
-                    dataclasses.replace(params, environment=dataclasses.replace(params.environment, rho=1025.0))):
+    for changed in (
+        dataclasses.replace(params, hydro=params.hydro.with_theta([0.5, 0.1, 0.8, 0.1])),
+        dataclasses.replace(params, environment=dataclasses.replace(params.environment, rho=1025.0)),
+    ):
         other = usm_dyn.from_chain(("LSL", "yz"), params=changed, backend="compiled", cache_dir=tmp_path)
         assert cache_key(other) != cache_key(small)
         ref = usm_dyn.from_chain(("LSL", "yz"), params=changed)
@@ -288,8 +320,13 @@ def test_cache_key_tracks_the_generator_sources(tmp_path, monkeypatch):
 
     usm = usm_dyn.from_chain(("LSL", "yz"))
     originals = build.generator_sources()
-    assert {p.name for p in originals} >= {"symbolic.py", "aidc.py", "aidc_full.py", "projection.py",
-                                           "hydrodynamics.py"}
+    assert {p.name for p in originals} >= {
+        "symbolic.py",
+        "aidc.py",
+        "aidc_full.py",
+        "projection.py",
+        "hydrodynamics.py",
+    }
     copies = []
     for i, path in enumerate(originals):
         copy = tmp_path / f"{i}_{path.name}"
@@ -367,16 +404,24 @@ def _same_at_perturbed_states(num, comp, z0, times, scale, seed):
 
 #: The robot of each compiled-loop check: AIDC on thesis (the CLI tests build
 #: the same library), the others on a small chain that compiles quickly.
-LOOP_ROBOTS = {"aidc": "thesis", "id": ("LSL", "yz"), "sta": ("LSL", "yz"), "nrac": ("LSL", "yz"),
-               "aidc-full": ("LSL", "yz")}
+LOOP_ROBOTS = {
+    "aidc": "thesis",
+    "id": ("LSL", "yz"),
+    "sta": ("LSL", "yz"),
+    "nrac": ("LSL", "yz"),
+    "aidc-full": ("LSL", "yz"),
+}
 
 
 def _loop_pair(name):
     loops = {}
     for backend in ("numpy", "compiled"):
         robot = LOOP_ROBOTS[name]
-        plant = usm_dyn.load(robot, backend=backend) if isinstance(robot, str) \
+        plant = (
+            usm_dyn.load(robot, backend=backend)
+            if isinstance(robot, str)
             else usm_dyn.from_chain(robot, backend=backend)
+        )
         loops[backend] = ClosedLoop(plant, make_controller(name, plant), StepReference(THESIS_TARGET, 0.0))
     return loops
 
@@ -435,8 +480,9 @@ def _interaction_pair(make_outer, stuck_time: float | None, reference):
         plant = usm_dyn.from_chain(LOOP_ROBOTS["id"], backend=backend)
         aidc = AIDC(plant, AIDCGains.thesis(plant.n_joints, projection=DRAG_BOX))
         contact = thesis_valve_contact(stuck_time)
-        loops[backend] = ClosedLoop(plant, aidc, reference, outer=None if make_outer is None else make_outer(),
-                                    contact=contact)
+        loops[backend] = ClosedLoop(
+            plant, aidc, reference, outer=None if make_outer is None else make_outer(), contact=contact
+        )
     return loops
 
 
@@ -464,6 +510,7 @@ def test_compiled_interaction_loop_matches_numpy(outer):
 
         def make_outer():
             return RateForceControl(WrenchProfile((0.0, 0.0, 0.0, 20.0, 0.0, 0.0), 0.02, 0.1, 0.2, 0.1))
+
     loops = _interaction_pair(make_outer, stuck, reference)
     num, comp = loops["numpy"], loops["compiled"]
     assert comp.compiled and not num.compiled
@@ -512,8 +559,22 @@ def test_loop_jacobian_is_the_derivative_of_the_python_loop():
     z[L.p] /= np.linalg.norm(z[L.p])
     fg, ctrl = loop.ref_filter.gains, loop.controller
     M_inv = np.linalg.inv(fg.M_d)
-    J = np.array(jac(z, loop.reference(1.0), usm.theta, usm.current, usm.theta, usm.current, loop.quaternion_gain,
-                     M_inv @ fg.G_d, M_inv @ fg.D_d, np.ones(usm.nv), loop.ik.damping, *ctrl.parameters.values()))
+    J = np.array(
+        jac(
+            z,
+            loop.reference(1.0),
+            usm.theta,
+            usm.current,
+            usm.theta,
+            usm.current,
+            loop.quaternion_gain,
+            M_inv @ fg.G_d,
+            M_inv @ fg.D_d,
+            np.ones(usm.nv),
+            loop.ik.damping,
+            *ctrl.parameters.values(),
+        )
+    )
     h = 1e-6
     J_fd = np.column_stack([(loop.rhs(1.0, z + h * e) - loop.rhs(1.0, z - h * e)) / (2 * h) for e in np.eye(z.size)])
     assert np.max(np.abs(J)) > 1.0

@@ -15,11 +15,13 @@ from usm_dyn._compat import MOVED
 def test_an_old_path_is_the_new_module_and_warns(old):
     """Run in a fresh interpreter: the old name binds the new module object."""
     new = MOVED[old]
-    code = (f"import warnings; warnings.simplefilter('error')\n"
-            f"import importlib, usm_dyn\n"
-            f"try:\n    importlib.import_module({old!r})\nexcept DeprecationWarning as w:\n    print('warned', w)\n"
-            f"warnings.simplefilter('ignore')\n"
-            f"print(importlib.import_module({old!r}) is importlib.import_module({new!r}))\n")
+    code = (
+        f"import warnings; warnings.simplefilter('error')\n"
+        f"import importlib, usm_dyn\n"
+        f"try:\n    importlib.import_module({old!r})\nexcept DeprecationWarning as w:\n    print('warned', w)\n"
+        f"warnings.simplefilter('ignore')\n"
+        f"print(importlib.import_module({old!r}) is importlib.import_module({new!r}))\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split("\n")
     assert out[0].startswith("warned") and "has moved to usm_dyn." in out[0] and out[1] == "True"
 

@@ -55,8 +55,12 @@ def test_valve_inertia_in_mass_matrix_is_the_hessian_of_its_kinetic_energy(gripp
         E = np.eye(nv) * h
         for i in range(nv):
             for j in range(nv):
-                H[i, j] = (energy(zeta + E[i] + E[j]) - energy(zeta + E[i] - E[j])
-                           - energy(zeta - E[i] + E[j]) + energy(zeta - E[i] - E[j])) / (4 * h * h)
+                H[i, j] = (
+                    energy(zeta + E[i] + E[j])
+                    - energy(zeta + E[i] - E[j])
+                    - energy(zeta - E[i] + E[j])
+                    + energy(zeta - E[i] - E[j])
+                ) / (4 * h * h)
         np.testing.assert_allclose(added, H, atol=1e-7 * np.abs(H).max())
         assert np.abs(added).max() > 0.1  # the valve is felt: 3 kg m^2 on the gripper joint
         # ... and the energy it stores is the model's own valve term
@@ -223,8 +227,14 @@ def test_sensor_low_pass_matches_the_first_order_step_response():
     """A constant true wrench: ``h_m(t) = h (1 - exp(-t / tau_s))``."""
     sensor = ForceTorqueSensor(SensorParameters(time_constant=0.05))
     h = np.array([1.0, -2.0, 0.5, 6.0, 0.0, -1.0])
-    sol = solve_ivp(lambda t, s: sensor.rate(t, h, s), (0.0, 0.2), sensor.initial_state(), rtol=1e-10, atol=1e-12,
-                    t_eval=[0.05, 0.2])
+    sol = solve_ivp(
+        lambda t, s: sensor.rate(t, h, s),
+        (0.0, 0.2),
+        sensor.initial_state(),
+        rtol=1e-10,
+        atol=1e-12,
+        t_eval=[0.05, 0.2],
+    )
     expected = np.outer(1 - np.exp(-sol.t / 0.05), h).T
     np.testing.assert_allclose(sol.y, expected, atol=1e-8)
 

@@ -128,8 +128,14 @@ def test_reference_filter_matches_closed_form_step_response():
 
     filt = ReferenceFilter()
     r = np.array([2.0, 0, 3.0, 0, 0, -0.5])
-    sol = solve_ivp(lambda t, f: np.concatenate([f[6:], filt.acceleration(f[:6], f[6:], r)]), (0, 20), np.zeros(12),
-                    t_eval=[5.0, 10.0, 20.0], rtol=1e-11, atol=1e-13)
+    sol = solve_ivp(
+        lambda t, f: np.concatenate([f[6:], filt.acceleration(f[:6], f[6:], r)]),
+        (0, 20),
+        np.zeros(12),
+        t_eval=[5.0, 10.0, 20.0],
+        rtol=1e-11,
+        atol=1e-13,
+    )
     for t, eta in zip(sol.t, sol.y[:6].T):
         np.testing.assert_allclose(eta, r * (1 - 2 * np.exp(-t / 4) + np.exp(-t / 2)), atol=1e-9)
 
@@ -167,7 +173,7 @@ def test_sta_alpha_grows_only_outside_the_boundary(thesis, rng):
         x_d[L.zeta] = x[L.zeta] + scale * rng.normal(size=thesis.nv) / 15.0  # s = lambda zeta_tilde
         e = tracking_errors(L, x, x_d, np.zeros(thesis.nv))
         out = sta.control(ControlContext(0.0, x, x_d, np.zeros(thesis.nv), e), xc)
-        alpha_dot = out.xc_dot[thesis.nv:]
+        alpha_dot = out.xc_dot[thesis.nv :]
         inside = np.abs(out.s) <= sta.gains.alpha_m
         assert np.all(alpha_dot[inside] == 0.0)
         assert np.all(alpha_dot[~inside] == pytest.approx(0.5 * np.sqrt(0.5)))

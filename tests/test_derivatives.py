@@ -45,17 +45,26 @@ def test_forward_dynamics_derivatives_match_finite_differences_on_the_manifold(c
         def moved(h):
             return pin.integrate(usm.pin_model, q_pin, h)
 
-        num_q = np.column_stack([(fd_at(moved(eps * e), v) - fd_at(moved(-eps * e), v)) / (2 * eps)
-                                 for e in np.eye(usm.nv)])
-        num_v = np.column_stack([(fd_at(q_pin, v + eps * e) - fd_at(q_pin, v - eps * e)) / (2 * eps)
-                                 for e in np.eye(usm.nv)])
-        num_uT = np.column_stack([(fd_at(q_pin, v, u_T + eps * e) - fd_at(q_pin, v, u_T - eps * e)) / (2 * eps)
-                                  for e in np.eye(usm.n_thrusters)])
+        num_q = np.column_stack(
+            [(fd_at(moved(eps * e), v) - fd_at(moved(-eps * e), v)) / (2 * eps) for e in np.eye(usm.nv)]
+        )
+        num_v = np.column_stack(
+            [(fd_at(q_pin, v + eps * e) - fd_at(q_pin, v - eps * e)) / (2 * eps) for e in np.eye(usm.nv)]
+        )
+        num_uT = np.column_stack(
+            [
+                (fd_at(q_pin, v, u_T + eps * e) - fd_at(q_pin, v, u_T - eps * e)) / (2 * eps)
+                for e in np.eye(usm.n_thrusters)
+            ]
+        )
         for exact, numeric in ((d.d_q, num_q), (d.d_v, num_v), (d.d_u_T, num_uT)):
             np.testing.assert_allclose(exact, numeric, rtol=0, atol=2e-6 * max(1.0, np.abs(numeric).max()))
-        np.testing.assert_allclose(d.d_u_J, np.linalg.solve(usm.mass_matrix(x), np.vstack([np.zeros((6, usm.n_joints)),
-                                                                                       np.eye(usm.n_joints)])),
-                                   rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(
+            d.d_u_J,
+            np.linalg.solve(usm.mass_matrix(x), np.vstack([np.zeros((6, usm.n_joints)), np.eye(usm.n_joints)])),
+            rtol=1e-9,
+            atol=1e-12,
+        )
 
 
 def test_state_derivative_jacobian_matches_finite_differences(chain_model, rng):
@@ -81,8 +90,11 @@ def test_rigid_derivatives_equal_pinocchio_aba_derivatives(backend, rng):
     under its weight, and its derivatives must be ``computeABADerivatives``'
     (joint torques only, which do not depend on the configuration as thrust does)."""
     # the compiled check on a short chain: its build takes seconds, not the gripper's minute
-    usm = usm_dyn.load("gripper", hydrodynamics=False) if backend == "numpy" else usm_dyn.from_chain(
-        ("LSLSL", "yzyz"), backend="compiled", hydrodynamics=False)
+    usm = (
+        usm_dyn.load("gripper", hydrodynamics=False)
+        if backend == "numpy"
+        else usm_dyn.from_chain(("LSLSL", "yzyz"), backend="compiled", hydrodynamics=False)
+    )
     data = usm.pin_model.createData()
     for _ in range(2):
         x = random_state(usm, rng, speed=0.8)

@@ -277,15 +277,17 @@ def test_regressor_times_theta_is_the_spec_literal_drag(usm, rng):
         x = random_state(usm, rng, speed=1.0)
         for zr in (x[usm.layout.zeta], rng.normal(size=usm.nv)):
             expected = spec_generalized_drag(usm, x, zr, theta)
-            np.testing.assert_allclose(usm.drag_regressor(x, zr) @ theta, expected, rtol=1e-12,
-                                       atol=1e-12 * np.abs(expected).max())
+            np.testing.assert_allclose(
+                usm.drag_regressor(x, zr) @ theta, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max()
+            )
 
 
 def test_damping_matches_spec_literal_reference(usm, rng):
     x = random_state(usm, rng, speed=1.0)
     for zr in (x[usm.layout.zeta], rng.normal(size=usm.nv)):
-        np.testing.assert_allclose(usm.damping(x, zr), spec_generalized_drag(usm, x, zr, usm.theta), rtol=1e-12,
-                                   atol=1e-10)
+        np.testing.assert_allclose(
+            usm.damping(x, zr), spec_generalized_drag(usm, x, zr, usm.theta), rtol=1e-12, atol=1e-10
+        )
 
 
 def test_drag_dissipates(usm, rng):

@@ -156,20 +156,36 @@ def good_toml():
     return (data_dir() / "usm_params.toml").read_text()
 
 
-@pytest.mark.parametrize("edit, where", [
-    (lambda t: None, "not found"),
-    (lambda t: "rho = [1,", "cannot read parameter file"),
-    (lambda t: t.replace("[environment]", "[environs]"), "lacks the tables ['[environment]']"),
-    (lambda t: t.replace("rho = 1000.0", "rho = -1000.0"), "[environment] rho: expected a number > 0"),
-    (lambda t: t.replace("rho = 1000.0", 'rho = "water"'), "[environment] rho: expected a finite number"),
-    (lambda t: t.replace("rho = 1000.0", "rho = 1000.0\nrhoo = 3.0"), "[environment] has unknown fields ['rhoo']"),
-    (lambda t: t.replace("C_dL = 0.1 ", "# C_dL = 0.1 "), "[hydrodynamics] lacks the fields ['C_dL']"),
-    (lambda t: t.replace("direction = [0.0, 1.0, 0.0]", "direction = [0.0, 2.0, 0.0]", 1),
-     "[link_kinds.L.thrusters[0]] thruster direction: expected a unit vector"),
-    (lambda t: t.replace("length = 0.75", "length = 0.0", 1), "[link_kinds.L] link kind 'L' length"),
-    (lambda t: t.replace('links = "LSLSMSLSL"', 'links = "LSLQMSLSL"', 1), "unknown link kinds ['Q']"),
-], ids=["missing", "malformed", "no-table", "negative", "string", "unknown-field", "incomplete", "thruster",
-        "zero-length", "unknown-kind"])
+@pytest.mark.parametrize(
+    "edit, where",
+    [
+        (lambda t: None, "not found"),
+        (lambda t: "rho = [1,", "cannot read parameter file"),
+        (lambda t: t.replace("[environment]", "[environs]"), "lacks the tables ['[environment]']"),
+        (lambda t: t.replace("rho = 1000.0", "rho = -1000.0"), "[environment] rho: expected a number > 0"),
+        (lambda t: t.replace("rho = 1000.0", 'rho = "water"'), "[environment] rho: expected a finite number"),
+        (lambda t: t.replace("rho = 1000.0", "rho = 1000.0\nrhoo = 3.0"), "[environment] has unknown fields ['rhoo']"),
+        (lambda t: t.replace("C_dL = 0.1 ", "# C_dL = 0.1 "), "[hydrodynamics] lacks the fields ['C_dL']"),
+        (
+            lambda t: t.replace("direction = [0.0, 1.0, 0.0]", "direction = [0.0, 2.0, 0.0]", 1),
+            "[link_kinds.L.thrusters[0]] thruster direction: expected a unit vector",
+        ),
+        (lambda t: t.replace("length = 0.75", "length = 0.0", 1), "[link_kinds.L] link kind 'L' length"),
+        (lambda t: t.replace('links = "LSLSMSLSL"', 'links = "LSLQMSLSL"', 1), "unknown link kinds ['Q']"),
+    ],
+    ids=[
+        "missing",
+        "malformed",
+        "no-table",
+        "negative",
+        "string",
+        "unknown-field",
+        "incomplete",
+        "thruster",
+        "zero-length",
+        "unknown-kind",
+    ],
+)
 def test_bad_parameter_files_name_the_file_and_the_field(tmp_path, good_toml, edit, where):
     from usm_dyn.errors import ParameterError, ParameterFileError
     from usm_dyn.plant.parameters import load_parameters

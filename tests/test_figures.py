@@ -21,8 +21,14 @@ def drawn(monkeypatch):
 
     def capture(fig, path):
         record[path.name] = [
-            (ax.get_title(), ax.get_ylabel(),
-             [(line.get_xdata(), line.get_ydata(), line.get_linestyle(), line.get_label()) for line in ax.get_lines()])
+            (
+                ax.get_title(),
+                ax.get_ylabel(),
+                [
+                    (line.get_xdata(), line.get_ydata(), line.get_linestyle(), line.get_label())
+                    for line in ax.get_lines()
+                ],
+            )
             for ax in fig.axes
         ]
         return save(fig, path)
@@ -65,8 +71,7 @@ def test_valve_figures_draw_the_angle_the_wrench_and_its_command(drawn, tmp_path
     t = np.linspace(0, 10, 1001)
     run = valve_run(t)
     paths = valve_figures.plot_valve_run(run, tmp_path, tag="fc")
-    assert {p.name for p in paths} == {"fc_eta_ee.png", "fc_valve_angle.png", "fc_wrench.png",
-                                       "fc_wrench_tracking.png"}
+    assert {p.name for p in paths} == {"fc_eta_ee.png", "fc_valve_angle.png", "fc_wrench.png", "fc_wrench_tracking.png"}
     ((title, _, lines),) = drawn["fc_valve_angle.png"]
     assert "valve angle" in title
     np.testing.assert_array_equal(lines[0][1], run.signals["valve_angle"])

@@ -35,13 +35,14 @@ def test_command_filter_step_response_is_the_triple_pole_closed_form():
     f = CommandFilter(CommandFilterGains(w))
     u = np.array([1.0, -2.0, 0.5, 0.1, 0.0, 3.0])
     t_eval = np.array([0.05, 0.2, 0.6])
-    sol = solve_ivp(lambda t, s: f.rates(s, u), (0, 0.6), f.initial_state(np.zeros(6)), rtol=1e-11, atol=1e-12,
-                    t_eval=t_eval)
+    sol = solve_ivp(
+        lambda t, s: f.rates(s, u), (0, 0.6), f.initial_state(np.zeros(6)), rtol=1e-11, atol=1e-12, t_eval=t_eval
+    )
     wt = w * t_eval
     shape = 1 - np.exp(-wt) * (1 + wt + wt**2 / 2)
     shape_dot = w * np.exp(-wt) * wt**2 / 2
     shape_ddot = w**2 * np.exp(-wt) * (wt - wt**2 / 2)
-    c, c1, c2 = (sol.y[k * 6:(k + 1) * 6] for k in range(3))
+    c, c1, c2 = (sol.y[k * 6 : (k + 1) * 6] for k in range(3))
     np.testing.assert_allclose(c, np.outer(u, shape), atol=1e-8)
     np.testing.assert_allclose(c1, np.outer(u, shape_dot), atol=1e-7)
     np.testing.assert_allclose(c2, np.outer(u, shape_ddot), atol=1e-6)
@@ -51,8 +52,9 @@ def test_impedance_errors_for_a_pure_roll_offset():
     """A roll error delta gives the quaternion error ``sin(delta/2)`` about x,
     both ways round, and ``v_tilde`` is the plain velocity difference."""
     delta = 0.3
-    motion = EndEffectorMotion(np.array([0.1, 0.0, -0.2]), rotation_from_euler_xyz([0.2, 0, 0]),
-                               np.array([0.01, 0.0, 0.0, 0.05, 0.0, 0.0]))
+    motion = EndEffectorMotion(
+        np.array([0.1, 0.0, -0.2]), rotation_from_euler_xyz([0.2, 0, 0]), np.array([0.01, 0.0, 0.0, 0.05, 0.0, 0.0])
+    )
     eta_star = np.array([0.0, 0.0, 0.0, 0.2 + delta, 0.0, 0.0])
     eta_star_dot = np.array([0.0, 0.02, 0.0, 0.1, 0.0, 0.0])
     eta_tilde, v_tilde = impedance_errors(eta_star, eta_star_dot, motion)
@@ -77,14 +79,20 @@ def test_impedance_orientation_error_is_in_the_inertial_frame():
 
 def feedback(eta_ee, h_m=None, h_m_dot=None):
     R = rotation_from_euler_xyz(eta_ee[3:])
-    return InteractionFeedback(EndEffectorMotion(eta_ee[:3].copy(), R, np.zeros(6)),
-                               np.zeros(6) if h_m is None else h_m, np.zeros(6) if h_m_dot is None else h_m_dot)
+    return InteractionFeedback(
+        EndEffectorMotion(eta_ee[:3].copy(), R, np.zeros(6)),
+        np.zeros(6) if h_m is None else h_m,
+        np.zeros(6) if h_m_dot is None else h_m_dot,
+    )
 
 
 @pytest.mark.parametrize(
     "make",
-    [lambda: ImpedanceControl(), lambda: PositionForceControl(WrenchProfile((0, 0, 0, 6, 0, 0), 1, 1, 3, 1)),
-     lambda: RateForceControl(WrenchProfile((0, 0, 0, 6, 0, 0), 1, 1, 3, 1))],
+    [
+        lambda: ImpedanceControl(),
+        lambda: PositionForceControl(WrenchProfile((0, 0, 0, 6, 0, 0), 1, 1, 3, 1)),
+        lambda: RateForceControl(WrenchProfile((0, 0, 0, 6, 0, 0), 1, 1, 3, 1)),
+    ],
     ids=["ic", "fc-position", "fc-rate"],
 )
 def test_outer_loops_start_bumpless(make):
@@ -191,14 +199,16 @@ def test_impedance_law_is_5_2_on_its_own(rng):
     (5.3)-(5.4), and the law's state derivative is ``eta_tilde``."""
     gains = ImpedanceGains()
     ic = ImpedanceControl(gains)
-    motion = EndEffectorMotion(rng.normal(size=3) * 0.1, rotation_from_euler_xyz([0.1, -0.2, 0.3]),
-                               rng.normal(size=6) * 0.1)
+    motion = EndEffectorMotion(
+        rng.normal(size=3) * 0.1, rotation_from_euler_xyz([0.1, -0.2, 0.3]), rng.normal(size=6) * 0.1
+    )
     ref = FilteredPose(np.array([0.2, 0.0, -0.1, 0.15, -0.25, 0.35]), rng.normal(size=6) * 0.1, np.zeros(6))
     integral = rng.normal(size=6) * 0.01
     fb = InteractionFeedback(motion, np.zeros(6), np.zeros(6))
     u, state_dot, signals = ic.law(0.0, integral, ref, fb)
     eta_tilde, v_tilde = impedance_errors(ref.eta, ref.eta_dot, motion)
-    np.testing.assert_allclose(u, np.diag(gains.K_S) * eta_tilde + np.diag(gains.K_D) * v_tilde
-                               + np.diag(gains.K_I) * integral, rtol=1e-14)
+    np.testing.assert_allclose(
+        u, np.diag(gains.K_S) * eta_tilde + np.diag(gains.K_D) * v_tilde + np.diag(gains.K_I) * integral, rtol=1e-14
+    )
     np.testing.assert_allclose(state_dot, eta_tilde, rtol=1e-15)
     np.testing.assert_array_equal(signals["eta_ee_d_star"], ref.eta)

@@ -18,8 +18,12 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 #: Where each installed package tree lives in the repository (pyproject's package-dir).
-PACKAGE_DIRS = {"usm_dyn": "usm_dyn", "usm_dyn.controllers": "controllers", "usm_dyn.codegen": "codegen",
-                "usm_dyn.data": "urdf"}
+PACKAGE_DIRS = {
+    "usm_dyn": "usm_dyn",
+    "usm_dyn.controllers": "controllers",
+    "usm_dyn.codegen": "codegen",
+    "usm_dyn.data": "urdf",
+}
 
 CORE = ("usm_dyn.errors", "usm_dyn.version", "usm_dyn.ops", "usm_dyn.storage", "usm_dyn._compat")
 
@@ -35,11 +39,16 @@ LAYERS: dict[str, tuple[tuple[str, ...], frozenset[str]]] = {
     "codegen": (("usm_dyn.codegen",), frozenset({"core", "plant", "simulation", "controllers"})),
     "api": (("usm_dyn.api", "usm_dyn"), frozenset({"core", "plant", "simulation", "backends", "codegen"})),
     "viewer": (("usm_dyn.viewer",), frozenset({"core", "plant", "simulation", "api"})),
-    "experiments": (("usm_dyn.experiments",),
-                    frozenset({"core", "plant", "simulation", "backends", "controllers", "codegen", "api", "viewer"})),
-    "cli": (("usm_dyn.cli", "usm_dyn.__main__"),
-            frozenset({"core", "plant", "simulation", "backends", "controllers", "codegen", "api", "viewer",
-                       "experiments"})),
+    "experiments": (
+        ("usm_dyn.experiments",),
+        frozenset({"core", "plant", "simulation", "backends", "controllers", "codegen", "api", "viewer"}),
+    ),
+    "cli": (
+        ("usm_dyn.cli", "usm_dyn.__main__"),
+        frozenset(
+            {"core", "plant", "simulation", "backends", "controllers", "codegen", "api", "viewer", "experiments"}
+        ),
+    ),
 }
 
 #: Imports that run upward on purpose: the deprecated doors that forward to
@@ -115,8 +124,12 @@ def layer_of(module: str) -> str:
 
 
 def edges() -> list[tuple[str, str, bool]]:
-    return [(name, target, lazy) for name, path in MODULES.items() for target, lazy in imports_of(name, path)
-            if target != name]
+    return [
+        (name, target, lazy)
+        for name, path in MODULES.items()
+        for target, lazy in imports_of(name, path)
+        if target != name
+    ]
 
 
 def test_every_module_has_a_layer_and_subpackages_are_walked():
@@ -131,8 +144,9 @@ def test_layers_import_downward_only():
         a, b = layer_of(source), layer_of(target)
         if a != b and b not in LAYERS[a][1]:
             upward.append((source, target, lazy))
-    assert {(s, t) for s, t, _ in upward} <= SHIMS, (
-        "upward imports (source, target, lazy): " + repr([u for u in upward if (u[0], u[1]) not in SHIMS]))
+    assert {(s, t) for s, t, _ in upward} <= SHIMS, "upward imports (source, target, lazy): " + repr(
+        [u for u in upward if (u[0], u[1]) not in SHIMS]
+    )
     for source, target, lazy in upward:
         assert lazy, f"the shim {source} -> {target} must stay a lazy import inside a function"
 
@@ -149,7 +163,7 @@ def test_the_import_graph_has_no_cycle():
         state[node] = 1
         for nxt in sorted(graph[node]):
             if state.get(nxt) == 1:
-                cycle = stack[stack.index(nxt):] + [nxt]
+                cycle = stack[stack.index(nxt) :] + [nxt]
                 pytest.fail("import cycle: " + " -> ".join(cycle))
             if nxt not in state:
                 visit(nxt, stack + [nxt])
@@ -173,17 +187,24 @@ def test_every_subpackage_says_what_its_layer_is_and_may_import():
 def test_the_readme_layer_table_is_this_table():
     text = (ROOT / "README.md").read_text()
     rows = re.findall(r"^\| `(\w+)` \| ([^|]+) \| ([^|]+) \|$", text, re.M)
-    table = {name: ({p.strip("` ") for p in prefixes.split(",")},
-                    {m.strip("` ") for m in may.split(",") if m.strip() not in ("", "nothing")})
-             for name, prefixes, may in rows}
+    table = {
+        name: (
+            {p.strip("` ") for p in prefixes.split(",")},
+            {m.strip("` ") for m in may.split(",") if m.strip() not in ("", "nothing")},
+        )
+        for name, prefixes, may in rows
+    }
     expected = {name: (set(prefixes), set(may)) for name, (prefixes, may) in LAYERS.items()}
     assert table == expected, "README.md's layer table differs from tests/test_layers.py's LAYERS"
 
 
 def test_module_docstrings_cite_no_issue_numbers():
     """Users cannot see the issues: a module cites the spec section or a doc page."""
-    offenders = [str(path.relative_to(ROOT)) for path in MODULES.values()
-                 if re.search(r"\b[Ii]ssues? #?\d+", ast.get_docstring(ast.parse(path.read_text())) or "")]
+    offenders = [
+        str(path.relative_to(ROOT))
+        for path in MODULES.values()
+        if re.search(r"\b[Ii]ssues? #?\d+", ast.get_docstring(ast.parse(path.read_text())) or "")
+    ]
     assert not offenders
 
 
@@ -195,9 +216,13 @@ def test_nothing_imports_the_repository_folders_as_top_level_packages():
     folders = [*PACKAGE_DIRS.values(), "benchmarks", "tests"]
     for path in sorted(p for folder in folders for p in (ROOT / folder).rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
-            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
-                     else [node.module] if isinstance(node, ast.ImportFrom) and not node.level and node.module
-                     else [])
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module]
+                if isinstance(node, ast.ImportFrom) and not node.level and node.module
+                else []
+            )
             offenders += [
                 f"{path.relative_to(ROOT)}: {n}" for n in names if n.split(".")[0] in ("controllers", "codegen")
             ]

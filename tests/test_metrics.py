@@ -97,9 +97,16 @@ def valve_run(t, command=True):
     h_d[(t >= 3) & (t <= 6), 3] = 6.0
     h = np.zeros((t.size, 6))
     h[:, 3] = h_d[:, 3] + 0.06 * (h_d[:, 3] > 0) + np.where(t > 8, 2.0 * (t - 8), 0.0)
-    signals = dict(valve_angle=angle, h_ee=h, h_ee_m=h, eta_ee=np.zeros((t.size, 6)),
-                   eta_ee_d_star=np.zeros((t.size, 6)), u_T=np.ones((t.size, 10)), u_J=np.zeros((t.size, 9)),
-                   theta_hat=np.tile([0.0, 0.0, 0.0, 1.2], (t.size, 1)))
+    signals = dict(
+        valve_angle=angle,
+        h_ee=h,
+        h_ee_m=h,
+        eta_ee=np.zeros((t.size, 6)),
+        eta_ee_d_star=np.zeros((t.size, 6)),
+        u_T=np.ones((t.size, 10)),
+        u_J=np.zeros((t.size, 9)),
+        theta_hat=np.tile([0.0, 0.0, 0.0, 1.2], (t.size, 1)),
+    )
     if command:
         signals["h_ee_d"] = h_d
     x = np.zeros((t.size, StateLayout(9).size))

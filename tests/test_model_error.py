@@ -42,8 +42,9 @@ def test_the_controller_model_is_reproducible_and_keeps_buoyancy(thesis, rng):
     x = random_state(thesis, rng)
     # Buoyancy stays: the volumes' generalized force is the true model's.
     q_pin, _ = thesis.layout.to_pinocchio(x)
-    buoyancy = [pin.computeGeneralizedGravity(m.buoyancy_model, m.buoyancy_model.createData(), q_pin)
-                for m in (thesis, a)]
+    buoyancy = [
+        pin.computeGeneralizedGravity(m.buoyancy_model, m.buoyancy_model.createData(), q_pin) for m in (thesis, a)
+    ]
     np.testing.assert_allclose(buoyancy[1], buoyancy[0], atol=1e-12)
     assert not np.allclose(a.mass_matrix(x), thesis.mass_matrix(x))
 
@@ -58,22 +59,33 @@ def test_the_draws_stay_in_their_bounds_and_zero_error_is_the_payload_alone(thes
     for i, jid in enumerate(int(j) for j in thesis.link_joint_ids):
         true, wrong = thesis.pin_model.inertias[jid], model.pin_model.inertias[jid]
         assert wrong.mass == pytest.approx(f["mass"][i] * true.mass, rel=1e-12)
-        np.testing.assert_allclose(wrong.lever - true.lever, f["cg_shift_over_r"][i] * thesis.kinds[i].radius,
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            wrong.lever - true.lever, f["cg_shift_over_r"][i] * thesis.kinds[i].radius, atol=1e-12
+        )
         np.testing.assert_allclose(wrong.inertia, f["inertia"][i] * true.inertia, atol=1e-12)
-    np.testing.assert_allclose(model.added_mass.matrices, thesis.added_mass.matrices
-                               * f["added_mass"][thesis.hydro_links][:, None, None], atol=1e-12)
+    np.testing.assert_allclose(
+        model.added_mass.matrices,
+        thesis.added_mass.matrices * f["added_mass"][thesis.hydro_links][:, None, None],
+        atol=1e-12,
+    )
     exact = ModelMismatch(0.0, seed=3)
-    np.testing.assert_allclose(exact.controller_model(thesis).dynamic_parameters(), thesis.dynamic_parameters(),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        exact.controller_model(thesis).dynamic_parameters(), thesis.dynamic_parameters(), atol=1e-12
+    )
     assert exact.plant(thesis).dynamic_parameters()[thesis.parameter_layout.blocks[-1].rigid][0] == pytest.approx(
-        thesis.kinds[-1].mass + 2.0)
+        thesis.kinds[-1].mass + 2.0
+    )
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"error": -0.1}, "model error"), ({"error": 1.0}, "model error"), ({"error": 0.1, "seed": -1}, "seed"),
-    ({"error": 0.1, "payload_mass": -2.0}, "payload mass"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"error": -0.1}, "model error"),
+        ({"error": 1.0}, "model error"),
+        ({"error": 0.1, "seed": -1}, "seed"),
+        ({"error": 0.1, "payload_mass": -2.0}, "payload mass"),
+    ],
+)
 def test_bad_model_errors_are_refused(kwargs, match):
     with pytest.raises(usm_dyn.UsmError, match=match):
         ModelMismatch(**kwargs)

@@ -85,8 +85,15 @@ def test_controller_reaches_the_reference_in_a_short_scenario(compiled_plant, x0
     plant, solver = compiled_plant, SOLVERS[name]
     loop = ClosedLoop(plant, make_controller(name, plant), StepReference(THESIS_TARGET, t_step=1.0))
     assert loop.compiled
-    result = loop.run(x0, 25.0, method=solver.compiled_method or solver.method, rtol=solver.rtol,
-                      atol=solver.atol, dt_out=0.25, fixed_step=solver.fixed_step)
+    result = loop.run(
+        x0,
+        25.0,
+        method=solver.compiled_method or solver.method,
+        rtol=solver.rtol,
+        atol=solver.atol,
+        dt_out=0.25,
+        fixed_step=solver.fixed_step,
+    )
     S = result.signals
     err = np.abs(S["eta_ee"] - S["eta_ee_d"])[result.t >= 20.0]
     assert err.max() < TRACKING_TOL[name]

@@ -57,9 +57,16 @@ def test_the_wheel_holds_only_usm_dyn_with_its_data(wheel):
         top_level = [n for n in names if n.endswith(".dist-info/top_level.txt")]
         if top_level:  # setuptools writes it; it must agree
             assert zf.read(top_level[0]).decode().split() == ["usm_dyn"]
-    for member in ("usm_dyn/py.typed", "usm_dyn/data/usm_params.toml", "usm_dyn/data/usm_thesis.urdf",
-                   "usm_dyn/data/usm_gripper.urdf", "usm_dyn/controllers/motion/aidc.py", "usm_dyn/codegen/build.py",
-                   "usm_dyn/codegen/compiler/fastcall.c", "usm_dyn/experiments/sweep/task.py"):
+    for member in (
+        "usm_dyn/py.typed",
+        "usm_dyn/data/usm_params.toml",
+        "usm_dyn/data/usm_thesis.urdf",
+        "usm_dyn/data/usm_gripper.urdf",
+        "usm_dyn/controllers/motion/aidc.py",
+        "usm_dyn/codegen/build.py",
+        "usm_dyn/codegen/compiler/fastcall.c",
+        "usm_dyn/experiments/sweep/task.py",
+    ):
         assert member in names, f"{member} missing from the wheel"
 
 
@@ -92,9 +99,14 @@ def _in_venv(venv: Path, *args, cwd: Path, check: bool = True):
 
 def test_the_installed_package_comes_from_the_wheel_and_controllers_is_not_top_level(venv, tmp_path):
     py = venv / "bin" / "python"
-    where = _in_venv(venv, py, "-c", "import usm_dyn, usm_dyn.controllers.motion.aidc as a, usm_dyn.codegen.build as b;"
-                     "print(usm_dyn.__file__); print(a.__file__); print(usm_dyn.plant.parameters.data_dir())",
-                     cwd=tmp_path)
+    where = _in_venv(
+        venv,
+        py,
+        "-c",
+        "import usm_dyn, usm_dyn.controllers.motion.aidc as a, usm_dyn.codegen.build as b;"
+        "print(usm_dyn.__file__); print(a.__file__); print(usm_dyn.plant.parameters.data_dir())",
+        cwd=tmp_path,
+    )
     for line in where.stdout.split():
         assert Path(line).resolve().is_relative_to(venv.resolve()), f"{line} is not from the wheel's venv"
     for name in ("controllers", "codegen"):

@@ -25,8 +25,9 @@ def test_projection_fades_only_outward_components_across_the_boundary_layer():
     expected = np.array([1.0, 1.0, -1.0, -3.0, 2.0, -3.0])
     np.testing.assert_allclose(project_update(theta_hat, update, lower, upper, width), expected, rtol=1e-12)
     # at or past the layer's outer edge the outward component is gone
-    np.testing.assert_array_equal(project_update(np.array([1.21, 1.3]), np.ones(2), [0.0] * 2, [1.2] * 2, [0.01] * 2),
-                                  [0.0, 0.0])
+    np.testing.assert_array_equal(
+        project_update(np.array([1.21, 1.3]), np.ones(2), [0.0] * 2, [1.2] * 2, [0.01] * 2), [0.0, 0.0]
+    )
     # open sides: the unprojected update, with no nan from the infinities
     np.testing.assert_array_equal(project_update(theta_hat, update, *ParameterBox.open_bounds(6)), update)
 
@@ -46,13 +47,15 @@ def test_the_same_projection_evaluates_casadi_expressions():
     from usm_dyn.codegen.generators.symbolic import CASADI
 
     th, u = ca.SX.sym("th", 6), ca.SX.sym("u", 6)
-    f = ca.Function("p", [th, u], [project_update(th, u, ca.DM.zeros(6), ca.DM.ones(6) * 1.2, ca.DM.ones(6) * 0.01,
-                                                  CASADI)])
+    f = ca.Function(
+        "p", [th, u], [project_update(th, u, ca.DM.zeros(6), ca.DM.ones(6) * 1.2, ca.DM.ones(6) * 0.01, CASADI)]
+    )
     theta_hat = np.array([1.2, 1.205, 1.21, -0.0025, 0.0, 0.5])
     update = np.array([1.0, 2.0, -1.0, -4.0, 2.0, -3.0])
     np.testing.assert_allclose(np.array(f(theta_hat, update)).ravel(), [1.0, 1.0, -1.0, -3.0, 2.0, -3.0], rtol=1e-12)
-    g = ca.Function("q", [th, u], [project_update(th, u, -ca.inf * ca.DM.ones(6), ca.inf * ca.DM.ones(6),
-                                                  ca.DM.ones(6), CASADI)])
+    g = ca.Function(
+        "q", [th, u], [project_update(th, u, -ca.inf * ca.DM.ones(6), ca.inf * ca.DM.ones(6), ca.DM.ones(6), CASADI)]
+    )
     np.testing.assert_array_equal(np.array(g(theta_hat, update)).ravel(), update)
 
 
@@ -69,8 +72,13 @@ def test_bad_boxes_are_refused_with_the_reason():
         AIDCGains.thesis(8, theta_hat0=(0.0, 0.0, 2.0, 0.0), projection=DRAG_BOX)
     g = AIDCGains.thesis(8)
     with pytest.raises(ParameterError, match="diagonal K_theta"):
-        AIDCGains(K_D=g.K_D, K_P=g.K_P, Lambda=g.Lambda, K_theta=g.K_theta + 1e-5 * (np.ones((4, 4)) - np.eye(4)),
-                  projection=DRAG_BOX)
+        AIDCGains(
+            K_D=g.K_D,
+            K_P=g.K_P,
+            Lambda=g.Lambda,
+            K_theta=g.K_theta + 1e-5 * (np.ones((4, 4)) - np.eye(4)),
+            projection=DRAG_BOX,
+        )
     with pytest.raises(ParameterError, match="4 drag coefficients"):
         AIDCGains.thesis(8, projection=ParameterBox.uniform(0, 1, 5))
 
@@ -108,8 +116,12 @@ def test_lyapunov_function_is_non_increasing_with_the_projection(projected_run):
     gains = AIDCGains.thesis(8, projection=DRAG_BOX)
     run, S = projected_run, projected_run.signals
     assert DRAG_BOX.contains(usm.theta)
-    V = np.array([lyapunov(usm, gains, x, s, y, th, usm.theta)
-                  for x, s, y, th in zip(run.x, S["s"], S["y_tilde"], S["theta_hat"])])
+    V = np.array(
+        [
+            lyapunov(usm, gains, x, s, y, th, usm.theta)
+            for x, s, y, th in zip(run.x, S["s"], S["y_tilde"], S["theta_hat"])
+        ]
+    )
     assert np.all(np.diff(V) <= 1e-6 * V[0])
     assert V[-1] < 0.5 * V[0]
 
@@ -131,8 +143,12 @@ def test_lyapunov_function_is_non_increasing_along_a_valve_run_once_the_valve_is
     gains, valve = AIDCGains.thesis(9, projection=DRAG_BOX), ValveAdaptation(J_v=3.0)
     run = thesis_valve("ic", task=FAST, t_final=8.0, dt_out=0.02, adapt_valve=valve, rtol=1e-7, atol=1e-9)
     S = run.signals
-    V = np.array([lyapunov(usm, gains, x, s, y, th, usm.theta, valve, k, 450.0)
-                  for x, s, y, th, k in zip(run.x, S["s"], S["y_tilde"], S["theta_hat"], S["k_mu_hat"])])
+    V = np.array(
+        [
+            lyapunov(usm, gains, x, s, y, th, usm.theta, valve, k, 450.0)
+            for x, s, y, th, k in zip(run.x, S["s"], S["y_tilde"], S["theta_hat"], S["k_mu_hat"])
+        ]
+    )
     assert np.all(np.diff(V) <= 1e-6 * V[0])
     assert V[-1] < 1e-2 * V[0]
     assert DRAG_BOX.contains(S["theta_hat"], tol=1.1 * DRAG_BOX.width.max()) and np.all(S["k_mu_hat"] >= -10.0)

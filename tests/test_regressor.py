@@ -24,8 +24,7 @@ def _inputs(usm, rng):
 
 
 def _model_sum(usm, x, zeta_r, zeta_r_dot):
-    return (usm.mass_matrix(x) @ zeta_r_dot + usm.coriolis_matrix(x) @ zeta_r + usm.damping(x, zeta_r)
-            + usm.restoring(x))
+    return usm.mass_matrix(x) @ zeta_r_dot + usm.coriolis_matrix(x) @ zeta_r + usm.damping(x, zeta_r) + usm.restoring(x)
 
 
 def _rigid_pinocchio(usm):
@@ -49,8 +48,11 @@ def test_the_regressor_times_the_parameters_is_the_model_on_both_backends(varian
     (thesis: through the compiled backend's public method)."""
     for current in (None, np.array([0.3, -0.2, 0.1])):
         model = usm_dyn.load(variant, current=current)
-        compiled = (usm_dyn.load(variant, backend="compiled", current=current).dynamics_regressor
-                    if variant == "thesis" else _generated_regressor(model))
+        compiled = (
+            usm_dyn.load(variant, backend="compiled", current=current).dynamics_regressor
+            if variant == "thesis"
+            else _generated_regressor(model)
+        )
         pi = model.dynamic_parameters()
         for regressor in (model.dynamics_regressor, compiled):
             for _ in range(3):

@@ -105,8 +105,16 @@ def test_integrated_quaternion_norm_follows_the_feedback_of_2_19(gamma):
     x0[usm.layout.p] *= 1.01
     n0 = 1.01**2
     zeros = np.zeros(usm.n_thrusters), np.zeros(usm.n_joints)
-    t, z, _, _ = integrate(lambda t, x: usm.state_derivative_unchecked(x, *zeros, None, gamma), x0, 2.0, "DOP853",
-                           1e-10, 1e-12, np.inf, 0.1)
+    t, z, _, _ = integrate(
+        lambda t, x: usm.state_derivative_unchecked(x, *zeros, None, gamma),
+        x0,
+        2.0,
+        "DOP853",
+        1e-10,
+        1e-12,
+        np.inf,
+        0.1,
+    )
     n = np.sum(z[:, usm.layout.p] ** 2, axis=1)
     if gamma == 0:
         np.testing.assert_allclose(n, n0, rtol=1e-8)
@@ -213,8 +221,9 @@ def test_integrate_matches_solve_ivp_and_shows_observers_every_accepted_step(met
         return np.array([z[1], -4.0 * z[0] - 0.3 * z[1] + (1.0 if t >= 0.7 else 0.0)])
 
     steps = []
-    t, z, nfev, _ = integrate(rhs, [1.0, 0.0], 2.0, method, 1e-9, 1e-11, np.inf, 0.1, breakpoints=(0.7,),
-                              on_step=lambda s, y: steps.append(s))
+    t, z, nfev, _ = integrate(
+        rhs, [1.0, 0.0], 2.0, method, 1e-9, 1e-11, np.inf, 0.1, breakpoints=(0.7,), on_step=lambda s, y: steps.append(s)
+    )
     first = solve_ivp(rhs, (0.0, 0.7), [1.0, 0.0], method=method, rtol=1e-9, atol=1e-11, dense_output=True)
     second = solve_ivp(rhs, (0.7, 2.0), first.y[:, -1], method=method, rtol=1e-9, atol=1e-11, dense_output=True)
     np.testing.assert_allclose(steps, np.concatenate([first.t[1:], second.t[1:]]), rtol=0, atol=1e-14)
@@ -254,14 +263,30 @@ def test_inputs_of_every_kind_do_the_work_the_energy_balance_says():
     rng = np.random.default_rng(11)
     u_T, u_J, h_ee = rng.normal(size=usm.n_thrusters), rng.normal(size=usm.n_joints), rng.normal(size=6)
     x0 = state_with_ee_at(usm, thesis_initial_joints(usm))
-    runs = {gamma: usm_dyn.simulate(usm, x0, 1.0, inputs=lambda t, x: (u_T, u_J, h_ee), method="DOP853", rtol=1e-10,
-                                    atol=1e-12, dt_out=0.005, quaternion_gain=gamma) for gamma in (1.0, 5.0)}
+    runs = {
+        gamma: usm_dyn.simulate(
+            usm,
+            x0,
+            1.0,
+            inputs=lambda t, x: (u_T, u_J, h_ee),
+            method="DOP853",
+            rtol=1e-10,
+            atol=1e-12,
+            dt_out=0.005,
+            quaternion_gain=gamma,
+        )
+        for gamma in (1.0, 5.0)
+    }
     run = runs[5.0]
     assert run.meta["solver"]["quaternion_gain"] == 5.0
     np.testing.assert_allclose(run.x, runs[1.0].x, atol=1e-8)
     energy = np.array([usm.kinetic_energy(x) + usm.potential_energy(x) for x in run.x])
-    tau = np.array([usm.thrust_matrix(x) @ u_T + np.concatenate([np.zeros(6), u_J]) - usm.ee_jacobian_world(x).T @ h_ee
-                    for x in run.x])
+    tau = np.array(
+        [
+            usm.thrust_matrix(x) @ u_T + np.concatenate([np.zeros(6), u_J]) - usm.ee_jacobian_world(x).T @ h_ee
+            for x in run.x
+        ]
+    )
     power = np.einsum("ij,ij->i", run.velocities, tau)
     work = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(run.t))])
     assert np.abs(energy[-1] - energy[0]) > 0.1  # the inputs really do work

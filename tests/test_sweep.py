@@ -56,8 +56,13 @@ def comparable(rows):
 def test_the_issue_forms_draw_what_they_say():
     """theta=scale:uniform:0.5:2 multiplies spec 3's theta by one factor in [0.5, 2];
     current=normal:0:0.1 draws each component from N(0, 0.1^2): checked on 4000 draws."""
-    d = SweepDefinition("thesis-motion", RunOptions(controller="aidc"),
-                        ("theta=scale:uniform:0.5:2", "current=normal:0:0.1"), samples=4000, seed=3)
+    d = SweepDefinition(
+        "thesis-motion",
+        RunOptions(controller="aidc"),
+        ("theta=scale:uniform:0.5:2", "current=normal:0:0.1"),
+        samples=4000,
+        seed=3,
+    )
     samples = d.draw()
     default = usm_dyn.load("thesis").theta
     theta = np.array([s.options["theta"] for s in samples])
@@ -75,13 +80,25 @@ def test_the_issue_forms_draw_what_they_say():
 
 
 def test_grids_are_crossed_and_draws_repeat_per_point():
-    d = SweepDefinition("thesis-motion", RunOptions(),
-                        ("model_error=grid:0,0.3", "controller=grid:aidc,nrac,id"), seed=0)
+    d = SweepDefinition(
+        "thesis-motion", RunOptions(), ("model_error=grid:0,0.3", "controller=grid:aidc,nrac,id"), seed=0
+    )
     assert d.size() == 6
     assert [(s.options["model_error"], s.options["controller"]) for s in d.draw()] == [
-        (0.0, "aidc"), (0.0, "nrac"), (0.0, "id"), (0.3, "aidc"), (0.3, "nrac"), (0.3, "id")]
-    d = SweepDefinition("thesis-motion", RunOptions(controller="aidc", model_error=0.2),
-                        ("run_seed=randint:0:9", "actuators=grid:ideal,t200"), samples=3, seed=0)
+        (0.0, "aidc"),
+        (0.0, "nrac"),
+        (0.0, "id"),
+        (0.3, "aidc"),
+        (0.3, "nrac"),
+        (0.3, "id"),
+    ]
+    d = SweepDefinition(
+        "thesis-motion",
+        RunOptions(controller="aidc", model_error=0.2),
+        ("run_seed=randint:0:9", "actuators=grid:ideal,t200"),
+        samples=3,
+        seed=0,
+    )
     drawn = d.draw()
     assert [s.options["actuators"] for s in drawn] == ["ideal"] * 3 + ["t200"] * 3
     assert all(0 <= s.options["seed"] <= 9 and isinstance(s.options["seed"], int) for s in drawn)
@@ -101,42 +118,51 @@ def test_a_sample_id_is_the_hash_of_its_parameters():
     a = definition().draw()
     assert len({s.sample_id for s in a}) == len(a)
     # 12 and 12.0 are one run; another fixed option is another sample
-    assert [s.sample_id for s in definition(fixed=RunOptions(**{**FIXED, "t_final": 12})).draw()] == \
-        [s.sample_id for s in a]
+    assert [s.sample_id for s in definition(fixed=RunOptions(**{**FIXED, "t_final": 12})).draw()] == [
+        s.sample_id for s in a
+    ]
     assert definition(fixed=RunOptions(**{**FIXED, "t_final": 13.0})).draw()[0].sample_id != a[0].sample_id
 
 
-@pytest.mark.parametrize("text, says", [
-    ("theta", "expected NAME=SPEC"),
-    ("thetta=uniform:0:1", "did you mean 'theta'"),
-    ("theta=uniform:2:1", "needs A < B"),
-    ("theta=gauss:0:1", "unknown distribution 'gauss'"),
-    ("theta=grid:0.5,1", "is a vector"),
-    ("current=normal:0", "expected normal:MU:SIGMA"),
-    ("current=normal:0:-1", "SIGMA >= 0"),
-    ("run_seed=uniform:0:10", "takes int values"),
-    ("controller=uniform:0:1", "takes str values"),
-    ("controller=scale:uniform:0:1", "scale applies to numbers"),
-    ("model_error=grid:0.1,0.1", "repeat"),
-    ("model_error=loguniform:0:1", "0 < A < B"),
-    ("stuck=grid:yes,maybe", "expected true or false"),
-    ("model_error=linspace:0:1:1", "N >= 2"),
-])
+@pytest.mark.parametrize(
+    "text, says",
+    [
+        ("theta", "expected NAME=SPEC"),
+        ("thetta=uniform:0:1", "did you mean 'theta'"),
+        ("theta=uniform:2:1", "needs A < B"),
+        ("theta=gauss:0:1", "unknown distribution 'gauss'"),
+        ("theta=grid:0.5,1", "is a vector"),
+        ("current=normal:0", "expected normal:MU:SIGMA"),
+        ("current=normal:0:-1", "SIGMA >= 0"),
+        ("run_seed=uniform:0:10", "takes int values"),
+        ("controller=uniform:0:1", "takes str values"),
+        ("controller=scale:uniform:0:1", "scale applies to numbers"),
+        ("model_error=grid:0.1,0.1", "repeat"),
+        ("model_error=loguniform:0:1", "0 < A < B"),
+        ("stuck=grid:yes,maybe", "expected true or false"),
+        ("model_error=linspace:0:1:1", "N >= 2"),
+    ],
+)
 def test_a_bad_vary_says_what_was_expected(text, says):
     with pytest.raises(VaryError, match=says):
         parse_vary(text)
 
 
-@pytest.mark.parametrize("changes, says", [
-    (dict(vary=("current=scale:uniform:0.5:2",), samples=2), "base value of current is zero"),
-    (dict(vary=("theta=scale:uniform:0.5:2",), samples=None), "--samples: needed"),
-    (dict(vary=("model_error=grid:0,0.1",), samples=5), "applies to random draws"),
-    (dict(vary=("gain.K_X=scale:grid:1,2",), samples=None), "no such gain"),
-    (dict(vary=("gain.K_D=scale:grid:1,2", "controller=grid:aidc,id"), samples=None, fixed=RunOptions()),
-     "one controller"),
-    (dict(vary=("stuck=grid:true,false",), samples=None), "for thesis-valve only"),
-    (dict(vary=(), samples=None), "nothing varies"),
-])
+@pytest.mark.parametrize(
+    "changes, says",
+    [
+        (dict(vary=("current=scale:uniform:0.5:2",), samples=2), "base value of current is zero"),
+        (dict(vary=("theta=scale:uniform:0.5:2",), samples=None), "--samples: needed"),
+        (dict(vary=("model_error=grid:0,0.1",), samples=5), "applies to random draws"),
+        (dict(vary=("gain.K_X=scale:grid:1,2",), samples=None), "no such gain"),
+        (
+            dict(vary=("gain.K_D=scale:grid:1,2", "controller=grid:aidc,id"), samples=None, fixed=RunOptions()),
+            "one controller",
+        ),
+        (dict(vary=("stuck=grid:true,false",), samples=None), "for thesis-valve only"),
+        (dict(vary=(), samples=None), "nothing varies"),
+    ],
+)
 def test_a_bad_sweep_fails_before_anything_runs(changes, says):
     with pytest.raises(UsmError, match=says):
         definition(**changes).draw()
@@ -144,8 +170,9 @@ def test_a_bad_sweep_fails_before_anything_runs(changes, says):
 
 def test_the_cli_refuses_a_bad_vary_before_it_runs(tmp_path, capsys):
     out = tmp_path / "never"
-    code = main(["sweep", "thesis-motion", "--samples", "2", "--vary", "theta=uniform:2:1", "--serial",
-                 "--out", str(out)])
+    code = main(
+        ["sweep", "thesis-motion", "--samples", "2", "--vary", "theta=uniform:2:1", "--serial", "--out", str(out)]
+    )
     err = capsys.readouterr().err
     assert code == 2 and err.startswith("error: --vary theta=uniform:2:1: uniform:A:B needs A < B")
     assert not out.exists()
@@ -186,13 +213,30 @@ class DaskProcesses:
     def __init__(self, folder: Path, n_workers: int):
         self.file = folder / "scheduler.json"
         self.logs = folder
-        self.scheduler = self._start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                                      "--scheduler-file", str(self.file)], "scheduler")
+        self.scheduler = self._start(
+            ["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file", str(self.file)],
+            "scheduler",
+        )
         _wait_for(self.file.is_file, 60, "the scheduler file")
         self.address = json.loads(self.file.read_text())["address"]
-        self.workers = [self._start(["worker", self.address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                                     "--preload", "usm_dyn.experiments.sweep.task", "--name", f"w{i}"], f"worker{i}")
-                        for i in range(n_workers)]
+        self.workers = [
+            self._start(
+                [
+                    "worker",
+                    self.address,
+                    "--nthreads",
+                    "1",
+                    "--no-nanny",
+                    "--no-dashboard",
+                    "--preload",
+                    "usm_dyn.experiments.sweep.task",
+                    "--name",
+                    f"w{i}",
+                ],
+                f"worker{i}",
+            )
+            for i in range(n_workers)
+        ]
         from distributed import Client
 
         self.client = Client(self.address, timeout=30)
@@ -200,8 +244,12 @@ class DaskProcesses:
 
     def _start(self, args, name):
         log = open(self.logs / f"{name}.log", "wb")
-        return subprocess.Popen([str(BIN / "dask"), *args], stdout=log, stderr=subprocess.STDOUT,
-                                env={**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"})
+        return subprocess.Popen(
+            [str(BIN / "dask"), *args],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            env={**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"},
+        )
 
     def close(self):
         self.client.close()
@@ -235,12 +283,15 @@ def serial_sweep(tmp_path_factory):
 def test_serial_sweep_rows_are_the_samples_and_a_bad_one_fails_alone(serial_sweep):
     rows = read_table(serial_sweep.out_dir)
     samples = definition().draw()
-    assert [r["sample"] for r in rows] == list(range(6)) and [r["sample_id"] for r in rows] == \
-        [s.sample_id for s in samples]
+    assert [r["sample"] for r in rows] == list(range(6)) and [r["sample_id"] for r in rows] == [
+        s.sample_id for s in samples
+    ]
     failed = [r for r in rows if r["status"] == "failed"]
     assert [r["sample"] for r in failed] == [2, 3]  # the grid's -1 point
-    assert all("ParameterError: C_d1: expected a number >= 0" in r["error"] and r["rms_position_error_m"] is None
-               for r in failed)
+    assert all(
+        "ParameterError: C_d1: expected a number >= 0" in r["error"] and r["rms_position_error_m"] is None
+        for r in failed
+    )
     ok = [r for r in rows if r["status"] == "ok"]
     assert len(ok) == 4 and all(r["error"] == "" and 0 < r["rms_position_error_m"] < 0.05 for r in ok)
     # the row is the run's: its metrics recomputed from the kept npz, and its parameters
@@ -249,13 +300,20 @@ def test_serial_sweep_rows_are_the_samples_and_a_bad_one_fails_alone(serial_swee
     for r in ok:
         run = usm_dyn.load_result(serial_sweep.out_dir / "runs" / f"{r['sample']:06d}-{r['sample_id']}.npz")
         assert run_metrics("x", run).rms_position_error_m == r["rms_position_error_m"]
-        assert run.meta["current"] == json.loads(r["params"])["current"] == [r["current_x"], r["current_y"],
-                                                                              r["current_z"]]
+        assert (
+            run.meta["current"]
+            == json.loads(r["params"])["current"]
+            == [r["current_x"], r["current_y"], r["current_z"]]
+        )
         np.testing.assert_allclose(run.meta["model"]["theta"], r["theta_scale"] * usm_dyn.load("thesis").theta)
     summary = (serial_sweep.out_dir / "summary.md").read_text()
     assert "6 of 6 (4 ok, 2 failed)" in summary and "| rms_position_error_m | 4 |" in summary
-    assert {p.name for p in serial_sweep.files} >= {"summary.md", "metrics.png", "vs_theta_scale.png",
-                                                      "vs_current_x.png"}
+    assert {p.name for p in serial_sweep.files} >= {
+        "summary.md",
+        "metrics.png",
+        "vs_theta_scale.png",
+        "vs_current_x.png",
+    }
 
 
 def test_local_cluster_and_external_scheduler_give_the_serial_table(serial_sweep, dask_processes, tmp_path):
@@ -280,8 +338,11 @@ def test_a_killed_worker_loses_no_sample_and_repeats_none(dask_processes, tmp_pa
     d = definition(fixed=RunOptions(**{**FIXED, "t_final": 30.0}), vary=("theta=scale:uniform:0.8:1.2",), samples=4)
     client = dask_processes.client
     result = {}
-    thread = threading.Thread(target=lambda: result.setdefault(
-        "sweep", run_sweep(d, tmp_path / "killed", engine=SchedulerEngine(dask_processes.address), progress=False)))
+    thread = threading.Thread(
+        target=lambda: result.setdefault(
+            "sweep", run_sweep(d, tmp_path / "killed", engine=SchedulerEngine(dask_processes.address), progress=False)
+        )
+    )
     thread.start()
 
     def busy():  # a worker with a sample in hand, and that sample's key
@@ -307,9 +368,28 @@ def test_a_killed_worker_loses_no_sample_and_repeats_none(dask_processes, tmp_pa
 
 def test_resume_after_an_interrupted_sweep_runs_only_the_missing(serial_sweep, tmp_path):
     out = tmp_path / "interrupted"
-    cmd = [str(BIN / "usm"), "sweep", "thesis-motion", "--controller", "aidc", "--t-final", "12", "--backend",
-           "compiled", "--vary", VARY[0], "--vary", VARY[1], "--samples", "2", "--seed", "7", "--serial",
-           "--out", str(out)]
+    cmd = [
+        str(BIN / "usm"),
+        "sweep",
+        "thesis-motion",
+        "--controller",
+        "aidc",
+        "--t-final",
+        "12",
+        "--backend",
+        "compiled",
+        "--vary",
+        VARY[0],
+        "--vary",
+        VARY[1],
+        "--samples",
+        "2",
+        "--seed",
+        "7",
+        "--serial",
+        "--out",
+        str(out),
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     journal = out / "rows.jsonl"
     _wait_for(lambda: journal.is_file() and len(journal.read_text().splitlines()) >= 1, 120, "a first row")

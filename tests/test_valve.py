@@ -22,8 +22,14 @@ from usm_dyn.experiments.thesis_valve import ValveTask, thesis_valve, valve_loop
 
 #: Compressed timeline: ramp 1-5 s, filter settling in ~3 s, the valve sticks at 2 s.
 FAST = ValveTask(
-    ramp_start=1.0, ramp_end=5.0, reference_filter=ReferenceFilterGains(M_d=1.0, D_d=4.0, G_d=4.0),
-    fc_peak_moment=30.0, fc_final_angle=0.3, fc_rise_start=1.0, fc_ramp_time=1.0, stuck_time=2.0,
+    ramp_start=1.0,
+    ramp_end=5.0,
+    reference_filter=ReferenceFilterGains(M_d=1.0, D_d=4.0, G_d=4.0),
+    fc_peak_moment=30.0,
+    fc_final_angle=0.3,
+    fc_rise_start=1.0,
+    fc_ramp_time=1.0,
+    stuck_time=2.0,
 )
 SOLVER = dict(rtol=1e-4, atol=1e-6)
 
@@ -57,8 +63,10 @@ def test_ic_loop_goes_unstable_once_aidc_overestimates_linear_drag(C_dL_hat, uns
 
     loop, x0 = valve_loop("ic")
     g = loop.controller.gains
-    loop.controller = AIDC(loop.controller.usm, AIDCGains(K_D=g.K_D, K_P=g.K_P, Lambda=g.Lambda, K_theta=g.K_theta,
-                                                          theta_hat0=(0.0, 0.0046, 0.075, C_dL_hat)))
+    loop.controller = AIDC(
+        loop.controller.usm,
+        AIDCGains(K_D=g.K_D, K_P=g.K_P, Lambda=g.Lambda, K_theta=g.K_theta, theta_hat0=(0.0, 0.0046, 0.075, C_dL_hat)),
+    )
     top = eigenvalues_at_rest(loop, x0, 0.0)[0]
     if unstable:
         assert top.real > 0.2 and abs(top.imag) == pytest.approx(36.5, abs=1.0)
@@ -75,8 +83,17 @@ def test_the_box_keeps_the_ic_loop_stable_where_the_drift_made_it_unstable():
     loop, x0 = valve_loop("ic")
     assert loop.controller.gains.projection == DRAG_BOX
     g = loop.controller.gains
-    loop.controller = AIDC(loop.controller.usm, AIDCGains(K_D=g.K_D, K_P=g.K_P, Lambda=g.Lambda, K_theta=g.K_theta,
-                                                          theta_hat0=(0.0, 0.039, 0.64, 1.2), projection=DRAG_BOX))
+    loop.controller = AIDC(
+        loop.controller.usm,
+        AIDCGains(
+            K_D=g.K_D,
+            K_P=g.K_P,
+            Lambda=g.Lambda,
+            K_theta=g.K_theta,
+            theta_hat0=(0.0, 0.039, 0.64, 1.2),
+            projection=DRAG_BOX,
+        ),
+    )
     assert eigenvalues_at_rest(loop, x0, 0.0)[0].real < 1e-6
 
 
@@ -141,8 +158,10 @@ def test_loss_of_contact_runs_through():
 
 
 def test_sensor_noise_with_a_fixed_seed_is_reproducible():
-    runs = [thesis_valve("fc", task=FAST, t_final=0.3, sensor_noise=0.5, seed=seed, dt_out=0.05, **SOLVER)
-            for seed in (3, 3, 4)]
+    runs = [
+        thesis_valve("fc", task=FAST, t_final=0.3, sensor_noise=0.5, seed=seed, dt_out=0.05, **SOLVER)
+        for seed in (3, 3, 4)
+    ]
     np.testing.assert_array_equal(runs[0].signals["h_ee_m"], runs[1].signals["h_ee_m"])
     np.testing.assert_array_equal(runs[0].x, runs[1].x)
     assert np.abs(runs[0].signals["h_ee_m"] - runs[2].signals["h_ee_m"]).max() > 1e-3
@@ -180,8 +199,23 @@ def test_cli_simulate_thesis_valve_writes_run_figures_and_table(tmp_path, capsys
     from usm_dyn.cli.commands import main
 
     out = tmp_path / "run.npz"
-    argv = ["simulate", "thesis-valve", "--controller", "fc", "--stuck", "--sensor-noise", "0.1", "--seed", "5",
-            "--t-final", "0.3", "--save", str(out), "--plot", str(tmp_path)]
+    argv = [
+        "simulate",
+        "thesis-valve",
+        "--controller",
+        "fc",
+        "--stuck",
+        "--sensor-noise",
+        "0.1",
+        "--seed",
+        "5",
+        "--t-final",
+        "0.3",
+        "--save",
+        str(out),
+        "--plot",
+        str(tmp_path),
+    ]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert f"saved {out}" in printed and "final angle [rad]" in printed
@@ -237,14 +271,16 @@ def test_cli_valve_options_reach_the_loop(tmp_path, capsys):
     from usm_dyn.cli.commands import main
 
     cases = {
-        "position": (["--controller", "fc", "--fc-law", "position"],
-                     lambda m: m["outer_loop"]["force_law"] == "position"),
-        "unprojected": (["--controller", "ic", "--no-projection"],
-                        lambda m: m["controller"]["gains"]["projection"] is None),
-        "projected": (["--controller", "ic"],
-                      lambda m: m["controller"]["gains"]["projection"]["upper"] == [1.2] * 4),
-        "valve": (["--controller", "ic", "--adapt-valve"],
-                  lambda m: m["controller"]["valve_adaptation"]["J_v"] == 3.0),
+        "position": (
+            ["--controller", "fc", "--fc-law", "position"],
+            lambda m: m["outer_loop"]["force_law"] == "position",
+        ),
+        "unprojected": (
+            ["--controller", "ic", "--no-projection"],
+            lambda m: m["controller"]["gains"]["projection"] is None,
+        ),
+        "projected": (["--controller", "ic"], lambda m: m["controller"]["gains"]["projection"]["upper"] == [1.2] * 4),
+        "valve": (["--controller", "ic", "--adapt-valve"], lambda m: m["controller"]["valve_adaptation"]["J_v"] == 3.0),
     }
     for name, (options, check) in cases.items():
         out = tmp_path / f"{name}.npz"

@@ -156,15 +156,16 @@ def test_bad_style_and_bad_signals_are_usm_errors(passive_run):
         SceneStyle(max_fps=0)
     with pytest.raises(ParameterError, match="trail_pieces"):
         SceneStyle(trail_pieces=0)
-    bad = SimulationResult(passive_run.t, passive_run.x, passive_run.layout, passive_run.meta,
-                           {"u_T": passive_run.signals["u_T"][:, :3]})
+    bad = SimulationResult(
+        passive_run.t, passive_run.x, passive_run.layout, passive_run.meta, {"u_T": passive_run.signals["u_T"][:, :3]}
+    )
     with pytest.raises(ResultFileError, match="u_T"):
         run_frames(bad, SceneModel(usm_dyn.load("thesis")))
 
 
 def _commands(page: str) -> list[dict]:
     """The meshcat commands embedded in a static page."""
-    blobs = re.findall(r'data:application/octet-binary;base64,([A-Za-z0-9+/=]+)', page)
+    blobs = re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", page)
     return [umsgpack.unpackb(base64.b64decode(b)) for b in blobs]
 
 
@@ -209,10 +210,13 @@ def test_replay_serves_the_run_and_stops_its_server(passive_run, viewers):
     assert not server.running()
 
 
-@pytest.mark.parametrize("content, message", [
-    (None, "no result file"),
-    (b"not a zip file", "is not a .npz archive (not a zip file)"),
-])
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (None, "no result file"),
+        (b"not a zip file", "is not a .npz archive (not a zip file)"),
+    ],
+)
 def test_usm_view_of_a_missing_or_corrupt_file_is_one_line(tmp_path, capsys, content, message):
     path = tmp_path / "run.npz"
     if content is not None:
@@ -249,14 +253,18 @@ def test_simulate_view_streams_the_run_then_serves_its_replay(tmp_path, capsys, 
 
     seen, served = [], []
     original = viewer_module.LiveView.update
-    monkeypatch.setattr(viewer_module.LiveView, "update",
-                        lambda self, t, x, signals: (seen.append((t, np.asarray(signals["u_T"]).shape)),
-                                                     original(self, t, x, signals)))
+    monkeypatch.setattr(
+        viewer_module.LiveView,
+        "update",
+        lambda self, t, x, signals: (seen.append((t, np.asarray(signals["u_T"]).shape)), original(self, t, x, signals)),
+    )
     monkeypatch.setattr(viewer_module.LiveView, "due", lambda self, t: True)  # every step, not 10 per second
     monkeypatch.setattr(cli, "serve", lambda viewer, what: (served.append(what), viewer.close()))
     html = tmp_path / "live.html"
-    assert cli.main(["simulate", "passive", "--t-final", "0.3", "--view", "--no-browser", "--quiet",
-                     "--html", str(html)]) == 0
+    assert (
+        cli.main(["simulate", "passive", "--t-final", "0.3", "--view", "--no-browser", "--quiet", "--html", str(html)])
+        == 0
+    )
     out = capsys.readouterr().out
     assert "live view at http://127.0.0.1:" in out and f"saved {html}" in out
     times = [t for t, _ in seen]

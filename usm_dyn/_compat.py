@@ -89,8 +89,9 @@ MOVED: dict[str, str | tuple[str, ...]] = {
 
 def warn_moved(old: str, new: str, stacklevel: int = 3) -> None:
     """The one warning of every old path."""
-    warnings.warn(f"{old} has moved to {new}; the old path goes in the next release", DeprecationWarning,
-                  stacklevel=stacklevel)
+    warnings.warn(
+        f"{old} has moved to {new}; the old path goes in the next release", DeprecationWarning, stacklevel=stacklevel
+    )
 
 
 class _Alias(importlib.abc.Loader):

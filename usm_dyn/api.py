@@ -45,8 +45,16 @@ def variants(params: UsmParameters | None = None) -> list[str]:
     return list(_parameters(params).variants)
 
 
-def from_chain(chain: ChainSpec | tuple[str, str], *, theta=None, current=None, params=None, backend: str = "numpy",
-               cache_dir=None, hydrodynamics: bool = True) -> UsmModel:
+def from_chain(
+    chain: ChainSpec | tuple[str, str],
+    *,
+    theta=None,
+    current=None,
+    params=None,
+    backend: str = "numpy",
+    cache_dir=None,
+    hydrodynamics: bool = True,
+) -> UsmModel:
     """A model of any chain, e.g. ``from_chain(("LSL", "yz"), backend="compiled")``.
 
     Args:
@@ -59,8 +67,9 @@ def from_chain(chain: ChainSpec | tuple[str, str], *, theta=None, current=None, 
         chain = ChainSpec(*chain)
     params = _parameters(params)
     model_class, options = _backend(backend, cache_dir)
-    return model_class(urdf_xml(chain, params), chain, params, theta=theta, current=current,
-                       hydrodynamics=hydrodynamics, **options)
+    return model_class(
+        urdf_xml(chain, params), chain, params, theta=theta, current=current, hydrodynamics=hydrodynamics, **options
+    )
 
 
 def load(
@@ -113,6 +122,13 @@ def load(
         raise ModelError(f"cannot read URDF {path}: {exc}") from exc
     model_class, options = _backend(backend, cache_dir)
     return model_class(
-        text, spec.chain, params, theta=theta, current=current, variant=variant, urdf_source=str(path),
-        hydrodynamics=hydrodynamics, **options
+        text,
+        spec.chain,
+        params,
+        theta=theta,
+        current=current,
+        variant=variant,
+        urdf_source=str(path),
+        hydrodynamics=hydrodynamics,
+        **options,
     )

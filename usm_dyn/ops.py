@@ -111,11 +111,13 @@ def rotation_xyz(angles, ops: Ops = NUMPY):
     cf, sf = ops.cos(angles[0]), ops.sin(angles[0])
     ct, st = ops.cos(angles[1]), ops.sin(angles[1])
     cp, sp = ops.cos(angles[2]), ops.sin(angles[2])
-    return ops.matrix([
-        [ct * cp, -ct * sp, st],
-        [cf * sp + sf * st * cp, cf * cp - sf * st * sp, -sf * ct],
-        [sf * sp - cf * st * cp, sf * cp + cf * st * sp, cf * ct],
-    ])
+    return ops.matrix(
+        [
+            [ct * cp, -ct * sp, st],
+            [cf * sp + sf * st * cp, cf * cp - sf * st * sp, -sf * ct],
+            [sf * sp - cf * st * cp, sf * cp + cf * st * sp, cf * ct],
+        ]
+    )
 
 
 def euler_rate_matrix(euler, ops: Ops = NUMPY):
@@ -134,4 +136,3 @@ def rotation_error_vector(E, ops: Ops = NUMPY):
     scalar part >= 0 (the short way round): ``vee(E - E^T) / (2 sqrt(1 + tr E))``.
     Defined for rotations by less than pi."""
     return vee_skew(E, ops) / (2.0 * ops.sqrt(1.0 + E[0, 0] + E[1, 1] + E[2, 2]))
-

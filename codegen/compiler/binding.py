@@ -40,9 +40,14 @@ EXTENSION_CFLAGS = ("-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared")
 
 
 def _extension_key(cc: list[str]) -> str:
-    ident = {"source": hashlib.sha256(_SOURCE.read_bytes()).hexdigest(), "python": sys.version,
-             "numpy": np.__version__, "suffix": sysconfig.get_config_var("EXT_SUFFIX"), "cc": cc,
-             "flags": list(EXTENSION_CFLAGS)}
+    ident = {
+        "source": hashlib.sha256(_SOURCE.read_bytes()).hexdigest(),
+        "python": sys.version,
+        "numpy": np.__version__,
+        "suffix": sysconfig.get_config_var("EXT_SUFFIX"),
+        "cc": cc,
+        "flags": list(EXTENSION_CFLAGS),
+    }
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:20]
 
 
@@ -56,8 +61,10 @@ def fastcall(cache_dir: str | None = None):
     cc = compiler()
     include = sysconfig.get_paths()["include"]
     if not (Path(include) / "Python.h").is_file():
-        raise CodegenError(f"the compiled backend needs the Python headers ({include}/Python.h is missing): install "
-                           "them (Debian/Ubuntu: `apt-get install python3-dev`), or use backend='numpy'")
+        raise CodegenError(
+            f"the compiled backend needs the Python headers ({include}/Python.h is missing): install "
+            "them (Debian/Ubuntu: `apt-get install python3-dev`), or use backend='numpy'"
+        )
     root = Path(cache_dir) if cache_dir else cache_root()
     key = _extension_key(cc)
     entry = root / f"fastcall-{key}"
@@ -69,8 +76,11 @@ def fastcall(cache_dir: str | None = None):
         except OSError as exc:
             raise CodegenError(f"cannot write the codegen cache {root}: {exc}") from exc
         try:
-            cmd = cc + list(EXTENSION_CFLAGS) + [f"-I{include}", f"-I{np.get_include()}", str(_SOURCE), "-o",
-                                                 str(tmp / name), "-lm"]
+            cmd = (
+                cc
+                + list(EXTENSION_CFLAGS)
+                + [f"-I{include}", f"-I{np.get_include()}", str(_SOURCE), "-o", str(tmp / name), "-lm"]
+            )
             proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
             if proc.returncode != 0:
                 raise CodegenError(f"compiling the binding failed ({' '.join(cmd)}):\n{proc.stderr[-2000:]}")
@@ -121,8 +131,15 @@ class CompiledFunction:
         self.inputs = [(d["name"], d["rows"], d["cols"]) for d in sig["inputs"]]
         self.outputs = [(d["name"], d["rows"], d["cols"]) for d in sig["outputs"]]
         self._kernel = fastcall(cache_dir).Kernel(
-            address, [r * c for _, r, c in self.inputs], [r for _, r, _ in self.outputs],
-            [c for _, _, c in self.outputs], work["sz_arg"], work["sz_res"], work["sz_iw"], work["sz_w"])
+            address,
+            [r * c for _, r, c in self.inputs],
+            [r for _, r, _ in self.outputs],
+            [c for _, _, c in self.outputs],
+            work["sz_arg"],
+            work["sz_res"],
+            work["sz_iw"],
+            work["sz_w"],
+        )
         self._n_free = len(self.inputs)
         self._matrix_inputs = [i for i, (_, r, c) in enumerate(self.inputs) if r > 1 and c > 1]
         self._matrix_outputs = [i for i, (_, r, c) in enumerate(self.outputs) if r > 1 and c > 1]
@@ -167,8 +184,10 @@ class CompiledFunction:
 
     def _inputs(self, args):
         if len(args) != self._n_free:
-            raise CodegenError(f"{self.name}: expected {self._n_free} inputs "
-                               f"{[n for n, _, _ in self.inputs[:self._n_free]]}, got {len(args)}")
+            raise CodegenError(
+                f"{self.name}: expected {self._n_free} inputs "
+                f"{[n for n, _, _ in self.inputs[: self._n_free]]}, got {len(args)}"
+            )
         if self._matrix_inputs:
             args = list(args)
             for i in self._matrix_inputs:
@@ -219,8 +238,9 @@ class CompiledFunction:
                 if natural == 2:  # each item column-major, flattened
                     arr = np.swapaxes(arr, 1, 2).reshape(n, -1)
             elif arr.ndim != natural:
-                raise InputCheckError(self.name, name, f"expected {r * c} values or a batch of them, got shape "
-                                                       f"{arr.shape}")
+                raise InputCheckError(
+                    self.name, name, f"expected {r * c} values or a batch of them, got shape {arr.shape}"
+                )
             elif natural == 2:
                 arr = arr.ravel(order="F")
             arrays.append(float(arr) if arr.ndim == 0 else np.ascontiguousarray(arr))

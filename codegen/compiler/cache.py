@@ -81,14 +81,20 @@ def _valid_entry(entry: Path, key: str) -> dict | None:
         sums = json.loads((entry / CHECKSUMS).read_text())
         manifest_text = (entry / "manifest.json").read_text()
         manifest_sum = hashlib.sha256(manifest_text.encode()).hexdigest()
-        if not isinstance(sums, dict) or sums.get("manifest.json") != manifest_sum \
-                or sums.get("libusm.so") != _sha256(entry / "libusm.so"):
+        if (
+            not isinstance(sums, dict)
+            or sums.get("manifest.json") != manifest_sum
+            or sums.get("libusm.so") != _sha256(entry / "libusm.so")
+        ):
             return None
         manifest = json.loads(manifest_text)
     except (OSError, ValueError):
         return None
-    if not isinstance(manifest, dict) or manifest.get("cache_key") != key \
-            or not isinstance(manifest.get("functions"), list):
+    if (
+        not isinstance(manifest, dict)
+        or manifest.get("cache_key") != key
+        or not isinstance(manifest.get("functions"), list)
+    ):
         return None
     return manifest
 
@@ -102,8 +108,13 @@ def _build_entry(root: Path, key: str, build_into: Callable[[Path], None]) -> No
         raise CodegenError(f"cannot write the codegen cache {root}: {exc}") from exc
     try:
         build_into(tmp)
-        write_text_atomic(tmp / CHECKSUMS, json.dumps({"manifest.json": _sha256(tmp / "manifest.json"),
-                                                       "libusm.so": _sha256(tmp / "libusm.so")}, indent=2) + "\n")
+        write_text_atomic(
+            tmp / CHECKSUMS,
+            json.dumps(
+                {"manifest.json": _sha256(tmp / "manifest.json"), "libusm.so": _sha256(tmp / "libusm.so")}, indent=2
+            )
+            + "\n",
+        )
         try:
             os.rename(tmp, root / key)
         except OSError:  # another process finished first; its entry is checked by the caller

@@ -48,7 +48,14 @@ def aidc_step_function(usm: UsmModel, sym: SymbolicUsm, name: str) -> ca.Functio
     out = aidc.law(SymbolicModel(sym, ca.SX.zeros(4), current), x, errors, theta_hat, params, CASADI)
     u_T, u_J, tau_c = allocate_full_rank(sym.thrust_matrix(x), out.tau, CASADI)
     inputs = {"x": x, "x_d": x_d, "zeta_d_dot": zeta_d_dot, "theta_hat": theta_hat, "current": current, **params}
-    outputs = {"tau_c": tau_c, "u_T": u_T, "u_J": u_J, "theta_hat_dot": out.xc_dot, "s": out.s,
-               "zeta_r": out.signals["zeta_r"]}
-    return ca.Function(name, list(inputs.values()), [ca.densify(v) for v in outputs.values()], list(inputs),
-                       list(outputs))
+    outputs = {
+        "tau_c": tau_c,
+        "u_T": u_T,
+        "u_J": u_J,
+        "theta_hat_dot": out.xc_dot,
+        "s": out.s,
+        "zeta_r": out.signals["zeta_r"],
+    }
+    return ca.Function(
+        name, list(inputs.values()), [ca.densify(v) for v in outputs.values()], list(inputs), list(outputs)
+    )

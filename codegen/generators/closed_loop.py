@@ -95,8 +95,14 @@ def law_symbols(controller) -> dict[str, ca.SX]:
     return _symbols(controller.law_parameters())
 
 
-def loop_functions(sym: SymbolicUsm, controller: Controller, prefix: str, part: str = "loop",
-                   outer: OuterLoop | None = None, contact: Contact | None = None) -> list[ca.Function]:
+def loop_functions(
+    sym: SymbolicUsm,
+    controller: Controller,
+    prefix: str,
+    part: str = "loop",
+    outer: OuterLoop | None = None,
+    contact: Contact | None = None,
+) -> list[ca.Function]:
     """``<loop>_rhs`` and ``<loop>_signals`` (``part="loop"``) or ``<loop>_jacobian``
     (``part="jacobian"``) of ``controller``'s class (its ``loop`` name), for
     its law's parameter shapes; with ``outer`` and/or ``contact``, of that
@@ -119,11 +125,19 @@ def loop_functions(sym: SymbolicUsm, controller: Controller, prefix: str, part: 
     n_sensor = 0 if contact is None else 6
     z = ca.SX.sym("z", nx + 12 + nq + controller.n_states + n_outer + n_sensor)
     inputs = {"z": z, **_symbols(time_input_values(lambda t: np.zeros(6), outer, contact, 0.0))}
-    inputs.update({
-        "theta": ca.SX.sym("theta", 4), "current": ca.SX.sym("current", 3),
-        "theta_model": ca.SX.sym("theta_model", 4), "current_model": ca.SX.sym("current_model", 3),
-        "gamma": ca.SX.sym("gamma"), "A_f": ca.SX.sym("A_f", 6, 6), "B_f": ca.SX.sym("B_f", 6, 6),
-        "w_inv": ca.SX.sym("w_inv", nv), "mu": ca.SX.sym("mu")})
+    inputs.update(
+        {
+            "theta": ca.SX.sym("theta", 4),
+            "current": ca.SX.sym("current", 3),
+            "theta_model": ca.SX.sym("theta_model", 4),
+            "current_model": ca.SX.sym("current_model", 3),
+            "gamma": ca.SX.sym("gamma"),
+            "A_f": ca.SX.sym("A_f", 6, 6),
+            "B_f": ca.SX.sym("B_f", 6, 6),
+            "w_inv": ca.SX.sym("w_inv", nv),
+            "mu": ca.SX.sym("mu"),
+        }
+    )
     if contact is not None:
         inputs.update(_symbols(interaction_constants(outer, contact, ForceTorqueSensor())))
     params = law_symbols(controller)
@@ -147,8 +161,16 @@ def loop_functions(sym: SymbolicUsm, controller: Controller, prefix: str, part: 
     out = controller.law(model, x, errors, xc, params, CASADI)
     B = sym.thrust_matrix(x)
     u_T, u_J, tau_c = allocate_full_rank(B, out.tau, CASADI)
-    signals = {"eta_ee_d": eta_d, "zeta_d": zeta_d, "s": out.s, "y_tilde": errors.y_tilde, "u_T": u_T, "u_J": u_J,
-               "tau_c": tau_c, **out.signals}
+    signals = {
+        "eta_ee_d": eta_d,
+        "zeta_d": zeta_d,
+        "s": out.s,
+        "y_tilde": errors.y_tilde,
+        "u_T": u_T,
+        "u_J": u_J,
+        "tau_c": tau_c,
+        **out.signals,
+    }
     if contact is None:
         zeta_dot = sym.forward_dynamics(x, u_T, u_J, ca.SX.zeros(6), i["theta"], i["current"])
         interaction = []
@@ -164,9 +186,14 @@ def loop_functions(sym: SymbolicUsm, controller: Controller, prefix: str, part: 
     name = loop_name(controller, outer, contact)
 
     def fn(suffix, outputs):
-        return ca.Function(prefix + name + suffix, list(inputs.values()),
-                           [ca.densify(ca.SX(v)) for v in outputs.values()], list(inputs), list(outputs),
-                           {"cse": True})
+        return ca.Function(
+            prefix + name + suffix,
+            list(inputs.values()),
+            [ca.densify(ca.SX(v)) for v in outputs.values()],
+            list(inputs),
+            list(outputs),
+            {"cse": True},
+        )
 
     if part == "jacobian":
         return [fn("_jacobian", {"dz_dot_dz": ca.jacobian(z_dot, z)})]
@@ -177,7 +204,7 @@ def _interaction(sym: SymbolicUsm, x, u_T, u_J, ref, s_outer, h_m, outer, contac
     """Plant with contact, sensor and outer loop: ``(zeta_dot, [outer, sensor rates])``,
     as ``ClosedLoop._interaction``."""
     pos, R_ee, J_w = sym.ee_pose_jacobian(sym.kinematics(x))
-    motion = EndEffectorMotion(pos, R_ee, J_w @ x[sym.nq:])
+    motion = EndEffectorMotion(pos, R_ee, J_w @ x[sym.nq :])
     p_contact = {k: i[k] for k in contact.parameters()}
     wrench = contact.wrench_expression(p_contact, motion, {k: i[k] for k in contact.time_inputs(0.0)}, CASADI)
     inertia = contact.angular_inertia_expression(p_contact, CASADI)

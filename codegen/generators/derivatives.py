@@ -58,12 +58,20 @@ def derivative_functions(sym: SymbolicUsm, prefix: str) -> list[ca.Function]:
     x_dot = ca.vertcat(sym.configuration_rate(x, gamma), zeta_dot)
     u = ca.vertcat(uT, uJ)
     inputs = {"x": x, "u_T": uT, "u_J": uJ, "h_ee": h}
-    fd = ca.Function(prefix + "fd_derivatives", [*inputs.values(), theta, cur],
-                     [ca.densify(d) for d in (d_q, d_v, ca.jacobian(zeta_dot, uT), ca.jacobian(zeta_dot, uJ))],
-                     [*inputs, "theta", "current"], ["d_q", "d_v", "d_u_T", "d_u_J"])
-    jac = ca.Function(prefix + "xdot_jacobian", [*inputs.values(), gamma, theta, cur],
-                      [ca.densify(ca.jacobian(x_dot, x)), ca.densify(ca.jacobian(x_dot, u))],
-                      [*inputs, "gamma", "theta", "current"], ["d_x", "d_u"])
+    fd = ca.Function(
+        prefix + "fd_derivatives",
+        [*inputs.values(), theta, cur],
+        [ca.densify(d) for d in (d_q, d_v, ca.jacobian(zeta_dot, uT), ca.jacobian(zeta_dot, uJ))],
+        [*inputs, "theta", "current"],
+        ["d_q", "d_v", "d_u_T", "d_u_J"],
+    )
+    jac = ca.Function(
+        prefix + "xdot_jacobian",
+        [*inputs.values(), gamma, theta, cur],
+        [ca.densify(ca.jacobian(x_dot, x)), ca.densify(ca.jacobian(x_dot, u))],
+        [*inputs, "gamma", "theta", "current"],
+        ["d_x", "d_u"],
+    )
     return [fd, jac]
 
 
@@ -99,11 +107,18 @@ def step_functions(sym: SymbolicUsm, prefix: str) -> list[ca.Function]:
     scale = ca.if_else(angle > 1e-8, ca.sin(half) / (angle + 1e-300), 0.5 - angle**2 / 48)
     turn = ca.vertcat(ca.cos(half), scale * w)
     p_next = quaternion_product(p, turn)
-    euler = ca.vertcat(x[:3] + dt * (R @ zeta_next[:3]), p_next / ca.norm_2(p_next),
-                       x[7:nq] + dt * zeta_next[6:], zeta_next)
+    euler = ca.vertcat(
+        x[:3] + dt * (R @ zeta_next[:3]), p_next / ca.norm_2(p_next), x[7:nq] + dt * zeta_next[6:], zeta_next
+    )
     return [
-        ca.Function(prefix + "rk4_step", [x, u, dt, gamma, theta, cur], [rk4],
-                    ["x", "u", "dt", "gamma", "theta", "current"], ["x_next"]),
-        ca.Function(prefix + "euler_step", [x, u, dt, theta, cur], [euler],
-                    ["x", "u", "dt", "theta", "current"], ["x_next"]),
+        ca.Function(
+            prefix + "rk4_step",
+            [x, u, dt, gamma, theta, cur],
+            [rk4],
+            ["x", "u", "dt", "gamma", "theta", "current"],
+            ["x_next"],
+        ),
+        ca.Function(
+            prefix + "euler_step", [x, u, dt, theta, cur], [euler], ["x", "u", "dt", "theta", "current"], ["x_next"]
+        ),
     ]

@@ -72,8 +72,15 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
     zeta_dot = functools.cache(lambda: sym.forward_dynamics(x, uT, uJ, h, theta, cur))
 
     def fn(name, inputs, outputs):
-        return [ca.Function(pre + name, list(inputs.values()), [ca.densify(v) for v in outputs.values()],
-                            list(inputs), list(outputs))]
+        return [
+            ca.Function(
+                pre + name,
+                list(inputs.values()),
+                [ca.densify(v) for v in outputs.values()],
+                list(inputs),
+                list(outputs),
+            )
+        ]
 
     builders = {
         "phi": lambda: fn("phi", {"x": x, "zeta_r": zr, "current": cur}, {"phi": phi()}),
@@ -101,9 +108,11 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
             {"x_dot": ca.vertcat(sym.configuration_rate(x, gamma), zeta_dot())},
         ),
         "aidc_step": lambda: [aidc_step_function(usm, sym, pre + "aidc_step")],
-        "dynamics_regressor": lambda: fn("dynamics_regressor",
-                                         {"x": x, "zeta_r": zr, "zeta_r_dot": zrd, "current": cur},
-                                         {"Y": sym.dynamics_regressor(x, zr, zrd, cur)}),
+        "dynamics_regressor": lambda: fn(
+            "dynamics_regressor",
+            {"x": x, "zeta_r": zr, "zeta_r_dot": zrd, "current": cur},
+            {"Y": sym.dynamics_regressor(x, zr, zrd, cur)},
+        ),
         **{loop: functools.partial(_loop, usm, sym, pre, loop, "loop") for loop in ALL_LOOPS},
         **{loop + "_jacobian": functools.partial(_loop, usm, sym, pre, loop, "jacobian") for loop in ALL_LOOPS},
         "derivatives": lambda: derivative_functions(sym, pre),  # fd_derivatives and xdot_jacobian
@@ -121,8 +130,13 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
 #: Each loop is a group of its own, its exact Jacobian another (``<loop>_jacobian``):
 #: that one is 20 times the right-hand side's code (12.9 MB of C for AIDC on
 #: thesis, 3 min at -O1), so it is built only when a run asks for it.
-LOOPS: dict[str, str] = {"id_loop": "id", "aidc_loop": "aidc", "sta_loop": "sta", "nrac_loop": "nrac",
-                         "aidc_full_loop": "aidc-full"}
+LOOPS: dict[str, str] = {
+    "id_loop": "id",
+    "aidc_loop": "aidc",
+    "sta_loop": "sta",
+    "nrac_loop": "nrac",
+    "aidc_full_loop": "aidc-full",
+}
 
 
 #: The generated interaction loops (thesis ch. 5): every motion loop inside
@@ -131,7 +145,9 @@ LOOPS: dict[str, str] = {"id_loop": "id", "aidc_loop": "aidc", "sta_loop": "sta"
 #: (:func:`usm_dyn.codegen.generators.closed_loop.compose_loop_name`). Built on first use only.
 INTERACTION_LOOPS: dict[str, tuple[str, str | None, str]] = {
     compose_loop_name(loop, outer, contact): (loop, outer, contact)
-    for loop in LOOPS for outer in (None, "ic", "fc_rate", "fc_position") for contact in ("valve_wall", "")
+    for loop in LOOPS
+    for outer in (None, "ic", "fc_rate", "fc_position")
+    for contact in ("valve_wall", "")
     if outer is not None or contact
 }
 
@@ -148,16 +164,16 @@ def _loop(usm: UsmModel, sym: SymbolicUsm, prefix: str, loop: str, part: str) ->
     cls = MOTION_CONTROLLERS[LOOPS[motion]]
     # The default gains and parameters give the inputs' shapes; their values are inputs.
     outer_loop = None if outer is None else OUTER_LOOPS[outer]()
-    return loop_functions(sym, cls.with_thesis_gains(usm), prefix, part, outer_loop,
-                          None if contact is None else CONTACTS[contact]())
+    return loop_functions(
+        sym, cls.with_thesis_gains(usm), prefix, part, outer_loop, None if contact is None else CONTACTS[contact]()
+    )
 
 
 #: The generated functions in groups, each compiled into a library of its own
 #: when first needed (the compiled backend loads ``model`` at once, the others
 #: on first use), so that a build compiles only what is used.
 GROUPS: dict[str, tuple[str, ...]] = {
-    "model": ("phi", "eom", "coriolis_matrix", "inverse_dynamics", "forward_dynamics", "state_derivative",
-              "aidc_step"),
+    "model": ("phi", "eom", "coriolis_matrix", "inverse_dynamics", "forward_dynamics", "state_derivative", "aidc_step"),
     "derivatives": ("derivatives",),
     "regressor": ("dynamics_regressor",),
     "steps": ("steps",),

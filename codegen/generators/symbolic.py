@@ -134,8 +134,7 @@ def spatial_inertia(pi) -> ca.SX:
     parameters ``pi = [m, h = m c, I_xx, I_xy, I_yy, I_xz, I_yz, I_zz]`` (10,),
     the inertia ``I_o`` about the frame's origin; linear in ``pi``."""
     m, h = pi[0], pi[1:4]
-    I_o = ca.vertcat(ca.horzcat(pi[4], pi[5], pi[7]), ca.horzcat(pi[5], pi[6], pi[8]),
-                     ca.horzcat(pi[7], pi[8], pi[9]))
+    I_o = ca.vertcat(ca.horzcat(pi[4], pi[5], pi[7]), ca.horzcat(pi[5], pi[6], pi[8]), ca.horzcat(pi[7], pi[8], pi[9]))
     return ca.vertcat(ca.horzcat(m * ca.SX.eye(3), -skew(h)), ca.horzcat(skew(h), I_o))
 
 
@@ -299,8 +298,16 @@ class SymbolicUsm:
     def symbols(self) -> dict[str, ca.SX]:
         """Fresh input symbols, by name."""
         u = self.usm
-        sizes = {"x": self.nx, "zeta_r": self.nv, "zeta_r_dot": self.nv, "theta": 4, "current": 3,
-                 "u_T": u.n_thrusters, "u_J": u.n_joints, "h_ee": 6}
+        sizes = {
+            "x": self.nx,
+            "zeta_r": self.nv,
+            "zeta_r_dot": self.nv,
+            "theta": 4,
+            "current": 3,
+            "u_T": u.n_thrusters,
+            "u_J": u.n_joints,
+            "h_ee": 6,
+        }
         return {name: ca.SX.sym(name, n) for name, n in sizes.items()}
 
     def _S(self, link: _Link) -> np.ndarray:
@@ -449,8 +456,11 @@ class SymbolicUsm:
             nu, w = kin.nu[i], W[i]
             f = Y @ a + 0.5 * (force_cross(nu, Y @ w) + Y @ motion_cross(nu, w) + force_cross(w, Y @ nu))
             if link.added is not None:
-                MA = (ca.DM(link.added) if pi is None
-                      else symmetric_from_entries(pi[b.added], self.parameters.added_entries))
+                MA = (
+                    ca.DM(link.added)
+                    if pi is None
+                    else symmetric_from_entries(pi[b.added], self.parameters.added_entries)
+                )
                 f += MA @ a + force_cross(w, MA @ nu)
             wrenches[i] = f - self._restoring_wrench(kin, i, None if pi is None else pi[b.restoring])
         return self.generalized_force(kin, wrenches)
@@ -464,8 +474,9 @@ class SymbolicUsm:
         pi = ca.SX.sym("pi", self.parameters.size)
         kin = self.kinematics(x)
         W, _ = self.link_motion(kin, zeta_r)
-        drag = {i: phi @ pi[self.parameters.blocks[i].drag]
-                for i, phi in self._drag_regressors(kin, W, current).items()}
+        drag = {
+            i: phi @ pi[self.parameters.blocks[i].drag] for i, phi in self._drag_regressors(kin, W, current).items()
+        }
         tau = self.inverse_dynamics(x, zeta_r, zeta_r_dot, pi) + self.generalized_force(kin, drag, k=1)
         return ca.jacobian(tau, pi)
 
@@ -600,4 +611,4 @@ class SymbolicModel:
         """``d/dt J_w`` along the ``zeta`` of ``x`` (Pinocchio's LOCAL_WORLD_ALIGNED
         frame Jacobian time variation): the directional derivative of ``J_w(q)``
         along the configuration rate, on the unit quaternion."""
-        return self.sym.ee_jacobian_world_derivative_function()(x[: self.sym.nq], x[self.sym.nq:])
+        return self.sym.ee_jacobian_world_derivative_function()(x[: self.sym.nq], x[self.sym.nq :])

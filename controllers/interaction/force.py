@@ -94,8 +94,13 @@ class WrenchProfile:
             raise ParameterError(f"wrench profile peak: expected 6 finite values [N, N m], got {self.peak!r}")
         object.__setattr__(self, "peak", tuple(v.tolist()))
         times = (self.t_rise, self.rise_time, self.t_fall, self.fall_time)
-        if not all(np.isfinite(x) for x in times) or self.t_rise < 0 or self.rise_time <= 0 or self.fall_time <= 0 \
-                or self.t_fall < self.t_rise + self.rise_time:
+        if (
+            not all(np.isfinite(x) for x in times)
+            or self.t_rise < 0
+            or self.rise_time <= 0
+            or self.fall_time <= 0
+            or self.t_fall < self.t_rise + self.rise_time
+        ):
             raise ParameterError(
                 "wrench profile: expected t_rise >= 0, rise_time > 0, fall_time > 0 "
                 "and t_fall >= t_rise + rise_time [s], "
@@ -134,8 +139,13 @@ class WrenchProfile:
         return (r, r + self.rise_time, f, f + self.fall_time)
 
     def describe(self) -> dict:
-        return {"peak": list(self.peak), "t_rise": self.t_rise, "rise_time": self.rise_time,
-                "t_fall": self.t_fall, "fall_time": self.fall_time}
+        return {
+            "peak": list(self.peak),
+            "t_rise": self.t_rise,
+            "rise_time": self.rise_time,
+            "t_fall": self.t_fall,
+            "fall_time": self.fall_time,
+        }
 
 
 @dataclass(frozen=True)

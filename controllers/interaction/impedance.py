@@ -99,7 +99,8 @@ class ImpedanceControl(OuterLoop):
 
     def describe(self) -> dict:
         return {
-            "name": self.name, "label": self.label,
+            "name": self.name,
+            "label": self.label,
             "impedance": {k: getattr(self.gains, k).tolist() for k in ("K_S", "K_D", "K_I")},
             "command_filter_bandwidth": self.command_filter.gains.bandwidth,
         }

@@ -139,7 +139,7 @@ class OuterLoop(ABC):
 
     def command(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(eta_ee_d, eta_ee_d_dot, eta_ee_d_ddot)`` for the inner loop, from the state alone."""
-        return CommandFilter.outputs(s[self.n_law_states:])
+        return CommandFilter.outputs(s[self.n_law_states :])
 
     def rates(self, t: float, s: np.ndarray, ref: FilteredPose, fb: InteractionFeedback):
         """``(s_dot, signals)`` once the plant has been evaluated."""
@@ -151,7 +151,7 @@ class OuterLoop(ABC):
         law = s[: cls.n_law_states]
         u, law_dot, signals = cls.law_expression(p, law, ref, fb, exo, ops)
         signals["eta_ee_outer"] = u
-        return ops.concat([law_dot, command_filter_rates(p["w_c"], s[cls.n_law_states:], u, ops)]), signals
+        return ops.concat([law_dot, command_filter_rates(p["w_c"], s[cls.n_law_states :], u, ops)]), signals
 
     def law(self, t: float, law_state: np.ndarray, ref: FilteredPose, fb: InteractionFeedback):
         """``(u, law_state_dot, signals)``: the output pose [m, rad] (6,) at time ``t`` [s]."""

@@ -44,6 +44,9 @@ class Actuation:
 
     def loop_options(self, plant) -> dict:
         """The :class:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop` arguments for ``plant``."""
-        return {"actuators": Actuators.of(plant, self.actuators),
-                "allocation": ThrustAllocation(method=self.allocation),
-                "control_rate": self.control_rate, "delay_samples": self.delay_samples}
+        return {
+            "actuators": Actuators.of(plant, self.actuators),
+            "allocation": ThrustAllocation(method=self.allocation),
+            "control_rate": self.control_rate,
+            "delay_samples": self.delay_samples,
+        }

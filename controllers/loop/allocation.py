@@ -142,8 +142,11 @@ class ThrustAllocation:
         tau_b = tau[:6]
         u_T = self._pinv(B_b, tau_b)
         limited = actuators is not None and actuators.limited
-        if self.method == "qp" and limited and ((u_T < actuators.thrust_min).any()
-                                                or (u_T > actuators.thrust_max).any()):
+        if (
+            self.method == "qp"
+            and limited
+            and ((u_T < actuators.thrust_min).any() or (u_T > actuators.thrust_max).any())
+        ):
             u_T = self._qp(B_b, tau_b, actuators)
         u_J = tau[6:] - B_J @ u_T
         if self.method == "qp" and limited:

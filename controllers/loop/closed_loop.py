@@ -115,8 +115,11 @@ class ClosedLoop:
     def __post_init__(self) -> None:
         if self.control_rate is not None:
             self.control_rate = positive_number("control_rate [Hz]", self.control_rate)
-        if isinstance(self.delay_samples, bool) or not isinstance(self.delay_samples, (int, np.integer)) \
-                or self.delay_samples < 0:
+        if (
+            isinstance(self.delay_samples, bool)
+            or not isinstance(self.delay_samples, (int, np.integer))
+            or self.delay_samples < 0
+        ):
             raise ParameterError(f"delay_samples: expected an integer >= 0, got {self.delay_samples!r}")
         if self.delay_samples and self.control_rate is None:
             raise ParameterError("delay_samples: a delay counts samples, so it needs a control_rate")
@@ -124,12 +127,15 @@ class ClosedLoop:
         if self.actuators is None:
             self.actuators = Actuators.of(self.plant, "ideal")
         if not isinstance(self.actuators, Actuators):
-            raise ParameterError("actuators: expected usm_dyn.plant.actuators.Actuators, got "
-                                 f"{type(self.actuators).__name__}")
+            raise ParameterError(
+                f"actuators: expected usm_dyn.plant.actuators.Actuators, got {type(self.actuators).__name__}"
+            )
         if (self.actuators.n_thrusters, self.actuators.n_joints) != (self.plant.n_thrusters, self.plant.n_joints):
-            raise ParameterError(f"actuators: made for {self.actuators.n_thrusters} thrusters and "
-                                 f"{self.actuators.n_joints} joints, the plant has {self.plant.n_thrusters} and "
-                                 f"{self.plant.n_joints}")
+            raise ParameterError(
+                f"actuators: made for {self.actuators.n_thrusters} thrusters and "
+                f"{self.actuators.n_joints} joints, the plant has {self.plant.n_thrusters} and "
+                f"{self.plant.n_joints}"
+            )
         if self.ik_at not in ("desired", "actual"):
             raise ParameterError(f"ik_at: expected 'desired' or 'actual', got {self.ik_at!r}")
         if self.controller.usm.nv != self.plant.nv:
@@ -147,7 +153,10 @@ class ClosedLoop:
         self._ik = DifferentialIK(self._kin, self.ik)
         L = self.plant.layout
         self._sizes = (
-            L.size, ReferenceFilter.n_states, L.nq, self.controller.n_states,
+            L.size,
+            ReferenceFilter.n_states,
+            L.nq,
+            self.controller.n_states,
             0 if self.outer is None else self.outer.n_states,
             0 if self.sensor is None else ForceTorqueSensor.n_states,
             self.actuators.n_states,
@@ -212,9 +221,15 @@ class ClosedLoop:
         """
         L = self.plant.layout
         x_raw, f, xd_cfg, xc, s_outer, h_m, s_act = self.split(z)
-        for name, part in (("state", x_raw), ("reference filter", f), ("desired configuration", xd_cfg),
-                           ("controller state", xc), ("outer loop state", s_outer), ("sensor state", h_m),
-                           ("actuator state", s_act)):
+        for name, part in (
+            ("state", x_raw),
+            ("reference filter", f),
+            ("desired configuration", xd_cfg),
+            ("controller state", xc),
+            ("outer loop state", s_outer),
+            ("sensor state", h_m),
+            ("actuator state", s_act),
+        ):
             require_finite(part, name, t)
         # Solver iterates (and implicit methods' Jacobian probes) leave the
         # quaternions slightly off unit norm: the controller and the IK see
@@ -237,11 +252,13 @@ class ClosedLoop:
             x_dot = self.plant.state_derivative_unchecked(x, u_T, u_J, None, self.quaternion_gain, t)
             outer_rates, sensor_rates = [], []
         else:
-            x_dot, outer_rates, sensor_rates = self._interaction(t, x, u_T, u_J, ref, s_outer, h_m, signals,
-                                                                 outer=hold is None)
+            x_dot, outer_rates, sensor_rates = self._interaction(
+                t, x, u_T, u_J, ref, s_outer, h_m, signals, outer=hold is None
+            )
         x_dot[L.p] = quaternion_rate(x_raw[L.p], x[L.zeta][3:6], self.quaternion_gain)
-        z_dot = np.concatenate([x_dot, controller_rates, *outer_rates, *sensor_rates,
-                                self.actuators.rates(s_act, *u_cmd)])
+        z_dot = np.concatenate(
+            [x_dot, controller_rates, *outer_rates, *sensor_rates, self.actuators.rates(s_act, *u_cmd)]
+        )
         return z_dot, ctx, signals
 
     def _controller(self, t, x, f, xd_cfg, xc, s_outer):
@@ -333,12 +350,15 @@ class ClosedLoop:
         self._commands.append((signals["u_T_cmd"].copy(), signals["u_J_cmd"].copy()))
         d = self.delay_samples
         # Before the first command has passed the delay, the actuators receive nothing.
-        command = self._commands[-1 - d] if len(self._commands) > d else \
-            (np.zeros(self.plant.n_thrusters), np.zeros(self.plant.n_joints))
-        self._commands = self._commands[-(d + 1):]
+        command = (
+            self._commands[-1 - d]
+            if len(self._commands) > d
+            else (np.zeros(self.plant.n_thrusters), np.zeros(self.plant.n_joints))
+        )
+        self._commands = self._commands[-(d + 1) :]
         signals.update(u_T_cmd=command[0], u_J_cmd=command[1])
         n_controller = sum(self._sizes[1:5])  # filter, desired configuration, controller, outer loop
-        hold = _Hold(t, ctx, z_dot[L.size: L.size + n_controller].copy(), command, signals)
+        hold = _Hold(t, ctx, z_dot[L.size : L.size + n_controller].copy(), command, signals)
         self._holds.append(hold)
         self._hold_times.append(t)
 
@@ -375,8 +395,13 @@ class ClosedLoop:
         the commands are applied as they are (:meth:`evaluate` records the same)."""
         u_T, u_J = sig["u_T"], sig["u_J"]
         achieved = achieved_force(self.plant.thrust_matrix(x), u_T, u_J)
-        sig.update(u_T_cmd=u_T.copy(), u_J_cmd=u_J.copy(), tau_achieved=achieved,
-                   allocation_slack=achieved[:6] - sig["tau_c"][:6], saturated=np.zeros(u_T.size + u_J.size, bool))
+        sig.update(
+            u_T_cmd=u_T.copy(),
+            u_J_cmd=u_J.copy(),
+            tau_achieved=achieved,
+            allocation_slack=achieved[:6] - sig["tau_c"][:6],
+            saturated=np.zeros(u_T.size + u_J.size, bool),
+        )
         return sig
 
     # ---------------------------------------------------------------- run
@@ -445,8 +470,11 @@ class ClosedLoop:
         L = self.plant.layout
         atol_z = np.full(z0.size, float(atol))
         atol_z[L.zeta] = atol if atol_velocity is None else atol_velocity
-        with RunProgress(t_final, self.controller.name if self.outer is None else self.outer.name) if progress \
-                else nullcontext() as bar:
+        with (
+            RunProgress(t_final, self.controller.name if self.outer is None else self.outer.name)
+            if progress
+            else nullcontext() as bar
+        ):
             on_step = step_callback((bar, *observers), self.plant_state, self.signals)
             jac = self._compiled.jacobian if self._compiled is not None and self._compiled.has_jacobian else None
             ode = None
@@ -454,14 +482,29 @@ class ClosedLoop:
                 raise ParameterError(
                     "method CVODES holds the loop's time-dependent inputs constant between breakpoints, but this "
                     "loop's reference or desired wrench moves between them (a ramp): use an implicit scipy method "
-                    "(BDF), which steps the same generated loop")
-            if (self._compiled is not None and self._compiled.piecewise_constant
-                    and (method == "CVODES" or (method == "RK23" and fixed_step is not None))):
+                    "(BDF), which steps the same generated loop"
+                )
+            if (
+                self._compiled is not None
+                and self._compiled.piecewise_constant
+                and (method == "CVODES" or (method == "RK23" and fixed_step is not None))
+            ):
                 ode = (self._compiled.ode_function(), self._compiled.time_parameter)
             t, Z, nfev, wall = integrate(
-                self.rhs, z0, t_final, method, rtol, atol_z, max_step, dt_out,
+                self.rhs,
+                z0,
+                t_final,
+                method,
+                rtol,
+                atol_z,
+                max_step,
+                dt_out,
                 breakpoints=tuple(sorted({*self.breakpoints, *self.sample_times(t_final)[1:]})),
-                fixed_step=fixed_step, on_step=on_step, on_segment=self.begin_segment, jac=jac, ode=ode,
+                fixed_step=fixed_step,
+                on_step=on_step,
+                on_segment=self.begin_segment,
+                jac=jac,
+                ode=ode,
             )
         X = self.plant_state(Z)
         record_start = time.perf_counter()
@@ -469,14 +512,26 @@ class ClosedLoop:
         signals = {k: np.array([row[k] for row in rows]) for k in rows[0]}
         # The energy from the power at the output times (trapezoidal rule).
         signals["energy"] = cumulative_trapezoid(signals["power"], t, initial=0.0)
-        meta = run_metadata(self.plant, t_final, wall, method=method, rtol=rtol, atol=atol, max_step=max_step,
-                            dt_out=dt_out, quaternion_gain=self.quaternion_gain, nfev=nfev, fixed_step=fixed_step)
+        meta = run_metadata(
+            self.plant,
+            t_final,
+            wall,
+            method=method,
+            rtol=rtol,
+            atol=atol,
+            max_step=max_step,
+            dt_out=dt_out,
+            quaternion_gain=self.quaternion_gain,
+            nfev=nfev,
+            fixed_step=fixed_step,
+        )
         meta["solver"]["atol_velocity"] = atol if atol_velocity is None else atol_velocity
         meta["compiled_loop"] = self.compiled
         meta["solver"]["exact_jacobian"] = jac is not None and method in IMPLICIT_METHODS and fixed_step is None
         # Where the stepping ran: in C / casadi over the generated loop, or in scipy.
-        native = ode is not None and native_stepping(method, fixed_step, output_times(t_final, dt_out),
-                                                     self.breakpoints)
+        native = ode is not None and native_stepping(
+            method, fixed_step, output_times(t_final, dt_out), self.breakpoints
+        )
         meta["solver"]["stepping"] = "native" if native else "scipy"
         meta["record_time_s"] = time.perf_counter() - record_start
         meta["controller"] = self.controller.describe()
@@ -488,9 +543,16 @@ class ClosedLoop:
             meta["sensor"] = self.sensor.describe()
         meta["ik"] = {"method": self.ik.method, "evaluated_at": self.ik_at}
         meta["actuators"] = self.actuators.describe()
-        meta["control"] = ({"sampled": False} if self.control_rate is None else
-                           {"sampled": True, "rate_hz": self.control_rate, "delay_samples": self.delay_samples,
-                            "hold": "zero-order on the commands; the controller's states by forward Euler"})
+        meta["control"] = (
+            {"sampled": False}
+            if self.control_rate is None
+            else {
+                "sampled": True,
+                "rate_hz": self.control_rate,
+                "delay_samples": self.delay_samples,
+                "hold": "zero-order on the commands; the controller's states by forward Euler",
+            }
+        )
         meta["allocation"] = {"method": self.allocation.method, "slack_weight": self.allocation.slack_weight}
         return SimulationResult(t=t, x=X, layout=L, meta=meta, signals=signals)
 
@@ -509,8 +571,9 @@ def loop_name(controller: Controller, outer: OuterLoop | None = None, contact: C
     (None: the controller has none)."""
     if controller.loop is None:
         return None
-    return compose_loop_name(controller.loop, None if outer is None else outer.key,
-                             None if contact is None else contact.key)
+    return compose_loop_name(
+        controller.loop, None if outer is None else outer.key, None if contact is None else contact.key
+    )
 
 
 def time_input_values(reference, outer: OuterLoop | None, contact: Contact | None, t: float) -> dict:
@@ -576,8 +639,9 @@ def _same_model(ctrl, plant) -> bool:
     has the plant's structure) and shares the plant's chain."""
     if getattr(ctrl.usm, "library", None) is plant.library:
         return True
-    return (ctrl.model_values_in_state and ctrl.usm.chain == plant.chain
-            and ctrl.usm.hydrodynamics == plant.hydrodynamics)
+    return (
+        ctrl.model_values_in_state and ctrl.usm.chain == plant.chain and ctrl.usm.hydrodynamics == plant.hydrodynamics
+    )
 
 
 class _CompiledLoop:
@@ -590,10 +654,15 @@ class _CompiledLoop:
     def of(cls, loop: ClosedLoop) -> "_CompiledLoop | None":
         """The compiled loop of ``loop``, or None where it does not apply."""
         plant, ctrl = loop.plant, loop.controller
-        if (not hasattr(plant, "library_of") or ctrl.loop is None or loop.ik_at != "desired"
-                or not loop.actuators.ideal or loop.control_rate is not None
-                or (loop.sensor is not None and loop.sensor.noisy)
-                or not _same_model(ctrl, plant)):
+        if (
+            not hasattr(plant, "library_of")
+            or ctrl.loop is None
+            or loop.ik_at != "desired"
+            or not loop.actuators.ideal
+            or loop.control_rate is not None
+            or (loop.sensor is not None and loop.sensor.noisy)
+            or not _same_model(ctrl, plant)
+        ):
             return None
         name = loop_name(ctrl, loop.outer, loop.contact)
         if name not in plant.function_groups():  # e.g. a contact of other terms
@@ -601,15 +670,24 @@ class _CompiledLoop:
         fg = loop.ref_filter.gains
         M_inv = np.linalg.inv(fg.M_d)
         w_inv = np.ones(plant.nv) if loop.ik.weights is None else 1.0 / np.array(loop.ik.weights)
-        constants = {"theta": plant.theta, "current": plant.current, "theta_model": ctrl.usm.theta,
-                     "current_model": ctrl.usm.current, "gamma": loop.quaternion_gain, "A_f": M_inv @ fg.G_d,
-                     "B_f": M_inv @ fg.D_d, "w_inv": w_inv, "mu": loop.ik.damping,
-                     **interaction_constants(loop.outer, loop.contact, loop.sensor), **ctrl.parameters}
+        constants = {
+            "theta": plant.theta,
+            "current": plant.current,
+            "theta_model": ctrl.usm.theta,
+            "current_model": ctrl.usm.current,
+            "gamma": loop.quaternion_gain,
+            "A_f": M_inv @ fg.G_d,
+            "B_f": M_inv @ fg.D_d,
+            "w_inv": w_inv,
+            "mu": loop.ik.damping,
+            **interaction_constants(loop.outer, loop.contact, loop.sensor),
+            **ctrl.parameters,
+        }
         times = time_input_values(loop.reference, loop.outer, loop.contact, 0.0)
         # The generated constants must be these, by name and shape (e.g. AIDC
         # with a modelled valve has more: it stays in Python).
         lib = plant.library_of(name)
-        generated = lib.function(name + "_rhs").inputs[1 + len(times):]
+        generated = lib.function(name + "_rhs").inputs[1 + len(times) :]
         if {n: (r, c) for n, r, c in generated} != {k: parameter_shape(v) for k, v in constants.items()}:
             return None
         jacobian_lib = plant.library_of(name + "_jacobian") if loop.exact_jacobian else None
@@ -628,8 +706,9 @@ class _CompiledLoop:
         self._sizes = [int(np.size(v)) for v in self._time_inputs(0.0)]
         #: Whether the time-dependent inputs are constant between breakpoints,
         #: so that a native stepper may hold them there (:func:`usm_dyn.simulation.native`).
-        self.piecewise_constant = (getattr(loop.reference, "piecewise_constant", False)
-                                   and (loop.outer is None or loop.outer.piecewise_constant_inputs))
+        self.piecewise_constant = getattr(loop.reference, "piecewise_constant", False) and (
+            loop.outer is None or loop.outer.piecewise_constant_inputs
+        )
 
     @property
     def name(self) -> str:
@@ -651,8 +730,11 @@ class _CompiledLoop:
         generated right-hand side as a casadi Function calling the library in C,
         for CVODES (:mod:`usm_dyn.simulation.native`). Its Jacobian is casadi's
         forward differences, in C."""
-        ext = ca.external(self._lib.manifest["prefix"] + self._name + "_rhs", self._lib.path,
-                          {"enable_fd": True, "fd_method": "forward"})
+        ext = ca.external(
+            self._lib.manifest["prefix"] + self._name + "_rhs",
+            self._lib.path,
+            {"enable_fd": True, "fd_method": "forward"},
+        )
         z, p = ca.MX.sym("z", self._nz), ca.MX.sym("p", sum(self._sizes))
         parts = ca.vertsplit(p, np.cumsum([0, *self._sizes]).tolist())
         constants = [ca.DM(np.asarray(c, dtype=float)) for c in self._constants]
@@ -681,4 +763,3 @@ class _CompiledLoop:
         sv = np.linalg.svd(out.pop("B_b"), compute_uv=False)
         out["cond_B_b"] = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
         return out
-

@@ -79,9 +79,9 @@ def ik_rate(model, moving, J, A, w, zeta_d, euler, eta_ddot, w_inv, ops: Ops = N
     which moves with its ``zeta`` (``zeta_d`` on the desired configuration),
     from the model's ``ee_jacobian_world`` and ``ee_jacobian_world_derivative``."""
     nq = moving.shape[0] - zeta_d.shape[0]
-    J_dot = task_jacobian_derivative_expression(model.ee_jacobian_world(moving),
-                                                model.ee_jacobian_world_derivative(moving), euler,
-                                                J[3:, :] @ moving[nq:], ops)
+    J_dot = task_jacobian_derivative_expression(
+        model.ee_jacobian_world(moving), model.ee_jacobian_world_derivative(moving), euler, J[3:, :] @ moving[nq:], ops
+    )
     return ik_law_derivative(J, J_dot, A, w, zeta_d, eta_ddot, w_inv, ops)
 
 
@@ -183,9 +183,15 @@ class DifferentialIK:
         # An implicit integrator's finite-difference Jacobian probes the
         # closed loop one state at a time; most probes leave the IK's inputs
         # unchanged, so the last solution is kept.
-        key = b"".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in (
-            x[: L.nq], eta_dot, np.zeros(0) if eta_ddot is None else eta_ddot,
-            np.zeros(0) if motion is None else motion))
+        key = b"".join(
+            np.ascontiguousarray(a, dtype=float).tobytes()
+            for a in (
+                x[: L.nq],
+                eta_dot,
+                np.zeros(0) if eta_ddot is None else eta_ddot,
+                np.zeros(0) if motion is None else motion,
+            )
+        )
         if key == self._memo_key:
             return self._memo
         out = self._solve(x, eta_dot, eta_ddot, motion)

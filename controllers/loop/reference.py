@@ -131,5 +131,10 @@ class RampReference:
         return (self.t_start, self.t_end)
 
     def describe(self) -> dict:
-        return {"type": "ramp", "before": list(self.before), "after": list(self.after),
-                "t_start": self.t_start, "t_end": self.t_end}
+        return {
+            "type": "ramp",
+            "before": list(self.before),
+            "after": list(self.after),
+            "t_start": self.t_start,
+            "t_end": self.t_end,
+        }

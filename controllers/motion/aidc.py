@@ -74,13 +74,18 @@ class AIDCGains(InverseDynamicsGains):
             self.projection.check("theta_hat0", th)
 
     @classmethod
-    def thesis(cls, n_joints: int, theta_hat0=(0.0, 0.0, 0.0, 0.0), projection: ParameterBox | None = None
-               ) -> "AIDCGains":
+    def thesis(
+        cls, n_joints: int, theta_hat0=(0.0, 0.0, 0.0, 0.0), projection: ParameterBox | None = None
+    ) -> "AIDCGains":
         """The gains of thesis (4.90) / spec §5, optionally with a projection."""
         base = InverseDynamicsGains.thesis(n_joints)
         return cls(
-            K_D=base.K_D, K_P=base.K_P, Lambda=base.Lambda,
-            K_theta=1e-3 * np.diag([1.0, 0.01, 0.1, 100.0]), theta_hat0=theta_hat0, projection=projection,
+            K_D=base.K_D,
+            K_P=base.K_P,
+            Lambda=base.Lambda,
+            K_theta=1e-3 * np.diag([1.0, 0.01, 0.1, 100.0]),
+            theta_hat0=theta_hat0,
+            projection=projection,
         )
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -140,8 +145,13 @@ class ValveAdaptation:
         return out
 
     def describe(self) -> dict:
-        return {"J_v": self.J_v, "axis": list(self.axis), "K_k": self.K_k, "k_mu_hat0": self.k_mu_hat0,
-                "k_mu_max": self.k_mu_max}
+        return {
+            "J_v": self.J_v,
+            "axis": list(self.axis),
+            "K_k": self.K_k,
+            "k_mu_hat0": self.k_mu_hat0,
+            "k_mu_max": self.k_mu_max,
+        }
 
 
 class AIDC(InverseDynamicsBase):
@@ -208,8 +218,13 @@ class AIDC(InverseDynamicsBase):
         signals = {"theta_hat": theta_hat[:4], "D_hat": phi[:, :4] @ theta_hat[:4]}
         if "valve_axis" in p:
             signals["k_mu_hat"] = theta_hat[4]
-        return D_hat, adaptation_law(theta_hat, phi, s, p["K_theta_inv"], p["theta_lower"], p["theta_upper"],
-                                     p["theta_width"], ops), signals
+        return (
+            D_hat,
+            adaptation_law(
+                theta_hat, phi, s, p["K_theta_inv"], p["theta_lower"], p["theta_upper"], p["theta_width"], ops
+            ),
+            signals,
+        )
 
     def describe(self) -> dict:
         out = super().describe()
@@ -224,8 +239,18 @@ def adaptation_law(theta_hat, phi, s, K_theta_inv, lower, upper, width, ops: Ops
     return project_update(theta_hat, K_theta_inv @ (phi.T @ s), lower, upper, width, ops)
 
 
-def lyapunov(usm, gains: AIDCGains, x, s, y_tilde, theta_hat, theta, valve: ValveAdaptation | None = None,
-              k_mu_hat: float | None = None, k_mu: float | None = None) -> float:
+def lyapunov(
+    usm,
+    gains: AIDCGains,
+    x,
+    s,
+    y_tilde,
+    theta_hat,
+    theta,
+    valve: ValveAdaptation | None = None,
+    k_mu_hat: float | None = None,
+    k_mu: float | None = None,
+) -> float:
     """Lyapunov function (4.22) at one sample of a run:
     ``1/2 s^T M s + 1/2 theta_t^T K_theta theta_t + 1/2 k_p |eta1_t|^2
     + k_o z_t^T z_t + 1/2 q_t^T K_q q_t``, with ``z_t^T z_t = (1 - eta_t)^2 + |eps_t|^2``,
@@ -243,8 +268,12 @@ def lyapunov(usm, gains: AIDCGains, x, s, y_tilde, theta_hat, theta, valve: Valv
         extra = 0.5 * valve.K_k * (k_mu - k_mu_hat) ** 2
         ee_inertia = valve.load_inertia()
     th = np.asarray(theta) - np.asarray(theta_hat)
-    return float(0.5 * s @ usm.mass_matrix(x, ee_inertia) @ s + 0.5 * th @ gains.K_theta @ th + extra
-                 + pose_terms(gains, y_tilde))
+    return float(
+        0.5 * s @ usm.mass_matrix(x, ee_inertia) @ s
+        + 0.5 * th @ gains.K_theta @ th
+        + extra
+        + pose_terms(gains, y_tilde)
+    )
 
 
 def pose_terms(gains: InverseDynamicsGains, y_tilde) -> float:
@@ -253,5 +282,4 @@ def pose_terms(gains: InverseDynamicsGains, y_tilde) -> float:
     k_p, k_o = gains.K_P[0, 0], gains.K_P[3, 3]
     pos, eps, q_t = y_tilde[:3], y_tilde[3:6], y_tilde[6:]
     eta_t = np.sqrt(max(0.0, 1.0 - eps @ eps))
-    return float(0.5 * k_p * pos @ pos + k_o * ((1.0 - eta_t) ** 2 + eps @ eps)
-                 + 0.5 * q_t @ gains.K_P[6:, 6:] @ q_t)
+    return float(0.5 * k_p * pos @ pos + k_o * ((1.0 - eta_t) ** 2 + eps @ eps) + 0.5 * q_t @ gains.K_P[6:, 6:] @ q_t)

@@ -126,8 +126,10 @@ class AIDCFull(Controller):
         lower, upper, _ = self._bounds
         if np.any(pi0 < lower) or np.any(pi0 > upper):
             bad = int(np.flatnonzero((pi0 < lower) | (pi0 > upper))[0])
-            raise ParameterError(f"aidc-full: the initial estimate of {layout.names[bad]} ({pi0[bad]:g}) lies "
-                                 f"outside its bounds [{lower[bad]:g}, {upper[bad]:g}]")
+            raise ParameterError(
+                f"aidc-full: the initial estimate of {layout.names[bad]} ({pi0[bad]:g}) lies "
+                f"outside its bounds [{lower[bad]:g}, {upper[bad]:g}]"
+            )
 
     def _weight_vector(self) -> np.ndarray:
         g, layout = self.gains, self.layout
@@ -159,8 +161,15 @@ class AIDCFull(Controller):
 
     def law_parameters(self) -> dict[str, np.ndarray]:
         g, (lower, upper, width) = self.gains, self._bounds
-        return {"K_D": g.K_D, "K_P": g.K_P, "Lambda": g.Lambda, "K_pi_inv": 1.0 / self._weights,
-                "pi_lower": lower, "pi_upper": upper, "pi_width": width}
+        return {
+            "K_D": g.K_D,
+            "K_P": g.K_P,
+            "Lambda": g.Lambda,
+            "K_pi_inv": 1.0 / self._weights,
+            "pi_lower": lower,
+            "pi_upper": upper,
+            "pi_width": width,
+        }
 
     def law(self, model, x, errors, xc, p, ops):
         s, zeta_r, zeta_r_dot = reference_velocity(errors, p["Lambda"])
@@ -192,5 +201,8 @@ def lyapunov(plant, controller: AIDCFull, x, s, y_tilde, pi_hat) -> float:
     the pose terms of (4.22), with ``pi_tilde = pi - pi_hat`` and ``pi`` the
     plant's parameters (:meth:`usm_dyn.UsmModel.dynamic_parameters`)."""
     pi_t = plant.dynamic_parameters() - np.asarray(pi_hat)
-    return float(0.5 * s @ plant.mass_matrix(x) @ s + 0.5 * pi_t @ (controller.weights * pi_t)
-                 + pose_terms(controller.gains, y_tilde))
+    return float(
+        0.5 * s @ plant.mass_matrix(x) @ s
+        + 0.5 * pi_t @ (controller.weights * pi_t)
+        + pose_terms(controller.gains, y_tilde)
+    )

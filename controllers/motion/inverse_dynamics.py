@@ -94,7 +94,10 @@ class InverseDynamicsBase(Controller):
 
     def law(self, model, x, errors, xc, p, ops):
         tau, s, zeta_r, (xc_dot, signals) = control_law(
-            p["K_D"], p["K_P"], p["Lambda"], errors,
+            p["K_D"],
+            p["K_P"],
+            p["Lambda"],
+            errors,
             lambda zr, zrd: self.model_terms(model, x, zr, zrd, p, ops),
             lambda zr, s_: _split(self.damping_term(model, x, zr, s_, xc, p, ops)),
         )

@@ -48,14 +48,18 @@ class CompiledUsmModel(UsmModel):
     def __init__(self, *args, generator=None, cache_dir=None, **kwargs):
         super().__init__(*args, **kwargs)
         if generator is None:
-            raise CodegenError("the compiled backend needs the code generator: load the model with "
-                               "usm_dyn.load(..., backend='compiled') or usm_dyn.from_chain(..., backend='compiled')")
+            raise CodegenError(
+                "the compiled backend needs the code generator: load the model with "
+                "usm_dyn.load(..., backend='compiled') or usm_dyn.from_chain(..., backend='compiled')"
+            )
         self._generator = generator
         self._cache_dir = cache_dir
         self.library = generator.library(self, cache_dir, "model")
         L, f = self.layout, self.library.function
-        state = {"bounds": [(getattr(L, part).start, getattr(L, part).stop, bound)
-                            for part, bound in STATE_BOUNDS.items()], "unit": (L.p.start, L.p.stop, QUATERNION_TOL)}
+        state = {
+            "bounds": [(getattr(L, part).start, getattr(L, part).stop, bound) for part, bound in STATE_BOUNDS.items()],
+            "unit": (L.p.start, L.p.stop, QUATERNION_TOL),
+        }
         self._state_check = state
 
         def checked(name, *constants, vectors=()):
@@ -127,8 +131,11 @@ class CompiledUsmModel(UsmModel):
 
     def mass_matrix(self, x, ee_inertia=None):
         M = self._eom_terms(x)[0]
-        return M if ee_inertia is None else self._with_ee_load(self._terms(self._check(x)), M,
-                                                               self._valid_ee_inertia(ee_inertia))
+        return (
+            M
+            if ee_inertia is None
+            else self._with_ee_load(self._terms(self._check(x)), M, self._valid_ee_inertia(ee_inertia))
+        )
 
     def coriolis(self, x):
         return self._eom_terms(x)[1]
@@ -166,22 +173,28 @@ class CompiledUsmModel(UsmModel):
             return fn(x, zeta_r, zeta_r_dot)[0], self.parameter_layout.names
         except (InputCheckError, TypeError):
             x = self._check(x)
-            return self._call(fn, x, as_vector(zeta_r, self.nv, "zeta_r"),
-                              as_vector(zeta_r_dot, self.nv, "zeta_r_dot"))[0], self.parameter_layout.names
+            return self._call(
+                fn, x, as_vector(zeta_r, self.nv, "zeta_r"), as_vector(zeta_r_dot, self.nv, "zeta_r_dot")
+            )[0], self.parameter_layout.names
 
     def inverse_dynamics(self, x, zeta_r, zeta_r_dot):
         try:
             return self._id(x, zeta_r, zeta_r_dot)[0]
         except (InputCheckError, TypeError):
             x = self._check(x)
-            return self._call(self._id, x, as_vector(zeta_r, self.nv, "zeta_r"),
-                              as_vector(zeta_r_dot, self.nv, "zeta_r_dot"))[0]
+            return self._call(
+                self._id, x, as_vector(zeta_r, self.nv, "zeta_r"), as_vector(zeta_r_dot, self.nv, "zeta_r_dot")
+            )[0]
 
     def forward_dynamics(self, x, u_T=None, u_J=None, h_ee=None, ee_inertia=None):
         if ee_inertia is None:
             try:
-                return self._fd(x, self._zero_T if u_T is None else u_T, self._zero_J if u_J is None else u_J,
-                                self._no_wrench if h_ee is None else h_ee)[0]
+                return self._fd(
+                    x,
+                    self._zero_T if u_T is None else u_T,
+                    self._zero_J if u_J is None else u_J,
+                    self._no_wrench if h_ee is None else h_ee,
+                )[0]
             except (InputCheckError, TypeError):
                 pass  # validate as the numpy backend does
         return super().forward_dynamics(x, u_T, u_J, h_ee, ee_inertia)
@@ -189,8 +202,13 @@ class CompiledUsmModel(UsmModel):
     def state_derivative(self, x, u_T=None, u_J=None, h_ee=None, ee_inertia=None, *, gamma: float = QUATERNION_GAIN):
         if ee_inertia is None and type(gamma) is float and gamma >= 0.0 and gamma != float("inf"):
             try:
-                return self._xdot(x, self._zero_T if u_T is None else u_T, self._zero_J if u_J is None else u_J,
-                                  self._no_wrench if h_ee is None else h_ee, gamma)[0]
+                return self._xdot(
+                    x,
+                    self._zero_T if u_T is None else u_T,
+                    self._zero_J if u_J is None else u_J,
+                    self._no_wrench if h_ee is None else h_ee,
+                    gamma,
+                )[0]
             except (InputCheckError, TypeError):
                 pass
         return super().state_derivative(x, u_T, u_J, h_ee, ee_inertia, gamma=gamma)
@@ -206,8 +224,9 @@ class CompiledUsmModel(UsmModel):
             raise NonFiniteError(f"zeta_dot is not finite: {zeta_dot.tolist()}", t, "zeta_dot")
         return zeta_dot
 
-    def state_derivative_unchecked(self, x, u_T, u_J, h_ee=None, gamma: float = QUATERNION_GAIN, t=None,
-                                   ee_inertia=None):
+    def state_derivative_unchecked(
+        self, x, u_T, u_J, h_ee=None, gamma: float = QUATERNION_GAIN, t=None, ee_inertia=None
+    ):
         if ee_inertia is not None:
             return super().state_derivative_unchecked(x, u_T, u_J, h_ee, gamma, t, ee_inertia)
         x_dot = self._xdot_raw(x, u_T, u_J, self._no_wrench if h_ee is None else h_ee, gamma)[0]
@@ -246,17 +265,22 @@ class CompiledUsmModel(UsmModel):
             return self._phi, (X, zr), lambda out: out[0]
         if name == "inverse_dynamics":
             return self._id, (X, a["zeta_r"], a["zeta_r_dot"]), lambda out: out[0]
-        u_T, u_J, h_ee = (self._zero_T if a.get("u_T") is None else a["u_T"],
-                          self._zero_J if a.get("u_J") is None else a["u_J"],
-                          self._no_wrench if a.get("h_ee") is None else a["h_ee"])
+        u_T, u_J, h_ee = (
+            self._zero_T if a.get("u_T") is None else a["u_T"],
+            self._zero_J if a.get("u_J") is None else a["u_J"],
+            self._no_wrench if a.get("h_ee") is None else a["h_ee"],
+        )
         if name == "forward_dynamics":
             return self._fd, (X, u_T, u_J, h_ee), lambda out: out[0]
         gamma = a.get("gamma", QUATERNION_GAIN)
         if name == "state_derivative" and type(gamma) is float and 0 <= gamma < float("inf"):
             return self._xdot, (X, u_T, u_J, h_ee, gamma), lambda out: out[0]
         if name == "forward_dynamics_derivatives":
-            return (self._checked_derivative("fd_derivatives"), (X, u_T, u_J, h_ee),
-                    lambda out: DynamicsDerivatives(*out))
+            return (
+                self._checked_derivative("fd_derivatives"),
+                (X, u_T, u_J, h_ee),
+                lambda out: DynamicsDerivatives(*out),
+            )
         if name == "state_derivative_jacobian" and type(gamma) is float and 0 <= gamma < float("inf"):
             u = a.get("u")
             m = self.n_thrusters
@@ -265,26 +289,40 @@ class CompiledUsmModel(UsmModel):
             else:
                 u = np.asarray(u, dtype=float)
                 u_T, u_J = u[..., :m], u[..., m:]
-            return (self._checked_derivative("xdot_jacobian"), (X, u_T, u_J, h_ee, gamma),
-                    lambda out: StateJacobian(*out))
+            return (
+                self._checked_derivative("xdot_jacobian"),
+                (X, u_T, u_J, h_ee, gamma),
+                lambda out: StateJacobian(*out),
+            )
         return None
 
     def forward_dynamics_derivatives(self, x, u_T=None, u_J=None, h_ee=None):
         try:
-            return DynamicsDerivatives(*self._checked_derivative("fd_derivatives")(
-                x, self._zero_T if u_T is None else u_T, self._zero_J if u_J is None else u_J,
-                self._no_wrench if h_ee is None else h_ee))
+            return DynamicsDerivatives(
+                *self._checked_derivative("fd_derivatives")(
+                    x,
+                    self._zero_T if u_T is None else u_T,
+                    self._zero_J if u_J is None else u_J,
+                    self._no_wrench if h_ee is None else h_ee,
+                )
+            )
         except (InputCheckError, TypeError):
             return super().forward_dynamics_derivatives(x, u_T, u_J, h_ee)
 
     def state_derivative_jacobian(self, x, u=None, h_ee=None, *, gamma: float = QUATERNION_GAIN):
         m = self.n_thrusters
-        if type(gamma) is float and 0.0 <= gamma < float("inf") and (u is None or (
-                type(u) is np.ndarray and u.shape == (m + self.n_joints,))):
+        if (
+            type(gamma) is float
+            and 0.0 <= gamma < float("inf")
+            and (u is None or (type(u) is np.ndarray and u.shape == (m + self.n_joints,)))
+        ):
             try:
                 u_T, u_J = (self._zero_T, self._zero_J) if u is None else (u[:m], u[m:])
-                return StateJacobian(*self._checked_derivative("xdot_jacobian")(
-                    x, u_T, u_J, self._no_wrench if h_ee is None else h_ee, gamma))
+                return StateJacobian(
+                    *self._checked_derivative("xdot_jacobian")(
+                        x, u_T, u_J, self._no_wrench if h_ee is None else h_ee, gamma
+                    )
+                )
             except (InputCheckError, TypeError):
                 pass
         return super().state_derivative_jacobian(x, u, h_ee, gamma=gamma)
@@ -306,7 +344,19 @@ class CompiledUsmModel(UsmModel):
         return out
 
 
-for _name in ("mass_matrix", "coriolis", "coriolis_matrix", "damping", "restoring", "thrust_matrix", "drag_regressor",
-              "inverse_dynamics", "forward_dynamics", "state_derivative", "state_derivative_unchecked",
-              "forward_dynamics_derivatives", "state_derivative_jacobian"):
+for _name in (
+    "mass_matrix",
+    "coriolis",
+    "coriolis_matrix",
+    "damping",
+    "restoring",
+    "thrust_matrix",
+    "drag_regressor",
+    "inverse_dynamics",
+    "forward_dynamics",
+    "state_derivative",
+    "state_derivative_unchecked",
+    "forward_dynamics_derivatives",
+    "state_derivative_jacobian",
+):
     getattr(CompiledUsmModel, _name).__doc__ = getattr(UsmModel, _name).__doc__

@@ -96,24 +96,43 @@ def add_run_options(parser: argparse.ArgumentParser, controllers: str, seed_flag
     """The options of :class:`usm_dyn.experiments.options.RunOptions`, shared by ``simulate`` and ``sweep``."""
     from usm_dyn.simulation.integrators import _METHODS
 
-    parser.add_argument("--controller", default=None, metavar="NAME",
-                     help=f"controller of a closed-loop scenario ({controllers}; aidc in thesis-valve is AIDC alone)")
-    parser.add_argument("--theta0", type=_floats, default=None, metavar="C,...",
-                     help="initial drag estimate: 4 values (aidc) or 5 (nrac)")
+    parser.add_argument(
+        "--controller",
+        default=None,
+        metavar="NAME",
+        help=f"controller of a closed-loop scenario ({controllers}; aidc in thesis-valve is AIDC alone)",
+    )
+    parser.add_argument(
+        "--theta0",
+        type=_floats,
+        default=None,
+        metavar="C,...",
+        help="initial drag estimate: 4 values (aidc) or 5 (nrac)",
+    )
     parser.add_argument(
         "--t-final", type=float, default=None, metavar="SECONDS", help="duration [s] (default: the scenario's)"
     )
-    parser.add_argument("--theta", type=_floats, default=None, metavar="C_d1,C_d4,C_dC,C_dL",
-                     help="true drag coefficients [-] (default: spec 3)")
-    parser.add_argument("--current", type=_floats, default=None, metavar="VX,VY,VZ",
-                     help="water velocity in the inertial frame [m/s]; in closed loop the controller does not know it "
-                        "(default: none)")
+    parser.add_argument(
+        "--theta",
+        type=_floats,
+        default=None,
+        metavar="C_d1,C_d4,C_dC,C_dL",
+        help="true drag coefficients [-] (default: spec 3)",
+    )
+    parser.add_argument(
+        "--current",
+        type=_floats,
+        default=None,
+        metavar="VX,VY,VZ",
+        help="water velocity in the inertial frame [m/s]; in closed loop the controller does not know it "
+        "(default: none)",
+    )
     parser.add_argument(
         "--method",
         default=None,
         choices=_METHODS,
         help="scipy.integrate solver, or CVODES for a compiled closed loop "
-             "(default: RK45; per controller and backend in closed loop)",
+        "(default: RK45; per controller and backend in closed loop)",
     )
     parser.add_argument(
         "--rtol",
@@ -132,22 +151,46 @@ def add_run_options(parser: argparse.ArgumentParser, controllers: str, seed_flag
     parser.add_argument(
         "--max-step", type=float, default=float("inf"), metavar="SECONDS", help="largest step [s] (default: none)"
     )
-    parser.add_argument("--fixed-step", type=float, default=None, metavar="SECONDS",
-                     help="closed loop: constant step [s] for an explicit method (default: 5 ms for sta)")
-    parser.add_argument("--dt-out", type=float, default=None, metavar="SECONDS",
-                     help="output sample spacing [s] (default: 0.01; 0.05 in closed loop)")
-    parser.add_argument("--stuck", action="store_true",
-                     help="thesis-valve: the valve's shaft locks elastically from t = 30 s (k_lock = 1000 N m/rad)")
-    parser.add_argument("--fc-law", choices=["rate", "position"], default=None,
-                     help="thesis-valve fc: the force law, the rate form of spec 6 or the pose form (5.5) with the "
-                     "gains (5.8), unstable on this valve (default: rate)")
-    parser.add_argument("--adapt-valve", action="store_true",
-                     help="thesis-valve: put the valve in AIDC's model (its inertia known, its viscosity adapted as "
-                     "a fifth parameter; default off, as spec 6)")
-    parser.add_argument("--projection", action=argparse.BooleanOptionalAction, default=None,
-                     help="aidc (and the motion loop of thesis-valve): project the drag estimate onto "
-                     "0 <= theta_hat_i <= 1.2, or not (default: on in thesis-valve, off in thesis-motion, as the "
-                     "thesis)")
+    parser.add_argument(
+        "--fixed-step",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="closed loop: constant step [s] for an explicit method (default: 5 ms for sta)",
+    )
+    parser.add_argument(
+        "--dt-out",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="output sample spacing [s] (default: 0.01; 0.05 in closed loop)",
+    )
+    parser.add_argument(
+        "--stuck",
+        action="store_true",
+        help="thesis-valve: the valve's shaft locks elastically from t = 30 s (k_lock = 1000 N m/rad)",
+    )
+    parser.add_argument(
+        "--fc-law",
+        choices=["rate", "position"],
+        default=None,
+        help="thesis-valve fc: the force law, the rate form of spec 6 or the pose form (5.5) with the "
+        "gains (5.8), unstable on this valve (default: rate)",
+    )
+    parser.add_argument(
+        "--adapt-valve",
+        action="store_true",
+        help="thesis-valve: put the valve in AIDC's model (its inertia known, its viscosity adapted as "
+        "a fifth parameter; default off, as spec 6)",
+    )
+    parser.add_argument(
+        "--projection",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="aidc (and the motion loop of thesis-valve): project the drag estimate onto "
+        "0 <= theta_hat_i <= 1.2, or not (default: on in thesis-valve, off in thesis-motion, as the "
+        "thesis)",
+    )
     parser.add_argument(
         "--sensor-noise",
         type=float,
@@ -156,25 +199,52 @@ def add_run_options(parser: argparse.ArgumentParser, controllers: str, seed_flag
         help="thesis-valve: white noise on the force/torque sensor, standard deviation [N, N m] (default: 0)",
     )
     parser.add_argument(
-        seed_flag, dest="seed", type=int, default=None, metavar="N",
-        help="seed of thesis-valve's sensor noise and of --model-error's draws (default: 0)"
+        seed_flag,
+        dest="seed",
+        type=int,
+        default=None,
+        metavar="N",
+        help="seed of thesis-valve's sensor noise and of --model-error's draws (default: 0)",
     )
-    parser.add_argument("--model-error", type=float, default=None, metavar="E",
-                     help="thesis-motion, thesis-valve: the controller's model differs from the plant (spec 10): "
-                     "an unknown 2 kg payload at the end-effector, and each link's mass, inertia and added mass "
-                     "scaled by factors drawn from U(1-E, 1+E), its centre of gravity shifted by U(-E r, E r), "
-                     "buoyancy true; drawn from --seed (default: none, the thesis's exact model)")
-    parser.add_argument("--actuators", default=None, metavar="SET",
-                     help="thesis-motion, thesis-valve: actuator set of spec 9, ideal (the thesis: instant, unlimited) "
-                     "or t200 (T200 thrusters at 16 V: limits, dead band, lag; joint motors) (default: ideal)")
-    parser.add_argument("--allocation", choices=["pinv", "qp"], default=None,
-                     help="thesis-motion, thesis-valve: thrust allocation, the pseudo-inverse (4.3) or the QP of "
-                     "spec 9 within the thrust limits (DAQP) (default: pinv)")
-    parser.add_argument("--control-rate", type=float, default=None, metavar="HZ",
-                     help="thesis-motion, thesis-valve: run the controller and the allocation at this rate with a "
-                     "zero-order hold (default: continuous)")
-    parser.add_argument("--delay-samples", type=int, default=None, metavar="N",
-                     help="with --control-rate: samples of computational delay (default: 0)")
+    parser.add_argument(
+        "--model-error",
+        type=float,
+        default=None,
+        metavar="E",
+        help="thesis-motion, thesis-valve: the controller's model differs from the plant (spec 10): "
+        "an unknown 2 kg payload at the end-effector, and each link's mass, inertia and added mass "
+        "scaled by factors drawn from U(1-E, 1+E), its centre of gravity shifted by U(-E r, E r), "
+        "buoyancy true; drawn from --seed (default: none, the thesis's exact model)",
+    )
+    parser.add_argument(
+        "--actuators",
+        default=None,
+        metavar="SET",
+        help="thesis-motion, thesis-valve: actuator set of spec 9, ideal (the thesis: instant, unlimited) "
+        "or t200 (T200 thrusters at 16 V: limits, dead band, lag; joint motors) (default: ideal)",
+    )
+    parser.add_argument(
+        "--allocation",
+        choices=["pinv", "qp"],
+        default=None,
+        help="thesis-motion, thesis-valve: thrust allocation, the pseudo-inverse (4.3) or the QP of "
+        "spec 9 within the thrust limits (DAQP) (default: pinv)",
+    )
+    parser.add_argument(
+        "--control-rate",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="thesis-motion, thesis-valve: run the controller and the allocation at this rate with a "
+        "zero-order hold (default: continuous)",
+    )
+    parser.add_argument(
+        "--delay-samples",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --control-rate: samples of computational delay (default: 0)",
+    )
     parser.add_argument(
         "--backend",
         choices=["numpy", "compiled"],
@@ -210,9 +280,12 @@ examples:
 def build_parser() -> argparse.ArgumentParser:
     from usm_dyn.experiments.scenarios import SCENARIOS
 
-    parser = _Parser(prog="usm", description="Model, simulate, control and view underwater swimming "
-                                     "manipulators (USMs).", epilog=_EPILOG,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = _Parser(
+        prog="usm",
+        description="Model, simulate, control and view underwater swimming manipulators (USMs).",
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     # --debug also after the command; SUPPRESS keeps an absent one from resetting the top-level flag.
     common = _Parser(add_help=False)
@@ -227,14 +300,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     controllers = "; ".join(
         f"{sc.name}: {', '.join(sc.controllers)} (default {sc.default_controller})"
-        for sc in SCENARIOS.values() if sc.controllers
+        for sc in SCENARIOS.values()
+        if sc.controllers
     )
-    sim = sub.add_parser("simulate", help="run a scenario",
-                         description="Run a named scenario (see `usm scenarios`); save, plot and view the run.")
+    sim = sub.add_parser(
+        "simulate",
+        help="run a scenario",
+        description="Run a named scenario (see `usm scenarios`); save, plot and view the run.",
+    )
     sim.add_argument("scenario", help="scenario name: " + ", ".join(SCENARIOS))
     add_run_options(sim, controllers)
-    sim.add_argument("--quiet", action="store_true",
-                     help="no progress bar (it shows only on a terminal, for runs longer than 2 s)")
+    sim.add_argument(
+        "--quiet", action="store_true", help="no progress bar (it shows only on a terminal, for runs longer than 2 s)"
+    )
     sim.add_argument("--save", type=_path, default=None, metavar="FILE", help="write the run to this .npz file")
     sim.add_argument("--plot", type=_path, default=None, metavar="DIR", help="write figures into DIR")
     sim.add_argument(
@@ -242,36 +320,68 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="watch the run in the browser while it integrates (meshcat), then serve its replay until Ctrl-C",
     )
-    sim.add_argument("--html", type=_path, default=None, metavar="FILE",
-                     help="write a self-contained HTML replay of the run (works offline, no server)")
+    sim.add_argument(
+        "--html",
+        type=_path,
+        default=None,
+        metavar="FILE",
+        help="write a self-contained HTML replay of the run (works offline, no server)",
+    )
     sim.add_argument(
         "--no-browser", action="store_true", help="with --view: print the viewer's address, do not open a browser"
     )
     sim.set_defaults(func=_cmd_simulate)
 
     sweep = sub.add_parser(
-        "sweep", help="run a scenario many times over varied parameters (Dask)",
+        "sweep",
+        help="run a scenario many times over varied parameters (Dask)",
         description="Run a closed-loop scenario over drawn or gridded parameters: every option of `usm simulate` "
         "can be fixed, and --vary draws others per sample, all up front from --seed. The samples run on a Dask "
         "LocalCluster (--workers), an existing Dask cluster (--scheduler) or in this process (--serial); the "
         "rows stream into OUT/results.parquet, then OUT/summary.md and figures are written. An interrupted sweep "
         "keeps its rows; --resume runs only the missing samples. The exit status is 0 when every sample has its row, "
         "failed samples included (their status and message are in the table and in summary.md).",
-        epilog=_VARY_HELP, formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=_VARY_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     sweep.add_argument("scenario", choices=["thesis-motion", "thesis-valve"], help="the scenario to sweep")
-    sweep.add_argument("--vary", action="append", default=[], metavar="NAME=SPEC",
-                       help="a varied parameter (repeatable; grammar below)")
-    sweep.add_argument("--samples", type=int, default=None, metavar="N",
-                       help="random draws (per grid point, with grids); needed with a random --vary")
-    sweep.add_argument("--seed", dest="sweep_seed", type=int, default=0, metavar="N",
-                       help="seed of the draws (default: %(default)s); the run's own seed is --run-seed")
+    sweep.add_argument(
+        "--vary",
+        action="append",
+        default=[],
+        metavar="NAME=SPEC",
+        help="a varied parameter (repeatable; grammar below)",
+    )
+    sweep.add_argument(
+        "--samples",
+        type=int,
+        default=None,
+        metavar="N",
+        help="random draws (per grid point, with grids); needed with a random --vary",
+    )
+    sweep.add_argument(
+        "--seed",
+        dest="sweep_seed",
+        type=int,
+        default=0,
+        metavar="N",
+        help="seed of the draws (default: %(default)s); the run's own seed is --run-seed",
+    )
     sweep.add_argument("--out", type=_path, required=True, metavar="DIR", help="the sweep's folder")
     engine = sweep.add_mutually_exclusive_group()
-    engine.add_argument("--workers", type=int, default=None, metavar="K",
-                        help="worker processes of a local Dask cluster (default: the number of cores)")
-    engine.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                        help="run on an existing Dask cluster through its scheduler")
+    engine.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="K",
+        help="worker processes of a local Dask cluster (default: the number of cores)",
+    )
+    engine.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="tcp://HOST:PORT",
+        help="run on an existing Dask cluster through its scheduler",
+    )
     engine.add_argument("--serial", action="store_true", help="run every sample in this process, without Dask")
     sweep.add_argument("--resume", action="store_true", help="finish the sweep in --out: run the missing samples")
     sweep.add_argument("--keep-runs", action="store_true", help="also write every run as OUT/runs/*.npz")
@@ -280,7 +390,8 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.set_defaults(func=_cmd_sweep)
 
     view = sub.add_parser(
-        "view", help="replay a saved run in the browser (meshcat)",
+        "view",
+        help="replay a saved run in the browser (meshcat)",
         description="Serve a saved run in a meshcat viewer and open it in the browser, until Ctrl-C: link cylinders, "
         "a thrust arrow per thruster (length and sign of u_T), the end-effector frame and its reference, the "
         "end-effector trail, and the valve and wall of valve runs. Play, pause, time and speed (timeScale) are in "
@@ -288,10 +399,20 @@ def build_parser() -> argparse.ArgumentParser:
         "serving.",
     )
     view.add_argument("run", type=_path, help="a run saved by `usm simulate --save` (.npz)")
-    view.add_argument("--html", type=_path, default=None, metavar="FILE",
-                      help="write a self-contained HTML replay (offline, no server; FILE#t=12.5 opens it at 12.5 s)")
-    view.add_argument("--screenshot", type=_path, default=None, metavar="PNG",
-                      help="write a picture of the replay, taken by headless Chromium")
+    view.add_argument(
+        "--html",
+        type=_path,
+        default=None,
+        metavar="FILE",
+        help="write a self-contained HTML replay (offline, no server; FILE#t=12.5 opens it at 12.5 s)",
+    )
+    view.add_argument(
+        "--screenshot",
+        type=_path,
+        default=None,
+        metavar="PNG",
+        help="write a picture of the replay, taken by headless Chromium",
+    )
     view.add_argument(
         "--at", type=float, default=None, metavar="T", help="time of the screenshot [s] (default: the end)"
     )
@@ -332,14 +453,20 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LIST",
         help="thesis-motion only: comma-separated subset of id,aidc,sta,nrac (default: all; aidc always runs)",
     )
-    rep.add_argument("--backend", choices=["numpy", "compiled"], default="numpy",
-                     help="model evaluation: numpy, or generated C (the motion loops then run compiled) "
-                     "(default: %(default)s)")
+    rep.add_argument(
+        "--backend",
+        choices=["numpy", "compiled"],
+        default="numpy",
+        help="model evaluation: numpy, or generated C (the motion loops then run compiled) (default: %(default)s)",
+    )
     rep.set_defaults(func=_cmd_report)
 
-    sc = sub.add_parser("scenarios", help="list the scenarios and their controllers",
-                        description="One line per scenario: name, robot variant, default duration, controllers "
-                        "(* marks the default) and what it is.")
+    sc = sub.add_parser(
+        "scenarios",
+        help="list the scenarios and their controllers",
+        description="One line per scenario: name, robot variant, default duration, controllers "
+        "(* marks the default) and what it is.",
+    )
     sc.set_defaults(func=_cmd_scenarios)
 
     urdf = sub.add_parser(
@@ -350,16 +477,21 @@ def build_parser() -> argparse.ArgumentParser:
     urdf.set_defaults(func=_cmd_urdf)
 
     cg = sub.add_parser(
-        "codegen", help="write the generated C sources of a variant",
+        "codegen",
+        help="write the generated C sources of a variant",
         description="Write <prefix><group>.c, <prefix><group>.h and manifest.json (casadi version, URDF and parameter "
         "hashes, function signatures) for an embedded project; see codegen/README.md. The Python compiled "
         "backend generates the same sources into its cache by itself.",
     )
     cg.add_argument("--variant", default="thesis", metavar="NAME", help="robot variant (default: %(default)s)")
-    cg.add_argument("--group", default="model", metavar="NAME",
-                    help="function group: model (the equations of motion and AIDC), derivatives (exact Jacobians), "
-                    "steps (RK4 and semi-implicit Euler), a closed loop (id_loop, aidc_loop, sta_loop, nrac_loop), "
-                    "its exact Jacobian (<loop>_jacobian), or all (default: %(default)s)")
+    cg.add_argument(
+        "--group",
+        default="model",
+        metavar="NAME",
+        help="function group: model (the equations of motion and AIDC), derivatives (exact Jacobians), "
+        "steps (RK4 and semi-implicit Euler), a closed loop (id_loop, aidc_loop, sta_loop, nrac_loop), "
+        "its exact Jacobian (<loop>_jacobian), or all (default: %(default)s)",
+    )
     cg.add_argument("--out", type=_path, required=True, metavar="DIR", help="output folder")
     cg.set_defaults(func=_cmd_codegen)
     return parser
@@ -384,8 +516,11 @@ def _cmd_simulate(args) -> int:
     live = _live_view(args, scenario)
     result = run_scenario(scenario.name, options, progress=not args.quiet, observers=() if live is None else (live,))
     tag = (controller or "") + ("_stuck" if args.stuck else "")
-    what = scenario.name if not scenario.controllers else \
-        f"{scenario.name} with {controller}" + (" (stuck valve)" if args.stuck else "")
+    what = (
+        scenario.name
+        if not scenario.controllers
+        else f"{scenario.name} with {controller}" + (" (stuck valve)" if args.stuck else "")
+    )
     _report_run(what, t_final, result)
     if args.save is not None:
         print(f"saved {result.save(args.save)}")
@@ -396,8 +531,9 @@ def _cmd_simulate(args) -> int:
             import usm_dyn
             from usm_dyn.experiments.figures.passive import plot_passive
 
-            paths = plot_passive(usm_dyn.load(scenario.variant, theta=args.theta, current=args.current), result,
-                                 args.plot)
+            paths = plot_passive(
+                usm_dyn.load(scenario.variant, theta=args.theta, current=args.current), result, args.plot
+            )
         for path in paths:
             print(f"saved {path}")
     _after_run(args, result, live)
@@ -416,10 +552,13 @@ def _cmd_sweep(args) -> int:
     else:
         engine = LocalEngine(args.workers)
     print(f"sweep of {args.scenario}: {n} samples into {args.out} ({engine.label})", flush=True)
-    result = run_sweep(definition, args.out, engine=engine, resume=args.resume, keep_runs=args.keep_runs,
-                       progress=not args.quiet)
-    print(f"ran {result.n_ran} samples in {result.wall_time_s:.1f} s on {result.engine}: {result.n_ok} ok, "
-          f"{result.n_failed} failed of {result.n_samples}")
+    result = run_sweep(
+        definition, args.out, engine=engine, resume=args.resume, keep_runs=args.keep_runs, progress=not args.quiet
+    )
+    print(
+        f"ran {result.n_ran} samples in {result.wall_time_s:.1f} s on {result.engine}: {result.n_ok} ok, "
+        f"{result.n_failed} failed of {result.n_samples}"
+    )
     for path in (result.table, *result.files):
         print(f"saved {path}")
     return 0
@@ -523,8 +662,7 @@ def _cmd_report(args) -> int:
         unknown = sorted(set(chosen) - {"id", "aidc", "sta", "nrac"})
         if unknown:
             raise UsmError(f"--controllers: unknown {unknown}; expected a subset of id,aidc,sta,nrac")
-        paths = thesis_motion_report(args.out, t_final=args.t_final, controllers=chosen, log=log,
-                                     backend=args.backend)
+        paths = thesis_motion_report(args.out, t_final=args.t_final, controllers=chosen, log=log, backend=args.backend)
     for path in paths:
         print(f"saved {path}")
     return 0
@@ -624,8 +762,9 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(_join_negative_numbers(sys.argv[1:] if argv is None else list(argv)))
-    previous = signal.signal(signal.SIGTERM, _terminate) if threading.current_thread() is threading.main_thread() \
-        else None
+    previous = (
+        signal.signal(signal.SIGTERM, _terminate) if threading.current_thread() is threading.main_thread() else None
+    )
     try:
         return args.func(args)
     except UsmError as exc:

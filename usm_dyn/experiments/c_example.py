@@ -48,9 +48,13 @@ def cases(usm: UsmModel, n: int = 3, seed: int = SEED) -> list[dict]:
     out = []
     for _ in range(n):
         x, zeta_r = random_state(usm.layout, rng), rng.normal(size=usm.nv)
-        out.append({"function": "phi",
-                    "inputs": [("x", x), ("zeta_r", zeta_r), ("current", np.zeros(3))],
-                    "outputs": [("phi", usm.drag_regressor(x, zeta_r))]})
+        out.append(
+            {
+                "function": "phi",
+                "inputs": [("x", x), ("zeta_r", zeta_r), ("current", np.zeros(3))],
+                "outputs": [("phi", usm.drag_regressor(x, zeta_r))],
+            }
+        )
     for _ in range(n):
         x, x_d = random_state(usm.layout, rng), random_state(usm.layout, rng, speed=0.2)
         x_d[usm.layout.eta1] = x[usm.layout.eta1] + 0.1 * rng.normal(size=3)
@@ -62,15 +66,33 @@ def cases(usm: UsmModel, n: int = 3, seed: int = SEED) -> list[dict]:
         ctrl = controller.control(ControlContext(0.0, x, x_d, zeta_d_dot, errors), theta_hat)
         a = allocation.allocate(usm.thrust_matrix(x), ctrl.tau)
         u_T, u_J, tau_c = a.u_T, a.u_J, a.tau_c
-        out.append({
-            "function": "aidc_step",
-            "inputs": [("x", x), ("x_d", x_d), ("zeta_d_dot", zeta_d_dot), ("theta_hat", theta_hat),
-                       ("current", np.zeros(3)), ("K_D", gains.K_D), ("K_P", gains.K_P), ("Lambda", gains.Lambda),
-                       ("K_theta_inv", np.linalg.inv(gains.K_theta)), ("theta_lower", DRAG_BOX.lower),
-                       ("theta_upper", DRAG_BOX.upper), ("theta_width", DRAG_BOX.width)],
-            "outputs": [("tau_c", tau_c), ("u_T", u_T), ("u_J", u_J), ("theta_hat_dot", ctrl.xc_dot), ("s", ctrl.s),
-                        ("zeta_r", ctrl.signals["zeta_r"])],
-        })
+        out.append(
+            {
+                "function": "aidc_step",
+                "inputs": [
+                    ("x", x),
+                    ("x_d", x_d),
+                    ("zeta_d_dot", zeta_d_dot),
+                    ("theta_hat", theta_hat),
+                    ("current", np.zeros(3)),
+                    ("K_D", gains.K_D),
+                    ("K_P", gains.K_P),
+                    ("Lambda", gains.Lambda),
+                    ("K_theta_inv", np.linalg.inv(gains.K_theta)),
+                    ("theta_lower", DRAG_BOX.lower),
+                    ("theta_upper", DRAG_BOX.upper),
+                    ("theta_width", DRAG_BOX.width),
+                ],
+                "outputs": [
+                    ("tau_c", tau_c),
+                    ("u_T", u_T),
+                    ("u_J", u_J),
+                    ("theta_hat_dot", ctrl.xc_dot),
+                    ("s", ctrl.s),
+                    ("zeta_r", ctrl.signals["zeta_r"]),
+                ],
+            }
+        )
     return out
 
 

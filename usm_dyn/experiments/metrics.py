@@ -55,8 +55,9 @@ def actuation_metrics(result: SimulationResult) -> tuple[float, float]:
     """``(energy [J], time saturated [s])`` of a run (nan for a run saved without them)."""
     t, S = result.t, result.signals
     energy = float(S["energy"][-1]) if "energy" in S else float("nan")
-    saturated = float(np.trapezoid(np.any(S["saturated"], axis=1).astype(float), t)) if "saturated" in S \
-        else float("nan")
+    saturated = (
+        float(np.trapezoid(np.any(S["saturated"], axis=1).astype(float), t)) if "saturated" in S else float("nan")
+    )
     return energy, saturated
 
 
@@ -242,8 +243,9 @@ def _command_errors(moment: np.ndarray, command: np.ndarray) -> tuple[float, flo
     )
 
 
-def valve_metrics(label: str, result: SimulationResult, t_from: float = 10.0, target: float = np.pi / 4,
-                  tail: float = 10.0) -> ValveMetrics:
+def valve_metrics(
+    label: str, result: SimulationResult, t_from: float = 10.0, target: float = np.pi / 4, tail: float = 10.0
+) -> ValveMetrics:
     """Metrics of one thesis-valve run; see :func:`valve_note`."""
     t, S = result.t, result.signals
     nan = float("nan")
@@ -286,8 +288,9 @@ def valve_metrics(label: str, result: SimulationResult, t_from: float = 10.0, ta
     )
 
 
-def write_valve_tables(rows: list[ValveMetrics], out_dir: str | Path, stem: str = "summary", t_from: float = 10.0,
-                       tail: float = 10.0) -> list[Path]:
+def write_valve_tables(
+    rows: list[ValveMetrics], out_dir: str | Path, stem: str = "summary", t_from: float = 10.0, tail: float = 10.0
+) -> list[Path]:
     """``stem.md`` and ``stem.csv`` of valve runs."""
     return write_tables(rows, out_dir, stem, _VALVE_HEADERS, valve_note(t_from, np.pi / 4, tail))
 

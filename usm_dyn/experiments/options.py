@@ -1,5 +1,4 @@
-"""The options of one scenario run, as ``usm simulate`` names them: :class:`RunOptions`.
-"""
+"""The options of one scenario run, as ``usm simulate`` names them: :class:`RunOptions`."""
 
 from __future__ import annotations
 
@@ -74,8 +73,17 @@ class RunOptions:
                 if vec is None:
                     raise ParameterError(f"{name}: expected a list of numbers, got {value!r}")
                 object.__setattr__(self, name, tuple(vec.tolist()))
-        for name in ("t_final", "rtol", "atol", "max_step", "fixed_step", "dt_out", "sensor_noise", "model_error",
-                     "control_rate"):
+        for name in (
+            "t_final",
+            "rtol",
+            "atol",
+            "max_step",
+            "fixed_step",
+            "dt_out",
+            "sensor_noise",
+            "model_error",
+            "control_rate",
+        ):
             value = getattr(self, name)
             if value is not None and not _is_number(value):
                 raise ParameterError(f"{name}: expected a number, got {value!r}")
@@ -121,8 +129,9 @@ class RunOptions:
     def to_dict(self) -> dict:
         """The options as JSON-ready values (gains' arrays as nested lists)."""
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        out["theta"], out["current"], out["theta0"] = (None if v is None else list(v)
-                                                        for v in (self.theta, self.current, self.theta0))
+        out["theta"], out["current"], out["theta0"] = (
+            None if v is None else list(v) for v in (self.theta, self.current, self.theta0)
+        )
         if self.gains is not None:
             try:
                 out["gains"] = {k: np.asarray(v, dtype=float).tolist() for k, v in sorted(self.gains.items())}

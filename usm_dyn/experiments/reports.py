@@ -71,8 +71,13 @@ def thesis_motion_report(
     )
     if "nrac" in results:
         written.append(
-            plot_inputs(results["nrac"], "NRAC, theta_hat(0) = 0", out / "nrac_inputs.png", aidc=aidc,
-                        extra=("NRAC, theta_hat(0) = [1, 2, 50, 2, 2]", results["nrac_theta0"]))
+            plot_inputs(
+                results["nrac"],
+                "NRAC, theta_hat(0) = 0",
+                out / "nrac_inputs.png",
+                aidc=aidc,
+                extra=("NRAC, theta_hat(0) = [1, 2, 50, 2, 2]", results["nrac_theta0"]),
+            )
         )
         written.append(
             plot_theta_hat(
@@ -147,22 +152,31 @@ def fc_gain_rule(out_dir: str | Path, log: Callable[[str], None] = lambda m: Non
 
     k_mu = 450.0
     kp_grid, ki_grid = GAIN_RULE_GRID
-    lines = ["# The rate-form force gains of thesis-valve (spec §6)", "",
-             "Written by `usm report thesis-valve`. Moment channels: `K_P = kp / k_mu`, `K_I = ki / k_mu` "
-             "(k_mu = 450 N m s/rad); force channels as `RATE_FORM_GAINS`. Each cell is the largest real part "
-             "[1/s] of an eigenvalue of the closed loop linearised at rest (`eigenvalues_at_rest`), leaving out "
-             "|lambda| < 1e-6 (the integrators' and the adaptation's zero modes); -0.130 is the reference filter's "
-             "slowest mode, so a cell at -0.130 means every mode of the force loop is faster.", ""]
+    lines = [
+        "# The rate-form force gains of thesis-valve (spec §6)",
+        "",
+        "Written by `usm report thesis-valve`. Moment channels: `K_P = kp / k_mu`, `K_I = ki / k_mu` "
+        "(k_mu = 450 N m s/rad); force channels as `RATE_FORM_GAINS`. Each cell is the largest real part "
+        "[1/s] of an eigenvalue of the closed loop linearised at rest (`eigenvalues_at_rest`), leaving out "
+        "|lambda| < 1e-6 (the integrators' and the adaptation's zero modes); -0.130 is the reference filter's "
+        "slowest mode, so a cell at -0.130 means every mode of the force loop is faster.",
+        "",
+    ]
     for stuck in (False, True):
         title = "Locked valve (k_lock = 1000 N m/rad, linearised at 40 s)" if stuck else "Free valve (at 25 s)"
-        lines += [f"## {title}",
-                  "", "| kp \\ ki | " + " | ".join(f"{ki:g}" for ki in ki_grid) + " |",
-                  "|---|" + "---|" * len(ki_grid)]
+        lines += [
+            f"## {title}",
+            "",
+            "| kp \\ ki | " + " | ".join(f"{ki:g}" for ki in ki_grid) + " |",
+            "|---|" + "---|" * len(ki_grid),
+        ]
         for kp in kp_grid:
             cells = []
             for ki in ki_grid:
-                gains = ForceGains(K_P=np.append(RATE_FORM_GAINS.K_P.diagonal()[:3], [kp / k_mu] * 3),
-                                   K_I=np.append(RATE_FORM_GAINS.K_I.diagonal()[:3], [ki / k_mu] * 3))
+                gains = ForceGains(
+                    K_P=np.append(RATE_FORM_GAINS.K_P.diagonal()[:3], [kp / k_mu] * 3),
+                    K_I=np.append(RATE_FORM_GAINS.K_I.diagonal()[:3], [ki / k_mu] * 3),
+                )
                 loop, x0 = valve_loop("fc", stuck=stuck, task=ValveTask(fc_gains=gains))
                 ev = eigenvalues_at_rest(loop, x0, 40.0 if stuck else 25.0)
                 top = ev[np.abs(ev) > 1e-6][0]
@@ -170,10 +184,15 @@ def fc_gain_rule(out_dir: str | Path, log: Callable[[str], None] = lambda m: Non
             lines.append(f"| {kp:g} | " + " | ".join(cells) + " |")
         lines.append("")
     log("fc gain rule: eigenvalues done; step responses ...")
-    lines += ["## Step responses of the chosen gains (kp = 1, ki = 4.5)", "",
-              "A constant 6 N m command from rest (the lock engaged from t = 0 on the locked valve), BDF at "
-              "rtol 1e-6: when the moment enters and stays in the 2 % band.", "",
-              "| valve | settled within 2 % at [s] | peak / command | moment at 10 s [N m] |", "|---|---|---|---|"]
+    lines += [
+        "## Step responses of the chosen gains (kp = 1, ki = 4.5)",
+        "",
+        "A constant 6 N m command from rest (the lock engaged from t = 0 on the locked valve), BDF at "
+        "rtol 1e-6: when the moment enters and stays in the 2 % band.",
+        "",
+        "| valve | settled within 2 % at [s] | peak / command | moment at 10 s [N m] |",
+        "|---|---|---|---|",
+    ]
     for stuck in (False, True):
         loop, x0 = valve_loop("fc", stuck=stuck, task=ValveTask(stuck_time=0.0))
         loop.outer.wrench = ConstantWrench((0.0, 0.0, 0.0, 6.0, 0.0, 0.0))
@@ -181,13 +200,20 @@ def fc_gain_rule(out_dir: str | Path, log: Callable[[str], None] = lambda m: Non
         moment = run.signals["h_ee"][:, 3]
         outside = np.flatnonzero(np.abs(moment - 6.0) > 0.12)
         settled = run.t[outside[-1] + 1] if outside.size else 0.0
-        lines.append(f"| {'locked' if stuck else 'free'} | {settled:.2f} | {moment.max() / 6.0:.3f} | "
-                     f"{moment[np.argmin(np.abs(run.t - 10.0))]:.4f} |")
+        lines.append(
+            f"| {'locked' if stuck else 'free'} | {settled:.2f} | {moment.max() / 6.0:.3f} | "
+            f"{moment[np.argmin(np.abs(run.t - 10.0))]:.4f} |"
+        )
     return write_text_atomic(Path(out_dir) / "fc_gain_rule.md", "\n".join(lines) + "\n")
 
 
-def thesis_valve_report(out_dir: str | Path, t_final: float = 100.0, log: Callable[[str], None] = lambda m: None,
-                        jobs: int = 1, backend: str = "numpy") -> list[Path]:
+def thesis_valve_report(
+    out_dir: str | Path,
+    t_final: float = 100.0,
+    log: Callable[[str], None] = lambda m: None,
+    jobs: int = 1,
+    backend: str = "numpy",
+) -> list[Path]:
     """Run :data:`VALVE_RUNS`, save each run, write the figures of thesis
     5.5-5.13, the stuck-valve figure, the force-gain rule (:func:`fc_gain_rule`)
     and the summary table (with a row per failed run saying why).

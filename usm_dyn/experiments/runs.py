@@ -8,7 +8,6 @@ simulate --plot`` writes as CSV. The command line and the sweeps
 exactly the ``usm simulate`` run with the same options.
 """
 
-
 from __future__ import annotations
 
 import dataclasses
@@ -42,24 +41,40 @@ def check_run(scenario: str, options: RunOptions | None = None):
     o = options or RunOptions()
     if not isinstance(o, RunOptions):
         raise ParameterError(f"options: expected RunOptions, got {type(o).__name__}")
-    valve_only = [flag for flag, value in (("--stuck", o.stuck), ("--sensor-noise", o.sensor_noise),
-                                           ("--seed", None if o.model_error is not None else o.seed),
-                                           ("--fc-law", o.fc_law), ("--adapt-valve", o.adapt_valve))
-                  if value not in (None, False)]
+    valve_only = [
+        flag
+        for flag, value in (
+            ("--stuck", o.stuck),
+            ("--sensor-noise", o.sensor_noise),
+            ("--seed", None if o.model_error is not None else o.seed),
+            ("--fc-law", o.fc_law),
+            ("--adapt-valve", o.adapt_valve),
+        )
+        if value not in (None, False)
+    ]
     if valve_only and sc.name != "thesis-valve":
         raise UsmError(f"{', '.join(valve_only)}: for thesis-valve only, not {sc.name!r}")
     if not sc.controllers:
         if o.controller is not None or o.theta0 is not None or o.fixed_step is not None or o.gains:
-            raise UsmError(f"scenario {sc.name!r} has no controller; --controller, --theta0, --fixed-step and "
-                           "gains do not apply")
-        actuation = [flag for flag, value in (("--actuators", o.actuators), ("--allocation", o.allocation),
-                                              ("--control-rate", o.control_rate),
-                                              ("--delay-samples", o.delay_samples)) if value is not None]
+            raise UsmError(
+                f"scenario {sc.name!r} has no controller; --controller, --theta0, --fixed-step and gains do not apply"
+            )
+        actuation = [
+            flag
+            for flag, value in (
+                ("--actuators", o.actuators),
+                ("--allocation", o.allocation),
+                ("--control-rate", o.control_rate),
+                ("--delay-samples", o.delay_samples),
+            )
+            if value is not None
+        ]
         if actuation:
             raise UsmError(f"scenario {sc.name!r} commands no actuators; {', '.join(actuation)} do not apply")
         if o.model_error is not None:
-            raise UsmError(f"scenario {sc.name!r} has no controller whose model could be wrong; "
-                           "--model-error does not apply")
+            raise UsmError(
+                f"scenario {sc.name!r} has no controller whose model could be wrong; --model-error does not apply"
+            )
         return sc, None
     controller = o.controller or sc.default_controller
     if controller not in sc.controllers:
@@ -79,8 +94,9 @@ def check_run(scenario: str, options: RunOptions | None = None):
     return sc, controller
 
 
-def run_scenario(scenario: str, options: RunOptions | None = None, *, progress: bool = False,
-                 observers: tuple = ()) -> SimulationResult:
+def run_scenario(
+    scenario: str, options: RunOptions | None = None, *, progress: bool = False, observers: tuple = ()
+) -> SimulationResult:
     """Run a named scenario (``usm scenarios``) with ``options``, as ``usm simulate`` does.
 
     Args:
@@ -100,33 +116,62 @@ def run_scenario(scenario: str, options: RunOptions | None = None, *, progress: 
 
         usm = usm_dyn.load(sc.variant, theta=o.theta, current=o.current, backend=o.backend)
         result = usm_dyn.simulate(
-            usm, sc.initial_state(usm), t_final,
-            method=_given(o.method, "RK45"), rtol=_given(o.rtol, 1e-6), atol=_given(o.atol, 1e-8),
-            max_step=o.max_step, dt_out=_given(o.dt_out, PASSIVE_DT_OUT), progress=progress, observers=observers,
+            usm,
+            sc.initial_state(usm),
+            t_final,
+            method=_given(o.method, "RK45"),
+            rtol=_given(o.rtol, 1e-6),
+            atol=_given(o.atol, 1e-8),
+            max_step=o.max_step,
+            dt_out=_given(o.dt_out, PASSIVE_DT_OUT),
+            progress=progress,
+            observers=observers,
         )
-        return SimulationResult(result.t, result.x, result.layout, {**result.meta, "scenario": sc.name},
-                                result.signals)
+        return SimulationResult(result.t, result.x, result.layout, {**result.meta, "scenario": sc.name}, result.signals)
     from usm_dyn.controllers.loop.actuation import Actuation
     from usm_dyn.controllers.motion.aidc import DRAG_BOX
     from usm_dyn.plant.model_error import ModelMismatch
 
     solver = dict(
-        method=o.method, rtol=o.rtol, atol=o.atol, dt_out=_given(o.dt_out, 0.05), max_step=o.max_step,
-        backend=o.backend, progress=progress, observers=observers, current=o.current,
+        method=o.method,
+        rtol=o.rtol,
+        atol=o.atol,
+        dt_out=_given(o.dt_out, 0.05),
+        max_step=o.max_step,
+        backend=o.backend,
+        progress=progress,
+        observers=observers,
+        current=o.current,
         actuation=Actuation(o.actuators or "ideal", o.allocation or "pinv", o.control_rate, o.delay_samples or 0),
         model_error=None if o.model_error is None else ModelMismatch(o.model_error, o.seed or 0),
     )
     if sc.name == "thesis-valve":
         from usm_dyn.experiments.thesis_valve import ValveTask, thesis_valve
 
-        return thesis_valve(controller, task=ValveTask(fc_law=o.fc_law or "rate"), stuck=o.stuck,
-                            sensor_noise=o.sensor_noise or 0.0, seed=o.seed or 0, t_final=t_final,
-                            theta=o.theta, projection=None if o.projection is False else DRAG_BOX,
-                            adapt_valve=o.adapt_valve, **solver)
+        return thesis_valve(
+            controller,
+            task=ValveTask(fc_law=o.fc_law or "rate"),
+            stuck=o.stuck,
+            sensor_noise=o.sensor_noise or 0.0,
+            seed=o.seed or 0,
+            t_final=t_final,
+            theta=o.theta,
+            projection=None if o.projection is False else DRAG_BOX,
+            adapt_valve=o.adapt_valve,
+            **solver,
+        )
     from usm_dyn.experiments.thesis_motion import thesis_motion
 
-    return thesis_motion(controller, theta=o.theta, theta0=o.theta0, t_final=t_final, fixed_step=o.fixed_step,
-                         projection=DRAG_BOX if o.projection else None, gains=o.gains or None, **solver)
+    return thesis_motion(
+        controller,
+        theta=o.theta,
+        theta0=o.theta0,
+        t_final=t_final,
+        fixed_step=o.fixed_step,
+        projection=DRAG_BOX if o.projection else None,
+        gains=o.gains or None,
+        **solver,
+    )
 
 
 def summary_metrics(scenario: str, label: str, result: SimulationResult):

@@ -4,7 +4,6 @@ Each :class:`Scenario` builds its plant and initial state; controllers and
 references are added by the scenarios that use them.
 """
 
-
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -125,8 +125,9 @@ def make_controller(name: str, usm: UsmModel, theta0=None, projection: Parameter
     if projection is not None and name != "aidc":
         raise ParameterError(f"projection applies to aidc only, not {name!r}")
     if name == "aidc" and (theta0 is not None or projection is not None):
-        return AIDC(usm, AIDCGains.thesis(n, theta_hat0=(0.0,) * 4 if theta0 is None else theta0,
-                                          projection=projection))
+        return AIDC(
+            usm, AIDCGains.thesis(n, theta_hat0=(0.0,) * 4 if theta0 is None else theta0, projection=projection)
+        )
     if name == "nrac" and theta0 is not None:
         return NRAC(usm, NRACGains(theta_hat0=theta0))
     if name in MOTION_CONTROLLERS:
@@ -191,8 +192,9 @@ def thesis_motion(
             gains = thesis_gains(controller, gains, model)
         ctrl = MOTION_CONTROLLERS[controller](model, gains)
     solver = SOLVERS[controller]
-    loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME),
-                      **(actuation or Actuation()).loop_options(plant))
+    loop = ClosedLoop(
+        plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME), **(actuation or Actuation()).loop_options(plant)
+    )
     x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
     explicit = method is not None or rtol is not None or atol is not None
     default_method = solver.compiled_method if loop.compiled and solver.compiled_method else solver.method
@@ -206,8 +208,13 @@ def thesis_motion(
         max_step=max_step,
         fixed_step=fixed_step if (fixed_step is not None or explicit) else solver.fixed_step,
         atol_velocity=None if explicit else solver.atol_velocity,
-        progress=progress, observers=observers,
+        progress=progress,
+        observers=observers,
     )
-    meta = {**result.meta, "scenario": "thesis-motion", "current": plant.current.tolist(),
-            "model_error": None if model_error is None else model_error.describe()}
+    meta = {
+        **result.meta,
+        "scenario": "thesis-motion",
+        "current": plant.current.tolist(),
+        "model_error": None if model_error is None else model_error.describe(),
+    }
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)

@@ -53,6 +53,7 @@ from usm_dyn.simulation.result import SimulationResult
 
 CONTROLLERS = ("aidc", "ic", "fc")
 
+
 @dataclass(frozen=True)
 class ValveTask:
     """Timeline and targets of thesis-valve; the defaults are spec §6.
@@ -94,8 +95,16 @@ class ValveTask:
             raise ParameterError(f"fc_law: expected one of {list(FC_LAWS)}, got {self.fc_law!r}")
         if self.fc_gains is not None and not isinstance(self.fc_gains, ForceGains):
             raise ParameterError(f"fc_gains: expected ForceGains or None, got {type(self.fc_gains).__name__}")
-        for name in ("target_angle", "ramp_start", "ramp_end", "fc_peak_moment", "fc_final_angle", "fc_rise_start",
-                     "fc_ramp_time", "stuck_time"):
+        for name in (
+            "target_angle",
+            "ramp_start",
+            "ramp_end",
+            "fc_peak_moment",
+            "fc_final_angle",
+            "fc_rise_start",
+            "fc_ramp_time",
+            "stuck_time",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and np.isfinite(value)):
                 raise ParameterError(f"valve task {name}: expected a finite number, got {value!r}")
@@ -104,8 +113,10 @@ class ValveTask:
                 f"valve task: expected 0 <= ramp_start < ramp_end [s], got {self.ramp_start}, {self.ramp_end}"
             )
         if self.fc_peak_moment == 0 or self.fc_ramp_time <= 0 or self.fc_rise_start < 0 or self.stuck_time < 0:
-            raise ParameterError("valve task: expected a non-zero fc_peak_moment, fc_ramp_time > 0, "
-                                 "fc_rise_start >= 0 and stuck_time >= 0")
+            raise ParameterError(
+                "valve task: expected a non-zero fc_peak_moment, fc_ramp_time > 0, "
+                "fc_rise_start >= 0 and stuck_time >= 0"
+            )
 
     def force_gains(self) -> ForceGains:
         """The force gains ``fc`` runs with."""
@@ -126,8 +137,13 @@ class ValveTask:
                 f"valve task: a {self.fc_peak_moment:g} N m plateau reaches {self.fc_final_angle:g} rad before its "
                 f"{self.fc_ramp_time:g} s rise ends; lower fc_peak_moment or shorten fc_ramp_time"
             )
-        return WrenchProfile((0.0, 0.0, 0.0, self.fc_peak_moment, 0.0, 0.0), self.fc_rise_start, self.fc_ramp_time,
-                             t_fall, self.fc_ramp_time)
+        return WrenchProfile(
+            (0.0, 0.0, 0.0, self.fc_peak_moment, 0.0, 0.0),
+            self.fc_rise_start,
+            self.fc_ramp_time,
+            t_fall,
+            self.fc_ramp_time,
+        )
 
     def describe(self) -> dict:
         out = {
@@ -215,9 +231,15 @@ def valve_loop(
         valve = contact.term("valve").params if contact is not None else None
         outer = FC_LAWS[task.fc_law](task.desired_wrench(valve), task.force_gains(), command_filter=command_filter)
     loop = ClosedLoop(
-        plant, aidc, task.reference(), ref_filter=ReferenceFilter(task.reference_filter),
-        ik=IKOptions(weights=ik_weights(n)), outer=outer, contact=contact,
-        sensor=None if contact is None else ForceTorqueSensor(sensor), **(actuation or Actuation()).loop_options(plant),
+        plant,
+        aidc,
+        task.reference(),
+        ref_filter=ReferenceFilter(task.reference_filter),
+        ik=IKOptions(weights=ik_weights(n)),
+        outer=outer,
+        contact=contact,
+        sensor=None if contact is None else ForceTorqueSensor(sensor),
+        **(actuation or Actuation()).loop_options(plant),
     )
     return loop, state_with_ee_at(plant, thesis_initial_joints(plant))
 
@@ -265,19 +287,33 @@ def thesis_valve(
     """
     task = task or ValveTask()
     loop, x0 = valve_loop(
-        controller, task=task, stuck=stuck, with_valve=with_valve,
+        controller,
+        task=task,
+        stuck=stuck,
+        with_valve=with_valve,
         sensor=SensorParameters(noise_std=sensor_noise, seed=seed),
         command_filter=None if command_bandwidth is None else CommandFilterGains(command_bandwidth),
-        theta=theta, backend=backend, projection=projection, adapt_valve=adapt_valve, actuation=actuation,
-        model_error=model_error, current=current,
+        theta=theta,
+        backend=backend,
+        projection=projection,
+        adapt_valve=adapt_valve,
+        actuation=actuation,
+        model_error=model_error,
+        current=current,
     )
     solver = SOLVERS["aidc"]
     explicit = method is not None or rtol is not None or atol is not None
     result = loop.run(
-        x0, t_final, method=solver.method if method is None else method, rtol=solver.rtol if rtol is None else rtol,
+        x0,
+        t_final,
+        method=solver.method if method is None else method,
+        rtol=solver.rtol if rtol is None else rtol,
         atol=solver.atol if atol is None else atol,
-        dt_out=dt_out, max_step=max_step, atol_velocity=None if explicit else solver.atol_velocity,
-        progress=progress, observers=observers,
+        dt_out=dt_out,
+        max_step=max_step,
+        atol_velocity=None if explicit else solver.atol_velocity,
+        progress=progress,
+        observers=observers,
     )
     meta = {
         **result.meta,

@@ -65,8 +65,14 @@ class Actuators:
     def ideal(self) -> bool:
         """Whether every command is applied at once and without limit (the thesis's actuators)."""
         s = self.spec
-        return (s.thrust_max == np.inf and s.thrust_min == -np.inf and s.dead_band == 0 and not self._lag_T
-                and s.joint_torque_max == np.inf and not self._lag_J)
+        return (
+            s.thrust_max == np.inf
+            and s.thrust_min == -np.inf
+            and s.dead_band == 0
+            and not self._lag_T
+            and s.joint_torque_max == np.inf
+            and not self._lag_J
+        )
 
     @property
     def limited(self) -> bool:
@@ -115,8 +121,10 @@ class Actuators:
         """``(u_T, u_J)`` that the robot receives [N, N m]: the lag states, or
         the shaped commands where there is no lag."""
         s_T, s_J = self._split(state)
-        return (s_T.copy() if self._lag_T else self.thrust_target(u_T_cmd),
-                s_J.copy() if self._lag_J else self.torque_target(u_J_cmd))
+        return (
+            s_T.copy() if self._lag_T else self.thrust_target(u_T_cmd),
+            s_J.copy() if self._lag_J else self.torque_target(u_J_cmd),
+        )
 
     def rates(self, state: np.ndarray, u_T_cmd: np.ndarray, u_J_cmd: np.ndarray) -> np.ndarray:
         """Derivative of the lag states [N/s, N m/s]."""

@@ -201,8 +201,12 @@ class Valve(ContactTerm):
 
     def law_parameters(self):
         v = self.params
-        return {"J_v": np.array(v.J_v), "k_mu": np.array(v.k_mu), "axis": self._axis.copy(),
-                "k_lock": np.array(v.k_lock)}
+        return {
+            "J_v": np.array(v.J_v),
+            "k_mu": np.array(v.k_mu),
+            "axis": self._axis.copy(),
+            "k_lock": np.array(v.k_lock),
+        }
 
     def locked(self, t: float) -> bool:
         """Whether the shaft is locked at time ``t`` [s]: after the stuck time.
@@ -231,8 +235,10 @@ class Valve(ContactTerm):
         if not self.locked(t):
             return {"lock_on": np.array(0.0), "phi_stick": np.array(0.0)}
         if self._phi_stick is None:
-            raise UsmError(f"the valve is locked at t = {t:g} s but its lock angle was never latched: run it through "
-                           "ClosedLoop (which latches it at the stuck time), or call Valve.lock_at(angle)")
+            raise UsmError(
+                f"the valve is locked at t = {t:g} s but its lock angle was never latched: run it through "
+                "ClosedLoop (which latches it at the stuck time), or call Valve.lock_at(angle)"
+            )
         return {"lock_on": np.array(1.0), "phi_stick": np.array(self._phi_stick)}
 
     @classmethod
@@ -371,7 +377,7 @@ class Contact:
 
     def _own(self, term: ContactTerm, p: dict) -> dict:
         prefix = term.name + "_"
-        return {k[len(prefix):]: v for k, v in p.items() if k.startswith(prefix)}
+        return {k[len(prefix) :]: v for k, v in p.items() if k.startswith(prefix)}
 
     def wrench_expression(self, p: dict, motion: EndEffectorMotion, inputs: dict, ops: Ops):
         """The sum of the terms' wrenches (6,) [N, N m], from :meth:`parameters`
@@ -389,8 +395,9 @@ class Contact:
 
     def signals_expression(self, p: dict, motion: EndEffectorMotion, ops: Ops) -> dict:
         """Every term's recorded values, for numpy or casadi."""
-        return {k: v for term in self.terms
-                for k, v in term.signals_expression(self._own(term, p), motion, ops).items()}
+        return {
+            k: v for term in self.terms for k, v in term.signals_expression(self._own(term, p), motion, ops).items()
+        }
 
     @property
     def inertia(self) -> np.ndarray | None:

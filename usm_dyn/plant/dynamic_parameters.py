@@ -123,9 +123,11 @@ def parameter_layout(usm) -> ParameterLayout:
         rigid = block(prefix, RIGID_NAMES, inertia.toDynamicParameters())
         k = hydro_index.get(i)
         added = None if k is None else block(prefix, [f"MA_{r}{c}" for r, c in entries], matrices[k][rows, cols])
-        restoring = block(prefix, RESTORING_NAMES,
-                          np.r_[inertia.mass - buoyancy.mass, inertia.mass * inertia.lever
-                                - buoyancy.mass * buoyancy.lever])
+        restoring = block(
+            prefix,
+            RESTORING_NAMES,
+            np.r_[inertia.mass - buoyancy.mass, inertia.mass * inertia.lever - buoyancy.mass * buoyancy.lever],
+        )
         drag = None if k is None else block(prefix, DRAG_NAMES, usm.theta)
         blocks.append(LinkBlock(i, rigid, restoring, added, drag))
     return ParameterLayout(tuple(names), np.concatenate(values), tuple(blocks), entries)

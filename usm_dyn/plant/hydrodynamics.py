@@ -149,9 +149,9 @@ class CrossflowDrag(DragTerm):
 class LinearDrag(DragTerm):
     """Linear drag ``D_L nu`` with ``D_L`` of thesis (2.35), spec §3::
 
-        D_L = rho pi r l v_ref [[alpha_L, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, l/2],
-              [0, 0, 1, 0, -l/2, 0], [0, 0, 0, gamma_L r^2, 0, 0],
-              [0, 0, -l/2, 0, l^2/3, 0], [0, l/2, 0, 0, 0, l^2/3]]
+    D_L = rho pi r l v_ref [[alpha_L, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, l/2],
+          [0, 0, 1, 0, -l/2, 0], [0, 0, 0, gamma_L r^2, 0, 0],
+          [0, 0, -l/2, 0, l^2/3, 0], [0, l/2, 0, 0, 0, l^2/3]]
     """
 
     theta_index = 3
@@ -160,8 +160,13 @@ class LinearDrag(DragTerm):
         l, r, h = self.lengths, self.radii, self.hydro
         k = self.rho * np.pi * r * l * h.v_ref
         # The non-zero entries of k D_L, grouped so that each component is one or two products.
-        return {"k": k, "k_surge": k * h.alpha_L, "k_roll": k * h.gamma_L * r**2, "k_half": k * l / 2,
-                "k_third": k * l**2 / 3}
+        return {
+            "k": k,
+            "k_surge": k * h.alpha_L,
+            "k_roll": k * h.gamma_L * r**2,
+            "k_half": k * l / 2,
+            "k_third": k * l**2 / 3,
+        }
 
     def components(self, ops, c, nu_mag, nu_r):
         u, v, w, p, q, r = nu_r

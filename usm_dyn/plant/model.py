@@ -50,9 +50,22 @@ def check_quaternion_gain(gamma) -> float:
 #: vector argument either shared (its own shape) or per state (N, size). They
 #: return their outputs with a leading N. The numpy backend loops over the
 #: states; the compiled backend evaluates the batch in one call in C.
-BATCHED_METHODS = ("mass_matrix", "coriolis", "coriolis_matrix", "damping", "drag_regressor", "restoring",
-                   "thrust_matrix", "inverse_dynamics", "forward_dynamics", "state_derivative",
-                   "forward_dynamics_derivatives", "state_derivative_jacobian", "kinetic_energy", "potential_energy")
+BATCHED_METHODS = (
+    "mass_matrix",
+    "coriolis",
+    "coriolis_matrix",
+    "damping",
+    "drag_regressor",
+    "restoring",
+    "thrust_matrix",
+    "inverse_dynamics",
+    "forward_dynamics",
+    "state_derivative",
+    "forward_dynamics_derivatives",
+    "state_derivative_jacobian",
+    "kinetic_energy",
+    "potential_energy",
+)
 
 
 def _batchable(method):
@@ -174,8 +187,9 @@ class UsmModel:
         if inertial is not None and not isinstance(inertial, InertialOverride):
             raise ParameterError(f"inertial: expected an InertialOverride, got {type(inertial).__name__}")
         if inertial is not None and inertial.dynamic_parameters.shape[0] != self.n_links:
-            raise ParameterError(f"inertial: {inertial.dynamic_parameters.shape[0]} links given, "
-                                 f"the chain has {self.n_links}")
+            raise ParameterError(
+                f"inertial: {inertial.dynamic_parameters.shape[0]} links given, the chain has {self.n_links}"
+            )
         self.inertial = inertial
         if inertial is not None:
             for jid, dp in zip(self._joint_ids, inertial.dynamic_parameters):
@@ -207,15 +221,20 @@ class UsmModel:
 
     # ------------------------------------------------------------------ build
     @classmethod
-    def from_chain(cls, chain: ChainSpec | tuple[str, str], *, theta=None, current=None, params=None,
-                   **backend_options) -> "UsmModel":
+    def from_chain(
+        cls, chain: ChainSpec | tuple[str, str], *, theta=None, current=None, params=None, **backend_options
+    ) -> "UsmModel":
         """Deprecated: use :func:`usm_dyn.from_chain`, the one door to a model of
         any chain. This one builds the class alone, without the code generator
         that the derivatives, the regressor and the rollouts need."""
         import warnings
 
-        warnings.warn("UsmModel.from_chain is deprecated and gives a model without generated functions; use "
-                      "usm_dyn.from_chain(chain, backend=...)", DeprecationWarning, stacklevel=2)
+        warnings.warn(
+            "UsmModel.from_chain is deprecated and gives a model without generated functions; use "
+            "usm_dyn.from_chain(chain, backend=...)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
         if not isinstance(chain, ChainSpec):
             if not (isinstance(chain, (tuple, list)) and len(chain) == 2):
                 raise ParameterError(f"chain: expected a ChainSpec or (links, joint_axes) strings, got {chain!r}")
@@ -759,8 +778,13 @@ class UsmModel:
             :class:`StateJacobian` ``(d_x (nx, nx), d_u (nx, m + n))``.
         """
         x = self._check(x)
-        u = np.zeros(self.n_thrusters + self.n_joints) if u is None else as_vector(
-            u, self.n_thrusters + self.n_joints, "u", what=f"{self.n_thrusters} thrusts and {self.n_joints} torques")
+        u = (
+            np.zeros(self.n_thrusters + self.n_joints)
+            if u is None
+            else as_vector(
+                u, self.n_thrusters + self.n_joints, "u", what=f"{self.n_thrusters} thrusts and {self.n_joints} torques"
+            )
+        )
         u_T, u_J, h_ee, _ = self._inputs_or_zero(u[: self.n_thrusters], u[self.n_thrusters :], h_ee, None)
         f = self._derivative_function("xdot_jacobian")
         return StateJacobian(*f(x, u_T, u_J, np.zeros(6) if h_ee is None else h_ee, check_quaternion_gain(gamma)))
@@ -772,16 +796,20 @@ class UsmModel:
     def generated_functions(self, group: str) -> dict:
         """The casadi Functions of the generated ``group`` (:data:`usm_dyn.codegen.generators.groups.GROUPS`),
         by short name, for casadi's virtual machine; a backend supplies them (:mod:`usm_dyn.backends`)."""
-        raise ModelError(f"this {type(self).__name__} has no generated functions: load the model with "
-                         "usm_dyn.load or usm_dyn.from_chain (either backend)")
+        raise ModelError(
+            f"this {type(self).__name__} has no generated functions: load the model with "
+            "usm_dyn.load or usm_dyn.from_chain (either backend)"
+        )
 
     def _generated_function(self, group: str, name: str, *constants):
         """The generated function ``name`` of ``group`` (:data:`usm_dyn.codegen.generators.groups.GROUPS`)
         with its last inputs bound to ``constants``, returning a tuple of arrays;
         a backend supplies it (:mod:`usm_dyn.api`): casadi's virtual
         machine on the numpy backend, the compiled C on the compiled one."""
-        raise ModelError(f"this {type(self).__name__} has no generated functions: load the model with "
-                         "usm_dyn.load or usm_dyn.from_chain (either backend)")
+        raise ModelError(
+            f"this {type(self).__name__} has no generated functions: load the model with "
+            "usm_dyn.load or usm_dyn.from_chain (either backend)"
+        )
 
     # ------------------------------------------------- public: parameters
     @functools.cached_property
@@ -835,8 +863,9 @@ class UsmModel:
         rows = []
         for i in range(n):
             row_args = [a[i] if _per_state(a, n) else a for a in args]
-            row_kwargs = {k: (v[i] if k not in ("ee_inertia", "gamma") and _per_state(v, n) else v)
-                          for k, v in kwargs.items()}
+            row_kwargs = {
+                k: (v[i] if k not in ("ee_inertia", "gamma") and _per_state(v, n) else v) for k, v in kwargs.items()
+            }
             try:
                 rows.append(method(self, X[i], *row_args, **row_kwargs))
             except UsmError as exc:

@@ -59,8 +59,12 @@ class ModelMismatch:
         ``cg_shift_over_r`` (n_links, 3) in units of the link radius [-]."""
         e = self.error
         draws = np.random.default_rng(self.seed).uniform(-1.0, 1.0, size=(n_links, 6)) * e
-        return {"mass": 1.0 + draws[:, 0], "inertia": 1.0 + draws[:, 1], "added_mass": 1.0 + draws[:, 2],
-                "cg_shift_over_r": draws[:, 3:]}
+        return {
+            "mass": 1.0 + draws[:, 0],
+            "inertia": 1.0 + draws[:, 1],
+            "added_mass": 1.0 + draws[:, 2],
+            "cg_shift_over_r": draws[:, 3:],
+        }
 
     def plant(self, usm):
         """``usm`` carrying the payload: a point mass at the end-effector frame's
@@ -81,8 +85,11 @@ class ModelMismatch:
         for i, jid in enumerate(int(j) for j in usm.link_joint_ids):
             inertia = usm.pin_model.inertias[jid]
             shift = f["cg_shift_over_r"][i] * usm.kinds[i].radius
-            dp.append(pin.Inertia(f["mass"][i] * inertia.mass, inertia.lever + shift,
-                                  f["inertia"][i] * inertia.inertia).toDynamicParameters())
+            dp.append(
+                pin.Inertia(
+                    f["mass"][i] * inertia.mass, inertia.lever + shift, f["inertia"][i] * inertia.inertia
+                ).toDynamicParameters()
+            )
         return usm.with_inertial(InertialOverride(np.array(dp), _added_scale(usm) * f["added_mass"]))
 
     def describe(self) -> dict:

@@ -57,4 +57,3 @@ def mujoco_model(usm: UsmModel, fluid: bool = False):
             geom.fluid_ellipsoid = 1.0
     model = spec.compile()
     return model, mujoco.MjData(model)
-

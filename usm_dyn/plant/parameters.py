@@ -288,13 +288,12 @@ class ActuatorSet:
         object.__setattr__(self, "thrust_max", _limit(f"{where} thrust_max [N]", self.thrust_max, +1))
         object.__setattr__(self, "thrust_min", _limit(f"{where} thrust_min [N]", self.thrust_min, -1))
         if self.thrust_min >= self.thrust_max:
-            raise ParameterError(f"{where}: thrust_min {self.thrust_min:g} N must lie below thrust_max "
-                                 f"{self.thrust_max:g} N")
+            raise ParameterError(
+                f"{where}: thrust_min {self.thrust_min:g} N must lie below thrust_max {self.thrust_max:g} N"
+            )
         for field in ("dead_band", "thrust_time_constant", "power_forward", "power_reverse", "joint_time_constant"):
-            object.__setattr__(self, field, positive_number(f"{where} {field}", getattr(self, field),
-                                                            allow_zero=True))
-        object.__setattr__(self, "power_exponent", positive_number(f"{where} power_exponent",
-                                                                   self.power_exponent))
+            object.__setattr__(self, field, positive_number(f"{where} {field}", getattr(self, field), allow_zero=True))
+        object.__setattr__(self, "power_exponent", positive_number(f"{where} power_exponent", self.power_exponent))
         torque = _limit(f"{where} joint_torque_max [N m]", self.joint_torque_max, +1)
         if torque == 0:
             raise ParameterError(f"{where} joint_torque_max [N m]: expected a number > 0, got 0")
@@ -324,8 +323,10 @@ class InertialOverride:
         dp = np.array(self.dynamic_parameters, dtype=float)
         scale = np.array(self.added_mass_scale, dtype=float)
         if dp.ndim != 2 or dp.shape[1] != 10 or scale.shape != (dp.shape[0],):
-            raise ParameterError(f"inertial override: expected dynamic_parameters (n_links, 10) and "
-                                 f"added_mass_scale (n_links,), got {dp.shape} and {scale.shape}")
+            raise ParameterError(
+                f"inertial override: expected dynamic_parameters (n_links, 10) and "
+                f"added_mass_scale (n_links,), got {dp.shape} and {scale.shape}"
+            )
         if not (np.all(np.isfinite(dp)) and np.all(np.isfinite(scale))):
             raise ParameterError("inertial override: the values must be finite")
         if np.any(scale <= 0):
@@ -334,8 +335,10 @@ class InertialOverride:
             # Physical consistency: the pseudo-inertia is positive definite (Wensing et al. 2017).
             m = row[0]
             if m <= 0 or np.linalg.eigvalsh(pin.PseudoInertia.FromDynamicParameters(row).toMatrix()).min() <= 0:
-                raise ParameterError(f"inertial override: link {i}'s rigid body is not physical (mass {m} kg, "
-                                     "or its pseudo-inertia is not positive definite)")
+                raise ParameterError(
+                    f"inertial override: link {i}'s rigid body is not physical (mass {m} kg, "
+                    "or its pseudo-inertia is not positive definite)"
+                )
         object.__setattr__(self, "dynamic_parameters", dp)
         object.__setattr__(self, "added_mass_scale", scale)
 
@@ -367,15 +370,16 @@ class UsmParameters:
         unknown = sorted(set(chain.links) - set(self.link_kinds))
         if unknown:
             raise ParameterError(
-                f"chain {chain.links!r}: unknown link kinds {unknown}; "
-                f"known kinds are {sorted(self.link_kinds)}"
+                f"chain {chain.links!r}: unknown link kinds {unknown}; known kinds are {sorted(self.link_kinds)}"
             )
 
     def actuator_set(self, name: str) -> ActuatorSet:
         """The actuator set ``name`` (spec §9), or a ParameterError listing the known ones."""
         if name not in self.actuator_sets:
-            raise ParameterError(f"actuators: unknown set {name!r}; {self.source or 'the parameter file'} defines "
-                                 f"{sorted(self.actuator_sets)}")
+            raise ParameterError(
+                f"actuators: unknown set {name!r}; {self.source or 'the parameter file'} defines "
+                f"{sorted(self.actuator_sets)}"
+            )
         return self.actuator_sets[name]
 
     def kinds_of(self, chain: ChainSpec) -> list[LinkKind]:
@@ -414,8 +418,9 @@ def _build(cls, table: dict, path: Path, where: str, optional: tuple[str, ...] =
     fields = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(table) - set(fields))
     if unknown:
-        raise ParameterFileError(f"{path}: [{where}] has unknown fields {unknown}; expected some of "
-                                 f"{sorted(set(fields) - set(extra))}")
+        raise ParameterFileError(
+            f"{path}: [{where}] has unknown fields {unknown}; expected some of {sorted(set(fields) - set(extra))}"
+        )
     missing = [name for name in fields if name not in table and name not in extra and name not in optional]
     if missing:
         raise ParameterFileError(f"{path}: [{where}] lacks the fields {missing}")
@@ -454,8 +459,9 @@ def load_parameters(path: str | os.PathLike | None = None) -> UsmParameters:
     for name, k in _table(raw["link_kinds"], path, "link_kinds").items():
         where = f"link_kinds.{name}"
         k = dict(_table(k, path, where))
-        thrusters = tuple(_build(Thruster, th, path, f"{where}.thrusters[{i}]")
-                          for i, th in enumerate(k.pop("thrusters", [])))
+        thrusters = tuple(
+            _build(Thruster, th, path, f"{where}.thrusters[{i}]") for i, th in enumerate(k.pop("thrusters", []))
+        )
         kinds[name] = _build(LinkKind, k, path, where, optional=("thesis_name",), name=name, thrusters=thrusters)
     variants = {}
     for name, v in _table(raw["variants"], path, "variants").items():
@@ -468,8 +474,10 @@ def load_parameters(path: str | os.PathLike | None = None) -> UsmParameters:
         except (ParameterError, TypeError, ValueError) as exc:
             raise ParameterFileError(f"{path}: [{where}] {exc}") from exc
         variants[name] = _build(VariantSpec, v, path, where, name=name, chain=chain)
-    actuator_sets = {name: _build(ActuatorSet, a, path, f"actuators.{name}", name=name)
-                     for name, a in _table(raw.get("actuators", {}), path, "actuators").items()}
+    actuator_sets = {
+        name: _build(ActuatorSet, a, path, f"actuators.{name}", name=name)
+        for name, a in _table(raw.get("actuators", {}), path, "actuators").items()
+    }
     try:
         return UsmParameters(
             environment=_build(Environment, raw["environment"], path, "environment"),

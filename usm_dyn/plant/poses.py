@@ -1,5 +1,4 @@
-"""States placed by their end-effector: :func:`state_with_ee_at`, and the initial shape of spec §5.
-"""
+"""States placed by their end-effector: :func:`state_with_ee_at`, and the initial shape of spec §5."""
 
 from __future__ import annotations
 

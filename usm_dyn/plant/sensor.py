@@ -57,8 +57,10 @@ class SensorParameters:
         if std.shape != (6,) or not np.all(np.isfinite(std)) or np.any(std < 0):
             raise ParameterError(f"sensor noise_std: expected one or six values >= 0 [N, N m], got {self.noise_std!r}")
         if np.any(std > MAX_NOISE_STD):
-            raise ParameterError(f"sensor noise_std: at most {MAX_NOISE_STD:g} [N, N m] (a sensor far noisier than "
-                                 f"the 6 N m task it measures), got {std.max():g}")
+            raise ParameterError(
+                f"sensor noise_std: at most {MAX_NOISE_STD:g} [N, N m] (a sensor far noisier than "
+                f"the 6 N m task it measures), got {std.max():g}"
+            )
         object.__setattr__(self, "noise_std", tuple(float(v) for v in std))
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ParameterError(f"sensor seed: expected an integer >= 0, got {self.seed!r}")

@@ -90,13 +90,14 @@ class StateLayout:
             values = x[getattr(self, part)]
             if values.size and np.abs(values).max() > bound:
                 i = int(np.argmax(np.abs(values)))
-                raise StateError(f"{name}: {part}[{i}] = {values[i]:.6g} is beyond the largest accepted magnitude "
-                                 f"{bound:g} (units of spec §1)")
+                raise StateError(
+                    f"{name}: {part}[{i}] = {values[i]:.6g} is beyond the largest accepted magnitude "
+                    f"{bound:g} (units of spec §1)"
+                )
         norm = np.linalg.norm(x[self.p])
         if abs(norm - 1.0) > QUATERNION_TOL:
             raise StateError(
-                f"{name}: quaternion p = x[3:7] must have unit norm (within {QUATERNION_TOL:g}), "
-                f"got |p| = {norm:.9g}"
+                f"{name}: quaternion p = x[3:7] must have unit norm (within {QUATERNION_TOL:g}), got |p| = {norm:.9g}"
             )
         return x
 

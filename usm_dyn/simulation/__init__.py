@@ -11,11 +11,15 @@ Layer: simulation may import the core and the plant.
 """
 
 #: The names of the old module ``usm_dyn.simulation`` and their new modules (deprecated here).
-_MOVED = {**dict.fromkeys(("simulate", "InputFunction"), "open_loop"),
-          **dict.fromkeys(("SimulationResult", "load_result", "versions", "run_metadata"), "result"),
-          **dict.fromkeys(("integrate", "check_solver_options", "output_times", "IMPLICIT_METHODS", "MAX_SAMPLES",
-                           "MAX_STEPS"), "integrators"),
-          "check_observers": "observers"}
+_MOVED = {
+    **dict.fromkeys(("simulate", "InputFunction"), "open_loop"),
+    **dict.fromkeys(("SimulationResult", "load_result", "versions", "run_metadata"), "result"),
+    **dict.fromkeys(
+        ("integrate", "check_solver_options", "output_times", "IMPLICIT_METHODS", "MAX_SAMPLES", "MAX_STEPS"),
+        "integrators",
+    ),
+    "check_observers": "observers",
+}
 
 
 def __getattr__(name: str):

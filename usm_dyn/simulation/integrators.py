@@ -58,8 +58,10 @@ def check_solver_options(
         raise ParameterError(f"rtol: {rtol:g} is below what double precision resolves; give at least 1e-13")
     positive_number("quaternion_gain", quaternion_gain, allow_zero=True)
     if t_final / dt_out > MAX_SAMPLES:
-        raise ParameterError(f"t_final / dt_out = {t_final / dt_out:.3g} output samples; at most {MAX_SAMPLES:g}: "
-                             "give a larger dt_out or a shorter t_final")
+        raise ParameterError(
+            f"t_final / dt_out = {t_final / dt_out:.3g} output samples; at most {MAX_SAMPLES:g}: "
+            "give a larger dt_out or a shorter t_final"
+        )
     if fixed_step is not None:
         if method not in ("RK23", "RK45", "DOP853"):
             raise ParameterError(
@@ -69,8 +71,10 @@ def check_solver_options(
         if t_final / fixed_step > MAX_STEPS:
             raise ParameterError(f"t_final / fixed_step = {t_final / fixed_step:.3g} steps; at most {MAX_STEPS:g}")
     elif t_final / max_step > MAX_STEPS:
-        raise ParameterError(f"t_final / max_step = {t_final / max_step:.3g} steps at least; at most {MAX_STEPS:g}: "
-                             "give a larger max_step")
+        raise ParameterError(
+            f"t_final / max_step = {t_final / max_step:.3g} steps at least; at most {MAX_STEPS:g}: "
+            "give a larger max_step"
+        )
 
 
 def output_times(t_final: float, dt_out: float) -> np.ndarray:
@@ -81,8 +85,22 @@ def output_times(t_final: float, dt_out: float) -> np.ndarray:
     return np.append(t, t_final)
 
 
-def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoints=(), fixed_step=None, on_step=None,
-              on_segment=None, jac=None, ode=None):
+def integrate(
+    rhs,
+    z0,
+    t_final,
+    method,
+    rtol,
+    atol,
+    max_step,
+    dt_out,
+    breakpoints=(),
+    fixed_step=None,
+    on_step=None,
+    on_segment=None,
+    jac=None,
+    ode=None,
+):
     """Integrate ``z_dot = rhs(t, z)`` from 0 to ``t_final`` with a
     ``scipy.integrate`` solver, restarted at every breakpoint (a known
     discontinuity of ``rhs``, such as a reference step), sampled at
@@ -126,10 +144,13 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
     t_out = output_times(t_final, dt_out)
     if method == "CVODES":
         if ode is None:
-            raise ParameterError("method CVODES integrates a generated right-hand side only: run a compiled "
-                                 "closed loop (backend 'compiled', a controller with a generated loop)")
-        return integrate_cvodes(ode[0], ode[1], z0, t_out, rtol, float(np.min(atol)), max_step, breakpoints,
-                                on_step, on_segment)
+            raise ParameterError(
+                "method CVODES integrates a generated right-hand side only: run a compiled "
+                "closed loop (backend 'compiled', a controller with a generated loop)"
+            )
+        return integrate_cvodes(
+            ode[0], ode[1], z0, t_out, rtol, float(np.min(atol)), max_step, breakpoints, on_step, on_segment
+        )
     if ode is not None and native_stepping(method, fixed_step, t_out, breakpoints):
         return integrate_fixed_rk23(ode[0], ode[1], z0, t_out, fixed_step, breakpoints, on_step, on_segment)
     edges = segment_edges(breakpoints, t_final)
@@ -156,9 +177,11 @@ def integrate(rhs, z0, t_final, method, rtol, atol, max_step, dt_out, breakpoint
                 raise UsmError(f"integration failed at t = {solver.t:.6g} s ({method}): {message}")
             steps += 1
             if steps > MAX_STEPS:
-                raise UsmError(f"integration stopped after {MAX_STEPS:g} steps at t = {solver.t:.6g} s ({method}, "
-                               f"last step {solver.step_size:.3g} s): the run would not finish; loosen the "
-                               "tolerances or look for a stiff or unstable part of the model")
+                raise UsmError(
+                    f"integration stopped after {MAX_STEPS:g} steps at t = {solver.t:.6g} s ({method}, "
+                    f"last step {solver.step_size:.3g} s): the run would not finish; loosen the "
+                    "tolerances or look for a stiff or unstable part of the model"
+                )
             upto = int(np.searchsorted(t_seg, solver.t, side="right"))
             if upto > done:
                 ts.append(t_seg[done:upto])

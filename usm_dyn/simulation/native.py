@@ -54,8 +54,9 @@ def native_stepping(method: str, fixed_step, t_out, breakpoints=()) -> bool:
     """Whether a generated right-hand side is stepped here rather than by scipy:
     CVODES always; RK23 at a ``fixed_step`` on which the output times and
     breakpoints fall (:func:`fixed_step_aligned`)."""
-    return method == "CVODES" or (method == "RK23" and fixed_step is not None
-                                  and fixed_step_aligned(t_out, fixed_step, breakpoints))
+    return method == "CVODES" or (
+        method == "RK23" and fixed_step is not None and fixed_step_aligned(t_out, fixed_step, breakpoints)
+    )
 
 
 def _integrator(ode: ca.Function, nz: int, npar: int, grid: np.ndarray, rtol, atol, max_step) -> ca.Function:
@@ -68,8 +69,19 @@ def _integrator(ode: ca.Function, nz: int, npar: int, grid: np.ndarray, rtol, at
     return ca.integrator("cvodes_loop", "cvodes", {"x": z, "p": p, "ode": ode(z, p)}, 0.0, grid, options)
 
 
-def integrate_cvodes(ode: ca.Function, parameter, z0, t_out, rtol: float, atol: float, max_step: float = np.inf,
-                     breakpoints=(), on_step=None, on_segment=None, chunk: float | None = None):
+def integrate_cvodes(
+    ode: ca.Function,
+    parameter,
+    z0,
+    t_out,
+    rtol: float,
+    atol: float,
+    max_step: float = np.inf,
+    breakpoints=(),
+    on_step=None,
+    on_segment=None,
+    chunk: float | None = None,
+):
     """Integrate ``z_dot = ode(z, parameter(t))`` and sample it at ``t_out``.
 
     Args:
@@ -129,8 +141,9 @@ def integrate_cvodes(ode: ca.Function, parameter, z0, t_out, rtol: float, atol: 
                 stats = integ.stats()
                 nfev += int(stats.get("nfevals", 0)) + int(stats.get("n_call_jacF", 0)) * z.size
                 if not np.all(np.isfinite(Z)):
-                    raise UsmError(f"integration between t = {start:.6g} s and {stop:.6g} s (CVODES) "
-                                   "gave non-finite states")
+                    raise UsmError(
+                        f"integration between t = {start:.6g} s and {stop:.6g} s (CVODES) gave non-finite states"
+                    )
                 Z_out = Z[: inside.size]
                 zs.append(Z_out)
                 if on_step is not None:
@@ -192,8 +205,9 @@ def fixed_step_aligned(t_out, fixed_step: float, breakpoints=()) -> bool:
     return all(_steps(float(b), fixed_step) is not None for b in np.diff(np.union1d(t_out, edges)))
 
 
-def integrate_fixed_rk23(ode: ca.Function, parameter, z0, t_out, fixed_step: float, breakpoints=(), on_step=None,
-                         on_segment=None):
+def integrate_fixed_rk23(
+    ode: ca.Function, parameter, z0, t_out, fixed_step: float, breakpoints=(), on_step=None, on_segment=None
+):
     """Integrate ``z_dot = ode(z, parameter(t))`` at the constant step ``fixed_step`` [s]
     with the Bogacki-Shampine scheme (three evaluations a step) and sample it at ``t_out``.
 
@@ -236,8 +250,9 @@ def integrate_fixed_rk23(ode: ca.Function, parameter, z0, t_out, fixed_step: flo
             z = np.array(_solve(lambda: folds[n](z, p), where, received)).ravel()
             nfev += 3 * n
             if not np.all(np.isfinite(z)):
-                raise UsmError(f"integration between t = {a:.6g} s and {b:.6g} s (RK23 in casadi) gave "
-                               "non-finite states")
+                raise UsmError(
+                    f"integration between t = {a:.6g} s and {b:.6g} s (RK23 in casadi) gave non-finite states"
+                )
             if round(float(b), 12) in wanted:
                 out.append(z[None, :].copy())
                 if on_step is not None:

@@ -106,8 +106,18 @@ def simulate(
         on_step = step_callback((bar, *observers), state_of, signals_of)
         t, x, nfev, wall = integrate(rhs, x0, t_final, method, rtol, atol, max_step, dt_out, on_step=on_step)
     x[:, L.p] /= np.linalg.norm(x[:, L.p], axis=1, keepdims=True)
-    meta = run_metadata(usm, t_final, wall, method=method, rtol=rtol, atol=atol, max_step=max_step,
-                        dt_out=dt_out, quaternion_gain=quaternion_gain, nfev=nfev)
+    meta = run_metadata(
+        usm,
+        t_final,
+        wall,
+        method=method,
+        rtol=rtol,
+        atol=atol,
+        max_step=max_step,
+        dt_out=dt_out,
+        quaternion_gain=quaternion_gain,
+        nfev=nfev,
+    )
     return SimulationResult(t=t, x=x, layout=L, meta=meta)
 
 

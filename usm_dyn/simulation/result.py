@@ -5,7 +5,6 @@ atomically (:mod:`usm_dyn.storage`); :func:`load_result` reads it back and
 says which part of a bad file is wrong.
 """
 
-
 from __future__ import annotations
 
 import datetime as _dt
@@ -135,10 +134,15 @@ def load_result(path: str | Path) -> SimulationResult:
         raise ResultFileError(f"{path}: its meta entry is not usm-dyn metadata ({exc})") from exc
     if not isinstance(meta, dict):
         raise ResultFileError(f"{path}: its meta entry is not a JSON object")
-    if isinstance(n_joints, bool) or not isinstance(n_joints, (int, float)) or not float(n_joints).is_integer() \
-            or not 0 <= n_joints <= _MAX_JOINTS:
-        raise ResultFileError(f"{path}: meta model.n_joints must be a whole number in 0..{_MAX_JOINTS}, "
-                              f"got {n_joints!r}")
+    if (
+        isinstance(n_joints, bool)
+        or not isinstance(n_joints, (int, float))
+        or not float(n_joints).is_integer()
+        or not 0 <= n_joints <= _MAX_JOINTS
+    ):
+        raise ResultFileError(
+            f"{path}: meta model.n_joints must be a whole number in 0..{_MAX_JOINTS}, got {n_joints!r}"
+        )
     t, x = arrays.pop("t"), arrays.pop("x")
     if t.dtype.kind not in "iuf" or t.ndim != 1:
         raise ResultFileError(f"{path}: t must be a 1-D array of times [s], got dtype {t.dtype}, shape {t.shape}")
@@ -152,8 +156,9 @@ def load_result(path: str | Path) -> SimulationResult:
         if value.dtype.kind not in "iufb":
             raise ResultFileError(f"{path}: signal {name!r} must hold numbers, got dtype {value.dtype}")
     try:
-        return SimulationResult(t=t.astype(float), x=x.astype(float), layout=StateLayout(int(n_joints)), meta=meta,
-                                signals=arrays)
+        return SimulationResult(
+            t=t.astype(float), x=x.astype(float), layout=StateLayout(int(n_joints)), meta=meta, signals=arrays
+        )
     except UsmError as exc:
         raise ResultFileError(f"{path}: {exc}") from exc
 

@@ -31,8 +31,9 @@ METHODS = ("rk4", "euler")
 MAX_ROBOT_STEPS = 200_000_000
 
 
-def rollout(usm: UsmModel, x0, inputs, dt: float, steps: int | None = None, method: str = "rk4",
-            gamma: float = QUATERNION_GAIN) -> np.ndarray:
+def rollout(
+    usm: UsmModel, x0, inputs, dt: float, steps: int | None = None, method: str = "rk4", gamma: float = QUATERNION_GAIN
+) -> np.ndarray:
     """States of ``N`` robots over ``T`` fixed steps, inputs held over each step.
 
     Args:

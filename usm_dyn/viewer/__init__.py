@@ -11,8 +11,13 @@ Layer: the viewer may import the core, the plant, simulation and the API (``usm_
 
 from __future__ import annotations
 
-_EXPORTS = {"replay": "meshcat_viewer", "replay_html": "meshcat_viewer", "export_html": "meshcat_viewer",
-            "LiveView": "meshcat_viewer", "SceneStyle": "scene"}
+_EXPORTS = {
+    "replay": "meshcat_viewer",
+    "replay_html": "meshcat_viewer",
+    "export_html": "meshcat_viewer",
+    "LiveView": "meshcat_viewer",
+    "SceneStyle": "scene",
+}
 
 
 def __getattr__(name: str):

@@ -361,8 +361,10 @@ def replay(result, style: SceneStyle | None = None, open_browser: bool = True) -
 
 
 def _caption(frames: RunFrames) -> str:
-    return (f"usm-dyn: {frames.title}. Thrust arrows: 1 m = {frames.newtons_per_metre:.3g} N. "
-            "Controls: Open Controls, Animations (play, pause, time, timeScale).")
+    return (
+        f"usm-dyn: {frames.title}. Thrust arrows: 1 m = {frames.newtons_per_metre:.3g} N. "
+        "Controls: Open Controls, Animations (play, pause, time, timeScale)."
+    )
 
 
 def replay_html(result, style: SceneStyle | None = None) -> str:
@@ -400,8 +402,16 @@ class LiveView(RunObserver):
         open_browser: Open the address in the default browser.
     """
 
-    def __init__(self, usm: UsmModel, style: SceneStyle | None = None, valve: ValveGeometry | None = None,
-                 wall: WallGeometry | None = None, x0=None, fps: float = 10.0, open_browser: bool = True):
+    def __init__(
+        self,
+        usm: UsmModel,
+        style: SceneStyle | None = None,
+        valve: ValveGeometry | None = None,
+        wall: WallGeometry | None = None,
+        x0=None,
+        fps: float = 10.0,
+        open_browser: bool = True,
+    ):
         self.scene = SceneModel(usm, style, valve, wall)
         self.viewer = MeshcatViewer(self.scene, open_browser=open_browser)
         self.url = self.viewer.url
@@ -422,8 +432,13 @@ class LiveView(RunObserver):
         u_T = signals.get("u_T")
         if u_T is not None:
             self._peak = max(self._peak, float(np.max(np.abs(u_T), initial=0.0)))
-        return self.scene.poses(x, u_T, signals.get("eta_ee_d"), signals.get("valve_angle"),
-                                newtons_per_metre=style.newtons_per_metre or self._peak / style.arrow_length)
+        return self.scene.poses(
+            x,
+            u_T,
+            signals.get("eta_ee_d"),
+            signals.get("valve_angle"),
+            newtons_per_metre=style.newtons_per_metre or self._peak / style.arrow_length,
+        )
 
     def update(self, t: float, x: np.ndarray, signals: Mapping[str, np.ndarray]) -> None:
         self._next = time.perf_counter() + self._period

@@ -79,8 +79,9 @@ class SceneStyle:
         for name in ("max_fps", "arrow_length", "live_min_thrust", "arrow_radius", "arrow_head", "frame_size"):
             object.__setattr__(self, name, positive_number(f"SceneStyle.{name}", getattr(self, name)))
         if not 0.01 <= self.max_fps <= 1000.0:
-            raise ParameterError(f"SceneStyle.max_fps: expected 0.01 to 1000 frames per simulated second, "
-                                 f"got {self.max_fps:g}")
+            raise ParameterError(
+                f"SceneStyle.max_fps: expected 0.01 to 1000 frames per simulated second, got {self.max_fps:g}"
+            )
         if self.newtons_per_metre is not None:
             object.__setattr__(
                 self, "newtons_per_metre", positive_number("SceneStyle.newtons_per_metre", self.newtons_per_metre)
@@ -146,8 +147,13 @@ class SceneModel:
         wall: The wall, if any.
     """
 
-    def __init__(self, usm: UsmModel, style: SceneStyle | None = None, valve: ValveGeometry | None = None,
-                 wall: WallGeometry | None = None):
+    def __init__(
+        self,
+        usm: UsmModel,
+        style: SceneStyle | None = None,
+        valve: ValveGeometry | None = None,
+        wall: WallGeometry | None = None,
+    ):
         self.usm = usm
         self.style = style or SceneStyle()
         self.valve = valve
@@ -158,7 +164,8 @@ class SceneModel:
         kinds = usm.kinds
         self._thrusters = [
             (int(usm.link_joint_ids[i]), np.array(th.point), np.array(th.direction), kinds[i].radius)
-            for i, kind in enumerate(kinds) for th in kind.thrusters
+            for i, kind in enumerate(kinds)
+            for th in kind.thrusters
         ]
         # Visual geometry names are unique in a URDF's Pinocchio model.
         self.visual_names = [f"{VISUALS}/{g.name}" for g in self.visual_model.geometryObjects]
@@ -167,8 +174,14 @@ class SceneModel:
     def n_thrusters(self) -> int:
         return len(self._thrusters)
 
-    def poses(self, x: np.ndarray, u_T=None, eta_ee_d=None, valve_angle: float | None = None,
-              newtons_per_metre: float | None = None) -> dict[str, NodePose]:
+    def poses(
+        self,
+        x: np.ndarray,
+        u_T=None,
+        eta_ee_d=None,
+        valve_angle: float | None = None,
+        newtons_per_metre: float | None = None,
+    ) -> dict[str, NodePose]:
         """Every moving node's pose at one instant.
 
         Args:
@@ -317,8 +330,7 @@ def run_title(result) -> str:
     meta = result.meta
     parts = [str(meta.get("scenario", "run"))]
     controller, outer = meta.get("controller"), meta.get("outer_loop")
-    name = next((part.get("name") for part in (outer, controller) if isinstance(part, dict) and part.get("name")),
-                None)
+    name = next((part.get("name") for part in (outer, controller) if isinstance(part, dict) and part.get("name")), None)
     if name:
         parts.append(str(name))
     if meta.get("stuck"):
@@ -347,8 +359,13 @@ def run_frames(result, scene: SceneModel) -> RunFrames:
     scale = style.newtons_per_metre or (peak if peak > 0 else style.live_min_thrust) / style.arrow_length
     poses: dict[str, list[NodePose]] = {}
     for k in idx:
-        now = scene.poses(result.x[k], None if u_T is None else u_T[k], None if eta_d is None else eta_d[k],
-                          None if angle is None else float(angle[k]), newtons_per_metre=scale)
+        now = scene.poses(
+            result.x[k],
+            None if u_T is None else u_T[k],
+            None if eta_d is None else eta_d[k],
+            None if angle is None else float(angle[k]),
+            newtons_per_metre=scale,
+        )
         for name, pose in now.items():
             poses.setdefault(name, []).append(pose)
     times = result.t[idx].astype(float)
@@ -356,12 +373,17 @@ def run_frames(result, scene: SceneModel) -> RunFrames:
     pieces = np.array_split(np.arange(times.size), min(style.trail_pieces, max(times.size - 1, 1)))
     # Each piece starts at its predecessor's last frame, so the trail has no gaps,
     # and appears once the run has reached its end.
-    trail_points = [ee_path[max(p[0] - 1, 0): p[-1] + 1] for p in pieces]
+    trail_points = [ee_path[max(p[0] - 1, 0) : p[-1] + 1] for p in pieces]
     trail_times = np.array([times[p[-1]] for p in pieces])
     return RunFrames(
-        times=times, poses=poses, ee_path=ee_path,
+        times=times,
+        poses=poses,
+        ee_path=ee_path,
         reference_path=None if eta_d is None else eta_d[idx, :3].astype(float),
-        trail_times=trail_times, trail_points=trail_points, newtons_per_metre=scale, title=run_title(result),
+        trail_times=trail_times,
+        trail_points=trail_points,
+        newtons_per_metre=scale,
+        title=run_title(result),
     )
 
 

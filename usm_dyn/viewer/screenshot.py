@@ -44,23 +44,35 @@ def find_chromium() -> str:
         path = shutil.which(name)
         if path is not None:
             return path
-    raise ViewerError("no Chromium found (tried " + ", ".join(CANDIDATES) + "); install Debian's `chromium` "
-                      "package (apt-get install chromium) or set $USM_CHROMIUM")
+    raise ViewerError(
+        "no Chromium found (tried " + ", ".join(CANDIDATES) + "); install Debian's `chromium` "
+        "package (apt-get install chromium) or set $USM_CHROMIUM"
+    )
 
 
 def _chromium(args: list[str], timeout: float) -> subprocess.CompletedProcess:
     with tempfile.TemporaryDirectory(prefix="usm-chromium-") as profile:
         command = [
-            find_chromium(), "--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-            "--enable-unsafe-swiftshader", "--no-first-run", "--hide-scrollbars", f"--user-data-dir={profile}",
-            "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1", f"--virtual-time-budget={BUDGET_MS}", *args,
+            find_chromium(),
+            "--headless=new",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader",
+            "--no-first-run",
+            "--hide-scrollbars",
+            f"--user-data-dir={profile}",
+            "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",
+            f"--virtual-time-budget={BUDGET_MS}",
+            *args,
         ]
         # Chromium starts helper processes of its own: run it in a process group
         # of its own and end the whole group, whatever happens (a timeout, an
         # interrupt, a failing test), so that no renderer outlives the call.
         try:
-            proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                    start_new_session=True)
+            proc = subprocess.Popen(
+                command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+            )
         except OSError as exc:
             raise ViewerError(f"cannot run Chromium: {exc}") from exc
         try:
@@ -83,8 +95,13 @@ def page_url(html: str | Path, t: float | None = None) -> str:
     return url if t is None else f"{url}#t={float(t):g}"
 
 
-def screenshot(html: str | Path, png: str | Path, t: float | None = None, size: tuple[int, int] = (960, 640),
-               timeout: float = 120.0) -> Path:
+def screenshot(
+    html: str | Path,
+    png: str | Path,
+    t: float | None = None,
+    size: tuple[int, int] = (960, 640),
+    timeout: float = 120.0,
+) -> Path:
     """Take a picture of an HTML replay (written atomically).
 
     Args:

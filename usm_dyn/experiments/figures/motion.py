@@ -139,8 +139,9 @@ def realistic_actuation(result: SimulationResult) -> bool:
     """Whether a run's commands reach the robot other than at once and
     unlimited (non-ideal actuators or sampled control, spec §9)."""
     meta = result.meta
-    return (meta.get("actuators") or {}).get("name", "ideal") != "ideal" or bool((meta.get("control") or {}).get(
-        "sampled"))
+    return (meta.get("actuators") or {}).get("name", "ideal") != "ideal" or bool(
+        (meta.get("control") or {}).get("sampled")
+    )
 
 
 def plot_actuation(result: SimulationResult, label: str, path: Path) -> Path:
@@ -151,7 +152,7 @@ def plot_actuation(result: SimulationResult, label: str, path: Path) -> Path:
     fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
     for name, ax, unit in (("u_T", axes[0], "N"), ("u_J", axes[1], "N m")):
         for i in range(S[name].shape[1]):
-            line, = ax.plot(t, S[name][:, i], lw=0.9)
+            (line,) = ax.plot(t, S[name][:, i], lw=0.9)
             ax.plot(t, S[name + "_cmd"][:, i], color=line.get_color(), ls="--", lw=0.7)
         ax.set(ylabel=f"{name} [{unit}]")
     for limit in (act.get("thrust_max"), act.get("thrust_min")):

@@ -32,8 +32,9 @@ from usm_dyn.plant.actuators import Actuators
 from usm_dyn.plant.state import random_state
 
 
-def allocation_comparison(usm, actuators: Actuators, scales=(20.0, 50.0, 100.0, 200.0), draws: int = 200,
-                          seed: int = 0) -> list[dict]:
+def allocation_comparison(
+    usm, actuators: Actuators, scales=(20.0, 50.0, 100.0, 200.0), draws: int = 200, seed: int = 0
+) -> list[dict]:
     """Per wrench scale [N, N m] (the standard deviation of each component of
     ``tau``): the share of draws where ``pinv`` exceeds a thrust limit, and
     there the base-wrench error ``|B_b u_T - tau_b|`` of ``qp`` and of ``pinv``
@@ -51,9 +52,17 @@ def allocation_comparison(usm, actuators: Actuators, scales=(20.0, 50.0, 100.0, 
             e_pinv.append(np.linalg.norm(b.slack))
             hit.append(bool(b.active[: usm.n_thrusters].any()))
         e_qp, e_pinv, hit = np.array(e_qp), np.array(e_pinv), np.array(hit)
-        rows.append({"scale": scale, "hit_pct": 100 * hit.mean(), "qp_mean": e_qp[hit].mean(),
-                     "qp_max": e_qp[hit].max(), "pinv_mean": e_pinv[hit].mean(), "pinv_max": e_pinv[hit].max(),
-                     "qp_smaller_pct": 100 * np.mean(e_qp[hit] < e_pinv[hit] - 1e-9)})
+        rows.append(
+            {
+                "scale": scale,
+                "hit_pct": 100 * hit.mean(),
+                "qp_mean": e_qp[hit].mean(),
+                "qp_max": e_qp[hit].max(),
+                "pinv_mean": e_pinv[hit].mean(),
+                "pinv_max": e_pinv[hit].max(),
+                "qp_smaller_pct": 100 * np.mean(e_qp[hit] < e_pinv[hit] - 1e-9),
+            }
+        )
     return rows
 
 
@@ -73,10 +82,12 @@ def eigenvalues_with_lags(controller: str = "aidc") -> list[tuple[str, np.ndarra
     x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
     t200 = plant.params.actuator_set("t200")
     linear = dict(thrust_max=np.inf, thrust_min=-np.inf, dead_band=0.0, joint_torque_max=np.inf)
-    cases = (("ideal", plant.params.actuator_set("ideal")),
-             ("thrust lag 0.1 s", dataclasses.replace(t200, **linear, joint_time_constant=0.0)),
-             ("joint lag 0.02 s", dataclasses.replace(t200, **linear, thrust_time_constant=0.0)),
-             ("both lags (t200)", dataclasses.replace(t200, **linear)))
+    cases = (
+        ("ideal", plant.params.actuator_set("ideal")),
+        ("thrust lag 0.1 s", dataclasses.replace(t200, **linear, joint_time_constant=0.0)),
+        ("joint lag 0.02 s", dataclasses.replace(t200, **linear, thrust_time_constant=0.0)),
+        ("both lags (t200)", dataclasses.replace(t200, **linear)),
+    )
     out = []
     for label, spec in cases:
         act = Actuators(spec, plant.n_thrusters, plant.n_joints)
@@ -86,7 +97,7 @@ def eigenvalues_with_lags(controller: str = "aidc") -> list[tuple[str, np.ndarra
             _, _, sig = loop.evaluate(0.0, z)
             targets = [act.thrust_target(sig["u_T_cmd"])] if spec.thrust_time_constant > 0 else []
             targets += [act.torque_target(sig["u_J_cmd"])] if spec.joint_time_constant > 0 else []
-            z[-act.n_states:] = np.concatenate(targets)
+            z[-act.n_states :] = np.concatenate(targets)
         ev = np.linalg.eigvals(closed_loop_jacobian(loop, 0.0, z))
         out.append((label, ev[np.argsort(-ev.real)][:3]))
     return out
@@ -132,8 +143,9 @@ def t200_gains(n_joints: int = 8):
 
     thesis = AIDCGains.thesis(n_joints)
     nv = 6 + n_joints
-    return AIDCGains(K_D=50.0 * np.eye(nv), K_P=thesis.K_P, Lambda=4.0 * np.eye(nv), K_theta=thesis.K_theta,
-                     projection=DRAG_BOX)
+    return AIDCGains(
+        K_D=50.0 * np.eye(nv), K_P=thesis.K_P, Lambda=4.0 * np.eye(nv), K_theta=thesis.K_theta, projection=DRAG_BOX
+    )
 
 
 def _run(controller: str, projected: bool, actuation: str, t200: bool = False) -> StudyRun:
@@ -153,8 +165,14 @@ def _run(controller: str, projected: bool, actuation: str, t200: bool = False) -
         options.update(method="RK23", fixed_step=REALISTIC_STEP)
     tag = controller + ("-t200gains" if t200 else "-unprojected" if controller == "aidc" and not projected else "")
     label = controller + (" (T200 gains)" if t200 else " (unprojected)" if tag != controller else "")
-    return StudyRun(f"{tag}_{actuation}", controller, IDEAL_T_FINAL if actuation == "ideal" else REALISTIC_T_FINAL,
-                    options, label=label, case=actuation)
+    return StudyRun(
+        f"{tag}_{actuation}",
+        controller,
+        IDEAL_T_FINAL if actuation == "ideal" else REALISTIC_T_FINAL,
+        options,
+        label=label,
+        case=actuation,
+    )
 
 
 #: Every run of the study: each controller on each actuation, AIDC with the
@@ -162,7 +180,8 @@ def _run(controller: str, projected: bool, actuation: str, t200: bool = False) -
 #: saturation does to it), and AIDC with :func:`t200_gains`; in the order the
 #: study needs them most.
 STUDY_RUNS = (
-    tuple(_run(c, p, "ideal") for c, p in CONTROLLERS) + (_run("aidc", False, "ideal"),)
+    tuple(_run(c, p, "ideal") for c, p in CONTROLLERS)
+    + (_run("aidc", False, "ideal"),)
     + tuple(_run("aidc", True, a, t200=True) for a in ("t200-qp", "t200-pinv", "t200-qp-100Hz-d1", "ideal"))
     + tuple(_run(c, c == "aidc", a) for c in ("aidc", "sta") for a in ("t200-qp", "t200-pinv"))
     + (_run("id", False, "t200-qp"), _run("nrac", False, "t200-qp"), _run("aidc", False, "t200-qp"))
@@ -189,9 +208,15 @@ def study_rows(out_dir: str | Path) -> list[dict]:
             continue
         m = run_metrics(run.name, saved)
         final = saved.signals["eta_ee"][-1] - np.asarray(THESIS_TARGET)
-        rows.append({**row, "status": "ok", **dataclasses.asdict(m),
-                     "final_position_error_m": float(np.linalg.norm(final[:3])),
-                     "final_orientation_error_rad": float(np.abs(final[3:]).max())})
+        rows.append(
+            {
+                **row,
+                "status": "ok",
+                **dataclasses.asdict(m),
+                "final_position_error_m": float(np.linalg.norm(final[:3])),
+                "final_orientation_error_rad": float(np.abs(final[3:]).max()),
+            }
+        )
     return rows
 
 
@@ -205,26 +230,36 @@ def allocation_error(out_dir: str | Path, name: str) -> dict | None:
     S = saved.signals
     sat = np.any(S["saturated"], axis=1)
     err = np.linalg.norm(S["allocation_slack"], axis=1)
-    return {"mean_error_saturated": float(err[sat].mean()) if sat.any() else 0.0,
-            "max_error": float(err.max()), "u_T_max": float(S["u_T"].max()), "u_T_min": float(S["u_T"].min()),
-            "theta_hat_end": S["theta_hat"][-1].tolist() if "theta_hat" in S else None}
+    return {
+        "mean_error_saturated": float(err[sat].mean()) if sat.any() else 0.0,
+        "max_error": float(err.max()),
+        "u_T_max": float(S["u_T"].max()),
+        "u_T_min": float(S["u_T"].min()),
+        "theta_hat_end": S["theta_hat"][-1].tolist() if "theta_hat" in S else None,
+    }
 
 
 def study_table(rows: list[dict]) -> str:
     """The markdown table of :func:`study_rows`."""
-    lines = ["| controller | actuation | RMS pos. err t >= 40 s [m] | final pos. / orient. err [m, rad] | "
-             r"energy [J] | max applied \|u_T\| [N] | saturated [s] | TV(u_T) [N] | wall [s] |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        "| controller | actuation | RMS pos. err t >= 40 s [m] | final pos. / orient. err [m, rad] | "
+        r"energy [J] | max applied \|u_T\| [N] | saturated [s] | TV(u_T) [N] | wall [s] |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for r in rows:
         if r["status"] != "ok":
             what = "diverged" if r["status"] == "failed" else "not done in the budget"
-            lines.append(f"| {r['controller']} | {r['actuation']} | {what} at t = {r['t_reached_s']:.2f} s | "
-                         f"- | - | - | - | - | {r['wall_time_s']:.0f} |")
+            lines.append(
+                f"| {r['controller']} | {r['actuation']} | {what} at t = {r['t_reached_s']:.2f} s | "
+                f"- | - | - | - | - | {r['wall_time_s']:.0f} |"
+            )
             continue
-        lines.append(f"| {r['controller']} | {r['actuation']} | {r['rms_position_error_m']:.2e} | "
-                     f"{r['final_position_error_m']:.1e} / {r['final_orientation_error_rad']:.1e} | "
-                     f"{r['energy_J']:.4g} | {r['max_abs_u_T_N']:.3g} | {r['time_saturated_s']:.2f} | "
-                     f"{r['chattering_thrusters_N']:.4g} | {r['wall_time_s']:.0f} |")
+        lines.append(
+            f"| {r['controller']} | {r['actuation']} | {r['rms_position_error_m']:.2e} | "
+            f"{r['final_position_error_m']:.1e} / {r['final_orientation_error_rad']:.1e} | "
+            f"{r['energy_J']:.4g} | {r['max_abs_u_T_N']:.3g} | {r['time_saturated_s']:.2f} | "
+            f"{r['chattering_thrusters_N']:.4g} | {r['wall_time_s']:.0f} |"
+        )
     return "\n".join(lines)
 
 
@@ -236,8 +271,7 @@ def study_figures(out_dir: str | Path, fig_dir: str | Path) -> list[Path]:
     figs = Path(fig_dir)
     figs.mkdir(parents=True, exist_ok=True)
     paths = []
-    for name in ("aidc-t200gains_t200-qp", "aidc-t200gains_t200-pinv", "aidc_t200-qp", "sta_t200-qp",
-                 "sta_t200-pinv"):
+    for name in ("aidc-t200gains_t200-qp", "aidc-t200gains_t200-pinv", "aidc_t200-qp", "sta_t200-qp", "sta_t200-pinv"):
         saved = load_run(out_dir, name)
         if saved is not None and not isinstance(saved, dict):
             paths.append(plot_actuation(saved, name, figs / f"{name}_actuation.png"))
@@ -245,15 +279,19 @@ def study_figures(out_dir: str | Path, fig_dir: str | Path) -> list[Path]:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m usm_dyn.experiments.studies.actuators", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m usm_dyn.experiments.studies.actuators",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = parser.add_subparsers(dest="command")
     runs = sub.add_parser("runs", help="make the study's runs missing from DIR")
     runs.add_argument("dir")
     runs.add_argument("--jobs", type=int, default=1, help="runs at once (default 1)")
     runs.add_argument("--only", nargs="*", default=(), help="run names (default: all)")
-    runs.add_argument("--budget", type=float, default=BUDGET_S,
-                      help="wall-time budget of each run [s] (default %(default)s)")
+    runs.add_argument(
+        "--budget", type=float, default=BUDGET_S, help="wall-time budget of each run [s] (default %(default)s)"
+    )
     table = sub.add_parser("table", help="the table of the runs in DIR")
     table.add_argument("dir")
     table.add_argument("--figures", default=None, help="draw the figures into this folder")
@@ -278,8 +316,10 @@ def static_tables() -> None:
     print("| wrench scale | pinv hits a limit | qp error mean / max | pinv+clip error mean / max | qp smaller |")
     print("|---:|---:|---:|---:|---:|")
     for r in allocation_comparison(usm, Actuators.of(usm, "t200")):
-        print(f"| {r['scale']:g} | {r['hit_pct']:.0f} % | {r['qp_mean']:.2f} / {r['qp_max']:.2f} | "
-              f"{r['pinv_mean']:.2f} / {r['pinv_max']:.2f} | {r['qp_smaller_pct']:.0f} % |")
+        print(
+            f"| {r['scale']:g} | {r['hit_pct']:.0f} % | {r['qp_mean']:.2f} / {r['qp_max']:.2f} | "
+            f"{r['pinv_mean']:.2f} / {r['pinv_max']:.2f} | {r['qp_smaller_pct']:.0f} % |"
+        )
     for controller in ("id", "aidc", "nrac"):
         for label, ev in eigenvalues_with_lags(controller):
             print(f"| {controller} | {label} | " + ", ".join(f"{e.real:+.3g}{e.imag:+.3g}j" for e in ev) + " |")

@@ -26,16 +26,24 @@ T_AFTER = 40.0
 
 def _run(controller: str, error: float | None) -> StudyRun:
     if error is None:
-        return StudyRun(f"{controller}_exact", controller, T_FINAL, {}, label=controller,
-                        case="exact model (no payload)")
-    return StudyRun(f"{controller}_e{error:g}", controller, T_FINAL, {"model_error": ModelMismatch(error, seed=0)},
-                    label=controller, case=f"model error {error:g}, seed 0")
+        return StudyRun(
+            f"{controller}_exact", controller, T_FINAL, {}, label=controller, case="exact model (no payload)"
+        )
+    return StudyRun(
+        f"{controller}_e{error:g}",
+        controller,
+        T_FINAL,
+        {"model_error": ModelMismatch(error, seed=0)},
+        label=controller,
+        case=f"model error {error:g}, seed 0",
+    )
 
 
 #: The study's runs, in order: spec §10's error at 0.3 and at 0 (the payload
 #: alone), and the exact model of the thesis.
-STUDY_RUNS = (tuple(_run(c, 0.3) for c in ("aidc-full", "aidc", "id", "nrac"))
-              + tuple(_run(c, e) for e in (0.0, None) for c in ("aidc-full", "aidc")))
+STUDY_RUNS = tuple(_run(c, 0.3) for c in ("aidc-full", "aidc", "id", "nrac")) + tuple(
+    _run(c, e) for e in (0.0, None) for c in ("aidc-full", "aidc")
+)
 
 
 def run_metrics(result) -> dict:
@@ -46,11 +54,17 @@ def run_metrics(result) -> dict:
     pos = np.linalg.norm(err[after, :3], axis=1)
     ori = np.abs(err[after, 3:]).max(axis=1)
     u_T, u_J = S["u_T"], S["u_J"]
-    return {"rms_position_error_m": float(np.sqrt(np.mean(pos**2))), "max_position_error_m": float(pos.max()),
-            "rms_orientation_error_rad": float(np.sqrt(np.mean(ori**2))),
-            "max_abs_u_T_N": float(np.abs(u_T).max()), "rms_u_T_N": float(np.sqrt(np.mean(u_T**2))),
-            "max_abs_u_J_Nm": float(np.abs(u_J).max()), "rms_u_J_Nm": float(np.sqrt(np.mean(u_J**2))),
-            "energy_J": float(S["energy"][-1]), "wall_time_s": float(result.meta.get("wall_time_s", np.nan))}
+    return {
+        "rms_position_error_m": float(np.sqrt(np.mean(pos**2))),
+        "max_position_error_m": float(pos.max()),
+        "rms_orientation_error_rad": float(np.sqrt(np.mean(ori**2))),
+        "max_abs_u_T_N": float(np.abs(u_T).max()),
+        "rms_u_T_N": float(np.sqrt(np.mean(u_T**2))),
+        "max_abs_u_J_Nm": float(np.abs(u_J).max()),
+        "rms_u_J_Nm": float(np.sqrt(np.mean(u_J**2))),
+        "energy_J": float(S["energy"][-1]),
+        "wall_time_s": float(result.meta.get("wall_time_s", np.nan)),
+    }
 
 
 def estimate_motion(result, plant) -> dict:
@@ -65,10 +79,14 @@ def estimate_motion(result, plant) -> dict:
     start, end = np.linalg.norm(beta @ (pi - P[0])), np.linalg.norm(beta @ (pi - P[-1]))
     # The null space of Y: pi -> Y pi is beta's null space (Y pi = Y_B beta pi).
     _, sv, Vt = np.linalg.svd(beta)
-    null = Vt[np.sum(sv > 1e-9 * sv[0]):]
+    null = Vt[np.sum(sv > 1e-9 * sv[0]) :]
     move = P[-1] - P[0]
-    return {"identifiable_error_start": float(start), "identifiable_error_end": float(end),
-            "moved": float(np.linalg.norm(move)), "moved_unidentifiable": float(np.linalg.norm(null @ move))}
+    return {
+        "identifiable_error_start": float(start),
+        "identifiable_error_end": float(end),
+        "moved": float(np.linalg.norm(move)),
+        "moved_unidentifiable": float(np.linalg.norm(null @ move)),
+    }
 
 
 def lyapunov_along(result, error: float, seed: int = 0) -> np.ndarray:
@@ -81,33 +99,43 @@ def lyapunov_along(result, error: float, seed: int = 0) -> np.ndarray:
     base = load("thesis")
     plant, ctrl = me.plant(base), AIDCFull.with_thesis_gains(me.controller_model(base))
     S = result.signals
-    return np.array([lyapunov(plant, ctrl, x, s, y, p) for x, s, y, p in zip(result.x, S["s"], S["y_tilde"],
-                                                                           S["pi_hat"])])
+    return np.array(
+        [lyapunov(plant, ctrl, x, s, y, p) for x, s, y, p in zip(result.x, S["s"], S["y_tilde"], S["pi_hat"])]
+    )
 
 
 def study_table(out_dir) -> str:
-    rows = ["| controller | case | RMS pos. err t >= 40 s [m] | max pos. err [m] | RMS orient. err [rad] | "
-            "max / RMS \\|u_T\\| [N] | max / RMS \\|u_J\\| [N m] | energy [J] | wall [s] |",
-            "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    rows = [
+        "| controller | case | RMS pos. err t >= 40 s [m] | max pos. err [m] | RMS orient. err [rad] | "
+        "max / RMS \\|u_T\\| [N] | max / RMS \\|u_J\\| [N m] | energy [J] | wall [s] |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for run in STUDY_RUNS:
         saved = load_run(out_dir, run.name)
         if saved is None:
             continue
         if isinstance(saved, dict):
-            rows.append(f"| {run.label} | {run.case} | {saved['status']} at t = {saved['t_reached_s']:.2f} s | - | - "
-                        f"| - | - | - | {saved['wall_time_s']:.0f} |")
+            rows.append(
+                f"| {run.label} | {run.case} | {saved['status']} at t = {saved['t_reached_s']:.2f} s | - | - "
+                f"| - | - | - | {saved['wall_time_s']:.0f} |"
+            )
             continue
         m = run_metrics(saved)
-        rows.append(f"| {run.label} | {run.case} | {m['rms_position_error_m']:.2e} | {m['max_position_error_m']:.2e} "
-                    f"| {m['rms_orientation_error_rad']:.2e} | {m['max_abs_u_T_N']:.3g} / {m['rms_u_T_N']:.3g} | "
-                    f"{m['max_abs_u_J_Nm']:.3g} / {m['rms_u_J_Nm']:.3g} | {m['energy_J']:.4g} | "
-                    f"{m['wall_time_s']:.1f} |")
+        rows.append(
+            f"| {run.label} | {run.case} | {m['rms_position_error_m']:.2e} | {m['max_position_error_m']:.2e} "
+            f"| {m['rms_orientation_error_rad']:.2e} | {m['max_abs_u_T_N']:.3g} / {m['rms_u_T_N']:.3g} | "
+            f"{m['max_abs_u_J_Nm']:.3g} / {m['rms_u_J_Nm']:.3g} | {m['energy_J']:.4g} | "
+            f"{m['wall_time_s']:.1f} |"
+        )
     return "\n".join(rows)
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m usm_dyn.experiments.studies.full_aidc", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m usm_dyn.experiments.studies.full_aidc",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     runs = sub.add_parser("runs", help="make the runs missing from DIR")
     runs.add_argument("dir")

@@ -65,8 +65,13 @@ class _Watch(RunObserver):
     def update(self, t, x, signals) -> None:
         self.t = float(t)
         if not self.samples["t"] or t >= self.samples["t"][-1] + self.every:
-            for key, value in (("t", float(t)), ("x", np.array(x)), ("eta_ee", signals["eta_ee"]),
-                               ("eta_ee_d", signals["eta_ee_d"]), ("u_T", signals["u_T"])):
+            for key, value in (
+                ("t", float(t)),
+                ("x", np.array(x)),
+                ("eta_ee", signals["eta_ee"]),
+                ("eta_ee_d", signals["eta_ee_d"]),
+                ("u_T", signals["u_T"]),
+            ):
                 self.samples[key].append(np.array(value))
         if time.perf_counter() - self.start > self.budget_s:
             raise StudyBudgetExceeded(f"stopped after its wall-time budget of {self.budget_s:g} s")
@@ -84,11 +89,15 @@ def run_one(run: StudyRun, out_dir: str, backend: str, budget_s: float) -> str:
     last = _Watch(budget_s)
     start = time.perf_counter()
     try:
-        result = thesis_motion(run.controller, t_final=run.t_final, backend=backend, observers=(last,),
-                               **run.options)
+        result = thesis_motion(run.controller, t_final=run.t_final, backend=backend, observers=(last,), **run.options)
     except UsmError as exc:
-        record = {"name": run.name, "status": "stopped" if isinstance(exc, StudyBudgetExceeded) else "failed",
-                  "t_reached_s": last.t, "error": str(exc), "wall_time_s": time.perf_counter() - start}
+        record = {
+            "name": run.name,
+            "status": "stopped" if isinstance(exc, StudyBudgetExceeded) else "failed",
+            "t_reached_s": last.t,
+            "error": str(exc),
+            "wall_time_s": time.perf_counter() - start,
+        }
         # What the run reached is kept beside the record (the partial samples first: the record marks it done).
         last.save(Path(out_dir) / f"{run.name}.partial.npz")
         write_text_atomic(Path(out_dir) / f"{run.name}.json", json.dumps(record, indent=1))
@@ -103,8 +112,14 @@ def is_done(out_dir: str | Path, name: str) -> bool:
     return (out / f"{name}.npz").exists() or (out / f"{name}.json").exists()
 
 
-def run_study(runs, out_dir: str | Path, jobs: int = 1, backend: str = "compiled", only: tuple[str, ...] = (),
-              budget_s: float = BUDGET_S) -> None:
+def run_study(
+    runs,
+    out_dir: str | Path,
+    jobs: int = 1,
+    backend: str = "compiled",
+    only: tuple[str, ...] = (),
+    budget_s: float = BUDGET_S,
+) -> None:
     """Make the runs missing from ``out_dir``, ``jobs`` at a time (one process each), in order.
 
     Args:

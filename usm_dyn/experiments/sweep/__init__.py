@@ -28,6 +28,19 @@ from usm_dyn.experiments.sweep.table import read_table
 from usm_dyn.experiments.sweep.vary import PARAMETERS, Vary, VaryError, parse_vary
 
 __all__ = [
-    "PARAMETERS", "DaskEngine", "Engine", "LocalEngine", "Sample", "SchedulerEngine", "SerialEngine",
-    "SweepDefinition", "SweepResult", "Vary", "VaryError", "parse_vary", "read_table", "run_sweep", "sample_id",
+    "PARAMETERS",
+    "DaskEngine",
+    "Engine",
+    "LocalEngine",
+    "Sample",
+    "SchedulerEngine",
+    "SerialEngine",
+    "SweepDefinition",
+    "SweepResult",
+    "Vary",
+    "VaryError",
+    "parse_vary",
+    "read_table",
+    "run_sweep",
+    "sample_id",
 ]

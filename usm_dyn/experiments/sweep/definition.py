@@ -108,8 +108,10 @@ class SweepDefinition:
             if not isinstance(self.samples, (int, np.integer)) or isinstance(self.samples, bool) or self.samples < 1:
                 raise ParameterError(f"--samples: expected an integer >= 1, got {self.samples!r}")
             if not random and self.samples != 1:
-                raise VaryError(f"--samples {self.samples}: applies to random draws; with grids alone the grid "
-                                f"gives the samples ({self.grid_size()})")
+                raise VaryError(
+                    f"--samples {self.samples}: applies to random draws; with grids alone the grid "
+                    f"gives the samples ({self.grid_size()})"
+                )
         if not vary:
             raise VaryError("--vary: nothing varies; a sweep needs at least one --vary")
 
@@ -122,8 +124,13 @@ class SweepDefinition:
 
     def to_dict(self) -> dict:
         """The definition as JSON (``sweep.json``): what ``--resume`` must match."""
-        return {"scenario": self.scenario, "fixed": self.fixed.to_dict(), "vary": [v.text for v in self.vary],
-                "samples": self.samples, "seed": int(self.seed)}
+        return {
+            "scenario": self.scenario,
+            "fixed": self.fixed.to_dict(),
+            "vary": [v.text for v in self.vary],
+            "samples": self.samples,
+            "seed": int(self.seed),
+        }
 
     def _bases(self) -> dict[str, Any]:
         """The base values of the scaled parameters: the fixed option, else the default."""
@@ -156,8 +163,10 @@ class SweepDefinition:
             fields = [f.name for f in dataclasses.fields(gains)]
             unknown = [n for n in names if n not in fields]
             if unknown:
-                raise VaryError(f"--vary gain.{unknown[0]}: no such gain of {self.fixed.controller or 'aidc'}; "
-                                f"expected one of {fields}")
+                raise VaryError(
+                    f"--vary gain.{unknown[0]}: no such gain of {self.fixed.controller or 'aidc'}; "
+                    f"expected one of {fields}"
+                )
 
     def draw(self) -> list[Sample]:
         """Every sample in draw order: grid point ``i // samples``, draw ``i % samples``.

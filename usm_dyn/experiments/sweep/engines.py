@@ -149,8 +149,10 @@ class DaskEngine(Engine):
             try:
                 # processing() lists what each worker holds, queued included: at most nthreads run.
                 threads = self.client.nthreads()
-                self._running = sum(min(threads.get(worker, 1), sum(1 for k in keys if k in self._keys))
-                                    for worker, keys in self.client.processing().items())
+                self._running = sum(
+                    min(threads.get(worker, 1), sum(1 for k in keys if k in self._keys))
+                    for worker, keys in self.client.processing().items()
+                )
             except Exception:  # a progress count is not worth failing the sweep
                 pass
         return self._running
@@ -180,13 +182,21 @@ class LocalEngine(DaskEngine):
             with dask.config.set(WORKER_CONFIG):
                 # No dashboard; the scheduler's HTTP routes (health, metrics) on a free port, not
                 # on 8787, which another cluster on the machine may hold.
-                self._cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1, processes=True,
-                                             dashboard_address=None, scheduler_kwargs={"dashboard_address": ":0"},
-                                             silence_logs=logging.ERROR, preload=list(WORKER_PRELOAD))
+                self._cluster = LocalCluster(
+                    n_workers=self.n_workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    scheduler_kwargs={"dashboard_address": ":0"},
+                    silence_logs=logging.ERROR,
+                    preload=list(WORKER_PRELOAD),
+                )
         except Exception as exc:
-            raise UsmError(f"cannot start a Dask LocalCluster of {self.n_workers} workers ({exc}); a script that "
-                           "starts one must run it under `if __name__ == \"__main__\":` (the workers are new "
-                           "processes that import the script)") from exc
+            raise UsmError(
+                f"cannot start a Dask LocalCluster of {self.n_workers} workers ({exc}); a script that "
+                'starts one must run it under `if __name__ == "__main__":` (the workers are new '
+                "processes that import the script)"
+            ) from exc
         return Client(self._cluster)
 
     def close(self) -> None:
@@ -224,8 +234,10 @@ class SchedulerEngine(DaskEngine):
                 client.wait_for_workers(1, timeout=self.timeout)
             except TimeoutError:
                 client.close()
-                raise UsmError(f"--scheduler {self.address}: the scheduler has no workers (start some with "
-                               f"`dask worker {self.address}`)") from None
+                raise UsmError(
+                    f"--scheduler {self.address}: the scheduler has no workers (start some with "
+                    f"`dask worker {self.address}`)"
+                ) from None
             n = sum(client.nthreads().values())
         self.label = f"Dask scheduler at {self.address}, {n} worker thread{'s' if n != 1 else ''}"
         return client

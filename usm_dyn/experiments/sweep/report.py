@@ -21,10 +21,22 @@ from usm_dyn.storage import write_text_atomic
 
 #: The metrics a summary and its figures show, per scenario (all are in the table).
 MAIN_METRICS = {
-    "thesis-motion": ("rms_position_error_m", "max_position_error_m", "rms_orientation_error_rad",
-                      "max_abs_u_T_N", "energy_J", "settling_time_s"),
-    "thesis-valve": ("final_valve_angle_rad", "peak_moment_Nm", "rms_moment_tracking_error_Nm",
-                     "rms_position_error_m", "max_abs_u_T_N", "energy_J"),
+    "thesis-motion": (
+        "rms_position_error_m",
+        "max_position_error_m",
+        "rms_orientation_error_rad",
+        "max_abs_u_T_N",
+        "energy_J",
+        "settling_time_s",
+    ),
+    "thesis-valve": (
+        "final_valve_angle_rad",
+        "peak_moment_Nm",
+        "rms_moment_tracking_error_Nm",
+        "rms_position_error_m",
+        "max_abs_u_T_N",
+        "energy_J",
+    ),
 }
 #: Quantiles of the summary table.
 QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
@@ -65,21 +77,32 @@ def summary_markdown(definition: dict, rows: list[dict], varied: list[str], engi
         "",
         "## Main metrics over the samples that finished",
         "",
-        "| metric | n | " + " | ".join("min" if q == 0 else "max" if q == 1 else f"{100 * q:g} %"
-                                       for q in QUANTILES) + " | mean |",
+        "| metric | n | "
+        + " | ".join("min" if q == 0 else "max" if q == 1 else f"{100 * q:g} %" for q in QUANTILES)
+        + " | mean |",
         "|---|---|" + "---|" * (len(QUANTILES) + 1),
     ]
     for metric in MAIN_METRICS[scenario]:
         v = _values(rows, metric)
-        cells = [f"{x:.3g}" for x in np.quantile(v, QUANTILES)] + [f"{v.mean():.3g}"] if v.size else \
-            ["-"] * (len(QUANTILES) + 1)
+        cells = (
+            [f"{x:.3g}" for x in np.quantile(v, QUANTILES)] + [f"{v.mean():.3g}"]
+            if v.size
+            else ["-"] * (len(QUANTILES) + 1)
+        )
         lines.append(f"| {metric} | {v.size} | " + " | ".join(cells) + " |")
-    lines += ["", "Quantiles by linear interpolation (numpy); n counts the finite values (a settling time "
-              "is NaN when the run never settles). Every metric is a column of `results.parquet`; the names "
-              "are those of the summary CSV of `usm simulate --plot`.", ""]
+    lines += [
+        "",
+        "Quantiles by linear interpolation (numpy); n counts the finite values (a settling time "
+        "is NaN when the run never settles). Every metric is a column of `results.parquet`; the names "
+        "are those of the summary CSV of `usm simulate --plot`.",
+        "",
+    ]
     if varied:
-        lines += ["Varied columns: " + ", ".join(f"`{c}`" for c in varied) + " (a `_scale` column holds the "
-                  "factor on the base value).", ""]
+        lines += [
+            "Varied columns: " + ", ".join(f"`{c}`" for c in varied) + " (a `_scale` column holds the "
+            "factor on the base value).",
+            "",
+        ]
     if failed:
         lines += ["## Failed samples", ""]
         for r in failed[:MAX_FAILURES_LISTED]:
@@ -90,12 +113,12 @@ def summary_markdown(definition: dict, rows: list[dict], varied: list[str], engi
     return "\n".join(lines)
 
 
-def write_report(out_dir: Path, definition: dict, rows: list[dict], varied: list[str], engine: str,
-                 wall_time_s: float) -> list[Path]:
+def write_report(
+    out_dir: Path, definition: dict, rows: list[dict], varied: list[str], engine: str, wall_time_s: float
+) -> list[Path]:
     """Write ``summary.md`` and the figures; return their paths."""
     out_dir = Path(out_dir)
-    paths = [write_text_atomic(out_dir / "summary.md",
-                               summary_markdown(definition, rows, varied, engine, wall_time_s))]
+    paths = [write_text_atomic(out_dir / "summary.md", summary_markdown(definition, rows, varied, engine, wall_time_s))]
     if any(r.get("status") == STATUS_OK for r in rows):
         paths += _figures(out_dir, definition["scenario"], rows, varied)
     return paths
@@ -124,7 +147,7 @@ def _figures(out_dir: Path, scenario: str, rows: list[dict], varied: list[str]) 
                 ax.set_xscale("log")
         ax.set_xlabel(metric)
         ax.set_ylabel("samples")
-    for ax in list(axes.flat)[len(metrics):]:
+    for ax in list(axes.flat)[len(metrics) :]:
         ax.set_visible(False)
     fig.suptitle(f"{scenario}: {len(ok)} samples")
     fig.tight_layout()
@@ -142,7 +165,7 @@ def _figures(out_dir: Path, scenario: str, rows: list[dict], varied: list[str]) 
                 ax.set_yscale("log")
             ax.set_xlabel(column)
             ax.set_ylabel(metric)
-        for ax in list(axes.flat)[len(metrics):]:
+        for ax in list(axes.flat)[len(metrics) :]:
             ax.set_visible(False)
         fig.suptitle(f"{scenario}: main metrics against {column}")
         fig.tight_layout()

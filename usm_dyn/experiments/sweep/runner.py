@@ -56,8 +56,16 @@ class SweepResult:
         return self.n_ok + self.n_failed == self.n_samples
 
 
-def run_sweep(definition: SweepDefinition, out_dir, *, engine: Engine | None = None, resume: bool = False,
-              keep_runs: bool = False, progress: bool = True, stream=None) -> SweepResult:
+def run_sweep(
+    definition: SweepDefinition,
+    out_dir,
+    *,
+    engine: Engine | None = None,
+    resume: bool = False,
+    keep_runs: bool = False,
+    progress: bool = True,
+    stream=None,
+) -> SweepResult:
     """Run ``definition``'s samples on ``engine`` and write the folder.
 
     Args:
@@ -85,8 +93,9 @@ def run_sweep(definition: SweepDefinition, out_dir, *, engine: Engine | None = N
     done = table.load() if resume else {}
     stale = [i for i, row in done.items() if i >= len(samples) or row.get("sample_id") != samples[i].sample_id]
     if stale:
-        raise UsmError(f"--resume {out}: rows {stale[:5]} do not match this sweep's samples; the folder holds "
-                       "another sweep")
+        raise UsmError(
+            f"--resume {out}: rows {stale[:5]} do not match this sweep's samples; the folder holds another sweep"
+        )
     todo = [SampleTask(s, keep_runs) for s in samples if s.index not in done]
     engine = engine or LocalEngine()
     n_ran, run_time = 0, 0.0
@@ -98,8 +107,10 @@ def run_sweep(definition: SweepDefinition, out_dir, *, engine: Engine | None = N
                 for row in engine.rows(todo):
                     run = row.pop("_run", None)
                     if run is not None:
-                        write_atomic(out / RUNS / f"{row['sample']:06d}-{row['sample_id']}.npz",
-                                     lambda fh, data=run: fh.write(data))
+                        write_atomic(
+                            out / RUNS / f"{row['sample']:06d}-{row['sample_id']}.npz",
+                            lambda fh, data=run: fh.write(data),
+                        )
                     table.add(row)
                     n_ran += 1
                     bar.update(row, min(engine.running(), len(todo) - n_ran))
@@ -112,8 +123,18 @@ def run_sweep(definition: SweepDefinition, out_dir, *, engine: Engine | None = N
     wall = time.perf_counter() - start
     files = tuple(write_report(out, spec, rows, varied, engine.label, wall))
     n_ok = sum(r.get("status") == STATUS_OK for r in rows)
-    return SweepResult(out, table.path, files, len(samples), n_ok, len(rows) - n_ok, n_ran,
-                       time.perf_counter() - start, run_time, engine.label)
+    return SweepResult(
+        out,
+        table.path,
+        files,
+        len(samples),
+        n_ok,
+        len(rows) - n_ok,
+        n_ran,
+        time.perf_counter() - start,
+        run_time,
+        engine.label,
+    )
 
 
 def _claim(out: Path, spec: dict, resume: bool) -> None:
@@ -147,9 +168,15 @@ class _Progress:
         stream = sys.stderr if stream is None else stream
         tty = bool(getattr(stream, "isatty", lambda: False)())
         self.failed = 0
-        self._bar = tqdm(total=total, desc="samples", file=stream, disable=not (enabled and tty), unit="sample",
-                         mininterval=0.5, bar_format="{desc}: {n}/{total} done |{bar}|{postfix} "
-                         "[{elapsed}, ETA {remaining}]")
+        self._bar = tqdm(
+            total=total,
+            desc="samples",
+            file=stream,
+            disable=not (enabled and tty),
+            unit="sample",
+            mininterval=0.5,
+            bar_format="{desc}: {n}/{total} done |{bar}|{postfix} [{elapsed}, ETA {remaining}]",
+        )
         self._bar.set_postfix_str(f"0 failed, {already} done before")
 
     def update(self, row: dict, running: int) -> None:

@@ -86,8 +86,7 @@ class ResultsTable:
 
         rows = [self.rows[k] for k in sorted(self.rows)]
         columns = _column_order(rows)
-        table = pa.Table.from_pylist([{c: r.get(c) for c in columns} for r in rows],
-                                     schema=_schema(rows, columns))
+        table = pa.Table.from_pylist([{c: r.get(c) for c in columns} for r in rows], schema=_schema(rows, columns))
         write_atomic(self.path, lambda fh: pq.write_table(table, fh))
         self._last_write = time.monotonic()
         return self.path

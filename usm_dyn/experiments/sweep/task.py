@@ -54,10 +54,17 @@ def run_sample(task: SampleTask) -> dict:
 
 def base_row(sample: Sample) -> dict:
     """A row with the sample's identity and parameters, status ok and no metrics yet."""
-    return {"sample": sample.index, "sample_id": sample.sample_id, **sample.columns,
-            "params": json.dumps(sample.options, sort_keys=True), **dict.fromkeys(metric_names(sample.scenario)),
-            "sample_wall_time_s": float("nan"), "status": STATUS_OK, "error": "",
-            "worker": f"{socket.gethostname()}:{os.getpid()}"}
+    return {
+        "sample": sample.index,
+        "sample_id": sample.sample_id,
+        **sample.columns,
+        "params": json.dumps(sample.options, sort_keys=True),
+        **dict.fromkeys(metric_names(sample.scenario)),
+        "sample_wall_time_s": float("nan"),
+        "status": STATUS_OK,
+        "error": "",
+        "worker": f"{socket.gethostname()}:{os.getpid()}",
+    }
 
 
 def failed_row(sample: Sample, message: str) -> dict:

@@ -157,21 +157,24 @@ class Parameter:
 
 
 #: Every parameter ``--vary`` knows, besides the gains (``gain.FIELD``).
-PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
-    Parameter("theta", "theta", "vector", ("C_d1", "C_d4", "C_dC", "C_dL"), "-"),
-    Parameter("current", "current", "vector", ("x", "y", "z"), "m/s"),
-    Parameter("run_seed", "seed", "int"),
-    Parameter("model_error", "model_error", "float", unit="-"),
-    Parameter("sensor_noise", "sensor_noise", "float", unit="N, N m"),
-    Parameter("controller", "controller", "str"),
-    Parameter("actuators", "actuators", "str"),
-    Parameter("allocation", "allocation", "str"),
-    Parameter("control_rate", "control_rate", "float", unit="Hz"),
-    Parameter("delay_samples", "delay_samples", "int"),
-    Parameter("stuck", "stuck", "bool"),
-    Parameter("projection", "projection", "bool"),
-    Parameter("fc_law", "fc_law", "str"),
-)}
+PARAMETERS: dict[str, Parameter] = {
+    p.name: p
+    for p in (
+        Parameter("theta", "theta", "vector", ("C_d1", "C_d4", "C_dC", "C_dL"), "-"),
+        Parameter("current", "current", "vector", ("x", "y", "z"), "m/s"),
+        Parameter("run_seed", "seed", "int"),
+        Parameter("model_error", "model_error", "float", unit="-"),
+        Parameter("sensor_noise", "sensor_noise", "float", unit="N, N m"),
+        Parameter("controller", "controller", "str"),
+        Parameter("actuators", "actuators", "str"),
+        Parameter("allocation", "allocation", "str"),
+        Parameter("control_rate", "control_rate", "float", unit="Hz"),
+        Parameter("delay_samples", "delay_samples", "int"),
+        Parameter("stuck", "stuck", "bool"),
+        Parameter("projection", "projection", "bool"),
+        Parameter("fc_law", "fc_law", "str"),
+    )
+}
 
 #: Prefix of a varied gain: ``gain.K_D``, ``gain.lambda_``.
 GAIN_PREFIX = "gain."
@@ -248,11 +251,15 @@ def parse_distribution(text: str, kind: str, what: str) -> Distribution:
         need(2, "randint:A:B")
         dist = _made(what, RandInt, _integer(args[0], what), _integer(args[1], what))
     else:
-        raise VaryError(f"{what}: unknown distribution {head!r}; expected uniform, loguniform, normal, randint, "
-                        "choice, grid, linspace or scale:...")
+        raise VaryError(
+            f"{what}: unknown distribution {head!r}; expected uniform, loguniform, normal, randint, "
+            "choice, grid, linspace or scale:..."
+        )
     if value_kind not in dist.kinds:
-        raise VaryError(f"{what}: {head} gives numbers, and {what.split('=')[0]} takes {value_kind} values; "
-                        "use grid:... or choice:...")
+        raise VaryError(
+            f"{what}: {head} gives numbers, and {what.split('=')[0]} takes {value_kind} values; "
+            "use grid:... or choice:..."
+        )
     if value_kind == "int" and head == "linspace":
         raise VaryError(f"{what}: takes integers; use grid:... or randint:A:B")
     return dist
@@ -316,7 +323,7 @@ def parse_vary(text: str) -> Vary:
         raise VaryError(f"--vary {text!r}: bad name {name!r}")
     what = f"--vary {text}"
     if name.startswith(GAIN_PREFIX):
-        field = name[len(GAIN_PREFIX):]
+        field = name[len(GAIN_PREFIX) :]
         if not field.isidentifier():
             raise VaryError(f"{what}: expected gain.FIELD, a field of the controller's gains (e.g. gain.K_D)")
         kind = "float"
@@ -327,17 +334,18 @@ def parse_vary(text: str) -> Vary:
 
         close = difflib.get_close_matches(name, list(PARAMETERS), n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise VaryError(f"{what}: unknown parameter {name!r}{hint}; expected one of {list(PARAMETERS)} or "
-                        "gain.FIELD")
+        raise VaryError(f"{what}: unknown parameter {name!r}{hint}; expected one of {list(PARAMETERS)} or gain.FIELD")
     scale = spec.startswith("scale:")
     if scale:
         if kind not in ("vector", "float"):
             raise VaryError(f"{what}: scale applies to numbers, and {name} takes {kind} values")
-        spec = spec[len("scale:"):]
+        spec = spec[len("scale:") :]
         kind = "float"
     elif kind == "vector" and spec.split(":")[0] in ("grid", "choice", "linspace"):
-        raise VaryError(f"{what}: {name} is a vector; a grid or a choice scales it (scale:grid:...), or each "
-                        "component is drawn (e.g. normal:MU:SIGMA)")
+        raise VaryError(
+            f"{what}: {name} is a vector; a grid or a choice scales it (scale:grid:...), or each "
+            "component is drawn (e.g. normal:MU:SIGMA)"
+        )
     return Vary(name, parse_distribution(spec, kind, what), scale, str(text))
 
 
@@ -356,7 +364,9 @@ def resolve(vary: Vary, drawn, base: Any) -> Any:
         raise VaryError(f"--vary {vary.text}: {vary.name} has no base value to scale; give it as an option")
     arr = np.asarray(base, dtype=float)
     if not np.any(arr):
-        raise VaryError(f"--vary {vary.text}: the base value of {vary.name} is zero, and a factor keeps it zero; "
-                        f"draw it instead (e.g. {vary.name}=normal:0:0.1)")
+        raise VaryError(
+            f"--vary {vary.text}: the base value of {vary.name} is zero, and a factor keeps it zero; "
+            f"draw it instead (e.g. {vary.name}=normal:0:0.1)"
+        )
     scaled = float(drawn) * arr
     return float(scaled) if scaled.ndim == 0 else (tuple(scaled.tolist()) if scaled.ndim == 1 else scaled.tolist())
