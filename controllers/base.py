@@ -64,6 +64,33 @@ class ControlOutput:
     signals: dict = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class SolverChoice:
+    """A controller's default integrator (:attr:`Controller.solver`), with its reasons in the class's docstring.
+
+    The implicit runs resolve the plant velocities to ``atol_velocity``
+    (see :meth:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop.run`). On a
+    compiled loop they use ``compiled_method``: CVODES, the same
+    variable-order BDF family, stepping in C over the generated loop
+    (:mod:`usm_dyn.simulation.native`) at the same ``rtol`` and ``atol`` (one
+    tolerance for every state there: ``atol``).
+
+    Attributes:
+        method: A :data:`usm_dyn.simulation.integrators.METHODS` name.
+        rtol, atol: Tolerances.
+        fixed_step: Constant step [s] of an explicit method (None: adaptive).
+        atol_velocity: Absolute tolerance of the velocities [m/s, rad/s] (None: ``atol``).
+        compiled_method: The method on a compiled loop (None: ``method``).
+    """
+
+    method: str
+    rtol: float
+    atol: float
+    fixed_step: float | None = None
+    atol_velocity: float | None = None
+    compiled_method: str | None = None
+
+
 def parameter_shape(value) -> tuple[int, int]:
     """``(rows, cols)`` of a law parameter (a float is (1, 1), a vector (n, 1)):
     the shape of its input in the generated functions."""
@@ -103,8 +130,19 @@ class Controller(ABC):
         """Initial internal state (adaptive estimates, integrators)."""
         return np.zeros(0)
 
-    #: Name of the generated closed loop of this law (``usm_dyn.codegen.generators.groups.LOOPS``), None: none.
+    #: Whether codegen generates this law's closed loops; its loop is then
+    #: called :attr:`loop` (``<name>_loop``, ``-`` as ``_``).
+    generated: ClassVar[bool] = False
+    #: Name of the generated closed loop of this law, None: none (derived from :attr:`generated`).
     loop: ClassVar[str | None] = None
+    #: The default integrator of this law's closed loop.
+    solver: ClassVar[SolverChoice]
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "name" in cls.__dict__:
+            cls.loop = cls.name.replace("-", "_") + "_loop" if cls.generated else None
+
     #: Whether the law reads its model's values only from its own state (its
     #: estimate) and the model's structure otherwise, so that the plant's
     #: generated loop serves it even when its model is not the plant's.

@@ -245,7 +245,7 @@ def test_unknown_actuator_set_and_allocation_are_refused(thesis):
 
 
 def test_cli_records_the_actuation_signals(tmp_path, capsys):
-    from usm_dyn.cli.commands import main
+    from usm_dyn.cli import main
 
     out = tmp_path / "run.npz"
     assert (

@@ -17,9 +17,9 @@ import pytest
 from conftest import random_state
 
 import usm_dyn
-from usm_dyn.cli import commands as cli
+import usm_dyn.cli as cli
 from usm_dyn.errors import ParameterError, ResultFileError, StateError, UsmError
-from usm_dyn.experiments.scenarios import get_scenario
+from usm_dyn.experiments.registry import get_scenario
 from usm_dyn.storage import STALE_AFTER_S, write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -42,22 +42,25 @@ def one_error_line(capsys, argv, expected: str) -> str:
 @pytest.mark.parametrize(
     "argv, expected",
     [
-        (["simulate", "passive", "--t-final", "1e300"], "output samples; at most"),
+        (["simulate", "passive", "--t-final", "1e300"], "--t-final: expected a value <= 1e+06 s"),
         (["simulate", "passive", "--dt-out", "1e-12"], "output samples; at most"),
-        (["simulate", "passive", "--dt-out", "0"], "dt_out [s]: expected a number > 0"),
-        (["simulate", "passive", "--rtol", "0"], "rtol: expected a number > 0"),
+        (["simulate", "passive", "--dt-out", "0"], "--dt-out: expected a value > 0 s"),
+        (["simulate", "passive", "--rtol", "0"], "--rtol: expected a value >= 1e-13"),
         (["simulate", "passive", "--max-step", "1e-300"], "steps at least; at most"),
         (
             ["simulate", "thesis-motion", "--controller", "sta", "--fixed-step", "1e-300", "--method", "RK23"],
             "fixed_step = ",
         ),
-        (["simulate", "thesis-motion", "--theta", "-1,0.1,0.8,0.1"], "C_d1: expected a number >= 0, got -1.0"),
-        (["simulate", "thesis-valve", "--sensor-noise", "1e300"], "sensor noise_std: at most"),
+        (["simulate", "thesis-motion", "--theta", "-1,0.1,0.8,0.1"], "--theta: expected a value >= 0, got -1"),
+        (["simulate", "thesis-valve", "--sensor-noise", "1e300"], "--sensor-noise: expected a value <= 10000 N, N m"),
         (["simulate", "passive", "--save", ""], "expected a path, got an empty string"),
-        (["simulate", "thesis-motion", "--model-error", "1.5"], "model error: expected 0 <= e < 1"),
-        (["simulate", "thesis-motion", "--model-error", "0.1", "--seed", "-2"], "model error seed: expected a whole"),
-        (["simulate", "thesis-motion", "--seed", "2"], "--seed: for thesis-valve only"),
-        (["simulate", "passive", "--model-error", "0.1"], "--model-error does not apply"),
+        (["simulate", "thesis-motion", "--model-error", "1.5"], "--model-error: expected a value < 1, got 1.5"),
+        (
+            ["simulate", "thesis-motion", "--model-error", "0.1", "--seed", "-2"],
+            "--seed: expected a value >= 0, got -2",
+        ),
+        (["simulate", "thesis-motion", "--stuck"], "--stuck: for thesis-valve only, not 'thesis-motion'"),
+        (["simulate", "passive", "--model-error", "0.1"], "--model-error: for thesis-motion, thesis-valve only"),
         (["simulate", "passive", "--bogus"], "unrecognized arguments: --bogus"),
         (["urdf", "--check", "--out", "/nonexistent/folder"], "no such folder to check"),
         (["codegen", "--out", "/proc/version"], "exists and is not a folder"),
@@ -306,7 +309,7 @@ def test_a_stale_temporary_file_of_a_killed_writer_is_removed_on_the_next_write(
 _SLOW_SAVE = """
 import sys, time
 import numpy as np
-from usm_dyn.cli import commands as cli
+import usm_dyn.cli as cli
 write = np.savez_compressed
 def slow(fh, **arrays):
     write(fh, **arrays)

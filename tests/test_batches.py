@@ -9,7 +9,7 @@ from conftest import random_state
 
 import usm_dyn
 from usm_dyn.errors import InputCheckError, NonFiniteError, ParameterError, StateError
-from usm_dyn.experiments.scenarios import get_scenario
+from usm_dyn.experiments.registry import get_scenario
 from usm_dyn.plant.model import BATCHED_METHODS
 
 

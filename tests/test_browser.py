@@ -10,7 +10,7 @@ from conftest import chromium_processes
 from PIL import Image
 
 import usm_dyn
-from usm_dyn.experiments.scenarios import get_scenario
+from usm_dyn.experiments.registry import get_scenario
 from usm_dyn.simulation.result import SimulationResult
 from usm_dyn.viewer.meshcat_viewer import export_html
 from usm_dyn.viewer.screenshot import rendered_dom, screenshot

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from usm_dyn.cli import commands as cli
+import usm_dyn.cli as cli
 from usm_dyn.simulation.result import load_result
 
 

@@ -7,22 +7,23 @@ from pathlib import Path
 
 import pytest
 
-from usm_dyn.cli import commands as cli
-from usm_dyn.experiments.scenarios import SCENARIOS
+import usm_dyn.cli as cli
+from usm_dyn.cli.parser import build_parser
+from usm_dyn.experiments.registry import SCENARIOS
 
 COMMANDS = {"simulate", "view", "report", "scenarios", "urdf", "codegen", "sweep"}
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
 def _commands() -> dict[str, argparse.ArgumentParser]:
-    (sub,) = [a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    (sub,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
     return dict(sub.choices)
 
 
 def test_every_command_has_a_summary_a_description_and_a_help_per_option():
     commands = _commands()
     assert set(commands) == COMMANDS
-    top = cli.build_parser().format_help()
+    top = build_parser().format_help()
     for name, parser in commands.items():
         assert name in top
         assert parser.description and parser.description[0].isupper(), name

@@ -538,7 +538,7 @@ def test_compiled_interaction_loop_matches_numpy(outer):
 
 
 def test_cli_codegen_writes_sources(tmp_path, capsys):
-    from usm_dyn.cli.commands import main
+    from usm_dyn.cli import main
 
     assert main(["codegen", "--variant", "gripper", "--out", str(tmp_path)]) == 0
     names = sorted(p.name for p in tmp_path.iterdir())

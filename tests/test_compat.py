@@ -27,10 +27,10 @@ def test_an_old_path_is_the_new_module_and_warns(old):
 
 
 def test_a_split_module_finds_each_name_in_its_new_home():
-    with pytest.warns(DeprecationWarning, match="usm_dyn.experiments.scenarios"):
+    with pytest.warns(DeprecationWarning, match="usm_dyn.experiments.registry"):
         import usm_dyn.scenarios as old
     assert old.state_with_ee_at is usm_dyn.state_with_ee_at
-    assert old.SCENARIOS is __import__("usm_dyn.experiments.scenarios", fromlist=["SCENARIOS"]).SCENARIOS
+    assert old.SCENARIOS is __import__("usm_dyn.experiments.registry", fromlist=["SCENARIOS"]).SCENARIOS
     with pytest.raises(AttributeError, match="no_such_name"):
         old.no_such_name
 

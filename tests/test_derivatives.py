@@ -120,7 +120,7 @@ def test_hydrodynamics_off_is_the_rigid_body_in_vacuum(rng):
 
 def test_a_plain_model_object_says_how_to_get_derivatives(rng):
     with pytest.warns(DeprecationWarning, match="usm_dyn.from_chain"):
-        usm = usm_dyn.from_chain(("LSL", "yz"))
+        usm = usm_dyn.UsmModel.from_chain(("LSL", "yz"))
     with pytest.raises(ModelError, match="usm_dyn.load or usm_dyn.from_chain"):
         usm.forward_dynamics_derivatives(random_state(usm, rng))
     assert usm_dyn.from_chain(("LSL", "yz")).forward_dynamics_derivatives(random_state(usm, rng)).d_q.shape == (8, 8)

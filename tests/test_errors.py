@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import usm_dyn
-from usm_dyn.experiments.scenarios import get_scenario
+from usm_dyn.experiments.registry import get_scenario
 from usm_dyn.plant.parameters import data_dir
 
 

@@ -89,7 +89,7 @@ def test_valve_figures_draw_the_angle_the_wrench_and_its_command(drawn, tmp_path
 
 def test_passive_figure_draws_pose_joints_and_energy(drawn, tmp_path):
     usm = usm_dyn.load("thesis")
-    from usm_dyn.experiments.scenarios import get_scenario
+    from usm_dyn.experiments.registry import get_scenario
 
     run = usm_dyn.simulate(usm, get_scenario("passive").initial_state(usm), 0.5, dt_out=0.1)
     plotting.plot_passive(usm, run, tmp_path)

@@ -12,7 +12,8 @@ from usm_dyn.controllers.motion.aidc import AIDC, AIDCGains, lyapunov
 from usm_dyn.controllers.motion.inverse_dynamics import InverseDynamics, InverseDynamicsGains
 from usm_dyn.controllers.motion.nrac import NRAC, NRACGains
 from usm_dyn.controllers.motion.sta import STA, STAGains
-from usm_dyn.experiments.thesis_motion import SOLVERS, THESIS_TARGET, make_controller
+from usm_dyn.controllers.registry import motion_controller
+from usm_dyn.experiments.thesis_motion import THESIS_TARGET, make_controller
 from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
 
 
@@ -82,7 +83,7 @@ def test_controller_reaches_the_reference_in_a_short_scenario(compiled_plant, x0
     the end-effector tracks the filtered reference within TRACKING_TOL and ends
     within 3 cm / 0.01 rad of [2, 0, 3, 0, 0, -0.5] (the filter itself is
     1.5 cm short of it at 25 s)."""
-    plant, solver = compiled_plant, SOLVERS[name]
+    plant, solver = compiled_plant, motion_controller(name).solver
     loop = ClosedLoop(plant, make_controller(name, plant), StepReference(THESIS_TARGET, t_step=1.0))
     assert loop.compiled
     result = loop.run(

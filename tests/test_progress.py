@@ -6,7 +6,7 @@ import io
 
 import pytest
 
-from usm_dyn.cli.commands import main
+from usm_dyn.cli import main
 from usm_dyn.simulation import progress
 from usm_dyn.simulation.progress import RunProgress
 

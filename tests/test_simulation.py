@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import usm_dyn
-from usm_dyn.cli.commands import main as cli_main
-from usm_dyn.experiments.scenarios import get_scenario
+from usm_dyn.cli import main as cli_main
+from usm_dyn.experiments.registry import get_scenario
 from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
 from usm_dyn.plant.state import quaternion_rate, quaternion_to_rotation
 
@@ -201,11 +201,11 @@ def test_cli_closed_loop_errors_are_one_line(capsys):
         in capsys.readouterr().err
     )
     assert cli_main(["simulate", "thesis-motion", "--controller", "aidc", "--theta0", "1,2,3"]) == 2
-    assert "theta_hat0: expected 4 finite values" in capsys.readouterr().err
+    assert "--theta0: expected 4 values for aidc, got 3" in capsys.readouterr().err
     assert cli_main(["simulate", "thesis-motion", "--controller", "sta", "--theta0", "1,2,3,4"]) == 2
-    assert "--theta0 applies to aidc and nrac only" in capsys.readouterr().err
+    assert "--theta0: applies to aidc, nrac, not" in capsys.readouterr().err
     assert cli_main(["simulate", "passive", "--controller", "aidc"]) == 2
-    assert "has no controller" in capsys.readouterr().err
+    assert "--controller: for thesis-motion, thesis-valve only, not 'passive'" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("method", ["RK45", "BDF"])

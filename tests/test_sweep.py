@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import usm_dyn
-from usm_dyn.cli.commands import main
+from usm_dyn.cli import main
 from usm_dyn.errors import UsmError
 from usm_dyn.experiments.options import RunOptions
 from usm_dyn.experiments.sweep import (
@@ -38,7 +38,7 @@ BIN = Path(sys.executable).parent
 #: is at 10 s): three drag scalings, the second of them negative, which the
 #: model refuses, times two current draws.
 FIXED = dict(controller="aidc", t_final=12.0, backend="compiled")
-VARY = ("theta=scale:grid:0.8,-1,1.5", "current=normal:0:0.05")
+VARY = ("theta=scale:grid:0.8,1.2,1.5", "current=normal:0:0.05")
 #: Columns that measure the machine, not the sample.
 MEASURED = {"wall_time_s", "sample_wall_time_s", "worker"}
 
@@ -280,16 +280,37 @@ def serial_sweep(tmp_path_factory):
     return run_sweep(definition(), out, engine=SerialEngine(), keep_runs=True, progress=False)
 
 
-def test_serial_sweep_rows_are_the_samples_and_a_bad_one_fails_alone(serial_sweep):
+@pytest.fixture(scope="module")
+def failing_sweep(tmp_path_factory):
+    """The grid's 1.2 point fails in its run (an integration that breaks down, here injected)."""
+    from usm_dyn.errors import NonFiniteError
+    from usm_dyn.experiments.sweep import task
+
+    run = task.run_scenario
+
+    def diverging(scenario, options, **kwargs):
+        if abs(options.theta[0] / usm_dyn.load("thesis").theta[0] - 1.2) < 1e-12:
+            raise NonFiniteError("t = 10.2 s: aidc control force is not finite", 10.2, "aidc control force")
+        return run(scenario, options, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(task, "run_scenario", diverging)
+        return run_sweep(
+            definition(), tmp_path_factory.mktemp("failing"), engine=SerialEngine(), keep_runs=True, progress=False
+        )
+
+
+def test_serial_sweep_rows_are_the_samples_and_a_bad_one_fails_alone(failing_sweep):
+    serial_sweep = failing_sweep
     rows = read_table(serial_sweep.out_dir)
     samples = definition().draw()
     assert [r["sample"] for r in rows] == list(range(6)) and [r["sample_id"] for r in rows] == [
         s.sample_id for s in samples
     ]
     failed = [r for r in rows if r["status"] == "failed"]
-    assert [r["sample"] for r in failed] == [2, 3]  # the grid's -1 point
+    assert [r["sample"] for r in failed] == [2, 3]  # the grid's 1.2 point
     assert all(
-        "ParameterError: C_d1: expected a number >= 0" in r["error"] and r["rms_position_error_m"] is None
+        "NonFiniteError: t = 10.2 s: aidc control force" in r["error"] and r["rms_position_error_m"] is None
         for r in failed
     )
     ok = [r for r in rows if r["status"] == "ok"]
@@ -319,7 +340,7 @@ def test_serial_sweep_rows_are_the_samples_and_a_bad_one_fails_alone(serial_swee
 def test_local_cluster_and_external_scheduler_give_the_serial_table(serial_sweep, dask_processes, tmp_path):
     reference = comparable(read_table(serial_sweep.out_dir))
     local = run_sweep(definition(), tmp_path / "local", engine=LocalEngine(2), progress=False)
-    assert local.n_ok == 4 and comparable(read_table(local.out_dir)) == reference
+    assert local.n_ok == 6 and comparable(read_table(local.out_dir)) == reference
     engine = SchedulerEngine(dask_processes.address)
     with engine:  # the caller's engine: run_sweep leaves it up for the next sweep, and the caller's block closes it
         external = run_sweep(definition(), tmp_path / "external", engine=engine, progress=False)

@@ -181,7 +181,7 @@ def test_npz_has_the_interaction_keys(tmp_path):
 def test_bad_valve_options_are_refused():
     with pytest.raises(VariantError, match="expected one of"):
         valve_loop("sta")
-    with pytest.raises(ParameterError, match="with_valve"):
+    with pytest.raises(ParameterError, match="--without-valve"):
         valve_loop("ic", stuck=True, with_valve=False)
     with pytest.raises(ParameterError, match="ramp_start"):
         ValveTask(ramp_start=5.0, ramp_end=1.0)
@@ -196,7 +196,7 @@ def test_bad_valve_options_are_refused():
 
 
 def test_cli_simulate_thesis_valve_writes_run_figures_and_table(tmp_path, capsys):
-    from usm_dyn.cli.commands import main
+    from usm_dyn.cli import main
 
     out = tmp_path / "run.npz"
     argv = [
@@ -233,7 +233,7 @@ def test_cli_simulate_thesis_valve_writes_run_figures_and_table(tmp_path, capsys
 
 
 def test_cli_valve_errors_are_one_line(capsys):
-    from usm_dyn.cli.commands import main
+    from usm_dyn.cli import main
 
     assert main(["simulate", "thesis-valve", "--controller", "sta"]) == 2
     assert "unknown controller 'sta' for thesis-valve; expected one of ['aidc', 'ic', 'fc']" in capsys.readouterr().err
@@ -241,7 +241,7 @@ def test_cli_valve_errors_are_one_line(capsys):
     assert "--stuck: for thesis-valve only" in capsys.readouterr().err
     assert main(["simulate", "thesis-valve", "--sensor-noise", "-1", "--t-final", "0.1"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "noise_std" in err and "\n" not in err
+    assert "--sensor-noise: expected a value >= 0" in err and "\n" not in err
     assert main(["report", "thesis-valve", "--out", "x", "--controllers", "ic"]) == 2
     assert "--controllers applies to thesis-motion only" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_:
@@ -250,12 +250,12 @@ def test_cli_valve_errors_are_one_line(capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: argument --fc-law: invalid choice: 'pid'") and "\n" not in err
     assert main(["simulate", "thesis-valve", "--controller", "ic", "--fc-law", "rate"]) == 2
-    assert "--fc-law applies to the fc controller" in capsys.readouterr().err
+    assert "--fc-law: applies to fc, not 'ic'" in capsys.readouterr().err
 
 
 def test_cli_lists_every_scenario_on_one_line(capsys):
-    from usm_dyn.cli.commands import main
-    from usm_dyn.experiments.scenarios import SCENARIOS
+    from usm_dyn.cli import main
+    from usm_dyn.experiments.registry import SCENARIOS
 
     assert main(["scenarios"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
@@ -268,7 +268,7 @@ def test_cli_valve_options_reach_the_loop(tmp_path, capsys):
     """--fc-law, --no-projection and --adapt-valve end up in the run's metadata."""
     import json
 
-    from usm_dyn.cli.commands import main
+    from usm_dyn.cli import main
 
     cases = {
         "position": (
@@ -292,4 +292,4 @@ def test_cli_valve_options_reach_the_loop(tmp_path, capsys):
     with np.load(out) as npz:
         assert json.loads(str(npz["meta"]))["controller"]["gains"]["projection"]["lower"] == [0.0] * 4
     assert main(["simulate", "thesis-motion", "--controller", "sta", "--projection", "--t-final", "0.1"]) == 2
-    assert "--projection applies to aidc" in capsys.readouterr().err
+    assert "--projection: applies to aidc, ic, fc, not" in capsys.readouterr().err

@@ -19,9 +19,9 @@ from conftest import random_state
 from scipy.spatial.transform import Rotation
 
 import usm_dyn
-from usm_dyn.cli import commands as cli
+import usm_dyn.cli as cli
 from usm_dyn.errors import ParameterError, ResultFileError, UsmError
-from usm_dyn.experiments.scenarios import get_scenario
+from usm_dyn.experiments.registry import get_scenario
 from usm_dyn.simulation.result import SimulationResult
 from usm_dyn.viewer.scene import (
     EE,
@@ -241,7 +241,9 @@ def test_usm_view_writes_the_html_and_serves_without_it(passive_run, tmp_path, c
     assert (tmp_path / "r.html").stat().st_size > 100_000
     assert f"saved {tmp_path / 'r.html'}" in capsys.readouterr().out
     served = []
-    monkeypatch.setattr(cli, "serve", lambda viewer, what: (served.append((viewer.running(), what)), viewer.close()))
+    monkeypatch.setattr(
+        cli.commands, "serve", lambda viewer, what: (served.append((viewer.running(), what)), viewer.close())
+    )
     assert cli.main(["view", str(run), "--no-browser"]) == 0
     assert served == [(True, f"replay of {run}")]
     assert cli.main(["view", str(run), "--at", "1"]) == 2
@@ -259,7 +261,7 @@ def test_simulate_view_streams_the_run_then_serves_its_replay(tmp_path, capsys, 
         lambda self, t, x, signals: (seen.append((t, np.asarray(signals["u_T"]).shape)), original(self, t, x, signals)),
     )
     monkeypatch.setattr(viewer_module.LiveView, "due", lambda self, t: True)  # every step, not 10 per second
-    monkeypatch.setattr(cli, "serve", lambda viewer, what: (served.append(what), viewer.close()))
+    monkeypatch.setattr(cli.commands, "serve", lambda viewer, what: (served.append(what), viewer.close()))
     html = tmp_path / "live.html"
     assert (
         cli.main(["simulate", "passive", "--t-final", "0.3", "--view", "--no-browser", "--quiet", "--html", str(html)])

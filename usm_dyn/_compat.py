@@ -70,7 +70,7 @@ MOVED: dict[str, str | tuple[str, ...]] = {
     "usm_dyn.plotting": "usm_dyn.experiments.figures.passive",
     "usm_dyn.progress": "usm_dyn.simulation.progress",
     "usm_dyn.scenario_runs": ("usm_dyn.experiments.runs", "usm_dyn.experiments.options"),
-    "usm_dyn.scenarios": ("usm_dyn.experiments.scenarios", "usm_dyn.plant.poses"),
+    "usm_dyn.scenarios": ("usm_dyn.experiments.registry", "usm_dyn.plant.poses"),
     "usm_dyn.scene": "usm_dyn.viewer.scene",
     "usm_dyn.screenshot": "usm_dyn.viewer.screenshot",
     "usm_dyn.sensor": "usm_dyn.plant.sensor",

@@ -20,6 +20,7 @@ import casadi as ca
 
 from usm_dyn.codegen.generators.symbolic import SymbolicUsm
 from usm_dyn.controllers.loop.closed_loop import compose_loop_name
+from usm_dyn.controllers.registry import CONTACTS, GENERATED_LOOPS, MOTION_CONTROLLERS, OUTER_LOOPS
 from usm_dyn.errors import CodegenError
 from usm_dyn.plant.model import UsmModel
 
@@ -126,17 +127,12 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
 
 
 #: The generated closed loops (:mod:`usm_dyn.codegen.generators.closed_loop`), each by
-#: its controller's command-line name (the class's ``name``; its ``loop`` is the key).
+#: its name with its controller's command-line name: those the registry marks
+#: ``generated`` (:data:`usm_dyn.controllers.registry.GENERATED_LOOPS`).
 #: Each loop is a group of its own, its exact Jacobian another (``<loop>_jacobian``):
 #: that one is 20 times the right-hand side's code (12.9 MB of C for AIDC on
 #: thesis, 3 min at -O1), so it is built only when a run asks for it.
-LOOPS: dict[str, str] = {
-    "id_loop": "id",
-    "aidc_loop": "aidc",
-    "sta_loop": "sta",
-    "nrac_loop": "nrac",
-    "aidc_full_loop": "aidc-full",
-}
+LOOPS: dict[str, str] = GENERATED_LOOPS
 
 
 #: The generated interaction loops (thesis ch. 5): every motion loop inside
@@ -146,8 +142,8 @@ LOOPS: dict[str, str] = {
 INTERACTION_LOOPS: dict[str, tuple[str, str | None, str]] = {
     compose_loop_name(loop, outer, contact): (loop, outer, contact)
     for loop in LOOPS
-    for outer in (None, "ic", "fc_rate", "fc_position")
-    for contact in ("valve_wall", "")
+    for outer in (None, *OUTER_LOOPS)
+    for contact in CONTACTS
     if outer is not None or contact
 }
 
@@ -158,12 +154,11 @@ ALL_LOOPS: tuple[str, ...] = (*LOOPS, *INTERACTION_LOOPS)
 
 def _loop(usm: UsmModel, sym: SymbolicUsm, prefix: str, loop: str, part: str) -> list[ca.Function]:
     from usm_dyn.codegen.generators.closed_loop import loop_functions
-    from usm_dyn.controllers.registry import CONTACTS, MOTION_CONTROLLERS, OUTER_LOOPS
 
     motion, outer, contact = INTERACTION_LOOPS.get(loop, (loop, None, None))
     cls = MOTION_CONTROLLERS[LOOPS[motion]]
     # The default gains and parameters give the inputs' shapes; their values are inputs.
-    outer_loop = None if outer is None else OUTER_LOOPS[outer]()
+    outer_loop = None if outer is None else OUTER_LOOPS[outer]()  # with_default_gains
     return loop_functions(
         sym, cls.with_thesis_gains(usm), prefix, part, outer_loop, None if contact is None else CONTACTS[contact]()
     )

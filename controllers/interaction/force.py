@@ -203,13 +203,14 @@ class ForceImpedanceControl(ImpedanceControl):
     def default_gains(cls) -> ForceGains:
         """The gains this form runs with unless given others."""
 
+    @classmethod
+    def with_default_gains(cls) -> "ForceImpedanceControl":
+        # The desired wrench is a time-dependent input of the generated loop: any profile gives its shape.
+        return cls(WrenchProfile((0.0, 0.0, 0.0, 1.0, 0.0, 0.0), 0.0, 1.0, 1.0, 1.0))
+
     @property
     def breakpoints(self) -> tuple[float, ...]:
         return self.wrench.breakpoints
-
-    @property
-    def key(self) -> str:
-        return f"{self.name}_{self.law_name}"
 
     @property
     def piecewise_constant_inputs(self) -> bool:

@@ -124,6 +124,20 @@ class OuterLoop(ABC):
     label: ClassVar[str]
     #: Number of the law's own states.
     n_law_states: ClassVar[int]
+    #: The law's part of a generated loop's name (:mod:`usm_dyn.codegen.generators.closed_loop`):
+    #: its ``name``, and the form's where a law has several (``fc_rate``).
+    key: ClassVar[str]
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "name" in cls.__dict__ or "law_name" in cls.__dict__:
+            form = getattr(cls, "law_name", None)
+            cls.key = cls.name if form is None else f"{cls.name}_{form}"
+
+    @classmethod
+    def with_default_gains(cls) -> "OuterLoop":
+        """The loop with its default (spec §6) gains: what codegen builds a loop's shapes from."""
+        return cls()
 
     def __init__(self, command_filter: CommandFilterGains | None = None):
         self.command_filter = CommandFilter(command_filter)
@@ -175,11 +189,6 @@ class OuterLoop(ABC):
     def breakpoints(self) -> tuple[float, ...]:
         """Times at which the law's inputs change discontinuously [s]."""
         return ()
-
-    @property
-    def key(self) -> str:
-        """The law's part of a generated loop's name (:mod:`usm_dyn.codegen.generators.closed_loop`)."""
-        return self.name
 
     @property
     def piecewise_constant_inputs(self) -> bool:

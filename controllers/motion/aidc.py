@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from usm_dyn.controllers.base import SolverChoice
 from usm_dyn.controllers.gains import positive_definite
 from usm_dyn.controllers.motion.inverse_dynamics import InverseDynamicsBase, InverseDynamicsGains
 from usm_dyn.controllers.projection import ParameterBox, project_update
@@ -166,7 +167,9 @@ class AIDC(InverseDynamicsBase):
 
     name = "aidc"
     label = "Adaptive inverse dynamics (AIDC)"
-    loop = "aidc_loop"
+    generated = True
+    #: Stiff (K_D = 500 against the smallest inertia): BDF, as the thesis's ode15s.
+    solver = SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6, compiled_method="CVODES")
 
     @classmethod
     def with_thesis_gains(cls, usm):

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usm_dyn.controllers.base import Controller, ControlOutput
+from usm_dyn.controllers.base import Controller, ControlOutput, SolverChoice
 from usm_dyn.controllers.motion.aidc import DRAG_BOX, AIDCGains, pose_terms
 from usm_dyn.controllers.motion.inverse_dynamics import InverseDynamicsGains, reference_velocity
 from usm_dyn.controllers.projection import project_update
@@ -104,7 +104,9 @@ class AIDCFull(Controller):
 
     name = "aidc-full"
     label = "Complete adaptive inverse dynamics (AIDC, every parameter)"
-    loop = "aidc_full_loop"
+    generated = True
+    #: Stiff as AIDC: BDF.
+    solver = SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6, compiled_method="CVODES")
     #: The law reads its model only through the regressor, whose structure is
     #: the plant's; the model's values enter as the initial estimate. So the
     #: generated loop of the plant serves a controller whose model is wrong.

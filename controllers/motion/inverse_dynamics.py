@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import block_diag
 
-from usm_dyn.controllers.base import Controller, ControlOutput
+from usm_dyn.controllers.base import Controller, ControlOutput, SolverChoice
 from usm_dyn.controllers.gains import check_size, positive_definite
 from usm_dyn.ops import Ops
 
@@ -114,7 +114,9 @@ class InverseDynamics(InverseDynamicsBase):
 
     name = "id"
     label = "Inverse dynamics (exact model)"
-    loop = "id_loop"
+    generated = True
+    #: Stiff (K_D = 500 against the smallest inertia): BDF, as the thesis's ode15s.
+    solver = SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6, compiled_method="CVODES")
 
     @classmethod
     def with_thesis_gains(cls, usm):

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usm_dyn.controllers.base import Controller, ControlOutput
+from usm_dyn.controllers.base import Controller, ControlOutput, SolverChoice
 from usm_dyn.controllers.gains import positive_vector
 from usm_dyn.errors import ParameterError
 from usm_dyn.plant.parameters import positive_number
@@ -59,7 +59,10 @@ class NRAC(Controller):
 
     name = "nrac"
     label = "Non-regressor-based adaptive (NRAC)"
-    loop = "nrac_loop"
+    generated = True
+    #: Smooth thanks to the thresholds of (4.79), but its gains grow large: BDF
+    #: (an explicit 5 ms step goes unstable near t = 17 s).
+    solver = SolverChoice("BDF", 1e-4, 1e-6, compiled_method="CVODES")
 
     @classmethod
     def with_thesis_gains(cls, usm):

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usm_dyn.controllers.base import Controller, ControlOutput
+from usm_dyn.controllers.base import Controller, ControlOutput, SolverChoice
 from usm_dyn.plant.parameters import positive_number
 
 
@@ -64,7 +64,11 @@ class STA(Controller):
 
     name = "sta"
     label = "Adaptive super-twisting (STA)"
-    loop = "sta_loop"
+    generated = True
+    #: A switching law (sgn): an adaptive step collapses at the sliding surface
+    #: (about 6e5 evaluations per simulated second with RK45), so a fixed 5 ms
+    #: step, as a sampled controller would run it.
+    solver = SolverChoice("RK23", 1e-4, 1e-6, fixed_step=5e-3)
 
     @classmethod
     def with_thesis_gains(cls, usm):

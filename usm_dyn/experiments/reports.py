@@ -13,7 +13,7 @@ from usm_dyn.experiments.metrics import markdown_table, run_metrics, write_table
 from usm_dyn.experiments.thesis_motion import thesis_motion
 
 #: (tag, controller, plant theta, initial estimate): the runs of thesis 4.5,
-#: each on its controller's default solver (usm_dyn.experiments.thesis_motion.SOLVERS).
+#: each on its controller's default solver (its class's ``solver``).
 RUNS = (
     ("id", "id", None, None),
     ("aidc", "aidc", None, None),
@@ -267,3 +267,7 @@ def thesis_valve_report(
         text = "".join(f"- {tag}: {message}\n" for tag, message in failures.items())
         written.append(write_text_atomic(out / "failed_runs.md", "# Runs that failed\n\n" + text))
     return written
+
+
+#: The reports by scenario (``usm report SCENARIO``).
+REPORTS = {"thesis-motion": thesis_motion_report, "thesis-valve": thesis_valve_report}

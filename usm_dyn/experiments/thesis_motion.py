@@ -8,7 +8,6 @@ end-effector frame at the origin. At t = 10 s the reference steps to
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -20,8 +19,9 @@ from usm_dyn.controllers.loop.reference import StepReference
 from usm_dyn.controllers.motion.aidc import AIDC, AIDCGains
 from usm_dyn.controllers.motion.nrac import NRAC, NRACGains
 from usm_dyn.controllers.projection import ParameterBox
-from usm_dyn.controllers.registry import MOTION_CONTROLLERS
-from usm_dyn.errors import ParameterError, VariantError
+from usm_dyn.controllers.registry import MOTION_CONTROLLERS, motion_controller
+from usm_dyn.errors import ParameterError, UsmError
+from usm_dyn.experiments.scenario import ClosedLoopScenario, run_closed_loop
 from usm_dyn.plant.model import UsmModel
 from usm_dyn.plant.model_error import ModelMismatch
 from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
@@ -31,41 +31,6 @@ from usm_dyn.simulation.result import SimulationResult
 THESIS_TARGET = (2.0, 0.0, 3.0, 0.0, 0.0, -0.5)
 #: Step time of spec §5 [s].
 THESIS_STEP_TIME = 10.0
-
-CONTROLLERS = ("id", "aidc", "sta", "nrac", "aidc-full")
-
-
-@dataclass(frozen=True)
-class SolverChoice:
-    """Default integrator per controller. ID and AIDC are stiff (K_D = 500
-    against the smallest inertia): BDF, as the thesis's ode15s. NRAC is
-    smooth thanks to the thresholds of (4.79) but its gains grow large: BDF
-    too (an explicit 5 ms step goes unstable near t = 17 s). STA switches
-    (sgn): an adaptive step collapses at the sliding surface (measured: about
-    6e5 evaluations per simulated second with RK45), so it runs at a fixed
-    5 ms step, as a sampled controller would. The implicit runs resolve the
-    plant velocities to ``atol_velocity`` (see :meth:`ClosedLoop.run`).
-
-    On a compiled loop the implicit runs use ``compiled_method``: CVODES, the
-    same variable-order BDF family, stepping in C over the generated loop
-    (:mod:`usm_dyn.simulation.native`) at the same ``rtol`` and ``atol`` (one
-    tolerance for every state there: ``atol``)."""
-
-    method: str
-    rtol: float
-    atol: float
-    fixed_step: float | None = None
-    atol_velocity: float | None = None
-    compiled_method: str | None = None
-
-
-SOLVERS = {
-    "id": SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6, compiled_method="CVODES"),
-    "aidc": SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6, compiled_method="CVODES"),
-    "sta": SolverChoice("RK23", 1e-4, 1e-6, fixed_step=5e-3),
-    "nrac": SolverChoice("BDF", 1e-4, 1e-6, compiled_method="CVODES"),
-    "aidc-full": SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6, compiled_method="CVODES"),
-}
 
 
 def plant_and_model(usm, model_error: ModelMismatch | None, current=None):
@@ -99,9 +64,7 @@ def thesis_gains(controller: str, overrides=None, usm: UsmModel | None = None):
     """
     import dataclasses
 
-    if controller not in MOTION_CONTROLLERS:
-        raise VariantError(f"unknown controller {controller!r}; expected one of {list(CONTROLLERS)}")
-    gains = MOTION_CONTROLLERS[controller].with_thesis_gains(usm or load("thesis")).gains
+    gains = motion_controller(controller).with_thesis_gains(usm or load("thesis")).gains
     fields = [f.name for f in dataclasses.fields(gains)]
     unknown = sorted(set(overrides or {}) - set(fields))
     if unknown:
@@ -130,9 +93,7 @@ def make_controller(name: str, usm: UsmModel, theta0=None, projection: Parameter
         )
     if name == "nrac" and theta0 is not None:
         return NRAC(usm, NRACGains(theta_hat0=theta0))
-    if name in MOTION_CONTROLLERS:
-        return MOTION_CONTROLLERS[name].with_thesis_gains(usm)
-    raise VariantError(f"unknown controller {name!r}; expected one of {list(CONTROLLERS)}")
+    return motion_controller(name).with_thesis_gains(usm)
 
 
 def thesis_motion(
@@ -158,11 +119,12 @@ def thesis_motion(
     """Run spec §5 with one controller.
 
     Args:
-        controller: ``id``, ``aidc``, ``sta`` or ``nrac``.
+        controller: A name of :data:`~usm_dyn.controllers.registry.MOTION_CONTROLLERS`.
         theta: The plant's true drag coefficients (default spec §3).
         theta0: Initial estimate for AIDC (4) or NRAC (5).
         t_final: Duration [s].
-        method, rtol, atol, fixed_step: Integrator; default :data:`SOLVERS`.
+        method, rtol, atol, fixed_step: Integrator; default the controller's ``solver``
+            (:func:`~usm_dyn.experiments.scenario.run_closed_loop`).
         max_step: Largest adaptive step [s].
         dt_out: Output spacing [s].
         backend: ``"numpy"`` or ``"compiled"`` (see :func:`usm_dyn.load`),
@@ -185,29 +147,25 @@ def thesis_motion(
         ctrl = make_controller(controller, model, theta0, projection)
     elif theta0 is not None or projection is not None:
         raise ParameterError("gains: give theta0 and projection in the gains, not beside them")
-    elif controller not in MOTION_CONTROLLERS:
-        raise VariantError(f"unknown controller {controller!r}; expected one of {list(CONTROLLERS)}")
     else:
         if isinstance(gains, Mapping):
             gains = thesis_gains(controller, gains, model)
-        ctrl = MOTION_CONTROLLERS[controller](model, gains)
-    solver = SOLVERS[controller]
+        ctrl = motion_controller(controller)(model, gains)
     loop = ClosedLoop(
         plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME), **(actuation or Actuation()).loop_options(plant)
     )
     x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
-    explicit = method is not None or rtol is not None or atol is not None
-    default_method = solver.compiled_method if loop.compiled and solver.compiled_method else solver.method
-    result = loop.run(
+    result = run_closed_loop(
+        loop,
         x0,
         t_final,
-        method=default_method if method is None else method,
-        rtol=solver.rtol if rtol is None else rtol,
-        atol=solver.atol if atol is None else atol,
+        ctrl.solver,
+        method=method,
+        rtol=rtol,
+        atol=atol,
         dt_out=dt_out,
         max_step=max_step,
-        fixed_step=fixed_step if (fixed_step is not None or explicit) else solver.fixed_step,
-        atol_velocity=None if explicit else solver.atol_velocity,
+        fixed_step=fixed_step,
         progress=progress,
         observers=observers,
     )
@@ -218,3 +176,78 @@ def thesis_motion(
         "model_error": None if model_error is None else model_error.describe(),
     }
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)
+
+
+class ThesisMotion(ClosedLoopScenario):
+    """Spec §5 (thesis 4.5): an end-effector step to ``[2, 0, 3, 0, 0, -0.5]`` at 10 s, every motion controller."""
+
+    name = "thesis-motion"
+    summary = "spec 5 / thesis 4.5: end-effector step to [2, 0, 3, 0, 0, -0.5] at t = 10 s, 100 s"
+    variant = "thesis"
+    t_final = 100.0
+    controllers = tuple(MOTION_CONTROLLERS)
+    default_controller = "aidc"
+    main_metrics = (
+        "rms_position_error_m",
+        "max_position_error_m",
+        "rms_orientation_error_rad",
+        "max_abs_u_T_N",
+        "energy_J",
+        "settling_time_s",
+    )
+
+    def initial_state(self, usm: UsmModel) -> np.ndarray:
+        return state_with_ee_at(usm, thesis_initial_joints(usm))
+
+    def check_own(self, options, controller) -> None:
+        if options.theta0 is not None:
+            size = len(motion_controller(controller).with_thesis_gains(load(self.variant)).initial_state())
+            if len(options.theta0) != size:
+                raise UsmError(f"--theta0: expected {size} values for {controller}, got {len(options.theta0)}")
+        if options.gains and (options.theta0 is not None or options.projection):
+            raise UsmError("gains: give theta_hat0 and projection among the gains, not as --theta0 or --projection")
+
+    def default_gains(self, controller: str):
+        return thesis_gains(controller)
+
+    def run(self, options, *, progress: bool = False, observers: tuple = ()) -> SimulationResult:
+        from usm_dyn.controllers.motion.aidc import DRAG_BOX
+
+        return thesis_motion(
+            options.controller or self.default_controller,
+            theta=options.theta,
+            theta0=options.theta0,
+            t_final=self.duration(options),
+            fixed_step=options.fixed_step,
+            projection=DRAG_BOX if options.projection else None,
+            gains=options.gains or None,
+            progress=progress,
+            observers=observers,
+            **self.solver_options(options),
+        )
+
+    @property
+    def metrics_type(self):
+        from usm_dyn.experiments.metrics import RunMetrics
+
+        return RunMetrics
+
+    def metrics_function(self, label, result):
+        from usm_dyn.experiments.metrics import run_metrics
+
+        return run_metrics(label, result)
+
+    def figures(self, result, out_dir, tag):
+        from usm_dyn.experiments.figures.motion import plot_run
+
+        return plot_run(result, out_dir)
+
+    def write_tables(self, rows, out_dir, stem):
+        from usm_dyn.experiments.metrics import write_tables
+
+        return write_tables(rows, out_dir, stem=stem)
+
+    def markdown(self, rows):
+        from usm_dyn.experiments.metrics import markdown_table
+
+        return markdown_table(rows)

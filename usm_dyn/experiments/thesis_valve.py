@@ -30,6 +30,7 @@ unless ``projection=None``. Every time and target is a field of
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,15 +44,21 @@ from usm_dyn.controllers.loop.closed_loop import ClosedLoop
 from usm_dyn.controllers.loop.kinematics import IKOptions
 from usm_dyn.controllers.loop.reference import RampReference, ReferenceFilter, ReferenceFilterGains
 from usm_dyn.controllers.motion.aidc import AIDC, DRAG_BOX, AIDCGains, ValveAdaptation
+from usm_dyn.controllers.registry import OUTER_NAMES
 from usm_dyn.errors import ParameterError, VariantError
-from usm_dyn.experiments.thesis_motion import SOLVERS, plant_and_model
+from usm_dyn.experiments.scenario import ClosedLoopScenario, run_closed_loop
+from usm_dyn.experiments.thesis_motion import plant_and_model
 from usm_dyn.plant.contact import ValveParameters, thesis_valve_contact
 from usm_dyn.plant.model_error import ModelMismatch
 from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
 from usm_dyn.plant.sensor import ForceTorqueSensor, SensorParameters
 from usm_dyn.simulation.result import SimulationResult
 
-CONTROLLERS = ("aidc", "ic", "fc")
+#: The motion loop of every thesis-valve run (spec §6: the AIDC of spec §5); alone, it is the ``aidc`` run.
+MOTION = AIDC
+
+#: The controllers of thesis-valve: the motion loop alone, then the outer loops of thesis ch. 5.
+CONTROLLERS = (MOTION.name, *OUTER_NAMES)
 
 
 @dataclass(frozen=True)
@@ -214,7 +221,7 @@ def valve_loop(
     if controller not in CONTROLLERS:
         raise VariantError(f"unknown controller {controller!r} for thesis-valve; expected one of {list(CONTROLLERS)}")
     if stuck and not with_valve:
-        raise ParameterError("stuck applies to the valve; it cannot be combined with with_valve=False")
+        raise ParameterError("--stuck applies to the valve; it cannot be combined with --without-valve")
     task = task or ValveTask()
     plant, model = plant_and_model(load("gripper", theta=theta, backend=backend), model_error, current)
     n = plant.n_joints
@@ -277,8 +284,8 @@ def thesis_valve(
         t_final: Duration [s].
         command_bandwidth: Command filter bandwidth [rad/s] (default
             :class:`~usm_dyn.controllers.interaction.outer_loop.CommandFilterGains`).
-        method, rtol, atol, max_step, dt_out: Integrator; default AIDC's
-            (:data:`usm_dyn.experiments.thesis_motion.SOLVERS`).
+        method, rtol, atol, max_step, dt_out: Integrator; default AIDC's ``solver``
+            (:func:`~usm_dyn.experiments.scenario.run_closed_loop`).
         actuation: Actuators, allocation and sampled control (:class:`~usm_dyn.controllers.loop.actuation.Actuation`).
         model_error: The controller's model differs from the plant (spec §10).
         current: Water velocity in the inertial frame [m/s] (see :func:`valve_loop`).
@@ -301,17 +308,19 @@ def thesis_valve(
         model_error=model_error,
         current=current,
     )
-    solver = SOLVERS["aidc"]
-    explicit = method is not None or rtol is not None or atol is not None
-    result = loop.run(
+    # The interaction loops' reference ramps change between breakpoints, which CVODES's
+    # constant inputs cannot hold: the compiled loop steps in scipy's BDF, as the Python one.
+    solver = dataclasses.replace(MOTION.solver, compiled_method=None)
+    result = run_closed_loop(
+        loop,
         x0,
         t_final,
-        method=solver.method if method is None else method,
-        rtol=solver.rtol if rtol is None else rtol,
-        atol=solver.atol if atol is None else atol,
+        solver,
+        method=method,
+        rtol=rtol,
+        atol=atol,
         dt_out=dt_out,
         max_step=max_step,
-        atol_velocity=None if explicit else solver.atol_velocity,
         progress=progress,
         observers=observers,
     )
@@ -325,3 +334,77 @@ def thesis_valve(
         "model_error": None if model_error is None else model_error.describe(),
     }
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)
+
+
+class ThesisValve(ClosedLoopScenario):
+    """Spec §6 (thesis 5.5): the gripper turns a valve by pi/4 against a wall, with AIDC alone, IC or FC."""
+
+    name = "thesis-valve"
+    summary = "spec 6 / thesis 5.5: gripper variant turns a valve by pi/4 against a wall (AIDC alone, IC or FC), 100 s"
+    variant = "gripper"
+    t_final = 100.0
+    controllers = CONTROLLERS
+    default_controller = "ic"
+    main_metrics = (
+        "final_valve_angle_rad",
+        "peak_moment_Nm",
+        "rms_moment_tracking_error_Nm",
+        "rms_position_error_m",
+        "max_abs_u_T_N",
+        "energy_J",
+    )
+
+    def initial_state(self, usm) -> np.ndarray:
+        return state_with_ee_at(usm, thesis_initial_joints(usm))
+
+    def run(self, options, *, progress: bool = False, observers: tuple = ()) -> SimulationResult:
+        return thesis_valve(
+            options.controller or self.default_controller,
+            task=ValveTask(fc_law=options.fc_law or "rate"),
+            stuck=options.stuck,
+            with_valve=not options.without_valve,
+            sensor_noise=options.sensor_noise or 0.0,
+            seed=options.seed or 0,
+            t_final=self.duration(options),
+            theta=options.theta,
+            projection=None if options.projection is False else DRAG_BOX,
+            adapt_valve=options.adapt_valve,
+            progress=progress,
+            observers=observers,
+            **self.solver_options(options),
+        )
+
+    def tag(self, options) -> str:
+        return super().tag(options) + ("_stuck" if options.stuck else "")
+
+    def title(self, options) -> str:
+        return super().title(options) + (" (stuck valve)" if options.stuck else "")
+
+    def surroundings(self):
+        return thesis_valve_contact().describe()
+
+    @property
+    def metrics_type(self):
+        from usm_dyn.experiments.metrics import ValveMetrics
+
+        return ValveMetrics
+
+    def metrics_function(self, label, result):
+        from usm_dyn.experiments.metrics import valve_metrics
+
+        return valve_metrics(label, result)
+
+    def figures(self, result, out_dir, tag):
+        from usm_dyn.experiments.figures.valve import plot_valve_run
+
+        return plot_valve_run(result, out_dir, tag=tag)
+
+    def write_tables(self, rows, out_dir, stem):
+        from usm_dyn.experiments.metrics import write_valve_tables
+
+        return write_valve_tables(rows, out_dir, stem=stem)
+
+    def markdown(self, rows):
+        from usm_dyn.experiments.metrics import valve_markdown
+
+        return valve_markdown(rows)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from usm_dyn.experiments.figures.passive import plt, save_figure
+from usm_dyn.experiments.figures.base import save_figure, subplots
 from usm_dyn.simulation.result import SimulationResult
 
 _POSE = ("x [m]", "y [m]", "z [m]", "roll phi [rad]", "pitch theta [rad]", "yaw psi [rad]")
@@ -33,7 +33,7 @@ def _colours(nv: int):
 
 def plot_eta_ee(result: SimulationResult, title: str, path: Path) -> Path:
     t, S = result.t, result.signals
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig, axes = subplots(2, 1, figsize=(9, 6), sharex=True)
     for k in range(6):
         ax = axes[k // 3]
         c = ["tab:blue", "tab:red", "tab:green"][k % 3]
@@ -47,7 +47,7 @@ def plot_eta_ee(result: SimulationResult, title: str, path: Path) -> Path:
 
 
 def plot_components(t, values, title: str, ylabel: str, path: Path, bound: float | None = None) -> Path:
-    fig, ax = plt.subplots(figsize=(9, 4.5))
+    fig, ax = subplots(figsize=(9, 4.5))
     for i, c in enumerate(_colours(values.shape[1])):
         ax.plot(t, values[:, i], color=c, lw=0.8)
     if bound is not None:
@@ -61,7 +61,7 @@ def plot_inputs(
     result: SimulationResult, label: str, path: Path, aidc: SimulationResult | None = None, extra=None
 ) -> Path:
     """u_J and u_T of a run, with AIDC's (and an extra labelled run) for comparison."""
-    fig, axes = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    fig, axes = subplots(2, 1, figsize=(9, 7), sharex=True)
     runs = [(label, result, "-", 0.8)]
     if extra is not None:
         runs.append((extra[0], extra[1], "-", 0.8))
@@ -88,7 +88,7 @@ def plot_theta_hat(runs: list[tuple[str, SimulationResult, np.ndarray | None]], 
     """Estimates against the true values (None: no true value, NRAC)."""
     n = runs[0][1].signals["theta_hat"].shape[1]
     names = ("C_d1", "C_d4", "C_dC", "C_dL") if n == 4 else tuple(f"theta_hat_{i + 1}" for i in range(n))
-    fig, axes = plt.subplots(n, 1, figsize=(9, 1.8 * n + 1), sharex=True)
+    fig, axes = subplots(n, 1, figsize=(9, 1.8 * n + 1), sharex=True)
     for (label, run, theta), colour in zip(runs, ["tab:blue", "tab:green", "tab:orange"]):
         for i, ax in enumerate(np.atleast_1d(axes)):
             ax.plot(run.t, run.signals["theta_hat"][:, i], color=colour, label=f"estimate, {label}")
@@ -105,7 +105,7 @@ def plot_damping(runs: list[tuple[str, SimulationResult]], path: Path) -> Path:
     """phi theta_hat (solid) against D zeta_r (dashed), per generalized coordinate."""
     nv = runs[0][1].signals["D_hat"].shape[1]
     cols = 4
-    fig, axes = plt.subplots(int(np.ceil(nv / cols)), cols, figsize=(13, 9), sharex=True)
+    fig, axes = subplots(int(np.ceil(nv / cols)), cols, figsize=(13, 9), sharex=True)
     for (label, run), colour in zip(runs, ["tab:blue", "tab:green"]):
         for i, ax in enumerate(axes.flat[:nv]):
             ax.plot(run.t, run.signals["D_hat"][:, i], color=colour, lw=0.9, label=f"phi theta_hat, {label}")
@@ -127,7 +127,7 @@ def plot_damping(runs: list[tuple[str, SimulationResult]], path: Path) -> Path:
 
 
 def plot_alpha_beta(result: SimulationResult, path: Path) -> Path:
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, ax = subplots(figsize=(9, 4))
     ax.plot(result.t, result.signals["alpha"][:, 0], label="alpha_1")
     ax.plot(result.t, result.signals["beta"][:, 0], label="beta_1")
     ax.set(title="STA: adaptive gains alpha_1 and beta_1 (thesis fig. 4.12)", xlabel="t [s]")
@@ -149,7 +149,7 @@ def plot_actuation(result: SimulationResult, label: str, path: Path) -> Path:
     with the limits, and the power and cumulative energy (spec §9)."""
     t, S = result.t, result.signals
     act = result.meta.get("actuators") or {}
-    fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
+    fig, axes = subplots(3, 1, figsize=(9, 9), sharex=True)
     for name, ax, unit in (("u_T", axes[0], "N"), ("u_J", axes[1], "N m")):
         for i in range(S[name].shape[1]):
             (line,) = ax.plot(t, S[name][:, i], lw=0.9)

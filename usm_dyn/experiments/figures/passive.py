@@ -1,30 +1,15 @@
-"""Figures of simulated runs (matplotlib, headless Agg backend).
-
-Imported on use only, so ``import usm_dyn`` does not load matplotlib.
-"""
+"""The figure of a passive run: base position, orientation, joints and energy (``usm simulate passive --plot``)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from usm_dyn.plant.model import UsmModel  # noqa: E402
-from usm_dyn.plant.state import euler_xyz, quaternion_to_rotation  # noqa: E402
-from usm_dyn.simulation.result import SimulationResult  # noqa: E402
-from usm_dyn.storage import write_atomic  # noqa: E402
-
-
-def save_figure(fig, path: str | Path) -> Path:
-    """Save a figure as PNG atomically and close it."""
-    try:
-        return write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=120))
-    finally:
-        plt.close(fig)
+from usm_dyn.experiments.figures.base import save_figure, subplots
+from usm_dyn.plant.model import UsmModel
+from usm_dyn.plant.state import euler_xyz, quaternion_to_rotation
+from usm_dyn.simulation.result import SimulationResult
 
 
 def plot_passive(usm: UsmModel, result: SimulationResult, out_dir: str | Path) -> list[Path]:
@@ -38,7 +23,7 @@ def plot_passive(usm: UsmModel, result: SimulationResult, out_dir: str | Path) -
     energy = np.array([usm.kinetic_energy(x) + usm.potential_energy(x) for x in result.x])
     kinetic = np.array([usm.kinetic_energy(x) for x in result.x])
 
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    fig, axes = subplots(2, 2, figsize=(11, 7), sharex=True)
     ax = axes[0, 0]
     for k, name in enumerate("xyz"):
         ax.plot(t, result.positions[:, k], label=name)

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from usm_dyn.experiments.figures.base import save_figure, subplots
 from usm_dyn.experiments.figures.motion import plot_actuation, realistic_actuation
-from usm_dyn.experiments.figures.passive import plt, save_figure
 from usm_dyn.simulation.result import SimulationResult
 
 
@@ -37,7 +37,7 @@ def _stuck_line(ax, result: SimulationResult) -> None:
 def plot_wrench(result: SimulationResult, path: Path) -> Path:
     """Force and moment on the end-effector from the valve and wall, ``-h_ee`` (thesis fig. 5.5)."""
     t, h = result.t, -result.signals["h_ee"]
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig, axes = subplots(2, 1, figsize=(9, 6), sharex=True)
     for k, name in enumerate("xyz"):
         axes[0].plot(t, h[:, k], label=f"f_{name}")
         axes[1].plot(t, h[:, 3 + k], label=f"mu_{name}")
@@ -51,7 +51,7 @@ def plot_wrench(result: SimulationResult, path: Path) -> Path:
 
 def plot_valve_angle(result: SimulationResult, path: Path, target: float = np.pi / 4) -> Path:
     """Valve angle with a line at the target (thesis figs. 5.9, 5.11)."""
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, ax = subplots(figsize=(9, 4))
     ax.plot(result.t, result.signals["valve_angle"], label="valve angle")
     ax.axhline(target, color="k", ls="--", lw=1, label=f"{target:.4f} rad (pi/4)")
     _stuck_line(ax, result)
@@ -65,7 +65,7 @@ def plot_eta_ee(result: SimulationResult, path: Path) -> Path:
     (thesis figs. 5.8, 5.10, 5.13)."""
     t, S = result.t, result.signals
     eta, ref = S["eta_ee"], S["eta_ee_d_star"]
-    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    fig, axes = subplots(3, 1, figsize=(9, 8), sharex=True)
     colours = ["tab:blue", "tab:red", "tab:green"]
     for k, name in enumerate(("x", "y", "z")):
         axes[0].plot(t, eta[:, k], color=colours[k], label=name)
@@ -86,7 +86,7 @@ def plot_eta_ee(result: SimulationResult, path: Path) -> Path:
 def plot_wrench_tracking(result: SimulationResult, path: Path) -> Path:
     """Measured ``h_ee_m`` against desired ``h_ee_d``: x force and roll moment (thesis fig. 5.12)."""
     t, S = result.t, result.signals
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig, axes = subplots(2, 1, figsize=(9, 6), sharex=True)
     for ax, k, unit, name in ((axes[0], 0, "N", "force x"), (axes[1], 3, "N m", "moment about x")):
         ax.plot(t, S["h_ee_m"][:, k], label=f"h_ee_m({k + 1}), measured")
         ax.plot(t, S["h_ee"][:, k], lw=0.8, alpha=0.7, label=f"h_ee({k + 1}), true")
@@ -101,7 +101,7 @@ def plot_wrench_tracking(result: SimulationResult, path: Path) -> Path:
 
 def plot_inputs_with_without(with_valve: SimulationResult, without: SimulationResult, path: Path) -> Path:
     """u_T and u_J turning the valve against only rotating the end-effector (thesis figs. 5.6-5.7)."""
-    fig, axes = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    fig, axes = subplots(2, 1, figsize=(9, 7), sharex=True)
     for run, colour, ls, name in ((with_valve, "tab:blue", "-", "with valve"), (without, "k", "--", "without valve")):
         for ax, key in zip(axes, ("u_T", "u_J")):
             values = run.signals[key]
@@ -117,7 +117,7 @@ def plot_inputs_with_without(with_valve: SimulationResult, without: SimulationRe
 
 def plot_stuck(ic: SimulationResult, fc: SimulationResult, path: Path) -> Path:
     """The valve moment with a stuck valve: IC's builds up, FC's holds its command."""
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    fig, axes = subplots(2, 1, figsize=(9, 6.5), sharex=True)
     axes[0].plot(ic.t, ic.signals["h_ee"][:, 3], label="IC, h_ee(4)")
     axes[0].plot(fc.t, fc.signals["h_ee"][:, 3], label="FC, h_ee(4)")
     axes[0].plot(fc.t, fc.signals["h_ee_d"][:, 3], "k--", lw=1, label="FC command h_ee_d(4)")

@@ -150,7 +150,7 @@ def t200_gains(n_joints: int = 8):
 
 def _run(controller: str, projected: bool, actuation: str, t200: bool = False) -> StudyRun:
     from usm_dyn.controllers.motion.aidc import DRAG_BOX
-    from usm_dyn.experiments.thesis_motion import SOLVERS
+    from usm_dyn.controllers.registry import motion_controller
 
     act = ACTUATIONS[actuation]
     options = {"actuation": act, "projection": DRAG_BOX if projected else None}
@@ -161,7 +161,7 @@ def _run(controller: str, projected: bool, actuation: str, t200: bool = False) -
     # time. A sampled loop restarts the integrator at every sample, where an
     # implicit method rebuilds its Jacobian. So the realistic runs step at a
     # fixed REALISTIC_STEP with RK23, as STA always does (it keeps its 5 ms).
-    if actuation != "ideal" and SOLVERS[controller].fixed_step is None:
+    if actuation != "ideal" and motion_controller(controller).solver.fixed_step is None:
         options.update(method="RK23", fixed_step=REALISTIC_STEP)
     tag = controller + ("-t200gains" if t200 else "-unprojected" if controller == "aidc" and not projected else "")
     label = controller + (" (T200 gains)" if t200 else " (unprojected)" if tag != controller else "")

@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from usm_dyn.errors import ParameterError
-from usm_dyn.experiments.options import RunOptions
+from usm_dyn.experiments.options import OPTIONS, RunOptions
+from usm_dyn.experiments.registry import get_scenario
 from usm_dyn.experiments.runs import check_run, metric_names
 from usm_dyn.experiments.sweep.vary import Vary, VaryError, parse_vary, resolve
 
@@ -93,8 +94,8 @@ class SweepDefinition:
                 raise VaryError(f"--vary {v.text}: {v.name} is also fixed; give it one way")
         gains = [v for v in vary if v.is_gain]
         if gains:
-            if self.scenario != "thesis-motion":
-                raise VaryError(f"--vary {gains[0].text}: gains vary in thesis-motion only")
+            if self.scenario not in OPTIONS["gains"].scenarios:
+                raise VaryError(f"--vary {gains[0].text}: gains vary in {', '.join(OPTIONS['gains'].scenarios)} only")
             if "controller" in names:
                 raise VaryError("--vary: gains need one controller; the controller cannot vary with them")
             if self.fixed.gains:
@@ -139,12 +140,9 @@ class SweepDefinition:
             if not v.scale:
                 continue
             if v.is_gain:
-                from usm_dyn.experiments.thesis_motion import thesis_gains
-
-                bases[v.name] = getattr(thesis_gains(self.fixed.controller or "aidc"), v.name.split(".", 1)[1])
+                bases[v.name] = getattr(self._gains(), v.name.split(".", 1)[1])
             elif v.name == "theta":
                 import usm_dyn
-                from usm_dyn.experiments.scenarios import get_scenario
 
                 fixed = self.fixed.theta
                 bases[v.name] = fixed if fixed is not None else usm_dyn.load(get_scenario(self.scenario).variant).theta
@@ -154,18 +152,22 @@ class SweepDefinition:
                 bases[v.name] = getattr(self.fixed, v.parameter.option)
         return bases
 
+    def _controller(self) -> str:
+        return self.fixed.controller or get_scenario(self.scenario).default_controller
+
+    def _gains(self):
+        """The gains the varied ``gain.FIELD`` replace fields of (the scenario's defaults)."""
+        return get_scenario(self.scenario).default_gains(self._controller())
+
     def _check_gain_names(self) -> None:
         names = [v.name.split(".", 1)[1] for v in self.vary if v.is_gain]
         if names:
-            from usm_dyn.experiments.thesis_motion import thesis_gains
-
-            gains = thesis_gains(self.fixed.controller or "aidc")
+            gains = self._gains()
             fields = [f.name for f in dataclasses.fields(gains)]
             unknown = [n for n in names if n not in fields]
             if unknown:
                 raise VaryError(
-                    f"--vary gain.{unknown[0]}: no such gain of {self.fixed.controller or 'aidc'}; "
-                    f"expected one of {fields}"
+                    f"--vary gain.{unknown[0]}: no such gain of {self._controller()}; expected one of {fields}"
                 )
 
     def draw(self) -> list[Sample]:

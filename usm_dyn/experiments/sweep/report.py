@@ -16,28 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from usm_dyn.experiments.options import RunOptions
+from usm_dyn.experiments.registry import get_scenario
 from usm_dyn.experiments.sweep.task import STATUS_OK
 from usm_dyn.storage import write_text_atomic
 
-#: The metrics a summary and its figures show, per scenario (all are in the table).
-MAIN_METRICS = {
-    "thesis-motion": (
-        "rms_position_error_m",
-        "max_position_error_m",
-        "rms_orientation_error_rad",
-        "max_abs_u_T_N",
-        "energy_J",
-        "settling_time_s",
-    ),
-    "thesis-valve": (
-        "final_valve_angle_rad",
-        "peak_moment_Nm",
-        "rms_moment_tracking_error_Nm",
-        "rms_position_error_m",
-        "max_abs_u_T_N",
-        "energy_J",
-    ),
-}
 #: Quantiles of the summary table.
 QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
 #: Failure messages listed in the summary (the table has them all).
@@ -82,7 +64,7 @@ def summary_markdown(definition: dict, rows: list[dict], varied: list[str], engi
         + " | mean |",
         "|---|---|" + "---|" * (len(QUANTILES) + 1),
     ]
-    for metric in MAIN_METRICS[scenario]:
+    for metric in get_scenario(scenario).main_metrics:
         v = _values(rows, metric)
         cells = (
             [f"{x:.3g}" for x in np.quantile(v, QUANTILES)] + [f"{v.mean():.3g}"]
@@ -129,15 +111,14 @@ def _log_scale(v: np.ndarray) -> bool:
 
 
 def _figures(out_dir: Path, scenario: str, rows: list[dict], varied: list[str]) -> list[Path]:
-    import matplotlib.pyplot as plt
 
-    from usm_dyn.experiments.figures.passive import save_figure
+    from usm_dyn.experiments.figures.base import save_figure, subplots
 
-    metrics = MAIN_METRICS[scenario]
+    metrics = get_scenario(scenario).main_metrics
     ok = [r for r in rows if r.get("status") == STATUS_OK]
     cols = 3
     grid = (math.ceil(len(metrics) / cols), cols)
-    fig, axes = plt.subplots(*grid, figsize=(4 * cols, 3.2 * grid[0]), squeeze=False)
+    fig, axes = subplots(*grid, figsize=(4 * cols, 3.2 * grid[0]), squeeze=False)
     for ax, metric in zip(axes.flat, metrics):
         v = _values(rows, metric)
         if v.size:
@@ -153,7 +134,7 @@ def _figures(out_dir: Path, scenario: str, rows: list[dict], varied: list[str]) 
     fig.tight_layout()
     paths = [save_figure(fig, out_dir / "metrics.png")]
     for column in varied:
-        fig, axes = plt.subplots(*grid, figsize=(4 * cols, 3.2 * grid[0]), squeeze=False)
+        fig, axes = subplots(*grid, figsize=(4 * cols, 3.2 * grid[0]), squeeze=False)
         x = [r.get(column) for r in ok]
         categorical = any(isinstance(v, (str, bool)) for v in x)
         for ax, metric in zip(axes.flat, metrics):

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from usm_dyn.errors import ParameterError
+from usm_dyn.experiments.options import OPTIONS
 
 
 class VaryError(ParameterError):
@@ -156,24 +157,14 @@ class Parameter:
     unit: str = ""
 
 
-#: Every parameter ``--vary`` knows, besides the gains (``gain.FIELD``).
+#: Every parameter ``--vary`` knows, besides the gains (``gain.FIELD``): the
+#: options that declare a ``vary`` name (:data:`usm_dyn.experiments.options.OPTIONS`).
 PARAMETERS: dict[str, Parameter] = {
-    p.name: p
-    for p in (
-        Parameter("theta", "theta", "vector", ("C_d1", "C_d4", "C_dC", "C_dL"), "-"),
-        Parameter("current", "current", "vector", ("x", "y", "z"), "m/s"),
-        Parameter("run_seed", "seed", "int"),
-        Parameter("model_error", "model_error", "float", unit="-"),
-        Parameter("sensor_noise", "sensor_noise", "float", unit="N, N m"),
-        Parameter("controller", "controller", "str"),
-        Parameter("actuators", "actuators", "str"),
-        Parameter("allocation", "allocation", "str"),
-        Parameter("control_rate", "control_rate", "float", unit="Hz"),
-        Parameter("delay_samples", "delay_samples", "int"),
-        Parameter("stuck", "stuck", "bool"),
-        Parameter("projection", "projection", "bool"),
-        Parameter("fc_law", "fc_law", "str"),
+    option.vary: Parameter(
+        option.vary, name, "bool" if option.kind == "toggle" else option.kind, option.vary_columns, option.unit
     )
+    for name, option in OPTIONS.items()
+    if option.vary is not None
 }
 
 #: Prefix of a varied gain: ``gain.K_D``, ``gain.lambda_``.
