@@ -130,12 +130,13 @@ def test_report_on_a_short_horizon_writes_runs_figures_and_the_table(tmp_path, c
     assert table[0].startswith("| run |") and table[2].startswith("| id |")
     cells = [c.strip() for c in table[2].strip("|").split("|")]
     assert float(cells[1]) < 1e-3  # RMS position error of exact-model ID over the last second
-    back = load_result(tmp_path / "id.npz")
+    back = load_result(tmp_path / "batch" / "runs" / "id.npz")
     assert back.t[-1] == pytest.approx(2.0) and back.meta["controller"]["name"] == "id"
     assert (tmp_path / "id_eta_ee.png").stat().st_size > 0 and "saved" in printed
     csv_rows = (tmp_path / "comparison.csv").read_text().splitlines()
     assert csv_rows[1].split(",")[0] == "id"
-    assert json.loads(str(np.load(tmp_path / "id.npz")["meta"]))["scenario"] == "thesis-motion"
+    assert json.loads(str(np.load(tmp_path / "batch" / "runs" / "id.npz")["meta"]))["scenario"] == "thesis-motion"
+    assert "| id | ok |" in (tmp_path / "batch" / "summary.md").read_text()
 
 
 def test_simulate_with_model_error_records_it_and_wrongs_the_controller(tmp_path, capsys):

@@ -135,26 +135,20 @@ def _report_run(name: str, t_final: float, result) -> None:
 
 
 def report(args) -> int:
+    from usm_dyn.experiments.reports import REPORTS
+
     _check_outputs(args, folders=("--out",))
-    log = lambda message: print(message, flush=True)  # noqa: E731  (progress must show when piped)
-    if args.scenario == "thesis-valve":
-        from usm_dyn.experiments.reports import thesis_valve_report
-
-        if args.controllers is not None:
-            raise UsmError(
-                "--controllers applies to thesis-motion only; the valve report runs every case of thesis 5.5"
-            )
-        paths = thesis_valve_report(args.out, t_final=args.t_final, log=log, jobs=args.jobs, backend=args.backend)
-    else:
-        from usm_dyn.experiments.reports import thesis_motion_report
-
-        if args.jobs != 1:
-            raise UsmError("--jobs applies to thesis-valve only")
-        chosen = tuple(c.strip() for c in (args.controllers or "id,aidc,sta,nrac").split(",") if c.strip())
-        unknown = sorted(set(chosen) - {"id", "aidc", "sta", "nrac"})
-        if unknown:
-            raise UsmError(f"--controllers: unknown {unknown}; expected a subset of id,aidc,sta,nrac")
-        paths = thesis_motion_report(args.out, t_final=args.t_final, controllers=chosen, log=log, backend=args.backend)
+    controllers = (
+        None if args.controllers is None else tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    )
+    paths = REPORTS[args.scenario].make(
+        args.out,
+        t_final=args.t_final,
+        backend=args.backend,
+        jobs=args.jobs,
+        controllers=controllers,
+        log=lambda message: print(message, flush=True),
+    )
     for path in paths:
         print(f"saved {path}")
     return 0

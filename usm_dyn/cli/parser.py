@@ -311,12 +311,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     rep = sub.add_parser(
         "report",
-        help="run every controller of a scenario and compare",
-        description="Run every case of a scenario and compare. thesis-motion: run every controller (and both "
-        "theta sets, both NRAC starts), write the runs, "
-        "the figures of thesis 4.2-4.18 and the comparison table. thesis-valve: run AIDC alone, IC and FC, IC without "
-        "the valve, and IC and FC with a stuck valve; write the runs, the figures of thesis 5.5-5.13, the stuck-valve "
-        "figure and the summary table (markdown and CSV).",
+        help="run every case of a scenario and compare",
+        description="Run every case of a scenario (as a batch of named runs, kept in OUT/batch, where an interrupted "
+        "report resumes), then write the figures and tables into OUT. "
+        + " ".join(f"{name}: {r.summary}." for name, r in REPORTS.items()),
     )
     rep.add_argument("scenario", choices=sorted(REPORTS), help="the scenario whose cases to run")
     rep.add_argument("--out", type=_path, required=True, metavar="DIR", help="output folder")
@@ -328,13 +326,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=1,
         metavar="N",
-        help="thesis-valve: runs in parallel processes (default: %(default)s)",
+        help="runs at once, on a local Dask cluster of that many workers (default: %(default)s, in this process)",
     )
     rep.add_argument(
         "--controllers",
         default=None,
         metavar="LIST",
-        help="thesis-motion only: comma-separated subset of id,aidc,sta,nrac (default: all; aidc always runs)",
+        help="thesis-motion: a comma-separated subset of its report's controllers (default: all; aidc always runs)",
     )
     rep.add_argument(
         "--backend",

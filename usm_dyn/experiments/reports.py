@@ -1,137 +1,169 @@
-"""The thesis-motion report: every controller, the figures of thesis 4.2-4.18
-and the comparison table, written into one folder (``usm report thesis-motion``)."""
+"""The reports behind ``docs/thesis-motion`` and ``docs/thesis-valve`` (``usm report SCENARIO``).
+
+A report is a :class:`~usm_dyn.experiments.sweep.definition.Batch` of named
+runs, run by the sweeps' runner into ``OUT/batch`` (each run kept as
+``OUT/batch/runs/<name>.npz``; an interrupted report resumes there), then
+its figures and tables, drawn from the kept runs into ``OUT``.
+"""
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from usm_dyn.experiments.figures.motion import plot_damping, plot_inputs, plot_run, plot_theta_hat
-from usm_dyn.experiments.metrics import markdown_table, run_metrics, write_tables
-from usm_dyn.experiments.thesis_motion import thesis_motion
+from usm_dyn.errors import UsmError
+from usm_dyn.experiments.options import RunOptions
+from usm_dyn.experiments.sweep.definition import Batch, NamedRun
+from usm_dyn.experiments.sweep.runner import load_run, run_batch
+from usm_dyn.simulation.result import SimulationResult
 
-#: (tag, controller, plant theta, initial estimate): the runs of thesis 4.5,
-#: each on its controller's default solver (its class's ``solver``).
-RUNS = (
-    ("id", "id", None, None),
-    ("aidc", "aidc", None, None),
-    ("aidc_theta05", "aidc", (0.5, 0.5, 0.5, 0.5), None),
-    ("sta", "sta", None, None),
-    ("nrac", "nrac", None, None),
-    ("nrac_theta0", "nrac", None, (1.0, 2.0, 50.0, 2.0, 2.0)),
-)
+#: The folder of a report's runs, inside its output folder.
+BATCH = "batch"
 
 
-def thesis_motion_report(
-    out_dir: str | Path,
-    t_final: float = 100.0,
-    controllers=("id", "aidc", "sta", "nrac"),
-    log: Callable[[str], None] = lambda m: None,
-    backend: str = "numpy",
-) -> list[Path]:
-    """Run :data:`RUNS` of the chosen controllers, save each run, write the
-    figures and the tables. AIDC is always run: the others are compared with it.
-    ``backend="compiled"`` runs every closed loop as generated C
-    (:mod:`usm_dyn.codegen.generators.closed_loop`).
+class Report(ABC):
+    """The runs of one scenario's report, and what is drawn from them."""
 
-    Returns:
-        Every path written.
-    """
-    out = Path(out_dir)
-    results, written = {}, []
-    wanted = set(controllers) | {"aidc"}
-    for tag, controller, theta, theta0 in RUNS:
-        if controller not in wanted:
-            continue
-        log(f"running {tag} ...")
-        res = thesis_motion(controller, theta=theta, theta0=theta0, t_final=t_final, backend=backend)
-        log(f"  {t_final:g} s in {res.meta['wall_time_s']:.1f} s wall, {res.meta['solver']['nfev']} evaluations")
-        results[tag] = res
-        written.append(res.save(out / f"{tag}.npz"))
-    aidc = results["aidc"]
-    for tag in ("id", "aidc", "sta", "nrac"):
-        if tag in results:
-            written += plot_run(results[tag], out, tag=tag, aidc=aidc)
-    theta_default = np.array(aidc.meta["model"]["theta"])
-    theta_05 = np.array(results["aidc_theta05"].meta["model"]["theta"])
-    written.append(
-        plot_theta_hat(
-            [
-                ("theta = " + str(theta_default.tolist()), aidc, theta_default),
-                ("theta = 0.5", results["aidc_theta05"], theta_05),
-            ],
-            "AIDC: theta_hat against theta (thesis fig. 4.5)",
-            out / "aidc_theta_hat.png",
-        )
+    scenario: str
+    #: What ``usm report --help`` says it runs.
+    summary: str
+
+    @abstractmethod
+    def runs(self, t_final: float, backend: str, controllers: tuple[str, ...] | None) -> list[NamedRun]:
+        """The named runs of the report."""
+
+    @abstractmethod
+    def write(
+        self, out: Path, runs: dict[str, SimulationResult], failures: dict[str, str], log: Callable[[str], None]
+    ) -> list[Path]:
+        """The figures and tables of the finished runs (``failures``: name -> message)."""
+
+    def make(
+        self,
+        out_dir,
+        *,
+        t_final: float = 100.0,
+        backend: str = "numpy",
+        jobs: int = 1,
+        controllers: tuple[str, ...] | None = None,
+        log: Callable[[str], None] = lambda m: None,
+    ) -> list[Path]:
+        """Run the report's batch into ``out_dir/batch`` (on ``jobs`` workers), then write its
+        figures and tables into ``out_dir``.
+
+        Returns:
+            Every path written (the kept runs, the batch's summary, the figures and tables).
+        """
+        out = Path(out_dir)
+        batch = Batch(f"usm report {self.scenario}", tuple(self.runs(t_final, backend, controllers)))
+        log(f"running {', '.join(r.name for r in batch.runs)} ({jobs} at a time) ...")
+        result = run_batch(batch, out / BATCH, jobs=jobs, progress=False)
+        runs, failures = {}, {}
+        for run in batch.runs:
+            saved = load_run(out / BATCH, run.name)
+            if isinstance(saved, SimulationResult):
+                log(
+                    f"  {run.name}: {saved.t[-1]:g} s in {saved.meta['wall_time_s']:.1f} s wall, "
+                    f"{saved.meta['solver']['nfev']} evaluations"
+                )
+                runs[run.name] = saved
+            else:
+                failures[run.name] = saved["error"] if saved else "not run"
+                log(f"  {run.name}: failed: {failures[run.name]}")
+        kept = [out / BATCH / "runs" / f"{name}.npz" for name in runs]
+        return kept + [result.table, *result.files] + self.write(out, runs, failures, log)
+
+
+class ThesisMotionReport(Report):
+    """Every controller of thesis 4.5, the figures of thesis 4.2-4.18 and the comparison table."""
+
+    scenario = "thesis-motion"
+    summary = (
+        "run every controller (and both theta sets, both NRAC starts), write the runs, the figures of "
+        "thesis 4.2-4.18 and the comparison table"
     )
-    written.append(
-        plot_damping([("theta default", aidc), ("theta = 0.5", results["aidc_theta05"])], out / "aidc_D.png")
+
+    #: (name, controller, plant theta, initial estimate): the runs of thesis 4.5,
+    #: each on its controller's default solver (its class's ``solver``).
+    RUNS = (
+        ("id", "id", None, None),
+        ("aidc", "aidc", None, None),
+        ("aidc_theta05", "aidc", (0.5, 0.5, 0.5, 0.5), None),
+        ("sta", "sta", None, None),
+        ("nrac", "nrac", None, None),
+        ("nrac_theta0", "nrac", None, (1.0, 2.0, 50.0, 2.0, 2.0)),
     )
-    if "nrac" in results:
-        written.append(
-            plot_inputs(
-                results["nrac"],
-                "NRAC, theta_hat(0) = 0",
-                out / "nrac_inputs.png",
-                aidc=aidc,
-                extra=("NRAC, theta_hat(0) = [1, 2, 50, 2, 2]", results["nrac_theta0"]),
+
+    def runs(self, t_final, backend, controllers):
+        known = tuple(dict.fromkeys(c for _, c, _, _ in self.RUNS))
+        chosen = set(known if controllers is None else controllers)
+        unknown = sorted(chosen - set(known))
+        if unknown:
+            raise UsmError(f"--controllers: unknown {unknown}; expected a subset of {','.join(known)}")
+        chosen.add("aidc")  # the others are compared with it
+        return [
+            NamedRun(
+                name,
+                self.scenario,
+                RunOptions(controller=c, theta=theta, theta0=theta0, t_final=t_final, backend=backend),
+                {"controller": c},
             )
-        )
-        written.append(
-            plot_theta_hat(
-                [
-                    ("theta_hat(0) = 0", results["nrac"], None),
-                    ("theta_hat(0) = [1,2,50,2,2]", results["nrac_theta0"], None),
-                ],
-                "NRAC: bound estimates (thesis fig. 4.15)",
-                out / "nrac_theta_hat.png",
+            for name, c, theta, theta0 in self.RUNS
+            if c in chosen
+        ]
+
+    def write(self, out, runs, failures, log):
+        from usm_dyn.experiments.figures.motion import plot_damping, plot_inputs, plot_run, plot_theta_hat
+        from usm_dyn.experiments.metrics import markdown_table, run_metrics, write_tables
+
+        if "aidc" not in runs:
+            raise UsmError(f"the AIDC run failed ({failures.get('aidc')}): the report compares every run with it")
+        aidc, written = runs["aidc"], []
+        for tag in ("id", "aidc", "sta", "nrac"):
+            if tag in runs:
+                written += plot_run(runs[tag], out, tag=tag, aidc=aidc)
+        if "aidc_theta05" in runs:
+            theta_default = np.array(aidc.meta["model"]["theta"])
+            theta_05 = np.array(runs["aidc_theta05"].meta["model"]["theta"])
+            written.append(
+                plot_theta_hat(
+                    [
+                        ("theta = " + str(theta_default.tolist()), aidc, theta_default),
+                        ("theta = 0.5", runs["aidc_theta05"], theta_05),
+                    ],
+                    "AIDC: theta_hat against theta (thesis fig. 4.5)",
+                    out / "aidc_theta_hat.png",
+                )
             )
-        )
-    rows = [run_metrics(tag, res) for tag, res in results.items()]
-    log(markdown_table(rows))
-    written += write_tables(rows, out, stem="comparison")
-    return written
-
-
-#: (tag, controller, options of :func:`~usm_dyn.experiments.thesis_valve.thesis_valve`,
-#: duration or None for the report's): the runs of thesis 5.5 with the spec §6
-#: defaults (rate-form FC, projected AIDC update, elastic lock), then the two
-#: runs that show why those defaults: the thesis's unprojected update under IC
-#: (its drift and oscillation) and the pose form (5.5) with the gains (5.8),
-#: unstable on this valve: its oscillation grows from the moment command at
-#: 10 s until the thrust is thousands of newtons and the solver crawls at
-#: microsecond steps, so it runs to 10.5 s;
-#: and IC and FC with the valve in AIDC's model (``adapt_valve``), the
-#: alternative to the box that keeps the estimates true.
-VALVE_RUNS = (
-    ("aidc", "aidc", {}, None),
-    ("ic", "ic", {}, None),
-    ("fc", "fc", {}, None),
-    ("ic_no_valve", "ic", {"with_valve": False}, None),
-    ("ic_stuck", "ic", {"stuck": True}, None),
-    ("fc_stuck", "fc", {"stuck": True}, None),
-    ("ic_unprojected", "ic", {"projection": None}, None),
-    ("fc_position", "fc", {"fc_law": "position"}, 10.5),
-    ("ic_valve_model", "ic", {"adapt_valve": True}, None),
-    ("fc_valve_model", "fc", {"adapt_valve": True}, None),
-)
-
-
-def _valve_run(case: tuple) -> tuple:
-    """One of :data:`VALVE_RUNS` (module-level, so a process pool can run it):
-    ``(tag, result or None, failure message or None)``."""
-    from usm_dyn.errors import UsmError
-    from usm_dyn.experiments.thesis_valve import ValveTask, thesis_valve
-
-    tag, controller, options, t_final, backend = case
-    options = dict(options)
-    task = ValveTask(fc_law=options.pop("fc_law", "rate"))
-    try:
-        return tag, thesis_valve(controller, task=task, t_final=t_final, backend=backend, **options), None
-    except UsmError as exc:  # an unstable case is a result too: keep the others
-        return tag, None, str(exc)
+            written.append(
+                plot_damping([("theta default", aidc), ("theta = 0.5", runs["aidc_theta05"])], out / "aidc_D.png")
+            )
+        if {"nrac", "nrac_theta0"} <= set(runs):
+            written.append(
+                plot_inputs(
+                    runs["nrac"],
+                    "NRAC, theta_hat(0) = 0",
+                    out / "nrac_inputs.png",
+                    aidc=aidc,
+                    extra=("NRAC, theta_hat(0) = [1, 2, 50, 2, 2]", runs["nrac_theta0"]),
+                )
+            )
+            written.append(
+                plot_theta_hat(
+                    [
+                        ("theta_hat(0) = 0", runs["nrac"], None),
+                        ("theta_hat(0) = [1,2,50,2,2]", runs["nrac_theta0"], None),
+                    ],
+                    "NRAC: bound estimates (thesis fig. 4.15)",
+                    out / "nrac_theta_hat.png",
+                )
+            )
+        rows = [run_metrics(tag, res) for tag, res in runs.items()]
+        log(markdown_table(rows))
+        return written + write_tables(rows, out, stem="comparison")
 
 
 #: The grid of the gain rule (spec §6): ``k_mu K_P`` and ``k_mu K_I`` of the
@@ -207,67 +239,78 @@ def fc_gain_rule(out_dir: str | Path, log: Callable[[str], None] = lambda m: Non
     return write_text_atomic(Path(out_dir) / "fc_gain_rule.md", "\n".join(lines) + "\n")
 
 
-def thesis_valve_report(
-    out_dir: str | Path,
-    t_final: float = 100.0,
-    log: Callable[[str], None] = lambda m: None,
-    jobs: int = 1,
-    backend: str = "numpy",
-) -> list[Path]:
-    """Run :data:`VALVE_RUNS`, save each run, write the figures of thesis
-    5.5-5.13, the stuck-valve figure, the force-gain rule (:func:`fc_gain_rule`)
-    and the summary table (with a row per failed run saying why).
+class ThesisValveReport(Report):
+    """Every case of thesis 5.5: the figures of thesis 5.5-5.13, the stuck valve, the force-gain rule, the table."""
 
-    Args:
-        out_dir: Output folder.
-        t_final: Duration of the runs without their own [s].
-        log: Progress messages.
-        jobs: Runs in parallel (processes); each run is single-threaded.
-        backend: ``"numpy"`` or ``"compiled"`` (the model as generated C).
+    scenario = "thesis-valve"
+    summary = (
+        "run AIDC alone, IC and FC, IC without the valve, IC and FC with a stuck valve, the thesis's "
+        "unprojected update, the printed force law and the modelled valve; write the runs, the figures of "
+        "thesis 5.5-5.13, the stuck-valve figure, the force-gain rule and the summary table"
+    )
 
-    Returns:
-        Every path written.
-    """
-    from concurrent.futures import ProcessPoolExecutor
+    #: (name, the options of ``usm simulate thesis-valve``, duration or None for
+    #: the report's): the runs of thesis 5.5 with the spec §6
+    #: defaults (rate-form FC, projected AIDC update, elastic lock), then the two
+    #: runs that show why those defaults: the thesis's unprojected update under IC
+    #: (its drift and oscillation) and the pose form (5.5) with the gains (5.8),
+    #: unstable on this valve: its oscillation grows from the moment command at
+    #: 10 s until the thrust is thousands of newtons and the solver crawls at
+    #: microsecond steps, so it runs to 10.5 s;
+    #: and IC and FC with the valve in AIDC's model (``adapt_valve``), the
+    #: alternative to the box that keeps the estimates true.
+    RUNS = (
+        ("aidc", RunOptions(controller="aidc"), None),
+        ("ic", RunOptions(controller="ic"), None),
+        ("fc", RunOptions(controller="fc"), None),
+        ("ic_no_valve", RunOptions(controller="ic", without_valve=True), None),
+        ("ic_stuck", RunOptions(controller="ic", stuck=True), None),
+        ("fc_stuck", RunOptions(controller="fc", stuck=True), None),
+        ("ic_unprojected", RunOptions(controller="ic", projection=False), None),
+        ("fc_position", RunOptions(controller="fc", fc_law="position"), 10.5),
+        ("ic_valve_model", RunOptions(controller="ic", adapt_valve=True), None),
+        ("fc_valve_model", RunOptions(controller="fc", adapt_valve=True), None),
+    )
 
-    from usm_dyn.experiments.figures.valve import plot_inputs_with_without, plot_stuck, plot_valve_run
-    from usm_dyn.experiments.metrics import valve_markdown, valve_metrics, write_valve_tables
-    from usm_dyn.storage import write_text_atomic
-
-    out = Path(out_dir)
-    cases = [(tag, c, options, t_final if t is None else min(t, t_final), backend) for tag, c, options, t in VALVE_RUNS]
-    results, failures, written = {}, {}, []
-    log(f"running {', '.join(c[0] for c in cases)} ({jobs} at a time) ...")
-    with ProcessPoolExecutor(max_workers=max(1, int(jobs))) as pool:
-        for tag, res, failure in pool.map(_valve_run, cases):
-            if res is None:
-                log(f"  {tag}: failed: {failure}")
-                failures[tag] = failure
-                continue
-            log(
-                f"  {tag}: {res.t[-1]:g} s in {res.meta['wall_time_s']:.1f} s wall, "
-                f"{res.meta['solver']['nfev']} evaluations"
+    def runs(self, t_final, backend, controllers):
+        if controllers is not None:
+            raise UsmError(
+                "--controllers applies to thesis-motion only; the valve report runs every case of thesis 5.5"
             )
-            results[tag] = res
-            written.append(res.save(out / f"{tag}.npz"))
-    for tag, res in results.items():
-        if tag != "ic_no_valve":
-            written += plot_valve_run(res, out, tag=tag)
-    if {"ic", "ic_no_valve"} <= set(results):
-        written.append(
-            plot_inputs_with_without(results["ic"], results["ic_no_valve"], out / "inputs_with_without_valve.png")
-        )
-    if {"ic_stuck", "fc_stuck"} <= set(results):
-        written.append(plot_stuck(results["ic_stuck"], results["fc_stuck"], out / "stuck_valve.png"))
-    written.append(fc_gain_rule(out, log))
-    rows = [valve_metrics(tag, res) for tag, res in results.items()]
-    log(valve_markdown(rows))
-    written += write_valve_tables(rows, out, stem="summary")
-    if failures:
-        text = "".join(f"- {tag}: {message}\n" for tag, message in failures.items())
-        written.append(write_text_atomic(out / "failed_runs.md", "# Runs that failed\n\n" + text))
-    return written
+        return [
+            NamedRun(
+                name,
+                self.scenario,
+                options.replace(t_final=t_final if t is None else min(t, t_final), backend=backend),
+                {"controller": options.controller},
+            )
+            for name, options, t in self.RUNS
+        ]
+
+    def write(self, out, runs, failures, log):
+        from usm_dyn.experiments.figures.valve import plot_inputs_with_without, plot_stuck, plot_valve_run
+        from usm_dyn.experiments.metrics import valve_markdown, valve_metrics, write_valve_tables
+        from usm_dyn.storage import write_text_atomic
+
+        written = []
+        for tag, res in runs.items():
+            if tag != "ic_no_valve":
+                written += plot_valve_run(res, out, tag=tag)
+        if {"ic", "ic_no_valve"} <= set(runs):
+            written.append(
+                plot_inputs_with_without(runs["ic"], runs["ic_no_valve"], out / "inputs_with_without_valve.png")
+            )
+        if {"ic_stuck", "fc_stuck"} <= set(runs):
+            written.append(plot_stuck(runs["ic_stuck"], runs["fc_stuck"], out / "stuck_valve.png"))
+        written.append(fc_gain_rule(out, log))
+        rows = [valve_metrics(tag, res) for tag, res in runs.items()]
+        log(valve_markdown(rows))
+        written += write_valve_tables(rows, out, stem="summary")
+        if failures:
+            text = "".join(f"- {tag}: {message}\n" for tag, message in failures.items())
+            written.append(write_text_atomic(out / "failed_runs.md", "# Runs that failed\n\n" + text))
+        return written
 
 
 #: The reports by scenario (``usm report SCENARIO``).
-REPORTS = {"thesis-motion": thesis_motion_report, "thesis-valve": thesis_valve_report}
+REPORTS: dict[str, Report] = {r.scenario: r for r in (ThesisMotionReport(), ThesisValveReport())}

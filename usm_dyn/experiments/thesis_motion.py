@@ -136,7 +136,8 @@ def thesis_motion(
             :class:`~usm_dyn.plant.model_error.ModelMismatch`); default none, as the thesis.
         gains: The controller's gains dataclass (e.g. :class:`~usm_dyn.controllers.motion.aidc.AIDCGains`),
             instead of the thesis's, or a mapping of fields that replace the thesis's
-            (:func:`thesis_gains`); ``theta0`` and ``projection`` are then the gains' own.
+            (:func:`thesis_gains`), with ``theta0`` and ``projection`` among them
+            (a dataclass holds its own).
         current: Constant water velocity in the inertial frame [m/s] (default
             none, as spec §5); the plant meets it, the controller's model does not know it.
         progress: Show a progress bar on a terminal.
@@ -145,11 +146,16 @@ def thesis_motion(
     plant, model = plant_and_model(load("thesis", theta=theta, backend=backend), model_error, current)
     if gains is None:
         ctrl = make_controller(controller, model, theta0, projection)
+    elif isinstance(gains, Mapping):
+        overrides = dict(gains)  # theta0 and projection are fields of the gains too
+        if theta0 is not None:
+            overrides["theta_hat0"] = tuple(theta0)
+        if projection is not None:
+            overrides["projection"] = projection
+        ctrl = motion_controller(controller)(model, thesis_gains(controller, overrides, model))
     elif theta0 is not None or projection is not None:
-        raise ParameterError("gains: give theta0 and projection in the gains, not beside them")
+        raise ParameterError("gains: give theta0 and projection in the gains dataclass, not beside it")
     else:
-        if isinstance(gains, Mapping):
-            gains = thesis_gains(controller, gains, model)
         ctrl = motion_controller(controller)(model, gains)
     loop = ClosedLoop(
         plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME), **(actuation or Actuation()).loop_options(plant)
@@ -204,8 +210,6 @@ class ThesisMotion(ClosedLoopScenario):
             size = len(motion_controller(controller).with_thesis_gains(load(self.variant)).initial_state())
             if len(options.theta0) != size:
                 raise UsmError(f"--theta0: expected {size} values for {controller}, got {len(options.theta0)}")
-        if options.gains and (options.theta0 is not None or options.projection):
-            raise UsmError("gains: give theta_hat0 and projection among the gains, not as --theta0 or --projection")
 
     def default_gains(self, controller: str):
         return thesis_gains(controller)

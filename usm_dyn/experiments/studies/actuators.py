@@ -8,13 +8,15 @@
   state: the largest real parts.
 - :data:`STUDY_RUNS`, :func:`study_table` and :func:`study_figures`: the
   thesis-motion runs of the four motion controllers on each actuation of
-  :data:`ACTUATIONS` (made by :mod:`usm_dyn.experiments.studies.study`), their table
-  and figures.
+  :data:`ACTUATIONS` (a :class:`~usm_dyn.experiments.sweep.definition.Batch`
+  run by the sweeps' runner, :func:`~usm_dyn.experiments.sweep.runner.run_batch`),
+  their table and figures.
 
 ``python -m usm_dyn.experiments.studies.actuators`` prints the first two
 tables; ``... runs DIR [--jobs K]`` makes the runs that are not in ``DIR``
-yet, and ``... table DIR [--figures FIGDIR]`` prints the table of what is
-there and draws the figures.
+yet (each watched by a wall-time budget: a run that diverges or runs out
+of time keeps what it got to), and ``... table DIR [--figures FIGDIR]``
+prints the table of what is there and draws the figures.
 """
 
 from __future__ import annotations
@@ -27,7 +29,9 @@ import numpy as np
 
 from usm_dyn.controllers.loop.actuation import Actuation
 from usm_dyn.controllers.loop.allocation import ThrustAllocation
-from usm_dyn.experiments.studies.study import BUDGET_S, StudyRun, load_run, run_study
+from usm_dyn.experiments.options import RunOptions
+from usm_dyn.experiments.sweep.definition import Batch, NamedRun
+from usm_dyn.experiments.sweep.runner import load_run, run_batch
 from usm_dyn.plant.actuators import Actuators
 from usm_dyn.plant.state import random_state
 
@@ -148,14 +152,27 @@ def t200_gains(n_joints: int = 8):
     )
 
 
-def _run(controller: str, projected: bool, actuation: str, t200: bool = False) -> StudyRun:
-    from usm_dyn.controllers.motion.aidc import DRAG_BOX
+#: Wall-time budget of one run of the study [s].
+BUDGET_S = 600.0
+
+
+def _run(controller: str, projected: bool, actuation: str, t200: bool = False) -> NamedRun:
     from usm_dyn.controllers.registry import motion_controller
 
     act = ACTUATIONS[actuation]
-    options = {"actuation": act, "projection": DRAG_BOX if projected else None}
-    if t200:
-        options = {"actuation": act, "gains": t200_gains()}
+    options = dict(
+        controller=controller,
+        t_final=IDEAL_T_FINAL if actuation == "ideal" else REALISTIC_T_FINAL,
+        backend="compiled",
+        actuators=act.actuators,
+        allocation=act.allocation,
+        control_rate=act.control_rate,
+        delay_samples=act.delay_samples or None,
+        projection=True if projected or t200 else None,
+    )
+    if t200:  # t200_gains as the fields it replaces (with the projection above)
+        gains = t200_gains()
+        options["gains"] = {"K_D": gains.K_D, "Lambda": gains.Lambda}
     # The T200's dead band makes the right-hand side discontinuous, and BDF
     # resolves every crossing of it: 25 s of AIDC's run in 10 min of wall
     # time. A sampled loop restarts the integrator at every sample, where an
@@ -165,13 +182,8 @@ def _run(controller: str, projected: bool, actuation: str, t200: bool = False) -
         options.update(method="RK23", fixed_step=REALISTIC_STEP)
     tag = controller + ("-t200gains" if t200 else "-unprojected" if controller == "aidc" and not projected else "")
     label = controller + (" (T200 gains)" if t200 else " (unprojected)" if tag != controller else "")
-    return StudyRun(
-        f"{tag}_{actuation}",
-        controller,
-        IDEAL_T_FINAL if actuation == "ideal" else REALISTIC_T_FINAL,
-        options,
-        label=label,
-        case=actuation,
+    return NamedRun(
+        f"{tag}_{actuation}", "thesis-motion", RunOptions(**options), {"controller": label, "case": actuation}
     )
 
 
@@ -179,32 +191,48 @@ def _run(controller: str, projected: bool, actuation: str, t200: bool = False) -
 #: thesis's unprojected update on the ideal and ``t200-qp`` actuators (what
 #: saturation does to it), and AIDC with :func:`t200_gains`; in the order the
 #: study needs them most.
-STUDY_RUNS = (
-    tuple(_run(c, p, "ideal") for c, p in CONTROLLERS)
-    + (_run("aidc", False, "ideal"),)
-    + tuple(_run("aidc", True, a, t200=True) for a in ("t200-qp", "t200-pinv", "t200-qp-100Hz-d1", "ideal"))
-    + tuple(_run(c, c == "aidc", a) for c in ("aidc", "sta") for a in ("t200-qp", "t200-pinv"))
-    + (_run("id", False, "t200-qp"), _run("nrac", False, "t200-qp"), _run("aidc", False, "t200-qp"))
-    + tuple(_run(c, p, "t200-qp-100Hz-d1") for c, p in CONTROLLERS)
-    + (_run("id", False, "t200-pinv"), _run("nrac", False, "t200-pinv"))
+STUDY = Batch(
+    "the actuator study (docs/actuators.md)",
+    (
+        tuple(_run(c, p, "ideal") for c, p in CONTROLLERS)
+        + (_run("aidc", False, "ideal"),)
+        + tuple(_run("aidc", True, a, t200=True) for a in ("t200-qp", "t200-pinv", "t200-qp-100Hz-d1", "ideal"))
+        + tuple(_run(c, c == "aidc", a) for c in ("aidc", "sta") for a in ("t200-qp", "t200-pinv"))
+        + (_run("id", False, "t200-qp"), _run("nrac", False, "t200-qp"), _run("aidc", False, "t200-qp"))
+        + tuple(_run(c, p, "t200-qp-100Hz-d1") for c, p in CONTROLLERS)
+        + (_run("id", False, "t200-pinv"), _run("nrac", False, "t200-pinv"))
+    ),
 )
 
 
 def study_rows(out_dir: str | Path) -> list[dict]:
-    """Per run of :data:`STUDY_RUNS` found in ``out_dir``: its metrics
+    """Per run of :data:`STUDY` found in ``out_dir``: its metrics
     (:func:`usm_dyn.experiments.metrics.run_metrics`, the final end-effector
     error against the target, the largest applied thrust), or where it failed."""
     from usm_dyn.experiments.metrics import run_metrics
     from usm_dyn.experiments.thesis_motion import THESIS_TARGET
 
     rows = []
-    for run in STUDY_RUNS:
-        row = {"name": run.name, "controller": run.label, "actuation": run.case, "t_final": run.t_final}
+    for run in STUDY.runs:
+        row = {
+            "name": run.name,
+            "controller": run.labels["controller"],
+            "actuation": run.labels["case"],
+            "t_final": run.options.t_final,
+        }
         saved = load_run(out_dir, run.name)
         if saved is None:
             continue
         if isinstance(saved, dict):
-            rows.append({**row, **saved})
+            rows.append(
+                {
+                    **row,
+                    "status": saved["status"],
+                    "error": saved["error"],
+                    "t_reached_s": saved["t_reached_s"],
+                    "wall_time_s": saved["wall_time_s"],
+                }
+            )
             continue
         m = run_metrics(run.name, saved)
         final = saved.signals["eta_ee"][-1] - np.asarray(THESIS_TARGET)
@@ -248,7 +276,7 @@ def study_table(rows: list[dict]) -> str:
     ]
     for r in rows:
         if r["status"] != "ok":
-            what = "diverged" if r["status"] == "failed" else "not done in the budget"
+            what = "not done in the budget" if "budget" in r["error"] else "diverged"
             lines.append(
                 f"| {r['controller']} | {r['actuation']} | {what} at t = {r['t_reached_s']:.2f} s | "
                 f"- | - | - | - | - | {r['wall_time_s']:.0f} |"
@@ -297,7 +325,7 @@ def main(argv=None) -> None:
     table.add_argument("--figures", default=None, help="draw the figures into this folder")
     args = parser.parse_args(argv)
     if args.command == "runs":
-        run_study(STUDY_RUNS, args.dir, jobs=args.jobs, only=tuple(args.only), budget_s=args.budget)
+        run_batch(STUDY, args.dir, jobs=args.jobs, only=tuple(args.only), budget_s=args.budget)
         return
     if args.command == "table":
         print(study_table(study_rows(args.dir)))

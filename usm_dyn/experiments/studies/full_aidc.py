@@ -3,7 +3,7 @@
 thesis-motion with spec §10's model error (``--model-error 0.3 --seed 0``)
 for ID, AIDC (drag only), aidc-full and NRAC, and AIDC and aidc-full with
 ``--model-error 0`` (the payload alone), on the compiled backend
-(:mod:`usm_dyn.experiments.studies.study` makes and keeps the runs).
+(a :class:`~usm_dyn.experiments.sweep.definition.Batch` that the sweeps' runner makes and keeps).
 
 ``python -m usm_dyn.experiments.studies.full_aidc runs DIR [--jobs K]`` makes the
 runs missing from ``DIR``; ``... table DIR`` prints the tables.
@@ -15,7 +15,9 @@ import argparse
 
 import numpy as np
 
-from usm_dyn.experiments.studies.study import BUDGET_S, StudyRun, load_run, run_study
+from usm_dyn.experiments.options import RunOptions
+from usm_dyn.experiments.sweep.definition import Batch, NamedRun
+from usm_dyn.experiments.sweep.runner import load_run, run_batch
 from usm_dyn.plant.model_error import ModelMismatch
 
 #: Duration of the runs [s] (spec §5's scenario).
@@ -24,25 +26,35 @@ T_FINAL = 100.0
 T_AFTER = 40.0
 
 
-def _run(controller: str, error: float | None) -> StudyRun:
+#: Wall-time budget of one run of the study [s].
+BUDGET_S = 600.0
+
+
+def _run(controller: str, error: float | None) -> NamedRun:
+    options = RunOptions(
+        controller=controller, t_final=T_FINAL, backend="compiled", model_error=error, seed=None if error is None else 0
+    )
     if error is None:
-        return StudyRun(
-            f"{controller}_exact", controller, T_FINAL, {}, label=controller, case="exact model (no payload)"
+        return NamedRun(
+            f"{controller}_exact",
+            "thesis-motion",
+            options,
+            {"controller": controller, "case": "exact model (no payload)"},
         )
-    return StudyRun(
+    return NamedRun(
         f"{controller}_e{error:g}",
-        controller,
-        T_FINAL,
-        {"model_error": ModelMismatch(error, seed=0)},
-        label=controller,
-        case=f"model error {error:g}, seed 0",
+        "thesis-motion",
+        options,
+        {"controller": controller, "case": f"model error {error:g}, seed 0"},
     )
 
 
 #: The study's runs, in order: spec §10's error at 0.3 and at 0 (the payload
 #: alone), and the exact model of the thesis.
-STUDY_RUNS = tuple(_run(c, 0.3) for c in ("aidc-full", "aidc", "id", "nrac")) + tuple(
-    _run(c, e) for e in (0.0, None) for c in ("aidc-full", "aidc")
+STUDY = Batch(
+    "the complete AIDC on a wrong model (docs/full-aidc.md)",
+    tuple(_run(c, 0.3) for c in ("aidc-full", "aidc", "id", "nrac"))
+    + tuple(_run(c, e) for e in (0.0, None) for c in ("aidc-full", "aidc")),
 )
 
 
@@ -110,19 +122,20 @@ def study_table(out_dir) -> str:
         "max / RMS \\|u_T\\| [N] | max / RMS \\|u_J\\| [N m] | energy [J] | wall [s] |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for run in STUDY_RUNS:
+    for run in STUDY.runs:
+        label, case = run.labels["controller"], run.labels["case"]
         saved = load_run(out_dir, run.name)
         if saved is None:
             continue
         if isinstance(saved, dict):
             rows.append(
-                f"| {run.label} | {run.case} | {saved['status']} at t = {saved['t_reached_s']:.2f} s | - | - "
+                f"| {label} | {case} | {saved['status']} at t = {saved['t_reached_s']:.2f} s | - | - "
                 f"| - | - | - | {saved['wall_time_s']:.0f} |"
             )
             continue
         m = run_metrics(saved)
         rows.append(
-            f"| {run.label} | {run.case} | {m['rms_position_error_m']:.2e} | {m['max_position_error_m']:.2e} "
+            f"| {label} | {case} | {m['rms_position_error_m']:.2e} | {m['max_position_error_m']:.2e} "
             f"| {m['rms_orientation_error_rad']:.2e} | {m['max_abs_u_T_N']:.3g} / {m['rms_u_T_N']:.3g} | "
             f"{m['max_abs_u_J_Nm']:.3g} / {m['rms_u_J_Nm']:.3g} | {m['energy_J']:.4g} | "
             f"{m['wall_time_s']:.1f} |"
@@ -145,7 +158,7 @@ def main(argv=None) -> None:
     table.add_argument("dir")
     args = parser.parse_args(argv)
     if args.command == "runs":
-        run_study(STUDY_RUNS, args.dir, jobs=args.jobs, budget_s=args.budget)
+        run_batch(STUDY, args.dir, jobs=args.jobs, budget_s=args.budget)
     else:
         print(study_table(args.dir))
 

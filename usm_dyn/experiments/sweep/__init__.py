@@ -21,13 +21,17 @@ Example::
 Layer: part of experiments; it may import every layer but the CLI.
 """
 
-from usm_dyn.experiments.sweep.definition import Sample, SweepDefinition, sample_id
+from usm_dyn.experiments.sweep.definition import Batch, NamedRun, Sample, SweepDefinition, sample_id
 from usm_dyn.experiments.sweep.engines import DaskEngine, Engine, LocalEngine, SchedulerEngine, SerialEngine
-from usm_dyn.experiments.sweep.runner import SweepResult, run_sweep
+from usm_dyn.experiments.sweep.runner import SweepResult, load_run, run_batch, run_sweep
 from usm_dyn.experiments.sweep.table import read_table
 from usm_dyn.experiments.sweep.vary import PARAMETERS, Vary, VaryError, parse_vary
 
 __all__ = [
+    "Batch",
+    "NamedRun",
+    "load_run",
+    "run_batch",
     "PARAMETERS",
     "DaskEngine",
     "Engine",

@@ -36,7 +36,10 @@ class Sample:
         sample_id: Hash of ``scenario`` and ``options``.
         scenario: The scenario it runs.
         options: Its :class:`~usm_dyn.experiments.options.RunOptions`, as JSON-ready values.
-        columns: The varied values by table column (a factor for ``scale:``).
+        columns: The varied values by table column (a factor for ``scale:``),
+            or a named run's labels.
+        name: The stem of its files (``runs/<name>.npz``): a named run's
+            name, else ``<index>-<sample_id>``.
     """
 
     index: int
@@ -44,6 +47,11 @@ class Sample:
     scenario: str
     options: dict
     columns: dict
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            object.__setattr__(self, "name", f"{self.index:06d}-{self.sample_id}")
 
     def run_options(self) -> RunOptions:
         return RunOptions.from_mapping(self.options)
@@ -215,3 +223,78 @@ def _plain(value):
     if isinstance(value, np.generic):
         return value.item()
     return value
+
+
+@dataclass(frozen=True)
+class NamedRun:
+    """One run of a :class:`Batch`.
+
+    Attributes:
+        name: Its name, the stem of its files (letters, digits, ``-``, ``_``, ``.``).
+        scenario: The scenario it runs.
+        options: Its options.
+        labels: How the batch's tables name it (columns of its row, e.g. ``case``).
+    """
+
+    name: str
+    scenario: str
+    options: RunOptions = field(default_factory=RunOptions)
+    labels: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        import re
+
+        if not isinstance(self.name, str) or not re.fullmatch(r"[A-Za-z0-9._-]+", self.name):
+            raise ParameterError(f"run name: expected letters, digits, '-', '_' or '.', got {self.name!r}")
+        if not isinstance(self.options, RunOptions):
+            raise ParameterError(f"run {self.name}: options: expected RunOptions, got {type(self.options).__name__}")
+
+
+@dataclass(frozen=True)
+class Batch:
+    """Named runs of one scenario, as a sweep runs them: a report's cases, a study's runs.
+
+    Attributes:
+        title: What the batch is (``sweep.json`` stores it).
+        runs: The runs, in order (distinct names).
+    """
+
+    title: str
+    runs: tuple[NamedRun, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "runs", tuple(self.runs))
+        names = [r.name for r in self.runs]
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        if repeated:
+            raise ParameterError(f"batch {self.title!r}: runs named twice: {repeated}")
+        scenarios = {r.scenario for r in self.runs}
+        if len(scenarios) != 1:
+            raise ParameterError(f"batch {self.title!r}: expected the runs of one scenario, got {sorted(scenarios)}")
+        metric_names(self.scenario)  # a scenario without a summary table cannot be run as a batch
+
+    @property
+    def scenario(self) -> str:
+        return self.runs[0].scenario
+
+    def size(self) -> int:
+        return len(self.runs)
+
+    def to_dict(self) -> dict:
+        """The batch as JSON (``sweep.json``): what ``--resume`` must match."""
+        return {
+            "batch": self.title,
+            "scenario": self.scenario,
+            "runs": [{"name": r.name, "options": r.options.to_dict(), "labels": r.labels} for r in self.runs],
+        }
+
+    def draw(self) -> list[Sample]:
+        """Its samples, in order; each run's options are checked against its scenario first."""
+        out = []
+        for run in self.runs:
+            check_run(run.scenario, run.options)
+            options = run.options.to_dict()
+            out.append(
+                Sample(len(out), sample_id(run.scenario, options), run.scenario, options, dict(run.labels), run.name)
+            )
+        return out

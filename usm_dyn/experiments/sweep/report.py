@@ -40,8 +40,42 @@ def _design(definition: dict) -> str:
     return f"{points} grid points" + (f" x {draws} random draws each" if definition["samples"] else "")
 
 
+def _batch_markdown(definition: dict, rows: list[dict], engine: str, wall_time_s: float) -> str:
+    """The ``summary.md`` of a batch of named runs: a row per run."""
+    scenario = definition["scenario"]
+    metrics = get_scenario(scenario).main_metrics
+    names = [r["name"] for r in definition["runs"]]
+    by_name = {names[r["sample"]]: r for r in rows}
+    ok = sum(r.get("status") == STATUS_OK for r in rows)
+    lines = [
+        f"# {definition['batch']} ({scenario})",
+        "",
+        f"- runs: {len(rows)} of {len(names)} ({ok} ok, {len(rows) - ok} failed)",
+        f"- engine: {engine}; wall time of the last call {wall_time_s:.1f} s; the runs' own wall times sum to "
+        f"{_values(rows, 'sample_wall_time_s', ok_only=False).sum():.1f} s",
+        "",
+        "| run | status | reached [s] | " + " | ".join(metrics) + " |",
+        "|---|---|---|" + "---|" * len(metrics),
+    ]
+    for name in names:
+        r = by_name.get(name)
+        if r is None:
+            lines.append(f"| {name} | not run | | " + " | " * len(metrics))
+            continue
+        cells = [f"{r[m]:.4g}" if isinstance(r.get(m), (int, float)) and math.isfinite(r[m]) else "-" for m in metrics]
+        lines.append(
+            f"| {name} | {r['status']} | {r.get('t_reached_s', float('nan')):.4g} | " + " | ".join(cells) + " |"
+        )
+    failed = [(n, by_name[n]) for n in names if n in by_name and by_name[n].get("status") != STATUS_OK]
+    if failed:
+        lines += ["", "## Failed runs", ""] + [f"- {n}: {r.get('error') or 'no message'}" for n, r in failed]
+    return "\n".join(lines) + "\n"
+
+
 def summary_markdown(definition: dict, rows: list[dict], varied: list[str], engine: str, wall_time_s: float) -> str:
     """The text of ``summary.md``."""
+    if "batch" in definition:
+        return _batch_markdown(definition, rows, engine, wall_time_s)
     scenario = definition["scenario"]
     ok = [r for r in rows if r.get("status") == STATUS_OK]
     failed = [r for r in rows if r.get("status") != STATUS_OK]
@@ -101,7 +135,7 @@ def write_report(
     """Write ``summary.md`` and the figures; return their paths."""
     out_dir = Path(out_dir)
     paths = [write_text_atomic(out_dir / "summary.md", summary_markdown(definition, rows, varied, engine, wall_time_s))]
-    if any(r.get("status") == STATUS_OK for r in rows):
+    if "batch" not in definition and any(r.get("status") == STATUS_OK for r in rows):
         paths += _figures(out_dir, definition["scenario"], rows, varied)
     return paths
 

@@ -1,8 +1,12 @@
-"""Run a sweep into a folder: draw, run what is missing, keep every row.
+"""Run a sweep, or a batch of named runs, into a folder: draw, run what is missing, keep every row.
 
+The one batch runner: ``usm sweep`` runs a :class:`~usm_dyn.experiments.sweep.definition.SweepDefinition`,
+the reports and the studies a :class:`~usm_dyn.experiments.sweep.definition.Batch`.
 The folder holds ``sweep.json`` (the definition), ``rows.jsonl`` (the rows
 as they came), ``results.parquet`` (the table), ``summary.md``, the figures,
-and with ``keep_runs`` ``runs/<sample>-<id>.npz``.
+and with ``keep_runs`` ``runs/<name>.npz`` (a drawn sample's name is
+``<sample>-<id>``); a failed run watched by a budget leaves
+``runs/<name>.partial.npz``.
 """
 
 from __future__ import annotations
@@ -14,10 +18,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from usm_dyn.errors import UsmError
-from usm_dyn.experiments.sweep.definition import SweepDefinition
-from usm_dyn.experiments.sweep.engines import Engine, LocalEngine
+from usm_dyn.experiments.sweep.definition import Batch, SweepDefinition
+from usm_dyn.experiments.sweep.engines import Engine, LocalEngine, SerialEngine
 from usm_dyn.experiments.sweep.report import write_report
-from usm_dyn.experiments.sweep.table import DEFINITION, JOURNAL, RUNS, ResultsTable
+from usm_dyn.experiments.sweep.table import DEFINITION, JOURNAL, RUNS, TABLE, ResultsTable
 from usm_dyn.experiments.sweep.task import STATUS_OK, SampleTask
 from usm_dyn.storage import check_output_dir, write_atomic, write_text_atomic
 
@@ -57,12 +61,14 @@ class SweepResult:
 
 
 def run_sweep(
-    definition: SweepDefinition,
+    definition: SweepDefinition | Batch,
     out_dir,
     *,
     engine: Engine | None = None,
     resume: bool = False,
     keep_runs: bool = False,
+    budget_s: float | None = None,
+    only: tuple[str, ...] = (),
     progress: bool = True,
     stream=None,
 ) -> SweepResult:
@@ -77,6 +83,10 @@ def run_sweep(
             and closed here; one the caller started (``with engine:``) stays up.
         resume: Run only the samples missing from the folder's table.
         keep_runs: Also write each run's ``.npz`` under ``runs/``.
+        budget_s: Wall-time budget of each sample [s] (None: none); a sample
+            past it fails, and a failed sample keeps what it got to (see
+            :mod:`usm_dyn.experiments.sweep.task`).
+        only: Run only the samples of these names (a batch's), the others stay missing.
         progress: Show a progress bar (on a terminal only).
         stream: Where the bar is drawn (default standard error).
 
@@ -96,21 +106,27 @@ def run_sweep(
         raise UsmError(
             f"--resume {out}: rows {stale[:5]} do not match this sweep's samples; the folder holds another sweep"
         )
-    todo = [SampleTask(s, keep_runs) for s in samples if s.index not in done]
+    if budget_s is not None and not (isinstance(budget_s, (int, float)) and budget_s > 0):
+        raise UsmError(f"budget: expected a wall time > 0 [s], got {budget_s!r}")
+    unknown = sorted(set(only) - {s.name for s in samples})
+    if unknown:
+        raise UsmError(f"only: no runs named {unknown} in this batch")
+    todo = [SampleTask(s, keep_runs, budget_s) for s in samples if s.index not in done and (not only or s.name in only)]
+    names = {s.index: s.name for s in samples}
     engine = engine or LocalEngine()
     n_ran, run_time = 0, 0.0
-    varied = list(dict.fromkeys(c for s in samples for c in s.columns))
+    varied = [] if isinstance(definition, Batch) else list(dict.fromkeys(c for s in samples for c in s.columns))
     try:
         if todo:
             with engine, _Progress(len(todo), len(samples) - len(todo), progress, stream) as bar:
                 begin = time.perf_counter()
                 for row in engine.rows(todo):
-                    run = row.pop("_run", None)
-                    if run is not None:
-                        write_atomic(
-                            out / RUNS / f"{row['sample']:06d}-{row['sample_id']}.npz",
-                            lambda fh, data=run: fh.write(data),
-                        )
+                    for key, suffix in (("_run", ".npz"), ("_partial", ".partial.npz")):
+                        data = row.pop(key, None)
+                        if data is not None:
+                            write_atomic(
+                                out / RUNS / f"{names[row['sample']]}{suffix}", lambda fh, data=data: fh.write(data)
+                            )
                     table.add(row)
                     n_ran += 1
                     bar.update(row, min(engine.running(), len(todo) - n_ran))
@@ -189,3 +205,72 @@ class _Progress:
 
     def __exit__(self, *exc):
         self._bar.close()
+
+
+def run_batch(
+    batch: Batch,
+    out_dir,
+    *,
+    jobs: int = 1,
+    budget_s: float | None = None,
+    only: tuple[str, ...] = (),
+    progress: bool = True,
+) -> SweepResult:
+    """Run a :class:`~usm_dyn.experiments.sweep.definition.Batch` (a report's
+    or a study's runs) into ``out_dir``, keeping every run: the runs missing
+    from the folder only, when it holds this batch already.
+
+    Args:
+        batch: The named runs.
+        out_dir: The batch's folder.
+        jobs: Runs at once: 1 in this process, more on a local Dask cluster of that many workers.
+        budget_s: Wall-time budget of each run [s] (None: none).
+        only: Run only these names.
+        progress: Show a progress bar (on a terminal only).
+    """
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise UsmError(f"jobs: expected an integer >= 1, got {jobs!r}")
+    out = Path(out_dir)
+    engine = SerialEngine() if jobs == 1 else LocalEngine(jobs)
+    return run_sweep(
+        batch,
+        out,
+        engine=engine,
+        resume=(out / DEFINITION).is_file(),
+        keep_runs=True,
+        budget_s=budget_s,
+        only=only,
+        progress=progress,
+    )
+
+
+def load_run(out_dir, name: str):
+    """The run ``name`` of the batch in ``out_dir``: its
+    :class:`~usm_dyn.simulation.result.SimulationResult`; or, where it failed,
+    its row (``status``, ``error``, ``t_reached_s``, ``wall_time_s`` and, when
+    it was watched by a budget, ``partial``: the samples it got to, by name);
+    or None when it has not run."""
+    from usm_dyn.experiments.sweep.table import read_table
+    from usm_dyn.simulation.result import load_result
+
+    out = Path(out_dir)
+    if (out / RUNS / f"{name}.npz").is_file():
+        return load_result(out / RUNS / f"{name}.npz")
+    try:
+        names = [r["name"] for r in json.loads((out / DEFINITION).read_text())["runs"]]
+    except (OSError, ValueError, KeyError):
+        return None
+    if name not in names or not (out / TABLE).is_file():
+        return None
+    rows = {r["sample"]: r for r in read_table(out)}
+    row = rows.get(names.index(name))
+    if row is None:
+        return None
+    record = {**row, "wall_time_s": row.get("sample_wall_time_s")}
+    partial = out / RUNS / f"{name}.partial.npz"
+    if partial.is_file():
+        import numpy as np
+
+        with np.load(partial) as data:
+            record["partial"] = {k: data[k] for k in data.files}
+    return record
