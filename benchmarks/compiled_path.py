@@ -154,7 +154,7 @@ def function_section(number: int) -> list[dict]:
             z = loop.initial_state(state_with_ee_at(usm, thesis_initial_joints(usm)))
             z = z + 1e-3 * np.random.default_rng(5).normal(size=z.size)
             r = np.array(THESIS_TARGET)
-            constants = loop._compiled._constants
+            constants = loop.compile()._constants
             for part in ("_rhs", "_signals"):
                 fn = lib.function(loop_name + part)
                 args = [z, r, *constants]

@@ -38,7 +38,7 @@ from pathlib import Path
 import casadi as ca
 import pinocchio as pin
 
-from usm_dyn.codegen.compiler.cache import BuiltLibrary, cflags, compile_shared, ensure_library
+from usm_dyn.codegen.compiler.cache import BuiltLibrary, cflags, compile_shared, ensure_library, valid_entry
 from usm_dyn.codegen.compiler.toolchain import cache_root
 from usm_dyn.codegen.generators.groups import GROUPS, build_functions, generator_sources, group_name, prefix_of
 from usm_dyn.errors import CodegenError
@@ -209,6 +209,12 @@ class Generator:
         """The casadi Functions of ``usm``'s ``group``, by short name (no compiler needed)."""
         prefix = prefix_of(usm)
         return {f.name()[len(prefix) :]: f for f in build_functions(usm, GROUPS[group_name(group)])}
+
+    def built(self, usm: UsmModel, cache_dir, group: str) -> bool:
+        """Whether ``usm``'s ``group`` is in the cache already (no build needed)."""
+        root = Path(cache_dir) if cache_dir is not None else cache_root()
+        key = cache_key(usm, group)
+        return valid_entry(root / key, key) is not None
 
     def library(self, usm: UsmModel, cache_dir, group: str):
         """The compiled :class:`~usm_dyn.codegen.compiler.binding.Library` of ``usm``'s ``group``."""

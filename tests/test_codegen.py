@@ -27,6 +27,7 @@ from usm_dyn.controllers.loop.closed_loop import ClosedLoop
 from usm_dyn.controllers.loop.reference import StepReference
 from usm_dyn.experiments import c_example as reference
 from usm_dyn.experiments.thesis_motion import THESIS_TARGET, make_controller
+from usm_dyn.plant.contact import Valve
 from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
 from usm_dyn.simulation.observers import RunObserver
 
@@ -385,18 +386,21 @@ def test_generated_sources_are_reproducible_and_documented(tmp_path):
     assert phi["outputs"] == [{"name": "phi", "rows": usm.nv, "cols": 4}]
 
 
-def _same_at_perturbed_states(num, comp, z0, times, scale, seed):
+def _same_at_perturbed_states(num, comp, z0, times, scale, seed, contact_state=None):
     """The compiled loop's right-hand side and signals equal the numpy loop's
-    (1e-9) at ``z0`` perturbed by ``scale`` normal noise, at each time."""
+    (1e-9) at ``z0`` perturbed by ``scale`` normal noise, at each time (with
+    what a run latched, ``contact_state``)."""
     rng = np.random.default_rng(seed)
     L = num.plant.layout
+    num_run, comp_run = num.new_run(contact_state), comp.new_run(contact_state)
+    assert num_run.compiled is None and comp_run.compiled is not None
     for t in times:
         z = z0 + scale * rng.standard_normal(z0.size)
         z[L.p] /= np.linalg.norm(z[L.p])
-        z_dot, _, expected = num.evaluate(t, z)
-        expected.update(num.signals(t, z))
-        close(comp.rhs(t, z), z_dot, 1e-9)
-        got = comp.signals(t, z)
+        z_dot, _, expected = num.evaluate(t, z, contact_state=contact_state)
+        expected.update(num_run.signals(t, z))
+        close(comp_run.rhs(t, z), z_dot, 1e-9)
+        got = comp_run.signals(t, z)
         assert sorted(got) == sorted(expected)
         for key in expected:
             close(got[key], expected[key], 1e-9)
@@ -514,11 +518,10 @@ def test_compiled_interaction_loop_matches_numpy(outer):
     loops = _interaction_pair(make_outer, stuck, reference)
     num, comp = loops["numpy"], loops["compiled"]
     assert comp.compiled and not num.compiled
-    assert comp._compiled.name == ("aidc_valve_wall_loop" if outer is None else f"aidc_{outer}_valve_wall_loop")
+    assert comp.compile().name == ("aidc_valve_wall_loop" if outer is None else f"aidc_{outer}_valve_wall_loop")
     x0 = state_with_ee_at(num.plant, thesis_initial_joints(num.plant))
-    for loop in loops.values():
-        loop.contact.term("valve").lock_at(0.05)
-    _same_at_perturbed_states(num, comp, num.initial_state(x0), (0.03, 0.1, 0.25), 0.02, seed=5)
+    locked = {"valve": Valve.locked_at(0.05), "wall": {}}
+    _same_at_perturbed_states(num, comp, num.initial_state(x0), (0.03, 0.1, 0.25), 0.02, seed=5, contact_state=locked)
     if outer == "ic":
         a = comp.run(x0, 0.4, method="CVODES", rtol=1e-9, atol=1e-11, dt_out=0.05)
         b = num.run(x0, 0.4, method="BDF", rtol=1e-9, atol=1e-11, dt_out=0.05)
@@ -624,7 +627,7 @@ def test_fixed_step_rk23_in_casadi_is_scipys_scheme():
     plant = usm_dyn.load("thesis", backend="compiled")
     loop = ClosedLoop(plant, make_controller("aidc", plant), StepReference(THESIS_TARGET, 0.5))
     z0 = loop.initial_state(state_with_ee_at(plant, thesis_initial_joints(plant)))
-    ode = (loop._compiled.ode_function(), loop.reference)
+    ode = (loop.compile().ode_function(), loop.reference)
     common = dict(rtol=1e-6, atol=1e-8, max_step=np.inf, dt_out=0.1, breakpoints=loop.breakpoints, fixed_step=1e-3)
     t_s, Z_s, nfev_s, _ = integrate(loop.rhs, z0, 1.0, "RK23", **common)
     t_n, Z_n, nfev_n, _ = integrate(loop.rhs, z0, 1.0, "RK23", ode=ode, **common)

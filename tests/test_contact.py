@@ -162,19 +162,19 @@ def test_stuck_valve_locks_elastically_at_the_angle_it_had_when_it_stuck():
         R = Rotation.from_rotvec([roll, 0.0, 0.0]).as_matrix()
         return EndEffectorMotion(np.zeros(3), R, np.array([0, 0, 0, rate, 0.5, 0.5]))
 
-    valve.on_breakpoint(0.0, at(0.1))  # not stuck yet: nothing latched
-    assert valve.lock_angle is None
-    np.testing.assert_allclose(valve.wrench(29.999, at(0.3, 0.01)), [0, 0, 0, 4.5, 0, 0])
-    valve.on_breakpoint(30.0, at(0.3))
-    assert valve.lock_angle == pytest.approx(0.3)
+    state = {}  # a run's: the valve itself never changes
+    valve.on_breakpoint(0.0, at(0.1), state)  # not stuck yet: nothing latched
+    assert Valve.lock_angle(state) is None
+    np.testing.assert_allclose(valve.wrench(29.999, at(0.3, 0.01), state), [0, 0, 0, 4.5, 0, 0])
+    valve.on_breakpoint(30.0, at(0.3), state)
+    assert Valve.lock_angle(state) == pytest.approx(0.3)
     # at rest, the lock alone: 1000 N m/rad times the turn past the lock angle
-    np.testing.assert_allclose(valve.wrench(50.0, at(0.302)), [0, 0, 0, 2.0, 0, 0], atol=1e-9)
-    np.testing.assert_allclose(valve.wrench(50.0, at(0.297, 0.01)), [0, 0, 0, 4.5 - 3.0, 0, 0], atol=1e-9)
-    valve.on_breakpoint(60.0, at(0.5))  # latched once
-    assert valve.lock_angle == pytest.approx(0.3)
-    valve.reset()
+    np.testing.assert_allclose(valve.wrench(50.0, at(0.302), state), [0, 0, 0, 2.0, 0, 0], atol=1e-9)
+    np.testing.assert_allclose(valve.wrench(50.0, at(0.297, 0.01), state), [0, 0, 0, 4.5 - 3.0, 0, 0], atol=1e-9)
+    valve.on_breakpoint(60.0, at(0.5), state)  # latched once
+    assert Valve.lock_angle(state) == pytest.approx(0.3)
     with pytest.raises(UsmError, match="never latched"):
-        valve.wrench(31.0, at(0.3))
+        valve.wrench(31.0, at(0.3), {})  # another run's state: nothing latched there
 
 
 def test_a_stuck_valve_run_latches_the_lock_angle_at_the_stuck_time():
@@ -184,16 +184,15 @@ def test_a_stuck_valve_run_latches_the_lock_angle_at_the_stuck_time():
 
     loop, x0 = valve_loop("ic", task=ValveTask(ramp_start=0.0, ramp_end=1.0, stuck_time=0.5), stuck=True)
     run = loop.run(x0, 1.0, method="BDF", rtol=1e-6, atol=1e-8, dt_out=0.002)
-    valve = loop.contact.term("valve")
     angle = run.signals["valve_angle"]
-    np.testing.assert_allclose(valve.lock_angle, angle[np.argmin(np.abs(run.t - 0.5))], atol=1e-12)
-    assert run.meta["contact"][0]["lock_angle"] == pytest.approx(valve.lock_angle)
+    lock_angle = run.meta["contact"][0]["lock_angle"]
+    np.testing.assert_allclose(lock_angle, angle[np.argmin(np.abs(run.t - 0.5))], atol=1e-12)
     # the recorded moment less its inertial and viscous parts (w from the
     # end-effector's twist, w_dot by differences) is the lock's
     w = np.array([EndEffectorMotion.of(loop.plant, x).twist_world[3] for x in run.x])
     lock = run.signals["h_ee"][:, 3] - 3.0 * np.gradient(w, run.t) - 450.0 * w
     late = (run.t > 0.6) & (run.t < 0.99)
-    expected = 1000.0 * (angle[late] - valve.lock_angle)
+    expected = 1000.0 * (angle[late] - lock_angle)
     assert np.abs(expected).max() > 1e-3  # the lock is loaded
     np.testing.assert_allclose(lock[late], expected, atol=0.02 * np.abs(expected).max())
     np.testing.assert_allclose(lock[(run.t > 0.01) & (run.t < 0.49)], 0.0, atol=0.02 * np.abs(expected).max())

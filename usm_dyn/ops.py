@@ -82,6 +82,11 @@ class Ops:
         return np.zeros(0)
 
     @staticmethod
+    def zeros(n: int):
+        """A vector of ``n`` zeros."""
+        return np.zeros(n)
+
+    @staticmethod
     def rotation(p):
         """Rotation (base -> inertial) of a scalar-first quaternion, normalised first."""
         w, x, y, z = p / np.linalg.norm(p)

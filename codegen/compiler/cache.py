@@ -69,7 +69,7 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _valid_entry(entry: Path, key: str) -> dict | None:
+def valid_entry(entry: Path, key: str) -> dict | None:
     """The manifest of a complete, unaltered cache entry, else None.
 
     An entry is trusted only if its checksums file matches the manifest and the
@@ -137,13 +137,13 @@ def ensure_library(root: Path, key: str, build_into: Callable[[Path], None]) -> 
     rebuilt.
     """
     entry = root / key
-    manifest = _valid_entry(entry, key) if entry.exists() else None
+    manifest = valid_entry(entry, key) if entry.exists() else None
     if manifest is not None:  # the usual case: no lock needed to read a finished entry
         return BuiltLibrary(entry / "libusm.so", manifest)
     compiler()  # fail early, before anything is written to the cache
     with _entry_lock(root, key):
         if entry.exists():
-            manifest = _valid_entry(entry, key)
+            manifest = valid_entry(entry, key)
             if manifest is not None:  # another process built it while this one waited
                 return BuiltLibrary(entry / "libusm.so", manifest)
             # Corrupt: move it out of the way atomically, then build a fresh one.
@@ -154,7 +154,7 @@ def ensure_library(root: Path, key: str, build_into: Callable[[Path], None]) -> 
                 pass
             shutil.rmtree(aside, ignore_errors=True)
         _build_entry(root, key, build_into)
-        manifest = _valid_entry(entry, key)
+        manifest = valid_entry(entry, key)
     if manifest is None:
         raise CodegenError(f"codegen cache entry {entry} is still incomplete after a rebuild")
     return BuiltLibrary(entry / "libusm.so", manifest, built=True)

@@ -19,7 +19,7 @@ from pathlib import Path
 import casadi as ca
 
 from usm_dyn.codegen.generators.symbolic import SymbolicUsm
-from usm_dyn.controllers.loop.closed_loop import compose_loop_name
+from usm_dyn.controllers.loop.compiled import compose_loop_name
 from usm_dyn.controllers.registry import CONTACTS, GENERATED_LOOPS, MOTION_CONTROLLERS, OUTER_LOOPS
 from usm_dyn.errors import CodegenError
 from usm_dyn.plant.model import UsmModel
@@ -138,7 +138,7 @@ LOOPS: dict[str, str] = GENERATED_LOOPS
 #: The generated interaction loops (thesis ch. 5): every motion loop inside
 #: every outer loop (or none), on spec §6's valve and wall or in free motion,
 #: by name -> ``(motion loop, outer loop key or None, contact key)``
-#: (:func:`usm_dyn.codegen.generators.closed_loop.compose_loop_name`). Built on first use only.
+#: (:func:`usm_dyn.controllers.loop.compiled.compose_loop_name`). Built on first use only.
 INTERACTION_LOOPS: dict[str, tuple[str, str | None, str]] = {
     compose_loop_name(loop, outer, contact): (loop, outer, contact)
     for loop in LOOPS

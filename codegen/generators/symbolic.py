@@ -94,6 +94,10 @@ class CasadiOps(Ops):
         return ca.SX(0, 1)
 
     @staticmethod
+    def zeros(n: int):
+        return ca.SX.zeros(n)
+
+    @staticmethod
     def rotation(p):
         return quaternion_rotation(p)
 

@@ -13,16 +13,19 @@ from __future__ import annotations
 import numpy as np
 
 
-def closed_loop_jacobian(loop, t: float, z: np.ndarray, rel_step: float = 1e-7) -> np.ndarray:
-    """``d z_dot / d z`` of ``loop`` at time ``t`` [s] and state ``z``, by central differences."""
+def closed_loop_jacobian(loop, t: float, z: np.ndarray, rel_step: float = 1e-7, run=None) -> np.ndarray:
+    """``d z_dot / d z`` of ``loop`` at time ``t`` [s] and state ``z``, by central
+    differences, with what ``run`` latched (a :class:`~usm_dyn.controllers.loop.closed_loop.LoopRun`;
+    default a new one)."""
     z = np.asarray(z, dtype=float)
+    run = run if run is not None else loop.new_run()
     J = np.empty((z.size, z.size))
     for j in range(z.size):
         h = rel_step * max(1.0, abs(z[j]))
         zp, zm = z.copy(), z.copy()
         zp[j] += h
         zm[j] -= h
-        J[:, j] = (loop.rhs(t, zp) - loop.rhs(t, zm)) / (2 * h)
+        J[:, j] = (run.rhs(t, zp) - run.rhs(t, zm)) / (2 * h)
     return J
 
 
@@ -35,8 +38,7 @@ def eigenvalues_at_rest(loop, x0: np.ndarray, t: float) -> np.ndarray:
     angle), as at a breakpoint of a run.
     """
     z = loop.initial_state(x0)
-    if loop.contact is not None:
-        loop.contact.reset()
-    loop.begin_segment(t, z)
-    ev = np.linalg.eigvals(closed_loop_jacobian(loop, t, z))
+    run = loop.new_run()
+    run.begin_segment(t, z)
+    ev = np.linalg.eigvals(closed_loop_jacobian(loop, t, z, run=run))
     return ev[np.argsort(-ev.real)]

@@ -93,6 +93,10 @@ class CompiledUsmModel(UsmModel):
             self._libraries[group] = self._generator.library(self, self._cache_dir, group)
         return self._libraries[group]
 
+    def library_built(self, group: str) -> bool:
+        """Whether the library of ``group`` is loaded or in the cache (no compilation needed)."""
+        return group == "model" or group in self._libraries or self._generator.built(self, self._cache_dir, group)
+
     def function_groups(self) -> tuple[str, ...]:
         """The names of every generated function group (:data:`usm_dyn.codegen.generators.groups.GROUPS`)."""
         return self._generator.groups

@@ -16,7 +16,10 @@ Each term writes its wrench once, against :mod:`usm_dyn.ops`, from a
 dictionary of its parameters (:meth:`ContactTerm.law_parameters`) and of
 what it latched at its last breakpoint (:meth:`ContactTerm.time_inputs`):
 numpy evaluates it here, casadi in the generated closed loops
-(:mod:`usm_dyn.codegen.generators.closed_loop`).
+(:mod:`usm_dyn.codegen.generators.closed_loop`). A contact is a constant
+model: what a term latches during a run (a stuck valve's lock angle) lives
+in that run's state, a dictionary by term (:meth:`Contact.new_state`), so
+that one contact serves several runs at once.
 
 :class:`Contact` sums the terms; :func:`thesis_valve_contact` is spec §6.
 """
@@ -73,8 +76,8 @@ class ContactTerm(ABC):
     terms are memoryless: what they report (:meth:`signals_expression`)
     follows from the end-effector's motion. At a breakpoint, where the
     integration restarts, a term may latch what it needs of the motion there
-    (:meth:`on_breakpoint`), and hands it to its law through
-    :meth:`time_inputs`; :meth:`reset` forgets it before a new run.
+    (:meth:`on_breakpoint`) into the run's state, and hands it to its law
+    through :meth:`time_inputs`. The term itself never changes.
     """
 
     #: Short name used in metadata and in the generated loops' names.
@@ -89,9 +92,14 @@ class ContactTerm(ABC):
         """:meth:`law_parameters`, made once (the parameters are frozen)."""
         return self.law_parameters()
 
-    def time_inputs(self, t: float) -> dict[str, np.ndarray]:
-        """The law's inputs that change at breakpoints only, at time ``t`` [s] (default none)."""
+    def time_inputs(self, t: float, state: dict) -> dict[str, np.ndarray]:
+        """The law's inputs that change at breakpoints only, at time ``t`` [s],
+        from what the run latched (``state``, this term's part of the run's state; default none)."""
         return {}
+
+    def input_names(self) -> tuple[str, ...]:
+        """The names of :meth:`time_inputs` (the generated loop's inputs)."""
+        return ()
 
     @classmethod
     @abstractmethod
@@ -119,9 +127,9 @@ class ContactTerm(ABC):
             out[3:, 3:] = angular
         return out
 
-    def wrench(self, t: float, motion: EndEffectorMotion) -> np.ndarray:
-        """:meth:`wrench_expression` with numpy at time ``t`` [s]."""
-        return self.wrench_expression(self.parameters, motion, self.time_inputs(t), NUMPY)
+    def wrench(self, t: float, motion: EndEffectorMotion, state: dict | None = None) -> np.ndarray:
+        """:meth:`wrench_expression` with numpy at time ``t`` [s], with what the run latched (``state``)."""
+        return self.wrench_expression(self.parameters, motion, self.time_inputs(t, state or {}), NUMPY)
 
     def signals(self, motion: EndEffectorMotion) -> dict[str, float]:
         """:meth:`signals_expression` with numpy."""
@@ -132,15 +140,13 @@ class ContactTerm(ABC):
         """Times at which the term changes discontinuously [s]."""
         return ()
 
-    def on_breakpoint(self, t: float, motion: EndEffectorMotion) -> None:
-        """Called when the integration restarts at a breakpoint ``t`` [s] (and at 0)."""
-
-    def reset(self) -> None:
-        """Forget what :meth:`on_breakpoint` latched (called before every run)."""
+    def on_breakpoint(self, t: float, motion: EndEffectorMotion, state: dict) -> None:
+        """Called when the integration restarts at a breakpoint ``t`` [s] (and at 0):
+        latch into ``state`` (this term's part of the run's state) what the law needs."""
 
     @abstractmethod
-    def describe(self) -> dict:
-        """JSON-ready parameters."""
+    def describe(self, state: dict | None = None) -> dict:
+        """JSON-ready parameters (and what a run latched, from its ``state``)."""
 
 
 @dataclass(frozen=True)
@@ -197,7 +203,6 @@ class Valve(ContactTerm):
     def __init__(self, params: ValveParameters | None = None):
         self.params = params or ValveParameters()
         self._axis = np.array(self.params.axis)
-        self._phi_stick: float | None = None
 
     def law_parameters(self):
         v = self.params
@@ -214,32 +219,34 @@ class Valve(ContactTerm):
         phi_stick``), so the segment that ends there needs no lock angle."""
         return self.params.stuck_time is not None and t > self.params.stuck_time
 
-    @property
-    def lock_angle(self) -> float | None:
-        """``phi_stick`` [rad], once latched (None before)."""
-        return self._phi_stick
+    @staticmethod
+    def lock_angle(state: dict) -> float | None:
+        """``phi_stick`` [rad] that a run latched in its ``state`` (None before)."""
+        return state.get("phi_stick")
 
-    def lock_at(self, angle: float) -> None:
-        """Set ``phi_stick`` [rad] by hand (e.g. to linearise a locked valve at rest)."""
-        self._phi_stick = float(angle)
+    @staticmethod
+    def locked_at(angle: float) -> dict:
+        """A run's state of this term with ``phi_stick`` [rad] latched by hand (e.g. to linearise
+        a locked valve at rest)."""
+        return {"phi_stick": float(angle)}
 
-    def on_breakpoint(self, t, motion):
-        if self.params.stuck_time is not None and t >= self.params.stuck_time and self._phi_stick is None:
-            self._phi_stick = self.angle(motion)
+    def on_breakpoint(self, t, motion, state):
+        if self.params.stuck_time is not None and t >= self.params.stuck_time and "phi_stick" not in state:
+            state["phi_stick"] = self.angle(motion)
 
-    def reset(self):
-        self._phi_stick = None
+    def input_names(self):
+        return ("lock_on", "phi_stick")
 
-    def time_inputs(self, t):
+    def time_inputs(self, t, state):
         """``lock_on`` (1 once locked, else 0) and ``phi_stick`` [rad] (0 until latched)."""
         if not self.locked(t):
             return {"lock_on": np.array(0.0), "phi_stick": np.array(0.0)}
-        if self._phi_stick is None:
+        if "phi_stick" not in state:
             raise UsmError(
                 f"the valve is locked at t = {t:g} s but its lock angle was never latched: run it through "
-                "ClosedLoop (which latches it at the stuck time), or call Valve.lock_at(angle)"
+                "ClosedLoop (which latches it at the stuck time), or give a state from Valve.locked_at(angle)"
             )
-        return {"lock_on": np.array(1.0), "phi_stick": np.array(self._phi_stick)}
+        return {"lock_on": np.array(1.0), "phi_stick": np.array(state["phi_stick"])}
 
     @classmethod
     def wrench_expression(cls, p, motion, inputs, ops):
@@ -259,10 +266,10 @@ class Valve(ContactTerm):
     def signals_expression(cls, p, motion, ops):
         return {"valve_angle": valve_angle(p["axis"], motion.R_ee_to_world, ops)}
 
-    def lock_moment(self, t: float, motion: EndEffectorMotion) -> float:
+    def lock_moment(self, t: float, motion: EndEffectorMotion, state: dict) -> float:
         """``k_lock (phi - phi_stick)`` about the axis once locked, else 0 [N m]
-        (the angle difference wrapped to (-pi, pi])."""
-        return float(self._axis @ self.wrench(t, motion)[3:] - self.params.k_mu * self.angular_rate(motion))
+        (the angle difference wrapped to (-pi, pi]), with the run's ``state``."""
+        return float(self._axis @ self.wrench(t, motion, state)[3:] - self.params.k_mu * self.angular_rate(motion))
 
     def angular_rate(self, motion: EndEffectorMotion) -> float:
         """``w``: the end-effector's angular velocity about the axis [rad/s]."""
@@ -280,8 +287,8 @@ class Valve(ContactTerm):
     def breakpoints(self):
         return () if self.params.stuck_time is None else (self.params.stuck_time,)
 
-    def describe(self) -> dict:
-        return {"type": self.name, **asdict(self.params), "lock_angle": self._phi_stick}
+    def describe(self, state: dict | None = None) -> dict:
+        return {"type": self.name, **asdict(self.params), "lock_angle": (state or {}).get("phi_stick")}
 
 
 @dataclass(frozen=True)
@@ -342,7 +349,7 @@ class Wall(ContactTerm):
     def signals_expression(cls, p, motion, ops):
         return {"wall_penetration": cls.penetration_expression(p, motion, ops)}
 
-    def describe(self) -> dict:
+    def describe(self, state: dict | None = None) -> dict:
         return {"type": self.name, **asdict(self.params)}
 
 
@@ -371,9 +378,22 @@ class Contact:
         """Every term's :meth:`~ContactTerm.parameters`, keys prefixed ``<term>_``."""
         return {f"{term.name}_{k}": v for term in self.terms for k, v in term.parameters.items()}
 
-    def time_inputs(self, t: float) -> dict[str, np.ndarray]:
-        """Every term's :meth:`~ContactTerm.time_inputs` at ``t`` [s], keys prefixed ``<term>_``."""
-        return {f"{term.name}_{k}": v for term in self.terms for k, v in term.time_inputs(t).items()}
+    def new_state(self) -> dict[str, dict]:
+        """An empty run state: what each term latches during a run, by term name."""
+        return {term.name: {} for term in self.terms}
+
+    def time_inputs(self, t: float, state: dict[str, dict]) -> dict[str, np.ndarray]:
+        """Every term's :meth:`~ContactTerm.time_inputs` at ``t`` [s] from the run's ``state``,
+        keys prefixed ``<term>_``."""
+        return {
+            f"{term.name}_{k}": v
+            for term in self.terms
+            for k, v in term.time_inputs(t, state.get(term.name, {})).items()
+        }
+
+    def input_names(self) -> tuple[str, ...]:
+        """The names of :meth:`time_inputs`."""
+        return tuple(f"{term.name}_{k}" for term in self.terms for k in term.input_names())
 
     def _own(self, term: ContactTerm, p: dict) -> dict:
         prefix = term.name + "_"
@@ -405,9 +425,9 @@ class Contact:
         (the ``ee_inertia`` argument of the model)."""
         return self._inertia if self._has_inertia else None
 
-    def wrench(self, t: float, motion: EndEffectorMotion) -> np.ndarray:
-        """Non-inertial part of ``h_ee`` [N, N m] (6,)."""
-        return self.wrench_expression(self.parameters(), motion, self.time_inputs(t), NUMPY)
+    def wrench(self, t: float, motion: EndEffectorMotion, state: dict[str, dict] | None = None) -> np.ndarray:
+        """Non-inertial part of ``h_ee`` [N, N m] (6,), with the run's ``state``."""
+        return self.wrench_expression(self.parameters(), motion, self.time_inputs(t, state or {}), NUMPY)
 
     def true_wrench(self, wrench: np.ndarray, a_ee: np.ndarray) -> np.ndarray:
         """``h_ee = Lambda a_ee + wrench`` once the acceleration ``a_ee`` (6,)
@@ -434,18 +454,13 @@ class Contact:
     def breakpoints(self) -> tuple[float, ...]:
         return tuple(sorted({b for term in self.terms for b in term.breakpoints}))
 
-    def on_breakpoint(self, t: float, motion: EndEffectorMotion) -> None:
-        """Every term's :meth:`ContactTerm.on_breakpoint`."""
+    def on_breakpoint(self, t: float, motion: EndEffectorMotion, state: dict[str, dict]) -> None:
+        """Every term's :meth:`ContactTerm.on_breakpoint`, into the run's ``state``."""
         for term in self.terms:
-            term.on_breakpoint(t, motion)
+            term.on_breakpoint(t, motion, state.setdefault(term.name, {}))
 
-    def reset(self) -> None:
-        """Every term's :meth:`ContactTerm.reset`."""
-        for term in self.terms:
-            term.reset()
-
-    def describe(self) -> list[dict]:
-        return [term.describe() for term in self.terms]
+    def describe(self, state: dict[str, dict] | None = None) -> list[dict]:
+        return [term.describe((state or {}).get(term.name)) for term in self.terms]
 
 
 def valve_angle(axis, R_ee_to_world, ops: Ops = NUMPY):

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import io
+import threading
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -180,8 +181,10 @@ class UsmModel:
 
         self.pin_model = self._build_pinocchio(urdf_text, urdf_source)
         self.pin_model.gravity = pin.Motion(np.array(params.environment.gravity), np.zeros(3))
-        self._data = self.pin_model.createData()
-        self._data_aux = self.pin_model.createData()
+        # Pinocchio's Data, the one-state memo of the terms and the end-effector's bias
+        # acceleration are scratch: one set per thread, so that one model serves
+        # several runs at once (two threads integrating one closed loop).
+        self._scratch = threading.local()
         self._check_against_urdf(urdf_text, urdf_source)
         self._joint_ids = np.array([self._link_joint_id(i) for i in range(self.n_links)])
         if inertial is not None and not isinstance(inertial, InertialOverride):
@@ -208,16 +211,11 @@ class UsmModel:
             self._added.matrices = self._added.matrices * inertial.added_mass_scale[hyd][:, None, None]
 
         self._buoyancy_model = self._build_buoyancy_model(rho)
-        self._buoyancy_data = self._buoyancy_model.createData()
 
         thr = [(i, t) for i, k in enumerate(self.kinds) for t in k.thrusters]
         self.n_thrusters = len(thr)
         self._thruster_links = np.array([i for i, _ in thr], dtype=int)
         self._thruster_wrench = np.array([t.wrench for _, t in thr]).reshape(-1, 6)
-
-        self._cache_key: bytes | None = None
-        self._cache: _Terms | None = None
-        self._ee_bias: tuple = (None, None)
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -380,11 +378,52 @@ class UsmModel:
         """Pinocchio frame id of the end-effector frame ``ee``."""
         return self._ee_frame
 
+    # -------------------------------------------------------------- scratch
+    def _thread_scratch(self):
+        s = self._scratch
+        if not hasattr(s, "data"):
+            s.data, s.data_aux = self.pin_model.createData(), self.pin_model.createData()
+            s.buoyancy_data = self._buoyancy_model.createData()
+            s.memo, s.ee_bias = (None, None), (None, None)
+        return s
+
+    @property
+    def _data(self):
+        """This thread's Pinocchio Data of :attr:`pin_model` (the terms of :meth:`_terms`'s last state)."""
+        return self._thread_scratch().data
+
+    @property
+    def _data_aux(self):
+        """This thread's second Data, for the passes that must not disturb :attr:`_data`."""
+        return self._thread_scratch().data_aux
+
+    @property
+    def _buoyancy_data(self):
+        return self._thread_scratch().buoyancy_data
+
+    @property
+    def _memo(self) -> tuple:
+        """``(state bytes, _Terms)`` of this thread's last :meth:`_terms` call."""
+        return self._thread_scratch().memo
+
+    @_memo.setter
+    def _memo(self, value: tuple) -> None:
+        self._thread_scratch().memo = value
+
+    @property
+    def _ee_bias(self) -> tuple:
+        return self._thread_scratch().ee_bias
+
+    @_ee_bias.setter
+    def _ee_bias(self, value: tuple) -> None:
+        self._thread_scratch().ee_bias = value
+
     # -------------------------------------------------------------- kernels
     def _terms(self, x: np.ndarray) -> _Terms:
         key = x.tobytes()
-        if key == self._cache_key:
-            return self._cache
+        memo = self._memo
+        if key == memo[0]:
+            return memo[1]
         model, data = self.pin_model, self._data
         q_pin, v = self.layout.to_pinocchio(x)
         # One pass gives M, nle, gravity, Jacobians, placements and the bias
@@ -405,13 +444,13 @@ class UsmModel:
             a_bias=np.array([data.a[int(j)].vector for j in hydro_joints]).reshape(-1, 6),
             R_hydro=R_hydro,
         )
-        self._cache_key, self._cache = key, terms
+        self._memo = (key, terms)
         return terms
 
     def _check(self, x) -> np.ndarray:
         # The state held in the cache was validated when it entered it.
         if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (self.layout.size,):
-            if x.tobytes() == self._cache_key:
+            if x.tobytes() == self._memo[0]:
                 return x
         return self.layout.check(x)
 

@@ -1,0 +1,208 @@
+"""A closed loop as generated functions: the wiring of :mod:`usm_dyn.controllers.loop.wiring` in C.
+
+codegen generates, for every controller the registry marks ``generated``
+inside every outer loop and contact (:data:`usm_dyn.codegen.generators.groups.INTERACTION_LOOPS`),
+``<loop>_rhs(z, <time inputs>, <constants>) -> z_dot``, ``<loop>_signals``
+and, on request, ``<loop>_jacobian``, from the same wiring the numpy loop
+runs (:mod:`usm_dyn.codegen.generators.closed_loop`). :func:`applies` says,
+without building anything, whether a :class:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop`
+is one of them; :class:`CompiledLoop` builds it (on first use, then from
+the cache) and evaluates it, binding every constant input once. The inputs
+that depend on time (the reference, a desired wrench, what a contact
+latched, the sensor's noise) are evaluated at each call.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import casadi as ca
+import numpy as np
+
+from usm_dyn.controllers.base import parameter_shape
+from usm_dyn.controllers.loop.allocation import achieved_force
+from usm_dyn.controllers.loop.wiring import time_inputs
+from usm_dyn.controllers.registry import CONTACTS, OUTER_LOOPS
+
+
+def compose_loop_name(controller_loop: str, outer_key: str | None = None, contact_key: str | None = None) -> str:
+    """``aidc_loop`` + ``ic`` + ``valve_wall`` -> ``aidc_ic_valve_wall_loop``:
+    the name of a generated loop from its parts (no parts: the motion loop's own)."""
+    if outer_key is None and contact_key is None:
+        return controller_loop
+    parts = [controller_loop.removesuffix("_loop"), outer_key, contact_key]
+    return "_".join(p for p in parts if p) + "_loop"
+
+
+def loop_name(controller, outer=None, contact=None) -> str | None:
+    """The generated loop of a controller inside an outer loop, with a contact
+    (None: the controller has none)."""
+    if controller.loop is None:
+        return None
+    return compose_loop_name(
+        controller.loop, None if outer is None else outer.key, None if contact is None else contact.key
+    )
+
+
+def _shapes(values: dict) -> dict:
+    return {k: parameter_shape(v) for k, v in values.items()}
+
+
+def _same_model(ctrl, plant) -> bool:
+    """Whether the generated loop of ``plant`` computes ``ctrl``'s law: its model
+    is the plant's library, or it reads its model's values only from its own
+    state (``model_values_in_state``, e.g. the complete AIDC, whose regressor
+    has the plant's structure) and shares the plant's chain."""
+    if getattr(ctrl.usm, "library", None) is plant.library:
+        return True
+    return (
+        ctrl.model_values_in_state and ctrl.usm.chain == plant.chain and ctrl.usm.hydrodynamics == plant.hydrodynamics
+    )
+
+
+def applies(loop) -> bool:
+    """Whether ``loop`` runs as a generated loop (see
+    :attr:`ClosedLoop.compiled <usm_dyn.controllers.loop.closed_loop.ClosedLoop.compiled>`).
+    Its laws' parameters must have the shapes of those the loop was generated
+    for (the registry's defaults), so that one library serves every gain."""
+    plant, ctrl = loop.plant, loop.controller
+    if (
+        not hasattr(plant, "library_of")
+        or ctrl.loop is None
+        or loop.ik_at != "desired"
+        or not loop.actuators.ideal
+        or loop.control_rate is not None
+        or not _same_model(ctrl, plant)
+    ):
+        return False
+    if loop_name(ctrl, loop.outer, loop.contact) not in plant.function_groups():
+        return False
+    if _shapes(ctrl.parameters) != _shapes(type(ctrl).with_thesis_gains(ctrl.usm).parameters):
+        return False
+    if loop.outer is not None and _shapes(loop.outer.parameters()) != _shapes(
+        OUTER_LOOPS[loop.outer.key]().parameters()
+    ):
+        return False
+    return loop.contact is None or _shapes(loop.contact.parameters()) == _shapes(
+        CONTACTS[loop.contact.key]().parameters()
+    )
+
+
+class CompiledLoop:
+    """The generated ``<loop>_rhs``, ``<loop>_signals`` and (with
+    ``loop.exact_jacobian``) ``<loop>_jacobian`` of a loop, built on first use,
+    with every constant input bound once.
+
+    Args:
+        loop: A :class:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop` that :func:`applies`.
+        progress: Say on standard error when a library is compiled (it can take minutes).
+    """
+
+    def __init__(self, loop, progress: bool = True):
+        self.loop = loop
+        plant, ctrl = loop.plant, loop.controller
+        self.name = loop_name(ctrl, loop.outer, loop.contact)
+        self._lib = self._library(plant, self.name, progress)
+        values = {
+            "theta": plant.theta,
+            "current": plant.current,
+            "theta_model": ctrl.usm.theta,
+            "current_model": ctrl.usm.current,
+            **loop.constants,
+            **ctrl.parameters,
+        }
+        self._time_names = list(time_inputs(loop, 0.0, loop.contact.new_state() if loop.contact else None))
+        generated = [n for n, _, _ in self._lib.function(self.name + "_rhs").inputs[1 + len(self._time_names) :]]
+        self._constants = tuple(values[n] for n in generated)
+        self._rhs = self._lib.function(self.name + "_rhs").bind(*self._constants)
+        self._signals = self._lib.function(self.name + "_signals").bind(*self._constants)
+        self.has_jacobian = loop.exact_jacobian
+        self._jac = None
+        if self.has_jacobian:
+            jac_lib = self._library(plant, self.name + "_jacobian", progress)
+            self._jac = jac_lib.function(self.name + "_jacobian").bind(*self._constants)
+        self._names = [n for n, _, _ in self._signals.outputs]
+        self._scalars = [n for n, r, c in self._signals.outputs if (r, c) == (1, 1)]  # recorded as floats
+        self._sizes = [int(np.size(v)) for v in self._time_inputs(0.0, None)]
+        #: Whether the time-dependent inputs are constant between breakpoints,
+        #: so that a native stepper may hold them there (:mod:`usm_dyn.simulation.native`).
+        self.piecewise_constant = (
+            getattr(loop.reference, "piecewise_constant", False)
+            and (loop.outer is None or loop.outer.piecewise_constant_inputs)
+            and (loop.sensor is None or not loop.sensor.noisy)
+        )
+
+    @staticmethod
+    def _library(plant, group: str, progress: bool):
+        if progress and not plant.library_built(group):
+            print(
+                f"compiling the generated loop {group} (its first use; cached afterwards) ...",
+                file=sys.stderr,
+                flush=True,
+            )
+            start = time.perf_counter()
+            lib = plant.library_of(group)
+            print(f"compiled {group} in {time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
+            return lib
+        return plant.library_of(group)
+
+    def _time_inputs(self, t: float, contact_state) -> list:
+        return list(time_inputs(self.loop, t, contact_state).values())
+
+    def time_parameter(self, t: float, contact_state=None) -> np.ndarray:
+        """The time-dependent inputs at ``t`` [s], flattened into one vector (the ``p`` of :meth:`ode_function`)."""
+        return np.concatenate([np.ravel(v) for v in self._time_inputs(t, contact_state)])
+
+    def rhs(self, t: float, z: np.ndarray, contact_state=None) -> np.ndarray:
+        return self._rhs(z, *self._time_inputs(t, contact_state))[0]
+
+    def ode_function(self) -> ca.Function:
+        """``(z, p) -> z_dot`` with ``p`` the :meth:`time_parameter`: the
+        generated right-hand side as a casadi Function calling the library in C,
+        for CVODES (:mod:`usm_dyn.simulation.native`). Its Jacobian is casadi's
+        forward differences, in C."""
+        ext = ca.external(
+            self._lib.manifest["prefix"] + self.name + "_rhs",
+            self._lib.path,
+            {"enable_fd": True, "fd_method": "forward"},
+        )
+        z, p = ca.MX.sym("z", self.loop.layout.size), ca.MX.sym("p", sum(self._sizes))
+        parts = ca.vertsplit(p, np.cumsum([0, *self._sizes]).tolist())
+        constants = [ca.DM(np.asarray(c, dtype=float)) for c in self._constants]
+        return ca.Function("loop_ode", [z, p], [ext(z, *parts, *constants)])
+
+    def jacobian(self, t: float, z: np.ndarray, contact_state=None) -> np.ndarray:
+        inputs = self._time_inputs(t, contact_state)
+        J = self._jac(z, *inputs)[0]
+        if np.all(np.isfinite(J)):
+            return J
+        # A law's norm at exactly zero (NRAC's |s| at rest) has no derivative
+        # there: forward differences of the generated right-hand side instead.
+        f0 = self._rhs(z, *inputs)[0]
+        J = np.empty((f0.size, z.size))
+        for k in range(z.size):
+            h = 1e-7 * max(1.0, abs(z[k]))
+            zk = z.copy()
+            zk[k] += h
+            J[:, k] = (self._rhs(zk, *inputs)[0] - f0) / h
+        return J
+
+    def signals(self, t: float, z: np.ndarray, contact_state=None) -> dict:
+        """The recorded signals at ``t`` [s], with the ideal actuators' records
+        (the commands are applied as they are; the numpy loop records the same)."""
+        out = dict(zip(self._names, self._signals(z, *self._time_inputs(t, contact_state)), strict=True))
+        for k in self._scalars:
+            out[k] = float(out[k][0])
+        sv = np.linalg.svd(out.pop("B_b"), compute_uv=False)
+        out["cond_B_b"] = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+        u_T, u_J = out["u_T"], out["u_J"]
+        achieved = achieved_force(self.loop.plant.thrust_matrix(self.loop.plant_state(z)), u_T, u_J)
+        out.update(
+            u_T_cmd=u_T.copy(),
+            u_J_cmd=u_J.copy(),
+            tau_achieved=achieved,
+            allocation_slack=achieved[:6] - out["tau_c"][:6],
+            saturated=np.zeros(u_T.size + u_J.size, bool),
+        )
+        return out
