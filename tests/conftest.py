@@ -13,17 +13,24 @@ from usm_dyn.plant import state
 
 
 @pytest.fixture(scope="session", autouse=True)
-def isolated_codegen_cache(tmp_path_factory):
+def isolated_codegen_cache(tmp_path_factory, worker_id):
     """Every compiled library of the session is built in a fresh folder, never
-    in (or from) the user's cache: a stale or foreign entry cannot pass a test."""
-    path = tmp_path_factory.mktemp("usm-dyn-cache")
-    before = os.environ.get("USM_DYN_CACHE")
-    os.environ["USM_DYN_CACHE"] = str(path)
+    in (or from) the user's cache: a stale or foreign entry cannot pass a test.
+    The test workers of one session share it (each entry is built once, under
+    its lock: :mod:`usm_dyn.codegen.compiler.cache`)."""
+    base = tmp_path_factory.getbasetemp()
+    path = (base if worker_id == "master" else base.parent) / "usm-dyn-cache"
+    path.mkdir(exist_ok=True)
+    # -O1: about half the compile time of -O2 for code about as fast (usm_dyn.codegen.compiler.cache.cflags).
+    settings = {"USM_DYN_CACHE": str(path), "USM_DYN_OPT": "-O1"}
+    before = {k: os.environ.get(k) for k in settings}
+    os.environ.update(settings)
     yield path
-    if before is None:
-        os.environ.pop("USM_DYN_CACHE", None)
-    else:
-        os.environ["USM_DYN_CACHE"] = before
+    for k, v in before.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
 
 
 @pytest.fixture(scope="session")

@@ -30,11 +30,23 @@ from usm_dyn.storage import write_text_atomic
 CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic")
 
 
+#: The optimisation levels ``$USM_DYN_OPT`` may choose.
+OPT_LEVELS = ("-O0", "-O1", "-O2", "-O3", "-Os")
+
+
 def cflags(group: str) -> tuple[str, ...]:
     """The compiler flags of a function group's library (:data:`CFLAGS`; -O1 for
-    ``derivatives`` and every loop's Jacobian, see above)."""
-    o1 = group == "derivatives" or group.endswith("_loop_jacobian")
-    return tuple("-O1" if f == "-O2" and o1 else f for f in CFLAGS)
+    ``derivatives`` and every loop's Jacobian, see above). ``$USM_DYN_OPT``
+    (one of :data:`OPT_LEVELS`) sets the level of every group instead: the
+    test suite builds at -O1, which compiles in about half the time of -O2
+    (the thesis's model: 9 s against 16 s) for code about as fast. The flags
+    are part of the cache key, so each level has its own entries."""
+    level = os.environ.get("USM_DYN_OPT", "")
+    if level and level not in OPT_LEVELS:
+        raise CodegenError(f"USM_DYN_OPT: expected one of {list(OPT_LEVELS)}, got {level!r}")
+    if not level:
+        level = "-O1" if group == "derivatives" or group.endswith("_loop_jacobian") else "-O2"
+    return tuple(level if f == "-O2" else f for f in CFLAGS)
 
 
 def compile_shared(src: Path, lib: Path, flags: tuple[str, ...] = CFLAGS) -> None:

@@ -112,6 +112,7 @@ def test_urdf_writes_the_files_and_check_tells_stale_from_current(tmp_path, caps
     assert "out of date" in capsys.readouterr().err and "usm_thesis.urdf" in (tmp_path / "usm_thesis.urdf").name
 
 
+@pytest.mark.xdist_group("chromium")  # Chromium is counted machine-wide by the browser tests
 def test_view_screenshot_writes_a_picture_of_the_robot(tmp_path, capsys, chromium):
     from PIL import Image
 

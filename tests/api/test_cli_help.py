@@ -12,7 +12,7 @@ from usm_dyn.cli.parser import build_parser
 from usm_dyn.experiments.registry import SCENARIOS
 
 COMMANDS = {"simulate", "view", "report", "scenarios", "urdf", "codegen", "sweep"}
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[2] / "README.md"
 
 
 def _commands() -> dict[str, argparse.ArgumentParser]:

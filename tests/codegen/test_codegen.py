@@ -32,7 +32,7 @@ from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
 from usm_dyn.simulation.observers import RunObserver
 
 CHAIN20 = ("LS" * 10, "yz" * 9 + "y")  # a generated 20-link chain
-EXAMPLE = Path(__file__).resolve().parents[1] / "codegen" / "example"
+EXAMPLE = Path(__file__).resolve().parents[2] / "codegen" / "example"
 
 
 def close(a, b, rtol):
@@ -347,7 +347,7 @@ def test_cache_key_tracks_the_generator_sources(tmp_path, monkeypatch):
 def test_the_key_sources_are_the_import_closure_of_the_generators():
     """The generators' closure, found by codegen, equals the one the layer test's own
     import reader finds from the same roots (every project import, lazy ones too)."""
-    from test_layers import MODULES, imports_of
+    from import_graph import MODULES, imports_of
 
     from usm_dyn.codegen.generators.groups import GENERATOR_ROOTS, generator_modules
 

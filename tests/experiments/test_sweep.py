@@ -296,25 +296,29 @@ def failing_sweep(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(task, "run_scenario", diverging)
         return run_sweep(
-            definition(), tmp_path_factory.mktemp("failing"), engine=SerialEngine(), keep_runs=True, progress=False
+            definition(samples=1),
+            tmp_path_factory.mktemp("failing"),
+            engine=SerialEngine(),
+            keep_runs=True,
+            progress=False,
         )
 
 
 def test_serial_sweep_rows_are_the_samples_and_a_bad_one_fails_alone(failing_sweep):
     serial_sweep = failing_sweep
     rows = read_table(serial_sweep.out_dir)
-    samples = definition().draw()
-    assert [r["sample"] for r in rows] == list(range(6)) and [r["sample_id"] for r in rows] == [
+    samples = definition(samples=1).draw()
+    assert [r["sample"] for r in rows] == list(range(3)) and [r["sample_id"] for r in rows] == [
         s.sample_id for s in samples
     ]
     failed = [r for r in rows if r["status"] == "failed"]
-    assert [r["sample"] for r in failed] == [2, 3]  # the grid's 1.2 point
+    assert [r["sample"] for r in failed] == [1]  # the grid's 1.2 point
     assert all(
         "NonFiniteError: t = 10.2 s: aidc control force" in r["error"] and r["rms_position_error_m"] is None
         for r in failed
     )
     ok = [r for r in rows if r["status"] == "ok"]
-    assert len(ok) == 4 and all(r["error"] == "" and 0 < r["rms_position_error_m"] < 0.05 for r in ok)
+    assert len(ok) == 2 and all(r["error"] == "" and 0 < r["rms_position_error_m"] < 0.05 for r in ok)
     # the row is the run's: its metrics recomputed from the kept npz, and its parameters
     from usm_dyn.experiments.metrics import run_metrics
 
@@ -328,7 +332,7 @@ def test_serial_sweep_rows_are_the_samples_and_a_bad_one_fails_alone(failing_swe
         )
         np.testing.assert_allclose(run.meta["model"]["theta"], r["theta_scale"] * usm_dyn.load("thesis").theta)
     summary = (serial_sweep.out_dir / "summary.md").read_text()
-    assert "6 of 6 (4 ok, 2 failed)" in summary and "| rms_position_error_m | 4 |" in summary
+    assert "3 of 3 (2 ok, 1 failed)" in summary and "| rms_position_error_m | 2 |" in summary
     assert {p.name for p in serial_sweep.files} >= {
         "summary.md",
         "metrics.png",

@@ -15,6 +15,9 @@ from usm_dyn.simulation.result import SimulationResult
 from usm_dyn.viewer.meshcat_viewer import export_html
 from usm_dyn.viewer.screenshot import rendered_dom, screenshot
 
+#: Chromium is counted machine-wide (no process may be left): one test worker runs them all.
+pytestmark = pytest.mark.xdist_group("chromium")
+
 
 @pytest.fixture(autouse=True)
 def no_chromium_left():

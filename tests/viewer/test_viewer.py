@@ -35,6 +35,9 @@ from usm_dyn.viewer.scene import (
     run_frames,
 )
 
+#: Chromium is counted machine-wide (no process may be left): one test worker runs them all.
+pytestmark = pytest.mark.xdist_group("chromium")
+
 
 @pytest.fixture
 def x0(thesis):

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 #: What the wheel is built from: pyproject's inputs, nothing else of the checkout.
 SOURCES = ("pyproject.toml", "README.md", "usm_dyn", "controllers", "codegen", "urdf")
 

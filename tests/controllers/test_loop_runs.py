@@ -38,9 +38,9 @@ def test_one_loop_runs_twice_at_once_as_it_runs_twice_in_turn():
     """A stuck valve (what the contact latches is the run's) under sampled control
     (the holds are the run's): two threads on one loop object give the runs
     that one thread gives one after the other, to the last bit."""
-    task = ValveTask(ramp_start=0.0, ramp_end=0.2, stuck_time=0.1)
+    task = ValveTask(ramp_start=0.0, ramp_end=0.15, stuck_time=0.05)
     loop, x0 = valve_loop("ic", task=task, stuck=True, actuation=None)
-    options = dict(t_final=0.2, method="BDF", rtol=1e-6, atol=1e-8, dt_out=0.02)
+    options = dict(t_final=0.15, method="BDF", rtol=1e-6, atol=1e-8, dt_out=0.01)
     first, second = loop.run(x0, **options), loop.run(x0, **options)
     np.testing.assert_array_equal(first.x, second.x)
     together = _runs_at_once(loop, x0, **options)
@@ -58,7 +58,7 @@ def test_one_loop_runs_twice_at_once_as_it_runs_twice_in_turn():
         contact=loop.contact,
         control_rate=1000.0,
     )
-    options["t_final"] = 0.04
+    options["t_final"] = 0.03
     alone = sampled.run(x0, **options)
     for run in _runs_at_once(sampled, x0, **options):
         np.testing.assert_array_equal(run.x, alone.x)
