@@ -39,6 +39,13 @@ class Ops:
         return np.where(condition, a, b)
 
     @staticmethod
+    def hypot(a, b):
+        """``sqrt(a^2 + b^2)``, elementwise. Its casadi form has the derivative 0 at the
+        origin (where the norm has none), so that ``hypot(a, b) (a, b)``, smooth
+        there, is differentiated exactly: derivative 0, not ``0 * inf``."""
+        return np.sqrt(a * a + b * b)
+
+    @staticmethod
     def cross(a, b):
         """Cross product of two 3-vectors."""
         return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])

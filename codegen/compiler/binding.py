@@ -101,15 +101,23 @@ def fastcall(cache_dir: str | None = None):
 _CONVERTIBLE = ("not a contiguous float64 array", "not float64")
 
 
-def _as_input(a):
-    """A float (a scalar) or a flat float64 column-major array."""
+def _as_input(a, matrix: bool = False):
+    """A float (a scalar), a float64 vector, or for a ``matrix`` input a flat column-major array, from real numbers
+    only: complex numbers, booleans, strings and objects are left as they are,
+    so that the kernel refuses them (the numpy backend's validation,
+    :func:`usm_dyn.plant.state.as_real_array`, refuses them too)."""
     if isinstance(a, float):
         return a
     try:
-        arr = np.asarray(a, dtype=float)
+        arr = np.asarray(a)
     except (TypeError, ValueError):
         return a  # refused again, with the reason
-    return float(arr) if arr.ndim == 0 else np.ascontiguousarray(arr.ravel(order="F"))
+    if arr.dtype.kind not in "iuf":
+        return a
+    arr = arr.astype(np.float64)
+    if arr.ndim == 0:
+        return float(arr)
+    return np.ascontiguousarray(arr.ravel(order="F") if matrix else arr)
 
 
 class CompiledFunction:
@@ -212,7 +220,7 @@ class CompiledFunction:
                 raise self._error(exc) from None
         # Not a float64 array (a list, a tuple, an int array): convert and call again.
         try:
-            return self._kernel([_as_input(a) for a in args])
+            return self._kernel([_as_input(a, i in self._matrix_inputs) for i, a in enumerate(args)])
         except ValueError as exc:
             raise self._error(exc) from None
 

@@ -257,8 +257,11 @@ static const double *input_data(Kernel *k, PyObject *obj, int i, Py_ssize_t n, i
             *batched = 1;
             return (const double *)PyArray_DATA(a);
         }
-        if (items == k->in_size[i]) return (const double *)PyArray_DATA(a);
-        input_error(i, "wrong size");
+        /* One item: a vector (ndim 1), or a 0-d array for a scalar; a (size, 1)
+         * column is refused, as the numpy backend refuses it, not read as a vector. */
+        int one_item = PyArray_NDIM(a) == 1 || (PyArray_NDIM(a) == 0 && k->in_size[i] == 1);
+        if (items == k->in_size[i] && one_item) return (const double *)PyArray_DATA(a);
+        input_error(i, items == k->in_size[i] ? "not a vector (ndim 1)" : "wrong size");
         return NULL;
     }
     if (PyFloat_CheckExact(obj) && k->in_size[i] == 1) {

@@ -58,6 +58,14 @@ class CasadiOps(Ops):
         return ca.solve(A, b)
 
     @staticmethod
+    def hypot(a, b):
+        # sqrt of a positive stand-in at the origin, times 0 there: the value is the
+        # norm's, and its derivative at the origin is 0 instead of 0/0.
+        squared = a * a + b * b
+        inside = squared > 0
+        return ca.sqrt(ca.if_else(inside, squared, 1.0)) * inside
+
+    @staticmethod
     def where(condition, a, b):
         return ca.if_else(condition, a, b)
 

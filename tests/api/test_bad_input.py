@@ -418,7 +418,7 @@ def test_every_error_is_a_usm_error():
 def test_wrong_state_length(thesis, x0):
     with pytest.raises(usm_dyn.StateError, match=r"length 29, got shape \(28,\)"):
         thesis.mass_matrix(x0[:-1])
-    with pytest.raises(usm_dyn.StateError, match=r"state 0 of the batch: .*length 29, got shape \(28,\)"):
+    with pytest.raises(usm_dyn.StateError, match=r"a batch of them \(N, 29\) with N >= 1, got shape \(2, 28\)"):
         thesis.forward_dynamics(np.zeros((2, 28)))  # a batch of two too-short states
     with pytest.raises(usm_dyn.StateError, match=r"length 29, got shape \(2, 3, 29\)"):
         thesis.forward_dynamics(np.zeros((2, 3, 29)))  # a batch has one leading axis

@@ -140,7 +140,7 @@ def test_a_sample_id_is_the_hash_of_its_parameters():
         ("model_error=grid:0.1,0.1", "repeat"),
         ("model_error=loguniform:0:1", "0 < A < B"),
         ("stuck=grid:yes,maybe", "expected true or false"),
-        ("model_error=linspace:0:1:1", "N >= 2"),
+        ("model_error=linspace:0:1:1", "2 <= N"),
     ],
 )
 def test_a_bad_vary_says_what_was_expected(text, says):

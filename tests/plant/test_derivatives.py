@@ -11,6 +11,7 @@ from conftest import random_state
 
 import usm_dyn
 from usm_dyn.errors import ModelError
+from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
 
 
 @pytest.fixture(scope="module", params=["numpy", "compiled"])
@@ -124,3 +125,45 @@ def test_a_plain_model_object_says_how_to_get_derivatives(rng):
     with pytest.raises(ModelError, match="usm_dyn.load or usm_dyn.from_chain"):
         usm.forward_dynamics_derivatives(random_state(usm, rng))
     assert usm_dyn.from_chain(("LSL", "yz")).forward_dynamics_derivatives(random_state(usm, rng)).d_q.shape == (8, 8)
+
+
+@pytest.mark.parametrize("case", ["rest", "surge", "current", "tiny"])
+def test_the_derivatives_at_rest_and_near_it_are_finite_and_equal_central_differences(backend, case):
+    """The drag's ``|w_n| w_n`` is smooth at zero relative velocity (its derivative is 0 there), and so are the
+    exact derivatives: at rest (the README's state), at a pure surge, with a current, and at ``zeta = 1e-300``;
+    the forward dynamics' and the state derivative's Jacobians, on numpy (casadi's VM) and in the generated C."""
+    chain = ("LSMSL", "yzyz")
+    usm = usm_dyn.from_chain(chain, backend=backend, current=(0.2, -0.1, 0.05) if case == "current" else None)
+    L = usm.layout
+    x = state_with_ee_at(usm, thesis_initial_joints(usm))
+    if case == "surge":
+        x[L.zeta.start] = 0.3
+    elif case == "tiny":
+        x[L.zeta] = 1e-300
+    d = usm.forward_dynamics_derivatives(x)
+    jac = usm.state_derivative_jacobian(x)
+    for value in (*d, *jac):
+        assert np.all(np.isfinite(value)), f"{case}: not finite"
+    eps = 1e-7  # |v| v differs from 0 by eps^2 at +-eps: central differences of it are eps off
+    q_pin, v = L.to_pinocchio(x)
+    fd = usm.forward_dynamics
+    num_v = np.column_stack(
+        [
+            (fd(L.from_pinocchio(q_pin, v + eps * e)) - fd(L.from_pinocchio(q_pin, v - eps * e))) / (2 * eps)
+            for e in np.eye(usm.nv)
+        ]
+    )
+    num_q = np.column_stack(
+        [
+            (
+                fd(L.from_pinocchio(pin.integrate(usm.pin_model, q_pin, eps * e), v))
+                - fd(L.from_pinocchio(pin.integrate(usm.pin_model, q_pin, -eps * e), v))
+            )
+            / (2 * eps)
+            for e in np.eye(usm.nv)
+        ]
+    )
+    scale = max(1.0, np.abs(num_v).max(), np.abs(num_q).max())
+    np.testing.assert_allclose(d.d_v, num_v, rtol=0, atol=1e-5 * scale)
+    np.testing.assert_allclose(d.d_q, num_q, rtol=0, atol=1e-5 * scale)
+    np.testing.assert_allclose(jac.d_x[L.nq :, L.nq :], d.d_v, rtol=0, atol=1e-9 * scale)

@@ -9,7 +9,6 @@ of ``usm sweep --help`` are :data:`usm_dyn.experiments.sweep.vary.PARAMETERS`.
 from __future__ import annotations
 
 import argparse
-import math
 import re
 import sys
 from pathlib import Path
@@ -117,8 +116,6 @@ def add_run_options(parser: argparse.ArgumentParser, seed_flag: str = "--seed") 
             kwargs["type"] = {"float": float, "int": int, "vector": _floats, "str": str}[option.kind]
             if option.choices is not None:
                 kwargs.update(choices=list(option.choices), metavar=None)
-        if name == "max_step":
-            kwargs["default"] = math.inf
         if name == "backend":
             kwargs["default"] = "numpy"
         parser.add_argument(flag, **kwargs)

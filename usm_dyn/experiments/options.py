@@ -243,8 +243,8 @@ class RunOptions:
         high=1.0,
         metavar="TOL",
     )
-    max_step: float = option(
-        math.inf, "float", "largest step", "solver", default="none", unit="s", low=0.0, low_open=True, metavar="SECONDS"
+    max_step: float | None = option(
+        None, "float", "largest step", "solver", default="none", unit="s", low=0.0, low_open=True, metavar="SECONDS"
     )
     fixed_step: float | None = option(
         None,
@@ -426,12 +426,16 @@ class RunOptions:
     def __post_init__(self) -> None:
         for name, option in OPTIONS.items():
             value = getattr(self, name)
-            if name == "max_step" and value == math.inf:
-                continue
+            if name == "max_step" and value == math.inf:  # the old files' "no largest step"
+                value = None
             value = _normalised(name, option, value)
             if value is not None and option.kind != "mapping":
                 option.check_value(name, value)
             object.__setattr__(self, name, value)
+        if self.delay_samples and self.control_rate is None:
+            raise ParameterError(
+                "--delay-samples: a delay counts samples of the controller, so it needs --control-rate"
+            )
 
     @classmethod
     def from_mapping(cls, options: Mapping[str, Any]) -> "RunOptions":
@@ -448,6 +452,10 @@ class RunOptions:
             said = ", ".join(f"{u!r}" + (f" (did you mean {h[0]!r}?)" if h else "") for u, h in hints.items())
             raise ParameterError(f"unknown run option {said}; expected some of {sorted(known)}")
         return cls(**clean)
+
+    def solver_max_step(self) -> float:
+        """``max_step`` for the integrators [s]: ``inf`` where none is given."""
+        return math.inf if self.max_step is None else self.max_step
 
     def to_dict(self) -> dict:
         """The options as JSON-ready values (vectors as lists, gains' arrays as nested lists)."""

@@ -51,7 +51,7 @@ class Passive(Scenario):
             method=options.method or "RK45",
             rtol=1e-6 if options.rtol is None else options.rtol,
             atol=1e-8 if options.atol is None else options.atol,
-            max_step=options.max_step,
+            max_step=options.solver_max_step(),
             dt_out=self.dt_out if options.dt_out is None else options.dt_out,
             progress=progress,
             observers=observers,

@@ -160,7 +160,7 @@ class ClosedLoopScenario(Scenario):
             method=options.method,
             rtol=options.rtol,
             atol=options.atol,
-            max_step=options.max_step,
+            max_step=options.solver_max_step(),
             dt_out=self.dt_out if options.dt_out is None else options.dt_out,
             backend=options.backend,
             current=options.current,

@@ -7,6 +7,7 @@ end-effector frame at the origin. At t = 10 s the reference steps to
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 
 import numpy as np
@@ -55,8 +56,9 @@ def thesis_gains(controller: str, overrides=None, usm: UsmModel | None = None):
 
     Args:
         controller: A name of :data:`CONTROLLERS`.
-        overrides: Field name to value (a matrix field takes a matrix: scale
-            the thesis's, ``thesis_gains("aidc").K_D``).
+        overrides: Field name to value. A matrix field (``K_D``) takes a
+            matrix, its diagonal (a vector) or a number (that many times the
+            identity).
         usm: The model the gains are for (default: the thesis variant, loaded).
 
     Raises:
@@ -69,7 +71,15 @@ def thesis_gains(controller: str, overrides=None, usm: UsmModel | None = None):
     unknown = sorted(set(overrides or {}) - set(fields))
     if unknown:
         raise ParameterError(f"gains of {controller}: unknown {unknown}; expected some of {fields}")
-    return dataclasses.replace(gains, **dict(overrides or {}))
+    values = {}
+    for name, value in dict(overrides or {}).items():
+        thesis = getattr(gains, name)
+        if isinstance(thesis, np.ndarray) and thesis.ndim == 2 and np.ndim(value) < 2:
+            from usm_dyn.controllers.gains import as_matrix
+
+            value = as_matrix(name, value, thesis.shape[0])  # a number is that times I, a vector the diagonal
+        values[name] = value
+    return dataclasses.replace(gains, **values)
 
 
 def make_controller(name: str, usm: UsmModel, theta0=None, projection: ParameterBox | None = None) -> Controller:
@@ -184,6 +194,12 @@ def thesis_motion(
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)
 
 
+@functools.cache
+def _thesis_model():
+    """The thesis variant on numpy, loaded once: the shapes and defaults of the gains come from it."""
+    return load("thesis")
+
+
 class ThesisMotion(ClosedLoopScenario):
     """Spec §5 (thesis 4.5): an end-effector step to ``[2, 0, 3, 0, 0, -0.5]`` at 10 s, every motion controller."""
 
@@ -207,12 +223,14 @@ class ThesisMotion(ClosedLoopScenario):
 
     def check_own(self, options, controller) -> None:
         if options.theta0 is not None:
-            size = len(motion_controller(controller).with_thesis_gains(load(self.variant)).initial_state())
+            size = len(motion_controller(controller).with_thesis_gains(_thesis_model()).initial_state())
             if len(options.theta0) != size:
                 raise UsmError(f"--theta0: expected {size} values for {controller}, got {len(options.theta0)}")
+        if options.gains:  # the values the gains dataclass refuses, before anything runs
+            thesis_gains(controller, options.gains, _thesis_model())
 
     def default_gains(self, controller: str):
-        return thesis_gains(controller)
+        return thesis_gains(controller, usm=_thesis_model())
 
     def run(self, options, *, progress: bool = False, observers: tuple = ()) -> SimulationResult:
         from usm_dyn.controllers.motion.aidc import DRAG_BOX

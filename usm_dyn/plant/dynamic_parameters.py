@@ -150,7 +150,7 @@ class BaseParameters:
         beta: The map from the full set (r, P): identity on ``independent``,
             the combination of each dependent column elsewhere.
         n_states: Random states the stack was made of.
-        tol: Relative pivot threshold.
+        tol: Relative residual below which a column is in the span of the ones before it.
     """
 
     independent: np.ndarray
@@ -174,10 +174,8 @@ def base_parameters(usm, n_states: int | None = None, seed: int = 0, tol: float 
             and accelerations drawn together); default enough for three times
             as many rows as parameters.
         seed: Seed of the draw.
-        tol: Relative pivot threshold of the rank decision.
+        tol: Relative residual below which a column is in the span of the ones before it.
     """
-    import scipy.linalg
-
     from usm_dyn.plant.state import random_state
 
     layout = usm.parameter_layout
@@ -190,15 +188,27 @@ def base_parameters(usm, n_states: int | None = None, seed: int = 0, tol: float 
     W = np.vstack(rows)
     scale = np.linalg.norm(W, axis=0)
     scale[scale == 0.0] = 1.0  # a column that never acts is unidentifiable
-    _, R, perm = scipy.linalg.qr(W / scale, mode="economic", pivoting=True)
-    diag = np.abs(np.diag(R))
-    r = int(np.sum(diag > tol * diag[0]))
-    independent = perm[:r]
+    Ws = W / scale
+    # Greedy in the layout's order: a parameter is independent when its column is not in the span of the
+    # independent ones before it (relative residual above tol). Unlike a pivoted QR, whose choice among
+    # columns of equal norm turns on rounding, this picks the same parameters on both backends and on
+    # every load: the first of each dependent set, in the order of parameter_layout.
+    basis = np.zeros((W.shape[0], 0))
+    independent = []
+    for j in range(layout.size):
+        column = Ws[:, j]
+        residual = column - basis @ (basis.T @ column)
+        residual -= basis @ (basis.T @ residual)  # twice is enough (Kahan, Parlett)
+        norm = np.linalg.norm(residual)
+        if norm > tol * max(np.linalg.norm(column), np.finfo(float).tiny):
+            independent.append(j)
+            basis = np.column_stack([basis, residual / norm])
+    independent = np.array(independent, dtype=int)
+    dependent = np.setdiff1d(np.arange(layout.size), independent)
+    r = independent.size
     beta = np.zeros((r, layout.size))
     beta[np.arange(r), independent] = 1.0
     # Scaled columns: W_s[:, dep] = W_s[:, ind] @ K, so W[:, dep] = W[:, ind] @ (K * s_dep / s_ind).
-    K = scipy.linalg.solve_triangular(R[:r, :r], R[:r, r:])
-    beta[:, perm[r:]] = K * scale[perm[r:]][None, :] / scale[independent][:, None]
-    order = np.argsort(independent)
-    independent, beta = independent[order], beta[order]
+    K = np.linalg.lstsq(Ws[:, independent], Ws[:, dependent], rcond=None)[0]
+    beta[:, dependent] = K * scale[dependent][None, :] / scale[independent][:, None]
     return BaseParameters(independent, tuple(layout.names[i] for i in independent), beta, n_states, tol)

@@ -135,7 +135,7 @@ class CrossflowDrag(DragTerm):
         x, k = c["x"], c["k"]
         my, mz = nu_mag[1] + x * nu_mag[5], nu_mag[2] - x * nu_mag[4]
         ry, rz = nu_r[1] + x * nu_r[5], nu_r[2] - x * nu_r[4]
-        speed_w = ops.sqrt(my * my + mz * mz) * c["w"]  # |w_n| times quadrature weight
+        speed_w = ops.hypot(my, mz) * c["w"]  # |w_n| times quadrature weight (differentiable |w_n| w_n at rest)
         return [
             None,
             k * ops.sum_stations(speed_w * ry),

@@ -76,6 +76,13 @@ def _batchable(method):
     @functools.wraps(method)
     def wrapper(self, x, *args, **kwargs):
         if type(x) is np.ndarray and x.ndim == 2:
+            # One validation of a batch's shape for every backend: a (size, 1) column
+            # is not 29 states of one entry, and an empty batch has no row to name.
+            if x.shape[1] != self.layout.size or x.shape[0] == 0:
+                raise StateError(
+                    f"x: expected a state of length {self.layout.size} or a batch of them (N, {self.layout.size}) "
+                    f"with N >= 1, got shape {x.shape}"
+                )
             return self._batch(name, x, args, kwargs)
         return method(self, x, *args, **kwargs)
 

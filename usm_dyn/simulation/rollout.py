@@ -18,6 +18,8 @@ the robots, one Python call a step: correct, and slow.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from usm_dyn.errors import NonFiniteError, ParameterError, StateError
@@ -27,8 +29,20 @@ from usm_dyn.plant.state import as_real_array
 
 #: The fixed-step schemes by name.
 METHODS = ("rk4", "euler")
-#: Most robot-steps a rollout may take (N T): beyond it the output would not fit in memory.
-MAX_ROBOT_STEPS = 200_000_000
+#: The share of the machine's available memory that a rollout's states and inputs may take.
+MEMORY_SHARE = 0.5
+
+
+def available_memory() -> int:
+    """The machine's available physical memory [bytes] (Linux's ``MemAvailable``; else the free pages)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
 
 
 def rollout(
@@ -73,10 +87,9 @@ def rollout(
         except StateError as exc:
             raise StateError(f"robot {r}: {exc}") from None
     N = X0.shape[0]
-    U = _inputs(inputs, N, nu, steps)
-    T = U.shape[1]
-    if N * T > MAX_ROBOT_STEPS:
-        raise ParameterError(f"{N} robots x {T} steps = {N * T:g} robot-steps; at most {MAX_ROBOT_STEPS:g}")
+    if N == 0:
+        raise StateError(f"x0: expected at least one robot's state (N, {L.size}), got none")
+    U = _inputs(inputs, N, nu, steps, L.size)
     constants = (dt, gamma) if method == "rk4" else (dt,)
     if usm.backend == "compiled":
         X = _compiled(usm, method, constants, X0, U)
@@ -86,23 +99,31 @@ def rollout(
     return X
 
 
-def _inputs(inputs, N: int, nu: int, steps) -> np.ndarray:
+def _inputs(inputs, N: int, nu: int, steps, nx: int) -> np.ndarray:
+    """The inputs as a contiguous (N, T, nu) array, after checking that the run fits in memory."""
     U = as_real_array(inputs, "inputs", f"inputs u = [u_T, u_J] ({nu} per robot and step)")
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1):
+        raise ParameterError(f"steps: expected an integer >= 1, got {steps!r}")
     if U.ndim == 1:
         U = np.broadcast_to(U, (N, U.shape[0]))
     if U.ndim == 2:
         if steps is None:
             raise ParameterError("steps: needed when the inputs have no step axis")
-        U = np.broadcast_to(U[:, None, :], (U.shape[0], int(steps), U.shape[1]))
+        U = np.broadcast_to(U[:, None, :], (U.shape[0], int(steps), U.shape[1]))  # a view: nothing allocated yet
     if U.ndim != 3 or U.shape[0] != N or U.shape[2] != nu:
         raise StateError(f"inputs: expected shape ({N}, T, {nu}) (or ({N}, {nu}), or ({nu},)), got {np.shape(inputs)}")
-    if steps is not None:
-        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
-            raise ParameterError(f"steps: expected an integer >= 1, got {steps!r}")
-        if U.shape[1] != steps:
-            raise ParameterError(f"steps = {steps} but the inputs hold {U.shape[1]} steps")
+    if steps is not None and U.shape[1] != steps:
+        raise ParameterError(f"steps = {steps} but the inputs hold {U.shape[1]} steps")
     if U.shape[1] < 1:
         raise ParameterError("steps: a rollout needs at least one step")
+    T = U.shape[1]
+    needed = 8 * (N * (T + 1) * nx + N * T * nu)  # the states it returns and the inputs it reads [bytes]
+    room = MEMORY_SHARE * available_memory()
+    if needed > room:
+        raise ParameterError(
+            f"{N} robots x {T} steps need {needed / 2**30:.3g} GiB for the states and inputs; this machine has "
+            f"{room / 2**30:.3g} GiB to spare ({MEMORY_SHARE:.0%} of what is available): fewer robots or steps"
+        )
     bad = np.argwhere(~np.isfinite(U))
     if bad.size:
         r, s, k = bad[0]

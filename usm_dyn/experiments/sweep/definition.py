@@ -12,6 +12,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,7 +22,19 @@ from usm_dyn.errors import ParameterError
 from usm_dyn.experiments.options import OPTIONS, RunOptions
 from usm_dyn.experiments.registry import get_scenario
 from usm_dyn.experiments.runs import check_run, metric_names
-from usm_dyn.experiments.sweep.vary import Vary, VaryError, parse_vary, resolve
+from usm_dyn.experiments.sweep.vary import (
+    MAX_SAMPLES,
+    Choice,
+    Grid,
+    LogUniform,
+    Normal,
+    RandInt,
+    Uniform,
+    Vary,
+    VaryError,
+    parse_vary,
+    resolve,
+)
 
 #: Characters of the SHA-256 kept as a sample's id (64 bits).
 ID_LENGTH = 16
@@ -57,9 +70,17 @@ class Sample:
         return RunOptions.from_mapping(self.options)
 
 
+def canonical(options: dict) -> dict:
+    """The options that differ from their defaults, as JSON values: what identifies a run.
+    An option added later, at its default, leaves it unchanged (an old sweep still resumes)."""
+    values = RunOptions.from_mapping(options).to_dict()
+    defaults = RunOptions().to_dict()
+    return {k: v for k, v in values.items() if v != defaults[k]}
+
+
 def sample_id(scenario: str, options: dict) -> str:
-    """The hash of a full parameter set (canonical JSON, SHA-256)."""
-    text = json.dumps({"scenario": scenario, "options": options}, sort_keys=True, separators=(",", ":"))
+    """The hash of a full parameter set: the scenario and the :func:`canonical` options (JSON, SHA-256)."""
+    text = json.dumps({"scenario": scenario, "options": canonical(options)}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:ID_LENGTH]
 
 
@@ -123,9 +144,18 @@ class SweepDefinition:
                 )
         if not vary:
             raise VaryError("--vary: nothing varies; a sweep needs at least one --vary")
+        size = self.size()
+        if size > MAX_SAMPLES:
+            raise VaryError(
+                f"the sweep has {size} samples ({self.grid_size()} grid points x {self.samples or 1} "
+                f"draws); at most {MAX_SAMPLES}"
+            )
+        for v in vary:
+            _check_support(v)
 
     def grid_size(self) -> int:
-        return int(np.prod([len(v.dist.values()) for v in self.vary if not v.random], dtype=int))
+        """The number of grid points (exact: Python integers, no overflow)."""
+        return math.prod(len(v.dist.values()) for v in self.vary if not v.random)
 
     def size(self) -> int:
         """The number of samples: grid points times draws."""
@@ -214,6 +244,35 @@ class SweepDefinition:
                 clean = opts.to_dict()
                 out.append(Sample(len(out), sample_id(self.scenario, clean), self.scenario, clean, columns))
         return out
+
+
+#: A normal draw's support, for the bounds check: its mean plus or minus this many standard deviations.
+NORMAL_SIGMAS = 6.0
+
+
+def _check_support(v: Vary) -> None:
+    """Refuse, before anything is drawn, a varied value that its option's declaration refuses:
+    every point of a grid or choice, the ends of a uniform or randint, a normal's mean +-
+    :data:`NORMAL_SIGMAS` standard deviations (a scaled parameter's factor is checked in its samples)."""
+    if v.is_gain or v.scale:
+        return
+    name = v.parameter.option
+    option = OPTIONS[name]
+    d = v.dist
+    if isinstance(d, (Grid, Choice)):
+        values = list(d.values()) if isinstance(d, Grid) else list(d.options)
+    elif isinstance(d, (Uniform, LogUniform, RandInt)):
+        values = [d.low, d.high]
+    elif isinstance(d, Normal):
+        values = [d.mean - NORMAL_SIGMAS * d.std, d.mean + NORMAL_SIGMAS * d.std]
+    else:
+        return
+    for value in values:
+        probe = [value] * len(v.parameter.columns) if option.kind == "vector" else value
+        try:
+            option.check_value(name, probe if option.kind != "toggle" else bool(value))
+        except ParameterError as exc:
+            raise VaryError(f"--vary {v.text}: {exc}") from None
 
 
 def _plain(value):

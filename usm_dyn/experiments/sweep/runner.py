@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from usm_dyn.errors import UsmError
-from usm_dyn.experiments.sweep.definition import Batch, SweepDefinition
+from usm_dyn.experiments.sweep.definition import Batch, SweepDefinition, canonical
 from usm_dyn.experiments.sweep.engines import Engine, LocalEngine, SerialEngine
 from usm_dyn.experiments.sweep.report import write_report
 from usm_dyn.experiments.sweep.table import DEFINITION, JOURNAL, RUNS, TABLE, ResultsTable
@@ -66,6 +66,7 @@ def run_sweep(
     *,
     engine: Engine | None = None,
     resume: bool = False,
+    retry_failed: bool = False,
     keep_runs: bool = False,
     budget_s: float | None = None,
     only: tuple[str, ...] = (),
@@ -76,12 +77,16 @@ def run_sweep(
 
     Args:
         definition: What to run.
-        out_dir: The sweep's folder; it must be new or empty, or hold this
-            same sweep: with ``resume``, or without when it has no row yet.
+        out_dir: The sweep's folder: new or empty, or holding this same sweep
+            (with ``resume``, or without when it has no row yet). A folder
+            with other files, or another sweep, is refused; so is a folder
+            another sweep is running into (a lock taken before anything is written).
         engine: Where the samples run (default :class:`~usm_dyn.experiments.sweep.engines.LocalEngine`,
             one worker process per core). One that is not started is started
             and closed here; one the caller started (``with engine:``) stays up.
-        resume: Run only the samples missing from the folder's table.
+        resume: Run only the samples missing from the folder's table (the
+            folder must hold this sweep).
+        retry_failed: With ``resume``, run the ``failed`` samples again too.
         keep_runs: Also write each run's ``.npz`` under ``runs/``.
         budget_s: Wall-time budget of each sample [s] (None: none); a sample
             past it fails, and a failed sample keeps what it got to (see
@@ -93,51 +98,67 @@ def run_sweep(
     Raises:
         UsmError: a bad folder, a ``resume`` whose definition differs, or
             samples whose options do not apply (before anything runs).
+        EngineInterrupted: the engine lost samples (a scheduler that went
+            away): the finished rows are kept, ``resume`` runs the rest.
     """
     start = time.perf_counter()
-    out = check_output_dir(out_dir, "--out")
-    samples = definition.draw()
-    spec = {**definition.to_dict(), "size": len(samples)}
-    table = ResultsTable(out)
-    _claim(out, spec, resume)
-    done = table.load() if resume else {}
-    stale = [i for i, row in done.items() if i >= len(samples) or row.get("sample_id") != samples[i].sample_id]
-    if stale:
-        raise UsmError(
-            f"--resume {out}: rows {stale[:5]} do not match this sweep's samples; the folder holds another sweep"
-        )
-    if budget_s is not None and not (isinstance(budget_s, (int, float)) and budget_s > 0):
+    if budget_s is not None and not (
+        isinstance(budget_s, (int, float)) and not isinstance(budget_s, bool) and budget_s > 0
+    ):
         raise UsmError(f"budget: expected a wall time > 0 [s], got {budget_s!r}")
+    if retry_failed and not resume:
+        raise UsmError("--retry-failed: reruns the failed samples of a sweep; give --resume too")
+    samples = definition.draw()  # every sample's options checked before the folder is touched
     unknown = sorted(set(only) - {s.name for s in samples})
     if unknown:
         raise UsmError(f"only: no runs named {unknown} in this batch")
-    todo = [SampleTask(s, keep_runs, budget_s) for s in samples if s.index not in done and (not only or s.name in only)]
-    names = {s.index: s.name for s in samples}
-    engine = engine or LocalEngine()
-    n_ran, run_time = 0, 0.0
-    varied = [] if isinstance(definition, Batch) else list(dict.fromkeys(c for s in samples for c in s.columns))
-    try:
-        if todo:
-            with engine, _Progress(len(todo), len(samples) - len(todo), progress, stream) as bar:
-                begin = time.perf_counter()
-                for row in engine.rows(todo):
-                    for key, suffix in (("_run", ".npz"), ("_partial", ".partial.npz")):
-                        data = row.pop(key, None)
-                        if data is not None:
-                            write_atomic(
-                                out / RUNS / f"{names[row['sample']]}{suffix}", lambda fh, data=data: fh.write(data)
-                            )
-                    table.add(row)
-                    n_ran += 1
-                    bar.update(row, min(engine.running(), len(todo) - n_ran))
-                    run_time = time.perf_counter() - begin
-    finally:
-        table.close()
-        if table.rows:
-            table.write()
-    rows = [table.rows[k] for k in sorted(table.rows)]
-    wall = time.perf_counter() - start
-    files = tuple(write_report(out, spec, rows, varied, engine.label, wall))
+    out = Path(out_dir) if out_dir is not None and str(out_dir).strip() else None
+    if resume and (out is None or not (out / DEFINITION).is_file()):
+        raise UsmError(f"--resume {out_dir}: no sweep there to resume ({DEFINITION} is missing)")
+    out = check_output_dir(out_dir, "--out")
+    spec = {**definition.to_dict(), "size": len(samples)}
+    with _FolderLock(out):
+        _claim(out, spec, resume)
+        table = ResultsTable(out)
+        done = table.load() if resume else {}
+        stale = [i for i, row in done.items() if i >= len(samples) or not _same_sample(row, samples[i])]
+        if stale:
+            raise UsmError(
+                f"--resume {out}: rows {stale[:5]} do not match this sweep's samples; the folder holds another sweep"
+            )
+        if retry_failed:
+            done = {i: row for i, row in done.items() if row.get("status") == STATUS_OK}
+        table.open()  # a journal that cannot be appended to is refused here, with the table as it was
+        todo = [
+            SampleTask(s, keep_runs, budget_s) for s in samples if s.index not in done and (not only or s.name in only)
+        ]
+        names = {s.index: s.name for s in samples}
+        engine = engine or LocalEngine()
+        n_ran, run_time = 0, 0.0
+        varied = [] if isinstance(definition, Batch) else list(dict.fromkeys(c for s in samples for c in s.columns))
+        try:
+            if todo:
+                with engine, _Progress(len(todo), len(samples) - len(todo), progress, stream) as bar:
+                    begin = time.perf_counter()
+                    for row in engine.rows(todo):
+                        for key, suffix in (("_run", ".npz"), ("_partial", ".partial.npz")):
+                            data = row.pop(key, None)
+                            if data is not None:
+                                write_atomic(
+                                    out / RUNS / f"{names[row['sample']]}{suffix}",
+                                    lambda fh, data=data: fh.write(data),
+                                )
+                        table.add(row)
+                        n_ran += 1
+                        bar.update(row, min(engine.running(), len(todo) - n_ran))
+                        run_time = time.perf_counter() - begin
+        finally:
+            table.close()
+            if table.rows:  # the journal's rows, old and new (one may land just before an interrupt)
+                table.write()
+        rows = [table.rows[k] for k in sorted(table.rows)]
+        wall = time.perf_counter() - start
+        files = tuple(write_report(out, spec, rows, varied, engine.label, wall))
     n_ok = sum(r.get("status") == STATUS_OK for r in rows)
     return SweepResult(
         out,
@@ -153,15 +174,48 @@ def run_sweep(
     )
 
 
+#: The lock file of a sweep folder (held while a sweep runs into it).
+LOCK = ".sweep.lock"
+
+
+class _FolderLock:
+    """An exclusive ``flock`` on ``<folder>/.sweep.lock`` for the sweep's whole run:
+    a second sweep into the same folder is refused at once (released however the
+    process ends)."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+
+    def __enter__(self):
+        import fcntl
+
+        try:
+            self._handle = open(self.folder / LOCK, "a+")
+        except OSError as exc:
+            raise UsmError(f"--out {self.folder}: cannot write its lock: {exc.strerror or exc}") from exc
+        try:
+            fcntl.flock(self._handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._handle.close()
+            raise UsmError(f"--out {self.folder}: another sweep is running into this folder") from None
+        return self
+
+    def __exit__(self, *exc):
+        import fcntl
+
+        fcntl.flock(self._handle.fileno(), fcntl.LOCK_UN)
+        self._handle.close()
+
+
 def _claim(out: Path, spec: dict, resume: bool) -> None:
-    """Write ``sweep.json``, or check it against ``spec`` on resume."""
+    """Write ``sweep.json``, or check it against ``spec`` on resume (under the folder's lock)."""
     path = out / DEFINITION
     if path.is_file():
         try:
             stored = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise UsmError(f"{path}: not a sweep definition ({exc})") from exc
-        differ = sorted(k for k in set(stored) | set(spec) if stored.get(k) != spec.get(k))
+        differ = _differences(stored, spec)
         # The same sweep without a row (its engine never started, say) may simply run again.
         if not resume and (differ or (out / JOURNAL).exists()):
             raise UsmError(f"--out {out}: holds a sweep already; --resume finishes it, or choose another folder")
@@ -170,9 +224,48 @@ def _claim(out: Path, spec: dict, resume: bool) -> None:
         return
     if (out / JOURNAL).exists():
         raise UsmError(f"--out {out}: has rows but no {DEFINITION}; choose another folder")
-    if resume and any(out.iterdir()):
-        raise UsmError(f"--resume {out}: no sweep to resume here ({DEFINITION} is missing)")
-    write_text_atomic(path, json.dumps(spec, indent=2, allow_nan=True) + "\n")
+    others = sorted(p.name for p in out.iterdir() if p.name != LOCK)
+    if others:
+        raise UsmError(
+            f"--out {out}: holds files that are not a sweep's ({', '.join(others[:3])}"
+            f"{', ...' if len(others) > 3 else ''}); choose an empty or new folder"
+        )
+    write_text_atomic(path, json.dumps(spec, indent=2, allow_nan=False, default=_json_number) + "\n")
+
+
+def _differences(stored: dict, spec: dict) -> list[str]:
+    """The keys in which a folder's ``sweep.json`` and this sweep's differ, the
+    options compared as runs (:func:`~usm_dyn.experiments.sweep.definition.canonical`):
+    a folder written before an option existed still matches."""
+
+    def comparable(d: dict) -> dict:
+        d = dict(d)
+        if isinstance(d.get("fixed"), dict):
+            d["fixed"] = canonical(d["fixed"])
+        if isinstance(d.get("runs"), list):
+            d["runs"] = [{**r, "options": canonical(r.get("options", {}))} for r in d["runs"]]
+        return d
+
+    try:
+        a, b = comparable(stored), comparable(spec)
+    except UsmError:  # options this version refuses: another sweep
+        return ["fixed"]
+    return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+
+
+def _same_sample(row: dict, sample) -> bool:
+    """Whether a journal's row is ``sample``'s: the same id, or (a row of an older
+    version, whose ids hashed every option) the same options."""
+    if row.get("sample_id") == sample.sample_id:
+        return True
+    try:
+        return canonical(json.loads(row.get("params", "{}"))) == canonical(sample.options)
+    except (UsmError, ValueError, TypeError):
+        return False
+
+
+def _json_number(value):
+    raise TypeError(f"not JSON: {value!r}")
 
 
 class _Progress:

@@ -45,13 +45,19 @@ class ResultsTable:
     def load(self) -> dict[int, dict]:
         """Read the journal's rows (the last of a repeated sample wins)."""
         journal = self.out_dir / JOURNAL
-        if not journal.is_file():
+        if not journal.exists():
             return self.rows
-        data = journal.read_bytes()
+        try:
+            data = journal.read_bytes()
+        except OSError as exc:
+            raise UsmError(f"cannot read the journal {journal}: {exc.strerror or exc}") from exc
         complete, _, partial = data.rpartition(b"\n")
         if partial:  # a last line cut short by a crash: drop it, and that sample runs again
-            with open(journal, "r+b") as fh:
-                fh.truncate(len(complete) + 1 if complete else 0)
+            try:
+                with open(journal, "r+b") as fh:
+                    fh.truncate(len(complete) + 1 if complete else 0)
+            except OSError as exc:
+                raise UsmError(f"cannot mend the journal {journal}: {exc.strerror or exc}") from exc
         for number, line in enumerate(complete.split(b"\n") if complete else [], 1):
             if not line.strip():
                 continue
@@ -68,8 +74,7 @@ class ResultsTable:
         # (and --resume, which reads the journal, runs it again).
         self.rows[int(row["sample"])] = row
         if self._journal is None:
-            self.out_dir.mkdir(parents=True, exist_ok=True)
-            self._journal = open(self.out_dir / JOURNAL, "ab")
+            self.open()
         try:
             self._journal.write(json.dumps(row, allow_nan=True).encode() + b"\n")
             self._journal.flush()
@@ -78,6 +83,16 @@ class ResultsTable:
             raise UsmError(f"cannot write {self.out_dir / JOURNAL}: {exc.strerror or exc}") from exc
         if time.monotonic() - self._last_write >= self._rewrite_every:
             self.write()
+
+    def open(self) -> None:
+        """Open the journal for appending, or a UsmError (a folder in its place, no permission)."""
+        if self._journal is None:
+            path = self.out_dir / JOURNAL
+            try:
+                self.out_dir.mkdir(parents=True, exist_ok=True)
+                self._journal = open(path, "ab")
+            except OSError as exc:
+                raise UsmError(f"cannot append to the journal {path}: {exc.strerror or exc}") from exc
 
     def write(self) -> Path:
         """Rewrite ``results.parquet`` from the rows, in sample order (atomically)."""
@@ -92,9 +107,13 @@ class ResultsTable:
         return self.path
 
     def close(self) -> None:
+        """Close the journal; an empty one is removed (nothing ran, the folder stays as it was)."""
         if self._journal is not None:
+            empty = self._journal.tell() == 0
             self._journal.close()
             self._journal = None
+            if empty:
+                (self.out_dir / JOURNAL).unlink(missing_ok=True)
 
 
 def _column_order(rows: list[dict]) -> list[str]:

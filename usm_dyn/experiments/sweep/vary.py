@@ -167,6 +167,9 @@ PARAMETERS: dict[str, Parameter] = {
     if option.vary is not None
 }
 
+#: Most samples a sweep may have (grid points times draws), and most points of one linspace.
+MAX_SAMPLES = 1_000_000
+
 #: Prefix of a varied gain: ``gain.K_D``, ``gain.lambda_``.
 GAIN_PREFIX = "gain."
 
@@ -231,8 +234,8 @@ def parse_distribution(text: str, kind: str, what: str) -> Distribution:
     elif head == "linspace":
         need(3, "linspace:A:B:N")
         count = _integer(args[2], what)
-        if count < 2:
-            raise VaryError(f"{what}: linspace needs N >= 2 points, got {count}")
+        if not 2 <= count <= MAX_SAMPLES:
+            raise VaryError(f"{what}: linspace needs 2 <= N <= {MAX_SAMPLES} points, got {count}")
         dist = Grid(tuple(np.linspace(_number(args[0], what), _number(args[1], what), count).tolist()))
     elif head in ("uniform", "loguniform", "normal"):
         need(2, f"{head}:{'MU:SIGMA' if head == 'normal' else 'A:B'}")
