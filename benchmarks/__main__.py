@@ -11,7 +11,7 @@ Sections, all measured in one run:
 2. (The 100 s runs are section 6.)
 3. Cost per forward-dynamics evaluation over generated chains of 5 to 40
    links, with the fitted exponent.
-4.-6. The compiled path of issue 14 (:mod:`benchmarks.compiled_path`): every
+4.-6. The compiled path (:mod:`benchmarks.compiled_path`): every
    generated function in C and from Python; batches, rollouts, derivatives;
    the 100 s thesis-motion run of every controller on both backends (skipped
    with ``--quick``) and the compiled motion report.
@@ -24,7 +24,7 @@ Sections, all measured in one run:
 10. A 64-sample sweep serially and on 1 and 2 Dask workers (:mod:`benchmarks.sweep`;
     skipped with ``--quick``).
 
-The targets of issues 4 and 14 are checked at the end, as hit or missed.
+The performance targets (README, "Benchmarks") are checked at the end, as hit or missed.
 """
 
 from __future__ import annotations
@@ -232,7 +232,7 @@ def _targets(t: dict, loop: dict | None) -> list[str]:
 
     phi_ratio = t["phi", "numpy"] / t["phi", "compiled C"]
     out = [
-        "## Targets of issue 4",
+        "## Targets",
         "",
         "| target | measured | verdict |",
         "|---|---|---|",

@@ -1,4 +1,4 @@
-"""Issue 15's row: one thrust allocation from Python, ``pinv`` against ``qp`` (DAQP).
+"""Section 8: one thrust allocation from Python, ``pinv`` against ``qp`` (DAQP).
 
 Thesis variant, the T200 limits of spec §9, at random states: wrenches small
 enough that no limit is active (``qp`` then returns the pseudo-inverse, as
@@ -38,7 +38,7 @@ def allocation_section(number: int) -> list[dict]:
 
 def render_allocation(rows: list[dict]) -> list[str]:
     lines = [
-        "## 8. Thrust allocation from Python (issue 15)",
+        "## 8. Thrust allocation from Python",
         "",
         "Thesis variant, T200 limits (spec §9), 64 random states and wrenches; the whole `allocate` call "
         "(the pseudo-inverse from the normal equations, or the SVD for an ill-conditioned `B_b`; the QP where "

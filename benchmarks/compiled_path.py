@@ -1,4 +1,4 @@
-"""Issue 14's sections: everything on the compiled path, measured in one run.
+"""Sections 4 to 6: everything on the compiled path, measured in one run.
 
 4. Every generated function: its time in a plain C loop (``benchmarks/c_timer.c``,
    compiled here and run on the cached library) next to the same call from

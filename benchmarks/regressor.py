@@ -1,4 +1,4 @@
-"""Issue 16's row: the regressor of every dynamic parameter against AIDC's drag regressor.
+"""Section 9: the regressor of every dynamic parameter against AIDC's drag regressor.
 
 Thesis variant, compiled backend, at random states: one
 ``dynamics_regressor(x, zeta_r, zeta_r_dot)`` call (14 x 181) against one
@@ -20,7 +20,7 @@ import usm_dyn
 from benchmarks.compiled_path import build_timer, in_c_us
 from benchmarks.timing import per_call_us, random_states
 
-#: The target ratio of issue 16.
+#: The target ratio: the full regressor costs at most this many drag regressors.
 TARGET_RATIO = 10.0
 
 
@@ -67,7 +67,7 @@ def render_regressor(r: dict) -> list[str]:
     ratio = r["regressor"]["public_us"] / r["phi"]["public_us"]
     verdict = "**hit**" if ratio <= TARGET_RATIO else "**missed**"
     lines = [
-        "## 9. The regressor of every dynamic parameter (issue 16)",
+        "## 9. The regressor of every dynamic parameter",
         "",
         f"Thesis variant: `dynamics_regressor` is 14 x {r['P']} ({r['base']} base parameters), "
         "`drag_regressor` 14 x 4. Per call [us]: the public method on the compiled backend, the generated "

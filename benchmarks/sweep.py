@@ -34,7 +34,7 @@ SAMPLES = 64
 T_FINAL = 20.0
 EFFICIENCY_TARGET = 0.80
 OVERHEAD_TARGET = 0.05
-TITLE = "## 10. Sweeps on Dask (issue 17)"
+TITLE = "## 10. Sweeps on Dask"
 
 
 def definition(samples: int = SAMPLES) -> SweepDefinition:
@@ -154,7 +154,7 @@ def replace_section(text: str, section: list[str]) -> str:
         head, rest = text.split(TITLE, 1)
         end = rest.find("\n## ")
         return head + body + ("\n" + rest[end + 1 :] if end >= 0 else "")
-    marker = "## Targets of issue 4"
+    marker = "## Targets"
     return text.replace(marker, body + "\n" + marker, 1) if marker in text else text + "\n" + body
 
 

@@ -39,7 +39,7 @@ import casadi as ca
 import pinocchio as pin
 
 from usm_dyn.codegen.compiler.cache import BuiltLibrary, cflags, compile_shared, ensure_library, valid_entry
-from usm_dyn.codegen.compiler.toolchain import cache_root
+from usm_dyn.codegen.compiler.toolchain import cache_root, compiler
 from usm_dyn.codegen.generators.groups import GROUPS, build_functions, generator_sources, group_name, prefix_of
 from usm_dyn.errors import CodegenError
 from usm_dyn.plant.model import UsmModel
@@ -215,6 +215,14 @@ class Generator:
         root = Path(cache_dir) if cache_dir is not None else cache_root()
         key = cache_key(usm, group)
         return valid_entry(root / key, key) is not None
+
+    def require_compiler(self) -> None:
+        """Raise the CodegenError of a missing C compiler now (what a build would need)."""
+        compiler()
+
+    def cache_key(self, usm: UsmModel, group: str) -> str:
+        """The cache key of ``usm``'s ``group`` (nothing is built)."""
+        return cache_key(usm, group)
 
     def library(self, usm: UsmModel, cache_dir, group: str):
         """The compiled :class:`~usm_dyn.codegen.compiler.binding.Library` of ``usm``'s ``group``."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from usm_dyn.errors import ParameterError
+from usm_dyn.errors import ParameterError, summarize
 
 
 def as_matrix(name: str, value, size: int | None = None) -> np.ndarray:
@@ -43,7 +43,7 @@ def positive_vector(name: str, value, size: int | None = None, allow_zero: bool 
         raise ParameterError(f"{name}: expected {size} values, got {arr.size}")
     if not np.all(np.isfinite(arr)) or np.any(arr < 0) or (not allow_zero and np.any(arr == 0)):
         raise ParameterError(
-            f"{name}: expected {'non-negative' if allow_zero else 'positive'} finite values, got {arr.tolist()}"
+            f"{name}: expected {'non-negative' if allow_zero else 'positive'} finite values, got {summarize(arr)}"
         )
     return arr
 

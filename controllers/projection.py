@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usm_dyn.errors import ParameterError
+from usm_dyn.errors import ParameterError, summarize
 from usm_dyn.ops import NUMPY, Ops
 
 
@@ -128,8 +128,7 @@ class ParameterBox:
             raise ParameterError(f"{name}: expected {self.size} values for the parameter box, got {np.size(theta)}")
         if not self.contains(theta):
             raise ParameterError(
-                f"{name}: {np.asarray(theta).tolist()} lies outside the parameter box "
-                f"[{list(self.lower)}, {list(self.upper)}]"
+                f"{name}: {summarize(theta)} lies outside the parameter box [{list(self.lower)}, {list(self.upper)}]"
             )
 
     def describe(self) -> dict:

@@ -61,12 +61,50 @@ class NonFiniteError(UsmError, FloatingPointError):
         self.term = term
 
 
+class IntegrationError(UsmError):
+    """The ODE solver failed or stopped: a non-finite state, too many steps, a solver error.
+
+    Attributes:
+        t: The last time [s] the solver reached, where known.
+    """
+
+    def __init__(self, message: str, t: float | None = None):
+        super().__init__(message)
+        self.t = t
+
+
+class DivergedError(UsmError):
+    """A closed loop left the states it can be evaluated at (it diverged).
+
+    Attributes:
+        t: Time [s] of the last accepted step before it failed.
+        signal: The state entry furthest beyond its scale there (e.g. ``"zeta[3]"``).
+    """
+
+    def __init__(self, message: str, t: float | None = None, signal: str | None = None):
+        super().__init__(message)
+        self.t, self.signal = t, signal
+
+
 class ResultFileError(UsmError):
     """A saved run is missing, corrupt, or not a usm-dyn result file."""
 
 
 class ViewerError(UsmError):
     """The meshcat viewer cannot start, or a browser cannot show the scene."""
+
+
+class EngineInterrupted(UsmError):
+    """A sweep's engine went away (a Dask scheduler lost) before every sample
+    came back: the finished rows are kept, ``--resume`` runs the rest.
+
+    Attributes:
+        unfinished: Samples that did not come back.
+    """
+
+    def __init__(self, message: str, unfinished: int = 0):
+        super().__init__(message)
+        self.unfinished = unfinished
 
 
 class CodegenError(UsmError):
@@ -79,10 +117,33 @@ def at_time(t) -> str:
     return "" if t is None else f"t = {t:.6g} s: "
 
 
+#: Longest summary of an array in a message [characters].
+MAX_ARRAY_CHARS = 300
+
+
+def summarize(values) -> str:
+    """An array for a message, on one line and at most :data:`MAX_ARRAY_CHARS`
+    characters: its values (elided in the middle when long), and the indices of
+    its non-finite entries, which are what a reader looks for."""
+    import numpy as np
+
+    try:
+        arr = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        text = repr(values)
+        return text if len(text) <= MAX_ARRAY_CHARS else text[: MAX_ARRAY_CHARS - 3] + "..."
+    text = np.array2string(arr.ravel(), precision=6, threshold=12, edgeitems=4, max_line_width=10**6, separator=", ")
+    bad = np.flatnonzero(~np.isfinite(arr.ravel()))
+    if bad.size and arr.size > 1:
+        shown = ", ".join(str(i) for i in bad[:8]) + (", ..." if bad.size > 8 else "")
+        text = f"{text} (shape {arr.shape}; non-finite at flat indices {shown})"
+    return text if len(text) <= MAX_ARRAY_CHARS else text[: MAX_ARRAY_CHARS - 3] + "..."
+
+
 def require_finite(value, term: str, t=None):
     """Return ``value``, or raise :class:`NonFiniteError` naming ``term`` and the time."""
     import numpy as np
 
     if not np.all(np.isfinite(value)):
-        raise NonFiniteError(f"{at_time(t)}{term} is not finite: {np.asarray(value).tolist()}", t, term)
+        raise NonFiniteError(f"{at_time(t)}{term} is not finite: {summarize(value)}", t, term)
     return value

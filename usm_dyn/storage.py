@@ -26,11 +26,13 @@ def check_output_path(path, what: str = "output file") -> Path:
     Refused: an empty path, an existing folder, and anything existing that is
     not a regular file (a symlink or a device node would be replaced by a
     plain file), and a place where nothing can be written (the parent folder
-    is created if missing and probed with a real write). Call it before a long
-    computation, so that a bad target fails first, not after the work.
+    is probed with a real write; folders created for the probe are removed
+    again, the writer creates them). Call it before a long computation, so
+    that a bad target fails first, not after the work, and a failed run
+    leaves no empty folder behind.
     """
     path = _replaceable(path, what)
-    _probe_folder(path.parent, what, path)
+    _probe_folder(path.parent, what, path, keep=False)
     return path
 
 
@@ -51,24 +53,28 @@ def _replaceable(path, what: str) -> Path:
     return path
 
 
-def check_output_dir(path, what: str = "output folder") -> Path:
-    """``path`` as a Path of a folder that files can be written into (created if
-    missing), or a UsmError: an empty path, an existing file, a place where
-    nothing can be written."""
+def check_output_dir(path, what: str = "output folder", keep: bool = True) -> Path:
+    """``path`` as a Path of a folder that files can be written into, or a
+    UsmError: an empty path, an existing file, a place where nothing can be
+    written. The folder is created if missing; with ``keep=False`` the folders
+    created for the check are removed again (a check before a run that may
+    fail; the writers create them)."""
     if path is None or (isinstance(path, str) and path.strip() == ""):
         raise UsmError(f"{what}: expected a folder, got {path!r}")
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise UsmError(f"{what} {path} exists and is not a folder")
-    _probe_folder(path, what, path)
+    _probe_folder(path, what, path, keep)
     return path
 
 
-def _probe_folder(folder: Path, what: str, path: Path) -> None:
-    """Create ``folder`` if missing and write a probe file in it, or a UsmError.
+def _probe_folder(folder: Path, what: str, path: Path, keep: bool = True) -> None:
+    """Create ``folder`` if missing and write a probe file in it, or a UsmError;
+    unless ``keep``, remove the folders it created.
 
     A real write, because permission bits do not tell (root may write where
     nothing can be created, as in /proc)."""
+    created = [p for p in (folder, *folder.parents) if not p.exists()]
     try:
         folder.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(prefix=".usm-dyn-probe.", dir=folder)
@@ -76,6 +82,11 @@ def _probe_folder(folder: Path, what: str, path: Path) -> None:
         os.unlink(probe)
     except OSError as exc:
         raise UsmError(f"{what} {path}: cannot write in {folder}: {exc.strerror or exc}") from exc
+    finally:
+        if not keep:
+            for p in created:  # deepest first; a folder another process filled meanwhile stays
+                with contextlib.suppress(OSError):
+                    p.rmdir()
 
 
 def _remove_stale_temporaries(path: Path) -> None:

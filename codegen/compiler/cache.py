@@ -5,7 +5,10 @@ An entry holds the generated sources, ``manifest.json``, the compiled
 that is renamed into place, under an exclusive ``flock`` per key, so that
 processes that need one entry at once compile it once, and an interrupted
 build never leaves a partial entry. An entry whose checksums do not match is
-moved aside and rebuilt.
+moved aside and rebuilt. The cache is bounded (:func:`max_cache_bytes`,
+``$USM_DYN_CACHE_SIZE``): after each build the least recently loaded entries
+are removed beyond it (:func:`trim`); ``usm cache list|size|clear`` shows and
+empties it.
 """
 
 from __future__ import annotations
@@ -136,6 +139,116 @@ def _build_entry(root: Path, key: str, build_into: Callable[[Path], None]) -> No
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+#: The cache's default bound [bytes] (``$USM_DYN_CACHE_SIZE`` sets another):
+#: some hundreds of entries (one of the thesis's variant takes 1 to 3 MB).
+DEFAULT_MAX_BYTES = 1024**3
+
+_UNITS = {"": 1, "B": 1, "K": 1024, "M": 1024**2, "G": 1024**3, "T": 1024**4}
+
+
+def parse_size(text) -> int:
+    """A size like ``500M``, ``2G``, ``1.5G`` or ``1000000`` as bytes (binary units), or a CodegenError."""
+    value = str(text).strip().upper().removesuffix("IB").removesuffix("B")
+    unit = value[-1:] if value[-1:] in _UNITS else ""
+    try:
+        n = float(value[: len(value) - len(unit)]) * _UNITS[unit]
+    except ValueError:
+        n = float("nan")
+    if not (n >= 0 and n < 2**63):
+        raise CodegenError(f"cache size: expected a number of bytes >= 0 with an optional K, M, G or T, got {text!r}")
+    return int(n)
+
+
+def max_cache_bytes() -> int:
+    """The cache's bound [bytes]: ``$USM_DYN_CACHE_SIZE`` (:func:`parse_size`), else :data:`DEFAULT_MAX_BYTES`."""
+    text = os.environ.get("USM_DYN_CACHE_SIZE", "").strip()
+    return parse_size(text) if text else DEFAULT_MAX_BYTES
+
+
+@dataclass(frozen=True)
+class CacheEntry:
+    """One entry of the cache, as ``usm cache list`` shows it."""
+
+    key: str
+    path: Path
+    group: str  # the function group (``model``, ``aidc_loop``, ...)
+    variant: str
+    size_bytes: int
+    last_used: float  # when a process last loaded it [s since the epoch]
+
+
+def _folder_bytes(folder: Path) -> int:
+    total = 0
+    for dirpath, _, files in os.walk(folder):
+        for name in files:
+            with contextlib.suppress(OSError):
+                total += os.lstat(os.path.join(dirpath, name)).st_size
+    return total
+
+
+def entries(root: Path) -> list[CacheEntry]:
+    """The cache's complete entries, least recently used first (a folder being
+    built, the binding's own extension and the locks are not entries)."""
+    out = []
+    if not Path(root).is_dir():
+        return out
+    for folder in Path(root).iterdir():
+        if folder.name.startswith(".") or not (folder / CHECKSUMS).is_file():
+            continue
+        try:
+            manifest = json.loads((folder / "manifest.json").read_text())
+            used = folder.stat().st_mtime
+        except (OSError, ValueError):
+            continue
+        if not isinstance(manifest, dict):
+            continue
+        out.append(
+            CacheEntry(
+                folder.name,
+                folder,
+                str(manifest.get("group", "?")),
+                str(manifest.get("variant", "?")),
+                _folder_bytes(folder),
+                used,
+            )
+        )
+    return sorted(out, key=lambda e: (e.last_used, e.key))
+
+
+def remove_entry(root: Path, entry: CacheEntry) -> None:
+    """Remove ``entry`` under its build lock: renamed aside atomically, then deleted.
+    A process that has it loaded keeps its mapping (the file is unlinked, not
+    overwritten); one that needs it again rebuilds it."""
+    with _entry_lock(root, entry.key):
+        aside = Path(root) / f".{entry.key}.removed.{os.getpid()}"
+        try:
+            os.rename(entry.path, aside)
+        except FileNotFoundError:
+            return
+        except OSError as exc:
+            raise CodegenError(f"cannot remove the cache entry {entry.path}: {exc.strerror or exc}") from exc
+        shutil.rmtree(aside, ignore_errors=True)
+    with contextlib.suppress(OSError):
+        (Path(root) / LOCKS / entry.key).unlink()
+
+
+def trim(root: Path, max_bytes: int, keep: tuple[str, ...] = ()) -> list[CacheEntry]:
+    """Remove the least recently used entries until the cache holds at most
+    ``max_bytes`` [bytes]; the entries in ``keep`` stay. Returns the removed."""
+    current = entries(root)
+    total = sum(e.size_bytes for e in current)
+    removed = []
+    for entry in current:
+        if total <= max_bytes:
+            break
+        if entry.key in keep:
+            continue
+        remove_entry(root, entry)
+        total -= entry.size_bytes
+        removed.append(entry)
+    return removed
+
+
 def ensure_library(root: Path, key: str, build_into: Callable[[Path], None]) -> BuiltLibrary:
     """The entry ``key`` of the cache ``root``, made on a miss by ``build_into(folder)``, which
     writes ``manifest.json`` and compiles ``libusm.so`` into the (temporary) folder it is given.
@@ -151,6 +264,8 @@ def ensure_library(root: Path, key: str, build_into: Callable[[Path], None]) -> 
     entry = root / key
     manifest = valid_entry(entry, key) if entry.exists() else None
     if manifest is not None:  # the usual case: no lock needed to read a finished entry
+        with contextlib.suppress(OSError):  # its use, for the least-recently-used bound (:func:`trim`)
+            os.utime(entry)
         return BuiltLibrary(entry / "libusm.so", manifest)
     compiler()  # fail early, before anything is written to the cache
     with _entry_lock(root, key):
@@ -169,6 +284,7 @@ def ensure_library(root: Path, key: str, build_into: Callable[[Path], None]) -> 
         manifest = valid_entry(entry, key)
     if manifest is None:
         raise CodegenError(f"codegen cache entry {entry} is still incomplete after a rebuild")
+    trim(root, max_cache_bytes(), keep=(key,))
     return BuiltLibrary(entry / "libusm.so", manifest, built=True)
 
 

@@ -26,8 +26,11 @@ are not compiled; the Python loop keeps them. The actuators are ideal.
 Inputs, in order: ``z``; the time-dependent inputs
 (:func:`~usm_dyn.controllers.loop.wiring.time_inputs`: ``r``, the outer
 loop's ``outer_*``, the contact's latched values, the sensor's ``noise``);
-``theta`` (4) and ``current`` (3) of the plant; ``theta_model`` and
-``current_model``, those the controller's model assumes; then the wiring's
+``theta`` (4) and ``current`` (3) of the plant; ``theta_model``,
+``current_model`` and ``pi_model``, those the controller's model assumes
+(``pi_model`` its masses, inertias, added masses and restoring terms,
+:meth:`~usm_dyn.plant.model.UsmModel.dynamic_parameters`: a controller whose
+model is wrong, spec §10, runs on the plant's library, whatever the draw); then the wiring's
 constants (:func:`~usm_dyn.controllers.loop.wiring.constant_inputs`:
 ``gamma``, ``A_f``, ``B_f``, ``w_inv``, ``mu`` and, with a contact,
 ``tau_s``, the contact's and the outer loop's parameters) and the
@@ -171,6 +174,7 @@ def loop_functions(
             "current": ca.SX.sym("current", 3),
             "theta_model": ca.SX.sym("theta_model", 4),
             "current_model": ca.SX.sym("current_model", 3),
+            "pi_model": ca.SX.sym("pi_model", sym.parameters.size),
         }
     )
     inputs.update(_symbols(_constant_values(outer, contact, ForceTorqueSensor(), sym.nv)))
@@ -180,7 +184,7 @@ def loop_functions(
     inputs.update(params)
     i = inputs
     plant = SymbolicModel(sym, i["theta"], i["current"])
-    model = SymbolicModel(sym, i["theta_model"], i["current_model"])
+    model = SymbolicModel(sym, i["theta_model"], i["current_model"], i["pi_model"])
     E = SymbolicTerms(sym, usm.layout, plant, model, i)
     z_dot, _, signals = loop_rates(E, controller, outer, contact, layout, z, i, i, params)
     x = _normalised(z[: sym.nx])

@@ -595,13 +595,19 @@ class SymbolicUsm:
 class SymbolicModel:
     """The model terms a control law may use (see :mod:`usm_dyn.controllers.base`),
     as casadi expressions, for drag coefficients ``theta`` (4) and a current (3)
-    [m/s] that are symbols: the controller's model, or the plant's."""
+    [m/s] that are symbols: the controller's model, or the plant's.
 
-    def __init__(self, sym: SymbolicUsm, theta, current):
-        self.sym, self.theta, self.current = sym, theta, current
+    ``pi``: the parameter vector (:mod:`usm_dyn.plant.dynamic_parameters`) of
+    the masses, inertias, added masses and restoring terms, e.g. a symbol, so
+    that a controller's model that differs from the plant (spec §10) is an
+    input of the generated function, not a constant of it; default the
+    symbolic model's own values, as constants."""
+
+    def __init__(self, sym: SymbolicUsm, theta, current, pi=None):
+        self.sym, self.theta, self.current, self.pi = sym, theta, current, pi
 
     def inverse_dynamics(self, x, zeta_r, zeta_r_dot):
-        return self.sym.inverse_dynamics(x, zeta_r, zeta_r_dot)
+        return self.sym.inverse_dynamics(x, zeta_r, zeta_r_dot, self.pi)
 
     def drag_regressor(self, x, zeta_r):
         return self.sym.drag_regressor(x, zeta_r, self.current)

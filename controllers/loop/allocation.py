@@ -39,13 +39,23 @@ from functools import cached_property
 
 import numpy as np
 
-from usm_dyn.errors import ParameterError, UsmError
+from usm_dyn.errors import ParameterError, UsmError, summarize
 from usm_dyn.ops import NUMPY, Ops
 from usm_dyn.plant.parameters import positive_number
 
 #: Largest bound on cond(B_b B_b^T) for which the pseudo-inverse is taken
 #: from the normal equations (:meth:`ThrustAllocation.allocate`).
 _GRAM_COND_MAX = 1e6
+
+#: DAQP's exit flags below 1 (its documentation, ``daqp.h``).
+_DAQP_FLAGS = {
+    -1: "primal infeasible",
+    -2: "cycling detected",
+    -3: "unbounded",
+    -4: "iteration limit",
+    -5: "non-convex problem",
+    -6: "initial working set overdetermined",
+}
 
 #: The allocation methods (``--allocation``).
 ALLOCATION_METHODS = ("pinv", "qp")
@@ -177,13 +187,23 @@ class ThrustAllocation:
         ``min 1/2 u^T 2 (I + q_s B_b^T B_b) u - 2 q_s tau_b^T B_b u`` on the thrust limits."""
         import daqp  # imported where used: the default allocation needs no QP solver
 
+        if not np.all(np.isfinite(tau_b)) or not np.all(np.isfinite(B_b)):
+            raise UsmError(
+                f"thrust allocation (qp): the commanded base wrench tau_c,b = {summarize(tau_b)} [N, N m] or B_b is "
+                "not finite: the controller upstream diverged"
+            )
         q_s = self.slack_weight
         eye, no_rows, sense = actuators.qp_constants
         H = 2.0 * (eye + q_s * B_b.T @ B_b)
         f = -2.0 * q_s * (B_b.T @ tau_b)
         u, _, flag, _ = daqp.solve(H, f, no_rows, actuators.thrust_max, actuators.thrust_min, sense)
         if flag < 1:
-            raise UsmError(f"thrust allocation: DAQP failed (exit flag {flag}) on tau_b = {np.round(tau_b, 6)}")
+            # With the slack eliminated the QP is feasible and strictly convex: a failure is numerical.
+            raise UsmError(
+                f"thrust allocation (qp): DAQP stopped with exit flag {flag} ({_DAQP_FLAGS.get(flag, 'unknown')}) "
+                f"for tau_c,b = {summarize(tau_b)} [N, N m], cond(B_b) = {np.linalg.cond(B_b):.3g}, "
+                f"q_s = {q_s:g}"
+            )
         # DAQP meets the bounds to its tolerance (about 1e-9); the actuators see them exactly.
         return np.clip(u, actuators.thrust_min, actuators.thrust_max)
 

@@ -46,7 +46,15 @@ from usm_dyn.controllers.loop.wiring import (
     recorded_extras,
     time_inputs,
 )
-from usm_dyn.errors import ParameterError, UsmError, require_finite
+from usm_dyn.errors import (
+    DivergedError,
+    IntegrationError,
+    NonFiniteError,
+    ParameterError,
+    StateError,
+    UsmError,
+    require_finite,
+)
 from usm_dyn.ops import NUMPY
 from usm_dyn.plant.actuators import Actuators
 from usm_dyn.plant.contact import Contact, EndEffectorMotion
@@ -59,6 +67,23 @@ from usm_dyn.simulation.native import native_stepping
 from usm_dyn.simulation.observers import RunObserver, check_observers, step_callback
 from usm_dyn.simulation.progress import RunProgress
 from usm_dyn.simulation.result import SimulationResult, run_metadata
+
+#: The most controller samples one run may take (100 s at 100 kHz): each is a
+#: breakpoint of the integration, and their times are held in memory.
+MAX_CONTROL_SAMPLES = 10_000_000
+
+
+def control_samples(t_final: float, control_rate: float) -> int:
+    """The number of controller samples in ``[0, t_final)`` at ``control_rate`` [Hz],
+    or a ParameterError beyond :data:`MAX_CONTROL_SAMPLES` (checked before anything
+    is allocated)."""
+    n = float(t_final) * float(control_rate)
+    if not n <= MAX_CONTROL_SAMPLES:
+        raise ParameterError(
+            f"--control-rate {control_rate:g} Hz for {t_final:g} s is {n:.3g} controller samples; at most "
+            f"{MAX_CONTROL_SAMPLES:.0e} in one run: lower the rate or the duration"
+        )
+    return int(np.ceil(n - 1e-9))
 
 
 @dataclass(eq=False)
@@ -303,7 +328,7 @@ class ClosedLoop:
         """The controller's sample times ``k / control_rate`` in ``[0, t_final)`` [s] (empty: continuous control)."""
         if self.control_rate is None:
             return np.zeros(0)
-        k = np.arange(int(np.ceil(t_final * self.control_rate - 1e-9)))
+        k = np.arange(control_samples(t_final, self.control_rate))
         return k / self.control_rate
 
     # ---------------------------------------------------------------- run
@@ -378,6 +403,7 @@ class ClosedLoop:
             else nullcontext() as bar
         ):
             on_step = step_callback((bar, *observers), self.plant_state, run.signals)
+            last = _LastStep(on_step, z0, self)
             jac = run.jacobian if compiled is not None and compiled.has_jacobian else None
             ode = None
             if method == "CVODES" and compiled is not None and not compiled.piecewise_constant:
@@ -392,22 +418,28 @@ class ClosedLoop:
                 and (method == "CVODES" or (method == "RK23" and fixed_step is not None))
             ):
                 ode = (compiled.ode_function(), run.time_parameter)
-            t, Z, nfev, wall = integrate(
-                run.rhs,
-                z0,
-                t_final,
-                method,
-                rtol,
-                atol_z,
-                max_step,
-                dt_out,
-                breakpoints=tuple(sorted({*self.breakpoints, *self.sample_times(t_final)[1:]})),
-                fixed_step=fixed_step,
-                on_step=on_step,
-                on_segment=run.begin_segment,
-                jac=jac,
-                ode=ode,
-            )
+            try:
+                t, Z, nfev, wall = integrate(
+                    run.rhs,
+                    z0,
+                    t_final,
+                    method,
+                    rtol,
+                    atol_z,
+                    max_step,
+                    dt_out,
+                    breakpoints=tuple(sorted({*self.breakpoints, *self.sample_times(t_final)[1:]})),
+                    fixed_step=fixed_step,
+                    # CVODES is cut into chunks for an observer: without one, it runs uncut.
+                    on_step=last if on_step is not None or method != "CVODES" else None,
+                    on_segment=run.begin_segment,
+                    jac=jac,
+                    ode=ode,
+                )
+            except (StateError, NonFiniteError, IntegrationError) as exc:
+                # The inputs were checked before the run: a state the model refuses now is the loop's own.
+                t_bad = max(last.t, getattr(exc, "t", None) or 0.0)
+                raise diverged(self.plant.layout, t_bad, self.plant_state(last.z), exc) from exc
         X = self.plant_state(Z)
         record_start = time.perf_counter()
         rows = [run.signals(float(tk), zk) for tk, zk in zip(t, Z)]
@@ -457,6 +489,45 @@ class ClosedLoop:
         )
         meta["allocation"] = {"method": self.allocation.method, "slack_weight": self.allocation.slack_weight}
         return SimulationResult(t=t, x=X, layout=L, meta=meta, signals=signals)
+
+
+class _LastStep:
+    """The last accepted step of a run (``t`` [s], ``z``) within the state's bounds,
+    passed on to ``on_step``. A step beyond them raises the layout's StateError,
+    so that a fixed-step run stops where it leaves the bounds, as an adaptive one
+    does (whose evaluations check them), not when its numbers overflow."""
+
+    def __init__(self, on_step, z0, loop: "ClosedLoop"):
+        self.on_step, self.t, self.z = on_step, 0.0, np.asarray(z0, dtype=float)
+        self._loop = loop
+
+    def __call__(self, t, z):
+        self._loop.plant.layout.check(self._loop.plant_state(z))
+        self.t, self.z = float(t), z
+        if self.on_step is not None:
+            self.on_step(t, z)
+
+
+def diverged(layout, t: float, x: np.ndarray, cause: Exception) -> DivergedError:
+    """The DivergedError of a run whose last accepted step was at ``t`` [s] with plant state ``x``:
+    it names the state entry furthest beyond its scale (:data:`usm_dyn.plant.state.STATE_BOUNDS`)."""
+    from usm_dyn.plant.state import STATE_BOUNDS
+
+    worst, ratio, value = None, -1.0, float("nan")
+    for part, bound in STATE_BOUNDS.items():
+        values = np.asarray(x[getattr(layout, part)], dtype=float)
+        if values.size:
+            scaled = np.where(np.isfinite(values), np.abs(values) / bound, np.inf)
+            i = int(np.argmax(scaled))
+            if scaled[i] > ratio:
+                worst, ratio, value = f"{part}[{i}]", float(scaled[i]), float(values[i])
+    reason = str(cause).splitlines()[0] if str(cause) else type(cause).__name__
+    return DivergedError(
+        f"the closed loop diverged at t = {t:.6g} s (its last accepted step): {worst} = {value:.6g} there, "
+        f"the state furthest beyond its scale; then {reason[:200]}",
+        t,
+        worst,
+    )
 
 
 class LoopRun:

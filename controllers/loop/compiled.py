@@ -51,13 +51,23 @@ def _shapes(values: dict) -> dict:
 
 def _same_model(ctrl, plant) -> bool:
     """Whether the generated loop of ``plant`` computes ``ctrl``'s law: its model
-    is the plant's library, or it reads its model's values only from its own
-    state (``model_values_in_state``, e.g. the complete AIDC, whose regressor
-    has the plant's structure) and shares the plant's chain."""
-    if getattr(ctrl.usm, "library", None) is plant.library:
+    is the plant, or it has the plant's structure and differs at most
+    in what the loop takes as inputs: its masses, inertias, added masses and
+    restoring terms (``pi_model``; spec §10's model error), its drag and current
+    (``theta_model``, ``current_model``). The structure is the chain, the
+    hydrodynamics switch, the URDF and the parameter file (geometry, thrusters,
+    hydrodynamic coefficients), and the layout of the parameter vector. A law
+    that reads its model's values only from its own state
+    (``model_values_in_state``, the complete AIDC) needs the chain alone."""
+    model = ctrl.usm
+    if model is plant:
         return True
-    return (
-        ctrl.model_values_in_state and ctrl.usm.chain == plant.chain and ctrl.usm.hydrodynamics == plant.hydrodynamics
+    if model.chain != plant.chain or model.hydrodynamics != plant.hydrodynamics:
+        return False
+    return ctrl.model_values_in_state or (
+        model.urdf_source == plant.urdf_source
+        and model.params.digest() == plant.params.digest()
+        and model.parameter_layout.names == plant.parameter_layout.names
     )
 
 
@@ -109,6 +119,7 @@ class CompiledLoop:
             "current": plant.current,
             "theta_model": ctrl.usm.theta,
             "current_model": ctrl.usm.current,
+            "pi_model": ctrl.usm.dynamic_parameters(),
             **loop.constants,
             **ctrl.parameters,
         }

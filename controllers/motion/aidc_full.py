@@ -47,7 +47,7 @@ from usm_dyn.controllers.base import Controller, ControlOutput, SolverChoice
 from usm_dyn.controllers.motion.aidc import DRAG_BOX, AIDCGains, pose_terms
 from usm_dyn.controllers.motion.inverse_dynamics import InverseDynamicsGains, reference_velocity
 from usm_dyn.controllers.projection import project_update
-from usm_dyn.errors import ParameterError
+from usm_dyn.errors import ParameterError, summarize
 from usm_dyn.plant.parameters import positive_number
 
 #: Smallest mass the projection allows [kg].
@@ -81,7 +81,7 @@ class AIDCFullGains(InverseDynamicsGains):
             object.__setattr__(self, name, positive_number(f"aidc-full {name}", getattr(self, name)))
         K = AIDCGains.thesis(0).K_theta if self.K_theta is None else np.asarray(self.K_theta, dtype=float)
         if K.shape != (4, 4) or np.any(K != np.diag(np.diag(K))) or np.any(np.diag(K) <= 0):
-            raise ParameterError(f"aidc-full K_theta: expected a 4x4 positive diagonal matrix, got {K.tolist()}")
+            raise ParameterError(f"aidc-full K_theta: expected a 4x4 positive diagonal matrix, got {summarize(K)}")
         object.__setattr__(self, "K_theta", K)
         if not isinstance(self.projection, bool):
             raise ParameterError(f"aidc-full projection: expected True or False, got {self.projection!r}")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -45,6 +46,10 @@ def one_error_line(capsys, argv, expected: str) -> str:
     [
         (["simulate", "passive", "--t-final", "1e300"], "--t-final: expected a value <= 1e+06 s"),
         (["simulate", "passive", "--dt-out", "1e-12"], "output samples; at most"),
+        (
+            ["simulate", "thesis-motion", "--control-rate", "100000", "--t-final", "1e5"],
+            "controller samples; at most 1e+07",
+        ),
         (["simulate", "passive", "--dt-out", "0"], "--dt-out: expected a value > 0 s"),
         (["simulate", "passive", "--rtol", "0"], "--rtol: expected a value >= 1e-13"),
         (["simulate", "passive", "--max-step", "1e-300"], "steps at least; at most"),
@@ -73,6 +78,59 @@ def test_cli_refuses_bad_options_in_one_line(capsys, argv, expected):
     start = time.perf_counter()
     one_error_line(capsys, argv, expected)
     assert time.perf_counter() - start < 20.0  # refused up front, not after a run
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (
+            ["sweep", "thesis-motion", "--samples", "1000000000000", "--vary", "theta=scale:uniform:0.5:2"],
+            "1000000000000 samples (1 grid points x 1000000000000 draws); at most 1000000",
+        ),
+        (
+            ["sweep", "thesis-motion", "--vary", "model_error=linspace:0:0.5:65536"]
+            + ["--vary", "theta=scale:linspace:0.5:2:65536"],
+            "4294967296 samples (4294967296 grid points x 1 draws)",  # exact integers, no int64 wrap
+        ),
+        (["simulate", "thesis-motion", "--control-rate", "100000", "--t-final", "1e6"], "controller samples; at most"),
+        (
+            ["sweep", "thesis-motion", "--t-final", "1e5", "--vary", "control_rate=grid:10,100000"],
+            "controller samples; at most",  # each grid value checked, not only the fixed options
+        ),
+    ],
+    ids=["draws", "grid", "control samples", "control samples in a sweep"],
+)
+def test_each_resource_bound_is_refused_within_a_second(capsys, tmp_path, argv, expected):
+    """Refused from the arithmetic, before anything is drawn or allocated (the
+    second call is timed: the first imports the modules)."""
+    argv = [*argv, "--out", str(tmp_path / "s"), "--serial"] if argv[0] == "sweep" else argv
+    one_error_line(capsys, argv, expected)
+    start = time.perf_counter()
+    one_error_line(capsys, argv, expected)
+    assert time.perf_counter() - start < 1.0
+    assert not (tmp_path / "s").exists()
+
+
+def test_a_rollout_beyond_the_memory_is_refused_within_a_second(thesis, x0):
+    start = time.perf_counter()
+    with pytest.raises(usm_dyn.UsmError, match=r"1 robots x 1000000000 steps need .* GiB .* to spare"):
+        usm_dyn.rollout(thesis, x0, np.zeros(thesis.n_thrusters + thesis.n_joints), 1e-3, steps=10**9)
+    assert time.perf_counter() - start < 1.0
+
+
+def test_a_diverging_loop_says_when_and_which_state_and_leaves_no_empty_folder(capsys, tmp_path):
+    """A derivative gain far beyond what a 20 Hz loop with a sample of delay holds
+    (each sample multiplies the error): the loop leaves the state's bounds within
+    a second. The message names the time and the state, not the API's bound alone,
+    and the --plot folder checked before the run is not left behind empty."""
+    plot = tmp_path / "figures" / "deep"
+    argv = ["simulate", "thesis-motion", "--controller", "id", "--control-rate", "20", "--delay-samples", "1"]
+    argv += ["--gain", "K_D=50000", "--method", "RK23", "--fixed-step", "0.005", "--t-final", "3", "--quiet"]
+    err = one_error_line(capsys, [*argv, "--plot", str(plot)], "the closed loop diverged at t = ")
+    t = float(re.search(r"diverged at t = ([0-9.e+-]+) s", err).group(1))
+    assert 0.05 < t < 1.0  # a few samples after the start, not at the horizon
+    assert re.search(r"zeta\[\d+\] = [-0-9.e+]+ there", err) and "beyond the largest accepted magnitude" in err
+    assert not (tmp_path / "figures").exists()
 
 
 @pytest.mark.parametrize("flag", ["--save", "--html", "--plot"])
@@ -416,11 +474,11 @@ def test_every_error_is_a_usm_error():
 
 
 def test_wrong_state_length(thesis, x0):
-    with pytest.raises(usm_dyn.StateError, match=r"length 29, got shape \(28,\)"):
+    with pytest.raises(usm_dyn.StateError, match=r"a state of 29 numbers .*, got shape \(28,\)"):
         thesis.mass_matrix(x0[:-1])
     with pytest.raises(usm_dyn.StateError, match=r"a batch of them \(N, 29\) with N >= 1, got shape \(2, 28\)"):
         thesis.forward_dynamics(np.zeros((2, 28)))  # a batch of two too-short states
-    with pytest.raises(usm_dyn.StateError, match=r"length 29, got shape \(2, 3, 29\)"):
+    with pytest.raises(usm_dyn.StateError, match=r"29 numbers .*, got shape \(2, 3, 29\)"):
         thesis.forward_dynamics(np.zeros((2, 3, 29)))  # a batch has one leading axis
 
 
@@ -507,7 +565,7 @@ def test_bad_inputs(thesis, x0):
         thesis.forward_dynamics(x0, np.zeros(9), np.zeros(8))
     with pytest.raises(usm_dyn.StateError, match="u_J: expected 8 joint torques"):
         thesis.state_derivative(x0, np.zeros(10), np.zeros(7))
-    with pytest.raises(usm_dyn.StateError, match="h_ee: expected end-effector wrench"):
+    with pytest.raises(usm_dyn.StateError, match="h_ee: expected an end-effector wrench of 6 numbers"):
         thesis.forward_dynamics(x0, h_ee=[1, 2, 3])
     with pytest.raises(usm_dyn.StateError, match="inputs"):
         usm_dyn.simulate(thesis, x0, 1.0, inputs=lambda t, x: np.zeros(10))

@@ -11,7 +11,7 @@ import usm_dyn.cli as cli
 from usm_dyn.cli.parser import build_parser
 from usm_dyn.experiments.registry import SCENARIOS
 
-COMMANDS = {"simulate", "view", "report", "scenarios", "urdf", "codegen", "sweep"}
+COMMANDS = {"simulate", "view", "report", "scenarios", "urdf", "codegen", "sweep", "cache"}
 README = Path(__file__).resolve().parents[2] / "README.md"
 
 

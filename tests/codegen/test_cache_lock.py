@@ -1,4 +1,4 @@
-"""Concurrent first builds of one codegen cache entry (issue 17): compiled once, loaded by all."""
+"""Concurrent first builds of one codegen cache entry: compiled once, loaded by all."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""casadi model, generated C and the compiled backend (issue 4).
+"""casadi model, generated C and the compiled backend.
 
 References: Pinocchio (kinematics, Jacobian time variation), the numpy
 backend (itself tested against Pinocchio, finite differences and spec-literal
@@ -291,6 +291,8 @@ def test_cache_key_tracks_parameters_and_urdf(tmp_path, rng):
         return [p.name for p in tmp_path.iterdir() if not p.name.startswith("fastcall-") and p.name != ".locks"]
 
     small = usm_dyn.from_chain(("LSL", "yz"), backend="compiled", cache_dir=tmp_path)
+    assert entries() == []  # built on first use (or compile()), not by the constructor
+    small.mass_matrix(random_state(small, rng))
     assert entries() == [cache_key(small)]
     again = usm_dyn.from_chain(("LSL", "yz"), backend="compiled", cache_dir=tmp_path)
     assert again.library.path == small.library.path and len(entries()) == 1
@@ -570,6 +572,7 @@ def test_loop_jacobian_is_the_derivative_of_the_python_loop():
             usm.current,
             usm.theta,
             usm.current,
+            usm.dynamic_parameters(),
             loop.quaternion_gain,
             M_inv @ fg.G_d,
             M_inv @ fg.D_d,

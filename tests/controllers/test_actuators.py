@@ -1,4 +1,4 @@
-"""Actuators, constrained allocation and sampled control (spec §9, issue 15).
+"""Actuators, constrained allocation and sampled control (spec §9).
 
 Each check compares with something the code under test does not produce: the
 closed-form lag response, the T200 data points, numpy's pseudo-inverse,

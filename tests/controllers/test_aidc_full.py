@@ -1,4 +1,4 @@
-"""The complete AIDC (issue 16): its Lyapunov function, its bounds, and its law written once."""
+"""The complete AIDC (thesis 6.2, spec §10): its Lyapunov function, its bounds, and its law written once."""
 
 from __future__ import annotations
 

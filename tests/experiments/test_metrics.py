@@ -58,10 +58,32 @@ def t():
 
 
 def test_settling_time_of_a_step_and_of_a_signal_that_never_settles(t):
-    s = np.where(t[:, None] < 3.0, 1.0, 0.01) * np.ones((t.size, 2))
-    assert settling_time(t, s, 0.02) == pytest.approx(3.0, abs=1e-3)
-    assert settling_time(t, np.ones((t.size, 2)), 0.02) != settling_time(t, np.ones((t.size, 2)), 0.02)  # nan
-    assert settling_time(t, 0.001 * np.ones((t.size, 2)), 0.02) == 0.0
+    s = np.where(t < 3.0, 1.0, 0.01)
+    assert settling_time(t, s >= 0.02) == pytest.approx(3.0, abs=1e-3)
+    assert settling_time(t, s >= 0.02, t_from=1.0) == pytest.approx(2.0, abs=1e-3)  # counted from the step
+    assert np.isnan(settling_time(t, np.ones(t.size, bool)))
+    assert settling_time(t, np.zeros(t.size, bool)) == 0.0
+
+
+def test_the_ee_settling_time_of_a_first_order_step_is_its_closed_form(t):
+    """p(t) = L (1 - exp(-(t - 1) / T)) after a step at 1 s enters the 2 % band at T ln 50."""
+    T, L = 0.5, 3.0
+    p = np.where(t < 1.0, 0.0, L * (1 - np.exp(-(t - 1.0) / T)))
+    eta_ee = np.zeros((t.size, 6))
+    eta_ee[:, 0] = p
+    eta_ee_d = np.zeros((t.size, 6))
+    eta_ee_d[:, 0] = np.where(t < 1.0, 0.0, L)
+    run = result(
+        t,
+        eta_ee=eta_ee,
+        eta_ee_d=eta_ee_d,
+        s=np.zeros((t.size, 2)),
+        u_T=np.zeros((t.size, 10)),
+        u_J=np.zeros((t.size, N_JOINTS)),
+    )
+    m = run_metrics("first order", run, t_step=1.0)
+    assert m.ee_settling_time_s == pytest.approx(T * np.log(50), abs=2e-3)
+    assert m.settling_time_s == 0.0 and m.error_window_from_s == 5.0  # a 10 s run: half of it
 
 
 def test_motion_metrics_of_known_errors_and_inputs(t):
@@ -140,8 +162,8 @@ def test_markdown_and_csv_tables_hold_the_values(t, tmp_path):
     lines = md.splitlines()
     assert lines[0].startswith("| run | RMS pos. err [m] |") and lines[1].startswith("|---|")
     first = [c.strip() for c in lines[2].strip("|").split("|")]
-    assert first[0] == "first" and first[2] == "5.00e-01" and first[6] == "20" and first[8] == "80"
-    assert "t >= 40 s" in md  # the stated definitions
+    assert first[0] == "first" and first[2] == "5.00e-01" and first[7] == "20" and first[9] == "80"
+    assert "t >= 2 or 5 s" in md  # the windows the rows used, stated
     back = list(csv.DictReader(io.StringIO(csv_table(rows))))
     assert [r["label"] for r in back] == ["first", "second|pipe"]
     assert float(back[0]["effort_joints_N2m2s"]) == pytest.approx(90.0)

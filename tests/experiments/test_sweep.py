@@ -445,3 +445,57 @@ def test_in_closed_loop_the_current_is_the_plants_alone():
     plant, model = plant_and_model(usm, ModelMismatch(0.2, seed=1), (0.1, 0.0, -0.05))
     assert plant.current.tolist() == [0.1, 0.0, -0.05] and not model.current.any()
     assert plant.dynamic_parameters()[0] != model.dynamic_parameters()[0]  # and the model error stays
+
+
+def test_a_lost_scheduler_interrupts_the_sweep_and_resume_runs_the_rest(dask_processes, tmp_path):
+    """Kill the scheduler once a row is in: the sweep stops with EngineInterrupted (not
+    failed rows), a second sweep into the folder meanwhile is refused, and --resume
+    runs each unfinished sample once."""
+    from usm_dyn.errors import EngineInterrupted
+
+    out = tmp_path / "lost"
+    # three numpy samples of about 2.5 s each on two workers: one is unfinished when the first row lands
+    lost = definition(vary=(VARY[0],), samples=None, fixed=RunOptions(controller="aidc", t_final=10.4, backend="numpy"))
+    outcome = {}
+
+    def sweep():
+        try:
+            outcome["result"] = run_sweep(lost, out, engine=SchedulerEngine(dask_processes.address), progress=False)
+        except BaseException as exc:  # noqa: BLE001 - the thread's outcome is the assertion
+            outcome["error"] = exc
+
+    thread = threading.Thread(target=sweep)
+    thread.start()
+    _wait_for(lambda: (out / "sweep.json").is_file(), 60, "the sweep's claim")
+    with pytest.raises(UsmError, match="another sweep is running into this folder"):
+        run_sweep(lost, out, engine=SerialEngine(), resume=True, progress=False)
+    journal = out / "rows.jsonl"
+    _wait_for(lambda: journal.is_file() and journal.read_text().count("\n") >= 1, 120, "a first row")
+    dask_processes.scheduler.kill()
+    thread.join(timeout=120)
+    assert not thread.is_alive()
+    assert isinstance(outcome.get("error"), EngineInterrupted), outcome
+    assert "lost the Dask scheduler" in str(outcome["error"]) and outcome["error"].unfinished >= 1
+    kept = read_table(out)
+    assert 1 <= len(kept) < 3 and all(r["error"] == "" for r in kept)  # no sample marked failed
+    resumed = run_sweep(lost, out, engine=SerialEngine(), resume=True, progress=False)
+    assert resumed.complete and resumed.n_ran == 3 - len(kept) and resumed.n_failed == 0
+    rows = read_table(out)
+    assert sorted(r["sample"] for r in rows) == [0, 1, 2]
+    assert len(journal.read_text().splitlines()) == 3  # each sample once
+
+
+def test_out_on_a_users_folder_is_refused_and_left_untouched(tmp_path, capsys):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    files = {"summary.md": b"my notes\n", "results.parquet": b"not a sweep's"}
+    for name, data in files.items():
+        (mine / name).write_bytes(data)
+    args = ["sweep", "thesis-motion", "--controller", "aidc", "--t-final", "0.2", "--vary", VARY[0], "--serial"]
+    assert main([*args, "--out", str(mine)]) == 2
+    assert "holds files that are not a sweep's" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in mine.iterdir()} == files
+    assert main([*args, "--out", "/"]) == 2  # the root holds files too
+    assert not Path("/sweep.json").exists()
+    assert main([*args, "--out", str(tmp_path / "none"), "--resume"]) == 2  # nothing to resume
+    assert not (tmp_path / "none").exists()

@@ -1,4 +1,4 @@
-"""The regressor of every dynamic parameter and the base parameters (issue 16).
+"""The regressor of every dynamic parameter and the base parameters (thesis 6.2).
 
 Every check compares with something the regressor does not produce: the
 numpy backend's M, C, D, g (Pinocchio's CRBA and Coriolis matrix, the

@@ -15,12 +15,16 @@ sit below codegen and never import it.
 from __future__ import annotations
 
 import inspect
+import threading
 
 import numpy as np
 
-from usm_dyn.errors import CodegenError, InputCheckError, NonFiniteError
+from usm_dyn.errors import CodegenError, InputCheckError, NonFiniteError, summarize
 from usm_dyn.plant.model import QUATERNION_GAIN, DynamicsDerivatives, StateJacobian, UsmModel
 from usm_dyn.plant.state import QUATERNION_TOL, STATE_BOUNDS, as_vector
+
+#: What :meth:`CompiledUsmModel._bind` sets on first use.
+_BOUND = frozenset({"library", "_phi", "_eom", "_C", "_id", "_fd", "_xdot", "_xdot_raw", "_fd_raw"})
 
 
 class CompiledUsmModel(UsmModel):
@@ -54,32 +58,60 @@ class CompiledUsmModel(UsmModel):
             )
         self._generator = generator
         self._cache_dir = cache_dir
-        self.library = generator.library(self, cache_dir, "model")
-        L, f = self.layout, self.library.function
-        state = {
+        L = self.layout
+        self._state_check = {
             "bounds": [(getattr(L, part).start, getattr(L, part).stop, bound) for part, bound in STATE_BOUNDS.items()],
             "unit": (L.p.start, L.p.stop, QUATERNION_TOL),
         }
-        self._state_check = state
-
-        def checked(name, *constants, vectors=()):
-            fn = f(name).bind(*constants).check("x", **state).check_outputs()
-            for v in vectors:
-                fn.check(v)
-            return fn
-
-        self._phi = checked("phi", self._current, vectors=("zeta_r",))
-        self._eom = checked("eom", self._theta, self._current, vectors=("zeta_r",))
-        self._C = checked("coriolis_matrix")
-        self._id = checked("inverse_dynamics", vectors=("zeta_r", "zeta_r_dot"))
-        self._fd = checked("forward_dynamics", self._theta, self._current, vectors=("u_T", "u_J", "h_ee"))
-        self._xdot = checked("state_derivative", self._theta, self._current, vectors=("u_T", "u_J", "h_ee"))
-        # The integrators' path: their iterates may have |p| != 1; outputs are checked by the caller.
-        self._xdot_raw = f("state_derivative").bind(self._theta, self._current)
-        self._fd_raw = f("forward_dynamics").bind(self._theta, self._current)
         self._zeta = L.zeta
         self._libraries, self._generated = {}, {}
         self._zero_T, self._zero_J, self._no_wrench = np.zeros(self.n_thrusters), np.zeros(self.n_joints), np.zeros(6)
+        self._bind_lock = threading.Lock()
+        if not generator.built(self, cache_dir, "model"):
+            generator.require_compiler()  # a missing compiler is said at load, not at the first call
+
+    def __getattr__(self, name):
+        # The model library is built (or loaded from the cache) on the first call
+        # that needs it, not in the constructor: a controller's model that only
+        # feeds a generated loop's inputs (spec §10) is never compiled.
+        if name in _BOUND:
+            self._bind()
+            return self.__dict__[name]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def _bind(self) -> None:
+        """Load the model library and bind its checked functions (once)."""
+        with self.__dict__["_bind_lock"]:
+            if "library" in self.__dict__:
+                return
+            lib = self._generator.library(self, self._cache_dir, "model")
+            f, state = lib.function, self._state_check
+
+            def checked(name, *constants, vectors=()):
+                fn = f(name).bind(*constants).check("x", **state).check_outputs()
+                for v in vectors:
+                    fn.check(v)
+                return fn
+
+            bound = {
+                "_phi": checked("phi", self._current, vectors=("zeta_r",)),
+                "_eom": checked("eom", self._theta, self._current, vectors=("zeta_r",)),
+                "_C": checked("coriolis_matrix"),
+                "_id": checked("inverse_dynamics", vectors=("zeta_r", "zeta_r_dot")),
+                "_fd": checked("forward_dynamics", self._theta, self._current, vectors=("u_T", "u_J", "h_ee")),
+                "_xdot": checked("state_derivative", self._theta, self._current, vectors=("u_T", "u_J", "h_ee")),
+                # The integrators' path: their iterates may have |p| != 1; outputs are checked by the caller.
+                "_xdot_raw": f("state_derivative").bind(self._theta, self._current),
+                "_fd_raw": f("forward_dynamics").bind(self._theta, self._current),
+            }
+            self.__dict__.update(bound)
+            self.__dict__["library"] = lib  # last: its presence says the rest is bound
+
+    def compile(self) -> "CompiledUsmModel":
+        """Build (or load from the cache) the model library now, with a progress
+        line on a first build, instead of on the first call that needs it."""
+        self._bind()
+        return self
 
     def _backend_options(self) -> dict:
         return {"generator": self._generator, "cache_dir": self._cache_dir}
@@ -225,7 +257,7 @@ class CompiledUsmModel(UsmModel):
         zeta_dot = self._fd_raw(x, u_T, u_J, self._no_wrench if h_ee is None else h_ee)[0]
         if not np.all(np.isfinite(zeta_dot)):
             super()._forward_dynamics(x, u_T, u_J, h_ee, t)  # names the term that went bad
-            raise NonFiniteError(f"zeta_dot is not finite: {zeta_dot.tolist()}", t, "zeta_dot")
+            raise NonFiniteError(f"zeta_dot is not finite: {summarize(zeta_dot)}", t, "zeta_dot")
         return zeta_dot
 
     def state_derivative_unchecked(
@@ -236,7 +268,7 @@ class CompiledUsmModel(UsmModel):
         x_dot = self._xdot_raw(x, u_T, u_J, self._no_wrench if h_ee is None else h_ee, gamma)[0]
         if not np.all(np.isfinite(x_dot)):
             self._forward_dynamics(x, u_T, u_J, h_ee, t)
-            raise NonFiniteError(f"x_dot is not finite: {x_dot.tolist()}", t, "x_dot")
+            raise NonFiniteError(f"x_dot is not finite: {summarize(x_dot)}", t, "x_dot")
         return x_dot
 
     # ------------------------------------------------------------ batches
@@ -344,7 +376,7 @@ class CompiledUsmModel(UsmModel):
 
     def describe(self) -> dict:
         out = super().describe()
-        out["codegen_cache_key"] = self.library.manifest["cache_key"]
+        out["codegen_cache_key"] = self._generator.cache_key(self, "model")
         return out
 
 

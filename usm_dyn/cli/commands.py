@@ -18,7 +18,11 @@ def run_options(args):
     """The :class:`~usm_dyn.experiments.options.RunOptions` of parsed arguments."""
     from usm_dyn.experiments.options import OPTIONS, RunOptions
 
-    return RunOptions(**{name: getattr(args, name) for name, option in OPTIONS.items() if option.kind != "mapping"})
+    values = {name: getattr(args, name, None) for name in OPTIONS}
+    for name, option in OPTIONS.items():
+        if option.kind == "mapping" and values[name] is not None:  # --gain FIELD=VALUE, repeated: the last wins
+            values[name] = dict(values[name])
+    return RunOptions(**values)
 
 
 def _check_outputs(args, files=(), folders=()) -> None:
@@ -30,7 +34,7 @@ def _check_outputs(args, files=(), folders=()) -> None:
             check_output_path(getattr(args, flag.lstrip("-").replace("-", "_")), flag)
     for flag in folders:
         if getattr(args, flag.lstrip("-").replace("-", "_"), None) is not None:
-            check_output_dir(getattr(args, flag.lstrip("-").replace("-", "_")), flag)
+            check_output_dir(getattr(args, flag.lstrip("-").replace("-", "_")), flag, keep=False)
 
 
 def simulate(args) -> int:
@@ -54,11 +58,16 @@ def simulate(args) -> int:
     return 0
 
 
+#: Exit status of ``usm sweep`` (documented in its --help).
+SWEEP_OK, SWEEP_SOME_FAILED, SWEEP_ENGINE_LOST = 0, 1, 3
+
+
 def sweep(args) -> int:
+    from usm_dyn.errors import EngineInterrupted
     from usm_dyn.experiments.sweep import LocalEngine, SchedulerEngine, SerialEngine, SweepDefinition, run_sweep
 
     definition = SweepDefinition(args.scenario, run_options(args), tuple(args.vary), args.samples, args.sweep_seed)
-    n = definition.size()
+    n = len(definition.draw())  # every sample checked before anything is printed or written
     if args.serial:
         engine = SerialEngine()
     elif args.scheduler is not None:
@@ -66,16 +75,26 @@ def sweep(args) -> int:
     else:
         engine = LocalEngine(args.workers)
     print(f"sweep of {args.scenario}: {n} samples into {args.out} ({engine.label})", flush=True)
-    result = run_sweep(
-        definition, args.out, engine=engine, resume=args.resume, keep_runs=args.keep_runs, progress=not args.quiet
-    )
+    try:
+        result = run_sweep(
+            definition,
+            args.out,
+            engine=engine,
+            resume=args.resume,
+            retry_failed=args.retry_failed,
+            keep_runs=args.keep_runs,
+            progress=not args.quiet,
+        )
+    except EngineInterrupted as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return SWEEP_ENGINE_LOST
     print(
         f"ran {result.n_ran} samples in {result.wall_time_s:.1f} s on {result.engine}: {result.n_ok} ok, "
         f"{result.n_failed} failed of {result.n_samples}"
     )
     for path in (result.table, *result.files):
         print(f"saved {path}")
-    return 0
+    return SWEEP_OK if result.n_failed == 0 else SWEEP_SOME_FAILED
 
 
 def _live_view(args, scenario):
@@ -235,4 +254,37 @@ def codegen(args) -> int:
         for name in (manifest["source"], manifest["header"], "manifest.json"):
             print(f"wrote {out / name}")
         print("functions: " + ", ".join(f["name"] for f in manifest["functions"]))
+    return 0
+
+
+def _bytes(n: float) -> str:
+    """``n`` bytes in binary units, for a reader."""
+    for unit in ("B", "KiB", "MiB"):
+        if n < 1024:
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} GiB"
+
+
+def cache(args) -> int:
+    import datetime
+
+    from usm_dyn.codegen.compiler.cache import entries, max_cache_bytes, remove_entry
+    from usm_dyn.codegen.compiler.toolchain import cache_root
+
+    root = cache_root()
+    found = entries(root)
+    if args.action == "list":
+        for e in found:
+            used = datetime.datetime.fromtimestamp(e.last_used).strftime("%Y-%m-%d %H:%M")
+            print(f"{e.key}  {e.group:<32} {e.variant:<10} {_bytes(e.size_bytes):>10}  used {used}")
+        print(f"{len(found)} entries, {_bytes(sum(e.size_bytes for e in found))} in {root}")
+    elif args.action == "size":
+        total = sum(e.size_bytes for e in found)
+        bound = _bytes(max_cache_bytes())
+        print(f"{_bytes(total)} in {len(found)} entries in {root}; bound {bound} ($USM_DYN_CACHE_SIZE)")
+    else:
+        for e in found:
+            remove_entry(root, e)
+        print(f"removed {len(found)} entries ({_bytes(sum(e.size_bytes for e in found))}) from {root}")
     return 0

@@ -95,10 +95,20 @@ def add_run_options(parser: argparse.ArgumentParser, seed_flag: str = "--seed") 
     from usm_dyn.experiments.registry import SCENARIOS
 
     for name, option in OPTIONS.items():
-        if option.kind == "mapping":  # the Python API's (a gains dataclass's fields)
-            continue
         flag = seed_flag if name == "seed" else option.flag_of(name)
         help_text = _option_help(name, option)
+        if option.kind == "mapping":  # the gains: one field of the controller's gains dataclass per flag
+            parser.add_argument(
+                "--gain",
+                dest=name,
+                action="append",
+                type=_gain,
+                default=None,
+                metavar="FIELD=VALUE",
+                help=f"{help_text}; repeatable; VALUE a number (times I for a matrix gain) or a comma-separated "
+                "diagonal, e.g. --gain K_D=50 --gain Lambda=4",
+            )
+            continue
         if name == "controller":
             lists = "; ".join(
                 f"{sc.name}: {', '.join(sc.controllers)} (default {sc.default_controller})"
@@ -119,6 +129,15 @@ def add_run_options(parser: argparse.ArgumentParser, seed_flag: str = "--seed") 
         if name == "backend":
             kwargs["default"] = "numpy"
         parser.add_argument(flag, **kwargs)
+
+
+def _gain(text: str) -> tuple[str, float | tuple[float, ...]]:
+    """``FIELD=VALUE`` of ``--gain``: a field name and a number or a comma-separated vector."""
+    field, sep, value = text.partition("=")
+    if not sep or not field.strip().isidentifier():
+        raise argparse.ArgumentTypeError(f"expected FIELD=VALUE (e.g. K_D=50), got {text!r}")
+    values = _floats(value)
+    return field.strip(), values[0] if len(values) == 1 else values
 
 
 def _vary_help() -> str:
@@ -219,8 +238,10 @@ def build_parser() -> argparse.ArgumentParser:
         "can be fixed, and --vary draws others per sample, all up front from --seed. The samples run on a Dask "
         "LocalCluster (--workers), an existing Dask cluster (--scheduler) or in this process (--serial); the "
         "rows stream into OUT/results.parquet, then OUT/summary.md and figures are written. An interrupted sweep "
-        "keeps its rows; --resume runs only the missing samples. The exit status is 0 when every sample has its row, "
-        "failed samples included (their status and message are in the table and in summary.md).",
+        "keeps its rows; --resume runs only the missing samples (--retry-failed: the failed ones too). Exit status: 0 "
+        "every sample ran and succeeded; 1 the sweep ran but some samples failed (their messages are in the table "
+        "and in summary.md); 2 a bad option or folder, nothing ran; 3 the Dask scheduler went away (the finished "
+        "rows are kept, --resume runs the rest); 130 interrupted (Ctrl-C, SIGTERM; the rows are kept).",
         epilog=_vary_help(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -264,6 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     engine.add_argument("--serial", action="store_true", help="run every sample in this process, without Dask")
     sweep.add_argument("--resume", action="store_true", help="finish the sweep in --out: run the missing samples")
+    sweep.add_argument("--retry-failed", action="store_true", help="with --resume: run the failed samples again too")
     sweep.add_argument("--keep-runs", action="store_true", help="also write every run as OUT/runs/*.npz")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar (it shows only on a terminal)")
     add_run_options(sweep, seed_flag="--run-seed")
@@ -373,4 +395,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cg.add_argument("--out", type=_path, required=True, metavar="DIR", help="output folder")
     cg.set_defaults(func=commands.codegen)
+
+    cache = sub.add_parser(
+        "cache",
+        help="show or empty the compiled backend's cache",
+        description="The compiled libraries of the compiled backend (codegen/README.md): in $USM_DYN_CACHE, "
+        "else $XDG_CACHE_HOME/usm-dyn, else ~/.cache/usm-dyn. After each build the least recently used "
+        "entries are removed beyond $USM_DYN_CACHE_SIZE (e.g. 500M, 4G; default 1G). list: one line per "
+        "entry (key, group, variant, size, last use), least recently used first; size: the total and the "
+        "bound; clear: remove every entry (a running process keeps what it has loaded).",
+    )
+    cache.add_argument("action", choices=("list", "size", "clear"), help="what to do")
+    cache.set_defaults(func=commands.cache)
     return parser

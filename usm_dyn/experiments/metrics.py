@@ -3,10 +3,14 @@
 Definitions (stated in every table):
 
 - end-effector errors are ``eta_ee - eta_ee_d`` (the filtered reference),
-  over ``t >= t_transient``; position is the Euclidean norm [m], orientation
-  the largest Euler-angle error [rad];
-- settling time: first time after which ``max_i |s_i|`` stays below
-  ``s_threshold`` (each controller's own ``s``);
+  over ``t >= t_transient`` (``t >= t_final / 2`` for a run that ends
+  before ``t_transient``; the table states the window it used); position is
+  the Euclidean norm [m], orientation the largest Euler-angle error [rad];
+- settling times, measured from the reference step: until ``max_i |s_i|``
+  stays below ``s_threshold`` (each controller's own ``s``; 0 when it never
+  leaves the band), and until the end-effector's distance to the final
+  reference position stays within 2 % of the step's length (the usual 2 %
+  settling time of a step response);
 - effort: trapezoidal integrals of ``|u_T|^2`` [N^2 s] and ``|u_J|^2`` [N^2 m^2 s];
 - chattering: total variation of ``u_T`` at the output times, summed over
   thrusters [N];
@@ -32,6 +36,8 @@ from usm_dyn.storage import write_text_atomic
 T_TRANSIENT = 40.0
 #: Default settling threshold on max |s_i| (the STA's boundary alpha_m).
 S_THRESHOLD = 0.02
+#: Band of the end-effector's settling time, as a share of the step's length.
+SETTLING_BAND = 0.02
 
 
 @dataclass(frozen=True)
@@ -41,7 +47,9 @@ class RunMetrics:
     max_position_error_m: float
     rms_orientation_error_rad: float
     max_orientation_error_rad: float
+    error_window_from_s: float
     settling_time_s: float
+    ee_settling_time_s: float
     effort_thrusters_N2s: float
     effort_joints_N2m2s: float
     chattering_thrusters_N: float
@@ -61,21 +69,46 @@ def actuation_metrics(result: SimulationResult) -> tuple[float, float]:
     return energy, saturated
 
 
-def settling_time(t: np.ndarray, s: np.ndarray, threshold: float) -> float:
-    """First time from which ``max_i |s_i| < threshold`` holds to the end (nan if never)."""
-    above = np.flatnonzero(np.abs(s).max(axis=1) >= threshold)
+def settling_time(t: np.ndarray, outside: np.ndarray, t_from: float | None = None) -> float:
+    """Time after ``t_from`` (default ``t[0]``) from which ``outside`` is False to the end [s].
+
+    Args:
+        t: Sample times [s].
+        outside: Per sample, whether the signal is outside its band.
+        t_from: The step's time [s]; samples before it are not looked at.
+
+    Returns:
+        The settling time counted from ``t_from`` (0 when the signal never
+        leaves the band after it; nan when it is outside at the end).
+    """
+    t_from = float(t[0]) if t_from is None else float(t_from)
+    above = np.flatnonzero(outside & (t >= t_from))
     if above.size == 0:
-        return float(t[0])
-    return float("nan") if above[-1] == t.size - 1 else float(t[above[-1] + 1])
+        return 0.0
+    return float("nan") if above[-1] == t.size - 1 else float(t[above[-1] + 1]) - t_from
 
 
 def run_metrics(
-    label: str, result: SimulationResult, t_transient: float = T_TRANSIENT, s_threshold: float = S_THRESHOLD
+    label: str,
+    result: SimulationResult,
+    t_transient: float = T_TRANSIENT,
+    s_threshold: float = S_THRESHOLD,
+    t_step: float | None = None,
 ) -> RunMetrics:
-    """Metrics of one run; ``t_transient`` falls back to half the run if longer."""
+    """Metrics of one run (definitions in this module's docstring).
+
+    Args:
+        label: Row name.
+        result: A closed-loop run with ``eta_ee``, ``eta_ee_d``, ``s``, ``u_T``, ``u_J``.
+        t_transient: Start of the error window [s]; half the run if the run is shorter.
+        s_threshold: Band of ``max_i |s_i|`` for the settling time.
+        t_step: Time of the reference step [s] the settling times count from
+            (default: the run's start).
+    """
     t, S = result.t, result.signals
     if t_transient >= t[-1]:
         t_transient = t[-1] / 2
+    t_step = float(t[0]) if t_step is None else min(float(t_step), float(t[-1]))
     err = S["eta_ee"] - S["eta_ee_d"]
     after = t >= t_transient
     pos = np.linalg.norm(err[after, :3], axis=1)
@@ -88,7 +121,9 @@ def run_metrics(
         max_position_error_m=float(pos.max()),
         rms_orientation_error_rad=float(np.sqrt(np.mean(ori**2))),
         max_orientation_error_rad=float(ori.max()),
-        settling_time_s=settling_time(t, S["s"], s_threshold),
+        error_window_from_s=float(t_transient),
+        settling_time_s=settling_time(t, np.abs(S["s"]).max(axis=1) >= s_threshold, t_step),
+        ee_settling_time_s=_ee_settling_time(t, S["eta_ee"][:, :3], S["eta_ee_d"][:, :3], t_step),
         effort_thrusters_N2s=float(np.trapezoid(np.sum(u_T**2, axis=1), t)),
         effort_joints_N2m2s=float(np.trapezoid(np.sum(u_J**2, axis=1), t)),
         chattering_thrusters_N=float(np.abs(np.diff(u_T, axis=0)).sum()),
@@ -99,13 +134,23 @@ def run_metrics(
     )
 
 
+def _ee_settling_time(t, p_ee, p_ee_d, t_step: float) -> float:
+    """2 % settling time of the end-effector position after the step [s] (nan: no step to settle)."""
+    at_step = int(np.searchsorted(t, t_step))
+    length = np.linalg.norm(p_ee_d[-1] - p_ee[min(at_step, t.size - 1)])
+    if length == 0:
+        return float("nan")
+    return settling_time(t, np.linalg.norm(p_ee - p_ee_d[-1], axis=1) > SETTLING_BAND * length, t_step)
+
+
 _HEADERS = [
     ("label", "run", "{}"),
     ("rms_position_error_m", "RMS pos. err [m]", "{:.2e}"),
     ("max_position_error_m", "max pos. err [m]", "{:.2e}"),
     ("rms_orientation_error_rad", "RMS orient. err [rad]", "{:.2e}"),
     ("max_orientation_error_rad", "max orient. err [rad]", "{:.2e}"),
-    ("settling_time_s", "max|s_i| < thr. from [s]", "{:.1f}"),
+    ("settling_time_s", "s settled after step [s]", "{:.2f}"),
+    ("ee_settling_time_s", "2 % settled after step [s]", "{:.2f}"),
     ("effort_thrusters_N2s", "int |u_T|^2 [N^2 s]", "{:.4g}"),
     ("effort_joints_N2m2s", "int |u_J|^2 [N^2 m^2 s]", "{:.4g}"),
     ("chattering_thrusters_N", "TV(u_T) [N]", "{:.4g}"),
@@ -116,10 +161,14 @@ _HEADERS = [
 ]
 
 
-def _motion_note(t_transient: float = T_TRANSIENT, s_threshold: float = S_THRESHOLD) -> str:
+def _motion_note(rows, s_threshold: float = S_THRESHOLD) -> str:
+    windows = sorted({getattr(r, "error_window_from_s", T_TRANSIENT) for r in rows})
+    window = " or ".join(f"{w:g}" for w in windows) if windows else f"{T_TRANSIENT:g}"
     return (
-        f"Errors against the filtered reference for t >= {t_transient:g} s; settling threshold "
-        f"max|s_i| < {s_threshold:g} (each controller's own s); TV = total variation at the output times; energy "
+        f"Errors against the filtered reference for t >= {window} s ({T_TRANSIENT:g} s, or half of a shorter run); "
+        f"settling times from the reference step: until max|s_i| stays below {s_threshold:g} (each controller's "
+        f"own s; 0: never above it), and until the end-effector stays within {100 * SETTLING_BAND:g} % of the "
+        "step's length of its final reference; TV = total variation at the output times; energy "
         "electrical plus mechanical (spec 9); saturated: time with any actuator command at or beyond its limit."
     )
 
@@ -128,7 +177,7 @@ def markdown_table(rows: list, headers=None, note: str | None = None) -> str:
     """Rows of :class:`RunMetrics` (default headers and note) or of another
     metrics dataclass with its ``(field, title, format)`` headers."""
     headers = headers or _HEADERS
-    note = _motion_note() if note is None else note
+    note = _motion_note(rows) if note is None else note
     head = "| " + " | ".join(h.replace("|", "\\|") for _, h, _ in headers) + " |"  # a bare | would split the cell
     rule = "|" + "|".join("---" for _ in headers) + "|"
     body = ["| " + " | ".join(fmt.format(getattr(r, k)) for k, _, fmt in headers) + " |" for r in rows]

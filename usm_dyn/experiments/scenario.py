@@ -69,6 +69,10 @@ class Scenario(ABC):
                 )
         options.check_for(self.name, controller)
         self.check_own(options, controller)
+        if options.control_rate is not None:
+            from usm_dyn.controllers.loop.closed_loop import control_samples
+
+            control_samples(self.duration(options), options.control_rate)
         return controller
 
     def check_own(self, options: RunOptions, controller: str | None) -> None:

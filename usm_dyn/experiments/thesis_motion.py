@@ -257,7 +257,7 @@ class ThesisMotion(ClosedLoopScenario):
     def metrics_function(self, label, result):
         from usm_dyn.experiments.metrics import run_metrics
 
-        return run_metrics(label, result)
+        return run_metrics(label, result, t_step=THESIS_STEP_TIME)
 
     def figures(self, result, out_dir, tag):
         from usm_dyn.experiments.figures.motion import plot_run

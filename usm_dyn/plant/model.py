@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 import io
 import threading
 from dataclasses import dataclass
@@ -83,11 +84,26 @@ def _batchable(method):
                     f"x: expected a state of length {self.layout.size} or a batch of them (N, {self.layout.size}) "
                     f"with N >= 1, got shape {x.shape}"
                 )
+            _check_batch_rows(method, x.shape[0], args, kwargs)
             return self._batch(name, x, args, kwargs)
         return method(self, x, *args, **kwargs)
 
     wrapper._batchable = True
     return wrapper
+
+
+def _check_batch_rows(method, n: int, args: tuple, kwargs: dict) -> None:
+    """Refuse a per-state argument of a batch of ``n`` states whose rows are not ``n``,
+    naming it (not the first state, which is not the culprit)."""
+    names = list(inspect.signature(method).parameters)[2:]  # after self, x
+    for arg_name, value in [*zip(names, args), *kwargs.items()]:
+        if arg_name in ("ee_inertia", "gamma"):  # matrices, not rows
+            continue
+        if type(value) is np.ndarray and value.ndim == 2 and value.shape[0] != n:
+            raise StateError(
+                f"{arg_name}: a batch of {n} states takes one row per state ({n}, ...) or one vector for all, "
+                f"got shape {value.shape}"
+            )
 
 
 class DynamicsDerivatives(NamedTuple):
@@ -694,7 +710,11 @@ class UsmModel:
         stays ``None``), or a StateError saying which input is malformed."""
         u_T = as_vector(u_T, self.n_thrusters, "u_T", what=f"{self.n_thrusters} thruster inputs [N]")
         u_J = as_vector(u_J, self.n_joints, "u_J", what=f"{self.n_joints} joint torques [N m]")
-        h_ee = None if h_ee is None else as_vector(h_ee, 6, "h_ee", what="end-effector wrench [f (3) N, mu (3) N m]")
+        h_ee = (
+            None
+            if h_ee is None
+            else as_vector(h_ee, 6, "h_ee", what="an end-effector wrench of 6 numbers [f (3) N, mu (3) N m]")
+        )
         if ee_inertia is not None:
             ee_inertia = as_real_array(ee_inertia, "ee_inertia", "a 6x6 matrix [kg, kg m^2]")
             if ee_inertia.shape != (6, 6) or not np.all(np.isfinite(ee_inertia)):

@@ -22,7 +22,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
-from usm_dyn.errors import ParameterError, ParameterFileError
+from usm_dyn.errors import ParameterError, ParameterFileError, summarize
 from usm_dyn.plant.state import as_real_array
 
 #: Names of the drag coefficients in ``theta``, in order (thesis 4.17).
@@ -52,7 +52,7 @@ def param_vector(name: str, value: Any, size: int) -> tuple[float, ...]:
     if arr.size != size:
         raise ParameterError(f"{name}: expected {size} numbers, got {arr.size}")
     if not np.all(np.isfinite(arr)):
-        raise ParameterError(f"{name}: expected finite numbers, got {arr.tolist()}")
+        raise ParameterError(f"{name}: expected finite numbers, got {summarize(arr)}")
     return tuple(float(v) for v in arr)
 
 
@@ -330,7 +330,7 @@ class InertialOverride:
         if not (np.all(np.isfinite(dp)) and np.all(np.isfinite(scale))):
             raise ParameterError("inertial override: the values must be finite")
         if np.any(scale <= 0):
-            raise ParameterError(f"inertial override: added_mass_scale must be positive, got {scale.tolist()}")
+            raise ParameterError(f"inertial override: added_mass_scale must be positive, got {summarize(scale)}")
         for i, row in enumerate(dp):
             # Physical consistency: the pseudo-inertia is positive definite (Wensing et al. 2017).
             m = row[0]

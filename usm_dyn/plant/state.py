@@ -24,7 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from usm_dyn import ops
-from usm_dyn.errors import StateError
+from usm_dyn.errors import StateError, summarize
 
 #: Largest accepted ``| |p| - 1 |`` of a quaternion given at a public interface.
 QUATERNION_TOL = 1e-6
@@ -85,7 +85,12 @@ class StateLayout:
                 :data:`STATE_BOUNDS`, or ``|p|`` further than
                 :data:`QUATERNION_TOL` from 1.
         """
-        x = as_vector(x, self.size, name, what=f"state [eta1(3), p(4), q({self.n_joints}), zeta({self.nv})]")
+        x = as_vector(
+            x,
+            self.size,
+            name,
+            what=f"a state of {self.size} numbers [eta1(3), p(4), q({self.n_joints}), zeta({self.nv})]",
+        )
         for part, bound in STATE_BOUNDS.items():
             values = x[getattr(self, part)]
             if values.size and np.abs(values).max() > bound:
@@ -153,10 +158,10 @@ def as_vector(value, size: int, name: str, what: str | None = None) -> np.ndarra
     """``value`` as a finite float64 vector of length ``size``, or a StateError."""
     arr = as_real_array(value, name, what or f"{size} numbers")
     if arr.ndim != 1 or arr.size != size:
-        raise StateError(f"{name}: expected {what or 'a vector'} of length {size}, got shape {arr.shape}")
+        raise StateError(f"{name}: expected {what or f'a vector of length {size}'}, got shape {arr.shape}")
     bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
-        raise StateError(f"{name}: expected finite values, got {arr[bad].tolist()} at indices {bad.tolist()}")
+        raise StateError(f"{name}: expected finite values, got {summarize(arr[bad])} at indices {bad.tolist()[:8]}")
     return arr.copy()
 
 

@@ -12,7 +12,7 @@ import time
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
 
-from usm_dyn.errors import ParameterError, UsmError
+from usm_dyn.errors import IntegrationError, ParameterError
 from usm_dyn.plant.model import QUATERNION_GAIN
 from usm_dyn.plant.parameters import positive_number
 from usm_dyn.plant.state import as_real_array
@@ -174,10 +174,10 @@ def integrate(
         while solver.status == "running":
             message = solver.step()
             if solver.status == "failed":
-                raise UsmError(f"integration failed at t = {solver.t:.6g} s ({method}): {message}")
+                raise IntegrationError(f"integration failed at t = {solver.t:.6g} s ({method}): {message}", solver.t)
             steps += 1
             if steps > MAX_STEPS:
-                raise UsmError(
+                raise IntegrationError(
                     f"integration stopped after {MAX_STEPS:g} steps at t = {solver.t:.6g} s ({method}, "
                     f"last step {solver.step_size:.3g} s): the run would not finish; loosen the "
                     "tolerances or look for a stiff or unstable part of the model"

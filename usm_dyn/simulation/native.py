@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from usm_dyn.errors import UsmError
+from usm_dyn.errors import IntegrationError, UsmError
 
 if TYPE_CHECKING:  # casadi is imported by the steppers only, so that importing usm_dyn stays light
     import casadi as ca
@@ -141,8 +141,8 @@ def integrate_cvodes(
                 stats = integ.stats()
                 nfev += int(stats.get("nfevals", 0)) + int(stats.get("n_call_jacF", 0)) * z.size
                 if not np.all(np.isfinite(Z)):
-                    raise UsmError(
-                        f"integration between t = {start:.6g} s and {stop:.6g} s (CVODES) gave non-finite states"
+                    raise IntegrationError(
+                        f"integration between t = {start:.6g} s and {stop:.6g} s (CVODES) gave non-finite states", start
                     )
                 Z_out = Z[: inside.size]
                 zs.append(Z_out)
@@ -188,7 +188,7 @@ def _solve(call, where: str, received: list[int]):
     except RuntimeError as exc:
         if received:
             raise KeyboardInterrupt from None
-        raise UsmError(f"integration failed {where}: {str(exc).splitlines()[-1][:300]}") from None
+        raise IntegrationError(f"integration failed {where}: {str(exc).splitlines()[-1][:300]}") from None
 
 
 def _steps(span: float, h: float) -> int | None:
@@ -250,8 +250,8 @@ def integrate_fixed_rk23(
             z = np.array(_solve(lambda: folds[n](z, p), where, received)).ravel()
             nfev += 3 * n
             if not np.all(np.isfinite(z)):
-                raise UsmError(
-                    f"integration between t = {a:.6g} s and {b:.6g} s (RK23 in casadi) gave non-finite states"
+                raise IntegrationError(
+                    f"integration between t = {a:.6g} s and {b:.6g} s (RK23 in casadi) gave non-finite states", a
                 )
             if round(float(b), 12) in wanted:
                 out.append(z[None, :].copy())

@@ -42,7 +42,7 @@ class RunProgress(RunObserver):
             disable=not tty,
             mininterval=0.5,
             leave=False,
-            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s simulated "
+            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.4g}/{total:.4g} s simulated "
             "[{elapsed} wall, ETA {remaining}]",
         )
         self._t = 0.0

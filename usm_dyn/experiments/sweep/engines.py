@@ -4,8 +4,10 @@ they get their client; none of them schedules work itself.
 
 Every engine yields rows as samples finish, in any order. A Dask task whose
 worker dies is rerun elsewhere by the scheduler (up to its
-``distributed.scheduler.allowed-failures``); a sample that still does not
-come back is a ``failed`` row.
+``distributed.scheduler.allowed-failures``); a sample that kills every worker
+it runs on is a ``failed`` row. A scheduler that goes away is not the samples'
+fault: the engine raises :class:`~usm_dyn.errors.EngineInterrupted`, the rows
+that came back are kept and ``--resume`` runs the others.
 """
 
 from __future__ import annotations
@@ -15,8 +17,9 @@ import os
 import time
 from abc import ABC, abstractmethod
 from typing import Iterable, Iterator
+from urllib.parse import urlsplit
 
-from usm_dyn.errors import ParameterError, UsmError
+from usm_dyn.errors import EngineInterrupted, ParameterError, UsmError
 from usm_dyn.experiments.sweep.task import SampleTask, failed_row, run_sample
 
 #: Dask configuration of the workers a LocalEngine starts. The workers'
@@ -137,8 +140,18 @@ class DaskEngine(Engine):
             if future.status == "finished":
                 row = future.result()
             else:
-                exc = future.exception()
-                row = failed_row(task.sample, f"{type(exc).__name__}: {exc}")
+                exc = _exception(future)
+                if not _killed_worker(exc):
+                    # A cancelled future, a closed connection: the scheduler went away, the sample did not fail.
+                    lost = len(futures) + 1
+                    for other in futures:
+                        other.release()
+                    raise EngineInterrupted(
+                        f"lost the Dask scheduler ({type(exc).__name__}: {exc}) with {lost} sample"
+                        f"{'s' if lost != 1 else ''} unfinished; the finished rows are kept, --resume runs the rest",
+                        lost,
+                    )
+                row = failed_row(task.sample, f"every worker that ran it died ({type(exc).__name__}: {exc})")
             future.release()
             yield row
 
@@ -156,6 +169,45 @@ class DaskEngine(Engine):
             except Exception:  # a progress count is not worth failing the sweep
                 pass
         return self._running
+
+
+def _exception(future) -> BaseException:
+    """The future's exception, or the one that asking for it raises (a closed client)."""
+    try:
+        exc = future.exception(timeout=5)
+    except BaseException as raised:  # noqa: BLE001 - CancelledError is a BaseException
+        if isinstance(raised, KeyboardInterrupt):
+            raise
+        return raised
+    return exc if exc is not None else RuntimeError(f"task {future.status}")
+
+
+def _killed_worker(exc: BaseException) -> bool:
+    """True for the scheduler's verdict that the task killed its workers."""
+    from distributed.scheduler import KilledWorker
+
+    return isinstance(exc, KilledWorker)
+
+
+def parse_scheduler_address(address) -> str:
+    """``tcp://HOST:PORT``, checked, or a ParameterError saying what was expected.
+
+    Only plain TCP is accepted: ``tls://`` needs certificates the command line
+    does not take, and ``inproc://`` is a scheduler of this very process.
+    """
+    expected = "expected tcp://HOST:PORT with PORT in 1..65535"
+    if not isinstance(address, str):
+        raise ParameterError(f"--scheduler: {expected}, got {address!r}")
+    parts = urlsplit(address.strip())
+    if parts.scheme != "tcp":
+        raise ParameterError(f"--scheduler {address}: {expected} (the scheme {parts.scheme or 'none'!r} is not tcp)")
+    try:
+        port = parts.port
+    except ValueError:
+        port = None
+    if not parts.hostname or port is None or not 1 <= port <= 65535 or parts.path not in ("", "/"):
+        raise ParameterError(f"--scheduler {address}: {expected}")
+    return f"tcp://{parts.netloc}"
 
 
 class LocalEngine(DaskEngine):
@@ -216,9 +268,7 @@ class SchedulerEngine(DaskEngine):
 
     def __init__(self, address: str, timeout: float = 30.0):
         super().__init__()
-        if not isinstance(address, str) or "://" not in address:
-            raise ParameterError(f"--scheduler: expected an address such as tcp://HOST:PORT, got {address!r}")
-        self.address, self.timeout = address, float(timeout)
+        self.address, self.timeout = parse_scheduler_address(address), float(timeout)
         self.label = f"Dask scheduler at {address}"
 
     def connect(self):
@@ -226,7 +276,7 @@ class SchedulerEngine(DaskEngine):
 
         try:
             client = Client(self.address, timeout=self.timeout)
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:
             raise UsmError(f"--scheduler {self.address}: cannot reach the Dask scheduler ({exc})") from exc
         n = sum(client.nthreads().values())
         if n == 0:

@@ -115,8 +115,13 @@ def summary_markdown(definition: dict, rows: list[dict], varied: list[str], engi
     ]
     if varied:
         lines += [
-            "Varied columns: " + ", ".join(f"`{c}`" for c in varied) + " (a `_scale` column holds the "
-            "factor on the base value).",
+            "Varied columns: "
+            + ", ".join(f"`{c}`" for c in varied)
+            + (
+                " (a `_scale` column holds the factor on the base value)."
+                if any(c.endswith("_scale") for c in varied)
+                else "."
+            ),
             "",
         ]
     if failed:
@@ -136,7 +141,7 @@ def write_report(
     out_dir = Path(out_dir)
     paths = [write_text_atomic(out_dir / "summary.md", summary_markdown(definition, rows, varied, engine, wall_time_s))]
     if "batch" not in definition and any(r.get("status") == STATUS_OK for r in rows):
-        paths += _figures(out_dir, definition["scenario"], rows, varied)
+        paths += _figures(out_dir, definition, rows, varied)
     return paths
 
 
@@ -144,10 +149,21 @@ def _log_scale(v: np.ndarray) -> bool:
     return v.size > 1 and v.min() > 0 and v.max() / v.min() > 100
 
 
-def _figures(out_dir: Path, scenario: str, rows: list[dict], varied: list[str]) -> list[Path]:
+def _loguniform_columns(vary: list[str]) -> set[str]:
+    """The table columns of the options drawn log-uniformly: their axes are logarithmic."""
+    from usm_dyn.experiments.sweep.vary import LogUniform, parse_vary
+
+    return {
+        c for text in vary for v in [parse_vary(text)] if isinstance(v.dist, LogUniform) for c in v.columns(v.size())
+    }
+
+
+def _figures(out_dir: Path, definition: dict, rows: list[dict], varied: list[str]) -> list[Path]:
 
     from usm_dyn.experiments.figures.base import save_figure, subplots
 
+    scenario = definition["scenario"]
+    log_x = _loguniform_columns(definition.get("vary", []))
     metrics = get_scenario(scenario).main_metrics
     ok = [r for r in rows if r.get("status") == STATUS_OK]
     cols = 3
@@ -178,6 +194,8 @@ def _figures(out_dir: Path, scenario: str, rows: list[dict], varied: list[str]) 
             finite = y[np.isfinite(y)]
             if _log_scale(finite):
                 ax.set_yscale("log")
+            if not categorical and column in log_x:
+                ax.set_xscale("log")
             ax.set_xlabel(column)
             ax.set_ylabel(metric)
         for ax in list(axes.flat)[len(metrics) :]:

@@ -12,6 +12,7 @@ and with ``keep_runs`` ``runs/<name>.npz`` (a drawn sample's name is
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -115,9 +116,10 @@ def run_sweep(
     out = Path(out_dir) if out_dir is not None and str(out_dir).strip() else None
     if resume and (out is None or not (out / DEFINITION).is_file()):
         raise UsmError(f"--resume {out_dir}: no sweep there to resume ({DEFINITION} is missing)")
+    created = out is not None and not out.exists()
     out = check_output_dir(out_dir, "--out")
     spec = {**definition.to_dict(), "size": len(samples)}
-    with _FolderLock(out):
+    with _FolderLock(out, created):
         _claim(out, spec, resume)
         table = ResultsTable(out)
         done = table.load() if resume else {}
@@ -168,43 +170,48 @@ def run_sweep(
         n_ok,
         len(rows) - n_ok,
         n_ran,
-        time.perf_counter() - start,
+        wall,  # the summary's wall time: the two say the same
         run_time,
         engine.label,
     )
 
 
-#: The lock file of a sweep folder (held while a sweep runs into it).
-LOCK = ".sweep.lock"
-
-
 class _FolderLock:
-    """An exclusive ``flock`` on ``<folder>/.sweep.lock`` for the sweep's whole run:
-    a second sweep into the same folder is refused at once (released however the
-    process ends)."""
+    """An exclusive ``flock`` on the sweep's folder itself for the sweep's whole
+    run: a second sweep into the same folder is refused at once, the lock goes
+    with the process however it ends, and no lock file is left in the folder.
 
-    def __init__(self, folder: Path):
-        self.folder = folder
+    A folder that the sweep created and that is still empty when the block
+    fails (a refused claim, an unreachable scheduler) is removed again.
+    """
+
+    def __init__(self, folder: Path, created: bool):
+        self.folder, self.created = folder, created
 
     def __enter__(self):
         import fcntl
 
         try:
-            self._handle = open(self.folder / LOCK, "a+")
+            self._fd = os.open(self.folder, os.O_RDONLY | os.O_DIRECTORY)
         except OSError as exc:
-            raise UsmError(f"--out {self.folder}: cannot write its lock: {exc.strerror or exc}") from exc
+            raise UsmError(f"--out {self.folder}: cannot open the folder: {exc.strerror or exc}") from exc
         try:
-            fcntl.flock(self._handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            self._handle.close()
+            os.close(self._fd)
             raise UsmError(f"--out {self.folder}: another sweep is running into this folder") from None
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, kind, *exc):
         import fcntl
 
-        fcntl.flock(self._handle.fileno(), fcntl.LOCK_UN)
-        self._handle.close()
+        if kind is not None and self.created:
+            try:
+                self.folder.rmdir()  # only if empty: a folder with rows stays
+            except OSError:
+                pass
+        fcntl.flock(self._fd, fcntl.LOCK_UN)
+        os.close(self._fd)
 
 
 def _claim(out: Path, spec: dict, resume: bool) -> None:
@@ -224,7 +231,7 @@ def _claim(out: Path, spec: dict, resume: bool) -> None:
         return
     if (out / JOURNAL).exists():
         raise UsmError(f"--out {out}: has rows but no {DEFINITION}; choose another folder")
-    others = sorted(p.name for p in out.iterdir() if p.name != LOCK)
+    others = sorted(p.name for p in out.iterdir())
     if others:
         raise UsmError(
             f"--out {out}: holds files that are not a sweep's ({', '.join(others[:3])}"
@@ -279,18 +286,18 @@ class _Progress:
         self.failed = 0
         self._bar = tqdm(
             total=total,
-            desc="samples",
+            desc=f"0 failed, {already} done before",
             file=stream,
             disable=not (enabled and tty),
             unit="sample",
             mininterval=0.5,
-            bar_format="{desc}: {n}/{total} done |{bar}|{postfix} [{elapsed}, ETA {remaining}]",
+            # the counts ride in {desc}: tqdm's {postfix} comes with a leading comma
+            bar_format="samples: {n}/{total} done |{bar}| {desc} [{elapsed}, ETA {remaining}]",
         )
-        self._bar.set_postfix_str(f"0 failed, {already} done before")
 
     def update(self, row: dict, running: int) -> None:
         self.failed += row.get("status") != STATUS_OK
-        self._bar.set_postfix_str(f"{self.failed} failed, {running} running", refresh=False)
+        self._bar.set_description_str(f"{self.failed} failed, {running} running", refresh=False)
         self._bar.update(1)
 
     def __enter__(self):

@@ -1,0 +1,135 @@
+"""The README's commands and Python snippets run as written, shortened where they would take long.
+
+Every ``usm ...`` line of a ``sh`` block runs through :func:`usm_dyn.cli.main` in a
+fresh folder, with ``--t-final`` cut to :data:`T_SHORT` and sweeps cut to two serial
+samples (a model-error sweep on numpy, which compiles nothing per draw), and
+a line commented ``# diverges`` must stop with the divergence message; the
+Python blocks run in order in one namespace (the README builds on its
+earlier blocks), their horizons and sample counts cut the same way. A command a
+reader cannot copy (a server that runs until Ctrl-C, a cluster on other machines)
+is listed in :data:`NOT_RUN` with the reason.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from usm_dyn.cli import main
+
+README = Path(__file__).resolve().parents[2] / "README.md"
+#: The simulated time a README command runs for here [s].
+T_SHORT = 0.3
+#: Commands not run, by a piece of their text, with the reason.
+NOT_RUN = {
+    "usm view run.npz  ": "serves the replay until Ctrl-C",
+    "--view": "serves the live view until Ctrl-C",
+    "--scheduler tcp://HOST": "needs a Dask cluster on other machines",
+    "make ": "the Makefile's targets are what CI runs",
+    "dask ": "starts a Dask cluster on other machines",
+    "usm report thesis-valve": "its nine runs and the force-gain rule take minutes even when short; each run is tested "
+    "in tests/experiments/test_valve.py, the report's writing by the thesis-motion report here",
+}
+
+
+def _blocks(language: str) -> list[tuple[int, str]]:
+    """``(line, text)`` of the README's fenced blocks in ``language``."""
+    out, lines, start = [], README.read_text().splitlines(), None
+    for i, line in enumerate(lines, 1):
+        if line.startswith("```"):
+            if start is None and line[3:].strip() == language:
+                start = i
+            elif start is not None:
+                out.append((start, "\n".join(lines[start : i - 1])))
+                start = None
+    return out
+
+
+def _commands() -> list[tuple[str, str]]:
+    """``(where, command)`` of every shell line, continuations joined."""
+    out = []
+    for line_no, text in _blocks("sh"):
+        for command in text.replace("\\\n", " ").splitlines():
+            command = command.strip()
+            if command and not command.startswith("#"):
+                out.append((f"README.md:{line_no}", command))
+    return out
+
+
+def _shortened(argv: list[str]) -> list[str]:
+    """``argv`` with a short horizon, and a sweep of two samples in this process."""
+    argv = list(argv)
+    if argv[0] in ("simulate", "sweep", "report"):
+        if "--t-final" in argv:
+            argv[argv.index("--t-final") + 1] = str(T_SHORT)
+        else:
+            argv += ["--t-final", str(T_SHORT)]
+    if argv[0] == "sweep":
+        if "--samples" in argv:
+            argv[argv.index("--samples") + 1] = "2"
+        argv.append("--serial")
+    if argv[0] == "sweep" and any("model_error" in a for a in argv) and "--backend" in argv:
+        # each model-error draw compiles its own library on the compiled backend (about 10 s each)
+        argv[argv.index("--backend") + 1] = "numpy"
+    if argv[0] == "report" and "--jobs" in argv:
+        argv[argv.index("--jobs") + 1] = "1"
+    if argv[0] == "view" and "--at" in argv:  # within the short run viewed
+        argv[argv.index("--at") + 1] = str(T_SHORT)
+    return argv
+
+
+COMMANDS = _commands()
+
+
+def test_the_readme_has_commands_and_every_one_is_run_or_excused():
+    assert len(COMMANDS) >= 20
+    for where, command in COMMANDS:
+        assert command.startswith(("usm ", "make ", "dask ", "DASK_")), f"{where}: {command}"
+
+
+@pytest.mark.parametrize("where, command", COMMANDS, ids=[f"{w}:{c.split('#')[0].strip()[:60]}" for w, c in COMMANDS])
+def test_a_readme_command_runs(where, command, tmp_path, monkeypatch, capsys):
+    reason = next((why for piece, why in NOT_RUN.items() if piece in command + "  "), None)
+    if reason is not None:
+        pytest.skip(f"not run here: {reason}")
+    argv = shlex.split(command, comments=True)
+    assert argv[0] == "usm", f"{where}: {command}"
+    if "--screenshot" in argv and not os.environ.get("USM_DYN_CHROMIUM", "1"):
+        pytest.skip("no Chromium")
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "docs").mkdir()
+    if argv[1] == "cache":  # not the suite's shared cache, which the other tests are using
+        monkeypatch.setenv("USM_DYN_CACHE", str(tmp_path / "cache"))
+    if argv[1] == "view":  # the replay of the run the README saved before it
+        assert main(["simulate", "passive", "--t-final", str(T_SHORT), "--save", "run.npz", "--quiet"]) == 0
+    code = main(_shortened(argv[1:]))
+    if "# diverges" in command:  # a documented failure: the README shows its message
+        err = capsys.readouterr().err
+        assert code == 2 and "the closed loop diverged at t = " in err, f"{where}: `{command}` exited with {code}"
+    else:
+        assert code == 0, f"{where}: `{command}` exited with {code}"
+
+
+def _shortened_python(code: str) -> str:
+    code = re.sub(r"t_final=[0-9.]+", f"t_final={T_SHORT}", code)
+    return re.sub(r"samples=[0-9]+", "samples=2", code)
+
+
+def test_the_readme_python_blocks_run_in_order(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    namespace = {"__name__": "__main__"}
+    ran = 0
+    for line_no, code in _blocks("python"):
+        if "dask_jobqueue" in code:  # a SLURM cluster: not on this machine
+            continue
+        try:
+            exec(compile(_shortened_python(code), f"README.md:{line_no}", "exec"), namespace)
+        except Exception as exc:  # noqa: BLE001 - the block's place is the message
+            pytest.fail(f"README.md:{line_no}: {type(exc).__name__}: {exc}")
+        ran += 1
+    assert ran >= 5
+    assert (tmp_path / "run.npz").is_file() and (tmp_path / "sweeps" / "kd" / "results.parquet").is_file()
