@@ -128,9 +128,12 @@ def summarize(values) -> str:
     import numpy as np
 
     try:
-        arr = np.asarray(values, dtype=float)
+        arr = np.asarray(values)
+        if arr.dtype.kind not in "iufb":  # complex, strings, objects: as written, not cast
+            raise TypeError
+        arr = arr.astype(float)
     except (TypeError, ValueError):
-        text = repr(values)
+        text = " ".join(repr(values).split())  # one line
         return text if len(text) <= MAX_ARRAY_CHARS else text[: MAX_ARRAY_CHARS - 3] + "..."
     text = np.array2string(arr.ravel(), precision=6, threshold=12, edgeitems=4, max_line_width=10**6, separator=", ")
     bad = np.flatnonzero(~np.isfinite(arr.ravel()))

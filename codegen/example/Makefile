@@ -2,8 +2,10 @@
 # then run it against the reference values (see harness.c).
 #   make -C codegen/example                 # generates into build/gen with `usm codegen`
 #   make -C codegen/example GEN=<dir>       # or uses sources generated elsewhere
+#   make -C codegen/example OPT=-O1         # another optimisation level (the test suite's, to build faster)
 CC     ?= cc
-CFLAGS := -std=c99 -O2 -Wall -Wextra -Werror -pedantic
+OPT    ?= -O2
+CFLAGS := -std=c99 $(OPT) -Wall -Wextra -Werror -pedantic
 USM    ?= ../../.venv/bin/usm
 BUILD  ?= build
 GEN    ?= $(BUILD)/gen

@@ -601,15 +601,25 @@ class LoopRun:
         return self.holds[k]
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
-        """``z_dot`` at ``t`` [s]: the compiled loop's where it applies, else numpy's."""
+        """``z_dot`` at ``t`` [s]: the compiled loop's where it applies, else numpy's.
+
+        A trial point of the solver beyond the state's bounds (a Newton iterate
+        of an implicit method, a stage of a step it will reject) gives NaN, which
+        makes the solver reject the step and retry a smaller one, instead of
+        ending the run: only an accepted step beyond them ends it, as a
+        divergence (:class:`_LastStep`)."""
         loop = self.loop
-        if loop.control_rate is not None:
-            return loop.evaluate(t, z, self.holds[-1], self.contact_state)[0]
-        if self.compiled is not None:
-            z_dot = self.compiled.rhs(t, z, self.contact_state)
-            if np.all(np.isfinite(z_dot)):
-                return z_dot
-        return loop.evaluate(t, z, contact_state=self.contact_state)[0]  # also the path that names a non-finite term
+        try:
+            if loop.control_rate is not None:
+                return loop.evaluate(t, z, self.holds[-1], self.contact_state)[0]
+            if self.compiled is not None:
+                z_dot = self.compiled.rhs(t, z, self.contact_state)
+                if np.all(np.isfinite(z_dot)):
+                    return z_dot
+            # numpy's is also the path that names a non-finite term
+            return loop.evaluate(t, z, contact_state=self.contact_state)[0]
+        except StateError:
+            return np.full(np.shape(z), np.nan)
 
     def jacobian(self, t: float, z: np.ndarray) -> np.ndarray:
         return self.compiled.jacobian(t, z, self.contact_state)

@@ -169,7 +169,9 @@ class AIDC(InverseDynamicsBase):
     label = "Adaptive inverse dynamics (AIDC)"
     generated = True
     #: Stiff (K_D = 500 against the smallest inertia): BDF, as the thesis's ode15s.
-    solver = SolverChoice("BDF", 1e-6, 1e-8, atol_velocity=1e-6, compiled_method="CVODES")
+    #: rtol 5e-7 keeps every summary metric within 1 % of a run at rtol 1e-10
+    #: (at 1e-6, TV(u_T) over 20 s was 1.0006 % off; ``tests/experiments/test_tolerances.py``).
+    solver = SolverChoice("BDF", 5e-7, 1e-8, atol_velocity=1e-6, compiled_method="CVODES")
 
     @classmethod
     def with_thesis_gains(cls, usm):

@@ -66,9 +66,12 @@ class STA(Controller):
     label = "Adaptive super-twisting (STA)"
     generated = True
     #: A switching law (sgn): an adaptive step collapses at the sliding surface
-    #: (about 6e5 evaluations per simulated second with RK45), so a fixed 5 ms
-    #: step, as a sampled controller would run it.
-    solver = SolverChoice("RK23", 1e-4, 1e-6, fixed_step=5e-3)
+    #: (about 6e5 evaluations per simulated second with RK45), so a fixed step.
+    #: Its tracking error is the step's (it falls as h^2: 4.0e-5 m at 5 ms,
+    #: 1.6e-6 m at 1 ms, 1.6e-8 m at 0.1 ms); 1 ms keeps every summary metric
+    #: within 1 % (errors within 2e-6 m, rad) of a 0.1 ms run
+    #: (``tests/experiments/test_tolerances.py``), where 5 ms left TV(u_T) 25 % high.
+    solver = SolverChoice("RK23", 1e-4, 1e-6, fixed_step=1e-3)
 
     @classmethod
     def with_thesis_gains(cls, usm):

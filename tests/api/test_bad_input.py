@@ -660,3 +660,72 @@ def test_a_custom_parameter_file_is_used(tmp_path, good_toml, rng):
     sea, lake = usm_dyn.load("thesis", params=params), usm_dyn.load("thesis")
     x = random_state(lake, rng)
     np.testing.assert_allclose(sea.damping(x), 1.025 * lake.damping(x), rtol=1e-12)
+
+
+# ----------------------------------------------------------------- one validation for both backends
+def _state_inputs(x0: np.ndarray) -> dict:
+    """18 ways to pass a state, good and bad."""
+    nan, inf = x0.copy(), x0.copy()
+    nan[-1], inf[0] = np.nan, np.inf
+    return {
+        "array": x0,
+        "list": list(x0),
+        "tuple": tuple(x0),
+        "column": x0[:, None],
+        "batch of one": x0[None, :],
+        "batch of two": np.stack([x0, 0.5 * x0 + 0.5 * np.r_[np.zeros(3), x0[3:7], np.zeros(x0.size - 7)]]),
+        "empty batch": np.zeros((0, x0.size)),
+        "float32": x0.astype(np.float32),
+        "complex, zero imaginary": x0.astype(complex),
+        "complex": x0 + 1e-3j,
+        "bool": np.ones(x0.size, dtype=bool),
+        "object": x0.astype(object),
+        "matrix": np.asmatrix(x0),
+        "nan": nan,
+        "inf": inf,
+        "short": x0[:-1],
+        "3-D": np.zeros((2, 3, x0.size)),
+        "none": None,
+    }
+
+
+def _outcome(usm, method: str, x):
+    args = (np.zeros(usm.nv), np.zeros(usm.nv)) if method == "inverse_dynamics" else ()
+    try:
+        value = getattr(usm, method)(x, *args)
+    except usm_dyn.UsmError as exc:
+        return ("refused", type(exc).__name__, str(exc))
+    return ("ok", [np.asarray(v, dtype=float) for v in (value if isinstance(value, tuple) else (value,))])
+
+
+@pytest.fixture(scope="module")
+def backends_pair():
+    chain = ("LSMSL", "yzyz")  # the derivatives tests' robot: its libraries are built once for the suite
+    return usm_dyn.from_chain(chain), usm_dyn.from_chain(chain, backend="compiled")
+
+
+@pytest.mark.filterwarnings("ignore:the matrix subclass:PendingDeprecationWarning")
+def test_the_validation_grid_gives_identical_outcomes_on_both_backends(backends_pair, rng):
+    """Every public batched method x 18 state inputs (14 x 18 = 252 cases): the
+    same refusal with the same message, or the same values, on numpy and compiled."""
+    from conftest import random_state
+
+    from usm_dyn.plant.model import BATCHED_METHODS
+
+    numpy_usm, compiled_usm = backends_pair
+    x0 = random_state(numpy_usm, rng)
+    cases = [(m, name, x) for m in BATCHED_METHODS for name, x in _state_inputs(x0).items()]
+    assert len(cases) == 252
+    refused = 0
+    for method, name, x in cases:
+        a, b = _outcome(numpy_usm, method, x), _outcome(compiled_usm, method, x)
+        assert a[0] == b[0], (method, name, a, b)
+        if a[0] == "refused":
+            refused += 1
+            assert a[1:] == b[1:], (method, name)
+            assert "\n" not in a[2] and len(a[2]) <= 500, (method, name, a[2])  # its array part at most 300
+        else:
+            for u, v in zip(a[1], b[1]):
+                np.testing.assert_allclose(v, u, rtol=1e-8, atol=1e-8, err_msg=f"{method}, {name}")
+    # the good ones: an array, a list, a tuple, a batch of one or two, float32 (complex is refused, imaginary or not)
+    assert refused == 252 - 6 * len(BATCHED_METHODS)

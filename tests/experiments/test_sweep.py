@@ -499,3 +499,28 @@ def test_out_on_a_users_folder_is_refused_and_left_untouched(tmp_path, capsys):
     assert not Path("/sweep.json").exists()
     assert main([*args, "--out", str(tmp_path / "none"), "--resume"]) == 2  # nothing to resume
     assert not (tmp_path / "none").exists()
+
+
+def test_retry_failed_reruns_the_failed_samples_and_a_damaged_journal_leaves_the_table(failing_sweep, tmp_path):
+    """--resume alone keeps a failed row (it ran); --retry-failed runs it again,
+    here without the injected failure. A journal that cannot be read is a
+    UsmError that leaves the table as it was."""
+    import shutil
+
+    out = tmp_path / "retry"
+    shutil.copytree(failing_sweep.out_dir, out)
+    d = definition(samples=1)
+    assert run_sweep(d, out, engine=SerialEngine(), resume=True, progress=False).n_ran == 0
+    with pytest.raises(UsmError, match="--retry-failed: reruns the failed samples of a sweep; give --resume too"):
+        run_sweep(d, out, engine=SerialEngine(), retry_failed=True, progress=False)
+    retried = run_sweep(d, out, engine=SerialEngine(), resume=True, retry_failed=True, progress=False)
+    assert retried.n_ran == 1 and retried.n_failed == 0
+    rows = read_table(out)
+    assert [r["status"] for r in rows] == ["ok"] * 3 and rows[1]["rms_position_error_m"] > 0
+
+    table = (out / "results.parquet").read_bytes()
+    (out / "rows.jsonl").unlink()
+    (out / "rows.jsonl").mkdir()  # a folder where the journal belongs
+    with pytest.raises(UsmError, match="cannot read the journal"):
+        run_sweep(d, out, engine=SerialEngine(), resume=True, progress=False)
+    assert (out / "results.parquet").read_bytes() == table

@@ -251,7 +251,7 @@ class RunOptions:
         "float",
         "constant step of an explicit method",
         "solver",
-        default="5 ms for sta",
+        default="1 ms for sta",
         unit="s",
         scenarios=("thesis-motion",),
         low=0.0,

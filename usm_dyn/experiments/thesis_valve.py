@@ -310,7 +310,9 @@ def thesis_valve(
     )
     # The interaction loops' reference ramps change between breakpoints, which CVODES's
     # constant inputs cannot hold: the compiled loop steps in scipy's BDF, as the Python one.
-    solver = dataclasses.replace(MOTION.solver, compiled_method=None)
+    # rtol 1e-6, the tolerance docs/thesis-valve.md was measured at (thesis-motion's AIDC
+    # runs at 5e-7, chosen against its own summary metrics).
+    solver = dataclasses.replace(MOTION.solver, rtol=1e-6, compiled_method=None)
     result = run_closed_loop(
         loop,
         x0,

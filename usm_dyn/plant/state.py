@@ -147,10 +147,10 @@ def as_real_array(value, name: str, what: str, error=StateError) -> np.ndarray:
     try:
         raw = np.asarray(value)
     except (TypeError, ValueError) as exc:
-        raise error(f"{name}: expected {what}, got {value!r}") from exc
+        raise error(f"{name}: expected {what}, got {summarize(value)}") from exc
     if raw.dtype.kind not in "iuf":
         kind = {"c": "complex numbers", "U": "strings", "S": "bytes", "b": "booleans"}.get(raw.dtype.kind, "objects")
-        raise error(f"{name}: expected {what} (real numbers), got {kind}: {value!r}"[:300])
+        raise error(f"{name}: expected {what} (real numbers), got {kind}: {summarize(value)}")
     return raw.astype(np.float64)
 
 

@@ -177,7 +177,7 @@ def _run(controller: str, projected: bool, actuation: str, t200: bool = False) -
     # resolves every crossing of it: 25 s of AIDC's run in 10 min of wall
     # time. A sampled loop restarts the integrator at every sample, where an
     # implicit method rebuilds its Jacobian. So the realistic runs step at a
-    # fixed REALISTIC_STEP with RK23, as STA always does (it keeps its 5 ms).
+    # fixed REALISTIC_STEP with RK23, as STA always does (it keeps its own 1 ms).
     if actuation != "ideal" and motion_controller(controller).solver.fixed_step is None:
         options.update(method="RK23", fixed_step=REALISTIC_STEP)
     tag = controller + ("-t200gains" if t200 else "-unprojected" if controller == "aidc" and not projected else "")
