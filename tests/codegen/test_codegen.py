@@ -480,6 +480,31 @@ def test_the_generated_complete_aidc_loop_serves_a_controller_with_a_wrong_model
     _same_at_perturbed_states(num, comp, num.initial_state(x0), (0.1, 0.7), 0.05, seed=4)
 
 
+def test_the_generated_aidc_loop_takes_a_wrong_model_as_inputs_and_compiles_once(isolated_codegen_cache):
+    """AIDC's model enters its generated loop as inputs (``pi_model``, spec §10):
+    the plant's loop runs a controller with a wrong model (right-hand side and
+    signals as the Python loop on numpy, which evaluates the wrong model term by
+    term), and a second draw compiles nothing."""
+    from usm_dyn.codegen.compiler.cache import entries
+    from usm_dyn.controllers.motion.aidc import AIDC, AIDCGains
+    from usm_dyn.plant.model_error import ModelMismatch
+
+    def loop(backend, seed):
+        base = usm_dyn.from_chain(LOOP_ROBOTS["id"], backend=backend)
+        me = ModelMismatch(0.3, seed=seed)
+        plant, model = me.plant(base), me.controller_model(base)
+        return ClosedLoop(plant, AIDC(model, AIDCGains.thesis(model.n_joints)), StepReference(THESIS_TARGET, 0.0))
+
+    num, comp = loop("numpy", 1), loop("compiled", 1)
+    assert comp.compiled and not num.compiled
+    x0 = state_with_ee_at(num.plant, thesis_initial_joints(num.plant))
+    _same_at_perturbed_states(num, comp, num.initial_state(x0), (0.1, 0.7), 0.05, seed=4)
+    before = {e.key for e in entries(isolated_codegen_cache)}
+    other = loop("compiled", 2)
+    assert np.all(np.isfinite(other.compile(progress=False).rhs(0.1, other.initial_state(x0))))
+    assert {e.key for e in entries(isolated_codegen_cache)} == before  # no model library, no loop of its own
+
+
 def _interaction_pair(make_outer, stuck_time: float | None, reference):
     """Numpy and compiled loops of AIDC inside ``make_outer()`` on the spec §6
     valve and wall (small chain; the valve placed at its end-effector's start)."""

@@ -114,27 +114,3 @@ def test_a_run_with_model_error_uses_the_wrong_model_in_the_controller():
     exact = thesis_motion("id", t_final=0.2)
     # Both start at rest at the same state; the wrong model commands other forces.
     assert np.abs(result.signals["tau_c"][0] - exact.signals["tau_c"][0]).max() > 1.0
-
-
-def test_a_model_error_draw_runs_the_generated_loop_without_a_compile(isolated_codegen_cache):
-    """The controller's model enters the generated loop as inputs (``pi_model``):
-    a second draw runs compiled (CVODES over the generated loop) with no new
-    cache entry, and agrees with the numpy loop, which evaluates the same wrong
-    model term by term."""
-    from usm_dyn.codegen.compiler.cache import entries
-    from usm_dyn.experiments.options import RunOptions
-    from usm_dyn.experiments.runs import run_scenario
-
-    def run(backend, seed):
-        options = RunOptions(controller="aidc", t_final=1.0, backend=backend, model_error=0.3, seed=seed)
-        return run_scenario("thesis-motion", options)
-
-    run("compiled", 3)  # builds what the loop needs, once
-    before = {e.key for e in entries(isolated_codegen_cache)}
-    compiled = run("compiled", 4)
-    assert {e.key for e in entries(isolated_codegen_cache)} == before
-    assert compiled.meta["compiled_loop"] and compiled.meta["solver"]["stepping"] == "native"
-    reference = run("numpy", 4)
-    moved = np.abs(reference.x[-1] - reference.x[0]).max()
-    assert moved > 1e-5  # the wrong model moves the robot off its start before the step
-    np.testing.assert_allclose(compiled.x[-1], reference.x[-1], rtol=0, atol=1e-2 * moved)
