@@ -524,3 +524,25 @@ def test_retry_failed_reruns_the_failed_samples_and_a_damaged_journal_leaves_the
     with pytest.raises(UsmError, match="cannot read the journal"):
         run_sweep(d, out, engine=SerialEngine(), resume=True, progress=False)
     assert (out / "results.parquet").read_bytes() == table
+
+
+@pytest.mark.parametrize(
+    "tail, says",
+    [
+        (["--t-final", "-1", "--vary", "theta=scale:grid:1,2"], "--t-final: expected a value > 0 s, got -1"),
+        (["--rtol", "0", "--vary", "theta=scale:grid:1,2"], "--rtol: expected a value >= 1e-13, got 0"),
+        (["--theta", "1,2", "--vary", "current=scale:grid:1,2"], "--theta: expected 4 numbers, got 2"),
+        (["--vary", "actuators=grid:ideal,t300"], "--actuators: expected one of ['ideal', 't200'], got 't300'"),
+        (["--vary", "model_error=uniform:0:2", "--samples", "2"], "--model-error: expected a value < 1, got 2"),
+        (["--vary", "delay_samples=grid:1,2"], "a delay counts samples of the controller, so it needs --control-rate"),
+    ],
+    ids=["t_final", "rtol", "theta", "actuators", "model_error support", "delay without rate"],
+)
+def test_every_bad_value_is_refused_before_any_sample_runs(tail, says, tmp_path, capsys):
+    """The fixed options and every varied value (a grid's each value, a
+    distribution's support) are checked before the folder is claimed."""
+    out = tmp_path / "s"
+    assert main(["sweep", "thesis-motion", "--controller", "aidc", "--out", str(out), *tail, "--serial"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and says in err and err.count("\n") == 1
+    assert not out.exists()

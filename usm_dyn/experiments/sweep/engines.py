@@ -12,8 +12,11 @@ that came back are kept and ``--resume`` runs the others.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import signal
+import threading
 import time
 from abc import ABC, abstractmethod
 from typing import Iterable, Iterator
@@ -114,7 +117,8 @@ class DaskEngine(Engine):
 
     def close(self) -> None:
         if self._client is not None:
-            self._client.close()
+            with _no_second_interrupt():
+                self._client.close()
             self._client = None
 
     @property
@@ -169,6 +173,25 @@ class DaskEngine(Engine):
             except Exception:  # a progress count is not worth failing the sweep
                 pass
         return self._running
+
+
+#: How long a LocalCluster may take to shut down [s].
+CLOSE_TIMEOUT_S = 20.0
+
+
+@contextlib.contextmanager
+def _no_second_interrupt():
+    """Ctrl-C ignored while a cluster shuts down: a second one there left its
+    processes to the interpreter's exit handlers, which printed tracebacks.
+    SIGTERM still ends the process; the shutdown itself has a time limit."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _exception(future) -> BaseException:
@@ -254,7 +277,8 @@ class LocalEngine(DaskEngine):
     def close(self) -> None:
         super().close()
         if self._cluster is not None:
-            self._cluster.close()
+            with _no_second_interrupt():
+                self._cluster.close(timeout=CLOSE_TIMEOUT_S)
             self._cluster = None
 
 
