@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	@touch $(STAMP)
 
-# The passive robot (10 s), then thesis-motion with AIDC (100 s; about 1.5 min).
+# The passive robot (10 s), then thesis-motion with AIDC (100 s; about 2 min).
 demo: install
 	$(VENV)/bin/usm simulate passive --t-final 10 --save out/passive.npz --plot out
 	$(VENV)/bin/usm simulate thesis-motion --controller aidc --save out/thesis-motion-aidc.npz --plot out
