@@ -18,17 +18,15 @@ from usm_dyn.plant.model_error import ModelMismatch
 from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
 
 
-@pytest.fixture(scope="module")
-def compiled_thesis():
-    return usm_dyn.load("thesis", backend="compiled")
-
-
-def test_the_lyapunov_function_is_non_increasing_and_the_estimates_stay_in_their_bounds(compiled_thesis):
+def test_the_lyapunov_function_is_non_increasing_and_the_estimates_stay_in_their_bounds(thesis):
     """Along a short run with a reference step, V of the (4.22) analogue never
     grows (to the solver's tolerance), it starts at the drag's
     ``1/2 theta^T K theta`` summed over the links (rest, drag estimates 0), and
-    every estimate stays within its box; the rigid-body estimates move."""
-    plant = compiled_thesis
+    every estimate stays within its box; the rigid-body estimates move. On
+    numpy: 11 s of run against about a minute to generate and compile the
+    thesis's complete-AIDC loop, whose agreement with this Python loop
+    ``tests/codegen`` checks on a small chain."""
+    plant = thesis
     ctrl = AIDCFull(plant, AIDCFullGains.thesis(plant.n_joints))
     x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
     loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, 0.05))
