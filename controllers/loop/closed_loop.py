@@ -61,7 +61,7 @@ from usm_dyn.plant.contact import Contact, EndEffectorMotion
 from usm_dyn.plant.model import QUATERNION_GAIN, UsmModel
 from usm_dyn.plant.parameters import positive_number
 from usm_dyn.plant.sensor import ForceTorqueSensor
-from usm_dyn.plant.state import quaternion_rate
+from usm_dyn.plant.state import STATE_BOUNDS, quaternion_rate
 from usm_dyn.simulation.integrators import IMPLICIT_METHODS, check_solver_options, integrate, output_times
 from usm_dyn.simulation.native import native_stepping
 from usm_dyn.simulation.observers import RunObserver, check_observers, step_callback
@@ -511,8 +511,6 @@ class _LastStep:
 def diverged(layout, t: float, x: np.ndarray, cause: Exception) -> DivergedError:
     """The DivergedError of a run whose last accepted step was at ``t`` [s] with plant state ``x``:
     it names the state entry furthest beyond its scale (:data:`usm_dyn.plant.state.STATE_BOUNDS`)."""
-    from usm_dyn.plant.state import STATE_BOUNDS
-
     worst, ratio, value = None, -1.0, float("nan")
     for part, bound in STATE_BOUNDS.items():
         values = np.asarray(x[getattr(layout, part)], dtype=float)

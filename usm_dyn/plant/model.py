@@ -73,6 +73,7 @@ BATCHED_METHODS = (
 def _batchable(method):
     """``method`` taking either one state or a batch of them (see :data:`BATCHED_METHODS`)."""
     name = method.__name__
+    arg_names = tuple(inspect.signature(method).parameters)[2:]  # after self, x: read once, not per call
 
     @functools.wraps(method)
     def wrapper(self, x, *args, **kwargs):
@@ -84,7 +85,7 @@ def _batchable(method):
                     f"x: expected a state of length {self.layout.size} or a batch of them (N, {self.layout.size}) "
                     f"with N >= 1, got shape {x.shape}"
                 )
-            _check_batch_rows(method, x.shape[0], args, kwargs)
+            _check_batch_rows(arg_names, x.shape[0], args, kwargs)
             return self._batch(name, x, args, kwargs)
         return method(self, x, *args, **kwargs)
 
@@ -92,10 +93,10 @@ def _batchable(method):
     return wrapper
 
 
-def _check_batch_rows(method, n: int, args: tuple, kwargs: dict) -> None:
+def _check_batch_rows(names: tuple[str, ...], n: int, args: tuple, kwargs: dict) -> None:
     """Refuse a per-state argument of a batch of ``n`` states whose rows are not ``n``,
-    naming it (not the first state, which is not the culprit)."""
-    names = list(inspect.signature(method).parameters)[2:]  # after self, x
+    naming it (``names``: the method's arguments after ``x``), not the first state,
+    which is not the culprit."""
     for arg_name, value in [*zip(names, args), *kwargs.items()]:
         if arg_name in ("ee_inertia", "gamma"):  # matrices, not rows
             continue
