@@ -394,11 +394,13 @@ def test_sigterm_during_a_save_leaves_no_temporary_file(tmp_path):
                 break
         assert list(tmp_path.glob(".run.npz.*.tmp"))  # the save is under way
         proc.send_signal(signal.SIGTERM)
-        assert proc.wait(timeout=30) == 130
+        # communicate, not wait: it drains both pipes, so a chatty child cannot block on a full one
+        _, err = proc.communicate(timeout=90)
+        assert proc.returncode == 130
     finally:
         proc.kill()
         proc.wait()
-    assert "interrupted" in proc.stderr.read()
+    assert "interrupted" in err
     assert list(tmp_path.iterdir()) == []
 
 
