@@ -480,12 +480,11 @@ def test_the_generated_complete_aidc_loop_serves_a_controller_with_a_wrong_model
     _same_at_perturbed_states(num, comp, num.initial_state(x0), (0.1, 0.7), 0.05, seed=4)
 
 
-def test_the_generated_aidc_loop_takes_a_wrong_model_as_inputs_and_compiles_once(isolated_codegen_cache):
+def test_the_generated_aidc_loop_takes_a_wrong_model_as_inputs_and_compiles_once():
     """AIDC's model enters its generated loop as inputs (``pi_model``, spec §10):
     the plant's loop runs a controller with a wrong model (right-hand side and
     signals as the Python loop on numpy, which evaluates the wrong model term by
     term), and a second draw compiles nothing."""
-    from usm_dyn.codegen.compiler.cache import entries
     from usm_dyn.controllers.motion.aidc import AIDC, AIDCGains
     from usm_dyn.plant.model_error import ModelMismatch
 
@@ -499,10 +498,13 @@ def test_the_generated_aidc_loop_takes_a_wrong_model_as_inputs_and_compiles_once
     assert comp.compiled and not num.compiled
     x0 = state_with_ee_at(num.plant, thesis_initial_joints(num.plant))
     _same_at_perturbed_states(num, comp, num.initial_state(x0), (0.1, 0.7), 0.05, seed=4)
-    before = {e.key for e in entries(isolated_codegen_cache)}
     other = loop("compiled", 2)
+    group = comp.compile(progress=False).name
+    # the suite's other workers share the cache: ask for this loop's entries, not for the cache's whole set
+    assert other.plant.library_built(group)  # the first draw's library serves the second
     assert np.all(np.isfinite(other.compile(progress=False).rhs(0.1, other.initial_state(x0))))
-    assert {e.key for e in entries(isolated_codegen_cache)} == before  # no model library, no loop of its own
+    assert other.compile(progress=False)._lib.path == comp.compile(progress=False)._lib.path
+    assert "library" not in other.controller.usm.__dict__  # the wrong model itself never compiled
 
 
 def _interaction_pair(make_outer, stuck_time: float | None, reference):
