@@ -16,8 +16,8 @@ directly makes an algebraic loop through the plant. Here the law's output
 whose states ``(c, c', c'')`` are the inner loop's ``(eta_ee_d,
 eta_ee_d_dot, eta_ee_d_ddot)``: exact derivatives of one smooth signal.
 With relative degree three the inner loop's whole input is state, so the law
-is evaluated once per instant, after the plant, and may use what only the
-plant evaluation gives (the true wrench, the sensor rate). As ``w_c`` grows
+is evaluated once per instant, after the plant, from what a controller
+measures (the pose, the twist and the sensor's wrench). As ``w_c`` grows
 it tends to (5.2) differentiated, as the thesis's Simulink derivative block
 computed it; its cost is a lag of ``3 / w_c``.
 """
@@ -52,13 +52,14 @@ class InteractionFeedback:
 
     Attributes:
         motion: End-effector pose and twist (inertial frame).
-        h_m: Measured wrench ``h_ee_m`` [N, N m] (the sensor's filter state).
-        h_m_dot: Its time derivative [N/s, N m/s].
+        h_m: Measured wrench ``h_ee_m`` [N, N m] (the sensor's output). Its
+            rate is not part of it: no law may use it (thesis 5.4.1, and
+            :mod:`~usm_dyn.controllers.interaction.force`), and an embedded
+            controller does not measure it.
     """
 
     motion: EndEffectorMotion
     h_m: np.ndarray
-    h_m_dot: np.ndarray
 
 
 @dataclass(frozen=True)

@@ -194,8 +194,7 @@ class ThrustAllocation:
             )
         q_s = self.slack_weight
         eye, no_rows, sense = actuators.qp_constants
-        H = 2.0 * (eye + q_s * B_b.T @ B_b)
-        f = -2.0 * q_s * (B_b.T @ tau_b)
+        H, f = qp_data(B_b, tau_b, q_s, eye)
         u, _, flag, _ = daqp.solve(H, f, no_rows, actuators.thrust_max, actuators.thrust_min, sense)
         if flag < 1:
             # With the slack eliminated the QP is feasible and strictly convex: a failure is numerical.
@@ -206,6 +205,13 @@ class ThrustAllocation:
             )
         # DAQP meets the bounds to its tolerance (about 1e-9); the actuators see them exactly.
         return np.clip(u, actuators.thrust_min, actuators.thrust_max)
+
+
+def qp_data(B_b, tau_b, q_s, eye):
+    """``(H, f)`` of spec §9's QP with the slack eliminated (``s = B_b u - tau_b``):
+    ``min 1/2 u^T H u + f^T u``, ``H = 2 (I + q_s B_b^T B_b)``, ``f = -2 q_s B_b^T tau_b``,
+    for numpy or casadi (``eye``: the m x m identity of either)."""
+    return 2.0 * (eye + q_s * (B_b.T @ B_b)), -2.0 * q_s * (B_b.T @ tau_b)
 
 
 def allocate_full_rank(B, tau, ops: Ops = NUMPY):

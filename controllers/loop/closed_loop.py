@@ -42,6 +42,7 @@ from usm_dyn.controllers.loop.wiring import (
     ControllerSample,
     LoopLayout,
     constant_inputs,
+    controller_update,
     loop_rates,
     recorded_extras,
     time_inputs,
@@ -273,18 +274,7 @@ class ClosedLoop:
                 sample (:meth:`LoopRun.hold_at`); None: evaluate it.
             contact_state: What the contact latched in the run (default nothing).
         """
-        E = _NumpyTerms(self, t)
-        parts = self.layout.split(z)
-        for name, part in (
-            ("state", parts.x),
-            ("reference filter", parts.filter),
-            ("desired configuration", parts.q_d),
-            ("controller state", parts.xc),
-            ("outer loop state", parts.outer),
-            ("sensor state", parts.h_m),
-            ("actuator state", parts.actuators),
-        ):
-            require_finite(part, name, t)
+        E = self._checked_terms(t, z)
         u = time_inputs(self, t, contact_state)
         return loop_rates(
             E,
@@ -297,6 +287,50 @@ class ClosedLoop:
             self.constants,
             self.controller.parameters,
             hold,
+        )
+
+    def _checked_terms(self, t: float, z: np.ndarray) -> "_NumpyTerms":
+        """The numpy terms at ``t``, once every part of ``z`` is known to be finite."""
+        parts = self.layout.split(z)
+        for name, part in (
+            ("state", parts.x),
+            ("reference filter", parts.filter),
+            ("desired configuration", parts.q_d),
+            ("controller state", parts.xc),
+            ("outer loop state", parts.outer),
+            ("sensor state", parts.h_m),
+            ("actuator state", parts.actuators),
+        ):
+            require_finite(part, name, t)
+        return _NumpyTerms(self, t)
+
+    def controller_update(self, t: float, z: np.ndarray, u: dict | None = None):
+        """One sample of the discrete-time controller at ``t`` [s] from the loop's
+        state ``z`` (:func:`~usm_dyn.controllers.loop.wiring.controller_update`):
+        ``(sample, state_next, signals)``. It reads of the plant only what a
+        controller measures: the state ``x`` and the sensor's ``h_m``.
+
+        Args:
+            t: The sample's time [s].
+            z: The augmented state.
+            u: The time-dependent inputs (default :meth:`time_inputs` at ``t``).
+        """
+        if self.control_rate is None:
+            raise ParameterError("controller_update: a discrete-time controller needs a control_rate")
+        E = self._checked_terms(t, z)
+        parts = self.layout.split(z)
+        return controller_update(
+            E,
+            self.controller,
+            self.outer,
+            self.layout,
+            parts.x,
+            parts.h_m if self.sensor is not None else None,
+            z[self.layout.controller],
+            self.time_inputs(t) if u is None else u,
+            self.constants,
+            self.controller.parameters,
+            1.0 / self.control_rate,
         )
 
     def rhs(self, t: float, z: np.ndarray, run: "LoopRun | None" = None) -> np.ndarray:
@@ -567,7 +601,7 @@ class LoopRun:
     def _take_sample(self, t: float, z: np.ndarray) -> None:
         """Evaluate the controller at the sample ``t`` and hold its outputs until the next."""
         loop = self.loop
-        z_dot, sample, signals = loop.evaluate(t, z, contact_state=self.contact_state)
+        sample, _, _ = loop.controller_update(t, z, time_inputs(loop, t, self.contact_state))
         self._commands.append((sample.command[0].copy(), sample.command[1].copy()))
         d = loop.delay_samples
         # Before the first command has passed the delay, the actuators receive nothing.
@@ -583,7 +617,7 @@ class LoopRun:
             sample.zeta_d_dot,
             sample.errors,
             sample.ref,
-            z_dot[loop.layout.controller].copy(),
+            sample.rates,
             command,
             sample.record,
             signals,

@@ -263,18 +263,83 @@ def plant_side(
         h_ee = contact.true_wrench_expression(p_contact, wrench, omega_dot, ops)
         h_m = parts.h_m
         h_m_dot = filter_rate(h_ee + u["noise"], h_m, p["tau_s"])
-        if outer is not None and ref is not None:
-            p_outer = {k: p["outer_" + k] for k in outer.parameters()}
-            exo = {k: u["outer_" + k] for k in outer.exogenous(0.0)}
-            outer_dot, outer_signals = outer.rates_expression(
-                p_outer, parts.outer, ref, InteractionFeedback(motion, h_m, h_m_dot), exo, ops
-            )
-            signals.update(outer_signals)
-        elif ref is not None:
-            signals["eta_ee_d_star"] = ref.eta
+        if ref is not None:
+            outer_dot = outer_rates(ops, outer, parts.outer, ref, InteractionFeedback(motion, h_m), u, p, signals)
         signals.update(h_ee=h_ee, h_ee_m=h_m, **contact.signals_expression(p_contact, motion, ops))
     x_dot = ops.concat([E.configuration_rate(x_raw), zeta_dot])
     return x_dot, outer_dot, h_m_dot, act_dot
+
+
+def outer_rates(ops: Ops, outer: OuterLoop | None, state, ref: FilteredPose, fb: InteractionFeedback, u, p, signals):
+    """The outer loop's rates (empty without one) from what the controller
+    measures (``fb``), its exogenous inputs ``u["outer_<name>"]`` and its
+    parameters ``p["outer_<name>"]``; ``signals`` gains what it records."""
+    if outer is None:
+        signals["eta_ee_d_star"] = ref.eta
+        return ops.empty()
+    p_outer = {k: p["outer_" + k] for k in outer.parameters()}
+    exo = {k: u["outer_" + k] for k in outer.exogenous(0.0)}
+    outer_dot, outer_signals = outer.rates_expression(p_outer, state, ref, fb, exo, ops)
+    signals.update(outer_signals)
+    return outer_dot
+
+
+def controller_update(
+    E: LoopTerms,
+    controller: Controller,
+    outer: OuterLoop | None,
+    layout: LoopLayout,
+    x_raw,
+    h_m,
+    state,
+    u: dict,
+    p: dict,
+    law_p: dict,
+    period: float,
+):
+    """One sample of the discrete-time controller (spec §11): what
+    :class:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop` holds at each
+    sample of sampled control, and what the generated controller step computes.
+
+    The controller side (:func:`controller_side`) and the outer loop's rates
+    at the sample, then every controller state (filter, desired configuration,
+    the law's, the outer loop's) advanced by its rate held over the period: a
+    zero-order hold of the rates, which is the sampled loop's between samples.
+
+    Args:
+        E: The model terms (the controller's own model: no plant term is read).
+        layout: The loop's layout (its controller part: :attr:`LoopLayout.controller`).
+        x_raw: The measured plant state (its quaternion of any norm).
+        h_m: The measured wrench [N, N m] (6; None without a sensor, which an outer loop needs).
+        state: The controller's states (``z[layout.controller]``).
+        u: The time-dependent inputs (``r``; the outer loop's ``outer_<name>``).
+        p: The constant inputs (:func:`constant_inputs`; no contact's).
+        law_p: The law's parameters.
+        period: The sample period [s].
+
+    Returns:
+        ``(sample, state_next, signals)``: the sample (``sample.rates`` then
+        holds the outer loop's rates too), the states at the next sample and
+        what it records.
+    """
+    ops = E.ops
+    sizes = layout.sizes
+    pieces, start = [], 0
+    for size in sizes[1:5]:
+        pieces.append(state[start : start + size])
+        start += size
+    parts = LoopParts(x_raw, *pieces, h_m, ops.empty())
+    x = E.normalised(x_raw)
+    sample = controller_side(E, controller, outer, parts, x, u, p, law_p)
+    signals = dict(sample.signals)
+    rates = sample.rates
+    if h_m is not None:  # with a sensor: the outer loop's rates, or what the motion loop is given
+        fb = None if outer is None else InteractionFeedback(E.ee_motion(x), h_m)
+        rates = ops.concat([rates, outer_rates(ops, outer, parts.outer, sample.ref, fb, u, p, signals)])
+    held = ControllerSample(
+        sample.x_d, sample.zeta_d_dot, sample.errors, sample.ref, rates, sample.command, sample.record, signals
+    )
+    return held, state + period * rates, signals
 
 
 def loop_rates(

@@ -77,12 +77,10 @@ def test_impedance_orientation_error_is_in_the_inertial_frame():
     np.testing.assert_allclose(eta_tilde[3:], small / 2, rtol=1e-6, atol=1e-12)
 
 
-def feedback(eta_ee, h_m=None, h_m_dot=None):
+def feedback(eta_ee, h_m=None):
     R = rotation_from_euler_xyz(eta_ee[3:])
     return InteractionFeedback(
-        EndEffectorMotion(eta_ee[:3].copy(), R, np.zeros(6)),
-        np.zeros(6) if h_m is None else h_m,
-        np.zeros(6) if h_m_dot is None else h_m_dot,
+        EndEffectorMotion(eta_ee[:3].copy(), R, np.zeros(6)), np.zeros(6) if h_m is None else h_m
     )
 
 
@@ -114,18 +112,17 @@ def test_pose_form_rate_is_the_derivative_of_its_output_at_a_steady_measurement(
     fc = PositionForceControl(WrenchProfile((1, 0, 0, 6, 0, 0), 1.0, 2.0, 4.0, 2.0))
     assert fc.force_gains.K_P[3, 3] == 0.15 and fc.force_gains.K_I[0, 0] == 0.48  # (5.8)
     chi = rng.normal(size=6)
-    h_m, h_m_dot = rng.normal(size=6), rng.normal(size=6)
+    h_m = rng.normal(size=6)
     eta_ee = np.zeros(6)
     t, dt = 1.7, 1e-6
 
     def target(t, chi):
-        return fc.target(fc.parameters(), chi, None, feedback(eta_ee, h_m, h_m_dot), fc.exogenous(t), NUMPY)
+        return fc.target(fc.parameters(), chi, None, feedback(eta_ee, h_m), fc.exogenous(t), NUMPY)
 
     _, rate, chi_dot, _ = target(t, chi)
     plus = target(t + dt, chi + dt * chi_dot)[0]
     minus = target(t - dt, chi - dt * chi_dot)[0]
     np.testing.assert_allclose(rate, (plus - minus) / (2 * dt), rtol=1e-6, atol=1e-8)
-    assert np.abs(fc.force_gains.K_P @ h_m_dot).max() > 0.01  # which the rate would differ by
 
 
 def test_rate_form_integrates_to_the_closed_form_under_a_constant_error():
@@ -140,7 +137,7 @@ def test_rate_form_integrates_to_the_closed_form_under_a_constant_error():
     eta0 = np.array([0.3, -0.2, 0.1, 0.05, -0.02, 0.4])
     h_m = np.array([0.5, 0.1, 0.0, 2.0, -1.0, 0.0])
     h_tilde = np.array(fc.wrench(0.0)[0]) - h_m
-    fb = feedback(eta0, h_m, np.zeros(6))
+    fb = feedback(eta0, h_m)
     state0 = fc.initial_law_state(eta0)[6:]
 
     def rates(t, s):
@@ -204,7 +201,7 @@ def test_impedance_law_is_5_2_on_its_own(rng):
     )
     ref = FilteredPose(np.array([0.2, 0.0, -0.1, 0.15, -0.25, 0.35]), rng.normal(size=6) * 0.1, np.zeros(6))
     integral = rng.normal(size=6) * 0.01
-    fb = InteractionFeedback(motion, np.zeros(6), np.zeros(6))
+    fb = InteractionFeedback(motion, np.zeros(6))
     u, state_dot, signals = ic.law(0.0, integral, ref, fb)
     eta_tilde, v_tilde = impedance_errors(ref.eta, ref.eta_dot, motion)
     np.testing.assert_allclose(

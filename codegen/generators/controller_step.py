@@ -1,0 +1,89 @@
+"""The discrete-time controller step as casadi Functions: the sampled loop's own update on symbols.
+
+For a :class:`~usm_dyn.controllers.loop.step.ControllerStep`, the function
+``<name>_core(measurement, reference, state, params)`` evaluates the same
+update that the Python sampled loop holds at each sample (the reference
+filter, the outer loop's rates, the IK, the law, the states' update over the
+period fixed at generation), with every packed input sliced by the step's own
+layouts. Its outputs:
+
+- ``pinv`` allocation (thesis 4.3): ``u_T`` [N], ``u_J`` [N m], ``state_next``.
+- ``qp`` allocation (spec §9): ``u_T_pinv`` (the least-norm thrusts, which
+  the lexicographic QP returns when they lie within the limits), ``tau_J``
+  (the joints' part of the commanded force), ``B_J`` (n x m), the QP's
+  ``H`` (m x m) and ``f`` (m) of
+  :func:`~usm_dyn.controllers.loop.allocation.qp_data`, and ``state_next``:
+  the C wrapper (:mod:`usm_dyn.codegen.embedded`) solves the QP with DAQP's C
+  library, as the Python allocation solves it with DAQP's Python binding.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from usm_dyn.codegen.generators.closed_loop import SymbolicTerms
+from usm_dyn.codegen.generators.symbolic import CASADI, SymbolicModel, SymbolicUsm
+from usm_dyn.controllers.loop.allocation import allocate_full_rank, qp_data
+from usm_dyn.controllers.loop.step import ControllerStep, PackedEntry
+from usm_dyn.controllers.loop.wiring import controller_update
+
+
+def _slices(layout: tuple[PackedEntry, ...], vector: ca.SX) -> dict:
+    """The entries of a packed symbol by name, reshaped column-major (casadi's own order)."""
+    return {e.name: ca.reshape(vector[e.offset : e.offset + e.size], e.rows, e.cols) for e in layout}
+
+
+class _StepTerms(SymbolicTerms):
+    """The symbolic terms of the step: the controller's model alone; the
+    allocation keeps ``B`` and ``tau`` for the QP's data."""
+
+    def allocate(self, B, tau):
+        self.B, self.tau = B, tau
+        return super().allocate(B, tau)
+
+
+def step_core_function(step: ControllerStep, name: str) -> ca.Function:
+    """``name(measurement, reference, state, params)`` of ``step`` (see the module docstring)."""
+    loop = step.loop
+    controller = loop.controller
+    sym = SymbolicUsm(controller.usm)
+    size = ControllerStep.size_of
+    inputs = {
+        "measurement": ca.SX.sym("measurement", size(step.measurement_layout)),
+        "reference": ca.SX.sym("reference", size(step.reference_layout)),
+        "state": ca.SX.sym("state", size(step.state_layout)),
+        "params": ca.SX.sym("params", size(step.parameter_layout)),
+    }
+    meas = _slices(step.measurement_layout, inputs["measurement"])
+    i = {**_slices(step.reference_layout, inputs["reference"]), **_slices(step.parameter_layout, inputs["params"])}
+    model = SymbolicModel(sym, i["theta_model"], i["current_model"], i["pi_model"])
+    E = _StepTerms(sym, controller.usm.layout, model, model, i)
+    law_p = {k: i[k] for k in controller.parameters}
+    sample, state_next, _ = controller_update(
+        E,
+        controller,
+        loop.outer,
+        loop.layout,
+        meas["x"],
+        meas.get("h_m"),
+        inputs["state"],
+        i,
+        i,
+        law_p,
+        1.0 / step.rate,
+    )
+    if step.qp:
+        u_T, _, _ = allocate_full_rank(E.B, E.tau, CASADI)
+        H, f = qp_data(E.B[:6, :], E.tau[:6], i["q_s"], ca.SX.eye(E.B.shape[1]))
+        outputs = {"u_T_pinv": u_T, "tau_J": E.tau[6:], "B_J": E.B[6:, :], "H": H, "f": f, "state_next": state_next}
+    else:
+        u_T, u_J = sample.command
+        outputs = {"u_T": u_T, "u_J": u_J, "state_next": state_next}
+    return ca.Function(
+        name,
+        list(inputs.values()),
+        [ca.densify(ca.SX(v)) for v in outputs.values()],
+        list(inputs),
+        list(outputs),
+        {"cse": True},
+    )
