@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo lint test urdf bench example codegen gallery clean
+.PHONY: install demo lint test urdf bench example baremetal embedded-tools codegen gallery clean
 
 install: $(STAMP)
 
@@ -43,6 +43,21 @@ bench: install
 example: install
 	$(MAKE) -C codegen/example USM=$(CURDIR)/$(VENV)/bin/usm
 
+# The bare-metal example: the generated AIDC step (qp, 100 Hz) in a fixed-rate loop on a Cortex-M7
+# under QEMU, checked against the host build of the same step (codegen/example/baremetal).
+baremetal: install embedded-tools
+	$(MAKE) -C codegen/example/baremetal PYTHON=$(CURDIR)/$(PY)
+
+# Debian's Cortex-M toolchain, newlib and QEMU, for the bare-metal example and its test (as root;
+# .ci/run runs it, as it installs Chromium).
+EMBEDDED_PACKAGES := gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
+embedded-tools:
+	@if ! command -v arm-none-eabi-gcc >/dev/null || ! command -v qemu-system-arm >/dev/null; then \
+	    export DEBIAN_FRONTEND=noninteractive; \
+	    apt-get install -y -q --no-install-recommends $(EMBEDDED_PACKAGES) >/dev/null 2>&1 \
+	    || { apt-get update -q >/dev/null && apt-get install -y -q --no-install-recommends $(EMBEDDED_PACKAGES) >/dev/null; }; \
+	fi
+
 # Generated C sources of the thesis variant for an embedded project.
 codegen: install
 	$(VENV)/bin/usm codegen --variant thesis --out build/codegen
@@ -58,4 +73,4 @@ gallery: install
 		--screenshot docs/gallery/viewer-thesis-valve.png --at 28
 
 clean:
-	rm -rf $(VENV) out .pytest_cache build *.egg-info codegen/example/build
+	rm -rf $(VENV) out .pytest_cache build *.egg-info codegen/example/build codegen/example/baremetal/build

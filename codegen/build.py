@@ -47,8 +47,9 @@ from usm_dyn.storage import write_text_atomic
 from usm_dyn.version import __version__
 
 
-def signature(f: ca.Function) -> dict:
-    """Inputs, outputs (name, rows, cols; dense, column-major) and work sizes of ``f``."""
+def signature(f: ca.Function, c_sz_w: int | None = None) -> dict:
+    """Inputs, outputs (name, rows, cols; dense, column-major) and work sizes of ``f``
+    (``c_sz_w``: its generated C's ``sz_w``, :func:`c_work_size`; default the Function's)."""
 
     def io(names, sparsity):
         return [{"name": n, "rows": sparsity(i).size1(), "cols": sparsity(i).size2()} for i, n in enumerate(names)]
@@ -57,7 +58,12 @@ def signature(f: ca.Function) -> dict:
         "name": f.name(),
         "inputs": io(f.name_in(), f.sparsity_in),
         "outputs": io(f.name_out(), f.sparsity_out),
-        "work": {"sz_arg": f.sz_arg(), "sz_res": f.sz_res(), "sz_iw": f.sz_iw(), "sz_w": f.sz_w()},
+        "work": {
+            "sz_arg": f.sz_arg(),
+            "sz_res": f.sz_res(),
+            "sz_iw": f.sz_iw(),
+            "sz_w": f.sz_w() if c_sz_w is None else c_sz_w,
+        },
         "instructions": f.n_instructions(),
     }
 
@@ -118,6 +124,20 @@ def _mark_parameters_used(c_source: str) -> str:
     return "\n".join(out) + "\n"
 
 
+def c_work_size(c_source: str, function: str) -> int:
+    """``sz_w`` as the generated C of ``function`` reports it. casadi's C of an SX
+    function keeps its temporaries on the stack, so it asks for no ``w`` even where
+    the Function's ``sz_w()`` (what casadi's virtual machine needs) is not zero."""
+    body = c_source[c_source.index(f"int {function}_work(") :]
+    return int(re.search(r"\*sz_w = (\d+);", body).group(1))
+
+
+def include_guarded(file_name: str, text: str) -> str:
+    """``text`` of the header ``file_name`` inside an include guard (casadi's headers have none)."""
+    guard = re.sub(r"[^0-9A-Z]", "_", file_name.upper())
+    return f"#ifndef {guard}\n#define {guard}\n{text}#endif /* {guard} */\n"
+
+
 def generate(
     usm: UsmModel, out_dir: str | os.PathLike, group: str = "model", only: tuple[str, ...] | None = None
 ) -> dict:
@@ -152,6 +172,9 @@ def generate(
             text = (Path(tmp) / (base + ext)).read_text()
             if ext == ".c":
                 text = _mark_parameters_used(text)
+                c_work = {f.name(): c_work_size(text, f.name()) for f in funcs}
+            else:
+                text = include_guarded(base + ext, text)
             write_text_atomic(out / (base + ext), _header(base + ext, key, usm.variant, group) + text)
     manifest = {
         **identity(usm, group),
@@ -161,7 +184,7 @@ def generate(
         "header": base + ".h",
         "casadi_int": "long long int",
         "casadi_real": "double",
-        "functions": [signature(f) for f in funcs],
+        "functions": [signature(f, c_work[f.name()]) for f in funcs],
     }
     write_text_atomic(out / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
     return manifest

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from usm_dyn.codegen.build import _mark_parameters_used, signature
+from usm_dyn.codegen.build import _mark_parameters_used, c_work_size, include_guarded, signature
 from usm_dyn.codegen.compiler.toolchain import cache_root, compiler
 from usm_dyn.codegen.generators.controller_step import step_core_function
 from usm_dyn.codegen.generators.groups import generator_sources, prefix_of
@@ -172,7 +172,7 @@ class StepSizes:
         return self.n_core_out + self.core_sz_w + self.qp_work
 
 
-def _sizes(step: ControllerStep, core: ca.Function) -> StepSizes:
+def _sizes(step: ControllerStep, core: ca.Function, core_sz_w: int) -> StepSizes:
     m, n = step.loop.plant.n_thrusters, step.loop.plant.n_joints
     n_out = sum(core.sparsity_out(i).numel() for i in range(core.n_out()))
     # The QP's workspace (usm_qp.h's USM_QP_WORK) and the thrusts it returns.
@@ -184,7 +184,7 @@ def _sizes(step: ControllerStep, core: ca.Function) -> StepSizes:
         ControllerStep.size_of(step.parameter_layout),
         m,
         n,
-        int(core.sz_w()),
+        core_sz_w,
         n_out,
         qp_work,
     )
@@ -421,7 +421,6 @@ def write_controller(step: ControllerStep, out_dir, precision: str = "double", m
     core = step_core_function(step, name + "_core")
     if core.sz_iw() != 0:
         raise CodegenError(f"{core.name()} needs integer work ({core.sz_iw()}); the step gives it none")
-    sizes = _sizes(step, core)
     command = _command(step, precision)
     real = "float" if precision == "float" else "double"
     with tempfile.TemporaryDirectory() as tmp:
@@ -432,9 +431,12 @@ def write_controller(step: ControllerStep, out_dir, precision: str = "double", m
         for ext in (".c", ".h"):
             text = (Path(tmp) / (core.name() + ext)).read_text()
             if ext == ".c":
+                sizes = _sizes(step, core, c_work_size(text, core.name()))
                 text = _mark_parameters_used(text)
                 if precision == "float":
                     text = single_precision(text)
+            else:
+                text = include_guarded(core.name() + ext, text)
             files[core.name() + ext] = _banner(core.name() + ext, command) + text
     files[name + ".c"] = _source(step, name, core, sizes, command)
     c_sources = [name + ".c", core.name() + ".c"]
@@ -496,7 +498,7 @@ def write_controller(step: ControllerStep, out_dir, precision: str = "double", m
                 ("params", step.parameter_layout),
             )
         },
-        "core": signature(core),
+        "core": signature(core, sizes.core_sz_w),
         "status": {k: v for k, (v, _) in STATUS.items()},
         "files": {rel: hashlib.sha256(text.encode()).hexdigest() for rel, text in sorted(files.items())},
     }

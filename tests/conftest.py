@@ -116,3 +116,25 @@ def chromium_processes() -> list[int]:
         except OSError:
             pass
     return pids
+
+
+@pytest.fixture(scope="session")
+def embedded_tools():
+    """Debian's arm-none-eabi-gcc and qemu-system-arm, installed with the Makefile's
+    ``embedded-tools`` target when missing (as `.ci/run` does); skipped, with the
+    reason, only where they cannot be installed (no root, no apt-get)."""
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    def present():
+        return shutil.which("arm-none-eabi-gcc") and shutil.which("qemu-system-arm")
+
+    if not present():
+        if shutil.which("apt-get") is None or os.geteuid() != 0:
+            pytest.skip("the bare-metal example needs gcc-arm-none-eabi and qemu-system-arm (make embedded-tools)")
+        root = Path(__file__).resolve().parent.parent
+        done = subprocess.run(["make", "-C", str(root), "embedded-tools"], capture_output=True, text=True)
+        if done.returncode != 0 or not present():
+            pytest.skip(f"make embedded-tools could not install the tools: {done.stderr.strip()[-300:]}")
+    return True

@@ -245,6 +245,11 @@ def codegen(args) -> int:
     from usm_dyn.codegen.generators.groups import GROUPS
 
     _check_outputs(args, folders=("--out",))
+    if args.controller is not None:
+        return _codegen_step(args)
+    for flag in ("outer", "rate", "actuators"):
+        if getattr(args, flag) is not None:
+            raise UsmError(f"--{flag} belongs to an embedded controller step: give --controller too")
     if args.group != "all" and args.group not in GROUPS:
         raise UsmError(f"--group: expected one of {list(GROUPS) + ['all']}, got {args.group!r}")
     usm = usm_dyn.load(args.variant)
@@ -254,6 +259,29 @@ def codegen(args) -> int:
         for name in (manifest["source"], manifest["header"], "manifest.json"):
             print(f"wrote {out / name}")
         print("functions: " + ", ".join(f["name"] for f in manifest["functions"]))
+    return 0
+
+
+def _codegen_step(args) -> int:
+    from usm_dyn.codegen.embedded import write_controller
+    from usm_dyn.experiments.embedded import controller_step
+
+    if args.group != "model":
+        raise UsmError("--group and --controller exclude each other: a controller step is a folder of its own")
+    if args.rate is None:
+        raise UsmError("--rate: an embedded controller step needs its sample rate [Hz], e.g. --rate 100")
+    step, _ = controller_step(
+        args.controller, args.outer, rate=args.rate, allocation=args.allocation, actuators=args.actuators
+    )
+    manifest = write_controller(step, args.out, args.precision)
+    for rel in sorted(manifest["files"]):
+        print(f"wrote {args.out / rel}")
+    sizes, stack = manifest["sizes"], ", ".join(f"{b} B on {t}" for t, b in manifest["stack_bytes"].items())
+    print(
+        f"{manifest['step']}: {manifest['precision']}, {manifest['rate_hz']:g} Hz, "
+        f"allocation {manifest['allocation']}; work {sizes['work']} reals, stack {stack or 'not measured'}; "
+        f"call it as {manifest['header']} says"
+    )
     return 0
 
 

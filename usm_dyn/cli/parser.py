@@ -180,7 +180,10 @@ examples:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from usm_dyn.codegen.embedded import PRECISIONS
     from usm_dyn.codegen.generators.groups import LOOPS
+    from usm_dyn.controllers.loop.allocation import ALLOCATION_METHODS
+    from usm_dyn.controllers.registry import MOTION_CONTROLLERS, OUTER_NAMES
     from usm_dyn.experiments.registry import SCENARIOS, sweepable
     from usm_dyn.experiments.reports import REPORTS
 
@@ -393,6 +396,24 @@ def build_parser() -> argparse.ArgumentParser:
         f"({', '.join(LOOPS)}, or one inside an outer loop, e.g. aidc_ic_valve_wall_loop), its exact Jacobian "
         "(<loop>_jacobian), or all (default: %(default)s)",
     )
+    step = cg.add_argument_group(
+        "embedded controller step",
+        "With --controller, write instead one sample of that discrete-time controller (reference filter, IK, law, "
+        "allocation, the update of its states) as a self-contained C folder for a microcontroller: "
+        "<step>.h says how to call it (codegen/README.md).",
+    )
+    step.add_argument(
+        "--controller", choices=tuple(MOTION_CONTROLLERS), default=None, help="the motion controller of the step"
+    )
+    step.add_argument(
+        "--outer", choices=OUTER_NAMES, default=None, help="an outer loop around it (thesis-valve's; default none)"
+    )
+    step.add_argument("--rate", type=float, default=None, metavar="HZ", help="sample rate [Hz] (required)")
+    step.add_argument("--allocation", choices=ALLOCATION_METHODS, default="pinv", help="default: %(default)s")
+    step.add_argument(
+        "--actuators", default=None, metavar="NAME", help="actuator set whose limits the QP reads (default t200)"
+    )
+    step.add_argument("--precision", choices=PRECISIONS, default="double", help="default: %(default)s")
     cg.add_argument("--out", type=_path, required=True, metavar="DIR", help="output folder")
     cg.set_defaults(func=commands.codegen)
 
