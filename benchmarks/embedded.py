@@ -112,15 +112,17 @@ def m7_image(folder: Path, manifest: dict) -> tuple[Path, int]:
     return elf, total
 
 
-def qemu_instructions(folder: Path, elf: Path) -> np.ndarray:
+def qemu_instructions(folder: Path, elf: Path) -> tuple[np.ndarray, int]:
     """Instructions of every step of the example's run on the Cortex-M7 (QEMU, -icount shift=0,sleep=off:
     the virtual clock advances by 1 ns per instruction, also while the CPU waits for its tick)."""
     out = folder / "icount.bin"
-    _run([*QEMU, "-icount", "shift=0,sleep=off", "-kernel", str(elf), "-serial", f"file:{out}"], timeout=600)
+    # The run's exit status is 1 where a step failed: the statuses say which.
+    subprocess.run([*QEMU, "-icount", "shift=0,sleep=off", "-kernel", str(elf), "-serial", f"file:{out}"], timeout=600)
     samples = read_samples(folder, out)
-    if np.any(samples["status"] != 0):
-        raise RuntimeError(f"{folder.name}: a step failed under QEMU")
-    return samples["elapsed"].astype(float) * 40.0  # 25 MHz SysTick, 1 ns per instruction
+    if samples["status"].size == 0:
+        raise RuntimeError(f"{folder.name}: the QEMU run sent nothing")
+    ok = samples["status"] == 0
+    return samples["elapsed"][ok].astype(float) * 40.0, int((~ok).sum())  # 25 MHz SysTick, 1 ns per instruction
 
 
 def host_ns(folder: Path, manifest: dict) -> float:
@@ -137,8 +139,9 @@ def host_ns(folder: Path, manifest: dict) -> float:
     return float(ns)
 
 
-def float_error(recorded_long, tmp: Path, allocation: str) -> float:
-    """Largest |u_T,float - u_T,double| over the run, relative to the run's largest |u_T,double|."""
+def float_error(recorded_long, tmp: Path, allocation: str) -> tuple[float, int]:
+    """Largest |u_T,float - u_T,double| over the run's samples where both succeed, relative to
+    the run's largest |u_T,double|, and the number of samples where the float step failed."""
     t, y, _ = recorded_long
     hosts = {}
     for precision in ("double", "float"):
@@ -148,17 +151,23 @@ def float_error(recorded_long, tmp: Path, allocation: str) -> float:
         hosts[precision] = HostStep(folder)
     params = step.packed_parameters()
     refs = np.stack([step.reference(ti) for ti in t])
-    out = {}
+    out, ok = {}, {}
     for precision, host in hosts.items():
         s = step.initial_state(y[0])
         u = np.zeros((len(t), step.loop.plant.n_thrusters))
+        ok[precision] = np.zeros(len(t), dtype=bool)
         for k in range(len(t)):
             status, u_T, _, s_next = host(y[k], refs[k], s, params)
-            if status != 0:
-                raise RuntimeError(f"the {precision} step failed at t = {t[k]:g} s (status {status})")
-            u[k], s = u_T, s_next.astype(float)
+            if status == 0:  # else the caller keeps its last command and states, as the header says
+                s = s_next.astype(float)
+                ok[precision][k] = True
+            u[k] = u_T if status == 0 else (u[k - 1] if k else 0.0)
         out[precision] = u
-    return float(np.abs(out["float"] - out["double"]).max() / np.abs(out["double"]).max())
+    if not ok["double"].all():
+        raise RuntimeError(f"the double {allocation} step failed at {int((~ok['double']).sum())} samples")
+    both = ok["float"]
+    error = np.abs(out["float"][both] - out["double"][both]).max() / np.abs(out["double"]).max()
+    return float(error), int((~both).sum())
 
 
 def main(argv=None) -> int:
@@ -191,8 +200,8 @@ def main(argv=None) -> int:
                     "work_b": manifest["sizes"]["work"] * (4 if precision == "float" else 8),
                 }
                 if outer is None:
-                    insn = qemu_instructions(folder, elf)
-                    row.update(insn_median=float(np.median(insn)), insn_max=float(insn.max()))
+                    insn, failed = qemu_instructions(folder, elf)
+                    row.update(insn_median=float(np.median(insn)), insn_max=float(insn.max()), failed=failed)
                     if precision == "double":
                         row["host_us"] = host_ns(folder, manifest) / 1000
                 rows.append(row)
@@ -219,6 +228,8 @@ def report(rows: list[dict], errors: dict) -> str:
         host = f"{r['host_us']:.1f}" if "host_us" in r else ""
         if "insn_max" in r:
             insn = f"{r['insn_median'] / 1e3:.0f}k / {r['insn_max'] / 1e3:.0f}k"
+            if r["failed"]:
+                insn += f" ({r['failed']} of 200 steps failed)"
             worst = r["insn_max"] / CPU_HZ
             share = f"{100 * worst * 1e3:.0f} % / {100 * worst * 1e2:.1f} %"
         else:
@@ -236,7 +247,10 @@ def report(rows: list[dict], errors: dict) -> str:
         f"- AIDC with `qp` in double on the Cortex-M7: {qp['flash_kib']:.0f} KiB of flash (target < 256), "
         f"{qp['stack_b']} B of stack (target < 16384).",
         f"- Float against double along a 100 s ideal-actuator AIDC run (10 000 samples): largest |u_T| error "
-        f"{errors['pinv']:.2g} (pinv) and {errors['qp']:.2g} (qp) of the run's largest |u_T|.",
+        f"{errors['pinv'][0]:.2g} of the run's largest |u_T| with pinv ({errors['pinv'][1]} samples failed); "
+        f"with qp {errors['qp'][0]:.2g} where it succeeded, and DAQP failed in float at {errors['qp'][1]} "
+        "samples (status 3): spec §9's slack weight q_s = 1e6 gives the QP's Hessian 2 (I + q_s B_b^T B_b) a "
+        "condition number near 1e7, beyond single precision's 6e-8.",
         "- The shares of a period are estimates: instructions counted by QEMU, at one instruction per cycle.",
         "",
     ]

@@ -43,6 +43,7 @@ import casadi as ca
 
 from usm_dyn.codegen.build import _mark_parameters_used, c_work_size, include_guarded, signature
 from usm_dyn.codegen.compiler.toolchain import cache_root, compiler
+from usm_dyn.codegen.embedded_measure import RECOMMENDED_CFLAGS, compile_objects, stack_usage
 from usm_dyn.codegen.generators.controller_step import step_core_function
 from usm_dyn.codegen.generators.groups import generator_sources, prefix_of
 from usm_dyn.controllers.loop.step import ControllerStep, PackedEntry
@@ -60,9 +61,6 @@ STATUS = {
 
 #: The precisions a step is generated in.
 PRECISIONS = ("double", "float")
-
-#: The flags the step is meant to be built with (the tests and the example use them).
-RECOMMENDED_CFLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-Wall", "-Wextra", "-Werror", "-pedantic")
 
 #: Where the C that is not generated lives (``usm_qp.c/.h``).
 C_DIR = Path(__file__).resolve().parent / "c"
@@ -239,10 +237,18 @@ def _header(step: ControllerStep, name: str, sizes: StepSizes, precision: str, s
         " *",
         " * Preconditions: every pointer non-NULL and of the size below; the arrays do not overlap",
         " * (state_next may not alias state); work holds WORK reals, aligned for the real type.",
-        " * Guarantees: no allocation, no recursion, no global or static mutable state (reentrant:",
-        " * one work array per concurrent caller); only <math.h> and <string.h> (sqrt, sin, cos, atan2,",
-        " * asin, fabs, fmin, fmax, memset/memcpy). Build with -std=c99 -O2 -fno-math-errno; never",
-        " * -ffast-math (the status code tests for NaN and infinity).",
+        " * Guarantees: no allocation, no global or static mutable state (reentrant: one work array",
+        " * per concurrent caller), no recursion in the generated code"
+        + (
+            ";\n * DAQP's pivoting recurses at most once per active constraint (the stack below counts it)"
+            if step.qp
+            else ""
+        )
+        + ";",
+        " * only <math.h> and <string.h> (sqrt, sin, cos, atan2, asin, fabs, fmin, fmax, memset, memcpy).",
+        " * Build with -std=c99 -O2 -fno-math-errno; never -ffast-math (the status tests for NaN and infinity).",
+        " * Stack: the STACK_BYTES macros below, measured with -fstack-usage over the call graph (the",
+        " * C library's functions excluded); work: WORK reals, the only other memory the step uses.",
         " * Returns a status code: on anything but USM_STEP_OK nothing is written to u_T, u_J or",
         " * state_next, and the caller keeps its last command. */",
         "",
@@ -459,8 +465,6 @@ def write_controller(step: ControllerStep, out_dir, precision: str = "double", m
         write_text_atomic(out / rel, text)
     build = {"c_sources": c_sources, "include_dirs": include_dirs, "defines": defines}
     if measure:
-        from usm_dyn.codegen.embedded_measure import stack_usage
-
         # DAQP's pivoting recurses once per active constraint at most: m + 1 frames deep.
         recursion = ("daqp_", step.loop.plant.n_thrusters + 1) if step.qp else None
         stack = stack_usage(out, name, build, recursion=recursion)
@@ -519,8 +523,6 @@ class HostStep:
         import ctypes
 
         import numpy as np
-
-        from usm_dyn.codegen.embedded_measure import compile_objects
 
         self.folder = Path(folder)
         self.manifest = json.loads((self.folder / "manifest.json").read_text())

@@ -25,7 +25,10 @@ from pathlib import Path
 from usm_dyn.codegen.compiler.toolchain import compiler
 from usm_dyn.errors import CodegenError
 
-#: Flags of each target, before the project's own (:data:`~usm_dyn.codegen.embedded.RECOMMENDED_CFLAGS`).
+#: The flags a generated step is meant to be built with (its manifest lists them; the tests and the example use them).
+RECOMMENDED_CFLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-Wall", "-Wextra", "-Werror", "-pedantic")
+
+#: Flags of each target, before :data:`RECOMMENDED_CFLAGS`.
 TARGETS = {
     "cortex-m7": ("arm-none-eabi-gcc", ("-mcpu=cortex-m7", "-mfpu=fpv5-d16", "-mfloat-abi=hard", "-mthumb")),
     "host": (None, ()),
@@ -54,8 +57,6 @@ def target_compiler(target: str) -> list[str]:
 
 
 def _compile_flags(build: dict) -> list[str]:
-    from usm_dyn.codegen.embedded import RECOMMENDED_CFLAGS
-
     return [*RECOMMENDED_CFLAGS, *(f"-I{d}" for d in build["include_dirs"]), *(f"-D{d}" for d in build["defines"])]
 
 

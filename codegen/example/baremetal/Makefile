@@ -4,12 +4,14 @@
 #   make -C codegen/example/baremetal qemu       # only the Cortex-M7 image under QEMU
 #
 # Needs Debian's gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm (`make embedded-tools`
-# at the top level installs them). STEP_OPTIONS go to `python -m usm_dyn.experiments.embedded`.
+# at the top level installs them). STEP_OPTIONS go to `python -m usm_dyn.experiments.embedded`; OPT is the
+# optimisation (the test builds at -O1, in half the time).
 PYTHON ?= python
 BUILD ?= build
 STEP := $(BUILD)/step
 STEP_OPTIONS ?= --controller aidc --rate 100 --allocation qp --samples 200 --t-start 9
-CFLAGS := -std=c99 -O2 -fno-math-errno -Wall -Wextra -Werror -pedantic
+OPT ?= -O2
+CFLAGS := -std=c99 $(OPT) -fno-math-errno -Wall -Wextra -Werror -pedantic
 FLOAT := $(shell grep -qs '"precision": "float"' $(STEP)/manifest.json && echo -DDAQP_SINGLE_PRECISION)
 INCLUDES = -I$(STEP) -I$(STEP)/daqp -I.
 SOURCES = $(wildcard $(STEP)/*.c) $(wildcard $(STEP)/daqp/*.c)
