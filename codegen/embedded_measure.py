@@ -98,7 +98,7 @@ def deepest(
         seen = path.count(f)
         if seen and not may_recur(f):
             raise CodegenError(f"recursion in the generated step: {' -> '.join(path + (f,))}")
-        if seen >= recursion[1] if recursion is not None and seen else False:
+        if seen and seen >= recursion[1]:  # may_recur: recursion is given
             return 0  # the bound on the depth of the recursion
         if f not in frames:
             external.add(f)

@@ -157,3 +157,26 @@ def test_simulate_with_model_error_records_it_and_wrongs_the_controller(tmp_path
     assert runs["valve"].meta["model_error"]["seed"] == 3
     np.testing.assert_array_equal(runs["a"].signals["tau_c"], runs["b"].signals["tau_c"])
     assert np.abs(runs["a"].signals["tau_c"] - runs["c"].signals["tau_c"]).max() > 0.1
+
+
+def test_ctrl_c_stops_a_long_numpy_run_within_seconds(tmp_path):
+    """A Ctrl-C (SIGINT) in the middle of a long run on the Python loop ends the command
+    promptly with status 130 and one line, and writes no partial result."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run.npz"
+    cmd = [sys.executable, "-m", "usm_dyn", "simulate", "thesis-motion", "--controller", "sta", "--quiet"]
+    proc = subprocess.Popen([*cmd, "--save", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(8.0)  # past the imports and the start, inside the integration (100 s of STA: minutes)
+    assert proc.poll() is None, proc.communicate()
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    waited = time.monotonic() - sent
+    assert proc.returncode == 130
+    assert "interrupted" in err.lower() and "Traceback" not in err
+    assert waited < 5.0, f"{waited:.1f} s from SIGINT to exit"
+    assert not out.exists()
