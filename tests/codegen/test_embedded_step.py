@@ -188,3 +188,23 @@ def test_stack_depth_follows_the_deepest_chain_and_refuses_unbounded_recursion()
     assert deepest("qp", frames, calls, recursion=("daqp_", 3))[0] == 200 + 3 * 80
     with pytest.raises(CodegenError, match="recursion"):
         deepest("step", frames, calls)
+
+
+def test_the_float_step_is_single_precision_on_a_single_precision_fpu(embedded_tools, built):
+    """Built for a Cortex-M4F (single-precision FPU) under -Wdouble-promotion -Werror, the float
+    step calls no software double routine (__aeabi_d*) and only the float math functions;
+    the double build of the same step calls both (the check can fail)."""
+    calls = {}
+    for precision in ("float", "double"):
+        _, _, host, folder = built("aidc", None, "pinv", precision)
+        m = host.manifest
+        cmd = ["arm-none-eabi-gcc", "-mcpu=cortex-m4", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-mthumb"]
+        cmd += [*m["recommended_cflags"], "-O1", "-Wdouble-promotion", "-c", *m["c_sources"]]
+        done = subprocess.run(cmd, cwd=folder, capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr[-2000:]
+        objects = [str(folder / (s.rsplit("/", 1)[-1][:-2] + ".o")) for s in m["c_sources"]]
+        nm = subprocess.run(["arm-none-eabi-nm", "-u", *objects], capture_output=True, text=True).stdout
+        calls[precision] = {line.split()[-1] for line in nm.splitlines() if line.strip().startswith("U ")}
+    assert not {c for c in calls["float"] if c.startswith("__aeabi_d")}
+    assert {"sinf", "cosf"} <= calls["float"] and not {"sin", "cos", "sqrt"} & calls["float"]
+    assert {"__aeabi_dmul", "sin"} <= calls["double"]
