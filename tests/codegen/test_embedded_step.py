@@ -208,3 +208,23 @@ def test_the_float_step_is_single_precision_on_a_single_precision_fpu(embedded_t
     assert not {c for c in calls["float"] if c.startswith("__aeabi_d")}
     assert {"sinf", "cosf"} <= calls["float"] and not {"sin", "cos", "sqrt"} & calls["float"]
     assert {"__aeabi_dmul", "sin"} <= calls["double"]
+
+
+def test_usm_codegen_controller_writes_the_folder_and_refuses_what_it_cannot_mean(tmp_path, capsys):
+    import usm_dyn.cli as cli
+
+    out = tmp_path / "step"
+    assert cli.main(["codegen", "--controller", "nrac", "--rate", "50", "--out", str(out)]) == 0
+    header = (out / "usm_thesis_nrac_step.h").read_text()
+    assert "#define USM_THESIS_NRAC_STEP_RATE_HZ 50.0" in header
+    assert "STACK_BYTES_" in header and "DO NOT EDIT" in header
+    assert "usm_thesis_nrac_step.h says" in capsys.readouterr().out
+    for argv, message in (
+        (["--controller", "nrac", "--out", str(tmp_path / "a")], "--rate"),
+        (["--rate", "50", "--out", str(tmp_path / "b")], "give --controller"),
+        (["--precision", "float", "--out", str(tmp_path / "c")], "give --controller"),
+        (["--controller", "aidc", "--rate", "50", "--group", "model", "--out", str(tmp_path / "d")], "exclude"),
+        (["--controller", "aidc", "--rate", "0", "--out", str(tmp_path / "e")], "control_rate"),
+    ):
+        assert cli.main(["codegen", *argv]) == 2
+        assert message in capsys.readouterr().err

@@ -247,15 +247,16 @@ def codegen(args) -> int:
     _check_outputs(args, folders=("--out",))
     if args.controller is not None:
         return _codegen_step(args)
-    for flag in ("outer", "rate", "actuators"):
+    group = args.group or "model"
+    for flag in ("outer", "rate", "allocation", "actuators", "precision"):
         if getattr(args, flag) is not None:
             raise UsmError(f"--{flag} belongs to an embedded controller step: give --controller too")
-    if args.group != "all" and args.group not in GROUPS:
-        raise UsmError(f"--group: expected one of {list(GROUPS) + ['all']}, got {args.group!r}")
+    if group != "all" and group not in GROUPS:
+        raise UsmError(f"--group: expected one of {list(GROUPS) + ['all']}, got {group!r}")
     usm = usm_dyn.load(args.variant)
-    for group in GROUPS if args.group == "all" else (args.group,):
-        out = args.out if args.group != "all" else args.out / group
-        manifest = generate(usm, out, group)
+    for each in GROUPS if group == "all" else (group,):
+        out = args.out if group != "all" else args.out / each
+        manifest = generate(usm, out, each)
         for name in (manifest["source"], manifest["header"], "manifest.json"):
             print(f"wrote {out / name}")
         print("functions: " + ", ".join(f["name"] for f in manifest["functions"]))
@@ -266,14 +267,15 @@ def _codegen_step(args) -> int:
     from usm_dyn.codegen.embedded import write_controller
     from usm_dyn.experiments.embedded import controller_step
 
-    if args.group != "model":
+    if args.group is not None:
         raise UsmError("--group and --controller exclude each other: a controller step is a folder of its own")
     if args.rate is None:
         raise UsmError("--rate: an embedded controller step needs its sample rate [Hz], e.g. --rate 100")
+    allocation = args.allocation or "pinv"
     step, _ = controller_step(
-        args.controller, args.outer, rate=args.rate, allocation=args.allocation, actuators=args.actuators
+        args.controller, args.outer, rate=args.rate, allocation=allocation, actuators=args.actuators
     )
-    manifest = write_controller(step, args.out, args.precision)
+    manifest = write_controller(step, args.out, args.precision or "double")
     for rel in sorted(manifest["files"]):
         print(f"wrote {args.out / rel}")
     sizes, stack = manifest["sizes"], ", ".join(f"{b} B on {t}" for t, b in manifest["stack_bytes"].items())

@@ -389,12 +389,12 @@ def build_parser() -> argparse.ArgumentParser:
     cg.add_argument("--variant", default="thesis", metavar="NAME", help="robot variant (default: %(default)s)")
     cg.add_argument(
         "--group",
-        default="model",
+        default=None,
         metavar="NAME",
         help="function group: model (the equations of motion and AIDC), derivatives (exact Jacobians), "
         "regressor (every dynamic parameter), steps (RK4 and semi-implicit Euler), a closed loop "
         f"({', '.join(LOOPS)}, or one inside an outer loop, e.g. aidc_ic_valve_wall_loop), its exact Jacobian "
-        "(<loop>_jacobian), or all (default: %(default)s)",
+        "(<loop>_jacobian), or all (default: model)",
     )
     step = cg.add_argument_group(
         "embedded controller step",
@@ -409,11 +409,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--outer", choices=OUTER_NAMES, default=None, help="an outer loop around it (thesis-valve's; default none)"
     )
     step.add_argument("--rate", type=float, default=None, metavar="HZ", help="sample rate [Hz] (required)")
-    step.add_argument("--allocation", choices=ALLOCATION_METHODS, default="pinv", help="default: %(default)s")
+    step.add_argument("--allocation", choices=ALLOCATION_METHODS, default=None, help="default: pinv")
     step.add_argument(
         "--actuators", default=None, metavar="NAME", help="actuator set whose limits the QP reads (default t200)"
     )
-    step.add_argument("--precision", choices=PRECISIONS, default="double", help="default: %(default)s")
+    step.add_argument("--precision", choices=PRECISIONS, default=None, help="default: double")
     cg.add_argument("--out", type=_path, required=True, metavar="DIR", help="output folder")
     cg.set_defaults(func=commands.codegen)
 
