@@ -151,10 +151,11 @@ def test_the_header_alone_sizes_static_buffers_in_a_pedantic_build(built, tmp_pa
     }
     data = "".join(c_array(k, v) for k, v in values.items())
     (tmp_path / "main.c").write_text(STATIC_BUILD.format(name=name, P=name.upper(), data=data))
-    sources = [str(folder / s) for s in m["c_sources"]] + [str(tmp_path / "main.c")]
     includes = [f"-I{folder / d}" for d in m["include_dirs"]]
     exe = tmp_path / "static_build"
-    cmd = ["cc", *m["recommended_cflags"], "-O1", *includes, *sources, "-o", str(exe), "-lm"]
+    # The step's objects are HostStep's, built under the same flags; the program is compiled here.
+    objects = sorted(str(p) for p in (folder / "build-host").glob("*.o"))
+    cmd = ["cc", *m["recommended_cflags"], "-O1", *includes, str(tmp_path / "main.c"), *objects, "-o", str(exe), "-lm"]
     done = subprocess.run(cmd, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-3000:]
     assert subprocess.run([str(exe)]).returncode == 0
@@ -190,24 +191,27 @@ def test_stack_depth_follows_the_deepest_chain_and_refuses_unbounded_recursion()
         deepest("step", frames, calls)
 
 
-def test_the_float_step_is_single_precision_on_a_single_precision_fpu(embedded_tools, built):
+def test_the_float_step_is_single_precision_on_a_single_precision_fpu(embedded_tools, tmp_path):
     """Built for a Cortex-M4F (single-precision FPU) under -Wdouble-promotion -Werror, the float
-    step calls no software double routine (__aeabi_d*) and only the float math functions;
-    the double build of the same step calls both (the check can fail)."""
-    calls = {}
-    for precision in ("float", "double"):
-        _, _, host, folder = built("aidc", None, "pinv", precision)
-        m = host.manifest
-        cmd = ["arm-none-eabi-gcc", "-mcpu=cortex-m4", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-mthumb"]
-        cmd += [*m["recommended_cflags"], "-O1", "-Wdouble-promotion", "-c", *m["c_sources"]]
-        done = subprocess.run(cmd, cwd=folder, capture_output=True, text=True)
+    step calls no software double routine (__aeabi_d*) and only the float math functions. (-O0:
+    the calls are the same, the build is a fraction of -O2's.)"""
+    step, _ = controller_step("aidc")
+    m = write_controller(step, tmp_path, "float", measure=False)
+    m4f = ["arm-none-eabi-gcc", "-mcpu=cortex-m4", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-mthumb"]
+
+    def calls(sources, flags=()):
+        done = subprocess.run([*m4f, *flags, "-c", *sources], cwd=tmp_path, capture_output=True, text=True)
         assert done.returncode == 0, done.stderr[-2000:]
-        objects = [str(folder / (s.rsplit("/", 1)[-1][:-2] + ".o")) for s in m["c_sources"]]
+        objects = [str(tmp_path / (s.rsplit("/", 1)[-1][:-2] + ".o")) for s in sources]
         nm = subprocess.run(["arm-none-eabi-nm", "-u", *objects], capture_output=True, text=True).stdout
-        calls[precision] = {line.split()[-1] for line in nm.splitlines() if line.strip().startswith("U ")}
-    assert not {c for c in calls["float"] if c.startswith("__aeabi_d")}
-    assert {"sinf", "cosf"} <= calls["float"] and not {"sin", "cos", "sqrt"} & calls["float"]
-    assert {"__aeabi_dmul", "sin"} <= calls["double"]
+        return {line.split()[-1] for line in nm.splitlines() if line.strip().startswith("U ")}
+
+    found = calls(m["c_sources"], [*m["recommended_cflags"], "-O0", "-Wdouble-promotion"])
+    assert not {c for c in found if c.startswith("__aeabi_d")}
+    assert {"sinf", "cosf"} <= found and not {"sin", "cos", "sqrt"} & found
+    # The check can fail: one line of double arithmetic gives both kinds of call.
+    (tmp_path / "double.c").write_text("#include <math.h>\ndouble f(double x) { return sin(x) * x; }\n")
+    assert {"__aeabi_dmul", "sin"} <= calls(["double.c"], ["-O0"])
 
 
 def test_usm_codegen_controller_writes_the_folder_and_refuses_what_it_cannot_mean(tmp_path, capsys):
