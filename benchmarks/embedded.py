@@ -1,7 +1,7 @@
 """``python -m benchmarks.embedded [--out benchmarks/embedded.md]``: the generated controller steps on their target.
 
-Measured in one run, for every motion controller alone (``pinv``), AIDC with
-the QP, and AIDC inside each outer loop, in double and in float:
+Measured in one run, for every motion controller alone and inside each outer
+loop (``pinv``) and AIDC with the QP, in double and in float:
 
 - flash and stack on a Cortex-M7 (``arm-none-eabi-gcc -O2``, hard double FPU):
   the flash of the image of ``codegen/example/baremetal`` less the example's
@@ -47,7 +47,8 @@ BAREMETAL = ROOT / "codegen" / "example" / "baremetal"
 TIMER = Path(__file__).resolve().parent / "step_timer.c"
 OUT = Path(__file__).resolve().parent / "embedded.md"
 CONFIGS = [(c, None, "pinv") for c in ("id", "aidc", "aidc-full", "sta", "nrac")]
-CONFIGS += [("aidc", None, "qp"), ("aidc", "ic", "pinv"), ("aidc", "fc", "pinv")]
+CONFIGS += [("aidc", None, "qp")]
+CONFIGS += [(c, o, "pinv") for o in ("ic", "fc") for c in ("id", "aidc", "aidc-full", "sta", "nrac")]
 CFLAGS = ["-std=c99", "-O2", "-fno-math-errno"]
 QEMU = ["qemu-system-arm", "-M", "mps2-an500", "-display", "none", "-monitor", "none"]
 QEMU += ["-semihosting-config", "enable=on,target=native"]

@@ -82,11 +82,20 @@ class LoopLayout:
 
     def split(self, z) -> "LoopParts":
         """The parts of ``z`` (numpy array or casadi column; slices, no copies)."""
-        edges, start = [], 0
-        for size in self.sizes:
-            edges.append(z[start : start + size])
-            start += size
-        return LoopParts(*edges)
+        return LoopParts(*_pieces(z, self.sizes))
+
+    def split_controller(self, state) -> tuple:
+        """``(filter, q_d, xc, outer)`` of the controller's states ``z[self.controller]``."""
+        return tuple(_pieces(state, self.sizes[1:5]))
+
+
+def _pieces(v, sizes) -> list:
+    """``v`` cut into consecutive slices of ``sizes``."""
+    out, start = [], 0
+    for size in sizes:
+        out.append(v[start : start + size])
+        start += size
+    return out
 
 
 @dataclass(frozen=True)
@@ -323,12 +332,7 @@ def controller_update(
         what it records.
     """
     ops = E.ops
-    sizes = layout.sizes
-    pieces, start = [], 0
-    for size in sizes[1:5]:
-        pieces.append(state[start : start + size])
-        start += size
-    parts = LoopParts(x_raw, *pieces, h_m, ops.empty())
+    parts = LoopParts(x_raw, *layout.split_controller(state), h_m, ops.empty())
     x = E.normalised(x_raw)
     sample = controller_side(E, controller, outer, parts, x, u, p, law_p)
     signals = dict(sample.signals)
