@@ -406,7 +406,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--controller", choices=tuple(MOTION_CONTROLLERS), default=None, help="the motion controller of the step"
     )
     step.add_argument(
-        "--outer", choices=OUTER_NAMES, default=None, help="an outer loop around it (thesis-valve's; default none)"
+        "--outer",
+        choices=OUTER_NAMES,
+        default=None,
+        help="an outer loop around it, as thesis-valve's (fc: the rate form, spec §6's default; default none)",
     )
     step.add_argument("--rate", type=float, default=None, metavar="HZ", help="sample rate [Hz] (required)")
     step.add_argument("--allocation", choices=ALLOCATION_METHODS, default=None, help="default: pinv")
