@@ -66,14 +66,14 @@ def _data(step, folder: Path, recorded) -> None:
     if step.loop.outer is None:
         t, y, _ = recorded
         r = np.stack([step.reference(ti) for ti in t])
-        write_example_data(step, y[0], t, y, r, folder / "example_data.h")
+        write_example_data(step, t, y, r, folder / "example_data.h")
     else:  # only linked and sized: two samples at the start
         loop = step.loop
         x0 = controller_step(loop.controller.name, loop.outer.name)[1]
         z0 = loop.initial_state(x0)
         y = np.stack([step.measurement(z0)] * 2)
         r = np.stack([step.reference(0.0)] * 2)
-        write_example_data(step, x0, np.zeros(2), y, r, folder / "example_data.h")
+        write_example_data(step, np.zeros(2), y, r, folder / "example_data.h")
 
 
 def _sources(folder: Path, manifest: dict) -> list[str]:

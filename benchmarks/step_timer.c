@@ -26,7 +26,7 @@ int main(int argc, char **argv)
     double *per_step = malloc(sizeof(double) * (size_t)rounds);
     for (r = 0; r < rounds; r++) {
         struct timespec t0, t1;
-        memcpy(state, example_state0, sizeof state);
+        if (STEP_INITIAL_STATE(example_measurements, state, work) != USM_STEP_OK) return 2;
         clock_gettime(CLOCK_MONOTONIC, &t0);
         for (k = 0; k < EXAMPLE_SAMPLES; k++) {
             if (STEP(example_measurements + (long)k * STEP_N_MEASUREMENT,

@@ -44,7 +44,7 @@ import casadi as ca
 from usm_dyn.codegen.build import _mark_parameters_used, c_work_size, include_guarded, signature
 from usm_dyn.codegen.compiler.toolchain import cache_root, compiler
 from usm_dyn.codegen.embedded_measure import RECOMMENDED_CFLAGS, compile_objects, stack_usage
-from usm_dyn.codegen.generators.controller_step import step_core_function
+from usm_dyn.codegen.generators.controller_step import initial_state_function, step_core_function
 from usm_dyn.codegen.generators.groups import generator_sources, prefix_of
 from usm_dyn.controllers.loop.step import ControllerStep, PackedEntry
 from usm_dyn.errors import CodegenError
@@ -228,8 +228,8 @@ def _header(step: ControllerStep, name: str, sizes: StepSizes, precision: str, s
         " *                force/torque sensor's wrench h_ee_m (6) [N, N m], inertial frame.",
         " *   reference:   the end-effector pose reference r (6) [m, rad, Euler XYZ]; with force control",
         " *                then the desired wrench h_d (6) [N, N m] and its rate h_d_dot (6).",
-        " *   state:       the controller's states; initialise them as usm-dyn's",
-        " *                ControllerStep.initial_state does, then feed state_next back at every sample.",
+        " *   state:       the controller's states: initialise them with the _initial_state function below",
+        " *                (usm-dyn's ControllerStep.initial_state), then feed state_next back at every sample.",
         " *   params:      gains, the controller's model and limits, packed as the offsets below",
         " *                (usm-dyn's ControllerStep.packed_parameters() gives them).",
         " *   u_T (thrusts [N]), u_J (joint torques [N m]): apply them at the next sample (one sample",
@@ -278,6 +278,12 @@ def _header(step: ControllerStep, name: str, sizes: StepSizes, precision: str, s
         f"int {name}(const {name}_real *measurement, const {name}_real *reference, const {name}_real *state,",
         f"    const {name}_real *params, {name}_real *u_T, {name}_real *u_J, {name}_real *state_next,",
         f"    {name}_real *work);",
+        "",
+        "/* The controller's states at the start, from the first measurement: the reference filter at rest",
+        " * at the end-effector's pose, the desired configuration the measured one, the law's initial",
+        " * estimates and the outer loop bumpless there (of the gains the step was generated with).",
+        " * Same status codes; work as above. */",
+        f"int {name}_initial_state(const {name}_real *measurement, {name}_real *state, {name}_real *work);",
         "",
         "#ifdef __cplusplus\n}\n#endif",
         "",
@@ -382,7 +388,23 @@ def _source(step: ControllerStep, name: str, core: ca.Function, sizes: StepSizes
             f"    memcpy(u_J, out + {at['u_J']}, sizeof({real}) * {n});",
             f"    memcpy(state_next, out + {at['state_next']}, sizeof({real}) * {P}_N_STATE);",
         ]
-    lines += ["    return USM_STEP_OK;", "}"]
+    lines += [
+        "    return USM_STEP_OK;",
+        "}",
+        "",
+        f"int {name}_initial_state(const {real} *measurement, {real} *state, {real} *work)",
+        "{",
+        "    const " + real + " *arg[1];",
+        f"    {real} *res[1];",
+        f"    if (!all_finite(measurement, {P}_N_MEASUREMENT)) return USM_STEP_NONFINITE_INPUT;",
+        "    arg[0] = measurement;",
+        "    res[0] = work;",
+        f"    if ({name}_initial_core(arg, res, 0, work + {P}_N_STATE, 0) != 0) return USM_STEP_NONFINITE_OUTPUT;",
+        f"    if (!all_finite(work, {P}_N_STATE)) return USM_STEP_NONFINITE_OUTPUT;",
+        f"    memcpy(state, work, sizeof({real}) * {P}_N_STATE);",
+        "    return USM_STEP_OK;",
+        "}",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -425,6 +447,7 @@ def write_controller(step: ControllerStep, out_dir, precision: str = "double", m
         raise CodegenError(f"cannot write the controller step into {out}: {exc.strerror or exc}") from exc
     name = step_name(step)
     core = step_core_function(step, name + "_core")
+    initial = initial_state_function(step, name + "_initial_core")
     if core.sz_iw() != 0:
         raise CodegenError(f"{core.name()} needs integer work ({core.sz_iw()}); the step gives it none")
     command = _command(step, precision)
@@ -432,12 +455,15 @@ def write_controller(step: ControllerStep, out_dir, precision: str = "double", m
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(core.name() + ".c", {"with_header": True, "casadi_int": "int", "casadi_real": real})
         cg.add(core)
+        cg.add(initial)
         cg.generate(tmp + os.sep)
         files = {}
         for ext in (".c", ".h"):
             text = (Path(tmp) / (core.name() + ext)).read_text()
             if ext == ".c":
                 sizes = _sizes(step, core, c_work_size(text, core.name()))
+                if c_work_size(text, initial.name()) + sizes.n_state > sizes.work:
+                    raise CodegenError(f"{initial.name()} needs more work than the step's")
                 text = _mark_parameters_used(text)
                 if precision == "float":
                     text = single_precision(text)
@@ -544,6 +570,17 @@ class HostStep:
         self.sizes = s
         self._work = np.zeros(s["work"], dtype=self.dtype)
         self._ptr = lambda a: a.ctypes.data_as(ctypes.c_void_p)
+
+    def initial_state(self, measurement):
+        """``(status, state)``: the C ``<step>_initial_state`` of one measurement."""
+        import ctypes
+
+        np, s = self._np, self.sizes
+        y = np.ascontiguousarray(measurement, dtype=self.dtype).reshape(s["n_measurement"])
+        out = np.full(s["n_state"], -7.0, self.dtype)
+        fn = getattr(self._lib, self.manifest["step"] + "_initial_state")
+        fn.restype = ctypes.c_int
+        return fn(self._ptr(y), self._ptr(out), self._ptr(self._work)), out
 
     def __call__(self, measurement, reference, state, params):
         """``(status, u_T, u_J, state_next)``; the outputs keep the given values where the status is not 0.

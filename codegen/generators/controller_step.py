@@ -20,12 +20,14 @@ layouts. Its outputs:
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
 from usm_dyn.codegen.generators.closed_loop import SymbolicTerms
 from usm_dyn.codegen.generators.symbolic import CASADI, SymbolicModel, SymbolicUsm
 from usm_dyn.controllers.loop.allocation import allocate_full_rank, qp_data
 from usm_dyn.controllers.loop.step import ControllerStep, PackedEntry
 from usm_dyn.controllers.loop.wiring import controller_update
+from usm_dyn.errors import CodegenError
 
 
 def _slices(layout: tuple[PackedEntry, ...], vector: ca.SX) -> dict:
@@ -87,3 +89,34 @@ def step_core_function(step: ControllerStep, name: str) -> ca.Function:
         list(outputs),
         {"cse": True},
     )
+
+
+def _affine(f, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, b)`` with ``f(e) = A e + b`` for an affine ``f`` of ``n`` numbers (checked at a second point)."""
+    b = np.asarray(f(np.zeros(n)), dtype=float)
+    A = np.column_stack([np.asarray(f(e), dtype=float) - b for e in np.eye(n)])
+    probe = np.linspace(-0.7, 0.9, n)
+    if not np.allclose(f(probe), A @ probe + b, rtol=1e-12, atol=1e-12):
+        raise CodegenError("the outer loop's initial state is not affine in the end-effector pose")
+    return A, b
+
+
+def initial_state_function(step: ControllerStep, name: str) -> ca.Function:
+    """``name(measurement) -> state``: the controller's states at the start, from the first
+    measurement, as :meth:`ControllerStep.initial_state <usm_dyn.controllers.loop.step.ControllerStep.initial_state>`
+    (:meth:`ClosedLoop.initial_state <usm_dyn.controllers.loop.closed_loop.ClosedLoop.initial_state>`) makes them:
+    the filter at rest at the end-effector's pose, the desired configuration the measured one,
+    the law's initial estimates, and the outer loop bumpless at the pose. The estimates and the
+    outer loop's map come from the gains the step is generated with."""
+    loop = step.loop
+    controller = loop.controller
+    sym = SymbolicUsm(controller.usm)
+    meas = ca.SX.sym("measurement", ControllerStep.size_of(step.measurement_layout))
+    x = _slices(step.measurement_layout, meas)["x"]
+    x = ca.vertcat(x[:3], x[3:7] / ca.norm_2(x[3:7]), x[7:])
+    eta_ee = SymbolicModel(sym, ca.SX.zeros(4), ca.SX.zeros(3)).ee_pose(x)
+    parts = [eta_ee, ca.SX.zeros(6), x[: sym.nq], ca.SX(ca.DM(controller.initial_state()))]
+    if loop.outer is not None:
+        A, b = _affine(loop.outer.initial_state, 6)
+        parts.append(ca.SX(ca.DM(A)) @ eta_ee + ca.SX(ca.DM(b)))
+    return ca.Function(name, [meas], [ca.densify(ca.vertcat(*parts))], ["measurement"], ["state"], {"cse": True})

@@ -90,6 +90,23 @@ def test_each_generated_step_equals_the_python_sample(built, case, rng):
         assert saturated >= 2, "the points must exercise the QP, not only the least-norm thrusts"
 
 
+@pytest.mark.parametrize("case", [("aidc", None, "qp"), ("aidc", "ic", "pinv"), ("sta", "fc", "qp")], ids=str)
+def test_the_generated_initial_state_equals_the_python_one(built, case, rng):
+    """<step>_initial_state from a measurement equals ControllerStep.initial_state (the filter at
+    the end-effector's pose from the controller's kinematics, the outer loop bumpless there)."""
+    step, x0, host, _ = built(*case)
+    for _ in range(3):
+        x = random_state(step.loop.plant, rng, speed=0.2)
+        z = step.loop.initial_state(x)
+        status, state = host.initial_state(step.measurement(z))
+        assert status == STATUS["OK"][0]
+        assert relative_error(state, step.initial_state(x)) < 1e-9
+    y = step.measurement(step.loop.initial_state(x0))
+    y[0] = np.nan
+    status, state = host.initial_state(y)
+    assert status == STATUS["NONFINITE_INPUT"][0] and np.all(state == -7.0)
+
+
 def test_a_non_finite_input_gives_a_status_and_leaves_the_outputs_untouched(built, rng):
     step, x0, host, _ = built("aidc", None, "qp")
     params = step.packed_parameters()

@@ -93,17 +93,21 @@ def recorded_measurements(step: ControllerStep, t_start: float, samples: int, ba
     return t, result.x[first : first + samples], np.stack([step.reference(ti) for ti in t])
 
 
-def write_example_data(step: ControllerStep, x_start: np.ndarray, t: np.ndarray, measurements, references, path):
+def write_example_data(step: ControllerStep, t: np.ndarray, measurements, references, path):
     """``example_data.h`` of the bare-metal example (``codegen/example/baremetal``): the
-    parameters, the initial controller states (at ``x_start``) and every sample's
-    measurement and reference, as static const arrays of the step's precision."""
+    parameters and every sample's measurement and reference, as static const arrays of the
+    step's precision (the example makes its initial states in C, from the first measurement)."""
     from usm_dyn.codegen.embedded import c_array, step_name
     from usm_dyn.storage import write_text_atomic
 
     real = "float" if path_precision(path) == "float" else "double"
     name = step_name(step)
     P = name.upper()
-    generic = [f"#define STEP {name}", f"#define STEP_REAL {name}_real"]
+    generic = [
+        f"#define STEP {name}",
+        f"#define STEP_INITIAL_STATE {name}_initial_state",
+        f"#define STEP_REAL {name}_real",
+    ]
     generic += [f"#define STEP_{k} {P}_{k}" for k in ("RATE_HZ", "N_MEASUREMENT", "N_REFERENCE", "N_STATE")]
     generic += [f"#define STEP_{k} {P}_{k}" for k in ("N_U_T", "N_U_J", "WORK")]
     lines = [
@@ -117,7 +121,6 @@ def write_example_data(step: ControllerStep, x_start: np.ndarray, t: np.ndarray,
         *generic,
         f"#define EXAMPLE_SAMPLES {len(t)}",
         c_array("example_params", step.packed_parameters(), real),
-        c_array("example_state0", step.initial_state(x_start), real),
         c_array("example_measurements", measurements, real),
         c_array("example_references", references, real),
         "#endif",
@@ -154,7 +157,7 @@ def main(argv=None) -> int:
     step, _ = controller_step(args.controller, None, rate=args.rate, allocation=args.allocation)
     manifest = write_controller(step, args.out, args.precision, measure=not args.no_stack)
     t, y, r = recorded_measurements(step, args.t_start, args.samples)
-    write_example_data(step, y[0], t, y, r, f"{args.out}/example_data.h")
+    write_example_data(step, t, y, r, f"{args.out}/example_data.h")
     print(f"wrote {args.out}: {manifest['step']} and example_data.h ({len(t)} samples from t = {t[0]:g} s)")
     return 0
 

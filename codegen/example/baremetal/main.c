@@ -21,7 +21,8 @@ static STEP_REAL work[STEP_WORK];
 int main(void)
 {
     int k, failures = 0;
-    memcpy(state, example_state0, sizeof state);
+    /* The controller's states from the first measurement (the filter at the end-effector's pose). */
+    if (STEP_INITIAL_STATE(example_measurements, state, work) != USM_STEP_OK) platform_stop(2);
     platform_start(STEP_RATE_HZ);
     for (k = 0; k < EXAMPLE_SAMPLES; k++) {
         int status;
