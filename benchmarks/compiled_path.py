@@ -241,7 +241,7 @@ def batch_rollout_derivative_section(number: int) -> dict:
 
 def closed_loop_section() -> dict:
     """Section 6: 100 s thesis-motion per controller and backend, and the compiled motion report."""
-    from usm_dyn.cli.commands import main as usm_main
+    from usm_dyn.cli import main as usm_main
     from usm_dyn.experiments.thesis_motion import thesis_motion
 
     out = {}
@@ -260,12 +260,13 @@ def closed_loop_section() -> dict:
     # The same generated AIDC loop stepped by scipy's BDF (its default options, atol_velocity included).
     from usm_dyn.controllers.loop.closed_loop import ClosedLoop
     from usm_dyn.controllers.loop.reference import StepReference
-    from usm_dyn.experiments.thesis_motion import SOLVERS, THESIS_STEP_TIME, THESIS_TARGET, make_controller
+    from usm_dyn.controllers.registry import motion_controller
+    from usm_dyn.experiments.thesis_motion import THESIS_STEP_TIME, THESIS_TARGET, make_controller
     from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
 
     plant = usm_dyn.load("thesis", backend="compiled")
     loop = ClosedLoop(plant, make_controller("aidc", plant), StepReference(THESIS_TARGET, THESIS_STEP_TIME))
-    s = SOLVERS["aidc"]
+    s = motion_controller("aidc").solver
     start = time.perf_counter()
     result = loop.run(
         state_with_ee_at(plant, thesis_initial_joints(plant)),

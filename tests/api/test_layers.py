@@ -172,3 +172,24 @@ def test_the_layer_test_sees_an_upward_import(tmp_path, monkeypatch):
     monkeypatch.setitem(MODULES, "usm_dyn.plant.model", fake)
     with pytest.raises(AssertionError, match="usm_dyn.viewer"):
         test_layers_import_downward_only()
+
+
+def test_every_name_the_benchmarks_and_the_tests_import_from_the_project_exists():
+    """Each ``from usm_dyn... import name`` in benchmarks/ and tests/, lazy ones inside
+    functions included, names something that exists: a moved or renamed module or name
+    fails here, not in a benchmark that runs only on request."""
+    import importlib
+
+    missing = []
+    for path in sorted([*(ROOT / "benchmarks").glob("*.py"), *(ROOT / "tests").rglob("*.py")]):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if not isinstance(node, ast.ImportFrom) or not (node.module or "").startswith("usm_dyn") or node.level:
+                continue
+            module = importlib.import_module(node.module)
+            for alias in node.names:
+                if not hasattr(module, alias.name):
+                    try:
+                        importlib.import_module(f"{node.module}.{alias.name}")
+                    except ImportError:
+                        missing.append(f"{path.relative_to(ROOT)}:{node.lineno}: {node.module}.{alias.name}")
+    assert not missing, "\n".join(missing)
