@@ -18,7 +18,7 @@ def test_the_qemu_run_equals_the_host_build(embedded_tools, tmp_path):
     that thrusts saturate and DAQP runs on the target), every status 0, agreement to 1e-9."""
     options = "--controller aidc --rate 100 --allocation qp --samples 30 --t-start 9.8 --no-stack"
     cmd = ["make", "-C", str(EXAMPLE), f"BUILD={tmp_path}", f"PYTHON={sys.executable}", f"STEP_OPTIONS={options}"]
-    cmd.append("OPT=-O1")  # as the suite's other builds: about half the compile time
+    cmd.append("OPT=-O0")  # a third of -O2's compile time; the check is QEMU against the host, not speed
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     step = tmp_path / "step"

@@ -5,7 +5,7 @@
 #
 # Needs Debian's gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm (`make embedded-tools`
 # at the top level installs them). STEP_OPTIONS go to `python -m usm_dyn.experiments.embedded`; OPT is the
-# optimisation (the test builds at -O1, in half the time).
+# optimisation (the test builds at -O0, in a third of the time).
 PYTHON ?= python
 BUILD ?= build
 STEP := $(BUILD)/step
