@@ -421,11 +421,6 @@ def _command(step: ControllerStep, precision: str) -> str:
     return " ".join(parts + ["--out <dir>"])
 
 
-def sources_of(manifest: dict) -> list[str]:
-    """The C files of a written step (relative to its folder), to compile."""
-    return list(manifest["c_sources"])
-
-
 def write_controller(step: ControllerStep, out_dir, precision: str = "double", measure: bool = True) -> dict:
     """Write the step's folder (see the module docstring) into ``out_dir``; returns its manifest.
 
