@@ -173,7 +173,7 @@ class StepSizes:
 def _sizes(step: ControllerStep, core: ca.Function, core_sz_w: int) -> StepSizes:
     m, n = step.loop.plant.n_thrusters, step.loop.plant.n_joints
     n_out = sum(core.sparsity_out(i).numel() for i in range(core.n_out()))
-    # The QP's workspace (usm_qp.h's USM_QP_WORK) and the thrusts it returns.
+    # The QP's workspace (usm_qp.h's USM_QP_WORK; the generated step checks the two agree when it compiles)
     qp_work = 16 * (m + 1) + (m + 1) * (m + 2) + m + n if step.qp else 0
     return StepSizes(
         ControllerStep.size_of(step.measurement_layout),
@@ -311,7 +311,12 @@ def _source(step: ControllerStep, name: str, core: ca.Function, sizes: StepSizes
         "#include <string.h>",
     ]
     if step.qp:
-        lines.append('#include "usm_qp.h"')
+        lines += [
+            '#include "usm_qp.h"',
+            "",
+            "/* The QP's share of work, as written into WORK, holds what usm_qp.h says DAQP needs. */",
+            f"typedef char usm_qp_work_fits[{sizes.qp_work - m - n} >= USM_QP_WORK({m}) ? 1 : -1];",
+        ]
     lines += [
         "",
         f"static int all_finite(const {real} *v, int count)",
