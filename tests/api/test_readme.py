@@ -120,6 +120,18 @@ def _shortened_python(code: str) -> str:
 
 
 def test_the_readme_python_blocks_run_in_order(tmp_path, monkeypatch):
+    """Every block, in order, in one namespace. The sweep blocks' ``LocalEngine(2)``
+    runs as the serial engine here: a Dask cluster costs seconds to start, the
+    README starts three, and the engines give the same table (tests/experiments/test_sweep.py)."""
+    from usm_dyn.experiments import sweep
+    from usm_dyn.experiments.sweep.engines import LocalEngine, SerialEngine
+
+    class Serial(SerialEngine):
+        def __init__(self, workers: int | None = None):
+            LocalEngine(workers)  # the README's arguments are LocalEngine's (it starts nothing until used)
+            super().__init__()
+
+    monkeypatch.setattr(sweep, "LocalEngine", Serial)
     monkeypatch.chdir(tmp_path)
     namespace = {"__name__": "__main__"}
     ran = 0

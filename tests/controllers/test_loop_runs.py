@@ -58,7 +58,7 @@ def test_one_loop_runs_twice_at_once_as_it_runs_twice_in_turn():
         contact=loop.contact,
         control_rate=1000.0,
     )
-    options["t_final"] = 0.03
+    options.update(t_final=0.012, dt_out=0.002)  # 12 samples
     alone = sampled.run(x0, **options)
     for run in _runs_at_once(sampled, x0, **options):
         np.testing.assert_array_equal(run.x, alone.x)

@@ -23,6 +23,11 @@ def plant():
 
 
 @pytest.fixture(scope="module")
+def compiled_plant():
+    return usm_dyn.load("thesis", backend="compiled")
+
+
+@pytest.fixture(scope="module")
 def x0(plant):
     return state_with_ee_at(plant, thesis_initial_joints(plant))
 
@@ -45,11 +50,13 @@ def test_inverse_dynamics_drives_s_to_zero_exponentially(plant, x0):
     assert norm_s[-1] < 0.02 * norm_s[0]
 
 
-def test_aidc_lyapunov_function_is_non_increasing(plant, x0):
+def test_aidc_lyapunov_function_is_non_increasing(compiled_plant, x0):
     """V of thesis (4.22) along an AIDC closed loop with a reference step: it
     starts at 1/2 theta^T K_theta theta (rest, theta_hat = 0) and may not grow,
-    to numerical accuracy, although the robot starts moving towards [2, 0, 3]."""
-    gains = AIDCGains.thesis(8)
+    to numerical accuracy, although the robot starts moving towards [2, 0, 3].
+    V itself is evaluated by numpy, from the recorded signals of the generated
+    loop (the same law as numpy's, checked against it in test_codegen)."""
+    plant, gains = compiled_plant, AIDCGains.thesis(8)
     loop = ClosedLoop(plant, AIDC(plant, gains), StepReference(THESIS_TARGET, t_step=0.2))
     result = loop.run(x0, 1.5, dt_out=0.02, rtol=1e-8, atol=1e-10)
     S, theta = result.signals, plant.theta
@@ -68,11 +75,6 @@ def test_aidc_lyapunov_function_is_non_increasing(plant, x0):
 #: Largest |eta_ee - eta_ee_d| over the last 5 s of the short scenario [m, rad]
 #: (measured: id 7e-7, aidc 2e-7, sta 5e-5, nrac 8e-4).
 TRACKING_TOL = {"id": 1e-4, "aidc": 1e-4, "sta": 1e-3, "nrac": 5e-3}
-
-
-@pytest.fixture(scope="module")
-def compiled_plant():
-    return usm_dyn.load("thesis", backend="compiled")
 
 
 @pytest.mark.parametrize("name", ["id", "aidc", "sta", "nrac"])
@@ -119,11 +121,11 @@ def test_sta_gains_are_constant_inside_the_boundary(plant, x0):
     np.testing.assert_allclose(outside["beta"], 2 * outside["alpha"] + 15 + 4)  # (4.40)
 
 
-def test_nrac_warm_start_lowers_the_peak_thrust(plant, x0):
+def test_nrac_warm_start_lowers_the_peak_thrust(compiled_plant, x0):
     """Thesis 4.5.3: starting NRAC from theta_hat(0) = [1, 2, 50, 2, 2] instead
     of zeros gives a smaller peak |u_T| and smoother inputs (measured: 52.6 N
-    vs 55.6 N peak, total variation 1710 N vs 2416 N over 10 s)."""
-    peaks, variation = {}, {}
+    vs 55.6 N peak, total variation 1710 N vs 2418 N over 10 s, on either backend)."""
+    plant, peaks, variation = compiled_plant, {}, {}
     for theta0 in ((0.0,) * 5, (1.0, 2.0, 50.0, 2.0, 2.0)):
         loop = ClosedLoop(plant, NRAC(plant, NRACGains(theta_hat0=theta0)), StepReference(THESIS_TARGET, t_step=0.5))
         u_T = loop.run(x0, 10.0, method="BDF", rtol=1e-4, atol=1e-6, dt_out=0.05).signals["u_T"]

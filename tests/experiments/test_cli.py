@@ -169,7 +169,15 @@ def test_ctrl_c_stops_a_long_numpy_run_within_seconds(tmp_path):
 
     out = tmp_path / "run.npz"
     cmd = [sys.executable, "-m", "usm_dyn", "simulate", "thesis-motion", "--controller", "sta", "--quiet"]
-    proc = subprocess.Popen([*cmd, "--save", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT at its default in the child: a suite started in the background (`make test &`) ignores it,
+    # and an ignored SIGINT is inherited, so the command would never see the Ctrl-C it is tested with.
+    proc = subprocess.Popen(
+        [*cmd, "--save", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     time.sleep(8.0)  # past the imports and the start, inside the integration (100 s of STA: minutes)
     assert proc.poll() is None, proc.communicate()
     sent = time.monotonic()
