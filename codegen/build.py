@@ -247,6 +247,12 @@ class Generator:
         """The cache key of ``usm``'s ``group`` (nothing is built)."""
         return cache_key(usm, group)
 
+    def sampled_run(self, loop, x0, t_final, fixed_step, dt_out, cache_dir, progress: bool = False):
+        """A sampled run of ``loop`` in C (:func:`usm_dyn.codegen.sil.native_run`)."""
+        from usm_dyn.codegen.sil import native_run
+
+        return native_run(loop, x0, t_final, fixed_step, dt_out, cache_dir, progress)
+
     def library(self, usm: UsmModel, cache_dir, group: str):
         """The compiled :class:`~usm_dyn.codegen.compiler.binding.Library` of ``usm``'s ``group``."""
         return load_library(usm, cache_dir, group)

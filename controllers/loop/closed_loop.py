@@ -73,6 +73,11 @@ from usm_dyn.simulation.result import SimulationResult, run_metadata
 #: breakpoint of the integration, and their times are held in memory.
 MAX_CONTROL_SAMPLES = 10_000_000
 
+#: The longest fixed step of the plant in the compiled sampled loop [s] (:attr:`ClosedLoop.sampled_fixed_step`):
+#: well inside the stability bound of RK23 on the plant's and the actuators' fastest modes
+#: under a held command (the joint motors' 0.02 s lag of spec §9 among them).
+SAMPLED_MAX_STEP = 1e-3
+
 
 def control_samples(t_final: float, control_rate: float) -> int:
     """The number of controller samples in ``[0, t_final)`` at ``control_rate`` [Hz],
@@ -425,6 +430,8 @@ class ClosedLoop:
         observers = check_observers(observers)
         if atol_velocity is not None:
             check_solver_options(method, t_final, rtol, atol_velocity, max_step, dt_out)
+        if self._sampled_natively(method, fixed_step, t_final, dt_out, observers):
+            return self._run_sampled_compiled(x0, t_final, fixed_step, dt_out, progress)
         z0 = self.initial_state(x0)
         compiled = self.compile(progress=True)
         run = LoopRun(self, compiled)
@@ -502,12 +509,16 @@ class ClosedLoop:
         )
         meta["solver"]["stepping"] = "native" if native else "scipy"
         meta["record_time_s"] = time.perf_counter() - record_start
-        meta["controller"] = self.controller.describe()
-        meta["reference"] = self.reference.describe()
+        meta.update(self._describe(run.contact_state))
+        return SimulationResult(t=t, x=X, layout=L, meta=meta, signals=signals)
+
+    def _describe(self, contact_state=None) -> dict:
+        """The run metadata that describes the loop (its parts, actuators, sampling, allocation)."""
+        meta = {"controller": self.controller.describe(), "reference": self.reference.describe()}
         if self.outer is not None:
             meta["outer_loop"] = self.outer.describe()
         if self.contact is not None:
-            meta["contact"] = self.contact.describe(run.contact_state)
+            meta["contact"] = self.contact.describe(contact_state)
             meta["sensor"] = self.sensor.describe()
         meta["ik"] = {"method": self.ik.method, "evaluated_at": self.ik_at}
         meta["actuators"] = self.actuators.describe()
@@ -522,7 +533,69 @@ class ClosedLoop:
             }
         )
         meta["allocation"] = {"method": self.allocation.method, "slack_weight": self.allocation.slack_weight}
-        return SimulationResult(t=t, x=X, layout=L, meta=meta, signals=signals)
+        return meta
+
+    # ------------------------------------------------------ the compiled sampled loop
+    @property
+    def sampled_compiled(self) -> bool:
+        """Whether a sampled run steps the compiled sampled loop, the whole run in C
+        (:func:`~usm_dyn.controllers.loop.compiled.sampled_applies`; method RK23 at a
+        :attr:`sampled_fixed_step`-like fixed step that divides the period, output
+        spacing and duration whole numbers of samples, no observer). Nothing is built to tell."""
+        if "_sampled_applies" not in self.__dict__:
+            from usm_dyn.controllers.loop.compiled import sampled_applies
+
+            self.__dict__["_sampled_applies"] = sampled_applies(self)
+        return self.__dict__["_sampled_applies"]
+
+    @property
+    def sampled_fixed_step(self) -> float | None:
+        """The plant's default fixed step of the compiled sampled loop [s]: the period cut into
+        whole steps of at most :data:`SAMPLED_MAX_STEP` (None: continuous control)."""
+        if self.control_rate is None:
+            return None
+        period = 1.0 / self.control_rate
+        return period / max(1, int(np.ceil(period / SAMPLED_MAX_STEP - 1e-9)))
+
+    def _sampled_natively(self, method, fixed_step, t_final, dt_out, observers) -> bool:
+        if not self.sampled_compiled or method != "RK23" or fixed_step is None or observers:
+            return False
+        rate = self.control_rate
+        whole = [t_final * rate, dt_out * rate, 1.0 / (rate * fixed_step)]
+        return all(abs(v - round(v)) < 1e-9 * max(1.0, v) and round(v) >= 1 for v in whole) and (
+            round(t_final * rate) % round(dt_out * rate) == 0
+        )
+
+    def _run_sampled_compiled(self, x0, t_final, fixed_step, dt_out, progress) -> SimulationResult:
+        t, X, signals, nfev, wall, failure = self.plant.sampled_run(self, x0, t_final, fixed_step, dt_out, progress)
+        if failure is not None:
+            t_bad, status = failure
+            raise diverged(
+                self.plant.layout,
+                t_bad,
+                X[-1] if len(X) else self.plant.layout.check(x0, "x0"),
+                NonFiniteError(f"the compiled sampled loop stopped with status {status}", t_bad),
+            )
+        signals["power"] = self.actuators.power(signals["u_T"], signals["u_J"], X[:, self.plant.layout.zeta][:, 6:])
+        signals["energy"] = cumulative_trapezoid(signals["power"], t, initial=0.0)
+        meta = run_metadata(
+            self.plant,
+            t_final,
+            wall,
+            method="RK23",
+            rtol=None,
+            atol=None,
+            max_step=fixed_step,
+            dt_out=dt_out,
+            quaternion_gain=self.quaternion_gain,
+            nfev=nfev,
+            fixed_step=fixed_step,
+        )
+        meta["compiled_loop"] = True
+        meta["solver"].update(atol_velocity=None, exact_jacobian=False, stepping="native")
+        meta["record_time_s"] = 0.0
+        meta.update(self._describe())
+        return SimulationResult(t=t, x=X, layout=self.plant.layout, meta=meta, signals=signals)
 
 
 class _LastStep:

@@ -71,24 +71,30 @@ def _same_model(ctrl, plant) -> bool:
     )
 
 
+def _law_generated(loop) -> bool:
+    """Whether ``loop``'s controller is one codegen generates, for the plant's structure and
+    the parameter shapes it was generated for (the registry's defaults), with the IK at
+    the desired configuration."""
+    plant, ctrl = loop.plant, loop.controller
+    if ctrl.loop is None or loop.ik_at != "desired" or not _same_model(ctrl, plant):
+        return False
+    return _shapes(ctrl.parameters) == _shapes(type(ctrl).with_thesis_gains(ctrl.usm).parameters)
+
+
 def applies(loop) -> bool:
     """Whether ``loop`` runs as a generated loop (see
     :attr:`ClosedLoop.compiled <usm_dyn.controllers.loop.closed_loop.ClosedLoop.compiled>`).
     Its laws' parameters must have the shapes of those the loop was generated
     for (the registry's defaults), so that one library serves every gain."""
-    plant, ctrl = loop.plant, loop.controller
+    plant = loop.plant
     if (
         not hasattr(plant, "library_of")
-        or ctrl.loop is None
-        or loop.ik_at != "desired"
         or not loop.actuators.ideal
         or loop.control_rate is not None
-        or not _same_model(ctrl, plant)
+        or not _law_generated(loop)
     ):
         return False
-    if loop_name(ctrl, loop.outer, loop.contact) not in plant.function_groups():
-        return False
-    if _shapes(ctrl.parameters) != _shapes(type(ctrl).with_thesis_gains(ctrl.usm).parameters):
+    if loop_name(loop.controller, loop.outer, loop.contact) not in plant.function_groups():
         return False
     if loop.outer is not None and _shapes(loop.outer.parameters()) != _shapes(
         OUTER_LOOPS[loop.outer.key]().parameters()
@@ -96,6 +102,20 @@ def applies(loop) -> bool:
         return False
     return loop.contact is None or _shapes(loop.contact.parameters()) == _shapes(
         CONTACTS[loop.contact.key]().parameters()
+    )
+
+
+def sampled_applies(loop) -> bool:
+    """Whether ``loop`` runs as the compiled sampled loop, the whole run in C
+    (:mod:`usm_dyn.codegen.sil`): the compiled backend, sampled control, free
+    motion (no contact, no outer loop) and a generated law; any actuators, either
+    allocation, any delay."""
+    return (
+        hasattr(loop.plant, "sampled_run")
+        and loop.control_rate is not None
+        and loop.contact is None
+        and loop.outer is None
+        and _law_generated(loop)
     )
 
 

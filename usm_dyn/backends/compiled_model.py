@@ -125,6 +125,11 @@ class CompiledUsmModel(UsmModel):
             self._libraries[group] = self._generator.library(self, self._cache_dir, group)
         return self._libraries[group]
 
+    def sampled_run(self, loop, x0, t_final: float, fixed_step: float, dt_out: float, progress: bool = False):
+        """A sampled closed loop of this plant run in C, the whole run stepped natively
+        (:func:`usm_dyn.codegen.sil.native_run`; built on first use, then from the cache)."""
+        return self._generator.sampled_run(loop, x0, t_final, fixed_step, dt_out, self._cache_dir, progress)
+
     def library_built(self, group: str) -> bool:
         """Whether the library of ``group`` is loaded or in the cache (no compilation needed)."""
         return group == "model" or group in self._libraries or self._generator.built(self, self._cache_dir, group)

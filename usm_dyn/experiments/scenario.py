@@ -203,10 +203,14 @@ def run_closed_loop(
 
     A given ``method``, ``rtol`` or ``atol`` replaces the defaults as a whole
     (no ``atol_velocity``, no default fixed step); on a compiled loop the
-    default method is the solver's ``compiled_method`` (CVODES).
+    default method is the solver's ``compiled_method`` (CVODES), and on the
+    compiled sampled loop RK23 at its :attr:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop.sampled_fixed_step`.
     """
     explicit = method is not None or rtol is not None or atol is not None
     default_method = solver.compiled_method if loop.compiled and solver.compiled_method else solver.method
+    if loop.sampled_compiled and not explicit and fixed_step is None:
+        # The compiled sampled loop: the whole run in C, the plant at its fixed step (ClosedLoop.sampled_fixed_step).
+        default_method, fixed_step = "RK23", loop.sampled_fixed_step
     return loop.run(
         x0,
         t_final,

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from usm_dyn.ops import NUMPY, Ops
 from usm_dyn.plant.parameters import ActuatorSet
 
 
@@ -89,14 +90,33 @@ class Actuators:
         return np.zeros(self.n_states)
 
     # ------------------------------------------------------------ shaping
-    def thrust_target(self, u_T_cmd: np.ndarray) -> np.ndarray:
-        """``T*``: the command through the dead band and the limits [N]."""
-        u = np.where(np.abs(u_T_cmd) < self.dead_band, 0.0, u_T_cmd)
-        return np.clip(u, self.thrust_min, self.thrust_max)
+    def parameters(self) -> dict:
+        """The set's numbers by name, as the laws below read them (and a generated
+        plant takes them as inputs, :mod:`usm_dyn.codegen.generators.sil`):
+        ``dead_band``, ``thrust_min``, ``thrust_max`` [N] (m), ``torque_max`` [N m] (n),
+        and the lags' ``tau_T``, ``tau_J`` [s] of the lagged actuators."""
+        out = {
+            "dead_band": self.dead_band,
+            "thrust_min": self.thrust_min,
+            "thrust_max": self.thrust_max,
+            "torque_max": self.torque_max,
+        }
+        if self._lag_T:
+            out["tau_T"] = np.array(self.spec.thrust_time_constant)
+        if self._lag_J:
+            out["tau_J"] = np.array(self.spec.joint_time_constant)
+        return out
 
-    def torque_target(self, u_J_cmd: np.ndarray) -> np.ndarray:
+    def thrust_target(self, u_T_cmd, ops: Ops = NUMPY, p: dict | None = None):
+        """``T*``: the command through the dead band and the limits [N] (``p``: :meth:`parameters`)."""
+        p = self.parameters() if p is None else p
+        u = ops.where(ops.abs(u_T_cmd) < p["dead_band"], 0.0 * u_T_cmd, u_T_cmd)
+        return ops.fmin(ops.fmax(u, p["thrust_min"]), p["thrust_max"])
+
+    def torque_target(self, u_J_cmd, ops: Ops = NUMPY, p: dict | None = None):
         """The joint command through its limits [N m]."""
-        return np.clip(u_J_cmd, -self.torque_max, self.torque_max)
+        p = self.parameters() if p is None else p
+        return ops.fmin(ops.fmax(u_J_cmd, -p["torque_max"]), p["torque_max"])
 
     def clip(self, u_T: np.ndarray, u_J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Thrusts and torques clipped to the limits (no dead band): what
@@ -110,31 +130,32 @@ class Actuators:
         tol = 1e-9
         over_T = (u_T_cmd >= self.thrust_max * (1 - tol)) | (u_T_cmd <= self.thrust_min * (1 - tol))
         over_J = np.abs(u_J_cmd) >= self.torque_max * (1 - tol)
-        return np.concatenate([over_T, over_J])
+        return np.concatenate([over_T, over_J], axis=-1)
 
     # ----------------------------------------------------------- dynamics
     def _split(self, state):
         m = self.n_thrusters * self._lag_T
         return state[:m], state[m:]
 
-    def applied(self, state: np.ndarray, u_T_cmd: np.ndarray, u_J_cmd: np.ndarray):
+    def applied(self, state, u_T_cmd, u_J_cmd, ops: Ops = NUMPY, p: dict | None = None):
         """``(u_T, u_J)`` that the robot receives [N, N m]: the lag states, or
         the shaped commands where there is no lag."""
         s_T, s_J = self._split(state)
         return (
-            s_T.copy() if self._lag_T else self.thrust_target(u_T_cmd),
-            s_J.copy() if self._lag_J else self.torque_target(u_J_cmd),
+            (s_T.copy() if ops is NUMPY else s_T) if self._lag_T else self.thrust_target(u_T_cmd, ops, p),
+            (s_J.copy() if ops is NUMPY else s_J) if self._lag_J else self.torque_target(u_J_cmd, ops, p),
         )
 
-    def rates(self, state: np.ndarray, u_T_cmd: np.ndarray, u_J_cmd: np.ndarray) -> np.ndarray:
-        """Derivative of the lag states [N/s, N m/s]."""
+    def rates(self, state, u_T_cmd, u_J_cmd, ops: Ops = NUMPY, p: dict | None = None):
+        """Derivative of the lag states [N/s, N m/s]: ``(T* - T) / tau_T``, ``(tau* - tau) / tau_J``."""
+        p = self.parameters() if p is None else p
         s_T, s_J = self._split(state)
         parts = []
         if self._lag_T:
-            parts.append((self.thrust_target(u_T_cmd) - s_T) / self.spec.thrust_time_constant)
+            parts.append((self.thrust_target(u_T_cmd, ops, p) - s_T) / p["tau_T"])
         if self._lag_J:
-            parts.append((self.torque_target(u_J_cmd) - s_J) / self.spec.joint_time_constant)
-        return np.concatenate(parts) if parts else np.zeros(0)
+            parts.append((self.torque_target(u_J_cmd, ops, p) - s_J) / p["tau_J"])
+        return ops.concat(parts) if parts else ops.empty()
 
     # -------------------------------------------------------------- power
     def thruster_power(self, u_T: np.ndarray) -> np.ndarray:

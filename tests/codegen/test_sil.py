@@ -1,0 +1,79 @@
+"""Software in the loop: the generated controller step against the generated robot, in C, equals the
+Python sampled loop (spec §9 actuators, the QP, the hold and a delay of one sample) to 1e-9."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import usm_dyn
+from usm_dyn.controllers.loop.actuation import Actuation
+from usm_dyn.controllers.loop.closed_loop import ClosedLoop
+from usm_dyn.controllers.loop.reference import StepReference
+from usm_dyn.experiments.thesis_motion import make_controller
+from usm_dyn.plant.poses import state_with_ee_at
+
+#: A small chain (its libraries build in seconds) with eight thrusters, bent where B_b has full rank
+#: (the generated allocation has no SVD fallback, :func:`~usm_dyn.controllers.loop.allocation.allocate_full_rank`).
+CHAIN, JOINTS = ("LSLSMSL", "yzyzzy"), (0.4, 0.2, 0.3, -0.2, 0.1, 0.3)
+#: 0.5 s at 100 Hz with a delay of one sample, the reference stepping at 0.1 s: the thrusts saturate
+#: (the QP runs) from about 0.15 s. The thesis's gains do not hold at this rate (spec §11), so a
+#: longer run grows any difference of rounding; 0.5 s keeps it below 1e-10.
+T_FINAL, RATE, STEP, DT_OUT = 0.5, 100.0, 1e-3, 0.01
+TARGET = (0.3, 0.0, 0.2, 0.0, 0.0, -0.2)
+
+
+def relative(a, b) -> float:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.abs(a - b).max() / max(1.0, np.abs(b).max()))
+
+
+def sampled_loop(backend: str) -> ClosedLoop:
+    plant = usm_dyn.from_chain(CHAIN, backend=backend)
+    return ClosedLoop(
+        plant,
+        make_controller("id", plant),
+        StepReference(TARGET, 0.1),
+        **Actuation("t200", "qp", RATE, 1).loop_options(plant),
+    )
+
+
+@pytest.fixture(scope="module")
+def loop():
+    return sampled_loop("compiled")
+
+
+@pytest.fixture(scope="module")
+def x0(loop):
+    return state_with_ee_at(loop.plant, np.array(JOINTS))
+
+
+@pytest.fixture(scope="module")
+def python_run(x0):
+    """The Python sampled loop (the reference): scipy's RK23 at the fixed step, Pinocchio's plant."""
+    reference = sampled_loop("numpy")
+    assert not reference.sampled_compiled
+    run = reference.run(x0, T_FINAL, method="RK23", fixed_step=STEP, dt_out=DT_OUT)
+    assert run.meta["solver"]["stepping"] == "scipy"
+    assert run.signals["saturated"].any() and np.abs(run.signals["u_T_cmd"]).max() == pytest.approx(51.4)
+    return run
+
+
+def test_the_compiled_sampled_loop_equals_the_python_loop(loop, x0, python_run):
+    """Dead band, limits, lags, the QP, the hold and one sample of delay, the whole run in C."""
+    assert loop.sampled_compiled
+    native = loop.run(x0, T_FINAL, method="RK23", fixed_step=STEP, dt_out=DT_OUT)
+    assert native.meta["solver"]["stepping"] == "native" and native.meta["compiled_loop"]
+    np.testing.assert_array_equal(native.t, python_run.t)
+    assert relative(native.x, python_run.x) < 1e-9
+    errors = {}
+    for name, expected in python_run.signals.items():
+        assert name in native.signals, name
+        got = np.asarray(native.signals[name], float)
+        assert got.shape == np.shape(expected), name
+        errors[name] = relative(got, expected)
+    # The QP's commands, and the lagged thrusts and torques that follow them, agree to DAQP's own
+    # tolerance (its C and its Python binding stop a few 1e-9 apart; measured 4.4e-9 at most); the
+    # plant's state and every other signal to 1e-9.
+    qp = {"u_T_cmd", "u_J_cmd", "u_T", "u_J", "tau_c", "tau_achieved", "allocation_slack"}
+    assert {k: e for k, e in errors.items() if e >= (1e-8 if k in qp else 1e-9)} == {}
