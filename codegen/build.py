@@ -1,7 +1,7 @@
 """Building a function group: its C code and manifest (:func:`generate`), its compiled library (:func:`load_library`).
 
-The entry points of codegen, and the :class:`Generator` that
-:func:`usm_dyn.load` hands the backends. The expressions come from
+The entry points of codegen (the :class:`~usm_dyn.codegen.generator.Generator` that
+:func:`usm_dyn.load` hands the backends reaches them). The expressions come from
 :mod:`usm_dyn.codegen.generators`; the compiler, the cache and the binding
 from :mod:`usm_dyn.codegen.compiler`.
 
@@ -38,8 +38,8 @@ from pathlib import Path
 import casadi as ca
 import pinocchio as pin
 
-from usm_dyn.codegen.compiler.cache import BuiltLibrary, cflags, compile_shared, ensure_library, valid_entry
-from usm_dyn.codegen.compiler.toolchain import cache_root, compiler
+from usm_dyn.codegen.compiler.cache import BuiltLibrary, cflags, compile_shared, ensure_library
+from usm_dyn.codegen.compiler.toolchain import cache_root
 from usm_dyn.codegen.generators.groups import GROUPS, build_functions, generator_sources, group_name, prefix_of
 from usm_dyn.errors import CodegenError
 from usm_dyn.plant.model import UsmModel
@@ -216,47 +216,3 @@ def load_library(usm: UsmModel, cache_dir=None, group: str = "model"):
     lib = _load(str(built.path))
     lib.attach_manifest(built.manifest)
     return lib
-
-
-class Generator:
-    """What the backends are given to reach the generated code (:func:`usm_dyn.load` hands it over):
-    the groups, each group's casadi Functions for casadi's virtual machine, and
-    each group's compiled library."""
-
-    @property
-    def groups(self) -> tuple[str, ...]:
-        """Every function group (:data:`~usm_dyn.codegen.generators.groups.GROUPS`)."""
-        return tuple(GROUPS)
-
-    def functions(self, usm: UsmModel, group: str) -> dict:
-        """The casadi Functions of ``usm``'s ``group``, by short name (no compiler needed)."""
-        prefix = prefix_of(usm)
-        return {f.name()[len(prefix) :]: f for f in build_functions(usm, GROUPS[group_name(group)])}
-
-    def built(self, usm: UsmModel, cache_dir, group: str) -> bool:
-        """Whether ``usm``'s ``group`` is in the cache already (no build needed)."""
-        root = Path(cache_dir) if cache_dir is not None else cache_root()
-        key = cache_key(usm, group)
-        return valid_entry(root / key, key) is not None
-
-    def require_compiler(self) -> None:
-        """Raise the CodegenError of a missing C compiler now (what a build would need)."""
-        compiler()
-
-    def cache_key(self, usm: UsmModel, group: str) -> str:
-        """The cache key of ``usm``'s ``group`` (nothing is built)."""
-        return cache_key(usm, group)
-
-    def sampled_run(self, loop, x0, t_final, fixed_step, dt_out, cache_dir, progress: bool = False):
-        """A sampled run of ``loop`` in C (:func:`usm_dyn.codegen.sil.native_run`)."""
-        from usm_dyn.codegen.sil import native_run
-
-        return native_run(loop, x0, t_final, fixed_step, dt_out, cache_dir, progress)
-
-    def library(self, usm: UsmModel, cache_dir, group: str):
-        """The compiled :class:`~usm_dyn.codegen.compiler.binding.Library` of ``usm``'s ``group``."""
-        return load_library(usm, cache_dir, group)
-
-
-#: The generator the backends are given.
-GENERATOR = Generator()

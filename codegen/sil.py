@@ -30,6 +30,7 @@ import hashlib
 import json
 import subprocess
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
@@ -223,16 +224,19 @@ int {name}_sil_run(long n_samples, int steps_per_sample, int delay, long stride,
     return header, source
 
 
+#: The records of a run, in the order of ``<step>_sil_run``'s arguments and of the SIL CSV's columns.
+RECORDS = ("xa", "meas", "state", "cmd", "applied", "u")
+
+
 def _main_source(name: str, sil: SilLayout) -> str:
     """``sil_main.c``: a run from an input file (:func:`write_sil_input`) to a CSV (:func:`read_sil_csv`)."""
     P = name.upper()
-    m = sil.step.loop.plant.n_thrusters
     return f"""/* The SIL program: `sil INPUT.bin OUT.csv` runs the sampled closed loop of {name}_sil.h and writes
  * its CSV. INPUT.bin (usm_dyn.codegen.sil.write_sil_input): little-endian doubles
- *   n_samples, steps_per_sample, delay, stride, xa0 (NXA), params (N_PARAMS),
+ *   n_samples, steps_per_sample, delay, stride, xa0 (NXA), state0 (N_STATE), params (N_PARAMS),
  *   plant_params (N_PLANT_PARAMS), references (n_samples x N_REFERENCE).
- * OUT.csv: a header line, then per row: t [s], the plant's x and actuators (NXA), the held command
- * u_T_cmd, u_J_cmd, and what the robot receives u_T, u_J; every number to 17 significant digits. */
+ * OUT.csv: a header line, then per row (every stride samples, and the end): t [s], then the records of
+ * {name}_sil_run (xa, meas, state, cmd, applied, u; {name}_sil.h), every number to 17 digits. */
 #include <stdio.h>
 #include <stdlib.h>
 
@@ -252,12 +256,12 @@ static double *read_doubles(FILE *f, long count)
 
 int main(int argc, char **argv)
 {{
+    static const char *names[6] = {{"xa", "meas", "state", "cmd", "applied", "u"}};
+    const long sizes[6] = {{{P}_SIL_NXA, {P}_SIL_NX, {P}_N_STATE, NU, NU, NU}};
     FILE *in, *out;
-    double head[4], *xa0, *params, *pp, *refs, *work, *rec[6];
+    double head[4], *xa0, *state0, *params, *pp, *refs, *work, *rec[6];
     long n, stride, rows, r, failed;
-    int steps, delay, i, status;
-    const long sizes[6] = {{{P}_SIL_NXA, {P}_SIL_NX, {P}_N_STATE, {P}_N_U_T + {P}_N_U_J,
-                           {P}_N_U_T + {P}_N_U_J, {P}_N_U_T + {P}_N_U_J}};
+    int steps, delay, i, j, status;
     if (argc != 3) {{
         fprintf(stderr, "usage: %s INPUT.bin OUT.csv\\n", argv[0]);
         return 2;
@@ -269,22 +273,23 @@ int main(int argc, char **argv)
     }}
     n = (long)head[0], steps = (int)head[1], delay = (int)head[2], stride = (long)head[3];
     if (n < 1 || steps < 1 || delay < 0 || stride < 1 || n % stride != 0) {{
-        fprintf(stderr, "%s: expected n_samples >= 1, a multiple of stride >= 1, steps >= 1, delay >= 0\\n", argv[1]);
+        fprintf(stderr, "%s: expected n_samples >= 1 a multiple of stride >= 1, steps >= 1, delay >= 0\\n", argv[1]);
         return 2;
     }}
     xa0 = read_doubles(in, {P}_SIL_NXA);
+    state0 = read_doubles(in, {P}_N_STATE);
     params = read_doubles(in, {P}_N_PARAMS);
     pp = read_doubles(in, {P}_SIL_N_PLANT_PARAMS);
     refs = read_doubles(in, n * {P}_N_REFERENCE);
     fclose(in);
-    if (xa0 == 0 || params == 0 || pp == 0 || refs == 0) {{
+    if (xa0 == 0 || state0 == 0 || params == 0 || pp == 0 || refs == 0) {{
         fprintf(stderr, "%s: shorter than its header says\\n", argv[1]);
         return 2;
     }}
     rows = n / stride + 1;
     for (i = 0; i < 6; i++) rec[i] = malloc(sizeof(double) * rows * sizes[i]);
     work = malloc(sizeof(double) * {P}_SIL_WORK(delay));
-    status = {name}_sil_run(n, steps, delay, stride, xa0, 0, refs, params, pp, rec[0], rec[1], rec[2], rec[3],
+    status = {name}_sil_run(n, steps, delay, stride, xa0, state0, refs, params, pp, rec[0], rec[1], rec[2], rec[3],
         rec[4], rec[5], &failed, work);
     if (status != 0) {{
         fprintf(stderr, "the run stopped at sample %ld with status %d\\n", failed, status);
@@ -296,21 +301,56 @@ int main(int argc, char **argv)
         return 2;
     }}
     fprintf(out, "t");
-    for (i = 0; i < {P}_SIL_NXA; i++) fprintf(out, ",xa%d", i);
-    for (i = 0; i < NU; i++) fprintf(out, i < {m} ? ",u_T_cmd%d" : ",u_J_cmd%d", i < {m} ? i : i - {m});
-    for (i = 0; i < NU; i++) fprintf(out, i < {m} ? ",u_T%d" : ",u_J%d", i < {m} ? i : i - {m});
+    for (i = 0; i < 6; i++)
+        for (j = 0; j < sizes[i]; j++) fprintf(out, ",%s%d", names[i], j);
     fprintf(out, "\\n");
     for (r = 0; r < rows; r++) {{
         fprintf(out, "%.17g", (double)(r * stride) / {P}_RATE_HZ);
-        for (i = 0; i < {P}_SIL_NXA; i++) fprintf(out, ",%.17g", rec[0][r * {P}_SIL_NXA + i]);
-        for (i = 0; i < NU; i++) fprintf(out, ",%.17g", rec[4][r * NU + i]);
-        for (i = 0; i < NU; i++) fprintf(out, ",%.17g", rec[5][r * NU + i]);
+        for (i = 0; i < 6; i++)
+            for (j = 0; j < sizes[i]; j++) fprintf(out, ",%.17g", rec[i][r * sizes[i] + j]);
         fprintf(out, "\\n");
     }}
     if (fclose(out) != 0) return 2;
     return status == 0 ? 0 : 1;
 }}
 """
+
+
+def write_sil_input(path, run: "SampledRun") -> Path:
+    """The SIL program's input file of ``run`` (``sil_main.c`` says its layout), written atomically."""
+    from usm_dyn.storage import write_atomic
+
+    head = np.array([run.n_samples, run.steps, run.delay, run.stride], dtype="<f8")
+    parts = [head, run.xa0, run.state0, run.params, run.plant_params, run.references.ravel()]
+    data = b"".join(np.ascontiguousarray(p, dtype="<f8").tobytes() for p in parts)
+    return write_atomic(path, lambda f: f.write(data))
+
+
+def read_sil_csv(path) -> tuple[np.ndarray, dict]:
+    """``(t, records)`` of a SIL CSV (``sil_main.c``): the rows' times [s] and the records by name
+    (:data:`RECORDS`, one row each), as ``<step>_sil_run`` wrote them.
+
+    Raises:
+        ResultFileError: not a SIL CSV (its header or its numbers).
+    """
+    from usm_dyn.errors import ResultFileError
+
+    path = Path(path)
+    try:
+        with path.open() as f:
+            header = f.readline().strip().split(",")
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise ResultFileError(f"{path} is not a readable SIL CSV: {exc}") from exc
+    if not header or header[0] != CSV_TIME or data.shape[1:] != (len(header),):
+        raise ResultFileError(f"{path} is not a SIL CSV: expected a header 't,xa0,...' and as many columns per row")
+    records = {}
+    for name in RECORDS:
+        cols = [i for i, h in enumerate(header) if h.rstrip("0123456789") == name]
+        if not cols:
+            raise ResultFileError(f"{path} is not a SIL CSV: it has no {name} columns")
+        records[name] = data[:, cols]
+    return data[:, 0], records
 
 
 def _identity(step: ControllerStep) -> dict:
@@ -394,15 +434,20 @@ def build_program(folder, out: Path | None = None, opt: str = "-O2") -> Path:
 
 
 def _build_into(step: ControllerStep, key: str, folder: Path) -> None:
-    """A cache entry: the SIL folder and its shared library ``libusm.so`` (:func:`ensure_library`)."""
+    """A cache entry: the SIL folder, its shared library ``libusm.so`` and its program ``sil``
+    (:func:`ensure_library`), from one compilation of the sources."""
     manifest = write_sil(step, folder)
-    build = {**manifest, "c_sources": manifest["sil"]["c_sources"]}
+    build = {**manifest, "c_sources": [*manifest["sil"]["c_sources"], manifest["sil"]["program"]]}
     with tempfile.TemporaryDirectory() as tmp:
         objects = compile_objects(folder, build, "host", Path(tmp), ("-fPIC", _opt()))
-        cmd = [*compiler(), "-shared", *map(str, objects), "-o", str(folder / "libusm.so"), "-lm"]
-        done = subprocess.run(cmd, capture_output=True, text=True)
-    if done.returncode != 0:
-        raise CodegenError(f"linking the SIL library failed: {done.stderr.strip()[-2000:]}")
+        links = (
+            ["-shared", *map(str, objects[:-1]), "-o", str(folder / "libusm.so")],
+            [*map(str, objects), "-o", str(folder / "sil")],
+        )
+        for args in links:
+            done = subprocess.run([*compiler(), *args, "-lm"], capture_output=True, text=True)
+            if done.returncode != 0:
+                raise CodegenError(f"linking the SIL library failed: {done.stderr.strip()[-2000:]}")
     manifest.update(cache_key=key, functions=manifest["sil"]["functions"], identity=_identity(step))
     write_text_atomic(folder / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
 
@@ -566,76 +611,110 @@ def steps_per_sample(rate: float, fixed_step: float) -> int | None:
     return int(round(n)) if round(n) >= 1 and abs(n - round(n)) < 1e-9 else None
 
 
-def native_run(loop, x0, t_final: float, fixed_step: float, dt_out: float, cache_dir=None, progress: bool = False):
-    """A sampled run of ``loop`` in C (the compiled backend's sampled loop).
+@dataclass(frozen=True, eq=False)
+class SampledRun:
+    """The inputs of one sampled run of a step's loop, packed as ``<step>_sil_run`` takes them.
 
-    Args:
-        loop: A :class:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop` with sampled control and no contact.
-        x0: The plant's initial state.
-        t_final: Duration [s], a whole number of samples.
-        fixed_step: The plant's fixed step [s], a whole fraction of the period.
-        dt_out: Output spacing [s], a whole number of samples.
-
-    Returns:
-        ``(t, x, signals, nfev, wall_time_s, failure)``: the output times [s], the
-        plant's states (unit quaternions), the recorded signals but ``power`` and
-        ``energy``, the plant's evaluations, the run's wall time and, when a
-        step or the plant failed, ``(t_failed, status)`` (the outputs then end before it).
+    Attributes:
+        step: The controller step; ``sil``: its robot's layout.
+        t_final: Duration [s]; ``dt_out``: output spacing [s].
+        n_samples, stride, steps, delay: Samples, samples per output row, plant steps per sample,
+            samples of delay.
+        xa0, state0: The plant's and actuators' initial state; the controller's.
+        references, params, plant_params: Packed, one row of references per sample.
     """
-    import time
 
-    from usm_dyn.controllers.loop.allocation import achieved_force
-    from usm_dyn.simulation.integrators import output_times
+    step: ControllerStep
+    sil: SilLayout
+    t_final: float
+    dt_out: float
+    n_samples: int
+    stride: int
+    steps: int
+    delay: int
+    xa0: np.ndarray
+    state0: np.ndarray
+    references: np.ndarray
+    params: np.ndarray
+    plant_params: np.ndarray
 
-    step = ControllerStep(loop)
-    rate = step.rate
-    n_samples = int(round(t_final * rate))
-    stride = int(round(dt_out * rate))
-    steps = steps_per_sample(rate, fixed_step)
-    if (
-        abs(n_samples - t_final * rate) > 1e-9 * max(1.0, t_final * rate)
-        or stride < 1
-        or abs(stride - dt_out * rate) > 1e-9
-        or steps is None
-        or n_samples % stride
-    ):
-        raise ParameterError(
-            f"the compiled sampled loop needs t_final, dt_out and the period whole numbers of samples and of "
-            f"fixed steps: t_final {t_final:g} s, dt_out {dt_out:g} s, {rate:g} Hz, fixed_step {fixed_step:g} s"
+    @classmethod
+    def of(cls, loop, x0, t_final: float, fixed_step: float, dt_out: float) -> "SampledRun":
+        """The run of ``loop`` from the plant state ``x0``: ``t_final`` and ``dt_out`` [s]
+        whole numbers of samples, the period a whole number of ``fixed_step`` [s]."""
+        step = ControllerStep(loop)
+        rate = step.rate
+        n_samples, stride = int(round(t_final * rate)), int(round(dt_out * rate))
+        steps = steps_per_sample(rate, fixed_step)
+        if (
+            abs(n_samples - t_final * rate) > 1e-9 * max(1.0, t_final * rate)
+            or stride < 1
+            or abs(stride - dt_out * rate) > 1e-9
+            or steps is None
+            or n_samples % stride
+        ):
+            raise ParameterError(
+                f"the compiled sampled loop needs t_final, dt_out and the period whole numbers of samples and of "
+                f"fixed steps: t_final {t_final:g} s, dt_out {dt_out:g} s, {rate:g} Hz, fixed_step {fixed_step:g} s"
+            )
+        sil = SilLayout(step)
+        z0 = loop.initial_state(x0)
+        xa0 = np.concatenate([z0[: sil.n_x], z0[loop.layout.size - sil.n_actuators :]])
+        times = np.arange(n_samples) / rate
+        return cls(
+            step,
+            sil,
+            float(t_final),
+            float(dt_out),
+            n_samples,
+            stride,
+            steps,
+            loop.delay_samples,
+            xa0,
+            z0[loop.layout.controller],
+            _references(step, times),
+            step.packed_parameters(),
+            sil.packed_plant_parameters(),
         )
-    lib = cached_sil(step, cache_dir, progress)
-    sil = SilLayout(step)
-    z0 = loop.initial_state(x0)
-    xa0 = np.concatenate([z0[: sil.n_x], z0[loop.layout.size - sil.n_actuators :]])
-    sample_t = np.arange(n_samples) / rate
-    references = np.stack([step.reference(t) for t in sample_t]) if n_samples < 2000 else _references(step, sample_t)
-    params, plant_params = step.packed_parameters(), sil.packed_plant_parameters()
-    wall = time.perf_counter()
-    status, failed, rec = lib.run(
-        n_samples, steps, loop.delay_samples, stride, xa0, z0[loop.layout.controller], references, params, plant_params
-    )
-    wall = time.perf_counter() - wall
-    rows = n_samples // stride + 1
-    failure = None
-    if status != 0:
-        rows = max(0, -(-failed // stride)) if failed >= 0 else 0
-        failure = (failed / rate, status)
-    t = output_times(t_final, dt_out)[:rows]
-    rec = {k: v[:rows] for k, v in rec.items()}
-    sample_rows = np.minimum(np.arange(rows) * stride, n_samples - 1)
-    sig = (
-        lib.signals(rec["xa"][:, : sil.n_x], rec["meas"], references[sample_rows], rec["state"], params, plant_params)
-        if rows
-        else {}
-    )
-    m = loop.plant.n_thrusters
-    x = rec["xa"][:, : sil.n_x].copy()
-    p = loop.plant.layout.p
-    x[:, p] /= np.linalg.norm(x[:, p], axis=1, keepdims=True)
-    if rows:
+
+    @property
+    def fixed_step(self) -> float:
+        return 1.0 / (self.step.rate * self.steps)
+
+    def result(self, lib: "SilLibrary", status: int, failed: int, rec: dict):
+        """``(t, x, signals, nfev, failure)`` of the run's records (``<step>_sil.h``), see :func:`native_run`."""
+        from usm_dyn.controllers.loop.allocation import achieved_force
+        from usm_dyn.simulation.integrators import output_times
+
+        loop, sil, rate = self.step.loop, self.sil, self.step.rate
+        rows = self.n_samples // self.stride + 1
+        failure = None
+        if status != 0:
+            rows = max(0, -(-failed // self.stride)) if failed >= 0 else 0
+            failure = (failed / rate, status)
+        t = output_times(self.t_final, self.dt_out)[:rows]
+        rec = {k: v[:rows] for k, v in rec.items()}
+        x = rec["xa"][:, : sil.n_x].copy()
+        p = loop.plant.layout.p
+        x[:, p] /= np.linalg.norm(x[:, p], axis=1, keepdims=True)
+        nfev = 3 * self.steps * (failed if failure else self.n_samples)
+        if not rows:
+            return t, x, {}, nfev, failure
+        sample_rows = np.minimum(np.arange(rows) * self.stride, self.n_samples - 1)
+        sig = lib.signals(
+            rec["xa"][:, : sil.n_x],
+            rec["meas"],
+            self.references[sample_rows],
+            rec["state"],
+            self.params,
+            self.plant_params,
+        )
+        m = loop.plant.n_thrusters
         B = sig.pop("B")
         act = loop.actuators
         u_T, u_J = rec["cmd"][:, :m], rec["cmd"][:, m:]
+        # As the Python allocation records: tau_c = [tau_c,b; the joints' command], the achieved
+        # force of the commands within the limits, the slack, the active limits (ThrustAllocation).
         sig["tau_c"] = np.concatenate([sig["tau_c"][:, :6], u_J], axis=1)
         clipped = act.clip(u_T, u_J) if act.limited else (u_T, u_J)
         achieved = np.stack([achieved_force(B[k], clipped[0][k], clipped[1][k]) for k in range(rows)])
@@ -647,10 +726,48 @@ def native_run(loop, x0, t_final: float, fixed_step: float, dt_out: float, cache
             u_J_cmd=rec["applied"][:, m:],
             tau_achieved=achieved,
             allocation_slack=achieved[:, :6] - sig["tau_c"][:, :6],
-            saturated=act.saturated(u_T, u_J) if act.limited else np.zeros((rows, u_T.shape[1] + u_J.shape[1]), bool),
+            saturated=act.saturated(u_T, u_J) if act.limited else np.zeros((rows, m + u_J.shape[1]), bool),
             cond_B_b=np.where(sv[:, -1] > 0, sv[:, 0] / np.where(sv[:, -1] > 0, sv[:, -1], 1.0), np.inf),
         )
-    nfev = 3 * steps * (failed if failure else n_samples)
+        return t, x, sig, nfev, failure
+
+
+def native_run(loop, x0, t_final: float, fixed_step: float, dt_out: float, cache_dir=None, progress: bool = False):
+    """A sampled run of ``loop`` in C (the compiled backend's sampled loop), through ctypes.
+
+    Args:
+        loop: A :class:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop` with sampled control and no contact.
+        x0: The plant's initial state.
+        t_final: Duration [s], a whole number of samples.
+        fixed_step: The plant's fixed step [s], a whole fraction of the period.
+        dt_out: Output spacing [s], a whole number of samples.
+        cache_dir: The codegen cache (default the user's).
+        progress: Say on standard error when the library is compiled.
+
+    Returns:
+        ``(t, x, signals, nfev, wall_time_s, failure)``: the output times [s], the
+        plant's states (unit quaternions), the recorded signals but ``power`` and
+        ``energy``, the plant's evaluations, the run's wall time and, when a
+        step or the plant failed, ``(t_failed, status)`` (the outputs then end before it).
+    """
+    import time
+
+    run = SampledRun.of(loop, x0, t_final, fixed_step, dt_out)
+    lib = cached_sil(run.step, cache_dir, progress)
+    wall = time.perf_counter()
+    status, failed, rec = lib.run(
+        run.n_samples,
+        run.steps,
+        run.delay,
+        run.stride,
+        run.xa0,
+        run.state0,
+        run.references,
+        run.params,
+        run.plant_params,
+    )
+    wall = time.perf_counter() - wall
+    t, x, sig, nfev, failure = run.result(lib, status, failed, rec)
     return t, x, sig, nfev, wall, failure
 
 
@@ -664,3 +781,27 @@ def _references(step: ControllerStep, times) -> np.ndarray:
     which = np.searchsorted(edges, times + 1e-12, side="right") - 1
     values = np.stack([step.reference(max(e, 0.0)) for e in edges])
     return values[which]
+
+
+def program_run(run: SampledRun, program, folder, timeout: float = 3600.0) -> tuple[int, int, dict]:
+    """Run the SIL program ``program`` (:func:`build_program`) on ``run`` in ``folder`` (its
+    ``input.bin`` and ``run.csv``): ``(status, failed_sample, records)`` as :meth:`SilLibrary.run`."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_sil_input(folder / "input.bin", run)
+    csv = folder / "run.csv"
+    done = subprocess.run(
+        [str(program), str(folder / "input.bin"), str(csv)], capture_output=True, text=True, timeout=timeout
+    )
+    if done.returncode not in (0, 1):
+        raise CodegenError(f"the SIL program failed ({done.returncode}): {done.stderr.strip()[-500:]}")
+    _, records = read_sil_csv(csv)
+    status, failed = 0, -1
+    if done.returncode == 1:  # "the run stopped at sample K with status S"
+        words = done.stderr.split()
+        failed, status = int(words[words.index("sample") + 1]), int(words[words.index("status") + 1])
+    rows = run.n_samples // run.stride + 1
+    full = {k: np.full((rows, v.shape[1]), np.nan) for k, v in records.items()}
+    for k, v in records.items():
+        full[k][: len(v)] = v
+    return status, failed, full

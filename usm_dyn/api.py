@@ -3,7 +3,7 @@
 The backends are the subclasses of :class:`~usm_dyn.plant.model.UsmModel` in
 :data:`usm_dyn.backends.BACKENDS`. This module sits above them and above
 codegen: it hands each model the code generator
-(:class:`usm_dyn.codegen.build.Generator`) that builds its generated
+(:class:`usm_dyn.codegen.generator.Generator`) that builds its generated
 functions, so that neither the plant nor the backends import codegen.
 """
 
@@ -23,7 +23,7 @@ def _backend(backend: str, cache_dir) -> tuple[type[UsmModel], dict]:
     if not isinstance(backend, str) or backend not in BACKENDS:
         raise ParameterError(f"backend: expected one of {list(BACKENDS)}, got {backend!r}")
     # Imported on first load, so that `import usm_dyn` does not import casadi's code generation.
-    from usm_dyn.codegen.build import GENERATOR
+    from usm_dyn.codegen.generator import GENERATOR
 
     if backend == "compiled":
         return BACKENDS[backend], {"generator": GENERATOR, "cache_dir": cache_dir}

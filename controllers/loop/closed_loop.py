@@ -567,7 +567,15 @@ class ClosedLoop:
         )
 
     def _run_sampled_compiled(self, x0, t_final, fixed_step, dt_out, progress) -> SimulationResult:
-        t, X, signals, nfev, wall, failure = self.plant.sampled_run(self, x0, t_final, fixed_step, dt_out, progress)
+        outcome = self.plant.sampled_run(self, x0, t_final, fixed_step, dt_out, progress)
+        return self.sampled_result(x0, t_final, fixed_step, dt_out, outcome, "native")
+
+    def sampled_result(self, x0, t_final, fixed_step, dt_out, outcome, stepping: str) -> SimulationResult:
+        """The result of a sampled run made in C (the compiled sampled loop, software or
+        processor in the loop: :mod:`usm_dyn.codegen.sil`) from its ``outcome``
+        ``(t, x, signals, nfev, wall_time_s, failure)``; a failure raises the DivergedError
+        the Python loop raises. ``stepping`` says where it ran (the metadata's ``solver.stepping``)."""
+        t, X, signals, nfev, wall, failure = outcome
         if failure is not None:
             t_bad, status = failure
             raise diverged(
@@ -592,7 +600,7 @@ class ClosedLoop:
             fixed_step=fixed_step,
         )
         meta["compiled_loop"] = True
-        meta["solver"].update(atol_velocity=None, exact_jacobian=False, stepping="native")
+        meta["solver"].update(atol_velocity=None, exact_jacobian=False, stepping=stepping)
         meta["record_time_s"] = 0.0
         meta.update(self._describe())
         return SimulationResult(t=t, x=X, layout=self.plant.layout, meta=meta, signals=signals)

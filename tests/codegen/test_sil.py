@@ -77,3 +77,21 @@ def test_the_compiled_sampled_loop_equals_the_python_loop(loop, x0, python_run):
     # plant's state and every other signal to 1e-9.
     qp = {"u_T_cmd", "u_J_cmd", "u_T", "u_J", "tau_c", "tau_achieved", "allocation_slack"}
     assert {k: e for k, e in errors.items() if e >= (1e-8 if k in qp else 1e-9)} == {}
+
+
+def test_the_sil_program_equals_the_python_loop_and_writes_a_csv_usm_reads(loop, x0, python_run, tmp_path):
+    """Software in the loop as an embedded team runs it: a C program of its own, file in, CSV out."""
+    from usm_dyn.codegen.sil import read_sil_csv
+    from usm_dyn.experiments.in_the_loop import run_in_the_loop
+
+    sil = run_in_the_loop(loop, x0, T_FINAL, "sil", DT_OUT, STEP, folder=tmp_path)
+    assert sil.meta["controller_on"] == "sil" and sil.meta["solver"]["stepping"] == "SIL program (C)"
+    np.testing.assert_array_equal(sil.t, python_run.t)
+    assert relative(sil.x, python_run.x) < 1e-9
+    assert relative(sil.signals["s"], python_run.signals["s"]) < 1e-9
+    assert relative(sil.signals["u_T_cmd"], python_run.signals["u_T_cmd"]) < 1e-8  # the QP's, as above
+    t, records = read_sil_csv(tmp_path / "run.csv")  # what the program wrote, every digit
+    np.testing.assert_allclose(t, python_run.t, rtol=0, atol=1e-12)
+    x = records["xa"][:, : loop.plant.layout.size]
+    x[:, 3:7] /= np.linalg.norm(x[:, 3:7], axis=1, keepdims=True)  # the raw quaternion, as integrated
+    assert relative(x, python_run.x) < 1e-9

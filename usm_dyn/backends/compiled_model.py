@@ -8,7 +8,7 @@ Pinocchio, which is already compiled. Results agree with the numpy backend
 to rounding (the tests hold them to 1e-9).
 
 Load it with ``usm_dyn.load(variant, backend="compiled")``, which hands it
-the code generator (:class:`usm_dyn.codegen.build.Generator`): the backends
+the code generator (:class:`usm_dyn.codegen.generator.Generator`): the backends
 sit below codegen and never import it.
 """
 
@@ -39,7 +39,7 @@ class CompiledUsmModel(UsmModel):
 
     Args:
         generator: What builds and loads the generated libraries
-            (:class:`usm_dyn.codegen.build.Generator`; :func:`usm_dyn.load` gives it).
+            (:class:`usm_dyn.codegen.generator.Generator`; :func:`usm_dyn.load` gives it).
         cache_dir: Codegen cache folder (default: :func:`usm_dyn.codegen.compiler.toolchain.cache_root`).
         Other arguments: as :class:`UsmModel`.
 

@@ -3,7 +3,7 @@
 Its exact derivatives, regressor and rollout steps are evaluated by casadi's
 virtual machine from the same generated expressions as the compiled
 backend's, so it needs no C compiler. :func:`usm_dyn.load` hands it the code
-generator (:class:`usm_dyn.codegen.build.Generator`) that builds them.
+generator (:class:`usm_dyn.codegen.generator.Generator`) that builds them.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ class NumpyUsmModel(UsmModel):
 
     Args:
         generator: What builds the generated expressions
-            (:class:`usm_dyn.codegen.build.Generator`); without it the
+            (:class:`usm_dyn.codegen.generator.Generator`); without it the
             methods that need them raise :class:`~usm_dyn.errors.ModelError`.
         Other arguments: as :class:`~usm_dyn.plant.model.UsmModel`.
     """

@@ -406,6 +406,19 @@ class RunOptions:
         vary="delay_samples",
         metavar="N",
     )
+    controller_on: str | None = option(
+        None,
+        "str",
+        "with --control-rate, where the generated controller step runs: host (this process: the Python loop, or "
+        "on --backend compiled the compiled sampled loop), sil (the SIL program: the step against the generated "
+        "robot in C) or qemu (the step on an emulated Cortex-M7 against the robot simulated here, over its serial "
+        "port: processor in the loop)",
+        "actuation",
+        default="host",
+        scenarios=("thesis-motion",),
+        choices=("host", "sil", "qemu"),
+        metavar="WHERE",
+    )
     backend: str = option(
         "numpy",
         "str",
@@ -432,6 +445,10 @@ class RunOptions:
             if value is not None and option.kind != "mapping":
                 option.check_value(name, value)
             object.__setattr__(self, name, value)
+        if self.controller_on not in (None, "host") and self.control_rate is None:
+            raise ParameterError(
+                f"--controller-on {self.controller_on}: a controller step runs at a rate, so it needs --control-rate"
+            )
         if self.delay_samples and self.control_rate is None:
             raise ParameterError(
                 "--delay-samples: a delay counts samples of the controller, so it needs --control-rate"

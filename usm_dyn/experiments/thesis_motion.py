@@ -123,6 +123,7 @@ def thesis_motion(
     model_error: ModelMismatch | None = None,
     gains=None,
     current=None,
+    controller_on: str = "host",
     progress: bool = False,
     observers: tuple = (),
 ) -> SimulationResult:
@@ -150,6 +151,9 @@ def thesis_motion(
             (a dataclass holds its own).
         current: Constant water velocity in the inertial frame [m/s] (default
             none, as spec §5); the plant meets it, the controller's model does not know it.
+        controller_on: With sampled control, where the generated controller step runs:
+            ``host`` (this process), ``sil`` or ``qemu``
+            (:func:`~usm_dyn.experiments.in_the_loop.run_in_the_loop`).
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.simulation.observers`).
     """
@@ -171,20 +175,25 @@ def thesis_motion(
         plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME), **(actuation or Actuation()).loop_options(plant)
     )
     x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
-    result = run_closed_loop(
-        loop,
-        x0,
-        t_final,
-        ctrl.solver,
-        method=method,
-        rtol=rtol,
-        atol=atol,
-        dt_out=dt_out,
-        max_step=max_step,
-        fixed_step=fixed_step,
-        progress=progress,
-        observers=observers,
-    )
+    if controller_on != "host":
+        from usm_dyn.experiments.in_the_loop import run_in_the_loop
+
+        result = run_in_the_loop(loop, x0, t_final, controller_on, dt_out, fixed_step)
+    else:
+        result = run_closed_loop(
+            loop,
+            x0,
+            t_final,
+            ctrl.solver,
+            method=method,
+            rtol=rtol,
+            atol=atol,
+            dt_out=dt_out,
+            max_step=max_step,
+            fixed_step=fixed_step,
+            progress=progress,
+            observers=observers,
+        )
     meta = {
         **result.meta,
         "scenario": "thesis-motion",
@@ -243,6 +252,7 @@ class ThesisMotion(ClosedLoopScenario):
             fixed_step=options.fixed_step,
             projection=DRAG_BOX if options.projection else None,
             gains=options.gains or None,
+            controller_on=options.controller_on or "host",
             progress=progress,
             observers=observers,
             **self.solver_options(options),
