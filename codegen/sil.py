@@ -103,6 +103,14 @@ int {name}_sil_run(long n_samples, int steps_per_sample, int delay, long stride,
     double *rec_xa, double *rec_meas, double *rec_state, double *rec_cmd, double *rec_applied, double *rec_u,
     long *failed, double *work);
 
+/* One period of the plant under a held command u_cmd (m + n): xa (NXA) advanced in place by
+ * steps_per_sample steps of h [s]; u (m + n): what the robot receives at the period's start.
+ * work: {P}_SIL_ADVANCE_WORK reals. Returns 0, or {P}_SIL_PLANT_NONFINITE. (Processor in the loop:
+ * the host's side of the run, between the samples the controller on the target takes.) */
+#define {P}_SIL_ADVANCE_WORK ({plant_sz_w} + 5 * {nxa})
+int {name}_sil_advance(double *xa, const double *u_cmd, int steps_per_sample, double h, const double *plant_params,
+    double *u, double *work);
+
 #endif /* {P}_SIL_H */
 """
     source = f"""#include "{name}_sil.h"
@@ -160,6 +168,17 @@ static void record(long r, const double *xa, const double *meas, const double *s
     memcpy(rec_cmd + r * NU, cmd, sizeof(double) * NU);
     memcpy(rec_applied + r * NU, held, sizeof(double) * NU);
     memcpy(rec_u + r * NU, u, sizeof(double) * NU);
+}}
+
+int {name}_sil_advance(double *xa, const double *u_cmd, int steps_per_sample, double h, const double *plant_params,
+    double *u, double *work)
+{{
+    double *plant_w = work, *k = plant_w + {plant_sz_w}, *xa_dot = k + 4 * NXA;
+    int j;
+    if (plant(xa, u_cmd, plant_params, xa_dot, u, plant_w)) return {P}_SIL_PLANT_NONFINITE;
+    for (j = 0; j < steps_per_sample; j++)
+        if (rk23(xa, h, u_cmd, plant_params, k, xa_dot, plant_w)) return {P}_SIL_PLANT_NONFINITE;
+    return 0;
 }}
 
 int {name}_sil_run(long n_samples, int steps_per_sample, int delay, long stride, const double *xa0,
@@ -514,6 +533,25 @@ class SilLibrary:
         self._run.restype = ctypes.c_int
         self._run.argtypes = [ctypes.c_long, ctypes.c_int, ctypes.c_int, ctypes.c_long] + [ctypes.c_void_p] * 12
         self._signals = None
+        self._advance = getattr(self._lib, m["sil"]["run"].replace("_run", "_advance"))
+        self._advance.restype = ctypes.c_int
+        self._advance.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_double] + [
+            ctypes.c_void_p
+        ] * 3
+        self._advance_work = np.zeros(m["sil"]["plant_sz_w"] + 5 * m["sil"]["n_xa"])
+
+    def advance(self, xa: np.ndarray, u_cmd: np.ndarray, steps: int, h: float, plant_params: np.ndarray):
+        """One period of the plant in C (``<step>_sil_advance``): ``(status, u)``, ``xa`` (float64,
+        contiguous) advanced in place, ``u`` what the robot receives at the period's start."""
+        u = np.zeros(self.sizes["n_u_T"] + self.sizes["n_u_J"])
+        cmd = np.ascontiguousarray(u_cmd, dtype=np.float64)
+        pp = np.ascontiguousarray(plant_params, dtype=np.float64)
+
+        def ptr(a):
+            return a.ctypes.data_as(ctypes.c_void_p)
+
+        status = self._advance(ptr(xa), ptr(cmd), int(steps), float(h), ptr(pp), ptr(u), ptr(self._advance_work))
+        return status, u
 
     @property
     def sizes(self) -> dict:

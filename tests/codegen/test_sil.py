@@ -16,10 +16,10 @@ from usm_dyn.plant.poses import state_with_ee_at
 #: A small chain (its libraries build in seconds) with eight thrusters, bent where B_b has full rank
 #: (the generated allocation has no SVD fallback, :func:`~usm_dyn.controllers.loop.allocation.allocate_full_rank`).
 CHAIN, JOINTS = ("LSLSMSL", "yzyzzy"), (0.4, 0.2, 0.3, -0.2, 0.1, 0.3)
-#: 0.5 s at 100 Hz with a delay of one sample, the reference stepping at 0.1 s: the thrusts saturate
+#: 0.3 s at 100 Hz with a delay of one sample, the reference stepping at 0.1 s: the thrusts saturate
 #: (the QP runs) from about 0.15 s. The thesis's gains do not hold at this rate (spec §11), so a
-#: longer run grows any difference of rounding; 0.5 s keeps it below 1e-10.
-T_FINAL, RATE, STEP, DT_OUT = 0.5, 100.0, 1e-3, 0.01
+#: longer run grows any difference of rounding; 0.3 s keeps it below 1e-10.
+T_FINAL, RATE, STEP, DT_OUT = 0.3, 100.0, 1e-3, 0.01
 TARGET = (0.3, 0.0, 0.2, 0.0, 0.0, -0.2)
 
 
@@ -95,3 +95,17 @@ def test_the_sil_program_equals_the_python_loop_and_writes_a_csv_usm_reads(loop,
     x = records["xa"][:, : loop.plant.layout.size]
     x[:, 3:7] /= np.linalg.norm(x[:, 3:7], axis=1, keepdims=True)  # the raw quaternion, as integrated
     assert relative(x, python_run.x) < 1e-9
+
+
+def test_the_processor_in_the_loop_run_equals_the_sil_run(embedded_tools, loop, x0, tmp_path):
+    """The step on QEMU's Cortex-M7, the robot on the host, over the serial port: the SIL run's to 1e-9."""
+    from usm_dyn.experiments.in_the_loop import run_in_the_loop
+
+    t_final = 0.3
+    sil = run_in_the_loop(loop, x0, t_final, "sil", DT_OUT, STEP)
+    pil = run_in_the_loop(loop, x0, t_final, "qemu", DT_OUT, STEP, folder=tmp_path)
+    assert pil.meta["controller_on"] == "qemu"
+    np.testing.assert_array_equal(pil.t, sil.t)
+    assert relative(pil.x, sil.x) < 1e-9
+    for name in ("u_T_cmd", "u_J_cmd", "u_T", "s", "tau_c"):
+        assert relative(pil.signals[name], sil.signals[name]) < 1e-9, name

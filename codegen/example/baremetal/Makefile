@@ -8,19 +8,21 @@
 # optimisation (the test builds at -O0, in a third of the time).
 PYTHON ?= python
 BUILD ?= build
-STEP := $(BUILD)/step
+STEP ?= $(BUILD)/step
 STEP_OPTIONS ?= --controller aidc --rate 100 --allocation qp --samples 200 --t-start 9
 OPT ?= -O2
 CFLAGS := -std=c99 $(OPT) -fno-math-errno -Wall -Wextra -Werror -pedantic
 FLOAT := $(shell grep -qs '"precision": "float"' $(STEP)/manifest.json && echo -DDAQP_SINGLE_PRECISION)
 INCLUDES = -I$(STEP) -I$(STEP)/daqp -I.
 SOURCES = $(wildcard $(STEP)/*.c) $(wildcard $(STEP)/daqp/*.c)
+# The step alone (a SIL folder also holds the simulated robot and its driver, which stay on the host).
+PIL_SOURCES = $(filter-out %_plant.c %_sil.c %sil_main.c,$(SOURCES))
 ARM_CC := arm-none-eabi-gcc
 ARM_FLAGS := -mcpu=cortex-m7 -mfpu=fpv5-d16 -mfloat-abi=hard -mthumb -ffunction-sections -fdata-sections
 ARM_LINK := -nostartfiles -T mps2_an500.ld --specs=nano.specs --specs=nosys.specs -Wl,--gc-sections -lm
 QEMU := qemu-system-arm -M mps2-an500 -display none -monitor none -semihosting-config enable=on,target=native
 
-.PHONY: check data qemu host clean
+.PHONY: check data qemu host pil clean
 
 check: $(BUILD)/qemu.bin $(BUILD)/host.bin
 	$(PYTHON) -m usm_dyn.experiments.embedded_check $(STEP) $(BUILD)/qemu.bin $(BUILD)/host.bin
@@ -47,6 +49,14 @@ $(BUILD)/qemu.bin: $(BUILD)/example.elf
 host: $(BUILD)/host.bin
 $(BUILD)/host.bin: $(BUILD)/example_host
 	$< > $@.part && mv $@.part $@
+
+# Processor in the loop (usm_dyn.experiments.pil writes $(BUILD)/pil_step.h, builds this with STEP
+# the step's folder, and drives the run):
+# the image that takes its measurements over the serial port.
+pil: $(BUILD)/pil.elf
+$(BUILD)/pil.elf: $(BUILD)/pil_step.h pil_main.c platform_mps2.c startup_m7.c mps2_an500.ld
+	$(ARM_CC) $(ARM_FLAGS) $(CFLAGS) $(FLOAT) $(INCLUDES) -I$(BUILD) pil_main.c platform_mps2.c startup_m7.c $(PIL_SOURCES) \
+	    $(ARM_LINK) -o $@
 
 clean:
 	rm -rf $(BUILD)

@@ -1,4 +1,4 @@
-/* What the example's loop needs of its platform: a timer at the sample rate, a byte link, an end. */
+/* What the example's loop needs of its platform: a timer at the sample rate, a byte link both ways, an end. */
 #ifndef PLATFORM_H
 #define PLATFORM_H
 
@@ -11,6 +11,8 @@ void platform_wait_for_tick(void);
 unsigned int platform_elapsed(void);
 /* Send `size` bytes of `data` (the actuators' bus, here a serial port). */
 void platform_send(const void *data, unsigned long size);
+/* Receive `size` bytes into `data`, waiting for them (the sensors' bus, here the same serial port). */
+void platform_receive(void *data, unsigned long size);
 /* Stop the program with `code` (0: every step succeeded). */
 void platform_stop(int code);
 

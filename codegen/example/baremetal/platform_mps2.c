@@ -24,7 +24,7 @@ void SysTick_Handler(void) { ticks++; }
 void platform_start(double rate_hz)
 {
     UART0_BAUDDIV = 16;
-    UART0_CTRL = 1; /* transmit enable */
+    UART0_CTRL = 3; /* transmit and receive enable */
     ticks = 0;
     SYST_RVR = (unsigned int)(SYSCLK_HZ / rate_hz + 0.5) - 1u;
     SYST_CVR = 0;
@@ -47,6 +47,17 @@ void platform_send(const void *data, unsigned long size)
         while (UART0_STATE & 1u) {
         } /* transmit buffer full */
         UART0_DATA = bytes[i];
+    }
+}
+
+void platform_receive(void *data, unsigned long size)
+{
+    unsigned char *bytes = (unsigned char *)data;
+    unsigned long i;
+    for (i = 0; i < size; i++) {
+        while (!(UART0_STATE & 2u)) {
+        } /* receive buffer empty */
+        bytes[i] = (unsigned char)UART0_DATA;
     }
 }
 
