@@ -436,37 +436,30 @@ def write_sil(step: ControllerStep, out_dir, measure: bool = False) -> dict:
     return manifest
 
 
-def build_program(folder, out: Path | None = None, opt: str = "-O2") -> Path:
-    """Compile the SIL program of a folder :func:`write_sil` wrote (default ``<folder>/build-host/sil``)."""
+def build(folder, opt: str = "-O2") -> tuple[Path, Path]:
+    """Compile a folder :func:`write_sil` wrote, once: its shared library ``libusm.so`` (what
+    :class:`SilLibrary` loads) and its SIL program ``sil`` (``sil_main.c``), both in the folder."""
     folder = Path(folder)
     m = json.loads((folder / "manifest.json").read_text())
-    build = {**m, "c_sources": [*m["sil"]["c_sources"], m["sil"]["program"]]}
-    target_dir = folder / "build-host"
-    target_dir.mkdir(exist_ok=True)
+    sources = {**m, "c_sources": [*m["sil"]["c_sources"], m["sil"]["program"]]}
+    library, program = folder / "libusm.so", folder / "sil"
     with tempfile.TemporaryDirectory() as tmp:
-        objects = compile_objects(folder, build, "host", Path(tmp), (opt,))
-        exe = out or target_dir / "sil"
-        done = subprocess.run([*compiler(), *map(str, objects), "-o", str(exe), "-lm"], capture_output=True, text=True)
-    if done.returncode != 0:
-        raise CodegenError(f"linking the SIL program failed: {done.stderr.strip()[-2000:]}")
-    return exe
-
-
-def _build_into(step: ControllerStep, key: str, folder: Path) -> None:
-    """A cache entry: the SIL folder, its shared library ``libusm.so`` and its program ``sil``
-    (:func:`ensure_library`), from one compilation of the sources."""
-    manifest = write_sil(step, folder)
-    build = {**manifest, "c_sources": [*manifest["sil"]["c_sources"], manifest["sil"]["program"]]}
-    with tempfile.TemporaryDirectory() as tmp:
-        objects = compile_objects(folder, build, "host", Path(tmp), ("-fPIC", _opt()))
+        objects = compile_objects(folder, sources, "host", Path(tmp), ("-fPIC", opt))
         links = (
-            ["-shared", *map(str, objects[:-1]), "-o", str(folder / "libusm.so")],
-            [*map(str, objects), "-o", str(folder / "sil")],
+            ["-shared", *map(str, objects[:-1]), "-o", str(library)],  # the program's main last
+            [*map(str, objects), "-o", str(program)],
         )
         for args in links:
             done = subprocess.run([*compiler(), *args, "-lm"], capture_output=True, text=True)
             if done.returncode != 0:
-                raise CodegenError(f"linking the SIL library failed: {done.stderr.strip()[-2000:]}")
+                raise CodegenError(f"linking {args[-1]} failed: {done.stderr.strip()[-2000:]}")
+    return library, program
+
+
+def _build_into(step: ControllerStep, key: str, folder: Path) -> None:
+    """A cache entry (:func:`ensure_library`): the SIL folder, its library and its program."""
+    manifest = write_sil(step, folder)
+    build(folder, _opt())
     manifest.update(cache_key=key, functions=manifest["sil"]["functions"], identity=_identity(step))
     write_text_atomic(folder / "manifest.json", json.dumps(manifest, indent=2, sort_keys=True) + "\n")
 
@@ -507,7 +500,7 @@ class SilLibrary:
 
     Args:
         folder: The folder.
-        library: Its compiled shared library (default: compiled here, into ``build-host``).
+        library: Its compiled shared library (default: compiled now, :func:`build`).
     """
 
     def __init__(self, folder, library: Path | None = None):
@@ -515,18 +508,7 @@ class SilLibrary:
         self.manifest = json.loads((self.folder / "manifest.json").read_text())
         m = self.manifest
         if library is None:
-            library = self.folder / "build-host" / "libsil.so"
-            library.parent.mkdir(exist_ok=True)
-            build = {**m, "c_sources": m["sil"]["c_sources"]}
-            with tempfile.TemporaryDirectory() as tmp:
-                objects = compile_objects(self.folder, build, "host", Path(tmp), ("-fPIC", "-O2"))
-                done = subprocess.run(
-                    [*compiler(), "-shared", *map(str, objects), "-o", str(library), "-lm"],
-                    capture_output=True,
-                    text=True,
-                )
-            if done.returncode != 0:
-                raise CodegenError(f"linking the SIL library failed: {done.stderr.strip()[-2000:]}")
+            library, _ = build(self.folder)
         self.library = Path(library)
         self._lib = ctypes.CDLL(str(self.library))
         self._run = getattr(self._lib, m["sil"]["run"])

@@ -31,6 +31,8 @@ NOT_RUN = {
     "--scheduler tcp://HOST": "needs a Dask cluster on other machines",
     "make ": "the Makefile's targets are what CI runs",
     "dask ": "starts a Dask cluster on other machines",
+    "--controller-on qemu": "builds the step for the Cortex-M7 and runs it under QEMU; the same run is tested (with "
+    "the same code, on a small chain) in tests/codegen/test_sil.py",
     "usm report thesis-valve": "its nine runs and the force-gain rule take minutes even when short; each run is tested "
     "in tests/experiments/test_valve.py, the report's writing by the thesis-motion report here",
 }

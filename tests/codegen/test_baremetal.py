@@ -14,9 +14,9 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "codegen" / "example" / "baremet
 
 
 def test_the_qemu_run_equals_the_host_build(embedded_tools, tmp_path):
-    """30 samples of AIDC with the QP at 100 Hz from 9.5 s (the reference steps at 10 s, so
+    """30 samples of ID with the QP at 100 Hz from 9.8 s (the reference steps at 10 s, so
     that thrusts saturate and DAQP runs on the target), every status 0, agreement to 1e-9."""
-    options = "--controller aidc --rate 100 --allocation qp --samples 30 --t-start 9.8 --no-stack"
+    options = "--controller id --rate 100 --allocation qp --samples 30 --t-start 9.8 --no-stack"
     cmd = ["make", "-C", str(EXAMPLE), f"BUILD={tmp_path}", f"PYTHON={sys.executable}", f"STEP_OPTIONS={options}"]
     cmd.append("OPT=-O0")  # a third of -O2's compile time; the check is QEMU against the host, not speed
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
