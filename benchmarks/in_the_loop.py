@@ -80,9 +80,9 @@ def measure() -> dict:
     out["sil_100s"] = {"wall_s": sil_wall, "max_state_difference_to_compiled": float(np.abs(sil.x - long.x).max())}
     if shutil.which("qemu-system-arm") and shutil.which("arm-none-eabi-gcc"):
         _run("id", "compiled", 0.1, "qemu")  # the image's build
-        pil, pil_wall = _run("id", "compiled", 2.0, "qemu")
+        pil, pil_wall = _run("id", "compiled", 10.0, "qemu")
         out["pil"] = {
-            "wall_per_simulated_s": pil_wall / 2.0,
+            "wall_per_simulated_s": pil_wall / 10.0,
             "max_state_difference_to_sil": float(np.abs(pil.x - sil.x[: len(pil.x)]).max()),
         }
     return out

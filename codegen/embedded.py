@@ -110,7 +110,8 @@ def daqp_sources() -> Path:
 
     ``$USM_DYN_DAQP_SRC`` if set; else the cache's copy, made on first use from
     DAQP's source distribution on PyPI (``pip download daqp==<version>
-    --no-binary :all:``), once for every process (a lock)."""
+    --no-binary daqp``: its build's own requirements as wheels, not built from
+    source), once for every process (a lock)."""
     given = os.environ.get("USM_DYN_DAQP_SRC")
     if given:
         path = Path(given)
@@ -126,7 +127,7 @@ def daqp_sources() -> Path:
         if (dest / "src" / "daqp.c").is_file():
             return dest
         with tempfile.TemporaryDirectory(dir=root) as tmp:
-            cmd = [sys.executable, "-m", "pip", "download", f"daqp=={version}", "--no-binary", ":all:"]
+            cmd = [sys.executable, "-m", "pip", "download", f"daqp=={version}", "--no-binary", "daqp"]
             cmd += ["--no-deps", "-q", "-d", tmp]
             done = subprocess.run(cmd, capture_output=True, text=True)
             archives = list(Path(tmp).glob("daqp-*.tar.gz"))

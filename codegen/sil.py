@@ -20,7 +20,8 @@
 :class:`SilLibrary` is the same C compiled for the host and called through
 ctypes: the compiled backend's sampled loop (:func:`cached_sil`, in the
 codegen cache) and the SIL tests. Every file is regenerated from the same
-inputs (``usm sil ...`` or :func:`write_sil`); none is to be edited.
+inputs (``usm codegen --controller C --rate HZ [--allocation qp] --sil --out DIR``, or
+:func:`write_sil` and :func:`build`); none is to be edited.
 """
 
 from __future__ import annotations
@@ -69,7 +70,21 @@ def _c_function(f: ca.Function, name: str) -> tuple[str, str]:
     return source, header
 
 
-def _driver(name: str, sil: SilLayout, plant: ca.Function, plant_sz_w: int) -> tuple[str, str]:
+def work_sizes(step_work: int, plant_sz_w: int, sil: SilLayout) -> dict:
+    """The reals of work of ``<step>_sil_run`` (``run`` + ``delay * run_per_delay``) and of
+    ``<step>_sil_advance`` (``advance``): the one statement of how the driver carves its work
+    (the step's, the plant's, the RK stages, the plant state and rate, the command, the robot's
+    inputs, the delay line, the controller's states, a zero command, the measurement)."""
+    nu = sil.step.loop.plant.n_thrusters + sil.step.loop.plant.n_joints
+    n_state = ControllerStep.size_of(sil.step.state_layout)
+    return {
+        "run": step_work + plant_sz_w + 7 * sil.n_xa + 4 * nu + 2 * n_state,
+        "run_per_delay": nu,
+        "advance": plant_sz_w + 5 * sil.n_xa,
+    }
+
+
+def _driver(name: str, sil: SilLayout, plant: ca.Function, plant_sz_w: int, work: dict) -> tuple[str, str]:
     step = sil.step
     P = name.upper()
     m, n = step.loop.plant.n_thrusters, step.loop.plant.n_joints
@@ -83,8 +98,7 @@ def _driver(name: str, sil: SilLayout, plant: ca.Function, plant_sz_w: int) -> t
 #define {P}_SIL_NXA {nxa} /* x, then the lagged actuators' states */
 #define {P}_SIL_N_PLANT_PARAMS {ControllerStep.size_of(sil.plant_layout)}
 /* Reals of work a run needs beyond its outputs (delay: samples of delay). */
-#define {P}_SIL_WORK(delay) \\
-    ({P}_WORK + {plant_sz_w} + 7 * {nxa} + ((delay) + 4) * {m + n} + 2 * {P}_N_STATE)
+#define {P}_SIL_WORK(delay) ({work["run"]} + (delay) * {work["run_per_delay"]})
 #define {P}_SIL_PLANT_NONFINITE {SIL_STATUS["PLANT_NONFINITE"][0]}
 
 /* The sampled closed loop of software in the loop (usm_dyn.codegen.sil): n_samples samples of the step
@@ -107,7 +121,7 @@ int {name}_sil_run(long n_samples, int steps_per_sample, int delay, long stride,
  * steps_per_sample steps of h [s]; u (m + n): what the robot receives at the period's start.
  * work: {P}_SIL_ADVANCE_WORK reals. Returns 0, or {P}_SIL_PLANT_NONFINITE. (Processor in the loop:
  * the host's side of the run, between the samples the controller on the target takes.) */
-#define {P}_SIL_ADVANCE_WORK ({plant_sz_w} + 5 * {nxa})
+#define {P}_SIL_ADVANCE_WORK {work["advance"]}
 int {name}_sil_advance(double *xa, const double *u_cmd, int steps_per_sample, double h, const double *plant_params,
     double *u, double *work);
 
@@ -408,8 +422,11 @@ def write_sil(step: ControllerStep, out_dir, measure: bool = False) -> dict:
     signals = signals_function(sil, name + "_signals")
     source, header = _c_function([plant, signals], name + "_plant")
     plant_sz_w = c_work_size(source, plant.name())
-    sil_h, sil_c = _driver(name, sil, plant, plant_sz_w)
-    command = manifest["command"].replace("usm codegen", "usm sil", 1)
+    work = work_sizes(manifest["sizes"]["work"], plant_sz_w, sil)
+    sil_h, sil_c = _driver(name, sil, plant, plant_sz_w, work)
+    # the actuators are the simulated robot's too (the step reads their limits only with the QP)
+    actuators = "" if step.qp else f" --actuators {step.loop.actuators.name}"
+    command = manifest["command"].replace(" --out", f"{actuators} --sil --out", 1)
     files = {
         name + "_plant.c": _banner(name + "_plant.c", command) + source,
         name + "_plant.h": _banner(name + "_plant.h", command) + header,
@@ -429,6 +446,7 @@ def write_sil(step: ControllerStep, out_dir, measure: bool = False) -> dict:
         "n_xa": sil.n_xa,
         "plant_layout": [e.__dict__ for e in sil.plant_layout],
         "plant_sz_w": plant_sz_w,
+        "work": work,
         "status": {k: v for k, (v, _) in SIL_STATUS.items()},
         "functions": [signature(plant, plant_sz_w), signature(signals, c_work_size(source, signals.name()))],
     }
@@ -520,7 +538,7 @@ class SilLibrary:
         self._advance.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_double] + [
             ctypes.c_void_p
         ] * 3
-        self._advance_work = np.zeros(m["sil"]["plant_sz_w"] + 5 * m["sil"]["n_xa"])
+        self._advance_work = np.zeros(m["sil"]["work"]["advance"])
 
     def advance(self, xa: np.ndarray, u_cmd: np.ndarray, steps: int, h: float, plant_params: np.ndarray):
         """One period of the plant in C (``<step>_sil_advance``): ``(status, u)``, ``xa`` (float64,
@@ -541,9 +559,9 @@ class SilLibrary:
         return {**s, "n_x": self.manifest["sil"]["n_x"], "n_xa": self.manifest["sil"]["n_xa"]}
 
     def work_size(self, delay: int) -> int:
-        s = self.sizes
-        nu = s["n_u_T"] + s["n_u_J"]
-        return s["work"] + self.manifest["sil"]["plant_sz_w"] + 7 * s["n_xa"] + (delay + 4) * nu + 2 * s["n_state"]
+        """The reals of work of a run with ``delay`` samples of delay (:func:`work_sizes`)."""
+        w = self.manifest["sil"]["work"]
+        return w["run"] + delay * w["run_per_delay"]
 
     def run(
         self,

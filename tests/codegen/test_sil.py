@@ -109,3 +109,19 @@ def test_the_processor_in_the_loop_run_equals_the_sil_run(embedded_tools, loop, 
     assert relative(pil.x, sil.x) < 1e-9
     for name in ("u_T_cmd", "u_J_cmd", "u_T", "s", "tau_c"):
         assert relative(pil.signals[name], sil.signals[name]) < 1e-9, name
+
+
+def test_the_command_line_refuses_what_software_in_the_loop_does_not_simulate(tmp_path, capsys):
+    from usm_dyn.cli import main
+
+    base = ["codegen", "--controller", "id", "--rate", "100", "--sil", "--out", str(tmp_path / "sil")]
+    assert main([*base, "--outer", "ic"]) == 2
+    assert main([*base, "--precision", "float"]) == 2
+    assert capsys.readouterr().err.count("--sil: software in the loop simulates thesis-motion in double") == 2
+    assert main(["codegen", "--variant", "thesis", "--sil", "--out", str(tmp_path / "x")]) == 2
+    assert "--sil belongs to an embedded controller step" in capsys.readouterr().err
+    # a run that needs a rate says so before anything is built
+    args = ["simulate", "thesis-motion", "--controller", "id", "--controller-on", "sil", "--t-final", "0.1"]
+    assert main(args) == 2
+    assert "--controller-on sil: a controller step runs at a rate" in capsys.readouterr().err
+    assert not (tmp_path / "sil").exists()

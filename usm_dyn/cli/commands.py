@@ -248,7 +248,7 @@ def codegen(args) -> int:
     if args.controller is not None:
         return _codegen_step(args)
     group = args.group or "model"
-    for flag in ("outer", "rate", "allocation", "actuators", "precision"):
+    for flag in ("outer", "rate", "allocation", "actuators", "precision", "sil"):
         if getattr(args, flag) is not None:
             raise UsmError(f"--{flag} belongs to an embedded controller step: give --controller too")
     if group != "all" and group not in GROUPS:
@@ -271,11 +271,20 @@ def _codegen_step(args) -> int:
         raise UsmError("--group and --controller exclude each other: a controller step is a folder of its own")
     if args.rate is None:
         raise UsmError("--rate: an embedded controller step needs its sample rate [Hz], e.g. --rate 100")
+    if args.sil and (args.outer is not None or (args.precision or "double") != "double"):
+        raise UsmError("--sil: software in the loop simulates thesis-motion in double: no --outer, no --precision")
     allocation = args.allocation or "pinv"
     step, _ = controller_step(
         args.controller, args.outer, rate=args.rate, allocation=allocation, actuators=args.actuators
     )
-    manifest = write_controller(step, args.out, args.precision or "double")
+    if args.sil:
+        from usm_dyn.codegen.sil import build, write_sil
+
+        manifest = write_sil(step, args.out, measure=True)
+        library, program = build(args.out)
+        manifest["files"].update({library.name: None, program.name: None})
+    else:
+        manifest = write_controller(step, args.out, args.precision or "double")
     for rel in sorted(manifest["files"]):
         print(f"wrote {args.out / rel}")
     sizes, stack = manifest["sizes"], ", ".join(f"{b} B on {t}" for t, b in manifest["stack_bytes"].items())

@@ -417,6 +417,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--actuators", default=None, metavar="NAME", help="actuator set whose limits the QP reads (default t200)"
     )
     step.add_argument("--precision", choices=PRECISIONS, default=None, help="default: double")
+    step.add_argument(
+        "--sil",
+        action="store_true",
+        default=None,
+        help="software in the loop: add the simulated robot (spec §9 actuators), the sampled loop's driver and "
+        "the SIL program, and build them (DIR/sil INPUT.bin OUT.csv; thesis-motion's controllers, double)",
+    )
     cg.add_argument("--out", type=_path, required=True, metavar="DIR", help="output folder")
     cg.set_defaults(func=commands.codegen)
 
