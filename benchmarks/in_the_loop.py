@@ -1,20 +1,22 @@
 """``python -m benchmarks.in_the_loop [--out benchmarks/in_the_loop.md]``: the realistic loop at the speed of C.
 
-Measured in one run, on thesis-motion with the ``t200`` actuators of spec §9, the QP
-and sampled control at 100 Hz with one sample of delay (the plant at RK23's fixed
-1 ms step, :attr:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop.sampled_fixed_step`):
+Measured in one run, on thesis-motion with AIDC and its ``realistic`` gains
+(spec §11, :mod:`usm_dyn.controllers.gain_sets`), the ``t200`` actuators of
+spec §9, the QP and sampled control at 100 Hz with one sample of delay (the
+plant at RK23's fixed 1 ms step,
+:attr:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop.sampled_fixed_step`):
 
 - the Python sampled loop (numpy backend) against the compiled sampled loop
-  (``--backend compiled``: the whole run in C, :mod:`usm_dyn.codegen.sil`) on the
-  same run, ID for :data:`T_RATIO` s (the thesis's gains, which ID's hold and
-  AIDC's do not at this rate: spec §11), and their largest difference;
-- the compiled sampled loop over 100 s with ID, in C (the run's own wall time)
-  and from Python (the whole call, recording included), the floor and what a
-  user waits for;
-- AIDC's 100 s run: how far it gets (it diverges with the thesis's gains, spec
-  §11) and how long that takes;
+  (``--backend compiled``: the whole run in C, :mod:`usm_dyn.codegen.sil`) on
+  the same :data:`T_RATIO` s, their largest difference, and the ratio per
+  simulated second (a fixed step and a fixed rate cost the same in every
+  second: the 100 s Python run, about 50 min, is not made);
+- the compiled sampled loop over 100 s, in C (the run's own wall time) and
+  from Python (the whole call, recording included): the floor and what a user
+  waits for;
 - the SIL program (a C program of its own, file in, CSV out) over 100 s, and
-  processor in the loop (QEMU's Cortex-M7) per simulated second.
+  processor in the loop (QEMU's Cortex-M7) over 15 s, per simulated second,
+  against the SIL run.
 """
 
 from __future__ import annotations
@@ -29,21 +31,23 @@ from pathlib import Path
 
 import numpy as np
 
-from usm_dyn.errors import DivergedError
 from usm_dyn.storage import write_text_atomic
 
 OUT = Path(__file__).resolve().parent / "in_the_loop.md"
-#: The Python loop's horizon for the ratio [s] (it takes about 30 s of wall per simulated second).
-T_RATIO = 5.0
+#: The Python loop's horizon for the ratio [s]: past the step at 10 s, so that the runs compared move.
+T_RATIO = 12.0
+#: The long runs [s], and processor in the loop's [s] (past the step too).
+T_LONG, T_PIL = 100.0, 15.0
+CONTROLLER = "aidc"
 
 
-def _run(controller: str, backend: str, t_final: float, controller_on: str = "host"):
+def _run(backend: str, t_final: float, controller_on: str = "host"):
     from usm_dyn.controllers.loop.actuation import Actuation
     from usm_dyn.experiments.thesis_motion import thesis_motion
 
     start = time.perf_counter()
     result = thesis_motion(
-        controller,
+        CONTROLLER,
         t_final=t_final,
         backend=backend,
         actuation=Actuation("t200", "qp", 100.0, 1),
@@ -55,76 +59,78 @@ def _run(controller: str, backend: str, t_final: float, controller_on: str = "ho
     return result, time.perf_counter() - start
 
 
+def _difference(a, b) -> float:
+    n = min(len(a.x), len(b.x))
+    return float(np.abs(a.x[:n] - b.x[:n]).max())
+
+
 def measure() -> dict:
-    out = {}
-    for controller in ("id", "aidc"):  # the builds, outside the timings
-        _run(controller, "compiled", 0.1)
-    python, python_wall = _run("id", "numpy", T_RATIO)
-    compiled, compiled_wall = _run("id", "compiled", T_RATIO)
-    out["ratio"] = {
-        "python_wall_s": python_wall,
-        "compiled_wall_s": compiled_wall,
-        "compiled_in_c_s": compiled.meta["wall_time_s"],
-        "max_state_difference": float(np.abs(python.x - compiled.x).max()),
+    embedded = bool(shutil.which("qemu-system-arm") and shutil.which("arm-none-eabi-gcc"))
+    for where in ("host", "sil") + (("qemu",) if embedded else ()):  # the builds, outside the timings
+        _run("compiled", 0.1, where)
+    python, python_wall = _run("numpy", T_RATIO)
+    compiled, compiled_wall = _run("compiled", T_RATIO)
+    long, long_wall = _run("compiled", T_LONG)
+    out = {
+        "gain_set": long.meta["gain_set"],
+        "ratio": {
+            "python_wall_s": python_wall,
+            "compiled_wall_s": compiled_wall,
+            "compiled_in_c_s": compiled.meta["wall_time_s"],
+            "max_state_difference": _difference(python, compiled),
+        },
+        "long": {"wall_s": long_wall, "in_c_s": long.meta["wall_time_s"]},
     }
-    long, long_wall = _run("id", "compiled", 100.0)
-    out["id_100s"] = {"wall_s": long_wall, "in_c_s": long.meta["wall_time_s"]}
-    start = time.perf_counter()
-    try:
-        _run("aidc", "compiled", 100.0)
-        out["aidc_100s"] = {"diverged_at_s": None, "wall_s": time.perf_counter() - start}
-    except DivergedError as exc:
-        out["aidc_100s"] = {"diverged_at_s": exc.t, "wall_s": time.perf_counter() - start}
-    _run("id", "compiled", 0.1, "sil")
-    sil, sil_wall = _run("id", "compiled", 100.0, "sil")
-    out["sil_100s"] = {"wall_s": sil_wall, "max_state_difference_to_compiled": float(np.abs(sil.x - long.x).max())}
-    if shutil.which("qemu-system-arm") and shutil.which("arm-none-eabi-gcc"):
-        _run("id", "compiled", 0.1, "qemu")  # the image's build
-        pil, pil_wall = _run("id", "compiled", 10.0, "qemu")
-        out["pil"] = {
-            "wall_per_simulated_s": pil_wall / 10.0,
-            "max_state_difference_to_sil": float(np.abs(pil.x - sil.x[: len(pil.x)]).max()),
-        }
+    sil, sil_wall = _run("compiled", T_LONG, "sil")
+    out["sil"] = {"wall_s": sil_wall, "max_state_difference_to_compiled": _difference(sil, long)}
+    if embedded:
+        pil, pil_wall = _run("compiled", T_PIL, "qemu")
+        out["pil"] = {"wall_per_simulated_s": pil_wall / T_PIL, "max_state_difference_to_sil": _difference(pil, sil)}
     return out
 
 
 def report(m: dict) -> str:
-    r = m["ratio"]
+    r, long = m["ratio"], m["long"]
+    per_s_python = r["python_wall_s"] / T_RATIO
     lines = [
         "# The realistic loop at the speed of C",
         "",
         f"Measured {datetime.date.today().isoformat()} on {platform.processor() or platform.machine()}, "
         f"Python {sys.version.split()[0]}, by `python -m benchmarks.in_the_loop` (all in one run).",
-        "thesis-motion, `t200` actuators, `qp`, 100 Hz with one sample of delay, the plant at RK23's fixed 1 ms step.",
+        f"thesis-motion with {CONTROLLER} and its `{m['gain_set']}` gains, `t200` actuators, `qp`, 100 Hz with one "
+        "sample of delay, the plant at RK23's fixed 1 ms step.",
         "",
-        "| run | wall [s] | in C [s] |",
-        "|---|---:|---:|",
-        f"| ID, {T_RATIO:g} s, Python sampled loop (numpy) | {r['python_wall_s']:.1f} | |",
-        f"| ID, {T_RATIO:g} s, compiled sampled loop | {r['compiled_wall_s']:.3f} | {r['compiled_in_c_s']:.3f} |",
-        f"| ID, 100 s, compiled sampled loop | {m['id_100s']['wall_s']:.2f} | {m['id_100s']['in_c_s']:.2f} |",
-        f"| ID, 100 s, SIL program (C, file in, CSV out) | {m['sil_100s']['wall_s']:.2f} | |",
+        "| run | wall [s] | in C [s] | wall per simulated s [s] |",
+        "|---|---:|---:|---:|",
+        f"| {T_RATIO:g} s, Python sampled loop (numpy) | {r['python_wall_s']:.1f} | | {per_s_python:.2f} |",
+        f"| {T_RATIO:g} s, compiled sampled loop | {r['compiled_wall_s']:.3f} | {r['compiled_in_c_s']:.3f} | "
+        f"{r['compiled_wall_s'] / T_RATIO:.4f} |",
+        f"| {T_LONG:g} s, compiled sampled loop | {long['wall_s']:.2f} | {long['in_c_s']:.2f} | "
+        f"{long['wall_s'] / T_LONG:.4f} |",
+        f"| {T_LONG:g} s, SIL program (C, file in, CSV out) | {m['sil']['wall_s']:.2f} | | "
+        f"{m['sil']['wall_s'] / T_LONG:.4f} |",
+    ]
+    if "pil" in m:
+        p = m["pil"]
+        lines.append(
+            f"| {T_PIL:g} s, processor in the loop (QEMU's Cortex-M7, the serial port) | "
+            f"{p['wall_per_simulated_s'] * T_PIL:.1f} | | {p['wall_per_simulated_s']:.2f} |"
+        )
+    lines += [
         "",
         f"- Compiled against Python on the same {T_RATIO:g} s: **{r['python_wall_s'] / r['compiled_wall_s']:.0f}x** "
         f"faster from Python, {r['python_wall_s'] / r['compiled_in_c_s']:.0f}x in C; largest state difference "
         f"{r['max_state_difference']:.1e}.",
-        f"- The SIL program's 100 s against the compiled loop's: largest state difference "
-        f"{m['sil_100s']['max_state_difference_to_compiled']:.1e} (the same C).",
+        f"- The {T_LONG:g} s run against the Python loop per simulated second: "
+        f"**{per_s_python / (long['wall_s'] / T_LONG):.0f}x** from Python "
+        f"({long['wall_s']:.2f} s of wall), {per_s_python / (long['in_c_s'] / T_LONG):.0f}x in C.",
+        f"- The SIL program's {T_LONG:g} s against the compiled loop's: largest state difference "
+        f"{m['sil']['max_state_difference_to_compiled']:.1e} (the same C).",
     ]
-    a = m["aidc_100s"]
-    if a["diverged_at_s"] is not None:
-        lines.append(
-            f"- AIDC with the thesis's gains diverges at t = {a['diverged_at_s']:.2f} s on this run "
-            f"(spec §11: gains for an embedded rate are the next issue's); the compiled loop says so in "
-            f"{a['wall_s']:.2f} s of wall."
-        )
-    else:
-        lines.append(f"- AIDC's 100 s: {a['wall_s']:.2f} s of wall.")
     if "pil" in m:
-        p = m["pil"]
         lines.append(
-            f"- Processor in the loop (QEMU's Cortex-M7, the serial port, the plant on the host): "
-            f"{p['wall_per_simulated_s']:.2f} s of wall per simulated second; largest state difference to "
-            f"the SIL run {p['max_state_difference_to_sil']:.1e}."
+            f"- Processor in the loop against the SIL run over its {T_PIL:g} s: largest state difference "
+            f"{m['pil']['max_state_difference_to_sil']:.1e}."
         )
     return "\n".join(lines) + "\n"
 

@@ -24,7 +24,9 @@ from typing import ClassVar
 
 import numpy as np
 
+from usm_dyn.controllers.gain_sets import GAIN_SETS
 from usm_dyn.controllers.loop.tracking import TrackingErrors
+from usm_dyn.errors import ParameterError
 from usm_dyn.ops import NUMPY, Ops
 from usm_dyn.plant.model import UsmModel
 
@@ -121,6 +123,36 @@ class Controller(ABC):
     def with_thesis_gains(cls, usm: UsmModel) -> "Controller":
         """The controller with the gains of thesis (4.90)-(4.92) / spec §5 for ``usm``."""
         raise NotImplementedError(f"{cls.__name__} has no thesis gains")
+
+    def state_box(self, p: dict):
+        """``(lower, upper)`` the law's states must stay within (a projection's box, from the
+        law's parameters ``p``, numpy or casadi), or None: a sampled update is clipped to it
+        (spec §11: the box is never left in discrete time, not even by a boundary layer)."""
+        return None
+
+    @classmethod
+    def realistic_gains(cls, usm: UsmModel, timing):
+        """The ``realistic`` gains for ``usm`` and a :class:`~usm_dyn.controllers.gain_sets.LoopTiming`
+        (spec §11's rule, :mod:`usm_dyn.controllers.gain_sets`)."""
+        raise ParameterError(
+            f"--gains realistic: {cls.name} has no realistic set yet (spec §11's rule is derived for id, "
+            "aidc and aidc-full); give its gains with --gain or a file"
+        )
+
+    @classmethod
+    def has_realistic_gains(cls) -> bool:
+        """Whether the class derives a ``realistic`` set (:meth:`realistic_gains`)."""
+        return cls.realistic_gains.__func__ is not Controller.realistic_gains.__func__
+
+    @classmethod
+    def gain_set(cls, name: str, usm: UsmModel, timing):
+        """The gains of the set ``name`` for ``usm`` and ``timing``
+        (:data:`~usm_dyn.controllers.gain_sets.GAIN_SETS`: ``thesis`` or ``realistic``)."""
+        if name == "thesis":
+            return cls.with_thesis_gains(usm).gains
+        if name == "realistic":
+            return cls.realistic_gains(usm, timing)
+        raise ParameterError(f"--gains: expected one of {list(GAIN_SETS)} or a .toml file, got {name!r}")
 
     @property
     def n_states(self) -> int:

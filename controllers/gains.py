@@ -26,14 +26,16 @@ def as_matrix(name: str, value, size: int | None = None) -> np.ndarray:
     return arr
 
 
-def positive_definite(name: str, value, size: int | None = None) -> np.ndarray:
-    """A symmetric positive definite gain matrix, or a ParameterError saying why not."""
+def positive_definite(name: str, value, size: int | None = None, semidefinite: bool = False) -> np.ndarray:
+    """A symmetric positive definite (or, with ``semidefinite``, semidefinite) gain matrix,
+    or a ParameterError saying why not."""
     arr = as_matrix(name, value, size)
     if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12):
         raise ParameterError(f"{name}: expected a symmetric matrix")
     eig = np.linalg.eigvalsh(arr)
-    if eig.min() <= 0:
-        raise ParameterError(f"{name}: expected a positive definite matrix, got smallest eigenvalue {eig.min():.6g}")
+    if eig.min() < 0 or (eig.min() == 0 and not semidefinite):
+        kind = "semidefinite" if semidefinite else "definite"
+        raise ParameterError(f"{name}: expected a positive {kind} matrix, got smallest eigenvalue {eig.min():.6g}")
     return arr
 
 

@@ -9,6 +9,7 @@ import pinocchio as pin
 import pytest
 
 import usm_dyn
+from usm_dyn import cli
 from usm_dyn.plant import state
 
 
@@ -138,3 +139,16 @@ def embedded_tools():
         if done.returncode != 0 or not present():
             pytest.skip(f"make embedded-tools could not install the tools: {done.stderr.strip()[-300:]}")
     return True
+
+
+def one_error_line(capsys, argv, expected: str) -> str:
+    """Run the CLI, which must fail with exit status 2 and one ``error:`` line containing ``expected``."""
+    try:
+        code = cli.main(argv)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    err = capsys.readouterr().err.strip()
+    assert code == 2, (argv, code, err)
+    assert err.startswith("error: ") and "\n" not in err, err
+    assert expected in err, err
+    return err

@@ -35,6 +35,11 @@ class Ops:
     solve = staticmethod(np.linalg.solve)
 
     @staticmethod
+    def largest(a):
+        """The largest entry of a vector (0 of an empty one: none is set)."""
+        return np.max(a, initial=0)
+
+    @staticmethod
     def where(condition, a, b):
         return np.where(condition, a, b)
 

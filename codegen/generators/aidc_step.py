@@ -1,7 +1,7 @@
 """One AIDC controller step as a casadi Function, for embedded use.
 
-``(x, x_d, zeta_d_dot, theta_hat, current, K_D, K_P, Lambda, K_theta_inv, theta_lower, theta_upper,
-theta_width)
+``(x, x_d, zeta_d_dot, theta_hat, current, K_D, K_P, Lambda, k_s, K_theta_inv, theta_lower,
+theta_upper, theta_width)
 -> (tau_c, u_T, u_J, theta_hat_dot, s, zeta_r)``
 
 It evaluates the Python controller's own law, :meth:`usm_dyn.controllers.motion.aidc.AIDC.law`
@@ -33,7 +33,8 @@ def aidc_step_function(usm: UsmModel, sym: SymbolicUsm, name: str) -> ca.Functio
 
     Inputs: ``x``, ``x_d`` (desired state, with ``zeta_d``), ``zeta_d_dot``,
     ``theta_hat`` (4), ``current`` (3, the water velocity the controller's
-    model assumes), gains ``K_D``, ``K_P``, ``Lambda`` (nv, nv) and
+    model assumes), gains ``K_D``, ``K_P``, ``Lambda`` (nv, nv), ``k_s`` [1/s] (spec §11's
+    inertia-scaled derivative gain, 0 in the thesis's set) and
     ``K_theta_inv`` (4, 4), and the projection box ``theta_lower``,
     ``theta_upper`` (4; +-inf for none) and its boundary layer ``theta_width`` (4).
     Outputs: ``tau_c`` (nv), ``u_T`` (m), ``u_J`` (n),

@@ -51,6 +51,7 @@ from usm_dyn.controllers.loop.kinematics import ik_law, ik_rate, task_jacobian_e
 from usm_dyn.controllers.loop.wiring import SENSOR_STATES, LoopLayout, loop_rates, recorded_extras
 from usm_dyn.errors import CodegenError
 from usm_dyn.ops import euler_xyz
+from usm_dyn.plant.actuators import any_limit_reached
 from usm_dyn.plant.contact import Contact, EndEffectorMotion
 from usm_dyn.plant.sensor import ForceTorqueSensor
 
@@ -95,6 +96,11 @@ class SymbolicTerms:
     def allocate(self, B, tau):
         u_T, u_J, tau_c = allocate_full_rank(B, tau, CASADI)
         return u_T, u_J, tau_c, None
+
+    def windup_hold(self, u_T, u_J):
+        """Whether a command is at a limit, for inputs that hold the limits (a controller step's); else 0."""
+        i = self.inputs
+        return any_limit_reached(u_T, u_J, i, CASADI) if "thrust_max" in i else ca.SX(0)
 
     def actuate(self, state, u_T_cmd, u_J_cmd):
         return u_T_cmd, u_J_cmd, CASADI.empty()

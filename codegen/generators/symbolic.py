@@ -54,6 +54,10 @@ class CasadiOps(Ops):
     sum_stations = staticmethod(ca.sum1)
 
     @staticmethod
+    def largest(a):
+        return ca.mmax(a) if a.numel() else ca.SX(0)
+
+    @staticmethod
     def solve(A, b):
         return ca.solve(A, b)
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from usm_dyn.controllers.gain_sets import LoopTiming
 from usm_dyn.controllers.loop.allocation import ThrustAllocation
 from usm_dyn.plant.actuators import Actuators
 
@@ -41,6 +42,10 @@ class Actuation:
     allocation: str = "pinv"
     control_rate: float | None = None
     delay_samples: int = 0
+
+    def timing(self, plant) -> LoopTiming:
+        """What the loop's gains must survive on ``plant`` (:class:`~usm_dyn.controllers.gain_sets.LoopTiming`)."""
+        return LoopTiming.of(Actuators.of(plant, self.actuators), self.control_rate, self.delay_samples)
 
     def loop_options(self, plant) -> dict:
         """The :class:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop` arguments for ``plant``."""

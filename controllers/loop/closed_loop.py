@@ -57,7 +57,7 @@ from usm_dyn.errors import (
     require_finite,
 )
 from usm_dyn.ops import NUMPY
-from usm_dyn.plant.actuators import Actuators
+from usm_dyn.plant.actuators import Actuators, any_limit_reached
 from usm_dyn.plant.contact import Contact, EndEffectorMotion
 from usm_dyn.plant.model import QUATERNION_GAIN, UsmModel
 from usm_dyn.plant.parameters import positive_number
@@ -811,6 +811,10 @@ class _NumpyTerms:
     def allocate(self, B, tau):
         alloc = self.loop.allocation.allocate(B, tau, self.loop.actuators)
         return alloc.u_T, alloc.u_J, alloc.tau_c, alloc
+
+    def windup_hold(self, u_T, u_J):
+        act = self.loop.actuators
+        return bool(any_limit_reached(u_T, u_J, act.parameters())) if act.limited else False
 
     def actuate(self, state, u_T_cmd, u_J_cmd):
         actuators = self.loop.actuators

@@ -10,7 +10,12 @@ chosen (spec §6, ``docs/thesis-valve.md``).
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+
 import numpy as np
+
+from usm_dyn.errors import ParameterError
 
 
 def closed_loop_jacobian(loop, t: float, z: np.ndarray, rel_step: float = 1e-7, run=None) -> np.ndarray:
@@ -42,3 +47,142 @@ def eigenvalues_at_rest(loop, x0: np.ndarray, t: float) -> np.ndarray:
     run.begin_segment(t, z)
     ev = np.linalg.eigvals(closed_loop_jacobian(loop, t, z, run=run))
     return ev[np.argsort(-ev.real)]
+
+
+# ------------------------------------------------------------------ the sampled loop (spec §11)
+@dataclass(frozen=True, eq=False)
+class SampledSpectrum:
+    """The eigenvalues of a sampled closed loop's period map, linearised at an equilibrium.
+
+    Attributes:
+        eigenvalues: Every eigenvalue, largest modulus first (complex).
+        marginal: How many lie at 1 (within ``tol``): the loop's integrators,
+            which no gain moves (an adaptation's estimates at rest, the
+            redundancy's self-motion, the quaternion's norm).
+        radius: The largest modulus of the others [-]: the loop is stable at
+            this point when it is below 1, with the margin ``1 - radius``.
+        rate: The sample rate [Hz].
+        delay_samples: Samples of delay of the command.
+    """
+
+    eigenvalues: np.ndarray
+    marginal: int
+    radius: float
+    rate: float
+    delay_samples: int
+
+    @property
+    def margin(self) -> float:
+        """``1 - radius`` [-]: how far inside the unit circle the slowest decaying mode lies."""
+        return 1.0 - self.radius
+
+    @property
+    def continuous_rates(self) -> np.ndarray:
+        """``log(mu) rate`` [1/s] of each eigenvalue ``mu`` (the continuous-time mode it
+        samples; a negative real part decays)."""
+        with np.errstate(divide="ignore"):
+            return np.log(self.eigenvalues.astype(complex)) * self.rate
+
+
+def period_map(loop, t: float, w: np.ndarray, steps: int, input_gain: float = 1.0, u_eq=None) -> np.ndarray:
+    """One sample period of ``loop`` with sampled control, from the sample at ``t`` [s].
+
+    ``w = [z, c_1, ..., c_d]``: the loop's state and the ``d = delay_samples``
+    commands ``(u_T, u_J)`` still in the delay line, oldest first. At the sample
+    the controller reads ``z`` (:meth:`ClosedLoop.controller_update`), the robot
+    receives ``c_1`` (its own command when ``d = 0``) for the whole period, the
+    controller's states advance with the rates held from the sample, and the
+    plant, its actuators and its sensor move continuously, here by ``steps``
+    classic Runge-Kutta steps: the map a run with sampled control makes
+    (:class:`~usm_dyn.controllers.loop.closed_loop.LoopRun`), up to the integrator's error.
+
+    ``input_gain`` scales what the robot receives about the command ``u_eq``
+    (``u_eq + input_gain (c_1 - u_eq)``): the loop broken at the plant's input,
+    as a gain margin is measured.
+    """
+    period = 1.0 / loop.control_rate
+    nz, d = loop.layout.size, loop.delay_samples
+    nu = loop.plant.n_thrusters + loop.plant.n_joints
+    z, line = w[:nz], w[nz:].reshape(d, nu)
+    sample, _, _ = loop.controller_update(t, z)
+    own = np.concatenate([np.asarray(c, dtype=float) for c in sample.command])
+    applied = line[0] if d else own
+    if input_gain != 1.0:
+        applied = u_eq + input_gain * (applied - u_eq)
+    m = loop.plant.n_thrusters
+    hold = dataclasses.replace(sample, command=(applied[:m], applied[m:]))
+    h = period / steps
+
+    def f(s, y):
+        return loop.evaluate(s, y, hold)[0]
+
+    for k in range(steps):
+        s = t + k * h
+        k1 = f(s, z)
+        k2 = f(s + h / 2, z + h / 2 * k1)
+        k3 = f(s + h / 2, z + h / 2 * k2)
+        k4 = f(s + h, z + h * k3)
+        z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return np.concatenate([z, line[1:].ravel(), own if d else np.zeros(0)])
+
+
+def sampled_spectrum(
+    loop,
+    x0: np.ndarray,
+    t: float,
+    input_gain: float = 1.0,
+    steps: int | None = None,
+    rel_step: float = 1e-6,
+    tol: float = 1e-6,
+) -> SampledSpectrum:
+    """The eigenvalues of ``loop``'s period map (:func:`period_map`) linearised at the
+    equilibrium its initial state for the plant state ``x0`` (at rest) makes, at time
+    ``t`` [s] (the reference there must equal the end-effector's pose in ``x0``).
+
+    The Jacobian is by central differences; at the point the commands in the
+    delay line are the controller's own (the equilibrium's). The allocation and
+    the limits are linearised where they are (``qp`` is ``pinv`` within the
+    limits, spec §9). The thrusters' dead band is taken out: at rest the
+    commands lie inside it, where it opens the loop (no gain at all, so every
+    direction the thrusters hold would count as an integrator); outside it
+    the command passes with gain 1, which is what the gains must survive. What
+    the band does at rest (the robot drifts until the command leaves it) no
+    gain set changes.
+
+    Args:
+        loop: A closed loop with sampled control.
+        x0: The plant state at rest.
+        t: The time of the sample [s].
+        input_gain: The factor on the commands about the equilibrium's
+            (:func:`period_map`): 2 asks whether the loop has a gain margin of 2 (6 dB).
+        steps: Runge-Kutta steps per period (default: of at most 1 ms).
+        rel_step: The differences' step relative to ``max(1, |w_j|)``.
+        tol: The distance from 1 within which an eigenvalue counts as an integrator.
+    """
+    if loop.control_rate is None:
+        raise ParameterError("sampled_spectrum: the loop needs a control_rate [Hz] (sampled control)")
+    period = 1.0 / loop.control_rate
+    steps = steps or max(1, int(np.ceil(period / 1e-3 - 1e-9)))
+    act = loop.actuators
+    if np.any(act.dead_band > 0):
+        spec = dataclasses.replace(act.spec, dead_band=0.0)
+        loop = dataclasses.replace(loop, actuators=type(act)(spec, act.n_thrusters, act.n_joints))
+    z = loop.initial_state(x0)
+    sample, _, _ = loop.controller_update(t, z)
+    own = np.concatenate([np.asarray(c, dtype=float) for c in sample.command])
+    w = np.concatenate([z, np.tile(own, loop.delay_samples)])
+    J = np.empty((w.size, w.size))
+    for j in range(w.size):
+        h = rel_step * max(1.0, abs(w[j]))
+        wp, wm = w.copy(), w.copy()
+        wp[j] += h
+        wm[j] -= h
+        J[:, j] = (
+            period_map(loop, t, wp, steps, input_gain, own) - period_map(loop, t, wm, steps, input_gain, own)
+        ) / (2 * h)
+    ev = np.linalg.eigvals(J)
+    ev = ev[np.argsort(-np.abs(ev))]
+    at_one = np.abs(ev - 1.0) < tol
+    rest = np.abs(ev[~at_one])
+    radius = float(rest.max()) if rest.size else 0.0
+    return SampledSpectrum(ev, int(at_one.sum()), radius, loop.control_rate, loop.delay_samples)

@@ -161,9 +161,10 @@ class ControllerStep:
         """Every number the step reads, by name: the controller's model
         (``theta_model`` (4), ``current_model`` [m/s] (3), ``pi_model``), the
         wiring's constants (``gamma``, ``A_f``, ``B_f``, ``w_inv``, ``mu``, the
-        outer loop's ``outer_<name>``), the law's parameters and, with the QP,
-        the limits ``thrust_min``, ``thrust_max`` [N] (m), ``torque_max``
-        [N m] (n) and the slack weight ``q_s``."""
+        outer loop's ``outer_<name>``), the law's parameters, with limited
+        actuators their limits ``thrust_min``, ``thrust_max`` [N] (m),
+        ``torque_max`` [N m] (n) (the QP's bounds, and what stops the law's
+        states at a limit, spec §11) and with the QP the slack weight ``q_s``."""
         loop = self.loop
         model = loop.controller.usm
         contact = {} if loop.contact is None else {**loop.contact.parameters(), "tau_s": None}
@@ -174,14 +175,11 @@ class ControllerStep:
             **{k: v for k, v in loop.constants.items() if k not in contact},
             **loop.controller.parameters,
         }
+        act = loop.actuators
+        if act.limited:  # the QP's bounds, and what stops the law's states at a limit (spec §11)
+            out.update(thrust_min=act.thrust_min, thrust_max=act.thrust_max, torque_max=act.torque_max)
         if self.qp:
-            act = loop.actuators
-            out.update(
-                thrust_min=act.thrust_min,
-                thrust_max=act.thrust_max,
-                torque_max=act.torque_max,
-                q_s=np.array(loop.allocation.slack_weight),
-            )
+            out["q_s"] = np.array(loop.allocation.slack_weight)
         return out
 
     @cached_property

@@ -145,6 +145,10 @@ class LoopTerms(Protocol):
     def allocate(self, B, tau):
         """``(u_T_cmd, u_J_cmd, tau_c, record)``: thesis (4.3) (``record``: the allocation's records, or None)."""
 
+    def windup_hold(self, u_T_cmd, u_J_cmd):
+        """1 (True) while a command lies at or beyond its actuator's limit
+        (:func:`~usm_dyn.plant.actuators.any_limit_reached`; 0 without limits)."""
+
     def actuate(self, state, u_T_cmd, u_J_cmd):
         """``(u_T, u_J, state_dot)``: what the actuators apply, and their states' rates."""
 
@@ -217,6 +221,10 @@ def controller_side(
     out = controller.law(E.controller_model, x, errors, parts.xc, law_p, ops)
     E.check(out.tau, f"{controller.name} control force")
     u_T, u_J, tau_c, record = E.allocate(E.thrust_matrix(x), out.tau)
+    # spec §11, no wind-up: the law's states (estimates, integrators) stop while a command is at a limit
+    # (conditional integration: the update that the saturated command cannot carry out is not made)
+    hold = E.windup_hold(u_T, u_J)
+    xc_dot = ops.where(hold, 0 * out.xc_dot, out.xc_dot) if out.xc_dot.shape[0] else out.xc_dot
     signals = {
         "eta_ee_d": eta_d,
         "zeta_d": zeta_d,
@@ -225,7 +233,7 @@ def controller_side(
         "tau_c": tau_c,
         **out.signals,
     }
-    rates = ops.concat([ref.eta_dot, ref.eta_ddot, xd_dot, out.xc_dot])
+    rates = ops.concat([ref.eta_dot, ref.eta_ddot, xd_dot, xc_dot])
     return ControllerSample(x_d, zeta_d_dot, errors, ref, rates, (u_T, u_J), record, signals)
 
 
@@ -340,6 +348,14 @@ def controller_update(
     if h_m is not None:  # with a sensor: the outer loop's rates, or what the motion loop is given
         fb = None if outer is None else InteractionFeedback(E.ee_motion(x), h_m)
         rates = ops.concat([rates, outer_rates(ops, outer, parts.outer, sample.ref, fb, u, p, signals)])
+    box = controller.state_box(law_p)
+    if box is not None:
+        # spec §11: the estimate stays in its box in discrete time: the update is clipped to it, and the
+        # rate held over the period is the clipped update's (so the loop's hold and state_next agree)
+        f_dot, q_d_dot, xc_dot, outer_dot = layout.split_controller(rates)
+        xc = parts.xc
+        xc_dot = (ops.fmin(ops.fmax(xc + period * xc_dot, box[0]), box[1]) - xc) / period
+        rates = ops.concat([f_dot, q_d_dot, xc_dot, outer_dot])
     held = ControllerSample(
         sample.x_d, sample.zeta_d_dot, sample.errors, sample.ref, rates, sample.command, sample.record, signals
     )

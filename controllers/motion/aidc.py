@@ -18,11 +18,13 @@ Lyapunov function of the valve task (``docs/thesis-valve.md``).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from usm_dyn.controllers.base import SolverChoice
+from usm_dyn.controllers.gain_sets import adaptation_scale
 from usm_dyn.controllers.gains import positive_definite
 from usm_dyn.controllers.motion.inverse_dynamics import InverseDynamicsBase, InverseDynamicsGains
 from usm_dyn.controllers.projection import ParameterBox, project_update
@@ -84,9 +86,26 @@ class AIDCGains(InverseDynamicsGains):
             K_D=base.K_D,
             K_P=base.K_P,
             Lambda=base.Lambda,
+            k_s=base.k_s,
             K_theta=1e-3 * np.diag([1.0, 0.01, 0.1, 100.0]),
             theta_hat0=theta_hat0,
             projection=projection,
+        )
+
+    @classmethod
+    def realistic(
+        cls, n_joints: int, timing, theta_hat0=(0.0, 0.0, 0.0, 0.0), projection: ParameterBox | None = None
+    ) -> "AIDCGains":
+        """:meth:`InverseDynamicsGains.realistic` for ``timing``, and the thesis's ``K_theta``
+        times :func:`~usm_dyn.controllers.gain_sets.adaptation_scale` (the thesis's set where
+        nothing bounds the gains)."""
+        base = InverseDynamicsGains.realistic(n_joints, timing)
+        thesis = cls.thesis(n_joints, theta_hat0, projection)
+        if base.k_s == 0:
+            return thesis
+        K_theta = thesis.K_theta * adaptation_scale(base.k_s)
+        return dataclasses.replace(
+            thesis, K_D=base.K_D, K_P=base.K_P, Lambda=base.Lambda, k_s=base.k_s, K_theta=K_theta
         )
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -177,6 +196,10 @@ class AIDC(InverseDynamicsBase):
     def with_thesis_gains(cls, usm):
         return cls(usm, AIDCGains.thesis(usm.n_joints))
 
+    @classmethod
+    def realistic_gains(cls, usm, timing):
+        return AIDCGains.realistic(usm.n_joints, timing)
+
     def __init__(self, usm, gains: AIDCGains, valve: ValveAdaptation | None = None):
         super().__init__(usm, gains)
         self.valve = valve
@@ -198,6 +221,9 @@ class AIDC(InverseDynamicsBase):
             width = np.append(width, 1e-3 * v.k_mu_max)
             p.update(valve_load=v.load_inertia(), valve_axis=np.array(v.axis))
         return {**p, "K_theta_inv": K_inv, "theta_lower": lower, "theta_upper": upper, "theta_width": width}
+
+    def state_box(self, p):
+        return p["theta_lower"], p["theta_upper"]
 
     def model_terms(self, model, x, zeta_r, zeta_r_dot, p, ops):
         tau = super().model_terms(model, x, zeta_r, zeta_r_dot, p, ops)

@@ -5,10 +5,14 @@ The thesis's AIDC knows M, C and g and adapts four drag coefficients; its
 regressor of the whole model (:meth:`usm_dyn.UsmModel.dynamics_regressor`,
 ``Y pi = M zeta_r_dot + C zeta_r + D zeta_r + g``)::
 
-    tau = K_D s + K_P y_tilde + Y(q, zeta, zeta_r, zeta_r_dot) pi_hat
-    pi_hat_dot = K_pi^-1 Y^T s            (projected, below)
+    tau = K_D s + K_P y_tilde + Y(q, zeta, zeta_r, zeta_r_dot + k_s s) pi_hat
+    pi_hat_dot = K_pi^-1 Y^T s            (projected, below; the same Y)
 
-with ``s``, ``zeta_r`` of (4.12)-(4.14), ``K_pi`` diagonal. Its Lyapunov
+with ``s``, ``zeta_r`` of (4.12)-(4.14), ``K_pi`` diagonal, and the
+inertia-scaled derivative gain ``k_s`` of spec §11 (zero in the thesis's set):
+the acceleration ``k_s s`` in the regressor gives ``k_s M s`` with the true
+``M`` once the estimate's error is cancelled by the update on that same
+regressor, so ``V_dot`` gains ``-k_s s^T M s``. Its Lyapunov
 function is (4.22) with ``1/2 pi_tilde^T K_pi pi_tilde`` for the drag term
 (:func:`lyapunov`): along the loop ``V_dot = -s^T (K_D + D) s - (pose terms)
 <= 0`` whenever the plant's parameters are the ``pi`` of the regressor, as
@@ -44,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from usm_dyn.controllers.base import Controller, ControlOutput, SolverChoice
+from usm_dyn.controllers.gain_sets import adaptation_scale
 from usm_dyn.controllers.motion.aidc import DRAG_BOX, AIDCGains, pose_terms
 from usm_dyn.controllers.motion.inverse_dynamics import InverseDynamicsGains, reference_velocity
 from usm_dyn.controllers.projection import project_update
@@ -90,7 +95,20 @@ class AIDCFullGains(InverseDynamicsGains):
     def thesis(cls, n_joints: int, **options) -> "AIDCFullGains":
         """The thesis's K_D, K_P, Lambda (4.90) and K_theta, the defaults above for the rest."""
         base = InverseDynamicsGains.thesis(n_joints)
-        return cls(K_D=base.K_D, K_P=base.K_P, Lambda=base.Lambda, **options)
+        return cls(K_D=base.K_D, K_P=base.K_P, Lambda=base.Lambda, k_s=base.k_s, **options)
+
+    @classmethod
+    def realistic(cls, n_joints: int, timing, **options) -> "AIDCFullGains":
+        """:meth:`InverseDynamicsGains.realistic` for ``timing``, and the defaults above for the
+        weights times :func:`~usm_dyn.controllers.gain_sets.adaptation_scale` (the thesis's
+        set where nothing bounds the gains)."""
+        base = InverseDynamicsGains.realistic(n_joints, timing)
+        if base.k_s == 0:
+            return cls.thesis(n_joints, **options)
+        r2 = adaptation_scale(base.k_s)
+        weights = {k: getattr(cls, k) * r2 for k in ("k_rigid", "k_added", "k_restoring")}
+        weights["K_theta"] = AIDCGains.thesis(0).K_theta * r2
+        return cls(K_D=base.K_D, K_P=base.K_P, Lambda=base.Lambda, k_s=base.k_s, **{**weights, **options})
 
 
 class AIDCFull(Controller):
@@ -115,6 +133,10 @@ class AIDCFull(Controller):
     @classmethod
     def with_thesis_gains(cls, usm):
         return cls(usm, AIDCFullGains.thesis(usm.n_joints))
+
+    @classmethod
+    def realistic_gains(cls, usm, timing):
+        return AIDCFullGains.realistic(usm.n_joints, timing)
 
     def __init__(self, usm, gains: AIDCFullGains):
         super().__init__(usm, gains)
@@ -167,15 +189,21 @@ class AIDCFull(Controller):
             "K_D": g.K_D,
             "K_P": g.K_P,
             "Lambda": g.Lambda,
+            "k_s": np.array(g.k_s),
             "K_pi_inv": 1.0 / self._weights,
             "pi_lower": lower,
             "pi_upper": upper,
             "pi_width": width,
         }
 
+    def state_box(self, p):
+        return p["pi_lower"], p["pi_upper"]
+
     def law(self, model, x, errors, xc, p, ops):
         s, zeta_r, zeta_r_dot = reference_velocity(errors, p["Lambda"])
-        Y = model.dynamics_regressor(x, zeta_r, zeta_r_dot)[0]
+        # K_D(q) = K_D + k_s M(q) through the regressor's acceleration: with the update on the
+        # same regressor, (4.22)'s V_dot holds -k_s s^T M s with the true M (module docstring)
+        Y = model.dynamics_regressor(x, zeta_r, zeta_r_dot + p["k_s"] * s)[0]
         tau = p["K_D"] @ s + p["K_P"] @ errors.y_tilde + Y @ xc
         update = p["K_pi_inv"] * (Y.T @ s)
         xc_dot = project_update(xc, update, p["pi_lower"], p["pi_upper"], p["pi_width"], ops)

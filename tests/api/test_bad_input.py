@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import random_state
+from conftest import one_error_line, random_state
 
 import usm_dyn
 import usm_dyn.cli as cli
@@ -25,19 +25,6 @@ from usm_dyn.plant.parameters import data_dir
 from usm_dyn.storage import STALE_AFTER_S, write_text_atomic
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def one_error_line(capsys, argv, expected: str) -> str:
-    """Run the CLI, which must fail with exit status 2 and one ``error:`` line containing ``expected``."""
-    try:
-        code = cli.main(argv)
-    except SystemExit as exc:  # argparse's own errors
-        code = exc.code
-    err = capsys.readouterr().err.strip()
-    assert code == 2, (argv, code, err)
-    assert err.startswith("error: ") and "\n" not in err, err
-    assert expected in err, err
-    return err
 
 
 # ----------------------------------------------------------------- the CLI

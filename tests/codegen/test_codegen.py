@@ -185,7 +185,8 @@ def test_aidc_step_is_the_law_4_10_and_the_update_4_11_written_out(compiled, rng
     in the actual frames, and ``zeta_r_dot`` by central differences of
     ``zeta_r`` along the motion of the plant and of the desired state."""
     usm, L = usm_dyn.load("thesis"), compiled.layout
-    g = make_controller("aidc", usm).gains
+    # spec §11's inertia-scaled derivative gain on too: K_D(q) = K_D + k_s M(q)
+    g = dataclasses.replace(make_controller("aidc", usm).gains, k_s=3.0)
     K_theta_inv = np.linalg.inv(g.K_theta)
     x, x_d = random_state(usm, rng), random_state(usm, rng, speed=0.2)
     x_d[L.eta1] = x[L.eta1] + 0.1 * rng.normal(size=3)
@@ -219,7 +220,7 @@ def test_aidc_step_is_the_law_4_10_and_the_update_4_11_written_out(compiled, rng
     zeta_r_dot = (zeta_r_at(h) - zeta_r_at(-h)) / (2 * h)
     phi = usm.drag_regressor(x, zeta_r)
     tau = (
-        g.K_D @ s
+        (g.K_D + g.k_s * usm.mass_matrix(x)) @ s
         + g.K_P @ y
         + usm.mass_matrix(x) @ zeta_r_dot
         + usm.coriolis_matrix(x) @ zeta_r
@@ -241,6 +242,7 @@ def test_aidc_step_is_the_law_4_10_and_the_update_4_11_written_out(compiled, rng
         "K_D": g.K_D,
         "K_P": g.K_P,
         "Lambda": g.Lambda,
+        "k_s": g.k_s,
         "K_theta_inv": K_theta_inv,
         "theta_lower": np.full(4, -np.inf),
         "theta_upper": np.full(4, np.inf),

@@ -105,13 +105,13 @@ def test_grids_are_crossed_and_draws_repeat_per_point():
 
 
 def test_a_gain_scales_the_thesis_value():
-    from usm_dyn.experiments.thesis_motion import thesis_gains
+    from usm_dyn.experiments.thesis_motion import controller_gains
 
     d = SweepDefinition("thesis-motion", RunOptions(controller="aidc"), ("gain.K_D=scale:grid:0.5,2",))
-    K_D = thesis_gains("aidc").K_D
+    K_D = controller_gains("aidc").K_D
     for s, f in zip(d.draw(), (0.5, 2.0)):
         np.testing.assert_array_equal(np.array(s.options["gains"]["K_D"]), f * K_D)
-        np.testing.assert_array_equal(thesis_gains("aidc", s.options["gains"]).K_D, f * K_D)
+        np.testing.assert_array_equal(controller_gains("aidc", s.options["gains"]).K_D, f * K_D)
 
 
 def test_a_sample_id_is_the_hash_of_its_parameters():

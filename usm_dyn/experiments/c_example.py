@@ -75,13 +75,7 @@ def cases(usm: UsmModel, n: int = 3, seed: int = SEED) -> list[dict]:
                     ("zeta_d_dot", zeta_d_dot),
                     ("theta_hat", theta_hat),
                     ("current", np.zeros(3)),
-                    ("K_D", gains.K_D),
-                    ("K_P", gains.K_P),
-                    ("Lambda", gains.Lambda),
-                    ("K_theta_inv", np.linalg.inv(gains.K_theta)),
-                    ("theta_lower", DRAG_BOX.lower),
-                    ("theta_upper", DRAG_BOX.upper),
-                    ("theta_width", DRAG_BOX.width),
+                    *controller.parameters.items(),  # the law's parameters, in the signature's order
                 ],
                 "outputs": [
                     ("tau_c", tau_c),

@@ -159,8 +159,8 @@ class RunOptions:
     checked against its option when the object is made: its type, its
     bounds, its choices. :meth:`check_for` then checks that the options
     apply to a scenario and its controller. ``gains`` (the Python API's)
-    holds fields of the controller's gains dataclass that replace the
-    thesis's, e.g. ``{"K_D": 250 * I}`` or ``{"lambda_": 10.0}``.
+    holds fields of the controller's gains dataclass that replace those of
+    its gain set (``gain_set``, ``--gains``), e.g. ``{"K_D": 250 * I}`` or ``{"lambda_": 10.0}``.
     """
 
     controller: str | None = option(
@@ -427,12 +427,23 @@ class RunOptions:
         default="numpy",
         choices=("numpy", "compiled"),
     )
+    gain_set: str | None = option(
+        None,
+        "str",
+        "the controller's gains: thesis (spec 5), realistic (spec 11's rule for the run's actuator lags, rate and "
+        "delay; id, aidc, aidc-full) or FILE.toml (gain fields; its key `set` names the set they replace fields of)",
+        "controller",
+        default="thesis with ideal actuators and continuous control, else realistic where the controller has it",
+        scenarios=("thesis-motion",),
+        flag="--gains",
+        metavar="SET|FILE.toml",
+    )
     gains: Mapping[str, Any] | None = option(
         None,
         "mapping",
-        "fields of the controller's gains dataclass that replace the thesis's",
+        "fields of the controller's gains dataclass that replace those of its gain set",
         "controller",
-        default="the thesis's",
+        default="none",
         scenarios=("thesis-motion",),
     )
 

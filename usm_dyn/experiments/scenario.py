@@ -127,8 +127,9 @@ class Scenario(ABC):
             The paths written, and the summary as markdown ("" without one).
         """
 
-    def default_gains(self, controller: str):
-        """The gains dataclass that ``gains`` (and a sweep's ``gain.FIELD``) replace fields of."""
+    def default_gains(self, controller: str, options=None):
+        """The gains dataclass that ``gains`` (and a sweep's ``gain.FIELD``) replace fields of, for a
+        run with ``options`` (a :class:`~usm_dyn.experiments.options.RunOptions`; its ``--gains``)."""
         raise UsmError(f"scenario {self.name!r} takes no gains")
 
     def surroundings(self) -> list[dict] | None:

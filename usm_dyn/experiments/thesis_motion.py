@@ -14,6 +14,7 @@ import numpy as np
 
 from usm_dyn.api import load
 from usm_dyn.controllers.base import Controller
+from usm_dyn.controllers.gain_sets import GAIN_SETS, LoopTiming, read_gain_file
 from usm_dyn.controllers.loop.actuation import Actuation
 from usm_dyn.controllers.loop.closed_loop import ClosedLoop
 from usm_dyn.controllers.loop.reference import StepReference
@@ -22,6 +23,7 @@ from usm_dyn.controllers.motion.nrac import NRAC, NRACGains
 from usm_dyn.controllers.projection import ParameterBox
 from usm_dyn.controllers.registry import MOTION_CONTROLLERS, motion_controller
 from usm_dyn.errors import ParameterError, UsmError
+from usm_dyn.experiments.options import RunOptions
 from usm_dyn.experiments.scenario import ClosedLoopScenario, run_closed_loop
 from usm_dyn.plant.model import UsmModel
 from usm_dyn.plant.model_error import ModelMismatch
@@ -50,36 +52,53 @@ def plant_and_model(usm, model_error: ModelMismatch | None, current=None):
     return (plant if model_error is None else model_error.plant(plant)), model
 
 
-def thesis_gains(controller: str, overrides=None, usm: UsmModel | None = None):
-    """The thesis gains of a thesis-motion controller (spec §5), with the
-    fields in ``overrides`` replaced.
+def controller_gains(
+    controller: str,
+    overrides=None,
+    usm: UsmModel | None = None,
+    gain_set: str = "thesis",
+    timing: LoopTiming | None = None,
+):
+    """The gains of a thesis-motion controller: the set ``gain_set`` (spec §5's
+    ``thesis``, or ``realistic`` for ``timing``: :mod:`usm_dyn.controllers.gain_sets`),
+    with the fields in ``overrides`` replaced.
 
     Args:
-        controller: A name of :data:`CONTROLLERS`.
+        controller: A name of :data:`~usm_dyn.controllers.registry.MOTION_CONTROLLERS`.
         overrides: Field name to value. A matrix field (``K_D``) takes a
             matrix, its diagonal (a vector) or a number (that many times the
             identity).
         usm: The model the gains are for (default: the thesis variant, loaded).
+        gain_set: ``thesis`` or ``realistic``.
+        timing: What the loop must survive (default: continuous, ideal actuators).
 
     Raises:
-        ParameterError: an unknown controller or field, or a value the gains refuse.
+        ParameterError: an unknown controller, set or field, or a value the gains refuse.
     """
     import dataclasses
 
-    gains = motion_controller(controller).with_thesis_gains(usm or load("thesis")).gains
+    gains = motion_controller(controller).gain_set(gain_set, usm or load("thesis"), timing or LoopTiming())
     fields = [f.name for f in dataclasses.fields(gains)]
     unknown = sorted(set(overrides or {}) - set(fields))
     if unknown:
         raise ParameterError(f"gains of {controller}: unknown {unknown}; expected some of {fields}")
     values = {}
     for name, value in dict(overrides or {}).items():
-        thesis = getattr(gains, name)
-        if isinstance(thesis, np.ndarray) and thesis.ndim == 2 and np.ndim(value) < 2:
+        base = getattr(gains, name)
+        if isinstance(base, np.ndarray) and base.ndim == 2 and np.ndim(value) < 2:
             from usm_dyn.controllers.gains import as_matrix
 
-            value = as_matrix(name, value, thesis.shape[0])  # a number is that times I, a vector the diagonal
+            value = as_matrix(name, value, base.shape[0])  # a number is that times I, a vector the diagonal
         values[name] = value
     return dataclasses.replace(gains, **values)
+
+
+def default_gain_set(controller: str, timing: LoopTiming) -> str:
+    """The set a run gets without ``--gains`` (spec §9): ``thesis`` with ideal actuators and
+    continuous control, else ``realistic`` where the controller derives one (``thesis`` otherwise)."""
+    if timing.default_set == "realistic" and motion_controller(controller).has_realistic_gains():
+        return "realistic"
+    return "thesis"
 
 
 def make_controller(name: str, usm: UsmModel, theta0=None, projection: ParameterBox | None = None) -> Controller:
@@ -106,6 +125,42 @@ def make_controller(name: str, usm: UsmModel, theta0=None, projection: Parameter
     return motion_controller(name).with_thesis_gains(usm)
 
 
+def thesis_motion_loop(
+    controller: str = "aidc",
+    theta=None,
+    theta0=None,
+    backend: str = "numpy",
+    projection: ParameterBox | None = None,
+    actuation: Actuation | None = None,
+    model_error: ModelMismatch | None = None,
+    gains=None,
+    current=None,
+    gain_set: str | None = None,
+):
+    """The closed loop of spec §5 and its initial state ``x0``, as :func:`thesis_motion` runs them
+    (the arguments are its own)."""
+    actuation = actuation or Actuation()
+    plant, model = plant_and_model(load("thesis", theta=theta, backend=backend), model_error, current)
+    timing = actuation.timing(plant)
+    gain_set = gain_set or default_gain_set(controller, timing)
+    if gains is None and gain_set == "thesis":
+        ctrl = make_controller(controller, model, theta0, projection)
+    elif gains is None or isinstance(gains, Mapping):
+        overrides = dict(gains or {})  # theta0 and projection are fields of the gains too
+        if theta0 is not None:
+            overrides["theta_hat0"] = tuple(theta0)
+        if projection is not None:
+            overrides["projection"] = projection
+        ctrl = motion_controller(controller)(model, controller_gains(controller, overrides, model, gain_set, timing))
+    elif theta0 is not None or projection is not None:
+        raise ParameterError("gains: give theta0 and projection in the gains dataclass, not beside it")
+    else:
+        ctrl = motion_controller(controller)(model, gains)
+    loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME), **actuation.loop_options(plant))
+    x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
+    return loop, x0
+
+
 def thesis_motion(
     controller: str = "aidc",
     theta=None,
@@ -123,6 +178,7 @@ def thesis_motion(
     model_error: ModelMismatch | None = None,
     gains=None,
     current=None,
+    gain_set: str | None = None,
     controller_on: str = "host",
     progress: bool = False,
     observers: tuple = (),
@@ -151,30 +207,18 @@ def thesis_motion(
             (a dataclass holds its own).
         current: Constant water velocity in the inertial frame [m/s] (default
             none, as spec §5); the plant meets it, the controller's model does not know it.
+        gain_set: ``thesis`` or ``realistic`` (:mod:`usm_dyn.controllers.gain_sets`), the set
+            ``gains`` replaces fields of; default :func:`default_gain_set` (spec §9).
         controller_on: With sampled control, where the generated controller step runs:
             ``host`` (this process), ``sil`` or ``qemu``
             (:func:`~usm_dyn.experiments.in_the_loop.run_in_the_loop`).
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.simulation.observers`).
     """
-    plant, model = plant_and_model(load("thesis", theta=theta, backend=backend), model_error, current)
-    if gains is None:
-        ctrl = make_controller(controller, model, theta0, projection)
-    elif isinstance(gains, Mapping):
-        overrides = dict(gains)  # theta0 and projection are fields of the gains too
-        if theta0 is not None:
-            overrides["theta_hat0"] = tuple(theta0)
-        if projection is not None:
-            overrides["projection"] = projection
-        ctrl = motion_controller(controller)(model, thesis_gains(controller, overrides, model))
-    elif theta0 is not None or projection is not None:
-        raise ParameterError("gains: give theta0 and projection in the gains dataclass, not beside it")
-    else:
-        ctrl = motion_controller(controller)(model, gains)
-    loop = ClosedLoop(
-        plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME), **(actuation or Actuation()).loop_options(plant)
+    loop, x0 = thesis_motion_loop(
+        controller, theta, theta0, backend, projection, actuation, model_error, gains, current, gain_set
     )
-    x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
+    ctrl = loop.controller
     if controller_on != "host":
         from usm_dyn.experiments.in_the_loop import run_in_the_loop
 
@@ -197,8 +241,9 @@ def thesis_motion(
     meta = {
         **result.meta,
         "scenario": "thesis-motion",
-        "current": plant.current.tolist(),
+        "current": loop.plant.current.tolist(),
         "model_error": None if model_error is None else model_error.describe(),
+        "gain_set": gain_set or default_gain_set(controller, (actuation or Actuation()).timing(loop.plant)),
     }
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)
 
@@ -235,28 +280,45 @@ class ThesisMotion(ClosedLoopScenario):
             size = len(motion_controller(controller).with_thesis_gains(_thesis_model()).initial_state())
             if len(options.theta0) != size:
                 raise UsmError(f"--theta0: expected {size} values for {controller}, got {len(options.theta0)}")
-        if options.gains:  # the values the gains dataclass refuses, before anything runs
-            thesis_gains(controller, options.gains, _thesis_model())
+        self.default_gains(controller, options)  # the values the gains refuse, before anything runs
 
-    def default_gains(self, controller: str):
-        return thesis_gains(controller, usm=_thesis_model())
+    def gain_choice(self, controller: str, options) -> tuple[str, dict]:
+        """``(set, overrides)`` of a run: ``--gains`` (a set, or a file's set and fields) and ``--gain`` on top."""
+        timing = self.actuation(options).timing(_thesis_model())
+        name, overrides = options.gain_set, {}
+        if name is not None and name not in GAIN_SETS:
+            name, overrides = read_gain_file(name)
+        overrides.update(options.gains or {})
+        return name or default_gain_set(controller, timing), overrides
+
+    def default_gains(self, controller: str, options=None):
+        options = options or RunOptions()
+        name, overrides = self.gain_choice(controller, options)
+        timing = self.actuation(options).timing(_thesis_model())
+        return controller_gains(controller, overrides, _thesis_model(), name, timing)
 
     def run(self, options, *, progress: bool = False, observers: tuple = ()) -> SimulationResult:
         from usm_dyn.controllers.motion.aidc import DRAG_BOX
 
-        return thesis_motion(
-            options.controller or self.default_controller,
+        controller = options.controller or self.default_controller
+        gain_set, overrides = self.gain_choice(controller, options)
+        result = thesis_motion(
+            controller,
             theta=options.theta,
             theta0=options.theta0,
             t_final=self.duration(options),
             fixed_step=options.fixed_step,
             projection=DRAG_BOX if options.projection else None,
-            gains=options.gains or None,
+            gains=overrides or None,
+            gain_set=gain_set,
             controller_on=options.controller_on or "host",
             progress=progress,
             observers=observers,
             **self.solver_options(options),
         )
+        if options.gain_set is not None and options.gain_set not in GAIN_SETS:
+            result.meta["gain_file"] = options.gain_set
+        return result
 
     @property
     def metrics_type(self):

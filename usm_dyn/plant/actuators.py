@@ -124,12 +124,9 @@ class Actuators:
         return np.clip(u_T, self.thrust_min, self.thrust_max), self.torque_target(u_J)
 
     def saturated(self, u_T_cmd: np.ndarray, u_J_cmd: np.ndarray) -> np.ndarray:
-        """Per actuator (m thrusters, then n joints): whether its command lies
-        beyond its limits (to 1e-9 of the limit, so that a command allocated
-        exactly at a limit counts as saturated)."""
-        tol = 1e-9
-        over_T = (u_T_cmd >= self.thrust_max * (1 - tol)) | (u_T_cmd <= self.thrust_min * (1 - tol))
-        over_J = np.abs(u_J_cmd) >= self.torque_max * (1 - tol)
+        """Per actuator (m thrusters, then n joints; rows of commands too): whether its
+        command lies at or beyond its limits (:func:`limits_reached`)."""
+        over_T, over_J = limits_reached(u_T_cmd, u_J_cmd, self.parameters())
         return np.concatenate([over_T, over_J], axis=-1)
 
     # ----------------------------------------------------------- dynamics
@@ -178,3 +175,24 @@ class Actuators:
         from dataclasses import asdict
 
         return {**asdict(self.spec), "states": self.n_states}
+
+
+#: How close to a limit a command counts as at it [-, relative]: a command the
+#: allocation puts exactly at a limit is saturated.
+LIMIT_TOLERANCE = 1e-9
+
+
+def limits_reached(u_T_cmd, u_J_cmd, p: dict, ops: Ops = NUMPY):
+    """``(thrusters, joints)``: 1 (True) where a command lies at or beyond its limit
+    (within :data:`LIMIT_TOLERANCE`), 0 elsewhere; ``p`` holds ``thrust_min``,
+    ``thrust_max`` [N] and ``torque_max`` [N m] (:meth:`Actuators.parameters`)."""
+    keep = 1 - LIMIT_TOLERANCE
+    over_T = ops.fmax(u_T_cmd >= p["thrust_max"] * keep, u_T_cmd <= p["thrust_min"] * keep)
+    return over_T, ops.abs(u_J_cmd) >= p["torque_max"] * keep
+
+
+def any_limit_reached(u_T_cmd, u_J_cmd, p: dict, ops: Ops = NUMPY):
+    """1 (True) when any command lies at or beyond its limit (:func:`limits_reached`): what
+    stops a controller's integrators and adaptation (spec §11, conditional integration)."""
+    over_T, over_J = limits_reached(u_T_cmd, u_J_cmd, p, ops)
+    return ops.fmax(ops.largest(over_T), ops.largest(over_J))

@@ -194,8 +194,8 @@ class SweepDefinition:
         return self.fixed.controller or get_scenario(self.scenario).default_controller
 
     def _gains(self):
-        """The gains the varied ``gain.FIELD`` replace fields of (the scenario's defaults)."""
-        return get_scenario(self.scenario).default_gains(self._controller())
+        """The gains the varied ``gain.FIELD`` replace fields of (the fixed options' set, ``--gains``)."""
+        return get_scenario(self.scenario).default_gains(self._controller(), self.fixed)
 
     def _check_gain_names(self) -> None:
         names = [v.name.split(".", 1)[1] for v in self.vary if v.is_gain]

@@ -1,0 +1,271 @@
+"""The measurements of ``docs/embedded-rate.md`` (spec §11): the gain rule's eigenvalues, and the runs it allows.
+
+1. **The eigenvalues.** thesis-motion's sampled closed loop, linearised at
+   rest at its start and at its target
+   (:func:`~usm_dyn.controllers.loop.linearization.sampled_spectrum`), for
+   the ``thesis`` and ``realistic`` gain sets, on ``ideal`` and ``t200``, at
+   100 Hz and 1 kHz, with no delay and with one sample: the largest modulus
+   apart from the loop's integrators (inside the unit circle: stable), and the
+   same with one more sample of delay than the run has (the rule's margin).
+2. **The runs.** 100 s of thesis-motion on ``t200`` + ``qp`` at 100 Hz and 1 kHz
+   with one sample of delay, on the compiled backend: the realistic set of
+   every controller that has one, and the thesis's set, which fails.
+
+``python -m usm_dyn.experiments.studies.embedded_rate [--out docs/embedded-rate.md] [--part eigen|runs|all]``
+writes the page (the part not measured is kept from the file's JSON sidecar).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from usm_dyn.controllers.loop.actuation import Actuation
+from usm_dyn.controllers.loop.linearization import sampled_spectrum
+from usm_dyn.errors import UsmError
+from usm_dyn.storage import write_text_atomic
+
+OUT = Path(__file__).resolve().parents[3] / "docs" / "embedded-rate.md"
+#: The controllers whose sets the eigenvalue tables compare (the rule's family).
+RULE_CONTROLLERS = ("id", "aidc", "aidc-full")
+#: The runs' controllers.
+RUN_CONTROLLERS = ("id", "aidc", "aidc-full", "sta", "nrac")
+RATES = (100.0, 1000.0)
+T_FINAL = 100.0
+#: After this the runs must hold the target [s] (issue's "stays there after 60 s").
+T_HOLD = 60.0
+
+
+def target_state(loop):
+    """The plant at rest with its end-effector at spec §5's target (the start's joints)."""
+    from usm_dyn.experiments.thesis_motion import THESIS_TARGET
+    from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
+
+    r = np.asarray(THESIS_TARGET, dtype=float)
+    ee = pin.SE3(pin.rpy.rpyToMatrix(*r[3:]), r[:3])
+    return state_with_ee_at(loop.plant, thesis_initial_joints(loop.plant), ee)
+
+
+def spectrum_row(controller: str, actuators: str, rate: float, delay: int, gain_set: str) -> dict:
+    """One row of the eigenvalue table (the module docstring)."""
+    from usm_dyn.experiments.thesis_motion import thesis_motion_loop
+
+    row = {"controller": controller, "actuators": actuators, "rate": rate, "delay": delay, "set": gain_set}
+    for d, suffix in ((delay, ""), (delay + 1, "_plus_one")):
+        loop, x0 = thesis_motion_loop(controller, actuation=Actuation(actuators, "pinv", rate, d), gain_set=gain_set)
+        if not suffix:
+            row["k_s"] = float(loop.controller.gains.k_s)
+        for t, x, where in ((0.0, x0, "start"), (50.0, target_state(loop), "target")):
+            sp = sampled_spectrum(loop, x, t)
+            row[f"radius_{where}{suffix}"] = sp.radius
+            if not suffix:
+                row[f"marginal_{where}"] = sp.marginal
+    return row
+
+
+def measure_spectra(log=print) -> list[dict]:
+    rows = []
+    for controller in RULE_CONTROLLERS:
+        for actuators in ("ideal", "t200"):
+            for rate in RATES:
+                for delay in (0, 1):
+                    for gain_set in ("thesis", "realistic"):
+                        start = time.perf_counter()
+                        rows.append(spectrum_row(controller, actuators, rate, delay, gain_set))
+                        log(
+                            f"{controller} {actuators} {rate:g} Hz delay {delay} {gain_set}: "
+                            f"{rows[-1]['radius_start']:.4f} ({time.perf_counter() - start:.0f} s)"
+                        )
+    return rows
+
+
+def run_row(controller: str, rate: float, gain_set: str | None) -> dict:
+    """One 100 s run on ``t200`` + ``qp`` at ``rate`` with one sample of delay."""
+    from usm_dyn.experiments.thesis_motion import THESIS_TARGET, thesis_motion
+
+    row = {"controller": controller, "rate": rate, "set": gain_set}
+
+    def run(t_final):
+        return thesis_motion(
+            controller,
+            t_final=t_final,
+            backend="compiled",
+            actuation=Actuation("t200", "qp", rate, 1),
+            gain_set=gain_set,
+        )
+
+    run(0.1)  # the build (first use of the step's library), outside the timing
+    start = time.perf_counter()
+    try:
+        result = run(T_FINAL)
+    except UsmError as exc:
+        row.update(failed=str(exc).split(";")[0][:160], wall_s=time.perf_counter() - start)
+        return row
+    t, S = result.t, result.signals
+    err = S["eta_ee"] - np.asarray(THESIS_TARGET)
+    pos, ori = np.linalg.norm(err[:, :3], axis=1), np.abs(err[:, 3:]).max(axis=1)
+    hold = t >= T_HOLD
+    estimate = next((S[k] for k in ("theta_hat", "pi_hat") if k in S), None)
+    row.update(
+        set=result.meta["gain_set"],
+        final_position_m=float(pos[-1]),
+        final_angle_rad=float(ori[-1]),
+        held_position_m=float(pos[hold].max()),
+        held_angle_rad=float(ori[hold].max()),
+        max_u_T_N=float(np.abs(S["u_T"]).max()),
+        max_u_J_Nm=float(np.abs(S["u_J"]).max()),
+        max_slack=float(np.abs(S["allocation_slack"]).max()),
+        time_saturated_s=float(np.trapezoid(np.any(S["saturated"], axis=1).astype(float), t)),
+        largest_estimate=None if estimate is None else float(np.abs(estimate).max()),
+        wall_s=time.perf_counter() - start,
+        in_c_s=float(result.meta["wall_time_s"]),
+    )
+    return row
+
+
+def measure_runs(log=print) -> list[dict]:
+    from usm_dyn.controllers.registry import motion_controller
+
+    rows = []
+    for rate in RATES:
+        for controller in RUN_CONTROLLERS:
+            sets = ["thesis"] + (["realistic"] if motion_controller(controller).has_realistic_gains() else [])
+            for gain_set in sets:
+                rows.append(run_row(controller, rate, gain_set))
+                r = rows[-1]
+                log(f"{controller} {rate:g} Hz {gain_set}: " + (r.get("failed") or f"{r['final_position_m']:.4f} m"))
+    return rows
+
+
+def _spectra_table(rows: list[dict]) -> list[str]:
+    lines = [
+        "| controller | actuators | rate [Hz] | delay | set | k_s [1/s] | start | target | start, delay + 1 | "
+        "target, delay + 1 | integrators |",
+        "|---|---|---:|---:|---|---:|---:|---:|---:|---:|---:|",
+    ]
+
+    def cell(v):
+        return f"**{v:.4f}**" if v >= 1 else f"{v:.4f}"
+
+    for r in rows:
+        lines.append(
+            f"| {r['controller']} | {r['actuators']} | {r['rate']:g} | {r['delay']} | {r['set']} | "
+            f"{r['k_s']:.3g} | {cell(r['radius_start'])} | {cell(r['radius_target'])} | "
+            f"{cell(r['radius_start_plus_one'])} | {cell(r['radius_target_plus_one'])} | {r['marginal_start']} |"
+        )
+    return lines
+
+
+def _runs_table(rows: list[dict]) -> list[str]:
+    lines = [
+        "| controller | rate [Hz] | set | final [m] | final [rad] | largest after 60 s [m, rad] | max \\|u_T\\| [N] | "
+        "max \\|u_J\\| [N m] | max slack | saturated [s] | largest estimate | wall [s] (in C) |",
+        "|---|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        if "failed" in r:
+            lines.append(
+                f"| {r['controller']} | {r['rate']:g} | {r['set']} | fails: {r['failed']} | | | | | | | | "
+                f"{r['wall_s']:.2f} |"
+            )
+            continue
+        est = "" if r["largest_estimate"] is None else f"{r['largest_estimate']:.3g}"
+        lines.append(
+            f"| {r['controller']} | {r['rate']:g} | {r['set']} | {r['final_position_m']:.2e} | "
+            f"{r['final_angle_rad']:.2e} | {r['held_position_m']:.2e}, {r['held_angle_rad']:.2e} | "
+            f"{r['max_u_T_N']:.1f} | {r['max_u_J_Nm']:.1f} | {r['max_slack']:.1e} | {r['time_saturated_s']:.2f} | "
+            f"{est} | {r['wall_s']:.2f} ({r['in_c_s']:.2f}) |"
+        )
+    return lines
+
+
+def report(data: dict) -> str:
+    from usm_dyn.controllers.gain_sets import PHASE_MARGIN_DEG, POSE_RATIO, THESIS_RATE
+
+    lines = [
+        "# Controllers at an embedded rate: the gain rule and its numbers",
+        "",
+        f"Regenerated by `python -m usm_dyn.experiments.studies.embedded_rate` ({data['date']}, "
+        f"{data['machine']}, Python {data['python']}). Spec §11; the rule is "
+        "`usm_dyn.controllers.gain_sets`, the linearisation `usm_dyn.controllers.loop.linearization`.",
+        "",
+        "## The rule",
+        "",
+        "With the derivative gain scaled by the model's inertia, `K_D(q) = k_s M(q)`, every component of",
+        "`s` follows `s_dot = -k_s s` however the inertia spans its three decades, so one scalar loop stands",
+        "for all of them: an integrator `k_s / p` behind the slowest actuator lag `1 / (1 + p tau)` and the",
+        "dead time `T_d = (d + 1/2) / f` (the delay and the hold's half sample). `k_s` is that loop's",
+        f"crossover with {PHASE_MARGIN_DEG:g} deg of phase margin, `atan(k_s tau) + k_s T_d = pi/2 - "
+        f"{PHASE_MARGIN_DEG:g} deg`; `Lambda = k_s / {POSE_RATIO:g}`, `K_P = 0`, `K_D = 0`. An adaptation's",
+        f"weight grows with the square of the slow-down, `K = K_thesis (r)^2`, `r = {THESIS_RATE:g} / k_s`.",
+        "",
+        "The Lyapunov argument of thesis (4.22) keeps: `K_D` enters `V_dot` only as `-s^T K_D(q) s`, and",
+        "`M(q)` is positive definite at every `q`, so `V_dot <= -k_s s^T M s - ...` (the law evaluates",
+        "`k_s M s` through the model's own inverse dynamics at the acceleration `zeta_r_dot + k_s s`; in",
+        "aidc-full through the regressor whose update is the same, which gives `-k_s s^T M s` with the true",
+        "`M`). With `K_P = 0` the term `1/2 y^T K_P y` drops out of `V`; `s -> 0` then gives `y -> 0` at",
+        "the rate `Lambda` through `y_dot = -Lambda y + s`.",
+        "",
+        "Saturation stops the law's states (spec §11, conditional integration): while any command lies at",
+        "or beyond its actuator's limit, the estimates and integrators of the motion law do not move.",
+        "",
+        "## The eigenvalues",
+        "",
+        "The sampled closed loop's period map (controller sample, hold, delay line, the plant with its",
+        "lagged actuators between samples), linearised by central differences at rest at the start (t = 0)",
+        "and at the target (t = 50 s) of thesis-motion. Each cell is the largest eigenvalue modulus apart",
+        "from the loop's integrators, which no gain moves (the desired configuration integrates the",
+        "reference's rate: one per velocity; and an adaptation's estimates at rest); **bold** is outside",
+        "the unit circle. The thrusters' dead band is taken out (inside it the loop is open). The columns",
+        "'delay + 1' are the rule's margin: the same gains with one more sample of delay than the run has.",
+        "The moduli near 0.9975 at 100 Hz are the reference filter's own slow modes (0.25 1/s).",
+        "",
+        *_spectra_table(data["spectra"]),
+        "",
+        "## The runs",
+        "",
+        f"{T_FINAL:g} s of thesis-motion on `t200` + `qp` with one sample of delay, compiled backend (the whole",
+        "run in C, `usm_dyn.codegen.sil`). 'final': the end-effector's distance to the target; 'largest",
+        f"after {T_HOLD:g} s': the worst after that; slack: the allocation's base wrench not met [N, N m];",
+        "largest estimate: of AIDC's drag coefficients or aidc-full's parameters; wall: the call from",
+        "Python, its build done before (in C: the run's own time in the generated driver). A controller without a",
+        "realistic set (sta, nrac: the rule is derived for the inverse-dynamics family) runs its thesis set.",
+        "",
+        *_runs_table(data["runs"]),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m usm_dyn.experiments.studies.embedded_rate")
+    parser.add_argument("--out", type=Path, default=OUT)
+    parser.add_argument("--part", choices=("eigen", "runs", "all"), default="all")
+    args = parser.parse_args(argv)
+    sidecar = args.out.with_suffix(".json")
+    data = json.loads(sidecar.read_text()) if sidecar.is_file() else {"spectra": [], "runs": []}
+    if args.part in ("eigen", "all"):
+        data["spectra"] = measure_spectra()
+    if args.part in ("runs", "all"):
+        data["runs"] = measure_runs()
+    data.update(
+        date=datetime.date.today().isoformat(),
+        machine=platform.processor() or platform.machine(),
+        python=sys.version.split()[0],
+    )
+    write_text_atomic(sidecar, json.dumps(data, indent=1) + "\n")
+    write_text_atomic(args.out, report(data))
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
