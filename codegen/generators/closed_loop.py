@@ -32,7 +32,7 @@ loop's ``outer_*``, the contact's latched values, the sensor's ``noise``);
 :meth:`~usm_dyn.plant.model.UsmModel.dynamic_parameters`: a controller whose
 model is wrong, spec §10, runs on the plant's library, whatever the draw); then the wiring's
 constants (:func:`~usm_dyn.controllers.loop.wiring.constant_inputs`:
-``gamma``, ``A_f``, ``B_f``, ``w_inv``, ``mu`` and, with a contact,
+``gamma``, ``A_f``, ``B_f``, ``a_max``, ``w_inv``, ``mu`` and, with a contact,
 ``tau_s``, the contact's and the outer loop's parameters) and the
 controller's :meth:`~usm_dyn.controllers.base.Controller.law_parameters`.
 """
@@ -144,7 +144,8 @@ def _time_values(outer: OuterLoop | None, contact: Contact | None) -> dict:
 def _constant_values(outer: OuterLoop | None, contact: Contact | None, sensor: ForceTorqueSensor, nv: int) -> dict:
     """Values of the wiring's constants, for their names and shapes
     (:func:`~usm_dyn.controllers.loop.wiring.constant_inputs`)."""
-    out = {"gamma": 0.0, "A_f": np.zeros((6, 6)), "B_f": np.zeros((6, 6)), "w_inv": np.zeros(nv), "mu": 0.0}
+    out = {"gamma": 0.0, "A_f": np.zeros((6, 6)), "B_f": np.zeros((6, 6)), "a_max": np.zeros(6)}
+    out.update(w_inv=np.zeros(nv), mu=0.0)
     if contact is not None:
         out.update({"tau_s": sensor.params.time_constant, **contact.parameters()})
         if outer is not None:

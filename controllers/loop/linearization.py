@@ -6,6 +6,13 @@ max(1, |z_j|)``. Its eigenvalues decide the local stability of the loop
 (the adaptation's integrators and the free pose directions give eigenvalues
 at zero, up to rounding). This is how the force gains of thesis-valve were
 chosen (spec §6, ``docs/thesis-valve.md``).
+
+With sampled control the loop is a map from one sample to the next
+(:func:`period_map`: the controller's sample, the hold, the delay line, the
+plant and its lagged actuators over the period); :func:`sampled_spectrum`
+linearises it, whose eigenvalues inside the unit circle are spec §11's rule
+for gains at an embedded rate (:mod:`usm_dyn.controllers.gain_sets`,
+``docs/embedded-rate.md``).
 """
 
 from __future__ import annotations
@@ -22,15 +29,20 @@ def closed_loop_jacobian(loop, t: float, z: np.ndarray, rel_step: float = 1e-7, 
     """``d z_dot / d z`` of ``loop`` at time ``t`` [s] and state ``z``, by central
     differences, with what ``run`` latched (a :class:`~usm_dyn.controllers.loop.closed_loop.LoopRun`;
     default a new one)."""
-    z = np.asarray(z, dtype=float)
     run = run if run is not None else loop.new_run()
-    J = np.empty((z.size, z.size))
-    for j in range(z.size):
-        h = rel_step * max(1.0, abs(z[j]))
-        zp, zm = z.copy(), z.copy()
-        zp[j] += h
-        zm[j] -= h
-        J[:, j] = (run.rhs(t, zp) - run.rhs(t, zm)) / (2 * h)
+    return central_differences(lambda v: run.rhs(t, v), z, rel_step)
+
+
+def central_differences(f, w: np.ndarray, rel_step: float) -> np.ndarray:
+    """``d f / d w`` by central differences, column by column, with the step ``rel_step max(1, |w_j|)``."""
+    w = np.asarray(w, dtype=float)
+    J = np.empty((w.size, w.size))
+    for j in range(w.size):
+        h = rel_step * max(1.0, abs(w[j]))
+        wp, wm = w.copy(), w.copy()
+        wp[j] += h
+        wm[j] -= h
+        J[:, j] = (f(wp) - f(wm)) / (2 * h)
     return J
 
 
@@ -60,7 +72,7 @@ class SampledSpectrum:
             which no gain moves (an adaptation's estimates at rest, the
             redundancy's self-motion, the quaternion's norm).
         radius: The largest modulus of the others [-]: the loop is stable at
-            this point when it is below 1, with the margin ``1 - radius``.
+            this point when it is below 1.
         rate: The sample rate [Hz].
         delay_samples: Samples of delay of the command.
     """
@@ -72,11 +84,6 @@ class SampledSpectrum:
     delay_samples: int
 
     @property
-    def margin(self) -> float:
-        """``1 - radius`` [-]: how far inside the unit circle the slowest decaying mode lies."""
-        return 1.0 - self.radius
-
-    @property
     def continuous_rates(self) -> np.ndarray:
         """``log(mu) rate`` [1/s] of each eigenvalue ``mu`` (the continuous-time mode it
         samples; a negative real part decays)."""
@@ -84,7 +91,7 @@ class SampledSpectrum:
             return np.log(self.eigenvalues.astype(complex)) * self.rate
 
 
-def period_map(loop, t: float, w: np.ndarray, steps: int, input_gain: float = 1.0, u_eq=None) -> np.ndarray:
+def period_map(loop, t: float, w: np.ndarray, steps: int) -> np.ndarray:
     """One sample period of ``loop`` with sampled control, from the sample at ``t`` [s].
 
     ``w = [z, c_1, ..., c_d]``: the loop's state and the ``d = delay_samples``
@@ -95,10 +102,6 @@ def period_map(loop, t: float, w: np.ndarray, steps: int, input_gain: float = 1.
     plant, its actuators and its sensor move continuously, here by ``steps``
     classic Runge-Kutta steps: the map a run with sampled control makes
     (:class:`~usm_dyn.controllers.loop.closed_loop.LoopRun`), up to the integrator's error.
-
-    ``input_gain`` scales what the robot receives about the command ``u_eq``
-    (``u_eq + input_gain (c_1 - u_eq)``): the loop broken at the plant's input,
-    as a gain margin is measured.
     """
     period = 1.0 / loop.control_rate
     nz, d = loop.layout.size, loop.delay_samples
@@ -107,8 +110,6 @@ def period_map(loop, t: float, w: np.ndarray, steps: int, input_gain: float = 1.
     sample, _, _ = loop.controller_update(t, z)
     own = np.concatenate([np.asarray(c, dtype=float) for c in sample.command])
     applied = line[0] if d else own
-    if input_gain != 1.0:
-        applied = u_eq + input_gain * (applied - u_eq)
     m = loop.plant.n_thrusters
     hold = dataclasses.replace(sample, command=(applied[:m], applied[m:]))
     h = period / steps
@@ -130,7 +131,6 @@ def sampled_spectrum(
     loop,
     x0: np.ndarray,
     t: float,
-    input_gain: float = 1.0,
     steps: int | None = None,
     rel_step: float = 1e-6,
     tol: float = 1e-6,
@@ -153,8 +153,6 @@ def sampled_spectrum(
         loop: A closed loop with sampled control.
         x0: The plant state at rest.
         t: The time of the sample [s].
-        input_gain: The factor on the commands about the equilibrium's
-            (:func:`period_map`): 2 asks whether the loop has a gain margin of 2 (6 dB).
         steps: Runge-Kutta steps per period (default: of at most 1 ms).
         rel_step: The differences' step relative to ``max(1, |w_j|)``.
         tol: The distance from 1 within which an eigenvalue counts as an integrator.
@@ -171,16 +169,7 @@ def sampled_spectrum(
     sample, _, _ = loop.controller_update(t, z)
     own = np.concatenate([np.asarray(c, dtype=float) for c in sample.command])
     w = np.concatenate([z, np.tile(own, loop.delay_samples)])
-    J = np.empty((w.size, w.size))
-    for j in range(w.size):
-        h = rel_step * max(1.0, abs(w[j]))
-        wp, wm = w.copy(), w.copy()
-        wp[j] += h
-        wm[j] -= h
-        J[:, j] = (
-            period_map(loop, t, wp, steps, input_gain, own) - period_map(loop, t, wm, steps, input_gain, own)
-        ) / (2 * h)
-    ev = np.linalg.eigvals(J)
+    ev = np.linalg.eigvals(central_differences(lambda v: period_map(loop, t, v, steps), w, rel_step))
     ev = ev[np.argsort(-np.abs(ev))]
     at_one = np.abs(ev - 1.0) < tol
     rest = np.abs(ev[~at_one])

@@ -160,7 +160,7 @@ class ControllerStep:
     def parameters(self) -> dict:
         """Every number the step reads, by name: the controller's model
         (``theta_model`` (4), ``current_model`` [m/s] (3), ``pi_model``), the
-        wiring's constants (``gamma``, ``A_f``, ``B_f``, ``w_inv``, ``mu``, the
+        wiring's constants (``gamma``, ``A_f``, ``B_f``, ``a_max``, ``w_inv``, ``mu``, the
         outer loop's ``outer_<name>``), the law's parameters, with limited
         actuators their limits ``thrust_min``, ``thrust_max`` [N] (m),
         ``torque_max`` [N m] (n) (the QP's bounds, and what stops the law's

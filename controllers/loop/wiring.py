@@ -34,6 +34,7 @@ import numpy as np
 
 from usm_dyn.controllers.base import Controller
 from usm_dyn.controllers.interaction.outer_loop import FilteredPose, InteractionFeedback, OuterLoop
+from usm_dyn.controllers.loop.reference import filter_acceleration
 from usm_dyn.controllers.loop.tracking import TrackingErrors, tracking_errors
 from usm_dyn.ops import Ops
 from usm_dyn.plant.contact import Contact, EndEffectorMotion
@@ -188,11 +189,6 @@ class ControllerSample:
     signals: dict = field(default_factory=dict)
 
 
-def filter_acceleration(A_f, B_f, eta, eta_dot, r):
-    """``eta_ddot = A_f (r - eta) - B_f eta_dot`` of thesis (3.1), ``A_f = M_d^-1 G_d``, ``B_f = M_d^-1 D_d``."""
-    return A_f @ (r - eta) - B_f @ eta_dot
-
-
 def controller_side(
     E: LoopTerms, controller: Controller, outer: OuterLoop | None, parts: LoopParts, x, u: dict, p: dict, law_p: dict
 ) -> ControllerSample:
@@ -210,7 +206,7 @@ def controller_side(
     """
     ops, L = E.ops, E.layout
     f = parts.filter
-    ref = FilteredPose(f[:6], f[6:], filter_acceleration(p["A_f"], p["B_f"], f[:6], f[6:], u["r"]))
+    ref = FilteredPose(f[:6], f[6:], filter_acceleration(p["A_f"], p["B_f"], f[:6], f[6:], u["r"], p["a_max"], ops))
     eta_d, eta_d_dot, eta_d_ddot = (ref.eta, ref.eta_dot, ref.eta_ddot) if outer is None else outer.command(parts.outer)
     at_rest = ops.zeros(L.nv)
     cfg = E.normalised(ops.concat([parts.q_d, at_rest]))[: L.nq]
@@ -398,7 +394,7 @@ def loop_rates(
 def constant_inputs(loop) -> dict:
     """The constant inputs of a loop's wiring by name (the generated loop's
     constants but the plant's and the model's drag and current): ``gamma``
-    [1/s], the filter's ``A_f``, ``B_f``, the IK's ``w_inv`` and ``mu``, and
+    [1/s], the filter's ``A_f``, ``B_f`` and ``a_max`` [m/s^2, rad/s^2], the IK's ``w_inv`` and ``mu``, and
     with a contact the sensor's ``tau_s`` [s], the contact's parameters and the
     outer loop's (prefixed ``outer_``)."""
     fg = loop.ref_filter.gains
@@ -408,6 +404,7 @@ def constant_inputs(loop) -> dict:
         "gamma": loop.quaternion_gain,
         "A_f": M_inv @ fg.G_d,
         "B_f": M_inv @ fg.D_d,
+        "a_max": np.array(fg.acceleration_limit),
         "w_inv": np.ones(nv) if loop.ik.weights is None else 1.0 / np.array(loop.ik.weights),
         "mu": loop.ik.damping,
     }

@@ -217,3 +217,29 @@ def test_gains_of_the_wrong_size_for_the_robot(thesis, gripper):
 
     with pytest.raises(usm_dyn.ParameterError, match=r"K_D: expected a 15x15 matrix for this robot \(nv = 15\)"):
         AIDC(gripper, AIDCGains.thesis(8))
+
+
+def test_the_limited_reference_starts_at_its_limit_in_closed_form_and_ends_where_the_thesis_does():
+    """With an acceleration limit a (spec §11) the filter starts from rest at +-a exactly:
+    eta = a t^2 / 2 while 0.5 r / 4 > a; it still settles at r (the limit acts only early)."""
+    from scipy.integrate import solve_ivp
+
+    from usm_dyn.controllers.loop.reference import THRUSTER_FOLLOWABLE, ReferenceFilterGains
+
+    a = np.array(THRUSTER_FOLLOWABLE)
+    filt = ReferenceFilter(ReferenceFilterGains(acceleration_limit=a))
+    r = np.array([2.0, 0, 3.0, 0, 0, -0.5])
+    sol = solve_ivp(
+        lambda t, f: np.concatenate([f[6:], filt.acceleration(f[:6], f[6:], r)]),
+        (0, 100),
+        np.zeros(12),
+        t_eval=[0.5, 100.0],
+        rtol=1e-11,
+        atol=1e-13,
+        max_step=0.05,
+    )
+    moving = np.array([0, 2, 5])  # x, z and yaw ask more than the limit at the start
+    np.testing.assert_allclose(sol.y[moving, 0], np.sign(r[moving]) * a[moving] * 0.5**2 / 2, rtol=1e-9)
+    np.testing.assert_allclose(sol.y[:6, 1], r, atol=1e-6)
+    accelerations = [filt.acceleration(f[:6], f[6:], r) for f in sol.y.T]
+    assert np.all(np.abs(accelerations) <= a + 1e-15)

@@ -164,15 +164,17 @@ def test_a_gains_file_and_a_gain_flag_reach_the_controller_and_the_metadata(tmp_
     out = tmp_path / "run.npz"
     argv = ["simulate", "thesis-motion", "--controller", "id", "--actuators", "t200", "--control-rate", "100"]
     argv += ["--gains", str(path), "--gain", "k_s=3.5", "--t-final", "0.05", "--save", str(out)]
-    assert cli.main(argv) == 0
-    assert "(realistic gains)" in capsys.readouterr().out
+    assert cli.main([*argv, "--reference-limit"]) == 0
+    assert "(realistic gains, Lambda, k_s replaced)" in capsys.readouterr().out
     meta = usm_dyn.load_result(out).meta
     g = meta["controller"]["gains"]
     assert meta["gain_set"] == "realistic" and meta["gain_file"] == str(path)
+    assert meta["gain_overrides"] == ["Lambda", "k_s"] and meta["reference_limit"] == [0.07] * 3 + [0.03] * 3
     assert g["k_s"] == 3.5 and np.allclose(g["Lambda"], 2.0 * np.eye(14)) and not np.any(g["K_D"])
     # without --gains the run on t200 gets the realistic set, an ideal continuous one the thesis's
     assert cli.main([*argv[:8], "--t-final", "0.05", "--save", str(out)]) == 0
-    assert usm_dyn.load_result(out).meta["gain_set"] == "realistic"
+    meta = usm_dyn.load_result(out).meta
+    assert meta["gain_set"] == "realistic" and meta["reference_limit"] is None
 
 
 def test_a_sampled_run_converges_to_the_continuous_run_as_the_rate_grows():

@@ -147,9 +147,10 @@ def serve(viewer, what: str) -> None:
 
 
 def _report_run(name: str, t_final: float, result) -> None:
-    gains = result.meta.get("gain_set")
+    gains, replaced = result.meta.get("gain_set"), result.meta.get("gain_overrides") or []
+    said = "" if gains is None else f" ({gains} gains" + (f", {', '.join(replaced)} replaced)" if replaced else ")")
     print(
-        f"simulated {name}{'' if gains is None else f' ({gains} gains)'}: {t_final:g} s in "
+        f"simulated {name}{said}: {t_final:g} s in "
         f"{result.meta['wall_time_s']:.2f} s wall ({result.meta['solver']['nfev']} evaluations)"
     )
 

@@ -317,6 +317,15 @@ class RunOptions:
         controllers=("aidc", "ic", "fc"),
         vary="projection",
     )
+    reference_limit: bool | None = option(
+        None,
+        "bool",
+        "limit the filtered reference's acceleration (spec 11: 0.07 m/s^2, 0.03 rad/s^2) so that the thrusters "
+        "can follow it",
+        "task",
+        default="off, as the thesis",
+        scenarios=("thesis-motion",),
+    )
     sensor_noise: float | None = option(
         None,
         "float",

@@ -17,7 +17,12 @@ from usm_dyn.controllers.base import Controller
 from usm_dyn.controllers.gain_sets import GAIN_SETS, LoopTiming, read_gain_file
 from usm_dyn.controllers.loop.actuation import Actuation
 from usm_dyn.controllers.loop.closed_loop import ClosedLoop
-from usm_dyn.controllers.loop.reference import StepReference
+from usm_dyn.controllers.loop.reference import (
+    THRUSTER_FOLLOWABLE,
+    ReferenceFilter,
+    ReferenceFilterGains,
+    StepReference,
+)
 from usm_dyn.controllers.motion.aidc import AIDC, AIDCGains
 from usm_dyn.controllers.motion.nrac import NRAC, NRACGains
 from usm_dyn.controllers.projection import ParameterBox
@@ -136,6 +141,7 @@ def thesis_motion_loop(
     gains=None,
     current=None,
     gain_set: str | None = None,
+    reference_limit: bool = False,
 ):
     """The closed loop of spec §5 and its initial state ``x0``, as :func:`thesis_motion` runs them
     (the arguments are its own)."""
@@ -156,7 +162,14 @@ def thesis_motion_loop(
         raise ParameterError("gains: give theta0 and projection in the gains dataclass, not beside it")
     else:
         ctrl = motion_controller(controller)(model, gains)
-    loop = ClosedLoop(plant, ctrl, StepReference(THESIS_TARGET, THESIS_STEP_TIME), **actuation.loop_options(plant))
+    limit = THRUSTER_FOLLOWABLE if reference_limit else (np.inf,) * 6
+    loop = ClosedLoop(
+        plant,
+        ctrl,
+        StepReference(THESIS_TARGET, THESIS_STEP_TIME),
+        ref_filter=ReferenceFilter(ReferenceFilterGains(acceleration_limit=limit)),
+        **actuation.loop_options(plant),
+    )
     x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
     return loop, x0
 
@@ -179,6 +192,7 @@ def thesis_motion(
     gains=None,
     current=None,
     gain_set: str | None = None,
+    reference_limit: bool = False,
     controller_on: str = "host",
     progress: bool = False,
     observers: tuple = (),
@@ -209,6 +223,9 @@ def thesis_motion(
             none, as spec §5); the plant meets it, the controller's model does not know it.
         gain_set: ``thesis`` or ``realistic`` (:mod:`usm_dyn.controllers.gain_sets`), the set
             ``gains`` replaces fields of; default :func:`default_gain_set` (spec §9).
+        reference_limit: Limit the filtered reference's acceleration to
+            :data:`~usm_dyn.controllers.loop.reference.THRUSTER_FOLLOWABLE` (spec §11; the metadata's
+            ``reference_limit``); default off, as the thesis.
         controller_on: With sampled control, where the generated controller step runs:
             ``host`` (this process), ``sil`` or ``qemu``
             (:func:`~usm_dyn.experiments.in_the_loop.run_in_the_loop`).
@@ -216,7 +233,17 @@ def thesis_motion(
         observers: Watch the run as it integrates (:mod:`usm_dyn.simulation.observers`).
     """
     loop, x0 = thesis_motion_loop(
-        controller, theta, theta0, backend, projection, actuation, model_error, gains, current, gain_set
+        controller,
+        theta,
+        theta0,
+        backend,
+        projection,
+        actuation,
+        model_error,
+        gains,
+        current,
+        gain_set,
+        reference_limit,
     )
     ctrl = loop.controller
     if controller_on != "host":
@@ -244,6 +271,8 @@ def thesis_motion(
         "current": loop.plant.current.tolist(),
         "model_error": None if model_error is None else model_error.describe(),
         "gain_set": gain_set or default_gain_set(controller, (actuation or Actuation()).timing(loop.plant)),
+        "gain_overrides": sorted(gains) if isinstance(gains, Mapping) else [],
+        "reference_limit": list(THRUSTER_FOLLOWABLE) if reference_limit else None,
     }
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)
 
@@ -311,6 +340,7 @@ class ThesisMotion(ClosedLoopScenario):
             projection=DRAG_BOX if options.projection else None,
             gains=overrides or None,
             gain_set=gain_set,
+            reference_limit=bool(options.reference_limit),
             controller_on=options.controller_on or "host",
             progress=progress,
             observers=observers,

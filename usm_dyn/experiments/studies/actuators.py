@@ -169,6 +169,7 @@ def _run(controller: str, projected: bool, actuation: str, t200: bool = False) -
         control_rate=act.control_rate,
         delay_samples=act.delay_samples or None,
         projection=True if projected or t200 else None,
+        gain_set="thesis",  # the study is of the thesis's gains (and t200_gains' fields on them)
     )
     if t200:  # t200_gains as the fields it replaces (with the projection above)
         gains = t200_gains()

@@ -11,8 +11,13 @@
    with one sample of delay, on the compiled backend: the realistic set of
    every controller that has one, and the thesis's set, which fails.
 
-``python -m usm_dyn.experiments.studies.embedded_rate [--out docs/embedded-rate.md] [--part eigen|runs|all]``
-writes the page (the part not measured is kept from the file's JSON sidecar).
+3. **The reference.** Every controller's ideal run with and without the
+   filtered reference's acceleration limit (``--reference-limit``): the largest thrust.
+4. **A wrong model.** aidc and aidc-full, realistic, with spec §10's model error.
+
+``python -m usm_dyn.experiments.studies.embedded_rate [--out docs/embedded-rate.md] [--part PART]``
+writes the page, ``PART`` one of ``eigen``, ``runs``, ``reference``, ``model-error`` or ``all``
+(the default; a part not measured is kept from the file's JSON sidecar). About 25 min in all.
 """
 
 from __future__ import annotations
@@ -145,6 +150,100 @@ def measure_runs(log=print) -> list[dict]:
     return rows
 
 
+def measure_reference(log=print) -> list[dict]:
+    """Every controller's ideal run (thesis gains, continuous) with and without the reference's
+    acceleration limit: the largest thrust it asks for, against the T200's limits."""
+    from usm_dyn.experiments.thesis_motion import THESIS_TARGET, thesis_motion
+
+    rows = []
+    for controller in RUN_CONTROLLERS:
+        for limit in (False, True):
+            result = thesis_motion(controller, t_final=T_FINAL, backend="compiled", reference_limit=limit)
+            u_T = result.signals["u_T"]
+            err = result.signals["eta_ee"][-1] - np.asarray(THESIS_TARGET)
+            rows.append(
+                {
+                    "controller": controller,
+                    "limit": limit,
+                    "max_forward_N": float(u_T.max()),
+                    "max_reverse_N": float(u_T.min()),
+                    "final_position_m": float(np.linalg.norm(err[:3])),
+                }
+            )
+            log(f"{controller} limit {limit}: {rows[-1]['max_forward_N']:.1f} N")
+    return rows
+
+
+#: Spec §10's model error of the comparison (``--model-error 0.3 --seed 0``), and its window [s].
+MODEL_ERROR, T_AFTER = 0.3, 40.0
+
+
+def measure_model_error(log=print) -> list[dict]:
+    """aidc and aidc-full with their realistic sets on ``t200`` + ``qp`` at 100 Hz with one sample of
+    delay, on spec §10's wrong model: the RMS end-effector error after :data:`T_AFTER`."""
+    from usm_dyn.experiments.thesis_motion import THESIS_TARGET, thesis_motion
+    from usm_dyn.plant.model_error import ModelMismatch
+
+    rows = []
+    for controller in ("aidc", "aidc-full"):
+        result = thesis_motion(
+            controller,
+            t_final=T_FINAL,
+            backend="compiled",
+            actuation=Actuation("t200", "qp", 100.0, 1),
+            model_error=ModelMismatch(MODEL_ERROR, 0),
+        )
+        t, S = result.t, result.signals
+        err = S["eta_ee"] - S["eta_ee_d"]
+        after = t >= T_AFTER
+        pos = np.linalg.norm(err[after, :3], axis=1)
+        ori = np.abs(err[after, 3:]).max(axis=1)
+        final = S["eta_ee"][-1] - np.asarray(THESIS_TARGET)
+        rows.append(
+            {
+                "controller": controller,
+                "set": result.meta["gain_set"],
+                "rms_position_m": float(np.sqrt(np.mean(pos**2))),
+                "rms_angle_rad": float(np.sqrt(np.mean(ori**2))),
+                "final_position_m": float(np.linalg.norm(final[:3])),
+            }
+        )
+        log(f"{controller} model error: {rows[-1]['rms_position_m']:.3g} m")
+    return rows
+
+
+def _model_error_lines(rows: list[dict]) -> list[str]:
+    lines = [
+        "| controller | set | RMS position error after 40 s [m] | RMS angle error after 40 s [rad] | final [m] |",
+        "|---|---|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['controller']} | {r['set']} | {r['rms_position_m']:.3g} | {r['rms_angle_rad']:.3g} | "
+            f"{r['final_position_m']:.3g} |"
+        )
+    if len(rows) == 2:
+        lines += [
+            "",
+            f"aidc-full's RMS position error is {rows[0]['rms_position_m'] / rows[1]['rms_position_m']:.1f} "
+            "times below aidc's.",
+        ]
+    return lines
+
+
+def _reference_table(rows: list[dict]) -> list[str]:
+    lines = [
+        "| controller | reference | largest forward thrust [N] | largest reverse thrust [N] | final error [m] |",
+        "|---|---|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['controller']} | {'limited' if r['limit'] else 'the thesis'} | {r['max_forward_N']:.1f} | "
+            f"{r['max_reverse_N']:.1f} | {r['final_position_m']:.2e} |"
+        )
+    return lines
+
+
 def _spectra_table(rows: list[dict]) -> list[str]:
     lines = [
         "| controller | actuators | rate [Hz] | delay | set | k_s [1/s] | start | target | start, delay + 1 | "
@@ -189,6 +288,7 @@ def _runs_table(rows: list[dict]) -> list[str]:
 
 def report(data: dict) -> str:
     from usm_dyn.controllers.gain_sets import PHASE_MARGIN_DEG, POSE_RATIO, THESIS_RATE
+    from usm_dyn.controllers.loop.reference import THRUSTER_FOLLOWABLE
 
     lines = [
         "# Controllers at an embedded rate: the gain rule and its numbers",
@@ -241,6 +341,26 @@ def report(data: dict) -> str:
         "",
         *_runs_table(data["runs"]),
         "",
+        "## A reference the thrusters can follow",
+        "",
+        "`--reference-limit` clips the filtered reference's acceleration to "
+        f"{THRUSTER_FOLLOWABLE[0]:g} m/s^2 and {THRUSTER_FOLLOWABLE[3]:g} rad/s^2 per component",
+        "(`THRUSTER_FOLLOWABLE`, `controllers/loop/reference.py`; the run's metadata `reference_limit`). Chosen",
+        "on the ideal runs (the thesis's gains, ideal actuators, continuous control): without it the filtered step",
+        "asks more than the T200's +51.4 N / -39.9 N of a thruster; with it, no controller asks more than below.",
+        "",
+        *_reference_table(data.get("reference", [])),
+        "",
+        "## On a wrong model",
+        "",
+        f"Spec §10's model error ({MODEL_ERROR:g}, seed 0: a 2 kg payload at the end-effector, masses, inertias and",
+        "added mass off by up to 30 %), the realistic sets on `t200` + `qp` at 100 Hz with one sample of delay.",
+        "AIDC adapts the drag only and has no stiffness (`K_P = 0`) against the payload's weight; aidc-full adapts",
+        "every parameter. Neither reaches 1 cm in 100 s: the rule's slow, stiffness-free gains leave what the",
+        "model gets wrong to the adaptation.",
+        "",
+        *_model_error_lines(data.get("model_error", [])),
+        "",
     ]
     return "\n".join(lines)
 
@@ -248,7 +368,7 @@ def report(data: dict) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m usm_dyn.experiments.studies.embedded_rate")
     parser.add_argument("--out", type=Path, default=OUT)
-    parser.add_argument("--part", choices=("eigen", "runs", "all"), default="all")
+    parser.add_argument("--part", choices=("eigen", "runs", "reference", "model-error", "all"), default="all")
     args = parser.parse_args(argv)
     sidecar = args.out.with_suffix(".json")
     data = json.loads(sidecar.read_text()) if sidecar.is_file() else {"spectra": [], "runs": []}
@@ -256,6 +376,10 @@ def main(argv=None) -> int:
         data["spectra"] = measure_spectra()
     if args.part in ("runs", "all"):
         data["runs"] = measure_runs()
+    if args.part in ("reference", "all"):
+        data["reference"] = measure_reference()
+    if args.part in ("model-error", "all"):
+        data["model_error"] = measure_model_error()
     data.update(
         date=datetime.date.today().isoformat(),
         machine=platform.processor() or platform.machine(),
