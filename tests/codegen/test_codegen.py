@@ -610,6 +610,7 @@ def test_loop_jacobian_is_the_derivative_of_the_python_loop():
             loop.quaternion_gain,
             M_inv @ fg.G_d,
             M_inv @ fg.D_d,
+            np.array(fg.acceleration_limit),
             np.ones(usm.nv),
             loop.ik.damping,
             *ctrl.parameters.values(),

@@ -317,8 +317,8 @@ class RunOptions:
         controllers=("aidc", "ic", "fc"),
         vary="projection",
     )
-    reference_limit: bool | None = option(
-        None,
+    reference_limit: bool = option(
+        False,
         "bool",
         "limit the filtered reference's acceleration (spec 11: 0.07 m/s^2, 0.03 rad/s^2) so that the thrusters "
         "can follow it",
