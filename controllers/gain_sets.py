@@ -13,11 +13,13 @@ every component of ``s`` follows ``s_dot = -k_s s`` whatever the inertia, so
 one scalar loop stands for all of them: an integrator ``k_s / p`` behind the
 lag ``1 / (1 + p tau)`` and the dead time ``T_d = (d + 1/2) / f`` (``d``
 samples of delay and the zero-order hold's half sample at ``f`` Hz). ``k_s``
-is its crossover with :data:`PHASE_MARGIN_DEG` of phase margin::
+is the rate where that loop's phase leaves :data:`PHASE_MARGIN_DEG` of margin::
 
     atan(k_s tau) + k_s T_d = pi/2 - phase margin
 
-(:func:`crossover_rate`). The pose error follows ``y_dot = -Lambda y + s``
+(:func:`crossover_rate`): ``k_s`` is the crossover of ``k_s / p`` alone, and the
+lag only lowers the loop's gain there, so the true crossover lies below ``k_s``
+and the true phase margin is at least the stated one. The pose error follows ``y_dot = -Lambda y + s``
 with ``Lambda = k_s / POSE_RATIO`` (a cascade whose inner loop is the
 faster), and ``K_P = 0``: a constant stiffness over inertias three decades
 apart would bring back the fast joint modes that ``k_s M`` removes, and the
@@ -113,9 +115,9 @@ class LoopTiming:
 
 
 def crossover_rate(timing: LoopTiming, phase_margin_deg: float = PHASE_MARGIN_DEG) -> float | None:
-    """``k_s`` [1/s] of the rule (the module docstring): the crossover of ``k_s / p``
-    behind ``timing``'s lag and dead time with ``phase_margin_deg`` of phase margin;
-    None when nothing bounds it (no lag, continuous control)."""
+    """``k_s`` [1/s] of the rule (the module docstring): the rate where ``k_s / p`` behind
+    ``timing``'s lag and dead time has the phase ``-180 deg + phase_margin_deg`` (a phase
+    margin of at least that); None when nothing bounds it (no lag, continuous control)."""
     tau, T_d = timing.lag, timing.dead_time
     if tau == 0 and T_d == 0:
         return None

@@ -302,9 +302,11 @@ def report(data: dict) -> str:
         "With the derivative gain scaled by the model's inertia, `K_D(q) = k_s M(q)`, every component of",
         "`s` follows `s_dot = -k_s s` however the inertia spans its three decades, so one scalar loop stands",
         "for all of them: an integrator `k_s / p` behind the slowest actuator lag `1 / (1 + p tau)` and the",
-        "dead time `T_d = (d + 1/2) / f` (the delay and the hold's half sample). `k_s` is that loop's",
-        f"crossover with {PHASE_MARGIN_DEG:g} deg of phase margin, `atan(k_s tau) + k_s T_d = pi/2 - "
-        f"{PHASE_MARGIN_DEG:g} deg`; `Lambda = k_s / {POSE_RATIO:g}`, `K_P = 0`, `K_D = 0`. An adaptation's",
+        "dead time `T_d = (d + 1/2) / f` (the delay and the hold's half sample). `k_s` is the rate where",
+        f"that loop's phase leaves {PHASE_MARGIN_DEG:g} deg of margin, `atan(k_s tau) + k_s T_d = pi/2 - "
+        f"{PHASE_MARGIN_DEG:g} deg` (the crossover of `k_s / p` alone; the lag lowers the true crossover, so",
+        f"the true margin is at least {PHASE_MARGIN_DEG:g} deg); `Lambda = k_s / {POSE_RATIO:g}`, `K_P = 0`,",
+        "`K_D = 0`. An adaptation's",
         f"weight grows with the square of the slow-down, `K = K_thesis (r)^2`, `r = {THESIS_RATE:g} / k_s`.",
         "",
         "The Lyapunov argument of thesis (4.22) keeps: `K_D` enters `V_dot` only as `-s^T K_D(q) s`, and",
