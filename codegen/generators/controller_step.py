@@ -30,7 +30,7 @@ from usm_dyn.controllers.loop.wiring import controller_update
 from usm_dyn.errors import CodegenError
 
 
-def _slices(layout: tuple[PackedEntry, ...], vector: ca.SX) -> dict:
+def slices(layout: tuple[PackedEntry, ...], vector: ca.SX) -> dict:
     """The entries of a packed symbol by name, reshaped column-major (casadi's own order)."""
     return {e.name: ca.reshape(vector[e.offset : e.offset + e.size], e.rows, e.cols) for e in layout}
 
@@ -56,8 +56,8 @@ def step_core_function(step: ControllerStep, name: str) -> ca.Function:
         "state": ca.SX.sym("state", size(step.state_layout)),
         "params": ca.SX.sym("params", size(step.parameter_layout)),
     }
-    meas = _slices(step.measurement_layout, inputs["measurement"])
-    i = {**_slices(step.reference_layout, inputs["reference"]), **_slices(step.parameter_layout, inputs["params"])}
+    meas = slices(step.measurement_layout, inputs["measurement"])
+    i = {**slices(step.reference_layout, inputs["reference"]), **slices(step.parameter_layout, inputs["params"])}
     model = SymbolicModel(sym, i["theta_model"], i["current_model"], i["pi_model"])
     E = _StepTerms(sym, controller.usm.layout, model, model, i)
     law_p = {k: i[k] for k in controller.parameters}
@@ -81,6 +81,12 @@ def step_core_function(step: ControllerStep, name: str) -> ca.Function:
     else:
         u_T, u_J = sample.command
         outputs = {"u_T": u_T, "u_J": u_J, "state_next": state_next}
+    return densified_function(name, inputs, outputs)
+
+
+def densified_function(name: str, inputs: dict, outputs: dict) -> ca.Function:
+    """``name(*inputs) -> outputs`` by name, every output dense (the C writes each entry), with
+    casadi's common subexpressions merged."""
     return ca.Function(
         name,
         list(inputs.values()),
@@ -112,7 +118,7 @@ def initial_state_function(step: ControllerStep, name: str) -> ca.Function:
     controller = loop.controller
     sym = SymbolicUsm(controller.usm)
     meas = ca.SX.sym("measurement", ControllerStep.size_of(step.measurement_layout))
-    x = _slices(step.measurement_layout, meas)["x"]
+    x = slices(step.measurement_layout, meas)["x"]
     x = ca.vertcat(x[:3], x[3:7] / ca.norm_2(x[3:7]), x[7:])
     eta_ee = SymbolicModel(sym, ca.SX.zeros(4), ca.SX.zeros(3)).ee_pose(x)
     parts = [eta_ee, ca.SX.zeros(6), x[: sym.nq], ca.SX(ca.DM(controller.initial_state()))]

@@ -34,6 +34,7 @@ import casadi as ca
 import numpy as np
 
 from usm_dyn.codegen.generators.closed_loop import SymbolicTerms
+from usm_dyn.codegen.generators.controller_step import densified_function, slices
 from usm_dyn.codegen.generators.symbolic import CASADI, SymbolicModel, SymbolicUsm
 from usm_dyn.controllers.loop.step import ControllerStep, PackedEntry, pack, pack_layout
 from usm_dyn.controllers.loop.wiring import LoopParts, controller_update, plant_side, recorded_extras
@@ -85,10 +86,6 @@ class SilLayout:
         return pack(self.plant_layout, self.plant_parameters)
 
 
-def _slices(layout: tuple[PackedEntry, ...], vector: ca.SX) -> dict:
-    return {e.name: ca.reshape(vector[e.offset : e.offset + e.size], e.rows, e.cols) for e in layout}
-
-
 class _PlantTerms(SymbolicTerms):
     """The plant's symbolic terms with the loop's actuators (spec §9), their numbers symbolic."""
 
@@ -102,17 +99,6 @@ class _PlantTerms(SymbolicTerms):
         return u_T, u_J, act.rates(state, u_T_cmd, u_J_cmd, CASADI, p)
 
 
-def _densified(name: str, inputs: dict, outputs: dict) -> ca.Function:
-    return ca.Function(
-        name,
-        list(inputs.values()),
-        [ca.densify(ca.SX(v)) for v in outputs.values()],
-        list(inputs),
-        list(outputs),
-        {"cse": True},
-    )
-
-
 def plant_function(sil: SilLayout, name: str) -> ca.Function:
     """``name(xa, u_T_cmd, u_J_cmd, plant_params) -> (xa_dot, u_T, u_J)`` (the module docstring)."""
     loop = sil.step.loop
@@ -124,7 +110,7 @@ def plant_function(sil: SilLayout, name: str) -> ca.Function:
         "u_J_cmd": ca.SX.sym("u_J_cmd", n),
         "plant_params": ca.SX.sym("plant_params", ControllerStep.size_of(sil.plant_layout)),
     }
-    p = _slices(sil.plant_layout, inputs["plant_params"])
+    p = slices(sil.plant_layout, inputs["plant_params"])
     plant = SymbolicModel(sym, p["theta"], p["current"])
     actuator_p = {k: p[k] for k in loop.actuators.parameters()}
     i = {"theta": p["theta"], "current": p["current"], "gamma": loop.quaternion_gain}
@@ -136,7 +122,7 @@ def plant_function(sil: SilLayout, name: str) -> ca.Function:
     x = E.normalised(x_raw)
     command = (inputs["u_T_cmd"], inputs["u_J_cmd"])
     x_dot, _, _, act_dot = plant_side(E, None, None, parts, x_raw, x, command, None, {}, {}, signals)
-    return _densified(
+    return densified_function(
         name, inputs, {"xa_dot": ca.vertcat(x_dot, act_dot), "u_T": signals["u_T"], "u_J": signals["u_J"]}
     )
 
@@ -155,9 +141,9 @@ def signals_function(sil: SilLayout, name: str) -> ca.Function:
         "params": ca.SX.sym("params", size(step.parameter_layout)),
         "plant_params": ca.SX.sym("plant_params", size(sil.plant_layout)),
     }
-    meas = _slices(step.measurement_layout, inputs["measurement"])
-    i = {**_slices(step.reference_layout, inputs["reference"]), **_slices(step.parameter_layout, inputs["params"])}
-    p_plant = _slices(sil.plant_layout, inputs["plant_params"])
+    meas = slices(step.measurement_layout, inputs["measurement"])
+    i = {**slices(step.reference_layout, inputs["reference"]), **slices(step.parameter_layout, inputs["params"])}
+    p_plant = slices(sil.plant_layout, inputs["plant_params"])
     sym_model = SymbolicUsm(controller.usm)
     model = SymbolicModel(sym_model, i["theta_model"], i["current_model"], i["pi_model"])
     E = SymbolicTerms(sym_model, controller.usm.layout, model, model, i)
@@ -171,4 +157,4 @@ def signals_function(sil: SilLayout, name: str) -> ca.Function:
     x_row = ca.vertcat(x_row[:3], x_row[3:7] / ca.norm_2(x_row[3:7]), x_row[7:])
     x_sample = ca.vertcat(meas["x"][:3], meas["x"][3:7] / ca.norm_2(meas["x"][3:7]), meas["x"][7:])
     outputs = {**signals, **recorded_extras(controller, plant, x_row, signals), "B": sym_plant.thrust_matrix(x_sample)}
-    return _densified(name, inputs, outputs)
+    return densified_function(name, inputs, outputs)
