@@ -161,10 +161,13 @@ class OuterLoop(ABC):
         return self.rates_expression(self.parameters(), s, ref, fb, self.exogenous(t), NUMPY)
 
     @classmethod
-    def rates_expression(cls, p: dict, s, ref: FilteredPose, fb: InteractionFeedback, exo: dict, ops: Ops):
-        """``(s_dot, signals)`` of the law and the command filter, for numpy or casadi."""
+    def rates_expression(cls, p: dict, s, ref: FilteredPose, fb: InteractionFeedback, exo: dict, ops: Ops, windup=0):
+        """``(s_dot, signals)`` of the law and the command filter, for numpy or casadi. While
+        ``windup`` (an actuator's command at its limit, spec §11) the law's own states (its
+        integrators) stop: conditional integration; the command filter runs on."""
         law = s[: cls.n_law_states]
         u, law_dot, signals = cls.law_expression(p, law, ref, fb, exo, ops)
+        law_dot = ops.where(windup, 0 * law_dot, law_dot) if cls.n_law_states else law_dot
         signals["eta_ee_outer"] = u
         return ops.concat([law_dot, command_filter_rates(p["w_c"], s[cls.n_law_states :], u, ops)]), signals
 

@@ -702,6 +702,7 @@ class LoopRun:
             command,
             sample.record,
             signals,
+            sample.windup,
         )
         self.holds.append(hold)
         self.hold_times.append(t)

@@ -177,6 +177,8 @@ class ControllerSample:
         command: ``(u_T_cmd, u_J_cmd)``.
         record: The allocation's records (numpy), or None.
         signals: What it records.
+        windup: 1 (True) while a command lies at or beyond its limit: the law's
+            states and the outer loop's own stop (spec §11, conditional integration).
     """
 
     x_d: Any
@@ -187,6 +189,7 @@ class ControllerSample:
     command: tuple
     record: Any
     signals: dict = field(default_factory=dict)
+    windup: Any = 0
 
 
 def controller_side(
@@ -230,7 +233,7 @@ def controller_side(
         **out.signals,
     }
     rates = ops.concat([ref.eta_dot, ref.eta_ddot, xd_dot, xc_dot])
-    return ControllerSample(x_d, zeta_d_dot, errors, ref, rates, (u_T, u_J), record, signals)
+    return ControllerSample(x_d, zeta_d_dot, errors, ref, rates, (u_T, u_J), record, signals, hold)
 
 
 def plant_side(
@@ -245,6 +248,7 @@ def plant_side(
     u: dict,
     p: dict,
     signals: dict,
+    windup=0,
 ):
     """The actuators, the plant and, with a contact, the wrench, the sensor and the outer loop.
 
@@ -277,22 +281,26 @@ def plant_side(
         h_m = parts.h_m
         h_m_dot = filter_rate(h_ee + u["noise"], h_m, p["tau_s"])
         if ref is not None:
-            outer_dot = outer_rates(ops, outer, parts.outer, ref, InteractionFeedback(motion, h_m), u, p, signals)
+            fb = InteractionFeedback(motion, h_m)
+            outer_dot = outer_rates(ops, outer, parts.outer, ref, fb, u, p, signals, windup)
         signals.update(h_ee=h_ee, h_ee_m=h_m, **contact.signals_expression(p_contact, motion, ops))
     x_dot = ops.concat([E.configuration_rate(x_raw), zeta_dot])
     return x_dot, outer_dot, h_m_dot, act_dot
 
 
-def outer_rates(ops: Ops, outer: OuterLoop | None, state, ref: FilteredPose, fb: InteractionFeedback, u, p, signals):
+def outer_rates(
+    ops: Ops, outer: OuterLoop | None, state, ref: FilteredPose, fb: InteractionFeedback, u, p, signals, windup=0
+):
     """The outer loop's rates (empty without one) from what the controller
     measures (``fb``), its exogenous inputs ``u["outer_<name>"]`` and its
-    parameters ``p["outer_<name>"]``; ``signals`` gains what it records."""
+    parameters ``p["outer_<name>"]``; ``signals`` gains what it records. While
+    ``windup`` (a command at its limit) the law's own states stop (spec §11)."""
     if outer is None:
         signals["eta_ee_d_star"] = ref.eta
         return ops.empty()
     p_outer = {k: p["outer_" + k] for k in outer.parameters()}
     exo = {k: u["outer_" + k] for k in outer.exogenous(0.0)}
-    outer_dot, outer_signals = outer.rates_expression(p_outer, state, ref, fb, exo, ops)
+    outer_dot, outer_signals = outer.rates_expression(p_outer, state, ref, fb, exo, ops, windup)
     signals.update(outer_signals)
     return outer_dot
 
@@ -343,7 +351,7 @@ def controller_update(
     rates = sample.rates
     if h_m is not None:  # with a sensor: the outer loop's rates, or what the motion loop is given
         fb = None if outer is None else InteractionFeedback(E.ee_motion(x), h_m)
-        rates = ops.concat([rates, outer_rates(ops, outer, parts.outer, sample.ref, fb, u, p, signals)])
+        rates = ops.concat([rates, outer_rates(ops, outer, parts.outer, sample.ref, fb, u, p, signals, sample.windup)])
     box = controller.state_box(law_p)
     if box is not None:
         # spec §11: the estimate stays in its box in discrete time: the update is clipped to it, and the
@@ -353,7 +361,15 @@ def controller_update(
         xc_dot = (ops.fmin(ops.fmax(xc + period * xc_dot, box[0]), box[1]) - xc) / period
         rates = ops.concat([f_dot, q_d_dot, xc_dot, outer_dot])
     held = ControllerSample(
-        sample.x_d, sample.zeta_d_dot, sample.errors, sample.ref, rates, sample.command, sample.record, signals
+        sample.x_d,
+        sample.zeta_d_dot,
+        sample.errors,
+        sample.ref,
+        rates,
+        sample.command,
+        sample.record,
+        signals,
+        sample.windup,
     )
     return held, state + period * rates, signals
 
@@ -386,7 +402,10 @@ def loop_rates(
         signals, rates, command, ref = dict(sample.signals), sample.rates, sample.command, sample.ref
     else:  # the outer loop's rates are held too: they are part of hold.rates
         sample, signals, rates, command, ref = hold, dict(hold.signals), hold.rates, hold.command, None
-    x_dot, outer_dot, h_m_dot, act_dot = plant_side(E, outer, contact, parts, x_raw, x, command, ref, u, p, signals)
+    windup = sample.windup
+    x_dot, outer_dot, h_m_dot, act_dot = plant_side(
+        E, outer, contact, parts, x_raw, x, command, ref, u, p, signals, windup
+    )
     z_dot = ops.concat([x_dot, rates, outer_dot, h_m_dot, act_dot])
     return z_dot, sample, signals
 

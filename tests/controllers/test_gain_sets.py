@@ -194,3 +194,27 @@ def test_a_sampled_run_converges_to_the_continuous_run_as_the_rate_grows():
     # first order: four times the rate, four times closer (measured 4.06 and 4.02)
     assert errors[0] / errors[1] == pytest.approx(4.0, rel=0.05)
     assert errors[1] / errors[2] == pytest.approx(4.0, rel=0.05)
+
+
+@pytest.mark.parametrize("controller", ["ic", "fc"])
+def test_a_command_at_its_limit_stops_the_outer_loops_integrators(controller):
+    """IC's and FC's own states (their integrators) stop while a command is at its limit,
+    and move with free actuators; the command filter runs on in both (spec §11)."""
+    from usm_dyn.experiments.thesis_valve import valve_loop
+
+    rates = {}
+    for actuators in ("ideal", "t200"):
+        loop, x0 = valve_loop(controller, actuation=Actuation(actuators, "pinv"))
+        z = loop.initial_state(x0)
+        nx = loop.plant.layout.size
+        z[:nx][loop.plant.layout.zeta] = np.random.default_rng(5).normal(scale=0.5, size=loop.plant.nv)
+        z[:3] += 0.05  # the end-effector off its command: an error for the integrators
+        run = loop.new_run()
+        run.begin_segment(50.0, z)  # in contact, the outer loop acting
+        z_dot = run.rhs(50.0, z)
+        outer = z_dot[loop.layout.split(np.arange(z.size)).outer]
+        rates[actuators] = outer
+    n_law = loop.outer.n_law_states
+    assert np.abs(rates["ideal"][:n_law]).max() > 1e-9
+    assert not rates["t200"][:n_law].any()
+    assert np.abs(rates["t200"][n_law:]).max() > 1e-9  # the command filter is not held
