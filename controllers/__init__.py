@@ -4,7 +4,8 @@
 - :mod:`~usm_dyn.controllers.interaction`: impedance and force control (thesis ch. 5);
 - :mod:`~usm_dyn.controllers.loop`: the reference filter, the IK, the allocation, the closed loop (fig. 3.4);
 - the controller base (:mod:`~usm_dyn.controllers.base`), gain validation,
-  the box projection of an adaptation law, and the registry of every
+  the named gain sets and the rule behind ``realistic`` (:mod:`~usm_dyn.controllers.gain_sets`,
+  spec §11), the box projection of an adaptation law, and the registry of every
   controller by its command-line name (:mod:`~usm_dyn.controllers.registry`).
 
 The names below are attributes of this package (imported on first use), e.g.
@@ -22,6 +23,7 @@ import importlib
 _EXPORTS = {
     **dict.fromkeys(("Controller", "ControlContext", "ControlOutput"), "base"),
     "ParameterBox": "projection",
+    **dict.fromkeys(("GAIN_SETS", "LoopTiming", "crossover_rate", "read_gain_file"), "gain_sets"),
     **dict.fromkeys(("MOTION_CONTROLLERS", "OUTER_LOOPS", "CONTACTS"), "registry"),
     **dict.fromkeys(("InverseDynamics", "InverseDynamicsGains"), "motion.inverse_dynamics"),
     **dict.fromkeys(("AIDC", "AIDCGains", "ValveAdaptation", "DRAG_BOX"), "motion.aidc"),
@@ -36,6 +38,7 @@ _EXPORTS = {
     "ThrustAllocation": "loop.allocation",
     "Actuation": "loop.actuation",
     "ClosedLoop": "loop.closed_loop",
+    **dict.fromkeys(("sampled_spectrum", "SampledSpectrum", "eigenvalues_at_rest"), "loop.linearization"),
 }
 
 

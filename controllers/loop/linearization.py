@@ -70,9 +70,12 @@ class SampledSpectrum:
         eigenvalues: Every eigenvalue, largest modulus first (complex).
         marginal: How many lie at 1 (within ``tol``): the loop's integrators,
             which no gain moves (an adaptation's estimates at rest, the
-            redundancy's self-motion, the quaternion's norm).
-        radius: The largest modulus of the others [-]: the loop is stable at
-            this point when it is below 1.
+            desired configuration's integration of the reference's rate).
+        radius: The largest modulus of the others [-] but the reference
+            filter's own modes (``1 + p T`` for the roots ``p`` of thesis
+            (3.1), which feed the loop and are not fed by it: no gain moves
+            them either): the loop is stable at this point when it is below 1.
+        filter_radius: The largest modulus of the reference filter's modes [-].
         rate: The sample rate [Hz].
         delay_samples: Samples of delay of the command.
     """
@@ -80,6 +83,7 @@ class SampledSpectrum:
     eigenvalues: np.ndarray
     marginal: int
     radius: float
+    filter_radius: float
     rate: float
     delay_samples: int
 
@@ -172,6 +176,22 @@ def sampled_spectrum(
     ev = np.linalg.eigvals(central_differences(lambda v: period_map(loop, t, v, steps), w, rel_step))
     ev = ev[np.argsort(-np.abs(ev))]
     at_one = np.abs(ev - 1.0) < tol
-    rest = np.abs(ev[~at_one])
+    own = _filter_modes(loop.ref_filter.gains, period)
+    taken = np.zeros(ev.size, bool)
+    for mode in own:  # each of the filter's modes once, the closest of the loop's eigenvalues
+        free = np.flatnonzero(~taken & ~at_one)
+        taken[free[np.argmin(np.abs(ev[free] - mode))]] = True
+    rest = np.abs(ev[~at_one & ~taken])
     radius = float(rest.max()) if rest.size else 0.0
-    return SampledSpectrum(ev, int(at_one.sum()), radius, loop.control_rate, loop.delay_samples)
+    return SampledSpectrum(
+        ev, int(at_one.sum()), radius, float(np.abs(own).max()), loop.control_rate, loop.delay_samples
+    )
+
+
+def _filter_modes(gains, period: float) -> np.ndarray:
+    """``1 + p T`` for the 12 roots ``p`` of the reference filter (thesis 3.1): the sampled
+    controller advances its states by their held rates (forward Euler, spec §11); the
+    acceleration limit does not act at rest."""
+    M_inv = np.linalg.inv(gains.M_d)
+    A = np.block([[np.zeros((6, 6)), np.eye(6)], [-M_inv @ gains.G_d, -M_inv @ gains.D_d]])
+    return 1.0 + np.linalg.eigvals(A) * period

@@ -82,7 +82,12 @@ def test_at_100_hz_with_a_delay_the_realistic_set_is_stable_and_the_thesis_set_i
     radius = {}
     for name in ("thesis", "realistic"):
         loop, x0 = thesis_motion_loop("id", actuation=Actuation("t200", "qp", 100.0, 1), gain_set=name)
-        radius[name] = sampled_spectrum(loop, x0, 0.0).radius
+        spectrum = sampled_spectrum(loop, x0, 0.0)
+        radius[name] = spectrum.radius
+        # the reference filter's own modes, 4 p^2 + 3 p + 0.5 = 0 (p = -1/4, -1/2), six of each, advanced
+        # by forward Euler at the sample (1 + p T), are the loop's
+        for p in (-0.25, -0.5):
+            assert np.sum(np.abs(spectrum.eigenvalues - (1 + p / 100.0)) < 1e-8) >= 6
     assert radius["realistic"] < 1.0 < radius["thesis"]
 
 

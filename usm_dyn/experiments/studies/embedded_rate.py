@@ -73,6 +73,7 @@ def spectrum_row(controller: str, actuators: str, rate: float, delay: int, gain_
             row[f"radius_{where}{suffix}"] = sp.radius
             if not suffix:
                 row[f"marginal_{where}"] = sp.marginal
+                row["filter_radius"] = sp.filter_radius
     return row
 
 
@@ -252,7 +253,7 @@ def _spectra_table(rows: list[dict]) -> list[str]:
     ]
 
     def cell(v):
-        return f"**{v:.4f}**" if v >= 1 else f"{v:.4f}"
+        return f"**{v:.6f}**" if v >= 1 else f"{v:.6f}"  # six places: the slowest are within 1e-5 of 1
 
     for r in rows:
         lines.append(
@@ -325,11 +326,12 @@ def report(data: dict) -> str:
         "The sampled closed loop's period map (controller sample, hold, delay line, the plant with its",
         "lagged actuators between samples), linearised by central differences at rest at the start (t = 0)",
         "and at the target (t = 50 s) of thesis-motion. Each cell is the largest eigenvalue modulus apart",
-        "from the loop's integrators, which no gain moves (the desired configuration integrates the",
-        "reference's rate: one per velocity; and an adaptation's estimates at rest); **bold** is outside",
-        "the unit circle. The thrusters' dead band is taken out (inside it the loop is open). The columns",
-        "'delay + 1' are the rule's margin: the same gains with one more sample of delay than the run has.",
-        "The moduli near 0.9975 at 100 Hz are the reference filter's own slow modes (0.25 1/s).",
+        "from what no gain moves: the loop's integrators (the desired configuration integrates the",
+        "reference's rate: one per velocity; and an adaptation's estimates at rest) and the reference",
+        "filter's own modes (thesis 3.1: 0.25 and 0.5 1/s, moduli 0.9975 and 0.995 at 100 Hz; they feed the",
+        "loop and are not fed by it). **Bold** is outside the unit circle. The thrusters' dead band is taken",
+        "out (inside it the loop is open). The columns 'delay + 1' are the rule's margin: the same gains with",
+        "one more sample of delay than the run has.",
         "",
         *_spectra_table(data["spectra"]),
         "",
