@@ -44,11 +44,10 @@ class _StepTerms(SymbolicTerms):
         return super().allocate(B, tau)
 
 
-def step_core_function(step: ControllerStep, name: str) -> ca.Function:
-    """``name(measurement, reference, state, params)`` of ``step`` (see the module docstring)."""
-    loop = step.loop
-    controller = loop.controller
-    sym = SymbolicUsm(controller.usm)
+def step_symbols(step: ControllerStep) -> tuple[dict, dict, dict]:
+    """``(inputs, measurement, named)``: the step's packed inputs as symbols (``measurement``,
+    ``reference``, ``state``, ``params``), the measurement's entries by name, and the
+    reference's and the parameters' entries by name, sliced by the step's own layouts."""
     size = ControllerStep.size_of
     inputs = {
         "measurement": ca.SX.sym("measurement", size(step.measurement_layout)),
@@ -57,7 +56,16 @@ def step_core_function(step: ControllerStep, name: str) -> ca.Function:
         "params": ca.SX.sym("params", size(step.parameter_layout)),
     }
     meas = slices(step.measurement_layout, inputs["measurement"])
-    i = {**slices(step.reference_layout, inputs["reference"]), **slices(step.parameter_layout, inputs["params"])}
+    named = {**slices(step.reference_layout, inputs["reference"]), **slices(step.parameter_layout, inputs["params"])}
+    return inputs, meas, named
+
+
+def step_core_function(step: ControllerStep, name: str) -> ca.Function:
+    """``name(measurement, reference, state, params)`` of ``step`` (see the module docstring)."""
+    loop = step.loop
+    controller = loop.controller
+    sym = SymbolicUsm(controller.usm)
+    inputs, meas, i = step_symbols(step)
     model = SymbolicModel(sym, i["theta_model"], i["current_model"], i["pi_model"])
     E = _StepTerms(sym, controller.usm.layout, model, model, i)
     law_p = {k: i[k] for k in controller.parameters}

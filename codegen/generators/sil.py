@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from usm_dyn.codegen.generators.closed_loop import SymbolicTerms
-from usm_dyn.codegen.generators.controller_step import densified_function, slices
+from usm_dyn.codegen.generators.controller_step import densified_function, slices, step_symbols
 from usm_dyn.codegen.generators.symbolic import CASADI, SymbolicModel, SymbolicUsm
 from usm_dyn.controllers.loop.step import ControllerStep, PackedEntry, pack, pack_layout
 from usm_dyn.controllers.loop.wiring import LoopParts, controller_update, plant_side, recorded_extras
@@ -132,17 +132,12 @@ def signals_function(sil: SilLayout, name: str) -> ca.Function:
     step = sil.step
     loop = step.loop
     controller = loop.controller
-    size = ControllerStep.size_of
+    step_inputs, meas, i = step_symbols(step)
     inputs = {
         "x_row": ca.SX.sym("x_row", sil.n_x),
-        "measurement": ca.SX.sym("measurement", size(step.measurement_layout)),
-        "reference": ca.SX.sym("reference", size(step.reference_layout)),
-        "state": ca.SX.sym("state", size(step.state_layout)),
-        "params": ca.SX.sym("params", size(step.parameter_layout)),
-        "plant_params": ca.SX.sym("plant_params", size(sil.plant_layout)),
+        **step_inputs,
+        "plant_params": ca.SX.sym("plant_params", ControllerStep.size_of(sil.plant_layout)),
     }
-    meas = slices(step.measurement_layout, inputs["measurement"])
-    i = {**slices(step.reference_layout, inputs["reference"]), **slices(step.parameter_layout, inputs["params"])}
     p_plant = slices(sil.plant_layout, inputs["plant_params"])
     sym_model = SymbolicUsm(controller.usm)
     model = SymbolicModel(sym_model, i["theta_model"], i["current_model"], i["pi_model"])

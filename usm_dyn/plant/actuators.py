@@ -24,6 +24,8 @@ T200 fit of spec §9), a joint delivers ``|u_J q_dot|`` [W] mechanical.
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from usm_dyn.ops import NUMPY, Ops
@@ -94,7 +96,12 @@ class Actuators:
         """The set's numbers by name, as the laws below read them (and a generated
         plant takes them as inputs, :mod:`usm_dyn.codegen.generators.sil`):
         ``dead_band``, ``thrust_min``, ``thrust_max`` [N] (m), ``torque_max`` [N m] (n),
-        and the lags' ``tau_T``, ``tau_J`` [s] of the lagged actuators."""
+        and the lags' ``tau_T``, ``tau_J`` [s] of the lagged actuators. Made once (the
+        numpy loop reads it at every evaluation of its right-hand side); not to be changed."""
+        return self._parameters
+
+    @cached_property
+    def _parameters(self) -> dict:
         out = {
             "dead_band": self.dead_band,
             "thrust_min": self.thrust_min,
