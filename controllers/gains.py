@@ -9,8 +9,9 @@ from usm_dyn.errors import ParameterError, summarize
 
 def as_matrix(name: str, value, size: int | None = None) -> np.ndarray:
     """A gain as a square float64 matrix. A scalar means ``value * I`` and a
-    vector means ``diag(value)`` (both need ``size`` for a scalar)."""
-    arr = np.asarray(value, dtype=float)
+    vector means ``diag(value)`` (both need ``size`` for a scalar). The matrix is
+    a read-only copy: a frozen gains dataclass holds it, and named sets are shared."""
+    arr = np.array(value, dtype=float)
     if arr.ndim == 0:
         if size is None:
             raise ParameterError(f"{name}: a scalar gain needs a size")
@@ -23,6 +24,7 @@ def as_matrix(name: str, value, size: int | None = None) -> np.ndarray:
         raise ParameterError(f"{name}: expected a {size}x{size} matrix, got {arr.shape[0]}x{arr.shape[1]}")
     if not np.all(np.isfinite(arr)):
         raise ParameterError(f"{name}: expected finite entries")
+    arr.setflags(write=False)
     return arr
 
 

@@ -22,8 +22,10 @@ def isolated_codegen_cache(tmp_path_factory, worker_id):
     base = tmp_path_factory.getbasetemp()
     path = (base if worker_id == "master" else base.parent) / "usm-dyn-cache"
     path.mkdir(exist_ok=True)
-    # -O1: about half the compile time of -O2 for code about as fast (usm_dyn.codegen.compiler.cache.cflags).
-    settings = {"USM_DYN_CACHE": str(path), "USM_DYN_OPT": "-O1"}
+    # -O0: a third of -O1's compile time (the thesis's model: 2.5 s against 8.4 s), and the suite's
+    # runs are short, so slower code costs less than the builds save (usm_dyn.codegen.compiler.cache.cflags).
+    # The C harness test builds at -O2, where the optimiser's warnings are.
+    settings = {"USM_DYN_CACHE": str(path), "USM_DYN_OPT": "-O0"}
     before = {k: os.environ.get(k) for k in settings}
     os.environ.update(settings)
     yield path

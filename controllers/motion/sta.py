@@ -6,6 +6,9 @@ Sliding surface ``s = y_tilde + lambda zeta_tilde`` (4.33). Per component::
     alpha_i_dot = omega sqrt(gamma / 2) if |s_i| > alpha_m else 0                  (4.41)
     beta_i = 2 epsilon alpha_i + lambda + 4 epsilon^2                               (4.40)
 
+(``lambda`` in ``beta`` is spec §7's reading, ``beta0`` of the gains: the
+``realistic`` set gives it its own value.)
+
 and ``tau = M (zeta_d_dot + lambda^-1 (y_tilde_dot - u_ST)) + C zeta + g``
 (4.44): the damping is left to the super-twisting terms.
 """
@@ -36,6 +39,11 @@ class STAGains:
             1.0, so that beta(0) = 2 + 15 + 4 = 21 already dominates the
             disturbance when the reference starts (chosen by simulation,
             recorded in docs/thesis-motion.md).
+        beta0: The constant term of beta (4.40). None (the ``thesis`` set):
+            ``lambda``, as spec §7 reads the thesis. The ``realistic`` set
+            gives it its own value (:meth:`realistic`): with ``beta >= lambda``
+            the sign integral alone chatters by more than ``M`` times one
+            unit of acceleration behind a thruster's lag.
     """
 
     lambda_: float = 15.0
@@ -44,11 +52,14 @@ class STAGains:
     epsilon: float = 1.0
     alpha_m: float = 0.02
     alpha0: float = 1.0
+    beta0: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("lambda_", "gamma", "omega", "epsilon", "alpha_m"):
             positive_number(name, getattr(self, name))
         positive_number("alpha0", self.alpha0, allow_zero=True)
+        if self.beta0 is not None:
+            positive_number("beta0", self.beta0, allow_zero=True)
 
     def check_for(self, nv: int) -> None:
         """Scalar gains fit any robot."""
@@ -83,14 +94,21 @@ class STA(Controller):
 
     def law_parameters(self) -> dict[str, np.ndarray]:
         g = self.gains
-        return {"lambda": g.lambda_, "epsilon": g.epsilon, "alpha_m": g.alpha_m, "alpha_rate": float(g.alpha_rate)}
+        beta0 = g.lambda_ if g.beta0 is None else g.beta0
+        return {
+            "lambda": g.lambda_,
+            "beta0": beta0,
+            "epsilon": g.epsilon,
+            "alpha_m": g.alpha_m,
+            "alpha_rate": float(g.alpha_rate),
+        }
 
     def law(self, model, x, errors, xc, p, ops):
         e, nv, lam, eps = errors, self.usm.nv, p["lambda"], p["epsilon"]
         v, alpha = xc[:nv], xc[nv:]
         s = e.y_tilde + lam * e.zeta_tilde
         sgn = ops.sign(s)
-        beta = 2 * eps * alpha + lam + 4 * eps * eps  # (4.40)
+        beta = 2 * eps * alpha + p["beta0"] + 4 * eps * eps  # (4.40)
         u_st = -alpha * ops.sqrt(ops.abs(s)) * sgn + v
         alpha_dot = p["alpha_rate"] * (ops.abs(s) > p["alpha_m"])  # (4.41)
         # M a + C zeta + g (4.44): the inverse dynamics at zeta_r = zeta.

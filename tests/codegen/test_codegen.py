@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 import subprocess
 from pathlib import Path
 
@@ -273,12 +272,12 @@ def test_regression_guard_the_harness_data_equal_the_numpy_backend():
 
 
 def test_c_harness_passes(compiled, tmp_path):
-    """The embedded example, built with -std=c99 -Wall -Wextra -Werror -pedantic
-    (at the suite's optimisation level; `make example` builds at -O2),
+    """The embedded example, built with -std=c99 -Wall -Wextra -Werror -pedantic at -O2
+    (as `make example` and a user's cache build it: some warnings need the optimiser),
     reproduces the numpy reference values."""
     gen = Path(compiled.library.path).parent
     proc = subprocess.run(
-        ["make", "-C", str(EXAMPLE), f"GEN={gen}", f"BUILD={tmp_path}", f"OPT={os.environ.get('USM_DYN_OPT', '-O2')}"],
+        ["make", "-C", str(EXAMPLE), f"GEN={gen}", f"BUILD={tmp_path}", "OPT=-O2"],
         capture_output=True,
         text=True,
         timeout=600,

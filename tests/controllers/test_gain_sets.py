@@ -223,3 +223,21 @@ def test_a_command_at_its_limit_stops_the_outer_loops_integrators(controller):
     assert np.abs(rates["ideal"][:n_law]).max() > 1e-9
     assert not rates["t200"][:n_law].any()
     assert np.abs(rates["t200"][n_law:]).max() > 1e-9  # the command filter is not held
+
+
+def test_thesis_valve_runs_aidc_with_the_set_of_its_timing(capsys):
+    """Inside IC and FC, AIDC gets the realistic set on t200 at 100 Hz with a delay (its
+    k_s the rule's), the thesis's with ideal actuators; a set's name is checked first."""
+    from usm_dyn.experiments.thesis_valve import valve_loop
+
+    realistic, _ = valve_loop("fc", actuation=Actuation("t200", "qp", 100.0, 1))
+    assert realistic.controller.gains.k_s == pytest.approx(crossover_rate(LoopTiming(0.1, 100.0, 1)))
+    thesis, _ = valve_loop("fc")
+    assert thesis.controller.gains.k_s == 0 and np.allclose(np.diag(thesis.controller.gains.K_D), 500.0)
+    forced, _ = valve_loop("ic", actuation=Actuation("t200", "qp", 100.0, 1), gain_set="thesis")
+    assert forced.controller.gains.k_s == 0
+    one_error_line(
+        capsys,
+        ["simulate", "thesis-valve", "--gains", "fast", "--t-final", "0.1", "--quiet"],
+        "thesis-valve --gains: expected one of ['thesis', 'realistic'], got 'fast'",
+    )

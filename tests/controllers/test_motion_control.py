@@ -108,10 +108,12 @@ def test_controller_reaches_the_reference_in_a_short_scenario(compiled_plant, x0
 def test_sta_gains_are_constant_inside_the_boundary(plant, x0):
     """(4.41) in closed loop: with alpha_m = 0.02 every sampled |s_i| stays
     inside and alpha never moves; with alpha_m = 1e-7 the same run leaves the
-    band and alpha grows at omega sqrt(gamma/2)."""
+    band and alpha grows at omega sqrt(gamma/2). (4.40)'s constant term is
+    lambda (spec §7), or ``beta0`` when the gains give one."""
     runs = {}
-    for alpha_m in (0.02, 1e-7):
-        loop = ClosedLoop(plant, STA(plant, STAGains(alpha_m=alpha_m)), StepReference(THESIS_TARGET, t_step=0.2))
+    for alpha_m, beta0 in ((0.02, 17.0), (1e-7, None)):
+        gains = STAGains(alpha_m=alpha_m, beta0=beta0)
+        loop = ClosedLoop(plant, STA(plant, gains), StepReference(THESIS_TARGET, t_step=0.2))
         runs[alpha_m] = loop.run(x0, 2.0, method="RK23", dt_out=0.05, fixed_step=5e-3).signals
     inside, outside = runs[0.02], runs[1e-7]
     assert np.abs(inside["s"]).max() <= 0.02
@@ -119,6 +121,7 @@ def test_sta_gains_are_constant_inside_the_boundary(plant, x0):
     grown = outside["alpha"][-1] - STAGains().alpha0
     assert np.all(grown > 0) and np.all(grown <= 2.0 * 0.5 * np.sqrt(0.5) + 1e-12)
     np.testing.assert_allclose(outside["beta"], 2 * outside["alpha"] + 15 + 4)  # (4.40)
+    np.testing.assert_allclose(inside["beta"], 2 * inside["alpha"] + 17 + 4)
 
 
 def test_nrac_warm_start_lowers_the_peak_thrust(compiled_plant, x0):

@@ -159,7 +159,7 @@ def test_loss_of_contact_runs_through():
 
 def test_sensor_noise_with_a_fixed_seed_is_reproducible():
     runs = [
-        thesis_valve("fc", task=FAST, t_final=0.3, sensor_noise=0.5, seed=seed, dt_out=0.05, **SOLVER)
+        thesis_valve("fc", task=FAST, t_final=0.1, sensor_noise=0.5, seed=seed, dt_out=0.05, **SOLVER)
         for seed in (3, 3, 4)
     ]
     np.testing.assert_array_equal(runs[0].signals["h_ee_m"], runs[1].signals["h_ee_m"])

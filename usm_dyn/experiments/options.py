@@ -439,11 +439,12 @@ class RunOptions:
     gain_set: str | None = option(
         None,
         "str",
-        "the controller's gains: thesis (spec 5), realistic (spec 11's rule for the run's actuator lags, rate and "
-        "delay; id, aidc, aidc-full) or FILE.toml (gain fields; its key `set` names the set they replace fields of)",
+        "the controller's gains: thesis (spec 5, 6), realistic (spec 11's rule for the run's actuator lags, rate "
+        "and delay; id, aidc, aidc-full, and AIDC inside thesis-valve's loops) or, in thesis-motion, FILE.toml "
+        "(gain fields; its key `set` names the set they replace fields of)",
         "controller",
         default="thesis with ideal actuators and continuous control, else realistic where the controller has it",
-        scenarios=("thesis-motion",),
+        scenarios=("thesis-motion", "thesis-valve"),
         flag="--gains",
         metavar="SET|FILE.toml",
     )

@@ -57,6 +57,14 @@ def plant_and_model(usm, model_error: ModelMismatch | None, current=None):
     return (plant if model_error is None else model_error.plant(plant)), model
 
 
+@functools.lru_cache(maxsize=64)
+def _named_set(controller: str, gain_set: str, usm: UsmModel, timing: LoopTiming):
+    """A named set, made once per (controller, set, model, timing): a sweep checks
+    the gains of every sample it draws, and the set's rule is the same for each.
+    Safe to share: the gains are frozen and their matrices read-only."""
+    return motion_controller(controller).gain_set(gain_set, usm, timing)
+
+
 def controller_gains(
     controller: str,
     overrides=None,
@@ -82,7 +90,7 @@ def controller_gains(
     """
     import dataclasses
 
-    gains = motion_controller(controller).gain_set(gain_set, usm or load("thesis"), timing or LoopTiming())
+    gains = _named_set(controller, gain_set, usm or load("thesis"), timing or LoopTiming())
     fields = [f.name for f in dataclasses.fields(gains)]
     unknown = sorted(set(overrides or {}) - set(fields))
     if unknown:
@@ -95,7 +103,7 @@ def controller_gains(
 
             value = as_matrix(name, value, base.shape[0])  # a number is that times I, a vector the diagonal
         values[name] = value
-    return dataclasses.replace(gains, **values)
+    return dataclasses.replace(gains, **values) if values else gains
 
 
 def default_gain_set(controller: str, timing: LoopTiming) -> str:

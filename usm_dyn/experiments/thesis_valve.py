@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from usm_dyn.api import load
+from usm_dyn.controllers.gain_sets import GAIN_SETS
 from usm_dyn.controllers.interaction.force import FC_LAWS, ForceGains, WrenchProfile
 from usm_dyn.controllers.interaction.impedance import ImpedanceControl
 from usm_dyn.controllers.interaction.outer_loop import CommandFilterGains
@@ -178,6 +179,20 @@ def ik_weights(n_joints: int) -> tuple[float, ...]:
     return (1.0,) * (6 + n_joints - 1) + (0.1,)
 
 
+def valve_gain_set(gain_set: str | None, actuation: Actuation | None, plant) -> str:
+    """The gain set a thesis-valve run uses: ``gain_set``, or by default ``thesis`` with
+    ideal actuators and continuous control and ``realistic`` otherwise (spec §9).
+
+    Raises:
+        ParameterError: a name not in :data:`~usm_dyn.controllers.gain_sets.GAIN_SETS`.
+    """
+    if gain_set is None:
+        return (actuation or Actuation()).timing(plant).default_set
+    if gain_set not in GAIN_SETS:
+        raise ParameterError(f"thesis-valve --gains: expected one of {list(GAIN_SETS)}, got {gain_set!r}")
+    return gain_set
+
+
 def valve_loop(
     controller: str = "ic",
     *,
@@ -193,6 +208,7 @@ def valve_loop(
     actuation: Actuation | None = None,
     model_error: ModelMismatch | None = None,
     current=None,
+    gain_set: str | None = None,
 ) -> tuple[ClosedLoop, np.ndarray]:
     """The closed loop of spec §6 and its initial plant state.
 
@@ -217,6 +233,10 @@ def valve_loop(
             thesis's ideal actuators, ``pinv``, continuous control).
         current: Constant water velocity in the inertial frame [m/s] (default
             none, as spec §6); the plant meets it, the controller's model does not know it.
+        gain_set: AIDC's gains: ``thesis`` (spec §6) or ``realistic`` (spec §11's rule for
+            the run's lags, rate and delay); default :func:`valve_gain_set`. The outer
+            loops keep spec §6's gains in both (the runs at 100 Hz on ``t200`` are in
+            ``docs/embedded-rate.md``).
     """
     if controller not in CONTROLLERS:
         raise VariantError(f"unknown controller {controller!r} for thesis-valve; expected one of {list(CONTROLLERS)}")
@@ -230,7 +250,12 @@ def valve_loop(
         if contact is None:
             raise ParameterError("adapt_valve needs the valve (with_valve=True)")
         adapt_valve = ValveAdaptation.of(contact.term("valve").params)
-    aidc = AIDC(model, AIDCGains.thesis(n, projection=projection), valve=adapt_valve or None)
+    timing = (actuation or Actuation()).timing(plant)
+    if valve_gain_set(gain_set, actuation, plant) == "thesis":
+        gains = AIDCGains.thesis(n, projection=projection)
+    else:
+        gains = AIDCGains.realistic(n, timing, projection=projection)
+    aidc = AIDC(model, gains, valve=adapt_valve or None)
     outer = None
     if controller == "ic":
         outer = ImpedanceControl(command_filter=command_filter)
@@ -273,6 +298,7 @@ def thesis_valve(
     actuation: Actuation | None = None,
     model_error: ModelMismatch | None = None,
     current=None,
+    gain_set: str | None = None,
     progress: bool = False,
     observers: tuple = (),
 ) -> SimulationResult:
@@ -307,6 +333,7 @@ def thesis_valve(
         actuation=actuation,
         model_error=model_error,
         current=current,
+        gain_set=gain_set,
     )
     # The interaction loops' reference ramps change between breakpoints, which CVODES's
     # constant inputs cannot hold: the compiled loop steps in scipy's BDF, as the Python one.
@@ -334,6 +361,7 @@ def thesis_valve(
         "with_valve": with_valve,
         "current": loop.plant.current.tolist(),
         "model_error": None if model_error is None else model_error.describe(),
+        "gain_set": valve_gain_set(gain_set, actuation, loop.plant),
     }
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)
 
@@ -359,6 +387,10 @@ class ThesisValve(ClosedLoopScenario):
     def initial_state(self, usm) -> np.ndarray:
         return state_with_ee_at(usm, thesis_initial_joints(usm))
 
+    def check_own(self, options, controller) -> None:
+        if options.gain_set is not None:
+            valve_gain_set(options.gain_set, None, None)  # a set's name, before anything runs
+
     def run(self, options, *, progress: bool = False, observers: tuple = ()) -> SimulationResult:
         return thesis_valve(
             options.controller or self.default_controller,
@@ -371,6 +403,7 @@ class ThesisValve(ClosedLoopScenario):
             theta=options.theta,
             projection=None if options.projection is False else DRAG_BOX,
             adapt_valve=options.adapt_valve,
+            gain_set=options.gain_set,
             progress=progress,
             observers=observers,
             **self.solver_options(options),

@@ -206,6 +206,175 @@ STUDY = Batch(
 )
 
 
+#: The actuations of the study at full length (spec §9, §11), by label.
+FULL_ACTUATIONS = {
+    "ideal": Actuation(),
+    "t200-qp": Actuation("t200", "qp"),
+    "t200-qp-100Hz-d1": Actuation("t200", "qp", control_rate=100.0, delay_samples=1),
+    "t200-qp-1kHz-d1": Actuation("t200", "qp", control_rate=1000.0, delay_samples=1),
+}
+
+#: The five motion controllers of the study at full length.
+FULL_CONTROLLERS = ("id", "aidc", "aidc-full", "sta", "nrac")
+
+
+def _full_run(controller: str, actuation: str, gain_set: str | None = None) -> NamedRun:
+    """A 100 s run: the default gain set of its timing (spec §9: ``thesis`` on ``ideal``, else
+    ``realistic`` where the controller has one) unless ``gain_set`` says otherwise; AIDC with
+    spec §6's box projection; the continuous ``t200`` runs at :data:`REALISTIC_STEP` with RK23."""
+    from usm_dyn.controllers.registry import motion_controller
+
+    act = FULL_ACTUATIONS[actuation]
+    options = dict(
+        controller=controller,
+        t_final=IDEAL_T_FINAL,
+        backend="compiled",
+        actuators=act.actuators,
+        allocation=act.allocation,
+        control_rate=act.control_rate,
+        delay_samples=act.delay_samples or None,
+        projection=True if controller == "aidc" else None,
+        gain_set=gain_set,
+    )
+    if (
+        act.actuators != "ideal"
+        and act.control_rate is None
+        and motion_controller(controller).solver.fixed_step is None
+    ):
+        options.update(method="RK23", fixed_step=REALISTIC_STEP)  # the dead band: see _run
+    tag = controller + (f"-{gain_set}" if gain_set else "")
+    return NamedRun(
+        f"{tag}_{actuation}",
+        "thesis-motion",
+        RunOptions(**options),
+        {"controller": controller + (f" ({gain_set} gains)" if gain_set else ""), "case": actuation},
+    )
+
+
+#: The study at full length: every controller on every actuation with its default set, and the
+#: thesis's gains on ``t200`` where a realistic set replaces them (the failures the sets fix).
+FULL_STUDY = Batch(
+    "the actuator study at full length (docs/actuators.md)",
+    tuple(_full_run(c, a) for a in FULL_ACTUATIONS for c in FULL_CONTROLLERS)
+    + tuple(_full_run(c, a, "thesis") for a in ("t200-qp", "t200-qp-100Hz-d1") for c in ("id", "aidc", "aidc-full")),
+)
+
+#: After this the study's errors count [s] (spec §5's step at 10 s, 30 s to settle).
+T_AFTER = 40.0
+
+
+def _estimate_box(controller: str, usm) -> tuple[str, tuple | None]:
+    """``(signal, (lower, upper) or None)``: the estimate a controller adapts and its box."""
+    from usm_dyn.controllers.motion.aidc import DRAG_BOX
+    from usm_dyn.controllers.registry import motion_controller
+
+    if controller == "aidc":
+        return "theta_hat", (np.asarray(DRAG_BOX.lower), np.asarray(DRAG_BOX.upper))
+    if controller == "aidc-full":
+        ctrl = motion_controller(controller).with_thesis_gains(usm)
+        return "pi_hat", ctrl.state_box(ctrl.law_parameters())
+    return {"sta": "alpha", "nrac": "theta_hat"}.get(controller), None
+
+
+def full_rows(out_dir: str | Path) -> list[dict]:
+    """Per run of :data:`FULL_STUDY` in ``out_dir``: RMS position and angle errors after
+    :data:`T_AFTER` against the filtered reference, the final error against the target,
+    energy, the largest applied thrust, the time saturated, TV(u_T), and the largest
+    estimate with how far it left its box (0: inside); or where it failed."""
+    from usm_dyn.api import load
+    from usm_dyn.experiments.metrics import run_metrics
+    from usm_dyn.experiments.thesis_motion import THESIS_TARGET
+
+    usm, rows = load("thesis"), []
+    for run in FULL_STUDY.runs:
+        row = {"name": run.name, "controller": run.labels["controller"], "actuation": run.labels["case"]}
+        saved = load_run(out_dir, run.name)
+        if saved is None:
+            continue
+        if isinstance(saved, dict):
+            rows.append({**row, **{k: saved[k] for k in ("status", "error", "t_reached_s", "wall_time_s")}})
+            continue
+        t, S = saved.t, saved.signals
+        m = run_metrics(run.name, saved)
+        err = S["eta_ee"] - S["eta_ee_d"]
+        after = t >= T_AFTER
+        final = S["eta_ee"][-1] - np.asarray(THESIS_TARGET)
+        key, box = _estimate_box(run.options.controller, usm)
+        estimate = S.get(key)
+        outside = None
+        if estimate is not None and box is not None:
+            lower, upper = (np.asarray(b, dtype=float) for b in box)
+            outside = float(np.max(np.maximum(lower - estimate, estimate - upper).clip(min=0.0)))
+        rows.append(
+            {
+                **row,
+                "status": "ok",
+                "set": saved.meta.get("gain_set"),
+                "rms_position_m": float(np.sqrt(np.mean(np.sum(err[after, :3] ** 2, axis=1)))),
+                "rms_angle_rad": float(np.sqrt(np.mean(np.max(err[after, 3:] ** 2, axis=1)))),
+                "final_position_m": float(np.linalg.norm(final[:3])),
+                "final_angle_rad": float(np.abs(final[3:]).max()),
+                "energy_J": m.energy_J,
+                "max_u_T_N": m.max_abs_u_T_N,
+                "time_saturated_s": m.time_saturated_s,
+                "tv_u_T_N": m.chattering_thrusters_N,
+                "estimate": key,
+                "largest_estimate": None if estimate is None else float(np.abs(estimate).max()),
+                "outside_box": outside,
+                "wall_time_s": m.wall_time_s,
+            }
+        )
+    return rows
+
+
+def full_table(rows: list[dict]) -> str:
+    """The markdown table of :func:`full_rows`."""
+    lines = [
+        "| controller | actuation | set | RMS pos. / angle err t >= 40 s [m, rad] | final pos. / angle err [m, rad] | "
+        r"energy [J] | max applied \|u_T\| [N] | saturated [s] | TV(u_T) [N] | largest estimate (beyond its box) | "
+        "wall [s] |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---|---:|",
+    ]
+    for r in rows:
+        if r["status"] != "ok":
+            what = "not done in the budget" if "budget" in r["error"] else "diverged"
+            lines.append(
+                f"| {r['controller']} | {r['actuation']} | | {what} at t = {r['t_reached_s']:.2f} s | - | - | - | - | "
+                f"- | - | {r['wall_time_s']:.0f} |"
+            )
+            continue
+        est = "-" if r["largest_estimate"] is None else f"{r['estimate']} {r['largest_estimate']:.3g}"
+        if r["outside_box"] is not None:
+            est += f" ({r['outside_box']:.1e})"
+        lines.append(
+            f"| {r['controller']} | {r['actuation']} | {r['set']} | "
+            f"{r['rms_position_m']:.2e} / {r['rms_angle_rad']:.2e} | "
+            f"{r['final_position_m']:.1e} / {r['final_angle_rad']:.1e} | {r['energy_J']:.4g} | {r['max_u_T_N']:.3g} | "
+            f"{r['time_saturated_s']:.2f} | {r['tv_u_T_N']:.4g} | {est} | {r['wall_time_s']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def full_figures(out_dir: str | Path, fig_dir: str | Path) -> list[Path]:
+    """Applied against commanded thrust, and the estimates, of AIDC and STA on ``t200`` + ``qp``
+    at 100 Hz with one sample of delay."""
+    from usm_dyn.experiments.figures.motion import plot_actuation, plot_alpha_beta, plot_theta_hat
+
+    figs = Path(fig_dir)
+    figs.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name in ("aidc_t200-qp-100Hz-d1", "sta_t200-qp-100Hz-d1", "aidc_t200-qp", "sta_t200-qp"):
+        saved = load_run(out_dir, name)
+        if saved is None or isinstance(saved, dict):
+            continue
+        paths.append(plot_actuation(saved, name, figs / f"{name}_actuation.png"))
+        if name.startswith("aidc"):
+            paths.append(plot_theta_hat([(name, saved, None)], f"{name}: drag estimate", figs / f"{name}_theta.png"))
+        else:
+            paths.append(plot_alpha_beta(saved, figs / f"{name}_alpha_beta.png"))
+    return paths
+
+
 def study_rows(out_dir: str | Path) -> list[dict]:
     """Per run of :data:`STUDY` found in ``out_dir``: its metrics
     (:func:`usm_dyn.experiments.metrics.run_metrics`, the final end-effector
@@ -321,12 +490,24 @@ def main(argv=None) -> None:
     runs.add_argument(
         "--budget", type=float, default=BUDGET_S, help="wall-time budget of each run [s] (default %(default)s)"
     )
+    full = sub.add_parser("full", help="make the study at full length (100 s) into DIR, then its table")
+    full.add_argument("dir")
+    full.add_argument("--jobs", type=int, default=1, help="runs at once (default 1)")
+    full.add_argument("--only", nargs="*", default=(), help="run names (default: all)")
+    full.add_argument("--budget", type=float, default=BUDGET_S, help="wall-time budget of each run [s]")
+    full.add_argument("--figures", default=None, help="draw the figures into this folder")
     table = sub.add_parser("table", help="the table of the runs in DIR")
     table.add_argument("dir")
     table.add_argument("--figures", default=None, help="draw the figures into this folder")
     args = parser.parse_args(argv)
     if args.command == "runs":
         run_batch(STUDY, args.dir, jobs=args.jobs, only=tuple(args.only), budget_s=args.budget)
+        return
+    if args.command == "full":
+        run_batch(FULL_STUDY, args.dir, jobs=args.jobs, only=tuple(args.only), budget_s=args.budget)
+        print(full_table(full_rows(args.dir)))
+        for path in full_figures(args.dir, args.figures) if args.figures else ():
+            print(f"wrote {path}")
         return
     if args.command == "table":
         print(study_table(study_rows(args.dir)))

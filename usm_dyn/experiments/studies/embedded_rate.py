@@ -14,10 +14,13 @@
 3. **The reference.** Every controller's ideal run with and without the
    filtered reference's acceleration limit (``--reference-limit``): the largest thrust.
 4. **A wrong model.** aidc and aidc-full, realistic, with spec §10's model error.
+5. **STA.** Why it has no realistic set: its chattering at rest and its 100 s runs for a few gains.
+6. **Interaction.** thesis-valve's IC and FC on ``t200`` + ``qp`` at 100 Hz with one sample of delay.
 
 ``python -m usm_dyn.experiments.studies.embedded_rate [--out docs/embedded-rate.md] [--part PART]``
-writes the page, ``PART`` one of ``eigen``, ``runs``, ``reference``, ``model-error`` or ``all``
-(the default; a part not measured is kept from the file's JSON sidecar). About 25 min in all.
+writes the page, ``PART`` one of ``eigen``, ``runs``, ``reference``, ``model-error``, ``sta``, ``valve``
+or ``all`` (the default; a part not measured is kept from the file's JSON sidecar). About 90 min in
+all, 60 of them the two interaction runs.
 """
 
 from __future__ import annotations
@@ -213,6 +216,132 @@ def measure_model_error(log=print) -> list[dict]:
     return rows
 
 
+#: The STA gains the study tries on t200 + qp at 100 Hz with one sample of delay: ``(label, overrides
+#: of the thesis set)``. None is the thesis's set itself.
+STA_TRIALS = (
+    ("the thesis's (beta = 2 eps alpha + lambda + 4 eps^2, lambda = 15)", None),
+    (
+        "a slower surface, beta still tied to lambda",
+        {"lambda_": 0.83, "epsilon": 0.05, "alpha0": 0.1, "alpha_m": 0.01, "omega": 0.02},
+    ),
+    (
+        "beta untied (beta0 = 0), alpha small",
+        {"lambda_": 0.83, "epsilon": 0.01, "alpha0": 0.15, "alpha_m": 0.01, "omega": 0.02, "beta0": 0.0},
+    ),
+    (
+        "the same, lambda = 0.4 s",
+        {"lambda_": 0.4, "epsilon": 0.01, "alpha0": 0.15, "alpha_m": 0.01, "omega": 0.02, "beta0": 0.0},
+    ),
+    (
+        "beta untied, alpha three times larger",
+        {"lambda_": 0.83, "epsilon": 0.01, "alpha0": 0.5, "alpha_m": 0.05, "omega": 0.005, "beta0": 0.01},
+    ),
+)
+
+
+def measure_sta(log=print) -> list[dict]:
+    """STA on ``t200`` + ``qp`` at 100 Hz with one sample of delay, for each of :data:`STA_TRIALS`:
+    the thrust's chattering at rest (before the step) and the 100 s run."""
+    from usm_dyn.experiments.thesis_motion import THESIS_STEP_TIME, THESIS_TARGET, thesis_motion
+
+    rows = []
+    for label, overrides in STA_TRIALS:
+        result = thesis_motion(
+            "sta",
+            t_final=T_FINAL,
+            backend="compiled",
+            actuation=Actuation("t200", "qp", 100.0, 1),
+            gain_set="thesis",
+            gains=overrides,
+            dt_out=0.01,
+        )
+        t, S = result.t, result.signals
+        err = S["eta_ee"] - np.asarray(THESIS_TARGET)
+        pos, ori = np.linalg.norm(err[:, :3], axis=1), np.abs(err[:, 3:]).max(axis=1)
+        rest = (t >= THESIS_STEP_TIME / 2) & (t < THESIS_STEP_TIME)
+        moving = t >= THESIS_STEP_TIME
+        tracking = np.abs(S["eta_ee"] - S["eta_ee_d"])[moving, 3:].max()
+        rows.append(
+            {
+                "label": label,
+                "gains": overrides,
+                "rest_thrust_ptp_N": float(np.ptp(S["u_T"][rest], axis=0).max()),
+                "largest_angle_error_rad": float(tracking),
+                "final_position_m": float(pos[-1]),
+                "held_position_m": float(pos[t >= T_HOLD].max()),
+                "held_angle_rad": float(ori[t >= T_HOLD].max()),
+                "time_saturated_s": float(np.trapezoid(np.any(S["saturated"], axis=1).astype(float), t)),
+                "largest_alpha": float(S["alpha"].max()),
+                "largest_beta": float(S["beta"].max()),
+            }
+        )
+        log(f"sta {label}: rest {rows[-1]['rest_thrust_ptp_N']:.1f} N, final {rows[-1]['final_position_m']:.3g} m")
+    return rows
+
+
+def _sta_table(rows: list[dict]) -> list[str]:
+    lines = [
+        "| gains | thrust chatter at rest, peak to peak [N] | largest angle off the reference [rad] | "
+        "final [m] | largest after 60 s [m, rad] | saturated [s] | largest alpha, beta |",
+        "|---|---:|---:|---:|---|---:|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['label']} | {r['rest_thrust_ptp_N']:.1f} | {r['largest_angle_error_rad']:.2f} | "
+            f"{r['final_position_m']:.2e} | {r['held_position_m']:.2e}, {r['held_angle_rad']:.2e} | "
+            f"{r['time_saturated_s']:.1f} | {r['largest_alpha']:.2f}, {r['largest_beta']:.2f} |"
+        )
+    return lines
+
+
+def valve_row(controller: str, result, wall_s: float) -> dict:
+    """One row of the interaction table: :func:`~usm_dyn.experiments.metrics.valve_metrics` of a run."""
+    from usm_dyn.experiments.metrics import valve_metrics
+
+    m = valve_metrics(controller, result)
+    return {
+        "controller": controller,
+        "set": result.meta.get("gain_set"),
+        "final_valve_angle_rad": m.final_valve_angle_rad,
+        "peak_moment_Nm": m.peak_moment_Nm,
+        "max_plateau_moment_error_pct": m.max_plateau_moment_error_pct,
+        "rms_position_error_m": m.rms_position_error_m,
+        "max_abs_u_T_N": m.max_abs_u_T_N,
+        "time_saturated_s": m.time_saturated_s,
+        "largest_estimate": float(np.abs(result.signals["theta_hat"]).max()),
+        "wall_s": wall_s,
+    }
+
+
+def measure_valve(log=print) -> list[dict]:
+    """thesis-valve IC and FC on ``t200`` + ``qp`` at 100 Hz with one sample of delay (the realistic
+    set, its default there). The sampled interaction loop runs in Python: about 30 min each."""
+    from usm_dyn.experiments.thesis_valve import thesis_valve
+
+    rows = []
+    for controller in ("ic", "fc"):
+        start = time.perf_counter()
+        result = thesis_valve(controller, backend="compiled", actuation=Actuation("t200", "qp", 100.0, 1))
+        rows.append(valve_row(controller, result, time.perf_counter() - start))
+        log(f"{controller}: valve {rows[-1]['final_valve_angle_rad']:.4f} rad")
+    return rows
+
+
+def _valve_table(rows: list[dict]) -> list[str]:
+    lines = [
+        "| controller | set | final valve angle [rad] | peak moment [N m] | plateau moment error [%] | "
+        "RMS pose error [m] | max \\|u_T\\| [N] | saturated [s] | largest estimate | wall [s] |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['controller']} | {r['set']} | {r['final_valve_angle_rad']:.4f} | {r['peak_moment_Nm']:.2f} | "
+            f"{r['max_plateau_moment_error_pct']:.2f} | {r['rms_position_error_m']:.2e} | {r['max_abs_u_T_N']:.1f} | "
+            f"{r['time_saturated_s']:.1f} | {r['largest_estimate']:.3g} | {r['wall_s']:.0f} |"
+        )
+    return lines
+
+
 def _model_error_lines(rows: list[dict]) -> list[str]:
     lines = [
         "| controller | set | RMS position error after 40 s [m] | RMS angle error after 40 s [rad] | final [m] |",
@@ -366,6 +495,43 @@ def report(data: dict) -> str:
         "",
         *_model_error_lines(data.get("model_error", [])),
         "",
+        "## Why STA has no realistic set yet",
+        "",
+        "STA's law (thesis 4.39-4.44) is discontinuous: `sgn(s)` in `v_dot` and `|s|^(1/2) sgn(s)` in `u_ST`.",
+        "It has no linearisation at `s = 0`, so the eigenvalue rule above does not apply. Behind a lag and a",
+        "sampled, delayed command it has a limit cycle instead (a describing-function fact: Boiko and Fridman",
+        "2005), and two properties of the thesis's law make that cycle large or the loop weak:",
+        "",
+        "1. Spec §7 ties beta to the surface's lambda, `beta = 2 eps alpha + lambda + 4 eps^2`. The torque is",
+        "   `M (... - u_ST) / lambda`, so the sign integral `v` acts with `beta / lambda >= 1` in units of",
+        "   acceleration, whatever lambda is: the chattering at rest is tens of newtons of thrust (first two",
+        "   rows). `beta0` (the gains' own constant term, None: lambda as spec §7) unties them; the rows below",
+        "   use it.",
+        "2. alpha only grows (4.41), while `|s| > alpha_m`. A limit cycle's amplitude grows with alpha (as",
+        "   alpha^2), so an alpha that grows past the point where the cycle leaves the band keeps growing.",
+        "   With alpha small enough to be quiet at rest (third row), the law is too weak in the transient: the",
+        "   saturated thrusters let the orientation swing far from the reference before it recovers.",
+        "",
+        "100 s of thesis-motion on `t200` + `qp` at 100 Hz with one sample of delay (compiled backend). Chatter: the",
+        "largest thruster's peak-to-peak command over 5-10 s, at rest before the step:",
+        "",
+        *_sta_table(data.get("sta", [])),
+        "",
+        "A gain set does not fix either property. A law that does would need a linear term next to the",
+        "super-twisting terms (the generalised super-twisting of Moreno 2009) or an alpha that can also fall",
+        "(dual-layer adaptation, Edwards and Shtessel 2016). Both change the thesis's law, so they are left as",
+        "new controllers. NRAC is model-free: its gains act alike on every component of `s`, over inertias",
+        "three decades apart, so no one rate serves the light joint modules and the heavy base (spec §11).",
+        "",
+        "## Interaction at an embedded rate",
+        "",
+        "thesis-valve (spec §6, 100 s) on `t200` + `qp` at 100 Hz with one sample of delay: AIDC inside IC and FC",
+        "with its realistic set (the default there), the outer loops with spec §6's gains. Spec §6's results:",
+        "IC within 0.02 rad of pi/4, FC's moment on its command and the valve between 0.80 and 0.90 rad. The",
+        "sampled interaction loop runs in Python (the compiled sampled loop covers free motion only).",
+        "",
+        *_valve_table(data.get("valve", [])),
+        "",
     ]
     return "\n".join(lines)
 
@@ -373,7 +539,9 @@ def report(data: dict) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m usm_dyn.experiments.studies.embedded_rate")
     parser.add_argument("--out", type=Path, default=OUT)
-    parser.add_argument("--part", choices=("eigen", "runs", "reference", "model-error", "all"), default="all")
+    parser.add_argument(
+        "--part", choices=("eigen", "runs", "reference", "model-error", "sta", "valve", "all"), default="all"
+    )
     args = parser.parse_args(argv)
     sidecar = args.out.with_suffix(".json")
     data = json.loads(sidecar.read_text()) if sidecar.is_file() else {"spectra": [], "runs": []}
@@ -385,6 +553,10 @@ def main(argv=None) -> int:
         data["reference"] = measure_reference()
     if args.part in ("model-error", "all"):
         data["model_error"] = measure_model_error()
+    if args.part in ("sta", "all"):
+        data["sta"] = measure_sta()
+    if args.part in ("valve", "all"):
+        data["valve"] = measure_valve()
     data.update(
         date=datetime.date.today().isoformat(),
         machine=platform.processor() or platform.machine(),
