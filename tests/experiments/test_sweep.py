@@ -34,10 +34,10 @@ from usm_dyn.experiments.sweep import (
 )
 
 BIN = Path(sys.executable).parent
-#: 6 samples of 12 s thesis-motion AIDC (compiled, about 0.3 s each; the step
+#: 6 samples of 11 s thesis-motion AIDC (compiled, about 0.3 s each; the step
 #: is at 10 s): three drag scalings, the second of them negative, which the
 #: model refuses, times two current draws.
-FIXED = dict(controller="aidc", t_final=12.0, backend="compiled")
+FIXED = dict(controller="aidc", t_final=11.0, backend="compiled")
 VARY = ("theta=scale:grid:0.8,1.2,1.5", "current=normal:0:0.05")
 #: Columns that measure the machine, not the sample.
 MEASURED = {"wall_time_s", "sample_wall_time_s", "worker"}
@@ -117,8 +117,8 @@ def test_a_gain_scales_the_thesis_value():
 def test_a_sample_id_is_the_hash_of_its_parameters():
     a = definition().draw()
     assert len({s.sample_id for s in a}) == len(a)
-    # 12 and 12.0 are one run; another fixed option is another sample
-    assert [s.sample_id for s in definition(fixed=RunOptions(**{**FIXED, "t_final": 12})).draw()] == [
+    # 11 and 11.0 are one run; another fixed option is another sample
+    assert [s.sample_id for s in definition(fixed=RunOptions(**{**FIXED, "t_final": 11})).draw()] == [
         s.sample_id for s in a
     ]
     assert definition(fixed=RunOptions(**{**FIXED, "t_final": 13.0})).draw()[0].sample_id != a[0].sample_id
@@ -400,7 +400,7 @@ def test_resume_after_an_interrupted_sweep_runs_only_the_missing(serial_sweep, t
         "--controller",
         "aidc",
         "--t-final",
-        "12",
+        "11",
         "--backend",
         "compiled",
         "--vary",
