@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo lint test urdf bench example baremetal embedded-tools codegen gallery clean
+.PHONY: install demo lint test docs urdf bench example baremetal embedded-tools codegen gallery clean
 
 install: $(STAMP)
 
@@ -12,7 +12,7 @@ install: $(STAMP)
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[test,docs]'
 	@touch $(STAMP)
 
 # The passive robot (10 s), then thesis-motion with AIDC (100 s; about 2 min).
@@ -29,6 +29,13 @@ lint: install
 # Lint first, so CI enforces it.
 test: lint
 	$(PY) -m pytest
+
+# The documentation site (docs/, Sphinx) into build/docs/html: the API reference and the CLI's
+# from the code, the gallery's scripts executed (their figures drawn here), warnings as errors;
+# then the built site's links and anchors, and Chromium's rendering of it (docs/test_site.py).
+docs: install
+	$(VENV)/bin/sphinx-build -W --keep-going -q -b html docs build/docs/html
+	USM_DYN_SITE=$(CURDIR)/build/docs/html $(PY) -m pytest -q -n 0 -p no:cacheprovider docs/test_site.py
 
 # Regenerate the committed URDF files from their generator (the source of truth).
 urdf: install
@@ -74,3 +81,4 @@ gallery: install
 
 clean:
 	rm -rf $(VENV) out .pytest_cache build *.egg-info codegen/example/build codegen/example/baremetal/build
+	rm -rf docs/api docs/auto_examples docs/cli.md docs/sg_execution_times.rst

@@ -18,14 +18,20 @@ controllers (it compiles their laws); the backends never import it.
 
 from __future__ import annotations
 
-_EXPORTS = ("generate", "load_library", "GROUPS", "Generator")
+import importlib
+
+#: Each entry point and the module that defines it.
+_EXPORTS = {
+    "generate": "usm_dyn.codegen.build",
+    "load_library": "usm_dyn.codegen.build",
+    "GROUPS": "usm_dyn.codegen.generators.groups",
+    "Generator": "usm_dyn.codegen.generator",
+}
 
 
 def __getattr__(name: str):
     if name in _EXPORTS:
-        from usm_dyn.codegen import build
-
-        return getattr(build, name)
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
     raise AttributeError(f"module 'usm_dyn.codegen' has no attribute {name!r}")
 
 

@@ -52,12 +52,14 @@ class ControlContext:
 
 @dataclass(frozen=True, eq=False)
 class ControlOutput:
-    """Attributes:
-    tau: Desired generalized force, the bracket of thesis (4.7)-(4.72) before
-        ``B_tot^+`` [N, N m].
-    xc_dot: Derivative of the controller's internal state.
-    s: The controller's error variable or sliding surface.
-    signals: Further named values to record (time is prepended).
+    """What a control law returns at one instant.
+
+    Attributes:
+        tau: Desired generalized force, the bracket of thesis (4.7)-(4.72) before
+            ``B_tot^+`` [N, N m].
+        xc_dot: Derivative of the controller's internal state.
+        s: The controller's error variable or sliding surface.
+        signals: Further named values to record (time is prepended).
     """
 
     tau: np.ndarray
@@ -156,6 +158,7 @@ class Controller(ABC):
 
     @property
     def n_states(self) -> int:
+        """Size of the controller's internal state (:meth:`initial_state`)."""
         return self.initial_state().size
 
     def initial_state(self) -> np.ndarray:

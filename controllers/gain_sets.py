@@ -111,6 +111,7 @@ class LoopTiming:
         return "thesis" if self.lag == 0 and self.rate is None else "realistic"
 
     def describe(self) -> dict:
+        """JSON-ready timing for result metadata."""
         return {"lag_s": self.lag, "rate_hz": self.rate, "delay_samples": self.delay_samples}
 
 

@@ -114,6 +114,7 @@ class ParameterBox:
 
     @property
     def size(self) -> int:
+        """Number of bounded parameters."""
         return len(self.lower)
 
     def contains(self, theta, tol: float = 0.0) -> bool:
@@ -132,4 +133,5 @@ class ParameterBox:
             )
 
     def describe(self) -> dict:
+        """JSON-ready box for result metadata."""
         return {"lower": list(self.lower), "upper": list(self.upper), "layer": self.layer}

@@ -6,7 +6,7 @@ Quick start::
     usm = usm_dyn.load("thesis")
     result = usm_dyn.simulate(usm, x0, t_final=10.0)
 
-Conventions (state layout, quaternion order, frames, signs) are in the README
+Conventions (state layout, quaternion order, frames, signs) are in ``docs/concepts.md``
 and in ``shared/spec/usm-model.md``, which this package implements.
 Heavy optional parts (meshcat viewer, plotting) are imported on use only.
 """

@@ -135,10 +135,12 @@ class WrenchProfile:
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
+        """The profile's four kinks [s]: the ramp up starts and ends, the ramp down starts and ends."""
         r, f = self.t_rise, self.t_fall
         return (r, r + self.rise_time, f, f + self.fall_time)
 
     def describe(self) -> dict:
+        """JSON-ready description for result metadata."""
         return {
             "peak": list(self.peak),
             "t_rise": self.t_rise,
@@ -174,6 +176,7 @@ class ConstantWrench:
         return ()
 
     def describe(self) -> dict:
+        """JSON-ready description for result metadata."""
         return {"constant": list(self.value)}
 
 
@@ -210,6 +213,7 @@ class ForceImpedanceControl(ImpedanceControl):
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
+        """Times [s] where the commanded wrench has a kink; the integrator restarts there."""
         return self.wrench.breakpoints
 
     @property
@@ -225,6 +229,7 @@ class ForceImpedanceControl(ImpedanceControl):
         return {"h_d": h_d, "h_d_dot": h_d_dot}
 
     def describe(self) -> dict:
+        """JSON-ready description for result metadata."""
         out = super().describe()
         out["force"] = {k: getattr(self.force_gains, k).tolist() for k in ("K_P", "K_I")}
         out["force_law"] = self.law_name

@@ -64,11 +64,13 @@ class InteractionFeedback:
 
 @dataclass(frozen=True)
 class CommandFilterGains:
-    """Attributes:
-    bandwidth: ``w_c`` of the command filter [rad/s]. Default 10 rad/s: 25
-        times faster than the reference filter (3.1) and a lag of 0.3 s;
-        ``docs/thesis-valve.md`` shows the results change by less than
-        its stated amount from 10 to 20 rad/s.
+    """Gains of the command filter.
+
+    Attributes:
+        bandwidth: ``w_c`` of the command filter [rad/s]. Default 10 rad/s: 25
+            times faster than the reference filter (3.1) and a lag of 0.3 s;
+            ``docs/thesis-valve.md`` shows the results change by less than
+            its stated amount from 10 to 20 rad/s.
     """
 
     bandwidth: float = 10.0
@@ -145,6 +147,7 @@ class OuterLoop(ABC):
 
     @property
     def n_states(self) -> int:
+        """Size of the outer loop's state: its law's and the command filter's."""
         return self.n_law_states + CommandFilter.n_states
 
     def initial_state(self, eta_ee0: np.ndarray) -> np.ndarray:

@@ -122,11 +122,13 @@ def achieved_force(B: np.ndarray, u_T: np.ndarray, u_J: np.ndarray) -> np.ndarra
 
 @dataclass(frozen=True)
 class ThrustAllocation:
-    """Attributes:
-    rcond: Singular values below ``rcond * sigma_max`` of ``B_b`` are
-        treated as zero by the pseudo-inverse [-].
-    method: ``"pinv"`` or ``"qp"`` (see the module docstring).
-    slack_weight: ``q_s`` of the QP [-]; spec §9: 1e6.
+    """How the desired wrench is shared among the thrusters and the joints (thesis (4.3), spec §9).
+
+    Attributes:
+        rcond: Singular values below ``rcond * sigma_max`` of ``B_b`` are
+            treated as zero by the pseudo-inverse [-].
+        method: ``"pinv"`` or ``"qp"`` (see the module docstring).
+        slack_weight: ``q_s`` of the QP [-]; spec §9: 1e6.
     """
 
     rcond: float = 1e-10

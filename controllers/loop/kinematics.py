@@ -144,6 +144,7 @@ class IKOptions:
 
     @property
     def method(self) -> str:
+        """How the IK inverts the task Jacobian, in words (for the run's metadata)."""
         kind = "weighted pseudo-inverse" if self.weights is not None else "pseudo-inverse"
         return f"damped least squares ({kind}, mu = {self.damping:g})" if self.damping > 0 else kind
 

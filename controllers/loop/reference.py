@@ -127,6 +127,7 @@ class StepReference:
         return (self.t_step,)
 
     def describe(self) -> dict:
+        """JSON-ready description for result metadata."""
         return {"type": "step", "before": list(self.before), "after": list(self.after), "t_step": self.t_step}
 
 
@@ -167,6 +168,7 @@ class RampReference:
         return (self.t_start, self.t_end)
 
     def describe(self) -> dict:
+        """JSON-ready description for result metadata."""
         return {
             "type": "ramp",
             "before": list(self.before),

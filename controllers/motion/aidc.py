@@ -165,6 +165,7 @@ class ValveAdaptation:
         return out
 
     def describe(self) -> dict:
+        """JSON-ready description for result metadata."""
         return {
             "J_v": self.J_v,
             "axis": list(self.axis),
@@ -258,6 +259,7 @@ class AIDC(InverseDynamicsBase):
         )
 
     def describe(self) -> dict:
+        """JSON-ready description for result metadata."""
         out = super().describe()
         out["valve_adaptation"] = None if self.valve is None else self.valve.describe()
         return out

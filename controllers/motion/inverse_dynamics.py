@@ -60,6 +60,7 @@ class InverseDynamicsGains:
         object.__setattr__(self, "K_D", positive_definite("K_D", self.K_D, semidefinite=self.k_s > 0))
 
     def check_for(self, nv: int) -> None:
+        """Raise :class:`~usm_dyn.errors.ParameterError` unless every matrix gain is ``nv x nv``."""
         for name in ("K_D", "K_P", "Lambda"):
             check_size(name, getattr(self, name), nv)
 

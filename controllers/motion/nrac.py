@@ -28,7 +28,7 @@ class NRACGains:
         kappa: Constant regressor phi_3 > 0 of (4.72). Thesis: 0.15.
         delta: Thresholds delta_1..delta_5 > 0 of (4.79), not printed in the
             thesis (spec §7). Our choice: 1e-3 each, small against the
-            |s| |phi_i| of the transient (order 1e-1..1e1) so the
+            ``|s| |phi_i|`` of the transient (order 1e-1..1e1) so the
             regularisation only acts near convergence.
         theta_hat0: Initial estimates (5,) >= 0. Spec §5: zeros, or [1, 2, 50, 2, 2].
     """

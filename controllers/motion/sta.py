@@ -34,7 +34,7 @@ class STAGains:
         omega: omega_1 > 0 of (4.40) [1/s]. Thesis: 0.5.
         epsilon: epsilon > 0 of (4.40) [-]. Thesis: 1, kept although (4.68)
             would give 0.5 for equal omegas and gammas (spec §7).
-        alpha_m: Boundary of (4.41): alpha grows only while |s_i| > alpha_m. Thesis: 0.02.
+        alpha_m: Boundary of (4.41): alpha grows only while ``|s_i| > alpha_m``. Thesis: 0.02.
         alpha0: alpha_i(0), not printed in the thesis (spec §7). Our choice:
             1.0, so that beta(0) = 2 + 15 + 4 = 21 already dominates the
             disturbance when the reference starts (chosen by simulation,

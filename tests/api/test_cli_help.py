@@ -1,4 +1,4 @@
-"""The command line's help: complete and consistent, and documented in the README."""
+"""The command line's help: complete and consistent, and documented in the README and the guide."""
 
 from __future__ import annotations
 
@@ -12,7 +12,13 @@ from usm_dyn.cli.parser import build_parser
 from usm_dyn.experiments.registry import SCENARIOS
 
 COMMANDS = {"simulate", "view", "report", "scenarios", "urdf", "codegen", "sweep", "cache"}
-README = Path(__file__).resolve().parents[2] / "README.md"
+ROOT = Path(__file__).resolve().parents[2]
+#: Where a reader learns the commands: the README and the site's written pages.
+DOCUMENTATION = (
+    ROOT / "README.md",
+    ROOT / "docs" / "getting-started.md",
+    *sorted((ROOT / "docs" / "guide").glob("*.md")),
+)
 
 
 def _commands() -> dict[str, argparse.ArgumentParser]:
@@ -56,10 +62,10 @@ def test_the_help_names_every_scenario_and_controller():
             assert f"default {scenario.default_controller}" in text
 
 
-def test_the_readme_shows_every_command():
-    readme = README.read_text()
+def test_the_documentation_shows_every_command():
+    text = "\n".join(path.read_text() for path in DOCUMENTATION)
     for name in COMMANDS:
-        assert f"usm {name}" in readme, name
+        assert f"usm {name}" in text, name
 
 
 def test_debug_is_accepted_before_and_after_the_command(tmp_path, capsys):

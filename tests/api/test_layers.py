@@ -3,7 +3,7 @@
 The graph is read from the sources with :mod:`ast` (nothing is imported), so a
 lazy import inside a function counts as much as one at the top of a module.
 A layer is a set of package prefixes: ``usm_dyn.plant`` holds every module
-below ``usm_dyn/plant/``. The README's layer table is checked against
+below ``usm_dyn/plant/``. The guide's layer table (``docs/guide/contributing.md``) is checked against
 :data:`LAYERS`.
 """
 
@@ -119,8 +119,8 @@ def test_every_subpackage_says_what_its_layer_is_and_may_import():
         assert "import" in doc.split("Layer:", 1)[1], f"{path.relative_to(ROOT)}: say what the layer may import"
 
 
-def test_the_readme_layer_table_is_this_table():
-    text = (ROOT / "README.md").read_text()
+def test_the_guides_layer_table_is_this_table():
+    text = (ROOT / "docs" / "guide" / "contributing.md").read_text()
     rows = re.findall(r"^\| `(\w+)` \| ([^|]+) \| ([^|]+) \|$", text, re.M)
     table = {
         name: (
@@ -130,7 +130,7 @@ def test_the_readme_layer_table_is_this_table():
         for name, prefixes, may in rows
     }
     expected = {name: (set(prefixes), set(may)) for name, (prefixes, may) in LAYERS.items()}
-    assert table == expected, "README.md's layer table differs from tests/test_layers.py's LAYERS"
+    assert table == expected, "docs/guide/contributing.md's layer table differs from LAYERS here"
 
 
 def test_module_docstrings_cite_no_issue_numbers():

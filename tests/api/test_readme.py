@@ -1,11 +1,14 @@
-"""The README's commands and Python snippets run as written, shortened where they would take long.
+"""The documentation's commands and Python snippets run as written, shortened where they would take long.
 
+The documentation is the README and the site's written pages (:data:`DOCUMENTS`: getting
+started, concepts and the guide; the studies' commands regenerate them and take hours).
 Every ``usm ...`` line of a ``sh`` block runs through :func:`usm_dyn.cli.main` in a
 fresh folder, with ``--t-final`` cut to :data:`T_SHORT` and sweeps cut to two serial
 samples (a model-error sweep on numpy, which compiles nothing per draw), and
 a line commented ``# diverges`` must stop with the divergence message; the
-Python blocks run in order in one namespace (the README builds on its
-earlier blocks), their horizons and sample counts cut the same way. A command a
+Python blocks of the README run in order in one namespace (the README builds on its
+earlier blocks), and each page's blocks in order in a copy of it (a page continues the
+README's tour), their horizons and sample counts cut the same way. A command a
 reader cannot copy (a server that runs until Ctrl-C, a cluster on other machines)
 is listed in :data:`NOT_RUN` with the reason.
 """
@@ -21,8 +24,16 @@ import pytest
 
 from usm_dyn.cli import main
 
-README = Path(__file__).resolve().parents[2] / "README.md"
-#: The simulated time a README command runs for here [s].
+ROOT = Path(__file__).resolve().parents[2]
+README = ROOT / "README.md"
+#: The documentation whose commands and snippets are run: the README first.
+DOCUMENTS = (
+    README,
+    ROOT / "docs" / "getting-started.md",
+    ROOT / "docs" / "concepts.md",
+    *sorted((ROOT / "docs" / "guide").glob("*.md")),
+)
+#: The simulated time a documented command runs for here [s].
 T_SHORT = 0.3
 #: Commands not run, by a piece of their text, with the reason.
 NOT_RUN = {
@@ -38,9 +49,13 @@ NOT_RUN = {
 }
 
 
-def _blocks(language: str) -> list[tuple[int, str]]:
-    """``(line, text)`` of the README's fenced blocks in ``language``."""
-    out, lines, start = [], README.read_text().splitlines(), None
+def _where(path: Path, line_no: int) -> str:
+    return f"{path.relative_to(ROOT)}:{line_no}"
+
+
+def _blocks(language: str, path: Path = README) -> list[tuple[int, str]]:
+    """``(line, text)`` of the fenced blocks of ``path`` in ``language``."""
+    out, lines, start = [], path.read_text().splitlines(), None
     for i, line in enumerate(lines, 1):
         if line.startswith("```"):
             if start is None and line[3:].strip() == language:
@@ -52,13 +67,14 @@ def _blocks(language: str) -> list[tuple[int, str]]:
 
 
 def _commands() -> list[tuple[str, str]]:
-    """``(where, command)`` of every shell line, continuations joined."""
+    """``(where, command)`` of every shell line of the documentation, continuations joined."""
     out = []
-    for line_no, text in _blocks("sh"):
-        for command in text.replace("\\\n", " ").splitlines():
-            command = command.strip()
-            if command and not command.startswith("#"):
-                out.append((f"README.md:{line_no}", command))
+    for path in DOCUMENTS:
+        for line_no, text in _blocks("sh", path):
+            for command in text.replace("\\\n", " ").splitlines():
+                command = command.strip()
+                if command and not command.startswith("#"):
+                    out.append((_where(path, line_no), command))
     return out
 
 
@@ -87,14 +103,14 @@ def _shortened(argv: list[str]) -> list[str]:
 COMMANDS = _commands()
 
 
-def test_the_readme_has_commands_and_every_one_is_run_or_excused():
+def test_the_documentation_has_commands_and_every_one_is_run_or_excused():
     assert len(COMMANDS) >= 20
     for where, command in COMMANDS:
         assert command.startswith(("usm ", "make ", "dask ", "DASK_")), f"{where}: {command}"
 
 
 @pytest.mark.parametrize("where, command", COMMANDS, ids=[f"{w}:{c.split('#')[0].strip()[:60]}" for w, c in COMMANDS])
-def test_a_readme_command_runs(where, command, tmp_path, monkeypatch, capsys):
+def test_a_documented_command_runs(where, command, tmp_path, monkeypatch, capsys):
     reason = next((why for piece, why in NOT_RUN.items() if piece in command + "  "), None)
     if reason is not None:
         pytest.skip(f"not run here: {reason}")
@@ -106,10 +122,10 @@ def test_a_readme_command_runs(where, command, tmp_path, monkeypatch, capsys):
     (tmp_path / "docs").mkdir()
     if argv[1] == "cache":  # not the suite's shared cache, which the other tests are using
         monkeypatch.setenv("USM_DYN_CACHE", str(tmp_path / "cache"))
-    if argv[1] == "view":  # the replay of the run the README saved before it
+    if argv[1] == "view":  # the replay of the run the page saved before it
         assert main(["simulate", "passive", "--t-final", str(T_SHORT), "--save", "run.npz", "--quiet"]) == 0
     code = main(_shortened(argv[1:]))
-    if "# diverges" in command:  # a documented failure: the README shows its message
+    if "# diverges" in command:  # a documented failure: the page shows its message
         err = capsys.readouterr().err
         assert code == 2 and "the closed loop diverged at t = " in err, f"{where}: `{command}` exited with {code}"
     else:
@@ -121,29 +137,33 @@ def _shortened_python(code: str) -> str:
     return re.sub(r"samples=[0-9]+", "samples=2", code)
 
 
-def test_the_readme_python_blocks_run_in_order(tmp_path, monkeypatch):
-    """Every block, in order, in one namespace. The sweep blocks' ``LocalEngine(2)``
-    runs as the serial engine here: a Dask cluster costs seconds to start, the
-    README starts three, and the engines give the same table (tests/experiments/test_sweep.py)."""
+def test_the_documented_python_blocks_run_in_order(tmp_path, monkeypatch):
+    """The README's blocks, in order, in one namespace; then each page's, in order, in a copy of
+    it. The sweep blocks' ``LocalEngine(2)`` runs as the serial engine here: a Dask cluster
+    costs seconds to start, the guide starts three, and the engines give the same table
+    (tests/experiments/test_sweep.py)."""
     from usm_dyn.experiments import sweep
     from usm_dyn.experiments.sweep.engines import LocalEngine, SerialEngine
 
     class Serial(SerialEngine):
         def __init__(self, workers: int | None = None):
-            LocalEngine(workers)  # the README's arguments are LocalEngine's (it starts nothing until used)
+            LocalEngine(workers)  # the guide's arguments are LocalEngine's (it starts nothing until used)
             super().__init__()
 
     monkeypatch.setattr(sweep, "LocalEngine", Serial)
     monkeypatch.chdir(tmp_path)
-    namespace = {"__name__": "__main__"}
+    tour = {"__name__": "__main__"}
     ran = 0
-    for line_no, code in _blocks("python"):
-        if "dask_jobqueue" in code:  # a SLURM cluster: not on this machine
-            continue
-        try:
-            exec(compile(_shortened_python(code), f"README.md:{line_no}", "exec"), namespace)
-        except Exception as exc:  # noqa: BLE001 - the block's place is the message
-            pytest.fail(f"README.md:{line_no}: {type(exc).__name__}: {exc}")
-        ran += 1
-    assert ran >= 5
+    for path in DOCUMENTS:
+        namespace = tour if path == README else dict(tour)
+        for line_no, code in _blocks("python", path):
+            if "dask_jobqueue" in code:  # a SLURM cluster: not on this machine
+                continue
+            where = _where(path, line_no)
+            try:
+                exec(compile(_shortened_python(code), where, "exec"), namespace)
+            except Exception as exc:  # noqa: BLE001 - the block's place is the message
+                pytest.fail(f"{where}: {type(exc).__name__}: {exc}")
+            ran += 1
+    assert ran >= 6
     assert (tmp_path / "run.npz").is_file() and (tmp_path / "sweeps" / "kd" / "results.parquet").is_file()

@@ -231,6 +231,7 @@ class ChainSpec:
 
     @property
     def n_joints(self) -> int:
+        """Number of joints n (one fewer than the links)."""
         return len(self.joint_axes)
 
 

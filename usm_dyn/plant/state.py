@@ -63,18 +63,23 @@ class StateLayout:
 
     @property
     def eta1(self) -> slice:
+        """The base's position in the inertial frame [m] (3)."""
         return slice(0, 3)
 
     @property
     def p(self) -> slice:
+        """The unit quaternion base -> inertial, scalar first (4; thesis (2.11))."""
         return slice(3, 7)
 
     @property
     def q(self) -> slice:
+        """The joint angles [rad] (n)."""
         return slice(7, self.nq)
 
     @property
     def zeta(self) -> slice:
+        """The velocities: the base's linear [m/s] and angular [rad/s] in the base frame, then
+        the joint rates [rad/s] (6 + n; thesis (2.20))."""
         return slice(self.nq, self.size)
 
     def check(self, x, name: str = "x") -> np.ndarray:

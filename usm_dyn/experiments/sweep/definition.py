@@ -67,6 +67,7 @@ class Sample:
             object.__setattr__(self, "name", f"{self.index:06d}-{self.sample_id}")
 
     def run_options(self) -> RunOptions:
+        """The sample's options as the run takes them."""
         return RunOptions.from_mapping(self.options)
 
 
@@ -334,9 +335,11 @@ class Batch:
 
     @property
     def scenario(self) -> str:
+        """The scenario every run of the batch belongs to."""
         return self.runs[0].scenario
 
     def size(self) -> int:
+        """Number of runs."""
         return len(self.runs)
 
     def to_dict(self) -> dict:

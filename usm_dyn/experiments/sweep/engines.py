@@ -63,6 +63,7 @@ class Engine(ABC):
 
     @property
     def started(self) -> bool:
+        """Whether the workers are acquired (:meth:`start`)."""
         return False
 
     def start(self) -> None:
@@ -123,6 +124,7 @@ class DaskEngine(Engine):
 
     @property
     def client(self):
+        """The connected ``distributed.Client`` (the engine must be started)."""
         if self._client is None:
             raise UsmError(f"{type(self).__name__}: not started (use it as a context manager)")
         return self._client

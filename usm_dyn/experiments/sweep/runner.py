@@ -58,6 +58,7 @@ class SweepResult:
 
     @property
     def complete(self) -> bool:
+        """Whether every sample has a row (ok or failed)."""
         return self.n_ok + self.n_failed == self.n_samples
 
 

@@ -277,14 +277,17 @@ class Vary:
 
     @property
     def random(self) -> bool:
+        """Whether the values are drawn at random (not a grid)."""
         return self.dist.random
 
     @property
     def is_gain(self) -> bool:
+        """Whether it varies a controller gain (``gain.NAME``)."""
         return self.name.startswith(GAIN_PREFIX)
 
     @property
     def parameter(self) -> Parameter | None:
+        """The run option it varies (:data:`PARAMETERS`), or None for a gain."""
         return PARAMETERS.get(self.name)
 
     def columns(self, size: int = 1) -> list[str]:
