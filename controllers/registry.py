@@ -27,6 +27,7 @@ from usm_dyn.controllers.motion.nrac import NRAC
 from usm_dyn.controllers.motion.sta import STA
 from usm_dyn.errors import VariantError
 from usm_dyn.plant.contact import Contact, thesis_valve_contact
+from usm_dyn.plant.grasp import Grasp
 
 #: The motion controllers of thesis ch. 4 (and spec §10's complete AIDC), in the order the docs list them.
 MOTION: tuple[type[Controller], ...] = (InverseDynamics, AIDC, STA, NRAC, AIDCFull)
@@ -44,8 +45,8 @@ OUTER_LOOPS = {c.key: c.with_default_gains for c in OUTER}
 #: The outer loops' command-line names (``ic``, ``fc``), each once.
 OUTER_NAMES: tuple[str, ...] = tuple(dict.fromkeys(c.name for c in OUTER))
 
-#: Contacts by ``Contact.key``: spec §6's valve and wall, and free motion.
-CONTACTS = {"valve_wall": thesis_valve_contact, "": lambda: Contact([])}
+#: Contacts by ``Contact.key``: spec §6's valve and wall, spec §12's realistic grasp, and free motion.
+CONTACTS = {"valve_wall": thesis_valve_contact, "grasp": lambda: Contact([Grasp()]), "": lambda: Contact([])}
 
 #: The generated motion loops by name (``aidc_loop``), each with its controller's name.
 GENERATED_LOOPS: dict[str, str] = {c.loop: c.name for c in MOTION if c.generated}

@@ -171,7 +171,12 @@ def loop_functions(
     if outer is not None and contact is None:
         contact = Contact([])  # as ClosedLoop: free motion, measured as zero
     layout = LoopLayout(
-        usm.layout, controller.n_states, 0 if outer is None else outer.n_states, 0 if contact is None else SENSOR_STATES
+        usm.layout,
+        controller.n_states,
+        0 if outer is None else outer.n_states,
+        0 if contact is None else SENSOR_STATES,
+        0,
+        0 if contact is None else contact.n_states,
     )
     z = ca.SX.sym("z", layout.size)
     inputs = {"z": z, **_symbols(_time_values(outer, contact))}

@@ -121,7 +121,7 @@ def plant_function(sil: SilLayout, name: str) -> ca.Function:
     signals: dict = {}
     x = E.normalised(x_raw)
     command = (inputs["u_T_cmd"], inputs["u_J_cmd"])
-    x_dot, _, _, act_dot = plant_side(E, None, None, parts, x_raw, x, command, None, {}, {}, signals)
+    x_dot, _, _, act_dot, _ = plant_side(E, None, None, parts, x_raw, x, command, None, {}, {}, signals)
     return densified_function(
         name, inputs, {"xa_dot": ca.vertcat(x_dot, act_dot), "u_T": signals["u_T"], "u_J": signals["u_J"]}
     )

@@ -237,13 +237,26 @@ class ForceImpedanceControl(ImpedanceControl):
         return out
 
 
-#: Rate-form gains of thesis-valve (spec §6; ``docs/thesis-valve.md`` gives
-#: the rule and the eigenvalues). Moment channels: ``k_mu K_P = 1`` (the loop
-#: gain the sensor and command filter leave a gain margin of about 4 above)
-#: and ``k_mu K_I = 4.5 /s`` (the ramp of the desired moment tracked within
-#: 10 %); force channels on the 20 N/m wall: ``k K_I = 1 /s^2``,
-#: ``k K_P = 1.4 /s`` (damping 0.7).
-RATE_FORM_GAINS = ForceGains(K_P=(0.07,) * 3 + (1.0 / 450.0,) * 3, K_I=(0.05,) * 3 + (0.01,) * 3)
+def rate_form_gains(stiffness: float, k_mu: float) -> ForceGains:
+    """Spec §6's rule for the rate-form gains (``docs/thesis-valve.md`` gives it and its eigenvalues).
+
+    Moment channels: ``k_mu K_P = 1`` (the loop gain the sensor and command filter leave a gain
+    margin of about 4 above) and ``k_mu K_I = 4.5 /s`` (the ramp of the desired moment tracked
+    within 10 %); force channels on a contact of stiffness ``k``: ``k K_I = 1 /s^2``,
+    ``k K_P = 1.4 /s`` (damping 0.7).
+
+    Args:
+        stiffness: ``k``, what the end-effector pushes against [N/m]: the wall's 20 (spec §6), or
+            the realistic grasp's 2000 (spec §12), whose force loop the wall's gains make unstable
+            (+26 +- 62j 1/s at rest).
+        k_mu: The valve's viscous friction [N m s/rad] (spec §6: 450).
+    """
+    k, k_mu = positive_number("stiffness [N/m]", stiffness), positive_number("k_mu [N m s/rad]", k_mu)
+    return ForceGains(K_P=(1.4 / k,) * 3 + (1.0 / k_mu,) * 3, K_I=(1.0 / k,) * 3 + (4.5 / k_mu,) * 3)
+
+
+#: Rate-form gains of thesis-valve on spec §6's 20 N/m wall (:func:`rate_form_gains`).
+RATE_FORM_GAINS = rate_form_gains(20.0, 450.0)
 
 
 class RateForceControl(ForceImpedanceControl):

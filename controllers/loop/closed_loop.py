@@ -186,6 +186,7 @@ class ClosedLoop:
             0 if self.outer is None else self.outer.n_states,
             0 if self.sensor is None else SENSOR_STATES,
             self.actuators.n_states,
+            0 if self.contact is None else self.contact.n_states,
         )
         #: The constant inputs of the wiring (the generated loop's, by the same names).
         self.constants = constant_inputs(self)
@@ -233,7 +234,8 @@ class ClosedLoop:
     def initial_state(self, x0: np.ndarray) -> np.ndarray:
         """Augmented initial state: filter (and outer loop) at the current
         end-effector pose at rest, desired configuration equal to the actual
-        one, sensor at zero, lagged actuators at zero thrust and torque."""
+        one, sensor at zero, lagged actuators at zero thrust and torque, the
+        contact's own states (a valve body) where the end-effector is."""
         x0 = self.plant.layout.check(x0, "x0")
         eta_ee = self.plant.ee_pose(x0)
         parts = [x0, eta_ee, np.zeros(6), x0[: self.plant.layout.nq], self.controller.initial_state()]
@@ -242,6 +244,8 @@ class ClosedLoop:
         if self.sensor is not None:
             parts.append(self.sensor.initial_state())
         parts.append(self.actuators.initial_state())
+        if self.contact is not None:
+            parts.append(self.contact.initial_state(EndEffectorMotion.of(self.plant, x0)))
         return np.concatenate(parts)
 
     def plant_state(self, z: np.ndarray) -> np.ndarray:
@@ -252,9 +256,9 @@ class ClosedLoop:
         return x
 
     def split(self, z: np.ndarray):
-        """``[x, filter, desired configuration, controller, outer, sensor, actuators]``."""
+        """``[x, filter, desired configuration, controller, outer, sensor, actuators, contact]``."""
         parts = self.layout.split(z)
-        return [parts.x, parts.filter, parts.q_d, parts.xc, parts.outer, parts.h_m, parts.actuators]
+        return [parts.x, parts.filter, parts.q_d, parts.xc, parts.outer, parts.h_m, parts.actuators, parts.contact]
 
     def new_run(self, contact_state: dict | None = None) -> "LoopRun":
         """A run's own state (:class:`LoopRun`), stepping the compiled loop where it
@@ -305,6 +309,7 @@ class ClosedLoop:
             ("outer loop state", parts.outer),
             ("sensor state", parts.h_m),
             ("actuator state", parts.actuators),
+            ("contact state", parts.contact),
         ):
             require_finite(part, name, t)
         return _NumpyTerms(self, t)
@@ -447,6 +452,12 @@ class ClosedLoop:
             last = _LastStep(on_step, z0, self)
             jac = run.jacobian if compiled is not None and compiled.has_jacobian else None
             ode = None
+            switching = self.contact is not None and self.contact.switches
+            if method == "CVODES" and switching:
+                raise ParameterError(
+                    "method CVODES cannot locate the contact's state events (a grip that opens and closes): "
+                    "use a scipy method (BDF), which steps the same generated loop and locates them"
+                )
             if method == "CVODES" and compiled is not None and not compiled.piecewise_constant:
                 raise ParameterError(
                     "method CVODES holds the loop's time-dependent inputs constant between breakpoints, but this "
@@ -456,6 +467,7 @@ class ClosedLoop:
             if (
                 compiled is not None
                 and compiled.piecewise_constant
+                and not switching
                 and (method == "CVODES" or (method == "RK23" and fixed_step is not None))
             ):
                 ode = (compiled.ode_function(), run.time_parameter)
@@ -476,6 +488,7 @@ class ClosedLoop:
                     on_segment=run.begin_segment,
                     jac=jac,
                     ode=ode,
+                    events=run.events if switching else None,
                 )
             except (StateError, NonFiniteError, IntegrationError) as exc:
                 # The inputs were checked before the run: a state the model refuses now is the loop's own.
@@ -675,9 +688,20 @@ class LoopRun:
         with sampled control, take the controller's sample there."""
         loop = self.loop
         if loop.contact is not None:
-            loop.contact.on_breakpoint(t, EndEffectorMotion.of(loop.plant, loop.plant_state(z)), self.contact_state)
+            motion, xs = self.observe(z)
+            loop.contact.on_breakpoint(t, motion, self.contact_state, xs)
         if loop.control_rate is not None and abs(t * loop.control_rate - round(t * loop.control_rate)) < 1e-6:
             self._take_sample(t, z)
+
+    def observe(self, z: np.ndarray):
+        """``(motion, xs)``: the end-effector's motion and the contact's own states in ``z``."""
+        loop = self.loop
+        return EndEffectorMotion.of(loop.plant, loop.plant_state(z)), self.loop.layout.split(z).contact
+
+    def events(self, t: float, z: np.ndarray) -> tuple:
+        """The contact's state events armed from ``t`` [s] (a grip that opens or closes)."""
+        loop = self.loop
+        return () if loop.contact is None else loop.contact.events(t, z, self.contact_state, self.observe)
 
     def _take_sample(self, t: float, z: np.ndarray) -> None:
         """Evaluate the controller at the sample ``t`` and hold its outputs until the next."""

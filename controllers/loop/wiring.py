@@ -7,7 +7,7 @@ allocation (4.3) -> actuators -> plant (2.48) [-> contact, sensor, outer loop].
 Everything with memory is one state vector (:class:`LoopLayout`)::
 
     z = [x (plant), eta_f, eta_f_dot (filter), q_d (desired configuration), xc (controller),
-         outer loop, h_m (sensor), actuators]
+         outer loop, h_m (sensor), actuators, contact (a body the contact couples, e.g. the valve)]
 
 The wiring is written against :mod:`usm_dyn.ops` and an evaluator of the
 model terms (:class:`LoopTerms`): :class:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop`
@@ -57,6 +57,7 @@ class LoopLayout:
         n_outer: The outer loop's states (0: none).
         n_sensor: The sensor's states (6 with a contact, else 0).
         n_actuators: The lagged actuators' states (0: ideal).
+        n_contact: The contact's own states (0: none; the realistic grasp's valve and slip, spec §12).
     """
 
     plant: StateLayout
@@ -64,12 +65,22 @@ class LoopLayout:
     n_outer: int = 0
     n_sensor: int = 0
     n_actuators: int = 0
+    n_contact: int = 0
 
     @property
     def sizes(self) -> tuple[int, ...]:
-        """The sizes of ``[x, filter, q_d, xc, outer, sensor, actuators]``."""
+        """The sizes of ``[x, filter, q_d, xc, outer, sensor, actuators, contact]``."""
         P = self.plant
-        return P.size, FILTER_STATES, P.nq, self.n_controller, self.n_outer, self.n_sensor, self.n_actuators
+        return (
+            P.size,
+            FILTER_STATES,
+            P.nq,
+            self.n_controller,
+            self.n_outer,
+            self.n_sensor,
+            self.n_actuators,
+            self.n_contact,
+        )
 
     @property
     def size(self) -> int:
@@ -101,7 +112,8 @@ def _pieces(v, sizes) -> list:
 
 @dataclass(frozen=True)
 class LoopParts:
-    """The parts of ``z``: plant state, filter, desired configuration, controller, outer loop, sensor, actuators."""
+    """The parts of ``z``: plant state, filter, desired configuration, controller, outer loop, sensor,
+    actuators, the contact's own states."""
 
     x: Any
     filter: Any
@@ -110,6 +122,7 @@ class LoopParts:
     outer: Any
     h_m: Any
     actuators: Any
+    contact: Any = None
 
 
 class LoopTerms(Protocol):
@@ -262,19 +275,22 @@ def plant_side(
         signals: Updated with what the plant side records.
 
     Returns:
-        ``(x_dot, outer_dot, h_m_dot, actuator_dot)`` (the last three empty where absent).
+        ``(x_dot, outer_dot, h_m_dot, actuator_dot, contact_dot)`` (the last four empty where absent).
     """
     ops = E.ops
     u_T, u_J, act_dot = E.actuate(parts.actuators, *command)
     signals.update(u_T=u_T, u_J=u_J)
-    outer_dot, h_m_dot = ops.empty(), ops.empty()
+    outer_dot, h_m_dot, contact_dot = ops.empty(), ops.empty(), ops.empty()
     if contact is None:
         zeta_dot, _ = E.forward_dynamics(x, u_T, u_J)
     else:
         motion = E.ee_motion(x)
         p_contact = {k: p[k] for k in contact.parameters()}
         u_contact = {k: u[k] for k in contact.input_names()}
-        wrench = contact.wrench_expression(p_contact, motion, u_contact, ops)
+        xs = parts.contact if contact.n_states else None
+        wrench = contact.wrench_expression(p_contact, motion, u_contact, ops, xs)
+        if xs is not None:
+            contact_dot = contact.rates_expression(p_contact, motion, u_contact, xs, ops)
         inertia = contact.angular_inertia_expression(p_contact, ops)
         zeta_dot, omega_dot = E.forward_dynamics(x, u_T, u_J, wrench, inertia)
         h_ee = contact.true_wrench_expression(p_contact, wrench, omega_dot, ops)
@@ -283,9 +299,9 @@ def plant_side(
         if ref is not None:
             fb = InteractionFeedback(motion, h_m)
             outer_dot = outer_rates(ops, outer, parts.outer, ref, fb, u, p, signals, windup)
-        signals.update(h_ee=h_ee, h_ee_m=h_m, **contact.signals_expression(p_contact, motion, ops))
+        signals.update(h_ee=h_ee, h_ee_m=h_m, **contact.signals_expression(p_contact, motion, ops, xs, u_contact))
     x_dot = ops.concat([E.configuration_rate(x_raw), zeta_dot])
-    return x_dot, outer_dot, h_m_dot, act_dot
+    return x_dot, outer_dot, h_m_dot, act_dot, contact_dot
 
 
 def outer_rates(
@@ -403,10 +419,10 @@ def loop_rates(
     else:  # the outer loop's rates are held too: they are part of hold.rates
         sample, signals, rates, command, ref = hold, dict(hold.signals), hold.rates, hold.command, None
     windup = sample.windup
-    x_dot, outer_dot, h_m_dot, act_dot = plant_side(
+    x_dot, outer_dot, h_m_dot, act_dot, contact_dot = plant_side(
         E, outer, contact, parts, x_raw, x, command, ref, u, p, signals, windup
     )
-    z_dot = ops.concat([x_dot, rates, outer_dot, h_m_dot, act_dot])
+    z_dot = ops.concat([x_dot, rates, outer_dot, h_m_dot, act_dot, contact_dot])
     return z_dot, sample, signals
 
 

@@ -525,6 +525,42 @@ def _interaction_pair(make_outer, stuck_time: float | None, reference):
     return loops
 
 
+def test_the_compiled_grasp_loop_equals_the_python_loop_through_a_loss_and_a_regrasp():
+    """AIDC inside impedance control on spec §12's grasp (small chain, the handle at the
+    end-effector's start) with a gripper fault at 0.1 s that may close again from 0.15 s: the
+    generated ``aidc_ic_grasp_loop`` and the Python loop on numpy, both stepped by scipy's RK23 at a
+    fixed 1 ms with the same located events, open and close at the same times and agree to 1e-9."""
+    from usm_dyn.controllers.interaction.impedance import ImpedanceControl
+    from usm_dyn.controllers.motion.aidc import AIDC, DRAG_BOX, AIDCGains
+    from usm_dyn.plant.contact import Contact, EndEffectorMotion
+    from usm_dyn.plant.grasp import Grasp, GraspParameters
+
+    runs = {}
+    for backend in ("numpy", "compiled"):
+        plant = usm_dyn.from_chain(LOOP_ROBOTS["id"], backend=backend)
+        x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
+        handle = tuple(EndEffectorMotion.of(plant, x0).position)
+        grasp = Grasp(GraspParameters(handle=handle, fault_time=0.1, fault_duration=0.05))
+        loop = ClosedLoop(
+            plant,
+            AIDC(plant, AIDCGains.thesis(plant.n_joints, projection=DRAG_BOX)),
+            StepReference((0.0,) * 6, 0.0),  # hold the handle: the grip may close again after the fault
+            outer=ImpedanceControl(),
+            contact=Contact([grasp]),
+        )
+        assert loop.compiled == (backend == "compiled")
+        runs[backend] = loop.run(x0, 0.6, method="RK23", fixed_step=1e-3, dt_out=0.05)
+    a, b = runs["compiled"], runs["numpy"]
+    assert a.meta["compiled_loop"] and not b.meta["compiled_loop"]
+    opened, closed = a.meta["contact"][0]["openings"], a.meta["contact"][0]["closings"]
+    assert opened == pytest.approx([0.1]) and len(closed) == 1 and 0.15 + 0.2 <= closed[0] < 0.6
+    assert (opened, closed) == (b.meta["contact"][0]["openings"], b.meta["contact"][0]["closings"])
+    assert set(b.signals["grip_state"]) >= {0.0, 1.0}
+    np.testing.assert_allclose(a.x, b.x, atol=1e-9, rtol=0)
+    for name in ("h_ee", "grip_moment", "valve_angle", "u_T"):
+        np.testing.assert_allclose(a.signals[name], b.signals[name], atol=1e-9, rtol=0, err_msg=name)
+
+
 @pytest.mark.parametrize("outer", ["ic", "fc_rate", None])
 def test_compiled_interaction_loop_matches_numpy(outer):
     """AIDC inside impedance control (a step of roll, the valve locking at

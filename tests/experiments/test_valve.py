@@ -111,6 +111,22 @@ def test_rate_form_fc_is_stable_at_rest_and_the_pose_form_with_5_8_is_not(stuck)
     assert top.real > 40.0 and abs(top.imag) == pytest.approx(125.0, abs=10.0)
 
 
+def test_on_the_realistic_grasp_the_rule_gives_fc_stable_gains_where_the_walls_are_not():
+    """Spec §6's rule on the stiffness the end-effector pushes against (``rate_form_gains``): the
+    wall's gains (20 N/m) on spec §12's grip (2000 N/m) put a pair near +26 +- 62j 1/s at rest;
+    the rule on the grip's stiffness leaves no eigenvalue with a positive real part. IC is stable
+    on the grip with its own gains."""
+    from usm_dyn.controllers.interaction.force import RATE_FORM_GAINS
+
+    loop, x0 = valve_loop("fc", grasp="realistic")
+    assert eigenvalues_at_rest(loop, x0, 25.0)[0].real < 1e-6
+    loop, x0 = valve_loop("fc", grasp="realistic", task=ValveTask(fc_gains=RATE_FORM_GAINS))
+    top = eigenvalues_at_rest(loop, x0, 25.0)[0]
+    assert top.real > 10.0 and abs(top.imag) == pytest.approx(62.0, abs=10.0)
+    loop, x0 = valve_loop("ic", grasp="realistic")
+    assert eigenvalues_at_rest(loop, x0, 25.0)[0].real < 1e-6
+
+
 @pytest.mark.parametrize("stuck", [False, True], ids=["free", "locked"])
 def test_rate_form_fc_tracks_a_constant_moment_within_2_percent(stuck):
     """Spec §6's rule, second half: a constant 6 N m command, from rest, is
@@ -251,6 +267,13 @@ def test_cli_valve_errors_are_one_line(capsys):
     assert err.startswith("error: argument --fc-law: invalid choice: 'pid'") and "\n" not in err
     assert main(["simulate", "thesis-valve", "--controller", "ic", "--fc-law", "rate"]) == 2
     assert "--fc-law: applies to fc, not 'ic'" in capsys.readouterr().err
+    assert main(["simulate", "thesis-valve", "--grip-fault"]) == 2
+    assert "--grip-fault opens the realistic grasp: it needs --grasp realistic" in capsys.readouterr().err
+    assert main(["simulate", "thesis-valve", "--grasp", "realistic", "--grip-fault", "--t-final", "30"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--grip-fault opens the grip at t = 40 s: the run must last longer" in err and "\n" not in err
+    assert main(["simulate", "thesis-valve", "--grasp", "realistic", "--without-valve"]) == 2
+    assert "--grasp realistic holds the valve" in capsys.readouterr().err
 
 
 def test_cli_lists_every_scenario_on_one_line(capsys):

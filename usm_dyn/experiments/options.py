@@ -288,6 +288,25 @@ class RunOptions:
         default="off",
         scenarios=("thesis-valve",),
     )
+    grasp: str | None = option(
+        None,
+        "str",
+        "the grip: the thesis's, which never slips or lets go (and the wall), or spec 12's, a valve body held by "
+        "a grip that slips at 10 N m and opens 3 cm off the handle",
+        "task",
+        default="ideal",
+        scenarios=("thesis-valve",),
+        choices=("ideal", "realistic"),
+        vary="grasp",
+    )
+    grip_fault: bool = option(
+        False,
+        "bool",
+        "the gripper opens at t = 40 s whatever the controller does, and may close again from 41 s (spec 12)",
+        "task",
+        default="off",
+        scenarios=("thesis-valve",),
+    )
     fc_law: str | None = option(
         None,
         "str",

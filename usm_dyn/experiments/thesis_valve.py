@@ -37,7 +37,7 @@ import numpy as np
 
 from usm_dyn.api import load
 from usm_dyn.controllers.gain_sets import GAIN_SETS
-from usm_dyn.controllers.interaction.force import FC_LAWS, ForceGains, WrenchProfile
+from usm_dyn.controllers.interaction.force import FC_LAWS, ForceGains, WrenchProfile, rate_form_gains
 from usm_dyn.controllers.interaction.impedance import ImpedanceControl
 from usm_dyn.controllers.interaction.outer_loop import CommandFilterGains
 from usm_dyn.controllers.loop.actuation import Actuation
@@ -49,7 +49,8 @@ from usm_dyn.controllers.registry import OUTER_NAMES
 from usm_dyn.errors import ParameterError, VariantError
 from usm_dyn.experiments.scenario import ClosedLoopScenario, run_closed_loop
 from usm_dyn.experiments.thesis_motion import plant_and_model
-from usm_dyn.plant.contact import ValveParameters, thesis_valve_contact
+from usm_dyn.plant.contact import Contact, ValveParameters, thesis_valve_contact
+from usm_dyn.plant.grasp import FAULT_TIME, GRASPS, Grasp, GraspParameters
 from usm_dyn.plant.model_error import ModelMismatch
 from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
 from usm_dyn.plant.sensor import ForceTorqueSensor, SensorParameters
@@ -193,6 +194,31 @@ def valve_gain_set(gain_set: str | None, actuation: Actuation | None, plant) -> 
     return gain_set
 
 
+def check_grasp(
+    grasp: str, grip_fault: bool, with_valve: bool = True, adapt_valve: bool = False, t_final: float | None = None
+) -> None:
+    """Raise :class:`~usm_dyn.errors.ParameterError` unless the grasp options fit together (spec §12).
+
+    Args:
+        grasp: ``ideal`` or ``realistic`` (:data:`~usm_dyn.plant.grasp.GRASPS`).
+        grip_fault: Whether the gripper fails at :data:`~usm_dyn.plant.grasp.FAULT_TIME`.
+        with_valve, adapt_valve: The run's other valve options.
+        t_final: The run's duration [s] (None: not checked): a fault must fall inside it.
+    """
+    if grasp not in GRASPS:
+        raise ParameterError(f"--grasp: expected one of {list(GRASPS)}, got {grasp!r}")
+    if grasp != "realistic" and grip_fault:
+        raise ParameterError("--grip-fault opens the realistic grasp: it needs --grasp realistic")
+    if grasp == "realistic" and (not with_valve or adapt_valve):
+        raise ParameterError(
+            "--grasp realistic holds the valve: it cannot be combined with --without-valve or --adapt-valve"
+        )
+    if grip_fault and t_final is not None and t_final <= FAULT_TIME:
+        raise ParameterError(
+            f"--grip-fault opens the grip at t = {FAULT_TIME:g} s: the run must last longer, got --t-final {t_final:g}"
+        )
+
+
 def valve_loop(
     controller: str = "ic",
     *,
@@ -209,6 +235,8 @@ def valve_loop(
     model_error: ModelMismatch | None = None,
     current=None,
     gain_set: str | None = None,
+    grasp: str = "ideal",
+    grip_fault: bool = False,
 ) -> tuple[ClosedLoop, np.ndarray]:
     """The closed loop of spec §6 and its initial plant state.
 
@@ -237,15 +265,27 @@ def valve_loop(
             the run's lags, rate and delay); default :func:`valve_gain_set`. The outer
             loops keep spec §6's gains in both (the runs at 100 Hz on ``t200`` are in
             ``docs/embedded-rate.md``).
+        grasp: ``ideal`` (the thesis's grip, which never slips or lets go, and the wall) or
+            ``realistic`` (spec §12: the valve as a body, held by a grip that slips and opens,
+            :class:`~usm_dyn.plant.grasp.Grasp`).
+        grip_fault: With the realistic grasp, the gripper opens at
+            :data:`~usm_dyn.plant.grasp.FAULT_TIME` whatever the controller does (spec §12).
     """
     if controller not in CONTROLLERS:
         raise VariantError(f"unknown controller {controller!r} for thesis-valve; expected one of {list(CONTROLLERS)}")
     if stuck and not with_valve:
         raise ParameterError("--stuck applies to the valve; it cannot be combined with --without-valve")
+    check_grasp(grasp, grip_fault, with_valve, bool(adapt_valve))
     task = task or ValveTask()
     plant, model = plant_and_model(load("gripper", theta=theta, backend=backend), model_error, current)
     n = plant.n_joints
-    contact = thesis_valve_contact(task.stuck_time if stuck else None) if with_valve else None
+    stuck_time = task.stuck_time if stuck else None
+    if grasp == "realistic":
+        contact = Contact(
+            [Grasp(GraspParameters(stuck_time=stuck_time, fault_time=FAULT_TIME if grip_fault else None))]
+        )
+    else:
+        contact = thesis_valve_contact(stuck_time) if with_valve else None
     if adapt_valve is True:
         if contact is None:
             raise ParameterError("adapt_valve needs the valve (with_valve=True)")
@@ -260,8 +300,12 @@ def valve_loop(
     if controller == "ic":
         outer = ImpedanceControl(command_filter=command_filter)
     elif controller == "fc":
-        valve = contact.term("valve").params if contact is not None else None
-        outer = FC_LAWS[task.fc_law](task.desired_wrench(valve), task.force_gains(), command_filter=command_filter)
+        valve = contact.terms[0].params if contact is not None else None  # the valve's, or the grasp's k_mu
+        gains = task.force_gains()
+        if grasp == "realistic" and task.fc_gains is None and task.fc_law == "rate":
+            # spec §6's rule on the grip's stiffness: the wall's gains are 100 times too high for it
+            gains = rate_form_gains(valve.k_p, valve.k_mu)
+        outer = FC_LAWS[task.fc_law](task.desired_wrench(valve), gains, command_filter=command_filter)
     loop = ClosedLoop(
         plant,
         aidc,
@@ -299,6 +343,8 @@ def thesis_valve(
     model_error: ModelMismatch | None = None,
     current=None,
     gain_set: str | None = None,
+    grasp: str = "ideal",
+    grip_fault: bool = False,
     progress: bool = False,
     observers: tuple = (),
 ) -> SimulationResult:
@@ -318,6 +364,7 @@ def thesis_valve(
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.simulation.observers`).
     """
+    check_grasp(grasp, grip_fault, with_valve, bool(adapt_valve), t_final)
     task = task or ValveTask()
     loop, x0 = valve_loop(
         controller,
@@ -334,6 +381,8 @@ def thesis_valve(
         model_error=model_error,
         current=current,
         gain_set=gain_set,
+        grasp=grasp,
+        grip_fault=grip_fault,
     )
     # The interaction loops' reference ramps change between breakpoints, which CVODES's
     # constant inputs cannot hold: the compiled loop steps in scipy's BDF, as the Python one.
@@ -362,6 +411,8 @@ def thesis_valve(
         "current": loop.plant.current.tolist(),
         "model_error": None if model_error is None else model_error.describe(),
         "gain_set": valve_gain_set(gain_set, actuation, loop.plant),
+        "grasp": grasp,
+        "grip_fault": grip_fault,
     }
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)
 
@@ -390,6 +441,13 @@ class ThesisValve(ClosedLoopScenario):
     def check_own(self, options, controller) -> None:
         if options.gain_set is not None:
             valve_gain_set(options.gain_set, None, None)  # a set's name, before anything runs
+        check_grasp(
+            options.grasp or "ideal",
+            options.grip_fault,
+            not options.without_valve,
+            options.adapt_valve,
+            self.duration(options),
+        )
 
     def run(self, options, *, progress: bool = False, observers: tuple = ()) -> SimulationResult:
         return thesis_valve(
@@ -404,6 +462,8 @@ class ThesisValve(ClosedLoopScenario):
             projection=None if options.projection is False else DRAG_BOX,
             adapt_valve=options.adapt_valve,
             gain_set=options.gain_set,
+            grasp=options.grasp or "ideal",
+            grip_fault=options.grip_fault,
             progress=progress,
             observers=observers,
             **self.solver_options(options),

@@ -82,6 +82,8 @@ class ContactTerm(ABC):
 
     #: Short name used in metadata and in the generated loops' names.
     name: ClassVar[str]
+    #: Size of the term's own continuous state (a body it couples to the end-effector); 0: none.
+    n_states: ClassVar[int] = 0
 
     @abstractmethod
     def law_parameters(self) -> dict[str, np.ndarray]:
@@ -103,9 +105,26 @@ class ContactTerm(ABC):
 
     @classmethod
     @abstractmethod
-    def wrench_expression(cls, p: dict, motion: EndEffectorMotion, inputs: dict, ops: Ops):
+    def wrench_expression(cls, p: dict, motion: EndEffectorMotion, inputs: dict, ops: Ops, xs=None):
         """Wrench exerted by the end-effector, without the inertial part, (6,)
-        [N, N m], from the parameters ``p`` and the :meth:`time_inputs`, for numpy or casadi."""
+        [N, N m], from the parameters ``p``, the :meth:`time_inputs` and the term's
+        own states ``xs`` (:attr:`n_states`; None without), for numpy or casadi."""
+
+    def initial_state(self, motion: EndEffectorMotion) -> np.ndarray:
+        """The term's own states at the start, from the end-effector's motion (default none)."""
+        return np.zeros(self.n_states)
+
+    @classmethod
+    def rates_expression(cls, p: dict, motion: EndEffectorMotion, inputs: dict, xs, ops: Ops):
+        """The rates of the term's own states (default none), for numpy or casadi."""
+        return ops.empty()
+
+    def events(self, t: float, state: dict, observe, now) -> tuple:
+        """The state events armed from ``t`` [s] (:class:`~usm_dyn.plant.events.StateEvent`;
+        default none): switches such as a grip that opens, whose actions update the run's
+        ``state``. ``observe(z) -> (motion, xs)`` reads the end-effector's motion and the term's
+        states off the loop's state ``z``; ``now`` is that pair at ``t``."""
+        return ()
 
     @classmethod
     def angular_inertia_expression(cls, p: dict, ops: Ops):
@@ -114,7 +133,7 @@ class ContactTerm(ABC):
         return None
 
     @classmethod
-    def signals_expression(cls, p: dict, motion: EndEffectorMotion, ops: Ops) -> dict:
+    def signals_expression(cls, p: dict, motion: EndEffectorMotion, ops: Ops, xs=None, inputs=None) -> dict:
         """Named values to record (e.g. the valve angle), for numpy or casadi."""
         return {}
 
@@ -127,22 +146,24 @@ class ContactTerm(ABC):
             out[3:, 3:] = angular
         return out
 
-    def wrench(self, t: float, motion: EndEffectorMotion, state: dict | None = None) -> np.ndarray:
-        """:meth:`wrench_expression` with numpy at time ``t`` [s], with what the run latched (``state``)."""
-        return self.wrench_expression(self.parameters, motion, self.time_inputs(t, state or {}), NUMPY)
+    def wrench(self, t: float, motion: EndEffectorMotion, state: dict | None = None, xs=None) -> np.ndarray:
+        """:meth:`wrench_expression` with numpy at time ``t`` [s], with what the run latched (``state``)
+        and the term's own states ``xs``."""
+        return self.wrench_expression(self.parameters, motion, self.time_inputs(t, state or {}), NUMPY, xs)
 
-    def signals(self, motion: EndEffectorMotion) -> dict[str, float]:
+    def signals(self, motion: EndEffectorMotion, xs=None, inputs=None) -> dict[str, float]:
         """:meth:`signals_expression` with numpy."""
-        return {k: float(v) for k, v in self.signals_expression(self.parameters, motion, NUMPY).items()}
+        return {k: float(v) for k, v in self.signals_expression(self.parameters, motion, NUMPY, xs, inputs).items()}
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
         """Times at which the term changes discontinuously [s]."""
         return ()
 
-    def on_breakpoint(self, t: float, motion: EndEffectorMotion, state: dict) -> None:
+    def on_breakpoint(self, t: float, motion: EndEffectorMotion, state: dict, xs=None) -> None:
         """Called when the integration restarts at a breakpoint ``t`` [s] (and at 0):
-        latch into ``state`` (this term's part of the run's state) what the law needs."""
+        latch into ``state`` (this term's part of the run's state) what the law needs,
+        from the motion and the term's own states ``xs``."""
 
     @abstractmethod
     def describe(self, state: dict | None = None) -> dict:
@@ -230,7 +251,7 @@ class Valve(ContactTerm):
         a locked valve at rest)."""
         return {"phi_stick": float(angle)}
 
-    def on_breakpoint(self, t, motion, state):
+    def on_breakpoint(self, t, motion, state, xs=None):
         if self.params.stuck_time is not None and t >= self.params.stuck_time and "phi_stick" not in state:
             state["phi_stick"] = self.angle(motion)
 
@@ -249,7 +270,7 @@ class Valve(ContactTerm):
         return {"lock_on": np.array(1.0), "phi_stick": np.array(state["phi_stick"])}
 
     @classmethod
-    def wrench_expression(cls, p, motion, inputs, ops):
+    def wrench_expression(cls, p, motion, inputs, ops, xs=None):
         """``(k_mu w + lock_on k_lock (phi - phi_stick)) a`` as a moment, the
         angle difference wrapped to (-pi, pi]."""
         turn = valve_angle(p["axis"], motion.R_ee_to_world, ops) - inputs["phi_stick"]
@@ -263,7 +284,7 @@ class Valve(ContactTerm):
         return p["J_v"] * ops.outer(p["axis"], p["axis"])
 
     @classmethod
-    def signals_expression(cls, p, motion, ops):
+    def signals_expression(cls, p, motion, ops, xs=None, inputs=None):
         return {"valve_angle": valve_angle(p["axis"], motion.R_ee_to_world, ops)}
 
     def lock_moment(self, t: float, motion: EndEffectorMotion, state: dict) -> float:
@@ -341,12 +362,12 @@ class Wall(ContactTerm):
         return float(self.penetration_expression(self.parameters, motion))
 
     @classmethod
-    def wrench_expression(cls, p, motion, inputs, ops):
+    def wrench_expression(cls, p, motion, inputs, ops, xs=None):
         force = p["k"] * ops.fmax(0.0, cls.penetration_expression(p, motion, ops)) * p["normal"]
         return ops.concat([force, 0.0 * p["normal"]])
 
     @classmethod
-    def signals_expression(cls, p, motion, ops):
+    def signals_expression(cls, p, motion, ops, xs=None, inputs=None):
         return {"wall_penetration": cls.penetration_expression(p, motion, ops)}
 
     def describe(self, state: dict | None = None) -> dict:
@@ -399,12 +420,58 @@ class Contact:
         prefix = term.name + "_"
         return {k[len(prefix) :]: v for k, v in p.items() if k.startswith(prefix)}
 
-    def wrench_expression(self, p: dict, motion: EndEffectorMotion, inputs: dict, ops: Ops):
-        """The sum of the terms' wrenches (6,) [N, N m], from :meth:`parameters`
-        and :meth:`time_inputs`, for numpy or casadi."""
-        total = ops.concat([0.0 * motion.position, 0.0 * motion.position])
+    @property
+    def n_states(self) -> int:
+        """Size of the terms' own states, in the terms' order."""
+        return sum(term.n_states for term in self.terms)
+
+    def _states(self, xs) -> list:
+        """Each term's slice of the contact's states ``xs`` (None for a term without)."""
+        out, start = [], 0
         for term in self.terms:
-            total = total + term.wrench_expression(self._own(term, p), motion, self._own(term, inputs), ops)
+            out.append(None if not term.n_states else xs[start : start + term.n_states])
+            start += term.n_states
+        return out
+
+    def initial_state(self, motion: EndEffectorMotion) -> np.ndarray:
+        """Every term's own states at the start."""
+        return np.concatenate([term.initial_state(motion) for term in self.terms] + [np.zeros(0)])
+
+    def rates_expression(self, p: dict, motion: EndEffectorMotion, inputs: dict, xs, ops: Ops):
+        """The rates of the terms' own states, for numpy or casadi."""
+        parts = [
+            term.rates_expression(self._own(term, p), motion, self._own(term, inputs), x, ops)
+            for term, x in zip(self.terms, self._states(xs))
+            if term.n_states
+        ]
+        return ops.concat(parts) if parts else ops.empty()
+
+    @property
+    def switches(self) -> bool:
+        """Whether a term switches on the state (has :meth:`ContactTerm.events`): the run then
+        locates its events, in scipy's solvers."""
+        return any(type(term).events is not ContactTerm.events for term in self.terms)
+
+    def events(self, t: float, z, state: dict[str, dict], observe) -> tuple:
+        """Every term's armed state events at ``t`` [s] and the loop's state ``z``
+        (:meth:`ContactTerm.events`); ``observe(z) -> (motion, xs)`` with ``xs`` the contact's states."""
+        out = []
+        for k, term in enumerate(self.terms):
+            if type(term).events is not ContactTerm.events:
+
+                def own(z, k=k):
+                    motion, xs = observe(z)
+                    return motion, self._states(xs)[k]
+
+                out += term.events(t, state.setdefault(term.name, {}), own, own(z))
+        return tuple(out)
+
+    def wrench_expression(self, p: dict, motion: EndEffectorMotion, inputs: dict, ops: Ops, xs=None):
+        """The sum of the terms' wrenches (6,) [N, N m], from :meth:`parameters`,
+        :meth:`time_inputs` and the terms' own states ``xs``, for numpy or casadi."""
+        total = ops.concat([0.0 * motion.position, 0.0 * motion.position])
+        for term, x in zip(self.terms, self._states(xs)):
+            total = total + term.wrench_expression(self._own(term, p), motion, self._own(term, inputs), ops, x)
         return total
 
     def angular_inertia_expression(self, p: dict, ops: Ops):
@@ -413,10 +480,13 @@ class Contact:
         parts = [a for a in parts if a is not None]
         return None if not parts else sum(parts[1:], parts[0])
 
-    def signals_expression(self, p: dict, motion: EndEffectorMotion, ops: Ops) -> dict:
+    def signals_expression(self, p: dict, motion: EndEffectorMotion, ops: Ops, xs=None, inputs=None) -> dict:
         """Every term's recorded values, for numpy or casadi."""
+        inputs = inputs or {}
         return {
-            k: v for term in self.terms for k, v in term.signals_expression(self._own(term, p), motion, ops).items()
+            k: v
+            for term, x in zip(self.terms, self._states(xs))
+            for k, v in term.signals_expression(self._own(term, p), motion, ops, x, self._own(term, inputs)).items()
         }
 
     @property
@@ -425,9 +495,9 @@ class Contact:
         (the ``ee_inertia`` argument of the model)."""
         return self._inertia if self._has_inertia else None
 
-    def wrench(self, t: float, motion: EndEffectorMotion, state: dict[str, dict] | None = None) -> np.ndarray:
-        """Non-inertial part of ``h_ee`` [N, N m] (6,), with the run's ``state``."""
-        return self.wrench_expression(self.parameters(), motion, self.time_inputs(t, state or {}), NUMPY)
+    def wrench(self, t: float, motion: EndEffectorMotion, state: dict[str, dict] | None = None, xs=None) -> np.ndarray:
+        """Non-inertial part of ``h_ee`` [N, N m] (6,), with the run's ``state`` and the terms' own states ``xs``."""
+        return self.wrench_expression(self.parameters(), motion, self.time_inputs(t, state or {}), NUMPY, xs)
 
     def true_wrench(self, wrench: np.ndarray, a_ee: np.ndarray) -> np.ndarray:
         """``h_ee = Lambda a_ee + wrench`` once the acceleration ``a_ee`` (6,)
@@ -440,9 +510,14 @@ class Contact:
         angular = self.angular_inertia_expression(p, ops)
         return wrench if angular is None else wrench + ops.concat([0.0 * omega_dot, angular @ omega_dot])
 
-    def signals(self, motion: EndEffectorMotion) -> dict[str, float]:
+    def signals(self, motion: EndEffectorMotion, xs=None, inputs=None) -> dict[str, float]:
         """Every term's recorded values."""
-        return {k: v for term in self.terms for k, v in term.signals(motion).items()}
+        inputs = inputs or {}
+        return {
+            k: v
+            for term, x in zip(self.terms, self._states(xs))
+            for k, v in term.signals(motion, x, self._own(term, inputs)).items()
+        }
 
     def term(self, name: str) -> ContactTerm:
         for term in self.terms:
@@ -454,10 +529,10 @@ class Contact:
     def breakpoints(self) -> tuple[float, ...]:
         return tuple(sorted({b for term in self.terms for b in term.breakpoints}))
 
-    def on_breakpoint(self, t: float, motion: EndEffectorMotion, state: dict[str, dict]) -> None:
+    def on_breakpoint(self, t: float, motion: EndEffectorMotion, state: dict[str, dict], xs=None) -> None:
         """Every term's :meth:`ContactTerm.on_breakpoint`, into the run's ``state``."""
-        for term in self.terms:
-            term.on_breakpoint(t, motion, state.setdefault(term.name, {}))
+        for term, x in zip(self.terms, self._states(xs)):
+            term.on_breakpoint(t, motion, state.setdefault(term.name, {}), x)
 
     def describe(self, state: dict[str, dict] | None = None) -> list[dict]:
         return [term.describe((state or {}).get(term.name)) for term in self.terms]
@@ -469,6 +544,21 @@ def valve_angle(axis, R_ee_to_world, ops: Ops = NUMPY):
     ``2 atan2(a . vee(R - R^T), 1 + tr R)`` (both arguments scaled by ``4 w``), for numpy or casadi."""
     R = R_ee_to_world
     return 2.0 * ops.atan2(ops.dot(axis, vee_skew(R, ops)), 1.0 + R[0, 0] + R[1, 1] + R[2, 2])
+
+
+def twist_rate_gradient(axis, R_ee_to_world, ops: Ops = NUMPY):
+    """``g`` with ``d/dt valve_angle = g . omega`` (``omega`` the angular velocity, inertial frame) [-].
+
+    From the quaternion ``(w, v)`` of ``R`` (``W = 4 w^2 = 1 + tr R``, ``V = 4 w v = vee(R - R^T)``,
+    the same scaling as :func:`valve_angle`):
+    ``g = (W^2 a + W (V x a) + (a . V) V) / (W^2 + (a . V)^2)``. It is ``a`` when ``R`` turns about
+    ``a`` only; a moment ``m g`` is then the exact gradient of a potential in the twist angle, so a
+    torsional spring on it stores what it takes (the grasp's, :mod:`usm_dyn.plant.grasp`)."""
+    R = R_ee_to_world
+    W = 1.0 + R[0, 0] + R[1, 1] + R[2, 2]
+    V = vee_skew(R, ops)
+    s = ops.dot(axis, V)
+    return (W * W * axis + W * ops.cross(V, axis) + s * V) / (W * W + s * s)
 
 
 def thesis_valve_contact(stuck_time: float | None = None, **valve) -> Contact:

@@ -7,12 +7,14 @@ be stepped with no Python in the loop (:mod:`usm_dyn.simulation.native`).
 
 from __future__ import annotations
 
+import bisect
 import time
 
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
 
 from usm_dyn.errors import IntegrationError, ParameterError
+from usm_dyn.plant.events import StateEvent
 from usm_dyn.plant.model import QUATERNION_GAIN
 from usm_dyn.plant.parameters import positive_number
 from usm_dyn.plant.state import as_real_array
@@ -37,6 +39,30 @@ _METHODS = tuple(_SOLVERS) + ("CVODES",)
 
 #: The scipy methods that use a Jacobian of the right-hand side.
 IMPLICIT_METHODS = ("Radau", "BDF", "LSODA")
+
+#: Bisections that locate a state event: the bracket shrinks below 2^-60 of a step.
+_EVENT_BISECTIONS = 60
+
+
+def _crossed(event: StateEvent, g_before: float, g_after: float) -> bool:
+    if g_before == 0.0 or np.sign(g_before) == np.sign(g_after):
+        return False
+    return event.direction == 0 or np.sign(g_after - g_before) == np.sign(event.direction)
+
+
+def _locate(event: StateEvent, dense, t_before: float, g_before: float, t_after: float) -> float:
+    """The event's time within ``[t_before, t_after]``, taken on the side after the crossing
+    (its function already has its new sign there, so a restart does not find it again)."""
+    a, b = t_before, t_after
+    for _ in range(_EVENT_BISECTIONS):
+        m = 0.5 * (a + b)
+        if m in (a, b):
+            break
+        if np.sign(event.function(m, dense(m))) == np.sign(g_before):
+            a = m
+        else:
+            b = m
+    return b
 
 
 def check_solver_options(
@@ -100,6 +126,7 @@ def integrate(
     on_segment=None,
     jac=None,
     ode=None,
+    events=None,
 ):
     """Integrate ``z_dot = rhs(t, z)`` from 0 to ``t_final`` with a
     ``scipy.integrate`` solver, restarted at every breakpoint (a known
@@ -120,6 +147,14 @@ def integrate(
     :func:`usm_dyn.simulation.observers.step_callback`). ``on_segment(t, z)``, if given, is
     called at 0 and at every breakpoint, before the solver restarts there (a
     contact that latches its state at a breakpoint uses it).
+
+    ``events(t, z)``, if given, returns the :class:`StateEvent` s that are armed from ``t``
+    (asked again at every restart: an action changes which are). After each
+    accepted step every armed event's function is evaluated; at the first
+    crossing the step is cut there, the outputs before it are taken from the
+    dense output, the event's action gives the state to restart from and any
+    breakpoints to add, and the integration restarts (``on_segment`` is called
+    there too). Scipy's solvers only.
 
     ``jac(t, z)``, if given, is the exact Jacobian ``d rhs / d z`` that the
     implicit methods (:data:`IMPLICIT_METHODS`) use instead of finite
@@ -142,6 +177,12 @@ def integrate(
         UsmError: the solver failed; NonFiniteError from ``rhs`` propagates.
     """
     t_out = output_times(t_final, dt_out)
+    if events is not None and (
+        method == "CVODES" or (ode is not None and native_stepping(method, fixed_step, t_out, breakpoints))
+    ):
+        raise ParameterError(
+            f"state events are located by scipy's solvers: method {method} steps natively, without them"
+        )
     if method == "CVODES":
         if ode is None:
             raise ParameterError(
@@ -157,12 +198,16 @@ def integrate(
     z = np.asarray(z0, dtype=float)
     ts, zs, nfev, steps = [], [], 0, 0
     wall = time.perf_counter()
-    for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
-        last = k == len(edges) - 2
-        # A sample at a breakpoint belongs to the segment it starts.
+    a, k = 0.0, 0
+    while a < t_final:
+        b = edges[k + 1]
+        last = b == edges[-1]
+        # A sample at a breakpoint (or an event) belongs to the segment it starts.
         t_seg = t_out[(t_out >= a) & ((t_out <= b) if last else (t_out < b))]
         if on_segment is not None:
             on_segment(a, z)
+        armed = tuple(events(a, z)) if events is not None else ()
+        g_prev = [e.function(a, z) for e in armed]
         if fixed_step is None:
             options = dict(rtol=rtol, atol=atol, max_step=max_step)
             if jac is not None and method in IMPLICIT_METHODS:
@@ -170,8 +215,9 @@ def integrate(
         else:
             options = dict(rtol=1.0, atol=1e30, first_step=min(fixed_step, b - a), max_step=fixed_step)
         solver = _SOLVERS[method](rhs, a, z, b, **options)
-        done = 0
+        done, fired = 0, None
         while solver.status == "running":
+            t_before = solver.t
             message = solver.step()
             if solver.status == "failed":
                 raise IntegrationError(f"integration failed at t = {solver.t:.6g} s ({method}): {message}", solver.t)
@@ -182,13 +228,38 @@ def integrate(
                     f"last step {solver.step_size:.3g} s): the run would not finish; loosen the "
                     "tolerances or look for a stiff or unstable part of the model"
                 )
-            upto = int(np.searchsorted(t_seg, solver.t, side="right"))
+            t_end = solver.t
+            if armed:
+                dense = solver.dense_output()
+                g_now = [e.function(t_end, solver.y) for e in armed]
+                crossings = [
+                    (_locate(e, dense, t_before, g0, t_end), e)
+                    for e, g0, g1 in zip(armed, g_prev, g_now)
+                    if _crossed(e, g0, g1)
+                ]
+                if crossings:
+                    fired = min(crossings, key=lambda c: c[0])
+                    t_end = fired[0]
+                g_prev = g_now
+            upto = int(np.searchsorted(t_seg, t_end, side="left" if fired else "right"))
             if upto > done:
                 ts.append(t_seg[done:upto])
                 zs.append(solver.dense_output()(t_seg[done:upto]).T)
                 done = upto
             if on_step is not None:
-                on_step(solver.t, solver.y)
+                on_step(t_end, solver.y if fired is None else solver.dense_output()(t_end))
+            if fired is not None:
+                break
         nfev += int(solver.nfev)
-        z = solver.y.copy()
+        if fired is None:
+            z, a, k = solver.y.copy(), b, k + 1
+            continue
+        t_event, event = fired
+        z, added = event.action(t_event, solver.dense_output()(t_event))
+        z = np.asarray(z, dtype=float)
+        for t_new in added:
+            if t_event < t_new < t_final and t_new not in edges:
+                bisect.insort(edges, float(t_new))
+        a = t_event
+        k = bisect.bisect_right(edges, a) - 1
     return np.concatenate(ts), np.concatenate(zs).copy(), nfev, time.perf_counter() - wall
