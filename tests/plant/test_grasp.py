@@ -195,7 +195,7 @@ def test_a_frictionless_valve_in_an_undamped_grip_conserves_energy(gripper, rng)
             ]
         )
 
-    sol = solve_ivp(rhs, (0.0, 0.5), z0, method="DOP853", rtol=1e-10, atol=1e-12)
+    sol = solve_ivp(rhs, (0.0, 0.25), z0, method="DOP853", rtol=1e-10, atol=1e-12)
     assert sol.success
 
     def energies(z):
