@@ -63,6 +63,7 @@ from usm_dyn.plant.model import QUATERNION_GAIN, UsmModel
 from usm_dyn.plant.parameters import positive_number
 from usm_dyn.plant.sensor import ForceTorqueSensor
 from usm_dyn.plant.state import STATE_BOUNDS, quaternion_rate
+from usm_dyn.plant.water import CurrentGust
 from usm_dyn.simulation.integrators import IMPLICIT_METHODS, check_solver_options, integrate, output_times
 from usm_dyn.simulation.native import native_stepping
 from usm_dyn.simulation.observers import RunObserver, check_observers, step_callback
@@ -124,6 +125,9 @@ class ClosedLoop:
             with a zero-order hold (:mod:`usm_dyn.controllers.loop.actuation`);
             None: continuous control.
         delay_samples: Samples of computational delay of the held command.
+        gust: A change of the water current for a time window, which the plant meets and
+            the controller's model does not (:class:`~usm_dyn.plant.water.CurrentGust`,
+            spec §12); None: the plant's current throughout.
     """
 
     plant: UsmModel
@@ -141,6 +145,7 @@ class ClosedLoop:
     actuators: Actuators | None = None
     control_rate: float | None = None
     delay_samples: int = 0
+    gust: CurrentGust | None = None
 
     def __post_init__(self) -> None:
         if self.control_rate is not None:
@@ -176,6 +181,14 @@ class ClosedLoop:
         if self.outer is not None and self.contact is None:
             self.contact = Contact([])  # free motion, measured as zero
             self.sensor = ForceTorqueSensor()
+        if self.gust is not None and not isinstance(self.gust, CurrentGust):
+            raise ParameterError(f"gust: expected usm_dyn.plant.water.CurrentGust, got {type(self.gust).__name__}")
+        #: The plant in the gust (its own model object: the current is a parameter of the model).
+        self._gust_plant = (
+            None
+            if self.gust is None
+            else self.plant.replace(current=self.gust.current(self.plant.current, self.gust.t_start))
+        )
         # A second model object for the desired configuration keeps the
         # plant's one-state memo from thrashing between x and x_d.
         self._kin = self.plant.replace()
@@ -227,10 +240,14 @@ class ClosedLoop:
     def breakpoints(self) -> tuple[float, ...]:
         """Every time at which the right-hand side changes discontinuously [s]."""
         parts = [self.reference.breakpoints]
-        parts += [part.breakpoints for part in (self.outer, self.contact) if part is not None]
+        parts += [part.breakpoints for part in (self.outer, self.contact, self.gust) if part is not None]
         return tuple(sorted({b for part in parts for b in part}))
 
     # ---------------------------------------------------------------- state
+    def plant_at(self, t: float) -> UsmModel:
+        """The plant as it is at ``t`` [s]: in the gust's window, with the gust's current."""
+        return self._gust_plant if self.gust is not None and self.gust.active(t) else self.plant
+
     def initial_state(self, x0: np.ndarray) -> np.ndarray:
         """Augmented initial state: filter (and outer loop) at the current
         end-effector pose at rest, desired configuration equal to the actual
@@ -351,7 +368,7 @@ class ClosedLoop:
         """The recorded signals at one instant (see :meth:`run`)."""
         return (run if run is not None else self.new_run()).signals(t, z)
 
-    def record(self, sample: ControllerSample, signals: dict, x: np.ndarray) -> dict:
+    def record(self, sample: ControllerSample, signals: dict, x: np.ndarray, t: float = 0.0) -> dict:
         """What a run records beyond the wiring's signals: the allocation's
         records (the condition of ``B_b``, the achieved wrench, the slack, which
         limits are active), the end-effector pose ``eta_ee`` [m, rad] and the
@@ -365,7 +382,7 @@ class ClosedLoop:
             allocation_slack=alloc.slack,
             saturated=alloc.active,
         )
-        signals.update(recorded_extras(self.controller, self.plant, x, signals))
+        signals.update(recorded_extras(self.controller, self.plant_at(t), x, signals))
         return signals
 
     def sample_times(self, t_final: float) -> np.ndarray:
@@ -453,6 +470,11 @@ class ClosedLoop:
             jac = run.jacobian if compiled is not None and compiled.has_jacobian else None
             ode = None
             switching = self.contact is not None and self.contact.switches
+            if method == "CVODES" and self.gust is not None:
+                raise ParameterError(
+                    "method CVODES holds the plant's current between breakpoints as the generated loop's "
+                    "constant, which a gust changes: use a scipy method (BDF), which steps the same generated loop"
+                )
             if method == "CVODES" and switching:
                 raise ParameterError(
                     "method CVODES cannot locate the contact's state events (a grip that opens and closes): "
@@ -468,6 +490,7 @@ class ClosedLoop:
                 compiled is not None
                 and compiled.piecewise_constant
                 and not switching
+                and self.gust is None
                 and (method == "CVODES" or (method == "RK23" and fixed_step is not None))
             ):
                 ode = (compiled.ode_function(), run.time_parameter)
@@ -546,6 +569,7 @@ class ClosedLoop:
             }
         )
         meta["allocation"] = {"method": self.allocation.method, "slack_weight": self.allocation.slack_weight}
+        meta["gust"] = None if self.gust is None else self.gust.describe()
         return meta
 
     # ------------------------------------------------------ the compiled sampled loop
@@ -775,7 +799,7 @@ class LoopRun:
         else:
             hold = None if loop.control_rate is None else self.hold_at(t)
             _, sample, sig = loop.evaluate(t, z, hold, self.contact_state)
-            sig = loop.record(sample, sig, x)
+            sig = loop.record(sample, sig, x, t)
         # Recorded only, so not evaluated on the integrator's calls of the right-hand side.
         sig["power"] = loop.actuators.power(sig["u_T"], sig["u_J"], x[loop.plant.layout.zeta][6:])
         return sig
@@ -802,7 +826,7 @@ class _NumpyTerms:
 
     @property
     def plant_model(self):
-        return self.loop.plant
+        return self.loop.plant_at(self.t)
 
     def normalised(self, x):
         x = np.array(x, dtype=float)
@@ -847,7 +871,8 @@ class _NumpyTerms:
         return u_T, u_J, actuators.rates(state, u_T_cmd, u_J_cmd)
 
     def forward_dynamics(self, x, u_T, u_J, wrench=None, inertia=None):
-        plant, t = self.loop.plant, self.t
+        t = self.t
+        plant = self.loop.plant_at(t)
         if wrench is None:
             return plant._forward_dynamics(x, u_T, u_J, None, t), None
         ee_inertia = self.loop.contact.inertia

@@ -24,6 +24,7 @@ from usm_dyn.controllers.base import parameter_shape
 from usm_dyn.controllers.loop.allocation import achieved_force
 from usm_dyn.controllers.loop.wiring import time_inputs
 from usm_dyn.controllers.registry import CONTACTS, OUTER_LOOPS
+from usm_dyn.errors import ParameterError
 
 
 def compose_loop_name(controller_loop: str, outer_key: str | None = None, contact_key: str | None = None) -> str:
@@ -108,13 +109,14 @@ def applies(loop) -> bool:
 def sampled_applies(loop) -> bool:
     """Whether ``loop`` runs as the compiled sampled loop, the whole run in C
     (:mod:`usm_dyn.codegen.sil`): the compiled backend, sampled control, free
-    motion (no contact, no outer loop) and a generated law; any actuators, either
+    motion (no contact, no outer loop, no gust) and a generated law; any actuators, either
     allocation, any delay."""
     return (
         hasattr(loop.plant, "sampled_run")
         and loop.control_rate is not None
         and loop.contact is None
         and loop.outer is None
+        and loop.gust is None
         and _law_generated(loop)
     )
 
@@ -148,9 +150,19 @@ class CompiledLoop:
         self._constants = tuple(values[n] for n in generated)
         self._rhs = self._lib.function(self.name + "_rhs").bind(*self._constants)
         self._signals = self._lib.function(self.name + "_signals").bind(*self._constants)
+        # In a gust the plant's current is another constant: the same functions, bound to it.
+        self._gust = None
+        if loop.gust is not None:
+            gusty = tuple(loop.plant_at(loop.gust.t_start).current if n == "current" else values[n] for n in generated)
+            self._gust = (
+                self._lib.function(self.name + "_rhs").bind(*gusty),
+                self._lib.function(self.name + "_signals").bind(*gusty),
+            )
         self.has_jacobian = loop.exact_jacobian
         self._jac = None
         if self.has_jacobian:
+            if loop.gust is not None:
+                raise ParameterError("exact_jacobian: not with a gust (the Jacobian is bound to one current)")
             jac_lib = self._library(plant, self.name + "_jacobian", progress)
             self._jac = jac_lib.function(self.name + "_jacobian").bind(*self._constants)
         self._names = [n for n, _, _ in self._signals.outputs]
@@ -185,8 +197,13 @@ class CompiledLoop:
         """The time-dependent inputs at ``t`` [s], flattened into one vector (the ``p`` of :meth:`ode_function`)."""
         return np.concatenate([np.ravel(v) for v in self._time_inputs(t, contact_state)])
 
+    def _bound(self, t: float):
+        """``(rhs, signals)`` bound to the plant's current at ``t`` (the gust's in its window)."""
+        gust = self.loop.gust
+        return self._gust if gust is not None and gust.active(t) else (self._rhs, self._signals)
+
     def rhs(self, t: float, z: np.ndarray, contact_state=None) -> np.ndarray:
-        return self._rhs(z, *self._time_inputs(t, contact_state))[0]
+        return self._bound(t)[0](z, *self._time_inputs(t, contact_state))[0]
 
     def ode_function(self) -> ca.Function:
         """``(z, p) -> z_dot`` with ``p`` the :meth:`time_parameter`: the
@@ -222,7 +239,7 @@ class CompiledLoop:
     def signals(self, t: float, z: np.ndarray, contact_state=None) -> dict:
         """The recorded signals at ``t`` [s], with the ideal actuators' records
         (the commands are applied as they are; the numpy loop records the same)."""
-        out = dict(zip(self._names, self._signals(z, *self._time_inputs(t, contact_state)), strict=True))
+        out = dict(zip(self._names, self._bound(t)[1](z, *self._time_inputs(t, contact_state)), strict=True))
         for k in self._scalars:
             out[k] = float(out[k][0])
         sv = np.linalg.svd(out.pop("B_b"), compute_uv=False)

@@ -561,6 +561,37 @@ def test_the_compiled_grasp_loop_equals_the_python_loop_through_a_loss_and_a_reg
         np.testing.assert_allclose(a.signals[name], b.signals[name], atol=1e-9, rtol=0, err_msg=name)
 
 
+def test_a_gust_is_met_by_the_plant_alike_in_the_compiled_and_the_python_loop():
+    """AIDC on a small chain through a current gust from 0.1 s to 0.3 s (spec §12's kind): in the
+    window the plant is the model loaded with the gust's current (its drag is that model's), the
+    run feels it, and the generated loop (bound to the gust's current in the window) equals the
+    Python loop to 1e-9 at a fixed step."""
+    from usm_dyn.controllers.motion.aidc import AIDC, DRAG_BOX, AIDCGains
+    from usm_dyn.plant.water import CurrentGust
+
+    gust = CurrentGust((-0.3, 0.1, 0.0), 0.1, 0.3)
+    runs = {}
+    for backend in ("numpy", "compiled"):
+        plant = usm_dyn.from_chain(LOOP_ROBOTS["id"], backend=backend)
+        x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
+        aidc = AIDC(plant, AIDCGains.thesis(plant.n_joints, projection=DRAG_BOX))
+        loop = ClosedLoop(plant, aidc, StepReference((0.1, 0.0, 0.0, 0.0, 0.0, 0.0), 0.05), gust=gust)
+        runs[backend] = loop.run(x0, 0.5, method="RK23", fixed_step=1e-3, dt_out=0.05)
+        if backend == "numpy":
+            windy = usm_dyn.from_chain(LOOP_ROBOTS["id"], current=(-0.3, 0.1, 0.0))
+            x = runs[backend].x[4].copy()
+            np.testing.assert_array_equal(loop.plant_at(0.2).current, windy.current)
+            np.testing.assert_allclose(loop.plant_at(0.2).damping(x), windy.damping(x), rtol=1e-14)
+            assert loop.plant_at(0.3) is loop.plant and loop.plant_at(0.05) is loop.plant
+            calm = ClosedLoop(plant, aidc, StepReference((0.1, 0.0, 0.0, 0.0, 0.0, 0.0), 0.05))
+            still = calm.run(x0, 0.5, method="RK23", fixed_step=1e-3, dt_out=0.05)
+            assert np.abs(still.x - runs[backend].x).max() > 1e-4  # the gust is felt
+    a, b = runs["compiled"], runs["numpy"]
+    assert a.meta["compiled_loop"] and a.meta["gust"] == gust.describe()
+    np.testing.assert_allclose(a.x, b.x, atol=1e-9, rtol=0)
+    np.testing.assert_allclose(a.signals["D_true"], b.signals["D_true"], atol=1e-9, rtol=0)
+
+
 @pytest.mark.parametrize("outer", ["ic", "fc_rate", None])
 def test_compiled_interaction_loop_matches_numpy(outer):
     """AIDC inside impedance control (a step of roll, the valve locking at

@@ -272,6 +272,8 @@ def test_cli_valve_errors_are_one_line(capsys):
     assert main(["simulate", "thesis-valve", "--grasp", "realistic", "--grip-fault", "--t-final", "30"]) == 2
     err = capsys.readouterr().err.strip()
     assert "--grip-fault opens the grip at t = 40 s: the run must last longer" in err and "\n" not in err
+    assert main(["simulate", "thesis-valve", "--gust", "--t-final", "20"]) == 2
+    assert "--gust blows from t = 40 s: the run must last longer" in capsys.readouterr().err
     assert main(["simulate", "thesis-valve", "--grasp", "realistic", "--without-valve"]) == 2
     assert "--grasp realistic holds the valve" in capsys.readouterr().err
 

@@ -307,6 +307,14 @@ class RunOptions:
         default="off",
         scenarios=("thesis-valve",),
     )
+    gust: bool = option(
+        False,
+        "bool",
+        "a current gust of 0.6 m/s along inertial -x from t = 40 s to 46 s, unknown to the controller (spec 12)",
+        "task",
+        default="off",
+        scenarios=("thesis-valve",),
+    )
     fc_law: str | None = option(
         None,
         "str",

@@ -54,6 +54,7 @@ from usm_dyn.plant.grasp import FAULT_TIME, GRASPS, Grasp, GraspParameters
 from usm_dyn.plant.model_error import ModelMismatch
 from usm_dyn.plant.poses import state_with_ee_at, thesis_initial_joints
 from usm_dyn.plant.sensor import ForceTorqueSensor, SensorParameters
+from usm_dyn.plant.water import CurrentGust
 from usm_dyn.simulation.result import SimulationResult
 
 #: The motion loop of every thesis-valve run (spec §6: the AIDC of spec §5); alone, it is the ``aidc`` run.
@@ -195,7 +196,12 @@ def valve_gain_set(gain_set: str | None, actuation: Actuation | None, plant) -> 
 
 
 def check_grasp(
-    grasp: str, grip_fault: bool, with_valve: bool = True, adapt_valve: bool = False, t_final: float | None = None
+    grasp: str,
+    grip_fault: bool,
+    with_valve: bool = True,
+    adapt_valve: bool = False,
+    t_final: float | None = None,
+    gust: bool = False,
 ) -> None:
     """Raise :class:`~usm_dyn.errors.ParameterError` unless the grasp options fit together (spec §12).
 
@@ -203,7 +209,8 @@ def check_grasp(
         grasp: ``ideal`` or ``realistic`` (:data:`~usm_dyn.plant.grasp.GRASPS`).
         grip_fault: Whether the gripper fails at :data:`~usm_dyn.plant.grasp.FAULT_TIME`.
         with_valve, adapt_valve: The run's other valve options.
-        t_final: The run's duration [s] (None: not checked): a fault must fall inside it.
+        t_final: The run's duration [s] (None: not checked): a fault or a gust must start inside it.
+        gust: Whether the run has spec §12's gust.
     """
     if grasp not in GRASPS:
         raise ParameterError(f"--grasp: expected one of {list(GRASPS)}, got {grasp!r}")
@@ -212,6 +219,10 @@ def check_grasp(
     if grasp == "realistic" and (not with_valve or adapt_valve):
         raise ParameterError(
             "--grasp realistic holds the valve: it cannot be combined with --without-valve or --adapt-valve"
+        )
+    if gust and t_final is not None and t_final <= CurrentGust().t_start:
+        raise ParameterError(
+            f"--gust blows from t = {CurrentGust().t_start:g} s: the run must last longer, got --t-final {t_final:g}"
         )
     if grip_fault and t_final is not None and t_final <= FAULT_TIME:
         raise ParameterError(
@@ -237,6 +248,7 @@ def valve_loop(
     gain_set: str | None = None,
     grasp: str = "ideal",
     grip_fault: bool = False,
+    gust: bool = False,
 ) -> tuple[ClosedLoop, np.ndarray]:
     """The closed loop of spec §6 and its initial plant state.
 
@@ -270,6 +282,8 @@ def valve_loop(
             :class:`~usm_dyn.plant.grasp.Grasp`).
         grip_fault: With the realistic grasp, the gripper opens at
             :data:`~usm_dyn.plant.grasp.FAULT_TIME` whatever the controller does (spec §12).
+        gust: Spec §12's current gust (:class:`~usm_dyn.plant.water.CurrentGust`: 0.6 m/s along
+            inertial -x from 40 s to 46 s), which the plant meets and the controller's model does not.
     """
     if controller not in CONTROLLERS:
         raise VariantError(f"unknown controller {controller!r} for thesis-valve; expected one of {list(CONTROLLERS)}")
@@ -315,6 +329,7 @@ def valve_loop(
         outer=outer,
         contact=contact,
         sensor=None if contact is None else ForceTorqueSensor(sensor),
+        gust=CurrentGust() if gust else None,
         **(actuation or Actuation()).loop_options(plant),
     )
     return loop, state_with_ee_at(plant, thesis_initial_joints(plant))
@@ -345,6 +360,7 @@ def thesis_valve(
     gain_set: str | None = None,
     grasp: str = "ideal",
     grip_fault: bool = False,
+    gust: bool = False,
     progress: bool = False,
     observers: tuple = (),
 ) -> SimulationResult:
@@ -364,7 +380,7 @@ def thesis_valve(
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.simulation.observers`).
     """
-    check_grasp(grasp, grip_fault, with_valve, bool(adapt_valve), t_final)
+    check_grasp(grasp, grip_fault, with_valve, bool(adapt_valve), t_final, gust)
     task = task or ValveTask()
     loop, x0 = valve_loop(
         controller,
@@ -383,6 +399,7 @@ def thesis_valve(
         gain_set=gain_set,
         grasp=grasp,
         grip_fault=grip_fault,
+        gust=gust,
     )
     # The interaction loops' reference ramps change between breakpoints, which CVODES's
     # constant inputs cannot hold: the compiled loop steps in scipy's BDF, as the Python one.
@@ -413,6 +430,7 @@ def thesis_valve(
         "gain_set": valve_gain_set(gain_set, actuation, loop.plant),
         "grasp": grasp,
         "grip_fault": grip_fault,
+        "gust": loop.gust.describe() if loop.gust is not None else None,
     }
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)
 
@@ -447,6 +465,7 @@ class ThesisValve(ClosedLoopScenario):
             not options.without_valve,
             options.adapt_valve,
             self.duration(options),
+            options.gust,
         )
 
     def run(self, options, *, progress: bool = False, observers: tuple = ()) -> SimulationResult:
@@ -464,6 +483,7 @@ class ThesisValve(ClosedLoopScenario):
             gain_set=options.gain_set,
             grasp=options.grasp or "ideal",
             grip_fault=options.grip_fault,
+            gust=options.gust,
             progress=progress,
             observers=observers,
             **self.solver_options(options),

@@ -5,7 +5,8 @@ Every run is 100 s of thesis-valve on the compiled backend with ideal actuators:
 - IC and FC on the thesis's ideal grasp (the reference) and on spec §12's
   realistic one (:class:`~usm_dyn.plant.grasp.Grasp`), which must reproduce it;
 - the stuck valve on the realistic grasp, whose moment the grip's slip bounds;
-- the gripper fault at 40 s, which opens the grip whatever the controller does.
+- the gripper fault at 40 s, which opens the grip whatever the controller does;
+- the current gust of 0.6 m/s along inertial -x from 40 s to 46 s, unknown to the controller.
 
 For each: the final valve angle, the peak moment on the valve, the largest
 thrust (and the largest before 40 s), the handle's largest offset, the time
@@ -44,6 +45,8 @@ CASES: dict[str, tuple[str, dict]] = {
     "fc_stuck": ("fc", {"grasp": "realistic", "stuck": True}),
     "ic_fault": ("ic", {"grasp": "realistic", "grip_fault": True}),
     "fc_fault": ("fc", {"grasp": "realistic", "grip_fault": True}),
+    "ic_gust": ("ic", {"grasp": "realistic", "gust": True}),
+    "fc_gust": ("fc", {"grasp": "realistic", "gust": True}),
 }
 
 
@@ -207,6 +210,19 @@ def findings(rows: dict[str, dict]) -> list[str]:
             )
         elif name in rows:
             out.append(f"- {c.upper()} with the gripper fault: {rows[name]['error']}.")
+    for c in ("ic", "fc"):
+        name = f"{c}_gust"
+        if ok(name):
+            r = rows[name]
+            ratio = r["max_abs_u_T_N"] / max(r["max_abs_u_T_before_fault_N"], 1e-12)
+            lost = f"the grip opens at {_times(r['openings_s'])} s" if r["openings_s"] else "the grip holds"
+            out.append(
+                f"- {c.upper()} in the gust: {lost} (the handle's offset reaches {r['max_grip_offset_m']:.4f} m); the "
+                f"largest thrust is {ratio:.1f} times the largest before it; the valve ends at "
+                f"{r['final_valve_angle_rad']:.4f} rad."
+            )
+        elif name in rows:
+            out.append(f"- {c.upper()} in the gust: {rows[name]['error']}.")
     return out or ["- No run has been made yet."]
 
 
@@ -225,7 +241,8 @@ def report(data: dict) -> str:
             "grip's stiffness (`rate_form_gains`): the wall's, on the grip, leave a pair of eigenvalues at",
             "+26 +- 62j 1/s at rest. `_stuck` locks the valve at 30 s; `_fault` opens the grip at 40 s, and",
             "it may close again from 41 s once the end-effector has stayed within 5 mm and 0.02 rad of the",
-            "handle, slower than 2 cm/s, for 0.2 s.",
+            "handle, slower than 2 cm/s, for 0.2 s. `_gust` meets a current of 0.6 m/s along inertial -x",
+            "from 40 s to 46 s, which the controller's model does not know.",
             "",
             *table(rows),
             "",
@@ -244,8 +261,11 @@ def report(data: dict) -> str:
             "",
             "- The supervisor of spec §12 (detect the loss from the measured wrench and the pose error,",
             "  freeze the force integrator and AIDC's update, hold near the handle, re-approach, resume) is",
-            "  not built: the fault runs above are the controllers as they are, without it.",
-            "- The current gust (`--gust`) and the runs with `--sensor-noise 0.5` are not made yet.",
+            "  not built: the fault runs above are the controllers as they are, without it. IC keeps turning",
+            "  the end-effector away from the valve it let go of, so the grip never closes again; FC's force",
+            "  integrator integrates the moment it no longer measures, and its loop diverges.",
+            "- The runs with `--sensor-noise 0.5` are not made yet (without a supervisor there is no detection to",
+            "  trigger falsely).",
             "- The realistic grasp's runs take about a minute each: the grip's damper on the light roll",
             "  joint is a mode of about 4e4 1/s, which BDF resolves with a finite-difference Jacobian.",
             "",
