@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import math
 import platform
 import sys
 import time
@@ -316,15 +317,29 @@ def valve_row(controller: str, result, wall_s: float) -> dict:
 def measure_valve(log=print) -> list[dict]:
     """thesis-valve IC and FC on ``t200`` + ``qp`` at 100 Hz with one sample of delay (the realistic
     set, its default there). The sampled interaction loop runs in Python: about 30 min each."""
+    from usm_dyn.errors import DivergedError
     from usm_dyn.experiments.thesis_valve import thesis_valve
 
     rows = []
     for controller in ("ic", "fc"):
         start = time.perf_counter()
-        result = thesis_valve(controller, backend="compiled", actuation=Actuation("t200", "qp", 100.0, 1))
+        try:
+            result = thesis_valve(controller, backend="compiled", actuation=Actuation("t200", "qp", 100.0, 1))
+        except DivergedError as exc:  # a run that fails is a row that says where
+            rows.append({"controller": controller, "set": "realistic", "error": _where_diverged(exc)})
+            log(f"{controller}: {rows[-1]['error']}")
+            continue
         rows.append(valve_row(controller, result, time.perf_counter() - start))
         log(f"{controller}: valve {rows[-1]['final_valve_angle_rad']:.4f} rad")
     return rows
+
+
+def _where_diverged(exc) -> str:
+    """``diverged at t = ... s: <what the last accepted step broke>``, from a divergence's message."""
+    text = str(exc)
+    head = text.split(" (its last accepted step)")[0].replace("the closed loop ", "")
+    cause = text.split("; then ", 1)[1].split(";")[0] if "; then " in text else ""
+    return f"{head}: {cause}" if cause else head
 
 
 def _valve_table(rows: list[dict]) -> list[str]:
@@ -334,6 +349,9 @@ def _valve_table(rows: list[dict]) -> list[str]:
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
+        if "error" in r:
+            lines.append(f"| {r['controller']} | {r['set']} | {r['error']} ||||||||")
+            continue
         lines.append(
             f"| {r['controller']} | {r['set']} | {r['final_valve_angle_rad']:.4f} | {r['peak_moment_Nm']:.2f} | "
             f"{r['max_plateau_moment_error_pct']:.2f} | {r['rms_position_error_m']:.2e} | {r['max_abs_u_T_N']:.1f} | "
@@ -532,8 +550,42 @@ def report(data: dict) -> str:
         "",
         *_valve_table(data.get("valve", [])),
         "",
+        *_valve_findings(data.get("valve", [])),
     ]
     return "\n".join(lines)
+
+
+def _valve_findings(rows: list[dict]) -> list[str]:
+    """Each interaction row against spec §6's results."""
+    out, failed = [], False
+    for r in rows:
+        name = r["controller"].upper()
+        if "error" in r:
+            out.append(f"- {name} {r['error']}.")
+            failed = True
+        elif r["controller"] == "ic":
+            miss = abs(r["final_valve_angle_rad"] - math.pi / 4)
+            failed |= miss > 0.02
+            verdict = "within" if miss <= 0.02 else "outside"
+            out.append(
+                f"- IC ends {miss:.4f} rad from pi/4 ({verdict} spec §6's 0.02 rad), its peak moment "
+                f"{r['peak_moment_Nm']:.2f} N m, a thruster at its limit for {r['time_saturated_s']:.1f} s."
+            )
+        else:
+            inside = 0.80 <= r["final_valve_angle_rad"] <= 0.90
+            failed |= not inside
+            out.append(
+                f"- FC ends at {r['final_valve_angle_rad']:.4f} rad ({'inside' if inside else 'outside'} 0.80 to "
+                f"0.90), its moment within {r['max_plateau_moment_error_pct']:.2f} % of its command on the plateau."
+            )
+    if failed:
+        out += [
+            "",
+            "AIDC's realistic set alone does not carry the outer loops' spec §6 gains through the T200's lag and",
+            "100 Hz with a sample of delay: the outer loops (and the valve's stiff coupling) need a rule of their",
+            "own for that loop, which is not derived yet.",
+        ]
+    return out + [""] if out else []
 
 
 def main(argv=None) -> int:
