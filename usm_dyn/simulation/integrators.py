@@ -215,7 +215,7 @@ def integrate(
         else:
             options = dict(rtol=1.0, atol=1e30, first_step=min(fixed_step, b - a), max_step=fixed_step)
         solver = _SOLVERS[method](rhs, a, z, b, **options)
-        done, fired = 0, None
+        done, fired, dense = 0, None, None
         while solver.status == "running":
             t_before = solver.t
             message = solver.step()
@@ -230,24 +230,20 @@ def integrate(
                 )
             t_end = solver.t
             if armed:
-                dense = solver.dense_output()
                 g_now = [e.function(t_end, solver.y) for e in armed]
-                crossings = [
-                    (_locate(e, dense, t_before, g0, t_end), e)
-                    for e, g0, g1 in zip(armed, g_prev, g_now)
-                    if _crossed(e, g0, g1)
-                ]
-                if crossings:
-                    fired = min(crossings, key=lambda c: c[0])
+                crossed = [(e, g0) for e, g0, g1 in zip(armed, g_prev, g_now) if _crossed(e, g0, g1)]
+                if crossed:  # the step's interpolant, made only where an event is to be located on it
+                    dense = solver.dense_output()
+                    fired = min(((_locate(e, dense, t_before, g0, t_end), e) for e, g0 in crossed), key=lambda c: c[0])
                     t_end = fired[0]
                 g_prev = g_now
             upto = int(np.searchsorted(t_seg, t_end, side="left" if fired else "right"))
             if upto > done:
                 ts.append(t_seg[done:upto])
-                zs.append(solver.dense_output()(t_seg[done:upto]).T)
+                zs.append((dense if fired else solver.dense_output())(t_seg[done:upto]).T)
                 done = upto
             if on_step is not None:
-                on_step(t_end, solver.y if fired is None else solver.dense_output()(t_end))
+                on_step(t_end, solver.y if fired is None else dense(t_end))
             if fired is not None:
                 break
         nfev += int(solver.nfev)
@@ -255,7 +251,7 @@ def integrate(
             z, a, k = solver.y.copy(), b, k + 1
             continue
         t_event, event = fired
-        z, added = event.action(t_event, solver.dense_output()(t_event))
+        z, added = event.action(t_event, dense(t_event))
         z = np.asarray(z, dtype=float)
         for t_new in added:
             if t_event < t_new < t_final and t_new not in edges:
