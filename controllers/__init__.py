@@ -1,7 +1,8 @@
 """Control of a USM (thesis ch. 3-5): the motion and interaction laws, the framework around them, the closed loop.
 
 - :mod:`~usm_dyn.controllers.motion`: ID, AIDC, the complete AIDC, STA, NRAC (thesis ch. 4);
-- :mod:`~usm_dyn.controllers.interaction`: impedance and force control (thesis ch. 5);
+- :mod:`~usm_dyn.controllers.interaction`: impedance and force control (thesis ch. 5), and the
+  supervisor of a grasp that can be lost (spec §12);
 - :mod:`~usm_dyn.controllers.loop`: the reference filter, the IK, the allocation, the closed loop (fig. 3.4);
 - the controller base (:mod:`~usm_dyn.controllers.base`), gain validation,
   the named gain sets and the rule behind ``realistic`` (:mod:`~usm_dyn.controllers.gain_sets`,
@@ -32,6 +33,7 @@ _EXPORTS = {
     **dict.fromkeys(("NRAC", "NRACGains"), "motion.nrac"),
     **dict.fromkeys(("OuterLoop", "CommandFilterGains"), "interaction.outer_loop"),
     **dict.fromkeys(("ImpedanceControl", "ImpedanceGains"), "interaction.impedance"),
+    **dict.fromkeys(("ContactSupervisor", "SupervisorParameters"), "interaction.supervisor"),
     **dict.fromkeys(("RateForceControl", "PositionForceControl", "ForceGains", "WrenchProfile"), "interaction.force"),
     **dict.fromkeys(("ReferenceFilter", "ReferenceFilterGains", "StepReference", "RampReference"), "loop.reference"),
     **dict.fromkeys(("DifferentialIK", "IKOptions"), "loop.kinematics"),

@@ -16,6 +16,8 @@ law) or :data:`OUTER` (an outer loop of thesis ch. 5, with its
 
 from __future__ import annotations
 
+from functools import partial
+
 from usm_dyn.controllers.base import Controller
 from usm_dyn.controllers.interaction.force import PositionForceControl, RateForceControl
 from usm_dyn.controllers.interaction.impedance import ImpedanceControl
@@ -38,15 +40,31 @@ OUTER: tuple[type[OuterLoop], ...] = (ImpedanceControl, RateForceControl, Positi
 #: ``{"id": InverseDynamics, "aidc": AIDC, "sta": STA, "nrac": NRAC, "aidc-full": AIDCFull}``.
 MOTION_CONTROLLERS: dict[str, type[Controller]] = {c.name: c for c in MOTION}
 
-#: Outer-loop factories with their default (spec §6) gains, by the generated loops' key
-#: (``ic``, ``fc_rate``, ``fc_position``).
-OUTER_LOOPS = {c.key: c.with_default_gains for c in OUTER}
+#: Outer-loop factories with their default (spec §6) gains, by the generated loops' key:
+#: ``ic``, ``fc_rate``, ``fc_position``, and each with spec §12's supervisor
+#: (:mod:`~usm_dyn.controllers.interaction.supervisor`): ``ic_supervised``, ...
+OUTER_LOOPS = {
+    loop.key: partial(c.with_default_gains, supervised)
+    for c in OUTER
+    for supervised in (False, True)
+    for loop in (c.with_default_gains(supervised),)
+}
+
+#: The contact a supervised outer loop runs on: its supervisor models spec §12's grasp.
+SUPERVISED_CONTACT = "grasp"
 
 #: The outer loops' command-line names (``ic``, ``fc``), each once.
 OUTER_NAMES: tuple[str, ...] = tuple(dict.fromkeys(c.name for c in OUTER))
 
 #: Contacts by ``Contact.key``: spec §6's valve and wall, spec §12's realistic grasp, and free motion.
 CONTACTS = {"valve_wall": thesis_valve_contact, "grasp": lambda: Contact([Grasp()]), "": lambda: Contact([])}
+
+
+def outer_fits_contact(outer_key: str | None, contact_key: str) -> bool:
+    """Whether the outer loop ``outer_key`` (None: none) can run on the contact ``contact_key``:
+    a supervised one only on :data:`SUPERVISED_CONTACT`."""
+    return outer_key is None or OUTER_LOOPS[outer_key]().supervisor is None or contact_key == SUPERVISED_CONTACT
+
 
 #: The generated motion loops by name (``aidc_loop``), each with its controller's name.
 GENERATED_LOOPS: dict[str, str] = {c.loop: c.name for c in MOTION if c.generated}

@@ -20,7 +20,13 @@ import casadi as ca
 
 from usm_dyn.codegen.generators.symbolic import SymbolicUsm
 from usm_dyn.controllers.loop.compiled import compose_loop_name
-from usm_dyn.controllers.registry import CONTACTS, GENERATED_LOOPS, MOTION_CONTROLLERS, OUTER_LOOPS
+from usm_dyn.controllers.registry import (
+    CONTACTS,
+    GENERATED_LOOPS,
+    MOTION_CONTROLLERS,
+    OUTER_LOOPS,
+    outer_fits_contact,
+)
 from usm_dyn.errors import CodegenError
 from usm_dyn.plant.model import UsmModel
 
@@ -136,7 +142,8 @@ LOOPS: dict[str, str] = GENERATED_LOOPS
 
 
 #: The generated interaction loops (thesis ch. 5): every motion loop inside
-#: every outer loop (or none), on spec §6's valve and wall or in free motion,
+#: every outer loop (or none), on spec §6's valve and wall, spec §12's grasp or in free motion
+#: (a supervised outer loop on the grasp only),
 #: by name -> ``(motion loop, outer loop key or None, contact key)``
 #: (:func:`usm_dyn.controllers.loop.compiled.compose_loop_name`). Built on first use only.
 INTERACTION_LOOPS: dict[str, tuple[str, str | None, str]] = {
@@ -144,7 +151,7 @@ INTERACTION_LOOPS: dict[str, tuple[str, str | None, str]] = {
     for loop in LOOPS
     for outer in (None, *OUTER_LOOPS)
     for contact in CONTACTS
-    if outer is not None or contact
+    if (outer is not None or contact) and outer_fits_contact(outer, contact)
 }
 
 

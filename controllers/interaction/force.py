@@ -34,6 +34,7 @@ import numpy as np
 
 from usm_dyn.controllers.gains import positive_definite
 from usm_dyn.controllers.interaction.impedance import ImpedanceControl
+from usm_dyn.controllers.interaction.supervisor import ContactSupervisor
 from usm_dyn.errors import ParameterError
 from usm_dyn.plant.parameters import positive_number
 
@@ -196,8 +197,15 @@ class ForceImpedanceControl(ImpedanceControl):
     #: The ``--fc-law`` name of the form.
     law_name: ClassVar[str]
 
-    def __init__(self, wrench: WrenchProfile, gains: ForceGains | None = None, impedance=None, command_filter=None):
-        super().__init__(impedance, command_filter)
+    def __init__(
+        self,
+        wrench: WrenchProfile,
+        gains: ForceGains | None = None,
+        impedance=None,
+        command_filter=None,
+        supervisor=None,
+    ):
+        super().__init__(impedance, command_filter, supervisor)
         self.wrench = wrench
         self.force_gains = gains or self.default_gains()
 
@@ -207,9 +215,10 @@ class ForceImpedanceControl(ImpedanceControl):
         """The gains this form runs with unless given others."""
 
     @classmethod
-    def with_default_gains(cls) -> "ForceImpedanceControl":
+    def with_default_gains(cls, supervised: bool = False) -> "ForceImpedanceControl":
         # The desired wrench is a time-dependent input of the generated loop: any profile gives its shape.
-        return cls(WrenchProfile((0.0, 0.0, 0.0, 1.0, 0.0, 0.0), 0.0, 1.0, 1.0, 1.0))
+        wrench = WrenchProfile((0.0, 0.0, 0.0, 1.0, 0.0, 0.0), 0.0, 1.0, 1.0, 1.0)
+        return cls(wrench, supervisor=ContactSupervisor() if supervised else None)
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
@@ -224,7 +233,7 @@ class ForceImpedanceControl(ImpedanceControl):
         """The impedance gains, and the force gains as ``F_P``, ``F_I``."""
         return {**super().law_parameters(), "F_P": self.force_gains.K_P, "F_I": self.force_gains.K_I}
 
-    def exogenous(self, t: float) -> dict:
+    def law_exogenous(self, t: float) -> dict:
         h_d, h_d_dot = self.wrench(t)
         return {"h_d": h_d, "h_d_dot": h_d_dot}
 

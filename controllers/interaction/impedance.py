@@ -73,8 +73,8 @@ class ImpedanceControl(OuterLoop):
     label = "Impedance control (IC)"
     n_law_states = 6
 
-    def __init__(self, gains: ImpedanceGains | None = None, command_filter=None):
-        super().__init__(command_filter)
+    def __init__(self, gains: ImpedanceGains | None = None, command_filter=None, supervisor=None):
+        super().__init__(command_filter, supervisor)
         self.gains = gains or ImpedanceGains()
 
     @classmethod
@@ -88,6 +88,12 @@ class ImpedanceControl(OuterLoop):
 
     def law_parameters(self) -> dict:
         return {k: getattr(self.gains, k) for k in ("K_S", "K_D", "K_I")}
+
+    def rebased_law_state(self, p, law_state, u, u_target):
+        """The integral moved by ``K_I^-1 (u_target - u)``: (5.2) is linear in it."""
+        out = np.array(law_state, dtype=float)
+        out[:6] += np.linalg.solve(p["K_I"], np.asarray(u_target) - np.asarray(u))
+        return out
 
     @classmethod
     def law_expression(cls, p, law_state, ref, fb, exo, ops):

@@ -31,6 +31,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from usm_dyn.controllers.interaction.supervisor import ContactSupervisor
 from usm_dyn.ops import NUMPY, Ops
 from usm_dyn.plant.contact import EndEffectorMotion
 from usm_dyn.plant.parameters import positive_number
@@ -118,7 +119,12 @@ class OuterLoop(ABC):
     numpy evaluates it here, and the generated closed loop with casadi
     (:mod:`usm_dyn.codegen.generators.closed_loop`).
 
-    State layout: ``[law states, command filter (18)]``.
+    A loop may have a :class:`~usm_dyn.controllers.interaction.supervisor.ContactSupervisor`
+    (spec §12: a grasp that can be lost): its states sit between the law's and the command
+    filter's, and its latched inputs (``mode``, ``hold``) are among the loop's exogenous ones.
+    Out of the task mode the law's states stop and the output is the supervisor's hold pose.
+
+    State layout: ``[law states, supervisor states (0 without), command filter (18)]``.
     """
 
     #: Command-line name.
@@ -138,41 +144,68 @@ class OuterLoop(ABC):
             cls.key = cls.name if form is None else f"{cls.name}_{form}"
 
     @classmethod
-    def with_default_gains(cls) -> "OuterLoop":
-        """The loop with its default (spec §6) gains: what codegen builds a loop's shapes from."""
-        return cls()
+    def with_default_gains(cls, supervised: bool = False) -> "OuterLoop":
+        """The loop with its default (spec §6) gains (and, if ``supervised``, the default
+        supervisor): what codegen builds a loop's shapes from."""
+        return cls(supervisor=ContactSupervisor() if supervised else None)
 
-    def __init__(self, command_filter: CommandFilterGains | None = None):
+    def __init__(self, command_filter: CommandFilterGains | None = None, supervisor: ContactSupervisor | None = None):
         self.command_filter = CommandFilter(command_filter)
+        self.supervisor = supervisor
+        if supervisor is not None:
+            # a generated loop of its own: the supervisor's states and inputs change the loop's shape
+            self.key = f"{type(self).key}_supervised"
+
+    @property
+    def n_supervisor_states(self) -> int:
+        """Size of the supervisor's state (0 without one)."""
+        return 0 if self.supervisor is None else self.supervisor.n_states
 
     @property
     def n_states(self) -> int:
-        """Size of the outer loop's state: its law's and the command filter's."""
-        return self.n_law_states + CommandFilter.n_states
+        """Size of the outer loop's state: its law's, its supervisor's and the command filter's."""
+        return self.n_law_states + self.n_supervisor_states + CommandFilter.n_states
+
+    def split_state(self, s):
+        """``(law, supervisor, command filter)`` parts of the outer loop's state ``s``."""
+        a, b = self.n_law_states, self.n_law_states + self.n_supervisor_states
+        return s[:a], s[a:b], s[b:]
 
     def initial_state(self, eta_ee0: np.ndarray) -> np.ndarray:
         """Bumpless start at the end-effector pose ``eta_ee0``: the law's
         output and the filter both start there."""
-        return np.concatenate([self.initial_law_state(eta_ee0), CommandFilter.initial_state(eta_ee0)])
+        supervisor = () if self.supervisor is None else (self.supervisor.initial_state(eta_ee0),)
+        return np.concatenate([self.initial_law_state(eta_ee0), *supervisor, CommandFilter.initial_state(eta_ee0)])
 
     def command(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(eta_ee_d, eta_ee_d_dot, eta_ee_d_ddot)`` for the inner loop, from the state alone."""
-        return CommandFilter.outputs(s[self.n_law_states :])
+        return CommandFilter.outputs(self.split_state(s)[2])
 
     def rates(self, t: float, s: np.ndarray, ref: FilteredPose, fb: InteractionFeedback):
         """``(s_dot, signals)`` once the plant has been evaluated."""
         return self.rates_expression(self.parameters(), s, ref, fb, self.exogenous(t), NUMPY)
 
-    @classmethod
-    def rates_expression(cls, p: dict, s, ref: FilteredPose, fb: InteractionFeedback, exo: dict, ops: Ops, windup=0):
-        """``(s_dot, signals)`` of the law and the command filter, for numpy or casadi. While
-        ``windup`` (an actuator's command at its limit, spec §11) the law's own states (its
-        integrators) stop: conditional integration; the command filter runs on."""
-        law = s[: cls.n_law_states]
-        u, law_dot, signals = cls.law_expression(p, law, ref, fb, exo, ops)
-        law_dot = ops.where(windup, 0 * law_dot, law_dot) if cls.n_law_states else law_dot
+    def freeze_expression(self, exo: dict, ops: Ops):
+        """1 while the supervisor holds (the laws' states stop), else 0 (none: 0)."""
+        return 0 if self.supervisor is None else self.supervisor.freeze_expression(exo, ops)
+
+    def rates_expression(self, p: dict, s, ref: FilteredPose, fb: InteractionFeedback, exo: dict, ops: Ops, windup=0):
+        """``(s_dot, signals)`` of the law, the supervisor and the command filter, for numpy or
+        casadi. While ``windup`` (an actuator's command at its limit, spec §11) the law's own
+        states (its integrators) stop: conditional integration; the command filter runs on. So
+        they do while the supervisor holds, and the law's output is then its hold pose."""
+        law, sup, filt = self.split_state(s)
+        u, law_dot, signals = self.law_expression(p, law, ref, fb, exo, ops)
+        sup_dot = ops.empty()
+        if self.supervisor is not None:
+            freeze = self.supervisor.freeze_expression(exo, ops)
+            windup = ops.fmax(windup, freeze)
+            u = ops.where(freeze, exo["hold"], u)
+            sup_dot = self.supervisor.rates_expression(p, sup, fb.motion, fb.h_m, ops)
+            signals.update(self.supervisor.signals_expression(sup, exo))
+        law_dot = ops.where(windup, 0 * law_dot, law_dot) if self.n_law_states else law_dot
         signals["eta_ee_outer"] = u
-        return ops.concat([law_dot, command_filter_rates(p["w_c"], s[cls.n_law_states :], u, ops)]), signals
+        return ops.concat([law_dot, sup_dot, command_filter_rates(p["w_c"], filt, u, ops)]), signals
 
     def law(self, t: float, law_state: np.ndarray, ref: FilteredPose, fb: InteractionFeedback):
         """``(u, law_state_dot, signals)``: the output pose [m, rad] (6,) at time ``t`` [s]."""
@@ -186,9 +219,29 @@ class OuterLoop(ABC):
 
     @cached_property
     def _parameters(self) -> dict:
-        return {"w_c": np.array(self.command_filter.gains.bandwidth), **self.law_parameters()}
+        supervisor = {} if self.supervisor is None else self.supervisor.parameters()
+        return {"w_c": np.array(self.command_filter.gains.bandwidth), **self.law_parameters(), **supervisor}
 
-    def exogenous(self, t: float) -> dict:
+    def exogenous(self, t: float, run_state: dict | None = None) -> dict:
+        """The loop's time-dependent inputs at ``t`` [s]: the law's (:meth:`law_exogenous`, on the
+        task's clock :meth:`task_time`) and the supervisor's latched ``mode``, ``hold`` and
+        ``task_time``, from the run's ``run_state`` (its ``"supervisor"`` part; default: none latched yet)."""
+        if self.supervisor is None:
+            return self.law_exogenous(t)
+        state = (run_state or {}).get("supervisor", {})
+        law = self.law_exogenous(self.supervisor.task_time(t, state))
+        if "h_d" in law:  # a force law's command restarts from the measured wrench (the supervisor's docstring)
+            law["h_d"], law["h_d_dot"] = self.supervisor.resumed_wrench(t, state, law["h_d"], law["h_d_dot"])
+        return {**law, **self.supervisor.inputs(t, state)}
+
+    def task_time(self, t: float, run_state: dict | None = None) -> float:
+        """The task's clock at ``t`` [s]: ``t``, or with a supervisor ``t`` less the time it held
+        (:meth:`~usm_dyn.controllers.interaction.supervisor.ContactSupervisor.task_time`)."""
+        if self.supervisor is None:
+            return t
+        return self.supervisor.task_time(t, (run_state or {}).get("supervisor", {}))
+
+    def law_exogenous(self, t: float) -> dict:
         """The law's inputs that depend on time alone (e.g. a desired wrench) at ``t`` [s]."""
         return {}
 
@@ -201,6 +254,12 @@ class OuterLoop(ABC):
     def piecewise_constant_inputs(self) -> bool:
         """Whether :meth:`exogenous` is constant between breakpoints."""
         return True
+
+    def rebased_law_state(self, p: dict, law_state: np.ndarray, u: np.ndarray, u_target: np.ndarray) -> np.ndarray:
+        """The law's states changed so that its output ``u`` [m, rad] becomes ``u_target``: a
+        bumpless return from the supervisor's hold (default: a law without an integral cannot,
+        and keeps them)."""
+        return law_state
 
     @abstractmethod
     def initial_law_state(self, eta_ee0: np.ndarray) -> np.ndarray:

@@ -33,7 +33,7 @@ import numpy as np
 from scipy.integrate import cumulative_trapezoid
 
 from usm_dyn.controllers.base import ControlContext, Controller
-from usm_dyn.controllers.interaction.outer_loop import OuterLoop
+from usm_dyn.controllers.interaction.outer_loop import InteractionFeedback, OuterLoop
 from usm_dyn.controllers.loop.allocation import ThrustAllocation
 from usm_dyn.controllers.loop.kinematics import DifferentialIK, IKOptions
 from usm_dyn.controllers.loop.reference import ReferenceFilter, StepReference
@@ -43,6 +43,7 @@ from usm_dyn.controllers.loop.wiring import (
     LoopLayout,
     constant_inputs,
     controller_update,
+    filtered_reference,
     loop_rates,
     recorded_extras,
     time_inputs,
@@ -64,7 +65,13 @@ from usm_dyn.plant.parameters import positive_number
 from usm_dyn.plant.sensor import ForceTorqueSensor
 from usm_dyn.plant.state import STATE_BOUNDS, quaternion_rate
 from usm_dyn.plant.water import CurrentGust
-from usm_dyn.simulation.integrators import IMPLICIT_METHODS, check_solver_options, integrate, output_times
+from usm_dyn.simulation.integrators import (
+    IMPLICIT_METHODS,
+    check_solver_options,
+    forward_difference_jacobian,
+    integrate,
+    output_times,
+)
 from usm_dyn.simulation.native import native_stepping
 from usm_dyn.simulation.observers import RunObserver, check_observers, step_callback
 from usm_dyn.simulation.progress import RunProgress
@@ -181,6 +188,11 @@ class ClosedLoop:
         if self.outer is not None and self.contact is None:
             self.contact = Contact([])  # free motion, measured as zero
             self.sensor = ForceTorqueSensor()
+        if self.outer is not None and self.outer.supervisor is not None and self.control_rate is not None:
+            raise ParameterError(
+                "an outer loop's supervisor (spec §12) switches on state events, which a sampled "
+                "controller would test at its samples: run it with continuous control (no control_rate)"
+            )
         if self.gust is not None and not isinstance(self.gust, CurrentGust):
             raise ParameterError(f"gust: expected usm_dyn.plant.water.CurrentGust, got {type(self.gust).__name__}")
         #: The plant in the gust (its own model object: the current is a parameter of the model).
@@ -467,9 +479,11 @@ class ClosedLoop:
         ):
             on_step = step_callback((bar, *observers), self.plant_state, run.signals)
             last = _LastStep(on_step, z0, self)
-            jac = run.jacobian if compiled is not None and compiled.has_jacobian else None
+            jac = None if compiled is None else (run.jacobian if compiled.has_jacobian else run.difference_jacobian)
             ode = None
-            switching = self.contact is not None and self.contact.switches
+            switching = (self.contact is not None and self.contact.switches) or (
+                self.outer is not None and self.outer.supervisor is not None
+            )
             if method == "CVODES" and self.gust is not None:
                 raise ParameterError(
                     "method CVODES holds the plant's current between breakpoints as the generated loop's "
@@ -538,7 +552,8 @@ class ClosedLoop:
         )
         meta["solver"]["atol_velocity"] = atol if atol_velocity is None else atol_velocity
         meta["compiled_loop"] = compiled is not None
-        meta["solver"]["exact_jacobian"] = jac is not None and method in IMPLICIT_METHODS and fixed_step is None
+        exact = compiled is not None and compiled.has_jacobian
+        meta["solver"]["exact_jacobian"] = exact and method in IMPLICIT_METHODS and fixed_step is None
         # Where the stepping ran: in C / casadi over the generated loop, or in scipy.
         native = ode is not None and native_stepping(
             method, fixed_step, output_times(t_final, dt_out), self.breakpoints
@@ -553,6 +568,8 @@ class ClosedLoop:
         meta = {"controller": self.controller.describe(), "reference": self.reference.describe()}
         if self.outer is not None:
             meta["outer_loop"] = self.outer.describe()
+        if self.outer is not None and self.outer.supervisor is not None:
+            meta["supervisor"] = self.outer.supervisor.describe((contact_state or {}).get("supervisor"))
         if self.contact is not None:
             meta["contact"] = self.contact.describe(contact_state)
             meta["sensor"] = self.sensor.describe()
@@ -702,6 +719,7 @@ class LoopRun:
             if contact_state is None and loop.contact is not None
             else dict(contact_state or {})
         )
+        self._motion_memo = None
         self.holds: list[ControllerSample] = []
         self.hold_times: list[float] = []
         self._commands: list[tuple] = []
@@ -717,15 +735,63 @@ class LoopRun:
         if loop.control_rate is not None and abs(t * loop.control_rate - round(t * loop.control_rate)) < 1e-6:
             self._take_sample(t, z)
 
+    def _motion(self, z: np.ndarray) -> EndEffectorMotion:
+        """The end-effector's motion at ``z``; the last one is kept, since every armed event reads
+        the same accepted step's state."""
+        memo = self._motion_memo
+        if memo is None or not np.array_equal(memo[0], z):
+            memo = self._motion_memo = (
+                np.array(z, dtype=float),
+                EndEffectorMotion.of(self.loop.plant, self.loop.plant_state(z)),
+            )
+        return memo[1]
+
     def observe(self, z: np.ndarray):
         """``(motion, xs)``: the end-effector's motion and the contact's own states in ``z``."""
-        loop = self.loop
-        return EndEffectorMotion.of(loop.plant, loop.plant_state(z)), self.loop.layout.split(z).contact
+        return self._motion(z), self.loop.layout.split(z).contact
 
     def events(self, t: float, z: np.ndarray) -> tuple:
-        """The contact's state events armed from ``t`` [s] (a grip that opens or closes)."""
+        """The state events armed from ``t`` [s]: the contact's (a grip that opens or closes) and
+        the outer loop's supervisor's (a loss or a slip detected, the task resumed)."""
         loop = self.loop
-        return () if loop.contact is None else loop.contact.events(t, z, self.contact_state, self.observe)
+        out = () if loop.contact is None else loop.contact.events(t, z, self.contact_state, self.observe)
+        supervisor = None if loop.outer is None else loop.outer.supervisor
+        if supervisor is not None:
+            state = self.contact_state.setdefault("supervisor", {})
+            observe = self.observe_supervisor
+            out = (*out, *supervisor.events(t, state, observe, observe(z), self.rebase_outer))
+        return out
+
+    def observe_supervisor(self, z: np.ndarray):
+        """``(motion, h_m, xs, command)``: what the outer loop's supervisor reads off ``z`` (the
+        end-effector's motion, the measured wrench, the supervisor's own states, the command
+        filter's pose)."""
+        loop = self.loop
+        parts = loop.layout.split(z)
+        _, xs, command = loop.outer.split_state(parts.outer)
+        return self._motion(z), np.asarray(parts.h_m), np.asarray(xs), np.array(command[:6])
+
+    def rebase_outer(self, t: float, z: np.ndarray) -> np.ndarray:
+        """``z`` with the outer loop's law states rebased (:meth:`~usm_dyn.controllers.interaction.
+        outer_loop.OuterLoop.rebased_law_state`) so that at ``t`` [s] its output is its
+        supervisor's hold pose, and the supervisor's own restarted
+        (:meth:`~usm_dyn.controllers.interaction.supervisor.ContactSupervisor.resumed_state`):
+        the task resumes without a jump."""
+        loop, outer = self.loop, self.loop.outer
+        parts = loop.layout.split(z)
+        u = time_inputs(loop, t, self.contact_state)
+        ref = filtered_reference(parts.filter, u, loop.constants)
+        fb = InteractionFeedback(self._motion(z), np.asarray(parts.h_m))
+        p = outer.parameters()
+        exo = {k: u["outer_" + k] for k in outer.exogenous(0.0)}
+        law, xs, _ = outer.split_state(parts.outer)
+        u_law, _, _ = outer.law_expression(p, law, ref, fb, exo, NUMPY)
+        out = np.array(z, dtype=float)
+        start = loop.plant.layout.size + sum(loop.layout.sizes[1:4])
+        out[start : start + outer.n_law_states] = outer.rebased_law_state(p, law, u_law, exo["hold"])
+        start += outer.n_law_states
+        out[start : start + xs.size] = outer.supervisor.resumed_state(xs, fb.motion, fb.h_m)
+        return out
 
     def _take_sample(self, t: float, z: np.ndarray) -> None:
         """Evaluate the controller at the sample ``t`` and hold its outputs until the next."""
@@ -785,6 +851,11 @@ class LoopRun:
 
     def jacobian(self, t: float, z: np.ndarray) -> np.ndarray:
         return self.compiled.jacobian(t, z, self.contact_state)
+
+    def difference_jacobian(self, t: float, z: np.ndarray) -> np.ndarray:
+        """The compiled loop's forward-difference Jacobian; where it is not finite, that of :meth:`rhs`."""
+        J = self.compiled.difference_jacobian(t, z, self.contact_state)
+        return J if np.all(np.isfinite(J)) else forward_difference_jacobian(self.rhs)(t, z)
 
     def time_parameter(self, t: float) -> np.ndarray:
         """The time-dependent inputs at ``t`` [s] as one vector (the native steppers' ``p``)."""

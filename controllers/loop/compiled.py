@@ -25,6 +25,7 @@ from usm_dyn.controllers.loop.allocation import achieved_force
 from usm_dyn.controllers.loop.wiring import time_inputs
 from usm_dyn.controllers.registry import CONTACTS, OUTER_LOOPS
 from usm_dyn.errors import ParameterError
+from usm_dyn.simulation.integrators import forward_difference_jacobian
 
 
 def compose_loop_name(controller_loop: str, outer_key: str | None = None, contact_key: str | None = None) -> str:
@@ -227,14 +228,15 @@ class CompiledLoop:
             return J
         # A law's norm at exactly zero (NRAC's |s| at rest) has no derivative
         # there: forward differences of the generated right-hand side instead.
-        f0 = self._rhs(z, *inputs)[0]
-        J = np.empty((f0.size, z.size))
-        for k in range(z.size):
-            h = 1e-7 * max(1.0, abs(z[k]))
-            zk = z.copy()
-            zk[k] += h
-            J[:, k] = (self._rhs(zk, *inputs)[0] - f0) / h
-        return J
+        return self.difference_jacobian(t, z, contact_state)
+
+    def difference_jacobian(self, t: float, z: np.ndarray, contact_state=None) -> np.ndarray:
+        """``d z_dot / d z`` by forward differences of the generated right-hand side
+        (:func:`~usm_dyn.simulation.integrators.forward_difference_jacobian`), its time-dependent
+        inputs evaluated once for all the columns: what an implicit method without the exact
+        Jacobian steps with."""
+        inputs, rhs = self._time_inputs(t, contact_state), self._bound(t)[0]
+        return forward_difference_jacobian(lambda _t, zk: rhs(zk, *inputs)[0])(t, z)
 
     def signals(self, t: float, z: np.ndarray, contact_state=None) -> dict:
         """The recorded signals at ``t`` [s], with the ideal actuators' records

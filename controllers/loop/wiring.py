@@ -36,7 +36,7 @@ from usm_dyn.controllers.base import Controller
 from usm_dyn.controllers.interaction.outer_loop import FilteredPose, InteractionFeedback, OuterLoop
 from usm_dyn.controllers.loop.reference import filter_acceleration
 from usm_dyn.controllers.loop.tracking import TrackingErrors, tracking_errors
-from usm_dyn.ops import Ops
+from usm_dyn.ops import NUMPY, Ops
 from usm_dyn.plant.contact import Contact, EndEffectorMotion
 from usm_dyn.plant.sensor import filter_rate
 from usm_dyn.plant.state import StateLayout
@@ -205,6 +205,13 @@ class ControllerSample:
     windup: Any = 0
 
 
+def filtered_reference(f, u: dict, p: dict, ops: Ops = NUMPY) -> FilteredPose:
+    """The reference filter's output (3.1) from its state ``f = (eta_f, eta_f_dot)``, the
+    reference ``u["r"]`` and the filter's constants ``p`` (``A_f``, ``B_f``, ``a_max``)."""
+    acceleration = filter_acceleration(p["A_f"], p["B_f"], f[:6], f[6:], u["r"], p["a_max"], ops)
+    return FilteredPose(f[:6], f[6:], acceleration)
+
+
 def controller_side(
     E: LoopTerms, controller: Controller, outer: OuterLoop | None, parts: LoopParts, x, u: dict, p: dict, law_p: dict
 ) -> ControllerSample:
@@ -221,8 +228,7 @@ def controller_side(
         law_p: The law's parameters (:meth:`~usm_dyn.controllers.base.Controller.law_parameters`).
     """
     ops, L = E.ops, E.layout
-    f = parts.filter
-    ref = FilteredPose(f[:6], f[6:], filter_acceleration(p["A_f"], p["B_f"], f[:6], f[6:], u["r"], p["a_max"], ops))
+    ref = filtered_reference(parts.filter, u, p, ops)
     eta_d, eta_d_dot, eta_d_ddot = (ref.eta, ref.eta_dot, ref.eta_ddot) if outer is None else outer.command(parts.outer)
     at_rest = ops.zeros(L.nv)
     cfg = E.normalised(ops.concat([parts.q_d, at_rest]))[: L.nq]
@@ -236,6 +242,13 @@ def controller_side(
     # spec §11, no wind-up: the law's states (estimates, integrators) stop while a command is at a limit
     # (conditional integration: the update that the saturated command cannot carry out is not made)
     hold = E.windup_hold(u_T, u_J)
+    filter_rates = ops.concat([ref.eta_dot, ref.eta_ddot])
+    if outer is not None and outer.supervisor is not None:
+        # spec §12: while the supervisor holds (contact lost or slipping) the update stops too, and
+        # so does the reference filter, whose input is read on the task's stopped clock
+        freeze = outer.freeze_expression({"mode": u["outer_mode"]}, ops)
+        hold = ops.fmax(hold, freeze)
+        filter_rates = ops.where(freeze, 0 * filter_rates, filter_rates)
     xc_dot = ops.where(hold, 0 * out.xc_dot, out.xc_dot) if out.xc_dot.shape[0] else out.xc_dot
     signals = {
         "eta_ee_d": eta_d,
@@ -245,7 +258,7 @@ def controller_side(
         "tau_c": tau_c,
         **out.signals,
     }
-    rates = ops.concat([ref.eta_dot, ref.eta_ddot, xd_dot, xc_dot])
+    rates = ops.concat([filter_rates, xd_dot, xc_dot])
     return ControllerSample(x_d, zeta_d_dot, errors, ref, rates, (u_T, u_J), record, signals, hold)
 
 
@@ -453,12 +466,15 @@ def constant_inputs(loop) -> dict:
 def time_inputs(loop, t: float, contact_state: dict | None = None) -> dict:
     """The time-dependent inputs of a loop at ``t`` [s], by input name, in the
     generated functions' order: the reference ``r``; with a contact the outer
-    loop's exogenous inputs (prefixed ``outer_``), the contact's time inputs
-    (from the run's ``contact_state``) and the sensor's ``noise`` [N, N m]."""
-    out = {"r": np.asarray(loop.reference(t), dtype=float)}
+    loop's exogenous inputs (prefixed ``outer_``; its supervisor's from the run's
+    ``contact_state``), the contact's time inputs (from the same) and the sensor's ``noise`` [N, N m].
+    With a supervisor the reference and the law's inputs are read on the task's clock."""
+    # the task's clock: t, or with a supervisor t less the time it held (spec §12)
+    t_task = t if loop.outer is None else loop.outer.task_time(t, contact_state)
+    out = {"r": np.asarray(loop.reference(t_task), dtype=float)}
     if loop.contact is not None:
         if loop.outer is not None:
-            out.update({"outer_" + k: v for k, v in loop.outer.exogenous(t).items()})
+            out.update({"outer_" + k: v for k, v in loop.outer.exogenous(t, contact_state).items()})
         out.update(loop.contact.time_inputs(t, contact_state if contact_state is not None else {}))
         out["noise"] = loop.sensor.noise(t)
     return out

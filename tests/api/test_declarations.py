@@ -9,7 +9,7 @@ import pytest
 
 from usm_dyn.cli.parser import build_parser
 from usm_dyn.codegen.generators.groups import GROUPS, INTERACTION_LOOPS, LOOPS
-from usm_dyn.controllers.registry import GENERATED_LOOPS, MOTION, MOTION_CONTROLLERS, OUTER, OUTER_NAMES
+from usm_dyn.controllers.registry import GENERATED_LOOPS, MOTION, MOTION_CONTROLLERS, OUTER, OUTER_LOOPS, OUTER_NAMES
 from usm_dyn.experiments.options import ALL, OPTIONS, RunOptions
 from usm_dyn.experiments.registry import SCENARIOS
 from usm_dyn.experiments.runs import run_scenario
@@ -54,7 +54,10 @@ def test_the_registry_is_the_one_list_of_controllers():
     assert LOOPS == GENERATED_LOOPS == {c.loop: c.name for c in MOTION if c.generated}
     for loop in LOOPS:
         assert loop in GROUPS and f"{loop}_jacobian" in GROUPS
-    assert {outer for _, outer, _ in INTERACTION_LOOPS.values()} == {None, *(c.key for c in OUTER)}
+    supervised = {f"{c.key}_supervised" for c in OUTER}
+    assert set(OUTER_LOOPS) == {c.key for c in OUTER} | supervised
+    assert {outer for _, outer, _ in INTERACTION_LOOPS.values()} == {None, *OUTER_LOOPS}
+    assert {contact for _, outer, contact in INTERACTION_LOOPS.values() if outer in supervised} == {"grasp"}
     assert all(loop in _help("codegen") for loop in LOOPS)
     simulate = _help("simulate")
     assert all(c.name in simulate for c in MOTION)

@@ -526,11 +526,16 @@ def _interaction_pair(make_outer, stuck_time: float | None, reference):
 
 
 def test_the_compiled_grasp_loop_equals_the_python_loop_through_a_loss_and_a_regrasp():
-    """AIDC inside impedance control on spec §12's grasp (small chain, the handle at the
-    end-effector's start) with a gripper fault at 0.1 s that may close again from 0.15 s: the
-    generated ``aidc_ic_grasp_loop`` and the Python loop on numpy, both stepped by scipy's RK23 at a
-    fixed 1 ms with the same located events, open and close at the same times and agree to 1e-9."""
+    """AIDC inside supervised impedance control on spec §12's grasp (small chain, the handle at
+    the end-effector's start, a step of roll at 0.05 s) with a gripper fault at 0.4 s that may close
+    again from 0.45 s, and a supervisor scaled to the small chain's wrench (threshold 2 mN, holds and
+    approaches of 50 ms): the generated ``aidc_ic_supervised_grasp_loop`` and the Python loop on
+    numpy, both stepped by scipy's RK23 at a fixed 1 ms with the same located events, go through
+    the same switches at the same times (the grip opens and closes; the supervisor detects the loss,
+    resumes, detects it again while the grip is still open, and resumes on the closed grip) and
+    agree to 1e-9."""
     from usm_dyn.controllers.interaction.impedance import ImpedanceControl
+    from usm_dyn.controllers.interaction.supervisor import ContactSupervisor, SupervisorParameters
     from usm_dyn.controllers.motion.aidc import AIDC, DRAG_BOX, AIDCGains
     from usm_dyn.plant.contact import Contact, EndEffectorMotion
     from usm_dyn.plant.grasp import Grasp, GraspParameters
@@ -540,24 +545,35 @@ def test_the_compiled_grasp_loop_equals_the_python_loop_through_a_loss_and_a_reg
         plant = usm_dyn.from_chain(LOOP_ROBOTS["id"], backend=backend)
         x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
         handle = tuple(EndEffectorMotion.of(plant, x0).position)
-        grasp = Grasp(GraspParameters(handle=handle, fault_time=0.1, fault_duration=0.05))
+        grasp = Grasp(GraspParameters(handle=handle, fault_time=0.4, fault_duration=0.05))
+        supervisor = ContactSupervisor(
+            SupervisorParameters(handle=handle, threshold=0.002, resume_hold=0.05, approach_time=0.05)
+        )
         loop = ClosedLoop(
             plant,
             AIDC(plant, AIDCGains.thesis(plant.n_joints, projection=DRAG_BOX)),
-            StepReference((0.0,) * 6, 0.0),  # hold the handle: the grip may close again after the fault
-            outer=ImpedanceControl(),
+            StepReference((0.0, 0.0, 0.0, 0.05, 0.0, 0.0), 0.05),
+            outer=ImpedanceControl(supervisor=supervisor),
             contact=Contact([grasp]),
         )
         assert loop.compiled == (backend == "compiled")
-        runs[backend] = loop.run(x0, 0.6, method="RK23", fixed_step=1e-3, dt_out=0.05)
+        runs[backend] = loop.run(x0, 0.8, method="RK23", fixed_step=1e-3, dt_out=0.05)
     a, b = runs["compiled"], runs["numpy"]
     assert a.meta["compiled_loop"] and not b.meta["compiled_loop"]
     opened, closed = a.meta["contact"][0]["openings"], a.meta["contact"][0]["closings"]
-    assert opened == pytest.approx([0.1]) and len(closed) == 1 and 0.15 + 0.2 <= closed[0] < 0.6
+    assert opened == pytest.approx([0.4]) and len(closed) == 1 and 0.45 + 0.2 <= closed[0] < 0.8
     assert (opened, closed) == (b.meta["contact"][0]["openings"], b.meta["contact"][0]["closings"])
+    switches = a.meta["supervisor"]["detections"]
+    modes = [mode for _, mode in switches]
+    assert modes[:3] == ["lost", "resuming", "lost"] and modes[-2:] == ["resuming", "task"]
+    assert modes == [mode for _, mode in b.meta["supervisor"]["detections"]]
+    assert 0.4 < switches[0][0] < 0.4 + 0.2 and switches[-1][0] >= closed[0]
+    np.testing.assert_allclose(
+        [t for t, _ in switches], [t for t, _ in b.meta["supervisor"]["detections"]], atol=1e-9, rtol=0
+    )
     assert set(b.signals["grip_state"]) >= {0.0, 1.0}
     np.testing.assert_allclose(a.x, b.x, atol=1e-9, rtol=0)
-    for name in ("h_ee", "grip_moment", "valve_angle", "u_T"):
+    for name in ("h_ee", "grip_moment", "valve_angle", "u_T", "contact_mode", "h_ee_expected", "task_time"):
         np.testing.assert_allclose(a.signals[name], b.signals[name], atol=1e-9, rtol=0, err_msg=name)
 
 

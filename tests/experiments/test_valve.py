@@ -276,6 +276,11 @@ def test_cli_valve_errors_are_one_line(capsys):
     assert "--gust blows from t = 40 s: the run must last longer" in capsys.readouterr().err
     assert main(["simulate", "thesis-valve", "--grasp", "realistic", "--without-valve"]) == 2
     assert "--grasp realistic holds the valve" in capsys.readouterr().err
+    assert main(["simulate", "thesis-valve", "--without-supervisor"]) == 2
+    assert "--without-supervisor: the supervisor (spec §12) watches the realistic grasp" in capsys.readouterr().err
+    assert main(["simulate", "thesis-valve", "--grasp", "realistic", "--control-rate", "100"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "supervisor (spec §12) switches on state events" in err and "\n" not in err
 
 
 def test_cli_lists_every_scenario_on_one_line(capsys):

@@ -211,11 +211,11 @@ def test_cli_closed_loop_errors_are_one_line(capsys):
 @pytest.mark.parametrize("method", ["RK45", "BDF"])
 def test_integrate_matches_solve_ivp_and_shows_observers_every_accepted_step(method):
     """A forced, damped oscillator with a step in its forcing at a breakpoint:
-    the samples equal ``solve_ivp``'s (restarted at the breakpoint), and
-    ``on_step`` sees exactly ``solve_ivp``'s accepted steps, in order."""
+    the samples equal ``solve_ivp``'s (restarted at the breakpoint; BDF given the Jacobian that
+    ``integrate`` steps with), and ``on_step`` sees exactly ``solve_ivp``'s accepted steps, in order."""
     from scipy.integrate import solve_ivp
 
-    from usm_dyn.simulation.integrators import integrate
+    from usm_dyn.simulation.integrators import forward_difference_jacobian, integrate
 
     def rhs(t, z):
         return np.array([z[1], -4.0 * z[0] - 0.3 * z[1] + (1.0 if t >= 0.7 else 0.0)])
@@ -224,8 +224,11 @@ def test_integrate_matches_solve_ivp_and_shows_observers_every_accepted_step(met
     t, z, nfev, _ = integrate(
         rhs, [1.0, 0.0], 2.0, method, 1e-9, 1e-11, np.inf, 0.1, breakpoints=(0.7,), on_step=lambda s, y: steps.append(s)
     )
-    first = solve_ivp(rhs, (0.0, 0.7), [1.0, 0.0], method=method, rtol=1e-9, atol=1e-11, dense_output=True)
-    second = solve_ivp(rhs, (0.7, 2.0), first.y[:, -1], method=method, rtol=1e-9, atol=1e-11, dense_output=True)
+    options = dict(method=method, rtol=1e-9, atol=1e-11, dense_output=True)
+    if method == "BDF":
+        options["jac"] = forward_difference_jacobian(rhs)
+    first = solve_ivp(rhs, (0.0, 0.7), [1.0, 0.0], **options)
+    second = solve_ivp(rhs, (0.7, 2.0), first.y[:, -1], **options)
     np.testing.assert_allclose(steps, np.concatenate([first.t[1:], second.t[1:]]), rtol=0, atol=1e-14)
     assert nfev == first.nfev + second.nfev
     expected = np.concatenate([first.sol(t[t < 0.7]).T, second.sol(t[t >= 0.7]).T])
@@ -332,3 +335,27 @@ def test_a_signal_inside_cvodes_interrupts_the_run_and_is_no_failed_integration(
     past_its_domain = ca.Function("past_its_domain", [z, p], [ca.vertcat(-1.0, ca.sqrt(z[0]))])
     with pytest.raises(UsmError, match="integration failed between t = 0 s and 2 s"):
         integrate_cvodes(past_its_domain, lambda t: [0.0], [1.0, 1.0], [0.0, 2.0], 1e-8, 1e-10)
+
+
+def test_the_difference_jacobian_is_the_closed_form_one_and_survives_a_state_nothing_reads():
+    """The forward-difference Jacobian equals the closed form of a nonlinear rate to 1e-6, and
+    a stiff run with a state that no rate reads (its column zero: scipy's own finite differences
+    raise their step for it without bound) finishes on the closed-form solution."""
+    from usm_dyn.simulation.integrators import forward_difference_jacobian, integrate
+
+    def rates(t, z):
+        return np.array([np.sin(z[0]) * z[1], z[0] ** 2 - 3.0 * z[1], 0.0])
+
+    z = np.array([0.4, -1.3, 7.0])
+    exact = np.array(
+        [[np.cos(z[0]) * z[1], np.sin(z[0]), 0.0], [2.0 * z[0], -3.0, 0.0], [0.0, 0.0, 0.0]],
+    )
+    np.testing.assert_allclose(forward_difference_jacobian(rates)(0.0, z), exact, atol=1e-6)
+
+    def stiff(t, z):  # x follows cos(t) at 1e3 1/s; the second state is read by nothing
+        return np.array([-1e3 * (z[0] - np.cos(t)), 0.0])
+
+    t, Z, _, _ = integrate(stiff, [1.0, 5.0], 200.0, "BDF", 1e-8, 1e-10, 0.05, 1.0)
+    lag = np.cos(t) + 1e-3 * np.sin(t)  # the forced response to first order in 1/1e3
+    np.testing.assert_allclose(Z[:, 0], lag, atol=1e-5)
+    np.testing.assert_array_equal(Z[:, 1], 5.0)

@@ -307,6 +307,16 @@ class RunOptions:
         default="off",
         scenarios=("thesis-valve",),
     )
+    without_supervisor: bool = option(
+        False,
+        "bool",
+        "with --grasp realistic, IC and FC run without spec 12's supervisor (which detects a grip that let go "
+        "or slips, holds at the handle and resumes)",
+        "controller",
+        default="off",
+        scenarios=("thesis-valve",),
+        controllers=("ic", "fc"),
+    )
     gust: bool = option(
         False,
         "bool",

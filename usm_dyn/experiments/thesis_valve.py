@@ -40,6 +40,7 @@ from usm_dyn.controllers.gain_sets import GAIN_SETS
 from usm_dyn.controllers.interaction.force import FC_LAWS, ForceGains, WrenchProfile, rate_form_gains
 from usm_dyn.controllers.interaction.impedance import ImpedanceControl
 from usm_dyn.controllers.interaction.outer_loop import CommandFilterGains
+from usm_dyn.controllers.interaction.supervisor import ContactSupervisor, SupervisorParameters
 from usm_dyn.controllers.loop.actuation import Actuation
 from usm_dyn.controllers.loop.closed_loop import ClosedLoop
 from usm_dyn.controllers.loop.kinematics import IKOptions
@@ -202,6 +203,7 @@ def check_grasp(
     adapt_valve: bool = False,
     t_final: float | None = None,
     gust: bool = False,
+    supervised: bool | None = None,
 ) -> None:
     """Raise :class:`~usm_dyn.errors.ParameterError` unless the grasp options fit together (spec §12).
 
@@ -211,11 +213,18 @@ def check_grasp(
         with_valve, adapt_valve: The run's other valve options.
         t_final: The run's duration [s] (None: not checked): a fault or a gust must start inside it.
         gust: Whether the run has spec §12's gust.
+        supervised: Whether IC and FC have spec §12's supervisor (None: the default, with the
+            realistic grasp only).
     """
     if grasp not in GRASPS:
         raise ParameterError(f"--grasp: expected one of {list(GRASPS)}, got {grasp!r}")
     if grasp != "realistic" and grip_fault:
         raise ParameterError("--grip-fault opens the realistic grasp: it needs --grasp realistic")
+    if grasp != "realistic" and supervised is not None:
+        raise ParameterError(
+            "--without-supervisor: the supervisor (spec §12) watches the realistic grasp; it applies to "
+            "--grasp realistic only"
+        )
     if grasp == "realistic" and (not with_valve or adapt_valve):
         raise ParameterError(
             "--grasp realistic holds the valve: it cannot be combined with --without-valve or --adapt-valve"
@@ -249,6 +258,7 @@ def valve_loop(
     grasp: str = "ideal",
     grip_fault: bool = False,
     gust: bool = False,
+    supervised: bool | None = None,
 ) -> tuple[ClosedLoop, np.ndarray]:
     """The closed loop of spec §6 and its initial plant state.
 
@@ -284,12 +294,15 @@ def valve_loop(
             :data:`~usm_dyn.plant.grasp.FAULT_TIME` whatever the controller does (spec §12).
         gust: Spec §12's current gust (:class:`~usm_dyn.plant.water.CurrentGust`: 0.6 m/s along
             inertial -x from 40 s to 46 s), which the plant meets and the controller's model does not.
+        supervised: Whether IC and FC have spec §12's supervisor
+            (:class:`~usm_dyn.controllers.interaction.supervisor.ContactSupervisor`, its threshold from
+            the sensor's noise); default: with the realistic grasp. AIDC alone has no outer loop to supervise.
     """
     if controller not in CONTROLLERS:
         raise VariantError(f"unknown controller {controller!r} for thesis-valve; expected one of {list(CONTROLLERS)}")
     if stuck and not with_valve:
         raise ParameterError("--stuck applies to the valve; it cannot be combined with --without-valve")
-    check_grasp(grasp, grip_fault, with_valve, bool(adapt_valve))
+    check_grasp(grasp, grip_fault, with_valve, bool(adapt_valve), supervised=supervised)
     task = task or ValveTask()
     plant, model = plant_and_model(load("gripper", theta=theta, backend=backend), model_error, current)
     n = plant.n_joints
@@ -311,15 +324,22 @@ def valve_loop(
         gains = AIDCGains.realistic(n, timing, projection=projection)
     aidc = AIDC(model, gains, valve=adapt_valve or None)
     outer = None
+    supervisor = None
+    if grasp == "realistic" and supervised is not False:
+        supervisor = ContactSupervisor(
+            SupervisorParameters.for_grasp(contact.terms[0].params, sensor or SensorParameters())
+        )
     if controller == "ic":
-        outer = ImpedanceControl(command_filter=command_filter)
+        outer = ImpedanceControl(command_filter=command_filter, supervisor=supervisor)
     elif controller == "fc":
         valve = contact.terms[0].params if contact is not None else None  # the valve's, or the grasp's k_mu
         gains = task.force_gains()
         if grasp == "realistic" and task.fc_gains is None and task.fc_law == "rate":
             # spec §6's rule on the grip's stiffness: the wall's gains are 100 times too high for it
             gains = rate_form_gains(valve.k_p, valve.k_mu)
-        outer = FC_LAWS[task.fc_law](task.desired_wrench(valve), gains, command_filter=command_filter)
+        outer = FC_LAWS[task.fc_law](
+            task.desired_wrench(valve), gains, command_filter=command_filter, supervisor=supervisor
+        )
     loop = ClosedLoop(
         plant,
         aidc,
@@ -361,6 +381,7 @@ def thesis_valve(
     grasp: str = "ideal",
     grip_fault: bool = False,
     gust: bool = False,
+    supervised: bool | None = None,
     progress: bool = False,
     observers: tuple = (),
 ) -> SimulationResult:
@@ -380,7 +401,7 @@ def thesis_valve(
         progress: Show a progress bar on a terminal.
         observers: Watch the run as it integrates (:mod:`usm_dyn.simulation.observers`).
     """
-    check_grasp(grasp, grip_fault, with_valve, bool(adapt_valve), t_final, gust)
+    check_grasp(grasp, grip_fault, with_valve, bool(adapt_valve), t_final, gust, supervised)
     task = task or ValveTask()
     loop, x0 = valve_loop(
         controller,
@@ -400,6 +421,7 @@ def thesis_valve(
         grasp=grasp,
         grip_fault=grip_fault,
         gust=gust,
+        supervised=supervised,
     )
     # The interaction loops' reference ramps change between breakpoints, which CVODES's
     # constant inputs cannot hold: the compiled loop steps in scipy's BDF, as the Python one.
@@ -431,6 +453,7 @@ def thesis_valve(
         "grasp": grasp,
         "grip_fault": grip_fault,
         "gust": loop.gust.describe() if loop.gust is not None else None,
+        "supervised": loop.outer is not None and loop.outer.supervisor is not None,
     }
     return SimulationResult(result.t, result.x, result.layout, meta, result.signals)
 
@@ -466,6 +489,7 @@ class ThesisValve(ClosedLoopScenario):
             options.adapt_valve,
             self.duration(options),
             options.gust,
+            False if options.without_supervisor else None,
         )
 
     def run(self, options, *, progress: bool = False, observers: tuple = ()) -> SimulationResult:
@@ -484,6 +508,7 @@ class ThesisValve(ClosedLoopScenario):
             grasp=options.grasp or "ideal",
             grip_fault=options.grip_fault,
             gust=options.gust,
+            supervised=False if options.without_supervisor else None,
             progress=progress,
             observers=observers,
             **self.solver_options(options),

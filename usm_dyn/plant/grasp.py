@@ -44,7 +44,6 @@ integration restarts. What a run latched lives in the run's contact state.
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import asdict, dataclass
 
@@ -53,7 +52,7 @@ import numpy as np
 from usm_dyn.errors import ParameterError
 from usm_dyn.ops import NUMPY, Ops
 from usm_dyn.plant.contact import ContactTerm, EndEffectorMotion, _unit, twist_rate_gradient, valve_angle
-from usm_dyn.plant.events import StateEvent
+from usm_dyn.plant.events import StateEvent, held_condition, latched_at
 from usm_dyn.plant.parameters import positive_number
 
 #: The grasps of thesis-valve (``--grasp``): the thesis's grip and wall, or spec §12's.
@@ -198,9 +197,7 @@ class Grasp(ContactTerm):
         """``(grip_on, delta_0)`` in force at ``t`` [s]: the last switch of the run's ``state`` at or
         before ``t`` (a switch's own time belongs to it). The history, not the last switch, so
         that a run's signals, recorded after it, see the grip as it was at each output time."""
-        switches = state.get("switches", ())
-        k = bisect.bisect_right([s[0] for s in switches], t) - 1
-        return (1.0, 0.0) if k < 0 else switches[k][1:]
+        return latched_at(state.get("switches", ()), t, (1.0, 0.0))
 
     @staticmethod
     def _switch(state: dict, t: float, grip_on: float, delta_0: float = 0.0) -> None:
@@ -325,28 +322,25 @@ class Grasp(ContactTerm):
             return (StateEvent(offset, +1, open_grip, "the grip opens"),)
         if g.fault_time is not None and t < g.fault_time + g.fault_duration:
             return ()  # the faulty gripper cannot close yet (its breakpoint re-arms this)
-        if state.get("regrasp_from") is None and self.regrasp_margin(*now) < 0:
-            state["regrasp_from"] = float(t)  # the condition already holds where the grip may close
 
         def margin(t, z):
             return self.regrasp_margin(*observe(z))
 
-        def toggle(t, z):
-            state["regrasp_from"] = float(t) if state.get("regrasp_from") is None else None
+        def close_grip(t, z):
+            motion, xs = observe(z)
+            self._switch(state, t, 1.0, self._relative_roll(motion, xs) - float(xs[2]))
             return z, ()
 
-        out = [StateEvent(margin, 0, toggle, "the re-grasp condition starts or breaks")]
-        since = state.get("regrasp_from")
-        if since is not None:
-
-            def close_grip(t, z):
-                motion, xs = observe(z)
-                state["regrasp_from"] = None
-                self._switch(state, t, 1.0, self._relative_roll(motion, xs) - float(xs[2]))
-                return z, ()
-
-            out.append(StateEvent(lambda t, z: t - (since + g.regrasp_hold), +1, close_grip, "the grip closes"))
-        return tuple(out)
+        return held_condition(
+            t,
+            state,
+            "regrasp_from",
+            margin,
+            self.regrasp_margin(*now),
+            g.regrasp_hold,
+            close_grip,
+            "the re-grasp condition",
+        )
 
     def kinetic_energy(self, xs) -> float:
         """``1/2 J_v w_v^2`` [J]."""

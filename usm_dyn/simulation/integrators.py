@@ -111,6 +111,32 @@ def output_times(t_final: float, dt_out: float) -> np.ndarray:
     return np.append(t, t_final)
 
 
+def forward_difference_jacobian(rhs):
+    """``jac(t, z)``: ``d rhs / d z`` by forward differences, column ``j`` at the step
+    ``sqrt(eps) max(|z_j|, 1)`` (the usual step for states of unit typical size), for the
+    implicit methods without an exact Jacobian.
+
+    Scipy's own (``num_jac``) adapts a step factor per column and raises it tenfold at each
+    Jacobian of a column whose perturbation changes nothing, without a bound: a state that no
+    rate reads (a latched estimate that only an event reads) overflows it to infinity after
+    some 300 Jacobians of one segment, and the step fails on a Jacobian of NaNs (measured on
+    100 s of thesis-valve with the realistic grasp, which also crawled before it).
+    """
+
+    def jac(t, z):
+        z = np.asarray(z, dtype=float)
+        f0 = np.asarray(rhs(t, z), dtype=float)
+        h = np.sqrt(np.finfo(float).eps) * np.maximum(np.abs(z), 1.0)
+        J = np.empty((f0.size, z.size))
+        for j in range(z.size):  # one evaluation per column: the rhs is not vectorised
+            zj = z.copy()
+            zj[j] += h[j]
+            J[:, j] = (np.asarray(rhs(t, zj), dtype=float) - f0) / (zj[j] - z[j])
+        return J
+
+    return jac
+
+
 def integrate(
     rhs,
     z0,
@@ -158,7 +184,7 @@ def integrate(
 
     ``jac(t, z)``, if given, is the exact Jacobian ``d rhs / d z`` that the
     implicit methods (:data:`IMPLICIT_METHODS`) use instead of finite
-    differences; the explicit ones ignore it.
+    differences (:func:`forward_difference_jacobian`); the explicit ones ignore it.
 
     ``method="CVODES"`` integrates ``ode = (function, parameter)`` instead of
     ``rhs``: a casadi Function ``(z, p) -> z_dot`` and ``t -> p``, constant
@@ -210,8 +236,8 @@ def integrate(
         g_prev = [e.function(a, z) for e in armed]
         if fixed_step is None:
             options = dict(rtol=rtol, atol=atol, max_step=max_step)
-            if jac is not None and method in IMPLICIT_METHODS:
-                options["jac"] = jac
+            if method in IMPLICIT_METHODS:
+                options["jac"] = jac if jac is not None else forward_difference_jacobian(rhs)
         else:
             options = dict(rtol=1.0, atol=1e30, first_step=min(fixed_step, b - a), max_step=fixed_step)
         solver = _SOLVERS[method](rhs, a, z, b, **options)

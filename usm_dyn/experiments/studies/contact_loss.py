@@ -6,17 +6,20 @@ Every run is 100 s of thesis-valve on the compiled backend with ideal actuators:
   realistic one (:class:`~usm_dyn.plant.grasp.Grasp`), which must reproduce it;
 - the stuck valve on the realistic grasp, whose moment the grip's slip bounds;
 - the gripper fault at 40 s, which opens the grip whatever the controller does;
-- the current gust of 0.6 m/s along inertial -x from 40 s to 46 s, unknown to the controller.
+- the current gust of 0.6 m/s along inertial -x from 40 s to 46 s, unknown to the controller;
+- the sensor's noise of 0.5 N, N m, without a disturbance and with the fault.
 
-For each: the final valve angle, the peak moment on the valve, the largest
-thrust (and the largest before 40 s), the handle's largest offset, the time
-slipping, when the grip opened and closed, and the wall time; and a figure
-of the grip's state, the valve's angle against the end-effector's roll, the
-measured against the true moment, and the largest thrust.
+On the realistic grasp IC and FC run with spec §12's supervisor
+(:mod:`~usm_dyn.controllers.interaction.supervisor`); ``_bare`` runs the fault without it.
+For each: the final valve angle, the peak moment on the valve, the largest thrust (before 40 s,
+and while the grip is open), the handle's largest offset (overall and while open), the time
+slipping, when the grip opened and closed, what the supervisor detected and when, and the wall
+time; and a figure of the grip's and the supervisor's states, the valve's angle against the
+end-effector's roll, the measured against the true and the expected moment, and the largest thrust.
 
 ``python -m usm_dyn.experiments.studies.contact_loss [--out docs/contact-loss.md] [--only NAME ...]``
 writes the page and its figures (``docs/contact-loss/``); a run not made is
-kept from the page's JSON sidecar. About 10 min on 2 cores.
+kept from the page's JSON sidecar. About 20 min on 2 cores (the runs with noise take minutes each).
 """
 
 from __future__ import annotations
@@ -47,7 +50,16 @@ CASES: dict[str, tuple[str, dict]] = {
     "fc_fault": ("fc", {"grasp": "realistic", "grip_fault": True}),
     "ic_gust": ("ic", {"grasp": "realistic", "gust": True}),
     "fc_gust": ("fc", {"grasp": "realistic", "gust": True}),
+    "ic_noise": ("ic", {"grasp": "realistic", "sensor_noise": 0.5}),
+    "fc_noise": ("fc", {"grasp": "realistic", "sensor_noise": 0.5}),
+    "ic_fault_noise": ("ic", {"grasp": "realistic", "grip_fault": True, "sensor_noise": 0.5}),
+    "ic_fault_bare": ("ic", {"grasp": "realistic", "grip_fault": True, "supervised": False}),
+    "fc_fault_bare": ("fc", {"grasp": "realistic", "grip_fault": True, "supervised": False}),
 }
+
+#: Spec §12's targets for the fault: the loss detected within [s], the end-effector within [m] of
+#: the handle and the thrust within [times the largest before the fault] while open, re-engaged before [s].
+DETECTION_S, HOLD_DISTANCE_M, THRUST_RATIO, REGRASP_BY_S = 0.2, 0.05, 2.0, 60.0
 
 
 def row(name: str, controller: str, options: dict, result, wall_s: float) -> dict:
@@ -60,21 +72,32 @@ def row(name: str, controller: str, options: dict, result, wall_s: float) -> dic
     u_T = np.abs(S["u_T"]).max(axis=1)
     realistic = options.get("grasp") == "realistic"
     contact = result.meta["contact"][0] if realistic else {}
+    openings, closings = contact.get("openings", []), contact.get("closings", [])
     dt = float(np.diff(t).mean())
+    # while open: from the first opening to the first closing after it (or the end)
+    t_open = openings[0] if openings else None
+    t_close = next((c for c in closings if t_open is not None and c > t_open), t[-1]) if t_open is not None else None
+    window = (t >= t_open) & (t <= t_close) if t_open is not None else np.zeros(t.size, bool)
+    detections = result.meta.get("supervisor", {}).get("detections", [])
     return {
         "name": name,
         "controller": controller,
         "options": options,
+        "supervised": bool(result.meta.get("supervised")),
         "final_valve_angle_rad": m.final_valve_angle_rad,
         "peak_moment_Nm": m.peak_moment_Nm,
         "max_abs_u_T_N": float(u_T.max()),
         "max_abs_u_T_before_fault_N": float(u_T[t < FAULT_TIME].max()),
+        "max_abs_u_T_while_open_N": float(u_T[window].max()) if window.any() else None,
         "max_grip_offset_m": float(S["grip_offset"].max()) if realistic else None,
+        "max_grip_offset_while_open_m": float(S["grip_offset"][window].max()) if window.any() else None,
         "slipping_s": float(np.sum(S["grip_state"] == GRIP_SLIPPING) * dt) if realistic else None,
         "final_relative_roll_rad": float(abs(S["eta_ee"][-1, 3] - S["valve_angle"][-1])),
-        "openings_s": contact.get("openings", []),
-        "closings_s": contact.get("closings", []),
+        "openings_s": openings,
+        "closings_s": closings,
+        "detections": [[float(d[0]), d[1]] for d in detections],
         "wall_s": wall_s,
+        "integration_wall_s": float(result.meta.get("wall_time_s", float("nan"))),
     }
 
 
@@ -87,16 +110,24 @@ def figure(name: str, result, out_dir: Path) -> Path:
 
     S, t = result.signals, result.t
     fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    from usm_dyn.controllers.interaction.supervisor import MODE_NAMES
+
     if "grip_state" in S:
-        axes[0].step(t, S["grip_state"], where="post")
-    axes[0].set_yticks([0, 1, 2], ["open", "engaged", "slipping"])
-    axes[0].set_ylabel("grip")
+        axes[0].step(t, S["grip_state"], where="post", label="grip: open, engaged, slipping")
+    if "contact_mode" in S:
+        axes[0].step(t, S["contact_mode"], ":", where="post", label="supervisor: " + ", ".join(MODE_NAMES.values()))
+    axes[0].set_yticks(range(5))
+    axes[0].set_ylabel("state")
+    if axes[0].get_legend_handles_labels()[0]:
+        axes[0].legend(fontsize="small")
     axes[1].plot(t, S["valve_angle"], label="valve")
     axes[1].plot(t, S["eta_ee"][:, 3], "--", label="end-effector roll")
     axes[1].set_ylabel("angle [rad]")
     axes[1].legend(fontsize="small")
     axes[2].plot(t, S["h_ee"][:, 3], label="true")
     axes[2].plot(t, S["h_ee_m"][:, 3], "--", label="measured")
+    if "h_ee_expected" in S:
+        axes[2].plot(t, S["h_ee_expected"][:, 3], "-.", label="expected (supervisor)")
     if "h_ee_d" in S:
         axes[2].plot(t, S["h_ee_d"][:, 3], ":", label="commanded")
     axes[2].set_ylabel("moment [N m]")
@@ -124,7 +155,7 @@ def measure(names, figures: Path, log=print) -> dict[str, dict]:
         controller, options = CASES[name]
         start = time.perf_counter()
         try:
-            result = thesis_valve(controller, backend="compiled", **options)
+            result = thesis_valve(controller, backend="compiled", dt_out=0.02, **options)
         except Exception as exc:  # noqa: BLE001 - a run that fails is a row that says why
             # the error's first clause: where it stopped (the rest names the state beyond its scale)
             error = str(exc).split(" (its last accepted step)")[0].split("\n")[0]
@@ -145,30 +176,44 @@ def _times(values) -> str:
     return ", ".join(f"{v:.2f}" for v in values) or "-"
 
 
+def _detections(r: dict) -> str:
+    d = r.get("detections") or []
+    shown = ", ".join(f"{name} {t:.2f}" for t, name in d[:6])
+    return (shown + (f" (+{len(d) - 6})" if len(d) > 6 else "")) or "-"
+
+
 def table(rows: dict[str, dict]) -> list[str]:
     lines = [
         "| run | final valve angle [rad] | peak moment [N m] | max \\|u_T\\| [N] | before 40 s [N] | "
-        "max handle offset [m] | slipping [s] | opened at [s] | closed at [s] | wall [s] |",
-        "|---|---:|---:|---:|---:|---:|---:|---|---|---:|",
+        "while open [N] | max handle offset [m] | slipping [s] | opened at [s] | closed at [s] | "
+        "supervisor [s] | wall [s] |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---|---|---|---:|",
     ]
     for name in CASES:
         r = rows.get(name)
         if r is None:
             continue
         if "error" in r:
-            lines.append(f"| {name} | {r['error']} |||||||||")
+            lines.append(f"| {name} | {r['error']} ||||||||||")
             continue
         lines.append(
             f"| {name} | {r['final_valve_angle_rad']:.4f} | {r['peak_moment_Nm']:.2f} | {r['max_abs_u_T_N']:.2f} | "
-            f"{r['max_abs_u_T_before_fault_N']:.2f} | {_cell(r['max_grip_offset_m'], '.4f')} | "
-            f"{_cell(r['slipping_s'], '.2f')} | {_times(r['openings_s'])} | {_times(r['closings_s'])} | "
-            f"{r['wall_s']:.0f} |"
+            f"{r['max_abs_u_T_before_fault_N']:.2f} | {_cell(r.get('max_abs_u_T_while_open_N'), '.2f')} | "
+            f"{_cell(r['max_grip_offset_m'], '.4f')} | {_cell(r['slipping_s'], '.2f')} | {_times(r['openings_s'])} | "
+            f"{_times(r['closings_s'])} | {_detections(r) if r.get('supervised') else 'none'} | "
+            f"{r.get('integration_wall_s', r['wall_s']):.1f} |"
         )
     return lines
 
 
+def _verdict(ok: bool) -> str:
+    return "meets" if ok else "misses"
+
+
 def findings(rows: dict[str, dict]) -> list[str]:
     """What the table says against spec §12's targets, computed from the rows."""
+    from usm_dyn.plant.grasp import FAULT_TIME
+
     out = []
 
     def ok(name):
@@ -182,34 +227,53 @@ def findings(rows: dict[str, dict]) -> list[str]:
             verdict = "within" if abs(d_angle) <= 0.01 and abs(d_peak) <= 0.10 else "outside"
             out.append(
                 f"- {c.upper()} on the realistic grasp ends {d_angle:+.4f} rad from the ideal grasp's final angle and "
-                f"its peak moment is {100 * d_peak:+.1f} % of the ideal's: {verdict} spec §12's 0.01 rad and 10 %."
+                f"its peak moment is {100 * d_peak:+.1f} % of the ideal's: {verdict} spec §12's 0.01 rad and 10 %; "
+                f"the supervisor detects {len(r['detections'])} event(s)."
             )
     for c in ("ic", "fc"):
         name = f"{c}_stuck"
         if ok(name):
             r = rows[name]
+            slips = [t for t, mode in r["detections"] if mode in ("slipping", "abandoned")]
+            detected = (
+                f"the supervisor detects the slip at {_times(slips)} s and "
+                + ("abandons the task" if any(m == "abandoned" for _, m in r["detections"]) else "resumes")
+                if slips
+                else "no slip is detected"
+            )
             out.append(
                 f"- {c.upper()} on the stuck valve: the moment on the valve peaks at {r['peak_moment_Nm']:.2f} N m "
-                f"(the grip's slip bounds it at 10 N m), slipping for {r['slipping_s']:.1f} s."
+                f"(the grip's slip bounds it at 10 N m), slipping for {r['slipping_s']:.1f} s; {detected}."
             )
-    for c in ("ic", "fc"):
-        name = f"{c}_fault"
-        if ok(name):
-            r = rows[name]
-            ratio = r["max_abs_u_T_N"] / max(r["max_abs_u_T_before_fault_N"], 1e-12)
-            closed = (
-                f"closes again at {_times(r['closings_s'])} s"
-                if r["closings_s"]
-                else f"does not close again (the end-effector's roll ends {r['final_relative_roll_rad']:.3f} rad "
-                "from the valve's, beyond the re-grasp condition's 0.02 rad)"
-            )
-            out.append(
-                f"- {c.upper()} with the gripper fault: the grip opens at {_times(r['openings_s'])} s and {closed}; "
-                f"the handle's offset reaches {r['max_grip_offset_m']:.4f} m and the largest thrust is {ratio:.2f} "
-                f"times the largest before the fault; the valve ends at {r['final_valve_angle_rad']:.4f} rad."
-            )
-        elif name in rows:
-            out.append(f"- {c.upper()} with the gripper fault: {rows[name]['error']}.")
+    for name in ("ic_fault", "fc_fault", "ic_fault_noise", "ic_fault_bare", "fc_fault_bare"):
+        c = name[:2]
+        if not ok(name):
+            if name in rows:
+                out.append(f"- `{name}`: {rows[name]['error']}.")
+            continue
+        r = rows[name]
+        ratio = (r["max_abs_u_T_while_open_N"] or 0.0) / max(r["max_abs_u_T_before_fault_N"], 1e-12)
+        lost = [t for t, mode in r["detections"] if mode == "lost" and t >= FAULT_TIME]
+        delay = lost[0] - r["openings_s"][0] if lost and r["openings_s"] else None
+        closed = [t for t in r["closings_s"] if t > FAULT_TIME]
+        angle = r["final_valve_angle_rad"]
+        angle_ok = abs(angle - np.pi / 4) <= 0.02 if c == "ic" else 0.80 <= angle <= 0.90
+        target = "within 0.02 rad of pi/4" if c == "ic" else "between 0.80 and 0.90 rad"
+        checks = [
+            f"loss detected {'after %.3f s' % delay if delay is not None else 'never'} "
+            f"({_verdict(delay is not None and delay <= DETECTION_S)} {DETECTION_S:g} s)",
+            f"the handle within {r['max_grip_offset_while_open_m']:.4f} m while open "
+            f"({_verdict(r['max_grip_offset_while_open_m'] <= HOLD_DISTANCE_M)} {HOLD_DISTANCE_M:g} m)",
+            f"the largest thrust while open {ratio:.2f} times the largest before the fault "
+            f"({_verdict(ratio <= THRUST_RATIO)} {THRUST_RATIO:g})",
+            f"re-engaged at {_times(closed)} s ({_verdict(bool(closed) and closed[0] < REGRASP_BY_S)} "
+            f"{REGRASP_BY_S:g} s)",
+            f"the valve ends at {angle:.4f} rad ({_verdict(angle_ok)} {target})",
+        ]
+        who = f"{c.upper()} with the gripper fault" + (
+            ", without the supervisor" if not r["supervised"] else (", sensor noise 0.5" if "noise" in name else "")
+        )
+        out.append(f"- {who}: " + "; ".join(checks) + ".")
     for c in ("ic", "fc"):
         name = f"{c}_gust"
         if ok(name):
@@ -217,12 +281,29 @@ def findings(rows: dict[str, dict]) -> list[str]:
             ratio = r["max_abs_u_T_N"] / max(r["max_abs_u_T_before_fault_N"], 1e-12)
             lost = f"the grip opens at {_times(r['openings_s'])} s" if r["openings_s"] else "the grip holds"
             out.append(
-                f"- {c.upper()} in the gust: {lost} (the handle's offset reaches {r['max_grip_offset_m']:.4f} m); the "
+                f"- {c.upper()} in the gust: no divergence, {lost} (the handle's offset reaches "
+                f"{r['max_grip_offset_m']:.4f} m); the supervisor detects {len(r['detections'])} event(s); the "
                 f"largest thrust is {ratio:.1f} times the largest before it; the valve ends at "
                 f"{r['final_valve_angle_rad']:.4f} rad."
             )
         elif name in rows:
             out.append(f"- {c.upper()} in the gust: {rows[name]['error']}.")
+    for c in ("ic", "fc"):
+        name = f"{c}_noise"
+        if ok(name):
+            r = rows[name]
+            false = r["detections"]
+            out.append(
+                f"- {c.upper()} with sensor noise 0.5 N, N m and no disturbance: "
+                + (f"{len(false)} false detection(s) ({_detections(r)})" if false else "no false detection in 100 s")
+                + f"; the valve ends at {r['final_valve_angle_rad']:.4f} rad."
+            )
+    walls = [r.get("integration_wall_s", r["wall_s"]) for r in rows.values() if "error" not in r]
+    if walls:
+        out.append(
+            f"- Wall time of a run's integration on the compiled backend: {min(walls):.1f} to {max(walls):.1f} s "
+            f"(spec §12's target: under 10 s a run; compilation excluded, it is cached)."
+        )
     return out or ["- No run has been made yet."]
 
 
@@ -234,7 +315,7 @@ def report(data: dict) -> str:
             "# Contact that can be lost: the realistic grasp (spec §12)",
             "",
             f"Made by `python -m usm_dyn.experiments.studies.contact_loss` ({data['machine']}; {data['date']}).",
-            "Every run is 100 s of thesis-valve on the compiled backend, ideal actuators, no sensor noise.",
+            "Every run is 100 s of thesis-valve on the compiled backend, ideal actuators.",
             "`_ideal` is the thesis's grip and wall; the others hold the valve with spec §12's grasp",
             "(`--grasp realistic`: the valve a body of its own, a grip of 200 N m/rad and 2000 N/m that slips",
             "at 10 N m and opens 3 cm off the handle). FC's gains on the grip come from spec §6's rule on the",
@@ -242,7 +323,21 @@ def report(data: dict) -> str:
             "+26 +- 62j 1/s at rest. `_stuck` locks the valve at 30 s; `_fault` opens the grip at 40 s, and",
             "it may close again from 41 s once the end-effector has stayed within 5 mm and 0.02 rad of the",
             "handle, slower than 2 cm/s, for 0.2 s. `_gust` meets a current of 0.6 m/s along inertial -x",
-            "from 40 s to 46 s, which the controller's model does not know.",
+            "from 40 s to 46 s, which the controller's model does not know. `_noise` adds the sensor's",
+            "white noise of 0.5 N, N m (spec §6).",
+            "",
+            "On the realistic grasp IC and FC run with spec §12's supervisor",
+            "(`usm_dyn.controllers.interaction.supervisor`; `--without-supervisor` runs without it, as `_bare`",
+            "does). It expects, from the end-effector's motion, the wrench a holding grip would transmit to",
+            "the viscous valve, through the sensor's own filter; it declares the grip lost when the measured",
+            "wrench has fallen abruptly to the noise level while the expected one is twice the threshold, and",
+            "slipping when the measured moment reaches the grip's limit less the threshold. The threshold is",
+            "ten times the filtered noise's standard deviation (0.5 N, N m without noise; 1.5 with 0.5).",
+            "While it holds, the task's clock, the laws' integrators and AIDC's update stop and the end-effector",
+            "re-approaches the handle at the valve's estimated angle; it resumes, bumpless, once the",
+            "end-effector has stayed at the hold pose for 0.4 s, and a force law's command rises again from",
+            "the measured wrench over 1 s. After three slips it abandons the task and holds.",
+            "The supervisor column lists its switches (`lost`, `resuming`, `task`, `slipping`, `abandoned`).",
             "",
             *table(rows),
             "",
@@ -252,22 +347,21 @@ def report(data: dict) -> str:
             "",
             "## Figures",
             "",
-            "Per run: the grip's state; the valve's angle against the end-effector's roll; the moment about",
-            "the valve axis, true, measured and (FC) commanded; the largest thrust.",
+            "Per run: the grip's state and the supervisor's mode; the valve's angle against the end-effector's",
+            "roll; the moment about the valve axis, true, measured, expected by the supervisor and (FC)",
+            "commanded; the largest thrust.",
             "",
             figures,
             "",
             "## What is missing",
             "",
-            "- The supervisor of spec §12 (detect the loss from the measured wrench and the pose error,",
-            "  freeze the force integrator and AIDC's update, hold near the handle, re-approach, resume) is",
-            "  not built: the fault runs above are the controllers as they are, without it. IC keeps turning",
-            "  the end-effector away from the valve it let go of, so the grip never closes again; FC's force",
-            "  integrator integrates the moment it no longer measures, and its loop diverges.",
-            "- The runs with `--sensor-noise 0.5` are not made yet (without a supervisor there is no detection to",
-            "  trigger falsely).",
-            "- The realistic grasp's runs take about a minute each: the grip's damper on the light roll",
-            "  joint is a mode of about 4e4 1/s, which BDF resolves with a finite-difference Jacobian.",
+            "- The supervisor runs with continuous control only: a sampled controller (spec §11) would test its",
+            "  rules at its samples, and the generated controller step does not carry it yet.",
+            "- A run with sensor noise takes minutes, with or without the supervisor and on the ideal grasp too",
+            "  (measured: 15 s of IC on the ideal grasp, 34 s of wall, 97 000 evaluations): BDF resolves the noise",
+            "  through the sensor's filter and the loops at rtol 1e-6, in steps of about 0.4 ms.",
+            "- A stuck valve is outside the supervisor's model (a free viscous valve): its estimate of the valve",
+            "  angle drifts while the valve is locked, so a loss on a stuck valve would be held at a wrong angle.",
             "",
         ]
     )
