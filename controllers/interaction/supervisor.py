@@ -79,7 +79,7 @@ bounds what the expected wrench leaves out (the grip's torsional damper, the val
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
@@ -263,19 +263,10 @@ class SupervisorParameters:
         threshold_min = positive_number("supervisor threshold_min [N, N m]", threshold_min)
         noise_factor = positive_number("supervisor noise_factor [-]", noise_factor)
         sigma_f = filtered_noise_std(sensor.noise_std, sensor.time_constant, sensor.sample_period)
+        # what the supervisor knows of the gripper and the valve is the grasp's own values, by name
+        known = {f.name for f in fields(cls)} & {f.name for f in fields(GraspParameters)}
         return cls(
-            handle=grasp.handle,
-            axis=grasp.axis,
-            k_p=grasp.k_p,
-            d_p=grasp.d_p,
-            k_g=grasp.k_g,
-            d_g=grasp.d_g,
-            k_mu=grasp.k_mu,
-            J_v=grasp.J_v,
-            m_max=grasp.m_max,
-            regrasp_distance=grasp.regrasp_distance,
-            regrasp_angle=grasp.regrasp_angle,
-            regrasp_speed=grasp.regrasp_speed,
+            **{name: getattr(grasp, name) for name in known},
             resume_hold=2.0 * grasp.regrasp_hold if grasp.regrasp_hold > 0 else 0.4,
             sensor_time_constant=sensor.time_constant,
             threshold=max(threshold_min, noise_factor * float(sigma_f.max())),

@@ -53,6 +53,7 @@ CASES: dict[str, tuple[str, dict]] = {
     "ic_noise": ("ic", {"grasp": "realistic", "sensor_noise": 0.5}),
     "fc_noise": ("fc", {"grasp": "realistic", "sensor_noise": 0.5}),
     "ic_fault_noise": ("ic", {"grasp": "realistic", "grip_fault": True, "sensor_noise": 0.5}),
+    "fc_noise_bare": ("fc", {"grasp": "realistic", "sensor_noise": 0.5, "supervised": False}),
     "ic_fault_bare": ("ic", {"grasp": "realistic", "grip_fault": True, "supervised": False}),
     "fc_fault_bare": ("fc", {"grasp": "realistic", "grip_fault": True, "supervised": False}),
 }
@@ -292,12 +293,25 @@ def findings(rows: dict[str, dict]) -> list[str]:
         name = f"{c}_noise"
         if ok(name):
             r = rows[name]
-            false = r["detections"]
-            out.append(
+            lost = [t for t, mode in r["detections"] if mode == "lost"]
+            slips = [t for t, mode in r["detections"] if mode == "slipping"]
+            text = (
                 f"- {c.upper()} with sensor noise 0.5 N, N m and no disturbance: "
-                + (f"{len(false)} false detection(s) ({_detections(r)})" if false else "no false detection in 100 s")
-                + f"; the valve ends at {r['final_valve_angle_rad']:.4f} rad."
+                + (f"{len(lost)} loss detection(s) at {_times(lost)} s" if lost else "no loss detected in 100 s")
+                + (f", {len(slips)} slip detection(s) from {slips[0]:.2f} s" if slips else ", no slip detected")
+                + f" (the true moment peaks at {r['peak_moment_Nm']:.2f} N m, the largest thrust is "
+                f"{r['max_abs_u_T_N']:.1f} N); the valve ends at {r['final_valve_angle_rad']:.4f} rad."
             )
+            bare = rows.get(f"{name}_bare")
+            if bare is not None and "error" in bare:
+                text += f" Without the supervisor (`{name}_bare`): {bare['error']}."
+            elif bare is not None:
+                text += (
+                    f" Without the supervisor (`{name}_bare`) the true moment peaks at "
+                    f"{bare['peak_moment_Nm']:.2f} N m, the largest thrust is {bare['max_abs_u_T_N']:.1f} N and "
+                    f"the valve ends at {bare['final_valve_angle_rad']:.4f} rad."
+                )
+            out.append(text)
     walls = [r.get("integration_wall_s", r["wall_s"]) for r in rows.values() if "error" not in r]
     if walls:
         out.append(
@@ -360,6 +374,11 @@ def report(data: dict) -> str:
             "- A run with sensor noise takes minutes, with or without the supervisor and on the ideal grasp too",
             "  (measured: 15 s of IC on the ideal grasp, 34 s of wall, 97 000 evaluations): BDF resolves the noise",
             "  through the sensor's filter and the loops at rtol 1e-6, in steps of about 0.4 ms.",
+            "- FC with sensor noise integrates the noise in its force channels (spec §6's rate form): on the",
+            "  thesis's ideal grasp too its desired pose random-walks (measured there: the end-effector 2.9 m",
+            "  off the valve at 100 s, thrusts to 257 N, the valve still at 0.865 rad), and on the realistic",
+            "  grasp its loop drives the grip's moment towards its limit from about 40 s. A force law for a",
+            "  noisy sensor (a dead band or leakage on the force integral) is still to be chosen by a rule.",
             "- A stuck valve is outside the supervisor's model (a free viscous valve): its estimate of the valve",
             "  angle drifts while the valve is locked, so a loss on a stuck valve would be held at a wrong angle.",
             "",
