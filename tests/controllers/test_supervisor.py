@@ -109,16 +109,16 @@ def test_the_recent_level_tells_a_grip_that_opens_from_a_moment_that_returns_slo
     p, theta = sup.parameters(), sup.params.threshold
     rest = EndEffectorMotion(np.zeros(3), np.eye(3), np.zeros(6))
 
-    def level_after(moment, t_end):
+    def level_after(moment, t_end, max_step):
         def rates(t, xs):
             return sup.rates_expression(p, xs, rest, np.array([0.0, 0.0, 0.0, moment(t), 0.0, 0.0]), NUMPY)
 
         xs0 = np.concatenate([np.zeros(7), [6.0, 0.0, 0.0]])
-        return solve_ivp(rates, (0.0, t_end), xs0, rtol=1e-8, atol=1e-10, max_step=1e-3).y[7, -1]
+        return solve_ivp(rates, (0.0, t_end), xs0, rtol=1e-8, atol=1e-10, max_step=max_step).y[7, -1]
 
-    opened = level_after(lambda t: 6.0 * np.exp(-t / 0.05), 0.1)
+    opened = level_after(lambda t: 6.0 * np.exp(-t / 0.05), 0.1, 1e-3)
     t_cross = (6.0 - theta) / 0.6
-    declined = level_after(lambda t: max(6.0 - 0.6 * t, 0.0), t_cross)
+    declined = level_after(lambda t: max(6.0 - 0.6 * t, 0.0), t_cross, 0.05)
     assert opened > 2.0 * theta > declined
 
 
