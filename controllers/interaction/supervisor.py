@@ -26,9 +26,9 @@ low-pass filter (six states), so that it compares like with like.
   level, ``|h_m| < theta``, while the expected one is well above it, ``|h_e| > 2 theta``,
   and it fell abruptly: its recent level ``q`` (one state, the measured wrench's norm
   through a low-pass of 0.2 s: ``0.2 q_dot = |h_m| - q``) is still above ``2 theta``
-  (a wrench that falls slowly, at ``r`` N/s, keeps ``q`` within ``0.2 r`` of itself). A grip that holds cannot measure
-  nothing while the end-effector pulls on the handle or turns the valve; one that opens
-  drops its wrench within the sensor's constant. The last condition keeps a stuck valve,
+  (a wrench that falls slowly, at ``c`` N/s, keeps ``q`` within ``0.2 c`` of itself). A
+  grip that holds cannot measure nothing while the end-effector pulls on the handle or
+  turns the valve; one that opens drops its wrench within the sensor's constant. The last condition keeps a stuck valve,
   which the expected (free-valve) moment does not know, from looking lost when a force
   law's commanded moment returns slowly to zero. (At rest, both grips measure nothing: a
   loss is then undetectable, and harmless.)
@@ -49,8 +49,8 @@ and the outer loop's output is the **hold pose**, which reaches the motion loop 
 the command filter: it starts at the command the motion loop tracks at the switch (so
 nothing jumps) and re-approaches, along a half cosine over ``approach_time`` (1 s), its
 target: the handle's position, and the end-effector's orientation turned about the axis
-to the valve's angle. After a loss
-that angle is a model valve's, driven by the measured moment (two states,
+to the valve's angle. After a loss that angle is a model valve's, driven by the measured
+moment (two states,
 ``J_v w_hat_dot = -k_mu w_hat + m_m``, ``phi_hat_dot = w_hat``): with the grip open the
 measured moment is zero and the model valve stops where the true one does (in
 ``J_v / k_mu`` = 7 ms). After a slip it is the relaxed grip, the end-effector turned back
@@ -61,9 +61,10 @@ gripper's re-grasp tolerances of the hold pose for ``resume_hold`` [s] (twice th
 gripper's own 0.2 s, so that it has closed), the task resumes where its clock stopped,
 the law's states going on from where they stopped, but for its integral, set so that its
 output is the hold pose (a bumpless return,
-:meth:`~usm_dyn.controllers.interaction.outer_loop.OuterLoop.rebased_law_state`): the
-force law restarts without a jump. If the gripper has not
-closed (a fault that lasts), the loss is detected again as soon as the law pulls.
+:meth:`~usm_dyn.controllers.interaction.outer_loop.OuterLoop.rebased_law_state`), and a
+force law's command rises again from the measured wrench over ``approach_time``
+(:meth:`ContactSupervisor.resumed_wrench`): the force law restarts without a jump. If the
+gripper has not closed (a fault that lasts), the loss is detected again as soon as the law pulls.
 
 **The threshold rule.** ``theta = max(threshold_min, noise_factor sigma_f)``, with
 ``sigma_f`` the largest stationary standard deviation of the sensor's output noise
