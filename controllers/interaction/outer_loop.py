@@ -228,11 +228,7 @@ class OuterLoop(ABC):
         ``task_time``, from the run's ``run_state`` (its ``"supervisor"`` part; default: none latched yet)."""
         if self.supervisor is None:
             return self.law_exogenous(t)
-        state = (run_state or {}).get("supervisor", {})
-        law = self.law_exogenous(self.supervisor.task_time(t, state))
-        if "h_d" in law:  # a force law's command restarts from the measured wrench (the supervisor's docstring)
-            law["h_d"], law["h_d_dot"] = self.supervisor.resumed_wrench(t, state, law["h_d"], law["h_d_dot"])
-        return {**law, **self.supervisor.inputs(t, state)}
+        return self.supervisor.exogenous(t, (run_state or {}).get("supervisor", {}), self.law_exogenous)
 
     def task_time(self, t: float, run_state: dict | None = None) -> float:
         """The task's clock at ``t`` [s]: ``t``, or with a supervisor ``t`` less the time it held

@@ -330,26 +330,27 @@ class ContactSupervisor:
         """Whether the supervisor holds in ``mode`` (the laws' states and the task's clock stop)."""
         return mode >= MODE_LOST
 
-    def task_time(self, t: float, state: dict) -> float:
-        """The task's clock at ``t`` [s]: ``t`` less the time spent holding, stopped while holding."""
-        now = self._latched(state, t)
+    def task_time(self, t: float, state: dict, now: _Latched | None = None) -> float:
+        """The task's clock at ``t`` [s]: ``t`` less the time spent holding, stopped while holding
+        (``now``: the switches latched at ``t``, if already looked up)."""
+        now = now or self._latched(state, t)
         return (now.stop if self.holding(now.mode) else t) - now.offset
 
-    def hold_pose(self, t: float, state: dict) -> np.ndarray:
+    def hold_pose(self, t: float, state: dict, now: _Latched | None = None) -> np.ndarray:
         """The hold pose at ``t`` [s] [m, rad]: from the command at the switch to the target over
         ``approach_time``, along a half cosine (so that it leaves and reaches at rest)."""
-        now = self._latched(state, t)
+        now = now or self._latched(state, t)
         if not self.holding(now.mode):
             return now.target
         s, _ = _half_cosine((t - now.stop) / self.params.approach_time)
         return now.start + s * (now.target - now.start)
 
-    def resumed_wrench(self, t: float, state: dict, h_d: np.ndarray, h_d_dot: np.ndarray):
+    def resumed_wrench(self, t: float, state: dict, h_d: np.ndarray, h_d_dot: np.ndarray, now: _Latched | None = None):
         """A force law's desired wrench ``(h_d, h_d_dot)`` [N, N m; N/s, N m/s] at ``t`` [s], which
         after a resumption rises from the wrench measured there to the task's over ``approach_time``
         (half cosine): the moment a freshly closed grip transmits is nothing, and a step of the
         command to the task's plateau would wind it past its slip."""
-        now = self._latched(state, t)
+        now = now or self._latched(state, t)
         if now.mode not in (MODE_RESUMING, MODE_TASK) or now.since < 0:
             return h_d, h_d_dot  # holding, or never switched
         resumed = [sw for sw in state.get("switches", ()) if sw[0] <= t and sw[2] == MODE_RESUMING]
@@ -360,13 +361,24 @@ class ContactSupervisor:
         h_at = np.array(resumed[-1][17:23])
         return h_at + s * (h_d - h_at), s * h_d_dot + (s_dot / T) * (h_d - h_at)
 
-    def inputs(self, t: float, state: dict) -> dict:
+    def inputs(self, t: float, state: dict, now: _Latched | None = None) -> dict:
         """``mode``, ``hold`` [m, rad] and ``task_time`` [s] in force at ``t`` [s] from the run's ``state``."""
+        now = now or self._latched(state, t)
         return {
-            "mode": np.array(float(self._latched(state, t).mode)),
-            "hold": self.hold_pose(t, state),
-            "task_time": np.array(self.task_time(t, state)),
+            "mode": np.array(float(now.mode)),
+            "hold": self.hold_pose(t, state, now),
+            "task_time": np.array(self.task_time(t, state, now)),
         }
+
+    def exogenous(self, t: float, state: dict, law_exogenous) -> dict:
+        """An outer loop's time-dependent inputs at ``t`` [s] from the run's ``state``: its law's,
+        ``law_exogenous(task_time)`` (a force law's command resumed, :meth:`resumed_wrench`), and
+        :meth:`inputs`, from one look-up of the latched switches (this runs at every evaluation)."""
+        now = self._latched(state, t)
+        law = law_exogenous(self.task_time(t, state, now))
+        if "h_d" in law:
+            law["h_d"], law["h_d_dot"] = self.resumed_wrench(t, state, law["h_d"], law["h_d_dot"], now)
+        return {**law, **self.inputs(t, state, now)}
 
     @staticmethod
     def freeze_expression(inputs: dict, ops: Ops = NUMPY):
