@@ -86,10 +86,10 @@ import numpy as np
 
 from usm_dyn.errors import ParameterError
 from usm_dyn.ops import NUMPY, Ops, euler_xyz, rotation_xyz
-from usm_dyn.plant.contact import EndEffectorMotion, valve_angle
+from usm_dyn.plant.contact import EndEffectorMotion, _unit, valve_angle
 from usm_dyn.plant.events import StateEvent, held_condition, latched_at
 from usm_dyn.plant.grasp import GraspParameters
-from usm_dyn.plant.parameters import positive_number
+from usm_dyn.plant.parameters import point3, positive_number, set_positive_fields
 from usm_dyn.plant.sensor import SensorParameters
 
 #: The supervisor's mode: the task runs, on a grip that has proved it holds.
@@ -220,29 +220,18 @@ class SupervisorParameters:
             "sensor_time_constant": "s",
             "threshold": "N, N m",
         }
-        for name, unit in units.items():
-            object.__setattr__(self, name, positive_number(f"supervisor {name} [{unit}]", getattr(self, name)))
+        set_positive_fields(self, "supervisor", units)
+        set_positive_fields(self, "supervisor", {"d_p": "N s/m", "d_g": "N m s/rad"}, allow_zero=True)
         retries = self.slip_retries
         if isinstance(retries, bool) or not isinstance(retries, (int, np.integer)) or retries < 0:
             raise ParameterError(f"supervisor slip_retries: expected an integer >= 0, got {retries!r}")
-        for name, unit in (("d_p", "N s/m"), ("d_g", "N m s/rad")):
-            value = positive_number(f"supervisor {name} [{unit}]", getattr(self, name), allow_zero=True)
-            object.__setattr__(self, name, value)
         if not self.m_max > 2.0 * self.threshold:
             raise ParameterError(
                 f"supervisor threshold {self.threshold:g} N m: expected below half the grip's m_max "
                 f"({self.m_max:g} N m), or a slip could not be told from a loss"
             )
-        for name in ("handle", "axis"):
-            v = np.asarray(getattr(self, name), dtype=float).reshape(-1)
-            if v.size != 3 or not np.all(np.isfinite(v)):
-                raise ParameterError(f"supervisor {name}: expected 3 finite values, got {getattr(self, name)!r}")
-            if name == "axis":
-                norm = float(np.linalg.norm(v))
-                if norm == 0.0:
-                    raise ParameterError("supervisor axis: expected a non-zero 3-vector")
-                v = v / norm
-            object.__setattr__(self, name, tuple(v.tolist()))
+        object.__setattr__(self, "handle", point3("supervisor handle", self.handle))
+        object.__setattr__(self, "axis", tuple(_unit("supervisor axis", self.axis).tolist()))
 
     @classmethod
     def for_grasp(

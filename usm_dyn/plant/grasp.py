@@ -53,7 +53,7 @@ from usm_dyn.errors import ParameterError
 from usm_dyn.ops import NUMPY, Ops
 from usm_dyn.plant.contact import ContactTerm, EndEffectorMotion, _unit, twist_rate_gradient, valve_angle
 from usm_dyn.plant.events import StateEvent, held_condition, latched_at
-from usm_dyn.plant.parameters import positive_number
+from usm_dyn.plant.parameters import point3, positive_number, set_positive_fields
 
 #: The grasps of thesis-valve (``--grasp``): the thesis's grip and wall, or spec §12's.
 GRASPS: tuple[str, ...] = ("ideal", "realistic")
@@ -130,10 +130,7 @@ class GraspParameters:
             "regrasp_hold": "s",
             "fault_duration": "s",
         }
-        for name, unit in units.items():
-            object.__setattr__(
-                self, name, positive_number(f"grasp {name} [{unit}]", getattr(self, name), allow_zero=True)
-            )
+        set_positive_fields(self, "grasp", units, allow_zero=True)
         for name, unit in (
             ("m_max", "N m"),
             ("d_max", "m"),
@@ -153,10 +150,7 @@ class GraspParameters:
                 f"({self.regrasp_distance:g} m), or the grip would open where it closes"
             )
         object.__setattr__(self, "axis", tuple(_unit("grasp axis", self.axis).tolist()))
-        h = np.asarray(self.handle, dtype=float).reshape(-1)
-        if h.size != 3 or not np.all(np.isfinite(h)):
-            raise ParameterError(f"grasp handle: expected 3 finite coordinates [m], got {self.handle!r}")
-        object.__setattr__(self, "handle", tuple(h.tolist()))
+        object.__setattr__(self, "handle", point3("grasp handle", self.handle))
         for name in ("stuck_time", "fault_time"):
             if getattr(self, name) is not None:
                 object.__setattr__(

@@ -66,6 +66,25 @@ def positive_number(name: str, value, allow_zero: bool = False) -> float:
     return float(value)
 
 
+def set_positive_fields(obj, owner: str, units: dict[str, str], allow_zero: bool = False) -> None:
+    """Check each field of the frozen dataclass ``obj`` named in ``units`` (name -> unit) with
+    :func:`positive_number` and store it as a float; errors name ``"<owner> <field> [<unit>]"``."""
+    for name, unit in units.items():
+        value = positive_number(f"{owner} {name} [{unit}]", getattr(obj, name), allow_zero=allow_zero)
+        object.__setattr__(obj, name, value)
+
+
+def point3(name: str, value) -> tuple[float, float, float]:
+    """``value`` as 3 finite coordinates, or a ParameterError naming ``name`` [m]."""
+    try:
+        v = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        v = np.zeros(0)
+    if v.size != 3 or not np.all(np.isfinite(v)):
+        raise ParameterError(f"{name}: expected 3 finite coordinates [m], got {value!r}")
+    return tuple(v.tolist())
+
+
 @dataclass(frozen=True)
 class Thruster:
     """One thruster, fixed on a link (thesis 2.30).
