@@ -165,6 +165,16 @@ class Controller(ABC):
         """Initial internal state (adaptive estimates, integrators)."""
         return np.zeros(0)
 
+    def new_memory(self):
+        """A planning controller's memory of one run (:attr:`plans`; None for a law)."""
+        return None
+
+    #: Whether the controller plans its commands at its samples instead of evaluating a law
+    #: (:mod:`usm_dyn.controllers.predictive.nmpc`): a sampled controller only, with numpy only.
+    plans: ClassVar[bool] = False
+    #: A planning controller's rate when a run gives none [Hz] (None: continuous control).
+    default_control_rate: ClassVar[float | None] = None
+
     #: Whether codegen generates this law's closed loops; its loop is then
     #: called :attr:`loop` (``<name>_loop``, ``-`` as ``_``).
     generated: ClassVar[bool] = False

@@ -147,10 +147,11 @@ def read_gain_file(path) -> tuple[str | None, dict]:
         set = "realistic"      # optional: the set the fields replace fields of
         k_s = 4.0              # a number
         Lambda = [1.0, 1.0]    # a matrix gain's diagonal (a number: that times I)
+        mode = "sqp"           # a choice, or a switch (true, false)
 
     Raises:
         ParameterError: a missing or unreadable file, a set not in :data:`GAIN_SETS`,
-            or a value that is neither a number nor a list of numbers.
+            or a value that is none of a number, a list of numbers, a word and a boolean.
     """
     path = Path(path)
     if path.suffix != ".toml":
@@ -165,7 +166,14 @@ def read_gain_file(path) -> tuple[str | None, dict]:
     if name is not None and name not in GAIN_SETS:
         raise ParameterError(f"--gains {path}: set = {name!r}; expected one of {list(GAIN_SETS)}")
     for key, value in data.items():
+        if isinstance(value, (str, bool)):  # a choice or a switch (the NMPC's mode = "sqp"), checked by the gains
+            continue
         flat = value if isinstance(value, list) else [value]
         if not flat or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in flat):
-            raise ParameterError(f"--gains {path}: {key} = {value!r}; expected a number or a list of numbers")
-    return name, {k: (tuple(float(x) for x in v) if isinstance(v, list) else float(v)) for k, v in data.items()}
+            raise ParameterError(
+                f"--gains {path}: {key} = {value!r}; expected a number, a list of numbers, a word or a boolean"
+            )
+    return name, {
+        k: v if isinstance(v, (str, bool)) else tuple(float(x) for x in v) if isinstance(v, list) else float(v)
+        for k, v in data.items()
+    }

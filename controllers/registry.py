@@ -27,17 +27,19 @@ from usm_dyn.controllers.motion.aidc_full import AIDCFull
 from usm_dyn.controllers.motion.inverse_dynamics import InverseDynamics
 from usm_dyn.controllers.motion.nrac import NRAC
 from usm_dyn.controllers.motion.sta import STA
+from usm_dyn.controllers.predictive.nmpc import NMPC
 from usm_dyn.errors import VariantError
 from usm_dyn.plant.contact import Contact, thesis_valve_contact
 from usm_dyn.plant.grasp import Grasp
 
-#: The motion controllers of thesis ch. 4 (and spec §10's complete AIDC), in the order the docs list them.
-MOTION: tuple[type[Controller], ...] = (InverseDynamics, AIDC, STA, NRAC, AIDCFull)
+#: The motion controllers of thesis ch. 4, spec §10's complete AIDC and the NMPC on the whole model
+#: (thesis 6.2), in the order the docs list them.
+MOTION: tuple[type[Controller], ...] = (InverseDynamics, AIDC, STA, NRAC, AIDCFull, NMPC)
 
 #: The outer loops of thesis ch. 5, every form of each (force control has two laws).
 OUTER: tuple[type[OuterLoop], ...] = (ImpedanceControl, RateForceControl, PositionForceControl)
 
-#: ``{"id": InverseDynamics, "aidc": AIDC, "sta": STA, "nrac": NRAC, "aidc-full": AIDCFull}``.
+#: ``{"id": InverseDynamics, "aidc": AIDC, "sta": STA, "nrac": NRAC, "aidc-full": AIDCFull, "nmpc": NMPC}``.
 MOTION_CONTROLLERS: dict[str, type[Controller]] = {c.name: c for c in MOTION}
 
 #: Outer-loop factories with their default (spec §6) gains, by the generated loops' key:

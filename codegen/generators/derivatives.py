@@ -13,6 +13,11 @@ articulated-body pass that the compiled backend evaluates):
   the Jacobians of ``x_dot`` (with the norm feedback of thesis 2.19) with
   respect to the state in its own coordinates (the 4 quaternion entries
   included) and to ``u = [u_T, u_J]``: what an implicit integrator needs;
+- ``ee_output(x) -> y, d_x``: what a predictive controller tracks, the
+  end-effector's pose ``eta_ee = [p_ee, Theta_ee]`` (XYZ Euler angles, thesis
+  2.5), its rate ``eta_ee_dot = [p_ee_dot, J_k,o(Theta_ee)^-1 omega_ee]``
+  (thesis 2.9) and the velocity ``zeta``: ``y`` (12 + nv), and its Jacobian
+  with respect to the state in its own coordinates;
 - ``rk4_step(x, u, dt, gamma, theta, current) -> x_next``: one classical
   Runge-Kutta step of ``x_dot`` with the inputs held;
 - ``euler_step(x, u, dt, theta, current) -> x_next``: one semi-implicit
@@ -25,7 +30,8 @@ from __future__ import annotations
 
 import casadi as ca
 
-from usm_dyn.codegen.generators.symbolic import SymbolicUsm, quaternion_rotation
+from usm_dyn.codegen.generators.symbolic import CASADI, SymbolicUsm, quaternion_rotation
+from usm_dyn.ops import euler_rate_matrix, euler_xyz
 
 
 def quaternion_product(a, b):
@@ -45,8 +51,17 @@ def retract(sym: SymbolicUsm, x, delta):
     return ca.vertcat(x[:3] + R @ delta[:3], turned, x[7 : sym.nq] + delta[6:], x[sym.nq :])
 
 
+def ee_output(sym: SymbolicUsm, x) -> ca.SX:
+    """``y = [eta_ee, eta_ee_dot, zeta]`` at ``x`` (see the module docstring)."""
+    position, R_ee, J_w = sym.ee_pose_jacobian(sym.kinematics(x))
+    euler = euler_xyz(R_ee, CASADI)
+    twist = J_w @ x[sym.nq :]
+    euler_dot = ca.solve(euler_rate_matrix(euler, CASADI), twist[3:])
+    return ca.vertcat(position, euler, twist[:3], euler_dot, x[sym.nq :])
+
+
 def derivative_functions(sym: SymbolicUsm, prefix: str) -> list[ca.Function]:
-    """``fd_derivatives`` and ``xdot_jacobian`` (see the module docstring)."""
+    """``fd_derivatives``, ``xdot_jacobian`` and ``ee_output`` (see the module docstring)."""
     s = sym.symbols()
     x, uT, uJ, h, theta, cur = (s[k] for k in ("x", "u_T", "u_J", "h_ee", "theta", "current"))
     gamma = ca.SX.sym("gamma")
@@ -72,7 +87,9 @@ def derivative_functions(sym: SymbolicUsm, prefix: str) -> list[ca.Function]:
         [*inputs, "gamma", "theta", "current"],
         ["d_x", "d_u"],
     )
-    return [fd, jac]
+    y = ee_output(sym, x)
+    out = ca.Function(prefix + "ee_output", [x], [y, ca.densify(ca.jacobian(y, x))], ["x"], ["y", "d_x"])
+    return [fd, jac, out]
 
 
 def step_functions(sym: SymbolicUsm, prefix: str) -> list[ca.Function]:

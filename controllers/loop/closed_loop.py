@@ -45,6 +45,7 @@ from usm_dyn.controllers.loop.wiring import (
     controller_update,
     filtered_reference,
     loop_rates,
+    planner_update,
     recorded_extras,
     time_inputs,
 )
@@ -193,6 +194,17 @@ class ClosedLoop:
                 "an outer loop's supervisor (spec §12) switches on state events, which a sampled "
                 "controller would test at its samples: run it with continuous control (no control_rate)"
             )
+        if getattr(self.controller, "plans", False):
+            if self.control_rate is None:
+                raise ParameterError(
+                    f"{self.controller.name} plans its commands at its samples: give it a control_rate [Hz] "
+                    f"(the command line's default: {type(self.controller).default_control_rate:g} Hz)"
+                )
+            if self.outer is not None or self.contact is not None:
+                raise ParameterError(
+                    f"{self.controller.name} runs free motion (thesis-motion): it has no interaction loop "
+                    "or contact yet"
+                )
         if self.gust is not None and not isinstance(self.gust, CurrentGust):
             raise ParameterError(f"gust: expected usm_dyn.plant.water.CurrentGust, got {type(self.gust).__name__}")
         #: The plant in the gust (its own model object: the current is a parameter of the model).
@@ -343,9 +355,10 @@ class ClosedLoop:
             require_finite(part, name, t)
         return _NumpyTerms(self, t)
 
-    def controller_update(self, t: float, z: np.ndarray, u: dict | None = None):
+    def controller_update(self, t: float, z: np.ndarray, u: dict | None = None, plan_memory=None, pending: tuple = ()):
         """One sample of the discrete-time controller at ``t`` [s] from the loop's
-        state ``z`` (:func:`~usm_dyn.controllers.loop.wiring.controller_update`):
+        state ``z`` (:func:`~usm_dyn.controllers.loop.wiring.controller_update`, or for a
+        controller that plans :func:`~usm_dyn.controllers.loop.wiring.planner_update`):
         ``(sample, state_next, signals)``. It reads of the plant only what a
         controller measures: the state ``x`` and the sensor's ``h_m``.
 
@@ -353,11 +366,28 @@ class ClosedLoop:
             t: The sample's time [s].
             z: The augmented state.
             u: The time-dependent inputs (default :meth:`time_inputs` at ``t``).
+            plan_memory: A planning controller's memory of the run (default: a new one, a cold start).
+            pending: The commands issued and not yet applied (a planning controller starts its
+                plan from where they take the robot).
         """
         if self.control_rate is None:
             raise ParameterError("controller_update: a discrete-time controller needs a control_rate")
         E = self._checked_terms(t, z)
         parts = self.layout.split(z)
+        if self.controller.plans:
+            return planner_update(
+                E,
+                self.controller,
+                self.layout,
+                parts.x,
+                z[self.layout.controller],
+                self.time_inputs(t) if u is None else u,
+                self.constants,
+                1.0 / self.control_rate,
+                self.controller.new_memory() if plan_memory is None else plan_memory,
+                self.actuators,
+                pending,
+            )
         return controller_update(
             E,
             self.controller,
@@ -723,6 +753,8 @@ class LoopRun:
         self.holds: list[ControllerSample] = []
         self.hold_times: list[float] = []
         self._commands: list[tuple] = []
+        #: A planning controller's memory of this run (its warm start and statistics), or None.
+        self.plan_memory = loop.controller.new_memory() if loop.controller.plans else None
 
     def begin_segment(self, t: float, z: np.ndarray) -> None:
         """Let the contact latch what it needs at ``t`` [s], where the integration
@@ -796,9 +828,13 @@ class LoopRun:
     def _take_sample(self, t: float, z: np.ndarray) -> None:
         """Evaluate the controller at the sample ``t`` and hold its outputs until the next."""
         loop = self.loop
-        sample, _, _ = loop.controller_update(t, z, time_inputs(loop, t, self.contact_state))
-        self._commands.append((sample.command[0].copy(), sample.command[1].copy()))
         d = loop.delay_samples
+        # the commands the actuators receive before this sample's: the last d (zeros before the first)
+        issued = [np.concatenate(c) for c in self._commands[max(0, len(self._commands) - d) :]] if d else []
+        nothing = np.zeros(loop.plant.n_thrusters + loop.plant.n_joints)
+        pending = (*[nothing] * (d - len(issued)), *issued)
+        sample, _, _ = loop.controller_update(t, z, time_inputs(loop, t, self.contact_state), self.plan_memory, pending)
+        self._commands.append((sample.command[0].copy(), sample.command[1].copy()))
         # Before the first command has passed the delay, the actuators receive nothing.
         command = (
             self._commands[-1 - d]

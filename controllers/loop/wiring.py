@@ -403,6 +403,78 @@ def controller_update(
     return held, state + period * rates, signals
 
 
+def planner_update(
+    E: LoopTerms,
+    controller,
+    layout: LoopLayout,
+    x_raw,
+    state,
+    u: dict,
+    p: dict,
+    period: float,
+    memory,
+    actuators,
+    pending,
+):
+    """One sample of a controller that plans its commands (``controller.plans``: the NMPC of
+    :mod:`~usm_dyn.controllers.predictive.nmpc`), with numpy only: the filter (3.1) predicted over
+    the horizon, the plan from the measured state, its first commands held over the period.
+
+    There is no IK and no allocation: the plan is of the commands themselves, within the
+    actuators' limits, so the generalized force it asks for is the one its commands give
+    (``tau_c = B u``; the recorded slack is what clipping the commands to the limits would take
+    away: zero while the plan keeps them). There is no desired configuration either:
+    the recorded tracking errors are the end-effector's (``eta_ee_d`` is the filtered reference).
+
+    Args:
+        E: The model terms (numpy).
+        controller: The planning controller.
+        layout: The loop's layout.
+        x_raw: The measured plant state.
+        state: The controller's states (``z[layout.controller]``: the filter's, and a desired
+            configuration that stays where it is).
+        u: The time-dependent inputs (``r``).
+        p: The constant inputs (the filter's ``A_f``, ``B_f``, ``a_max``).
+        period: The sample period [s].
+        memory: The run's memory of the planner (``controller.new_memory()``).
+        actuators: The run's actuators (their limits bound the plan).
+        pending: The commands issued and not yet applied (a delay of that many samples).
+
+    Returns:
+        ``(sample, state_next, signals)`` as :func:`controller_update`.
+    """
+    from usm_dyn.controllers.loop.allocation import Allocation, achieved_force
+    from usm_dyn.controllers.predictive.nmpc import predicted_references
+
+    parts = LoopParts(x_raw, *layout.split_controller(state), None, np.zeros(0))
+    x = E.normalised(x_raw)
+    ref = filtered_reference(parts.filter, u, p)
+    horizon = controller.gains.horizon
+    references = predicted_references(parts.filter, u["r"], p, period, horizon)
+    solution = controller.plan(memory, x, references, period, actuators, pending)
+    n_T = controller.usm.n_thrusters
+    u_T, u_J = solution.u[:n_T].copy(), solution.u[n_T:].copy()
+    B = E.thrust_matrix(x)
+    # the slack is then what clipping to the limits would take away: zero while the plan keeps them
+    record = Allocation(u_T, u_J, achieved_force(B, u_T, u_J), B, actuators)
+    L = E.layout
+    errors = tracking_errors(L, x, x, np.zeros(L.nv))
+    signals = {
+        "eta_ee_d": ref.eta,
+        "zeta_d": np.zeros(L.nv),
+        "s": np.zeros(L.nv),
+        "y_tilde": np.zeros(L.nv),
+        "tau_c": record.tau_c,
+        "nmpc_solve_time": solution.solve_time,
+        "nmpc_iterations": float(solution.iterations),
+        "nmpc_failed": float(bool(solution.status)),
+        "nmpc_overrun": float(solution.solve_time > period),
+    }
+    rates = np.concatenate([ref.eta_dot, ref.eta_ddot, np.zeros(parts.q_d.size), np.zeros(parts.xc.size)])
+    sample = ControllerSample(x, np.zeros(L.nv), errors, ref, rates, (u_T, u_J), record, signals, 0)
+    return sample, state + period * rates, signals
+
+
 def loop_rates(
     E: LoopTerms,
     controller: Controller,

@@ -105,8 +105,8 @@ def add_run_options(parser: argparse.ArgumentParser, seed_flag: str = "--seed") 
                 type=_gain,
                 default=None,
                 metavar="FIELD=VALUE",
-                help=f"{help_text}; repeatable; VALUE a number (times I for a matrix gain) or a comma-separated "
-                "diagonal, e.g. --gain K_D=50 --gain Lambda=4",
+                help=f"{help_text}; repeatable; VALUE a number (times I for a matrix gain), a comma-separated "
+                "diagonal or a word (a choice), e.g. --gain K_D=50 --gain Lambda=4 --gain mode=sqp",
             )
             continue
         if name == "controller":
@@ -131,11 +131,14 @@ def add_run_options(parser: argparse.ArgumentParser, seed_flag: str = "--seed") 
         parser.add_argument(flag, **kwargs)
 
 
-def _gain(text: str) -> tuple[str, float | tuple[float, ...]]:
-    """``FIELD=VALUE`` of ``--gain``: a field name and a number or a comma-separated vector."""
+def _gain(text: str) -> tuple[str, float | str | tuple[float, ...]]:
+    """``FIELD=VALUE`` of ``--gain``: a field name and a number, a comma-separated vector, or a word
+    (a choice, e.g. the NMPC's ``mode=sqp``, which the gains dataclass checks)."""
     field, sep, value = text.partition("=")
     if not sep or not field.strip().isidentifier():
         raise argparse.ArgumentTypeError(f"expected FIELD=VALUE (e.g. K_D=50), got {text!r}")
+    if value.strip().isidentifier():
+        return field.strip(), value.strip()
     values = _floats(value)
     return field.strip(), values[0] if len(values) == 1 else values
 

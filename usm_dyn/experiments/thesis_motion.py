@@ -7,6 +7,7 @@ end-effector frame at the origin. At t = 10 s the reference steps to
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Mapping
 
@@ -138,6 +139,16 @@ def make_controller(name: str, usm: UsmModel, theta0=None, projection: Parameter
     return motion_controller(name).with_thesis_gains(usm)
 
 
+def run_actuation(controller: str, actuation: Actuation | None) -> Actuation:
+    """The actuation a run of ``controller`` gets (default :class:`Actuation`'s): a controller that
+    plans at its samples (the NMPC) runs at its own ``default_control_rate`` unless told another."""
+    actuation = actuation or Actuation()
+    cls = motion_controller(controller)
+    if cls.plans and actuation.control_rate is None:
+        actuation = dataclasses.replace(actuation, control_rate=cls.default_control_rate)
+    return actuation
+
+
 def thesis_motion_loop(
     controller: str = "aidc",
     theta=None,
@@ -153,7 +164,7 @@ def thesis_motion_loop(
 ):
     """The closed loop of spec §5 and its initial state ``x0``, as :func:`thesis_motion` runs them
     (the arguments are its own)."""
-    actuation = actuation or Actuation()
+    actuation = run_actuation(controller, actuation)
     plant, model = plant_and_model(load("thesis", theta=theta, backend=backend), model_error, current)
     timing = actuation.timing(plant)
     gain_set = gain_set or default_gain_set(controller, timing)
@@ -278,7 +289,7 @@ def thesis_motion(
         "scenario": "thesis-motion",
         "current": loop.plant.current.tolist(),
         "model_error": None if model_error is None else model_error.describe(),
-        "gain_set": gain_set or default_gain_set(controller, (actuation or Actuation()).timing(loop.plant)),
+        "gain_set": gain_set or default_gain_set(controller, run_actuation(controller, actuation).timing(loop.plant)),
         "gain_overrides": sorted(gains) if isinstance(gains, Mapping) else [],
         "reference_limit": list(THRUSTER_FOLLOWABLE) if reference_limit else None,
     }

@@ -123,6 +123,13 @@ class StateJacobian(NamedTuple):
     d_u: np.ndarray  #: (nx, m + n): with respect to u = [u_T, u_J]
 
 
+class TrackedOutput(NamedTuple):
+    """What a predictive controller tracks, and its Jacobian (:meth:`UsmModel.ee_tracking_output`)."""
+
+    y: np.ndarray  #: (12 + nv,): eta_ee [m, rad], eta_ee_dot [m/s, rad/s], zeta
+    d_x: np.ndarray  #: (12 + nv, nx): with respect to x, in its own coordinates
+
+
 @dataclass(frozen=True)
 class _Terms:
     """Pinocchio results at one state, copied out of ``pin.Data``."""
@@ -855,6 +862,32 @@ class UsmModel:
         u_T, u_J, h_ee, _ = self._inputs_or_zero(u[: self.n_thrusters], u[self.n_thrusters :], h_ee, None)
         f = self._derivative_function("xdot_jacobian")
         return StateJacobian(*f(x, u_T, u_J, np.zeros(6) if h_ee is None else h_ee, check_quaternion_gain(gamma)))
+
+    def ee_tracking_output(self, x) -> TrackedOutput:
+        """The end-effector's pose ``eta_ee`` (as :meth:`ee_pose`), its rate ``eta_ee_dot =
+        [p_ee_dot, J_k,o(Theta_ee)^-1 omega_ee]`` (thesis 2.9, 2.26) and the velocity ``zeta``,
+        with their exact Jacobian with respect to ``x`` in its own coordinates (the four
+        quaternion entries included): what a predictive controller's cost tracks
+        (:mod:`usm_dyn.controllers.predictive`). Defined away from ``theta_ee = +-pi/2``.
+
+        Returns:
+            :class:`TrackedOutput` ``(y (12 + nv,), d_x (12 + nv, nx))``.
+        """
+        return self.ee_tracking_output_unchecked(self._check(x))
+
+    def ee_tracking_output_unchecked(self, x) -> TrackedOutput:
+        """:meth:`ee_tracking_output` without validating ``x``, and at a quaternion of any norm (the
+        expressions as written): the fast path for a predictive controller's iterates, whose
+        quaternions leave the unit sphere between the steps that bring them back."""
+        y, d_x = self._generated_function("derivatives", "ee_output")(x)
+        return TrackedOutput(np.asarray(y).reshape(-1), np.asarray(d_x))
+
+    def state_derivative_jacobian_unchecked(self, x, u_T, u_J, gamma: float = QUATERNION_GAIN) -> StateJacobian:
+        """:meth:`state_derivative_jacobian` without validating its arguments, at a quaternion of
+        any norm, with no end-effector wrench: the fast path for integrators and predictive
+        controllers (the companion of :meth:`state_derivative_unchecked`)."""
+        d_x, d_u = self._derivative_function("xdot_jacobian")(x, u_T, u_J, np.zeros(6), gamma)
+        return StateJacobian(np.asarray(d_x), np.asarray(d_u))
 
     def _derivative_function(self, name: str):
         """The function ``name`` of the ``derivatives`` group, with theta and the current bound."""
