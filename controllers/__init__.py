@@ -4,6 +4,8 @@
 - :mod:`~usm_dyn.controllers.interaction`: impedance and force control (thesis ch. 5), and the
   supervisor of a grasp that can be lost (spec §12);
 - :mod:`~usm_dyn.controllers.loop`: the reference filter, the IK, the allocation, the closed loop (fig. 3.4);
+- :mod:`~usm_dyn.controllers.predictive`: the NMPC on the whole model (thesis 6.2), which plans the
+  thrusts and torques within their limits, and the multiple shooting it solves;
 - the controller base (:mod:`~usm_dyn.controllers.base`), gain validation,
   the named gain sets and the rule behind ``realistic`` (:mod:`~usm_dyn.controllers.gain_sets`,
   spec §11), the box projection of an adaptation law, and the registry of every
@@ -31,6 +33,8 @@ _EXPORTS = {
     **dict.fromkeys(("AIDCFull", "AIDCFullGains"), "motion.aidc_full"),
     **dict.fromkeys(("STA", "STAGains"), "motion.sta"),
     **dict.fromkeys(("NRAC", "NRACGains"), "motion.nrac"),
+    **dict.fromkeys(("NMPC", "NMPCGains", "UsmPrediction"), "predictive.nmpc"),
+    **dict.fromkeys(("MultipleShooting", "ShootingCost", "ShootingSolution"), "predictive.shooting"),
     **dict.fromkeys(("OuterLoop", "CommandFilterGains"), "interaction.outer_loop"),
     **dict.fromkeys(("ImpedanceControl", "ImpedanceGains"), "interaction.impedance"),
     **dict.fromkeys(("ContactSupervisor", "SupervisorParameters"), "interaction.supervisor"),
