@@ -69,6 +69,8 @@ class UsmPrediction:
         self.n_y = 12 + usm.nv
 
     def step(self, x, u):
+        """``(x_next, dx_next/dx, dx_next/du)``: one RK4 step from ``x`` with ``u`` [N, N m] held,
+        exactly differentiated."""
         usm, m, gamma = self.usm, self.n_T, self.gamma
         u_T, u_J = u[:m], u[m:]
         return rk4_step(
@@ -79,14 +81,17 @@ class UsmPrediction:
         )
 
     def output(self, x):
+        """``(y, dy/dx)`` of :meth:`~usm_dyn.plant.model.UsmModel.ee_tracking_output_unchecked`."""
         return self.usm.ee_tracking_output_unchecked(x)
 
     def symbolic_step(self, x, u):
+        """:meth:`step`'s ``x_next`` on casadi symbols (the model's generated ``state_derivative``)."""
         f = self.usm.generated_functions("model")["state_derivative"]
         m, theta, current = self.n_T, self.usm.theta, self.usm.current
         return rk4_step(lambda s: f(s, u[:m], u[m:], np.zeros(6), self.gamma, theta, current), x, self.h)
 
     def symbolic_output(self, x):
+        """:meth:`output`'s ``y`` on casadi symbols (the generated ``ee_output``)."""
         return self.usm.generated_functions("derivatives")["ee_output"](x)[0]
 
 
@@ -123,7 +128,7 @@ class NMPCGains:
 
     horizon: int = 20
     pose_weight: tuple = (1e4,) * 6
-    rate_weight: tuple = (4e2,) * 6
+    rate_weight: tuple = (4.0,) * 6
     velocity_weight: tuple | float = 1.0
     thrust_weight: float = 1e-6
     torque_weight: float = 1e-6
@@ -168,6 +173,7 @@ class NMPCGains:
                 raise ParameterError(f"nmpc {name}: expected true or false, got {getattr(self, name)!r}")
 
     def check_for(self, nv: int) -> None:
+        """Raise unless the velocity weight fits a robot of ``nv`` velocities."""
         if not isinstance(self.velocity_weight, float) and len(self.velocity_weight) != nv:
             raise ParameterError(
                 f"nmpc velocity_weight: expected a number or {nv} values for this robot, "
@@ -186,8 +192,10 @@ class NMPCGains:
         """The gains by the rule of ``docs/nmpc.md`` (Bryson's: weight = 1 / accepted deviation^2).
 
         - pose: ``1/position_tolerance^2``, ``1/angle_tolerance^2`` (the task's 1 cm, 0.01 rad);
-          rates: ``1/(0.05 m/s)^2``, ``1/(0.05 rad/s)^2`` (the filtered step's rates are of
-          order 0.1); the velocity ``zeta``: ``1/(1 m/s, rad/s)^2`` (a damping of the null space);
+          rates: ``1/(0.5 m/s)^2``, ``1/(0.5 rad/s)^2`` (a tenth of that, 0.05, drove the thrusts to
+          700 N at rest under spec §10's model error: the velocity loop's gain too high for a 30 %
+          wrong inertia at 20 Hz, ``docs/nmpc.md``); the velocity ``zeta``: ``1/(1 m/s, rad/s)^2``
+          (a damping of the null space);
         - a command's change over one interval: ``1 / (10 N, 10 N m)^2``; the command itself
           ``1e-6`` of that scale (a regularisation: a larger one would leave a steady offset
           where holding the pose takes thrust);
@@ -205,7 +213,7 @@ class NMPCGains:
         return cls(
             horizon=max(1, int(round(horizon_time * rate))),
             pose_weight=(position_tolerance**-2,) * 3 + (angle_tolerance**-2,) * 3,
-            rate_weight=(0.05**-2,) * 6,
+            rate_weight=(0.5**-2,) * 6,
             velocity_weight=1.0,
             thrust_rate_weight=10.0**-2,
             torque_rate_weight=10.0**-2,

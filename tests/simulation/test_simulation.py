@@ -197,7 +197,7 @@ def test_cli_errors_are_one_line(capsys):
 def test_cli_closed_loop_errors_are_one_line(capsys):
     assert cli_main(["simulate", "thesis-motion", "--controller", "pid"]) == 2
     assert (
-        "unknown controller 'pid' for thesis-motion; expected one of ['id', 'aidc', 'sta', 'nrac', 'aidc-full']"
+        "unknown controller 'pid' for thesis-motion; expected one of ['id', 'aidc', 'sta', 'nrac', 'aidc-full', 'nmpc']"
         in capsys.readouterr().err
     )
     assert cli_main(["simulate", "thesis-motion", "--controller", "aidc", "--theta0", "1,2,3"]) == 2
