@@ -130,8 +130,8 @@ class NMPCGains:
     pose_weight: tuple = (1e4,) * 6
     rate_weight: tuple = (4.0,) * 6
     velocity_weight: tuple | float = 1.0
-    thrust_weight: float = 1e-6
-    torque_weight: float = 1e-6
+    thrust_weight: float = 4e-4
+    torque_weight: float = 2.8e-4
     thrust_rate_weight: float = 1e-2
     torque_rate_weight: float = 1e-2
     terminal_factor: float = 10.0
@@ -188,6 +188,8 @@ class NMPCGains:
         position_tolerance: float = 0.01,
         angle_tolerance: float = 0.01,
         horizon_time: float = 1.0,
+        thrust_scale: float = 50.0,
+        torque_scale: float = 60.0,
     ) -> "NMPCGains":
         """The gains by the rule of ``docs/nmpc.md`` (Bryson's: weight = 1 / accepted deviation^2).
 
@@ -197,8 +199,10 @@ class NMPCGains:
           wrong inertia at 20 Hz, ``docs/nmpc.md``); the velocity ``zeta``: ``1/(1 m/s, rad/s)^2``
           (a damping of the null space);
         - a command's change over one interval: ``1 / (10 N, 10 N m)^2``; the command itself
-          ``1e-6`` of that scale (a regularisation: a larger one would leave a steady offset
-          where holding the pose takes thrust);
+          ``1 / (thrust_scale, torque_scale)^2``, the T200 class's 50 N and 60 N m. Without it
+          (``1e-8``: a weight on the change only) the thrusts that cancel in ``B_b`` (10 thrusters,
+          6 base directions) drifted freely: 5 times the energy on ``t200``, and under spec
+          §10's model error a growth to divergence at 78 s (``docs/nmpc.md``);
         - the terminal weight 10 times the stage's; the horizon ``horizon_time`` [s] (1 s: a
           third of the reference filter's fastest time constant, 2.8 s) in whole samples;
         - with ``lagged`` actuators (the ``realistic`` set), the thrust's change limited to what
@@ -209,6 +213,8 @@ class NMPCGains:
             lagged: Whether the run's actuators have a lag (:class:`~usm_dyn.controllers.gain_sets.LoopTiming`).
             position_tolerance, angle_tolerance: The accepted pose error [m, rad].
             horizon_time: The horizon [s].
+            thrust_scale, torque_scale: The command one accepts [N, N m]: the thrust and torque of
+                the class of actuator the robot carries (also with ideal actuators, which have none).
         """
         return cls(
             horizon=max(1, int(round(horizon_time * rate))),
@@ -217,8 +223,8 @@ class NMPCGains:
             velocity_weight=1.0,
             thrust_rate_weight=10.0**-2,
             torque_rate_weight=10.0**-2,
-            thrust_weight=1e-6 * 10.0**-2,
-            torque_weight=1e-6 * 10.0**-2,
+            thrust_weight=thrust_scale**-2,
+            torque_weight=torque_scale**-2,
             terminal_factor=10.0,
             limit_thrust_rate=bool(lagged),
         )

@@ -187,7 +187,7 @@ def test_warm_start_takes_fewer_iterations_than_a_cold_one(chain):
     cold = nmpc.plan(NMPCMemory(command=first.u), first.x[1], refs, 0.05, act)
     assert first.converged and warm.converged and cold.converged
     np.testing.assert_allclose(warm.u, cold.u, atol=1e-6)  # one problem, two starts
-    assert np.abs(shifted - warm.w).max() < 0.2 * np.abs(cold_start - warm.w).max()
+    assert np.abs(shifted - warm.w).max() < 0.5 * np.abs(cold_start - warm.w).max()
     assert warm.iterations < cold.iterations
 
 

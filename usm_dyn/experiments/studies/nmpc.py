@@ -86,6 +86,28 @@ def run_row(result) -> dict:
     return row
 
 
+def failed_row(saved: dict) -> dict:
+    """A failed run's row, with its errors from 40 s to 5 s before it failed (its partial samples)."""
+    from usm_dyn.experiments.thesis_motion import THESIS_TARGET
+
+    row = {k: v for k, v in saved.items() if k != "partial"}
+    partial = saved.get("partial")
+    if partial is not None and "eta_ee" in partial:
+        t = np.asarray(partial["t"])
+        until = float(saved["t_reached_s"]) - 5.0
+        window = (t >= 40.0) & (t <= until)
+        if window.any():
+            err = np.asarray(partial["eta_ee"])[window] - np.asarray(THESIS_TARGET)
+            pos = np.linalg.norm(err[:, :3], axis=1)
+            row["before"] = {
+                "until_s": until,
+                "position_m": [float(pos.min()), float(pos.max())],
+                "orientation_rad": float(np.abs(err[:, 3:]).max()),
+                "max_abs_u_T_N": float(np.abs(np.asarray(partial["u_T"])[window]).max()),
+            }
+    return row
+
+
 def _table(rows: list[tuple[NamedRun, dict | None]]) -> list[str]:
     lines = [
         "| controller | case | final pos. err [m] | final orient. err [rad] | RMS pos. err t >= 40 s [m] | "
@@ -97,7 +119,15 @@ def _table(rows: list[tuple[NamedRun, dict | None]]) -> list[str]:
         if r is None:
             lines.append(f"{label} not run | | | | | | | |")
         elif "status" in r:
-            lines.append(f"{label} {r['status']} at t = {r['t_reached_s']:.2f} s | | | | | | | |")
+            before = r.get("before")
+            said = f"{r['status']} at t = {r['t_reached_s']:.2f} s ({r['error'].split(':')[0]})"
+            if before:
+                said += (
+                    f"; from 40 s to {before['until_s']:.0f} s: pos. err {before['position_m'][0]:.2g} to "
+                    f"{before['position_m'][1]:.2g} m, orient. err up to {before['orientation_rad']:.2g} rad, "
+                    f"largest thrust {before['max_abs_u_T_N']:.3g} N"
+                )
+            lines.append(f"{label} {said} | | | | | | | |")
         else:
             lines.append(
                 f"{label} {r['final_position_error_m']:.2e} | {r['final_orientation_error_rad']:.2e} | "
@@ -157,7 +187,7 @@ def page(out_dir, out: Path = OUT) -> None:
     for run in STUDY.runs:
         saved = load_run(out_dir, run.name)
         results[run.name] = saved
-        rows.append((run, None if saved is None else saved if isinstance(saved, dict) else run_row(saved)))
+        rows.append((run, None if saved is None else failed_row(saved) if isinstance(saved, dict) else run_row(saved)))
     figures = _figures(results, out.parent / "nmpc")
     measured = [
         f"Measured on {datetime.date.today().isoformat()} by `python -m usm_dyn.experiments.studies.nmpc` "
