@@ -47,6 +47,9 @@ from usm_dyn.plant.model import QUATERNION_GAIN, UsmModel
 
 #: The solvers of :attr:`NMPCGains.mode`.
 MODES = ("rti", "sqp", "ipopt")
+#: The rule's most intervals: 40, twice the 20 whose real-time iteration takes 21 ms of the 50 ms
+#: period at 20 Hz (``benchmarks/nmpc.md``).
+MAX_RULE_HORIZON = 40
 
 
 class UsmPrediction:
@@ -204,7 +207,9 @@ class NMPCGains:
           6 base directions) drifted freely: 5 times the energy on ``t200``, and under spec
           §10's model error a growth to divergence at 78 s (``docs/nmpc.md``);
         - the terminal weight 10 times the stage's; the horizon ``horizon_time`` [s] (1 s: a
-          third of the reference filter's fastest time constant, 2.8 s) in whole samples;
+          third of the reference filter's fastest time constant, 2.8 s) in whole samples, at most
+          :data:`MAX_RULE_HORIZON` of them (the solve grows with their number: at a fast rate
+          the horizon is shorter);
         - with ``lagged`` actuators (the ``realistic`` set), the thrust's change limited to what
           the lag follows (:attr:`limit_thrust_rate`).
 
@@ -217,7 +222,7 @@ class NMPCGains:
                 the class of actuator the robot carries (also with ideal actuators, which have none).
         """
         return cls(
-            horizon=max(1, int(round(horizon_time * rate))),
+            horizon=min(MAX_RULE_HORIZON, max(1, int(round(horizon_time * rate)))),
             pose_weight=(position_tolerance**-2,) * 3 + (angle_tolerance**-2,) * 3,
             rate_weight=(0.5**-2,) * 6,
             velocity_weight=1.0,

@@ -223,3 +223,19 @@ def test_a_rate_the_solve_cannot_keep_fails_when_asked(chain):
 def test_a_loop_without_a_rate_is_refused(chain):
     with pytest.raises(ParameterError, match="plans its commands at its samples: give it a control_rate"):
         ClosedLoop(chain, NMPC(chain, NMPCGains(horizon=2)), StepReference(np.zeros(6), 0.0))
+
+
+def test_the_nmpc_is_refused_on_the_embedded_target_in_one_line():
+    from usm_dyn.experiments.options import RunOptions
+    from usm_dyn.experiments.registry import SCENARIOS
+
+    options = RunOptions(controller="nmpc", control_rate=20.0, controller_on="sil")
+    with pytest.raises(UsmError, match="runs the generated controller step, and nmpc has none") as error:
+        SCENARIOS["thesis-motion"].check(options)
+    assert "\n" not in str(error.value)
+
+
+def test_the_rules_horizon_is_a_second_of_samples_and_at_most_forty():
+    assert NMPCGains.rule(20.0).horizon == 20 and NMPCGains.rule(10.0).horizon == 10
+    assert NMPCGains.rule(1000.0).horizon == 40
+    assert NMPCGains.rule(20.0, lagged=True).limit_thrust_rate and not NMPCGains.rule(20.0).limit_thrust_rate

@@ -324,6 +324,11 @@ class ThesisMotion(ClosedLoopScenario):
         return state_with_ee_at(usm, thesis_initial_joints(usm))
 
     def check_own(self, options, controller) -> None:
+        if options.controller_on not in (None, "host") and motion_controller(controller).plans:
+            raise UsmError(
+                f"--controller-on {options.controller_on}: runs the generated controller step, and {controller} "
+                "has none (it plans in Python at its samples); run it on the host"
+            )
         if options.theta0 is not None:
             size = len(motion_controller(controller).with_thesis_gains(_thesis_model()).initial_state())
             if len(options.theta0) != size:
