@@ -11,13 +11,12 @@ runs missing from ``DIR``; ``... table DIR`` prints the tables.
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
 
 from usm_dyn.experiments.options import RunOptions
+from usm_dyn.experiments.studies.batch import batch_main
 from usm_dyn.experiments.sweep.definition import Batch, NamedRun
-from usm_dyn.experiments.sweep.runner import load_run, run_batch
+from usm_dyn.experiments.sweep.runner import load_run
 from usm_dyn.plant.model_error import ModelMismatch
 
 #: Duration of the runs [s] (spec §5's scenario).
@@ -144,23 +143,16 @@ def study_table(out_dir) -> str:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(
-        prog="python -m usm_dyn.experiments.studies.full_aidc",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+    batch_main(
+        argv,
+        "python -m usm_dyn.experiments.studies.full_aidc",
+        __doc__,
+        STUDY,
+        BUDGET_S,
+        "table",
+        "the table of the runs in DIR",
+        lambda args: print(study_table(args.dir)),
     )
-    sub = parser.add_subparsers(dest="command", required=True)
-    runs = sub.add_parser("runs", help="make the runs missing from DIR")
-    runs.add_argument("dir")
-    runs.add_argument("--jobs", type=int, default=1, help="runs at once (default 1)")
-    runs.add_argument("--budget", type=float, default=BUDGET_S, help="wall-time budget of each run [s]")
-    table = sub.add_parser("table", help="the table of the runs in DIR")
-    table.add_argument("dir")
-    args = parser.parse_args(argv)
-    if args.command == "runs":
-        run_batch(STUDY, args.dir, jobs=args.jobs, budget_s=args.budget)
-    else:
-        print(study_table(args.dir))
 
 
 if __name__ == "__main__":

@@ -15,7 +15,6 @@ The solve times per sample are measured apart, in ``benchmarks/nmpc.md`` (``pyth
 
 from __future__ import annotations
 
-import argparse
 import datetime
 import json
 from pathlib import Path
@@ -23,8 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from usm_dyn.experiments.options import RunOptions
+from usm_dyn.experiments.studies.batch import batch_main
 from usm_dyn.experiments.sweep.definition import Batch, NamedRun
-from usm_dyn.experiments.sweep.runner import load_run, run_batch
+from usm_dyn.experiments.sweep.runner import load_run
 from usm_dyn.storage import write_text_atomic
 
 OUT = Path(__file__).resolve().parents[3] / "docs" / "nmpc.md"
@@ -219,24 +219,17 @@ def page(out_dir, out: Path = OUT) -> None:
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(
-        prog="python -m usm_dyn.experiments.studies.nmpc",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+    batch_main(
+        argv,
+        "python -m usm_dyn.experiments.studies.nmpc",
+        __doc__,
+        STUDY,
+        BUDGET_S,
+        "page",
+        "write the page's measured part from the runs in DIR",
+        lambda args: page(args.dir, args.out),
+        lambda parser: parser.add_argument("--out", type=Path, default=OUT),
     )
-    sub = parser.add_subparsers(dest="command", required=True)
-    runs = sub.add_parser("runs", help="make the runs missing from DIR")
-    runs.add_argument("dir")
-    runs.add_argument("--jobs", type=int, default=1, help="runs at once (default 1)")
-    runs.add_argument("--budget", type=float, default=BUDGET_S, help="wall-time budget of each run [s]")
-    written = sub.add_parser("page", help="write the page's measured part from the runs in DIR")
-    written.add_argument("dir")
-    written.add_argument("--out", type=Path, default=OUT)
-    args = parser.parse_args(argv)
-    if args.command == "runs":
-        run_batch(STUDY, args.dir, jobs=args.jobs, budget_s=args.budget)
-    else:
-        page(args.dir, args.out)
 
 
 if __name__ == "__main__":
