@@ -194,7 +194,7 @@ class ClosedLoop:
                 "an outer loop's supervisor (spec §12) switches on state events, which a sampled "
                 "controller would test at its samples: run it with continuous control (no control_rate)"
             )
-        if getattr(self.controller, "plans", False):
+        if self.controller.plans:
             if self.control_rate is None:
                 raise ParameterError(
                     f"{self.controller.name} plans its commands at its samples: give it a control_rate [Hz] "

@@ -417,8 +417,8 @@ def planner_update(
     pending,
 ):
     """One sample of a controller that plans its commands (``controller.plans``: the NMPC of
-    :mod:`~usm_dyn.controllers.predictive.nmpc`), with numpy only: the filter (3.1) predicted over
-    the horizon, the plan from the measured state, its first commands held over the period.
+    :mod:`~usm_dyn.controllers.predictive.nmpc`), with numpy only: its plan from the measured
+    state and the reference filter's state (``controller.sample``), the first commands held over the period.
 
     There is no IK and no allocation: the plan is of the commands themselves, within the
     actuators' limits, so the generalized force it asks for is the one its commands give
@@ -444,16 +444,13 @@ def planner_update(
         ``(sample, state_next, signals)`` as :func:`controller_update`.
     """
     from usm_dyn.controllers.loop.allocation import Allocation, achieved_force
-    from usm_dyn.controllers.predictive.nmpc import predicted_references
 
     parts = LoopParts(x_raw, *layout.split_controller(state), None, np.zeros(0))
     x = E.normalised(x_raw)
     ref = filtered_reference(parts.filter, u, p)
-    horizon = controller.gains.horizon
-    references = predicted_references(parts.filter, u["r"], p, period, horizon)
-    solution = controller.plan(memory, x, references, period, actuators, pending)
+    command, planned = controller.sample(memory, x, parts.filter, u["r"], p, period, actuators, pending)
     n_T = controller.usm.n_thrusters
-    u_T, u_J = solution.u[:n_T].copy(), solution.u[n_T:].copy()
+    u_T, u_J = command[:n_T].copy(), command[n_T:].copy()
     B = E.thrust_matrix(x)
     # the slack is then what clipping to the limits would take away: zero while the plan keeps them
     record = Allocation(u_T, u_J, achieved_force(B, u_T, u_J), B, actuators)
@@ -465,10 +462,7 @@ def planner_update(
         "s": np.zeros(L.nv),
         "y_tilde": np.zeros(L.nv),
         "tau_c": record.tau_c,
-        "nmpc_solve_time": solution.solve_time,
-        "nmpc_iterations": float(solution.iterations),
-        "nmpc_failed": float(bool(solution.status)),
-        "nmpc_overrun": float(solution.solve_time > period),
+        **planned,
     }
     rates = np.concatenate([ref.eta_dot, ref.eta_ddot, np.zeros(parts.q_d.size), np.zeros(parts.xc.size)])
     sample = ControllerSample(x, np.zeros(L.nv), errors, ref, rates, (u_T, u_J), record, signals, 0)

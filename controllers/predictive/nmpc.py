@@ -325,6 +325,36 @@ class NMPC(Controller):
         """A run's own memory (:class:`NMPCMemory`)."""
         return NMPCMemory()
 
+    def sample(
+        self, memory: NMPCMemory, x, filter_state, r, filter_constants: dict, period: float, actuators, pending=()
+    ):
+        """One sample of the closed loop (:func:`~usm_dyn.controllers.loop.wiring.planner_update`):
+        the reference filter predicted over the horizon (:func:`predicted_references`), the plan
+        (:meth:`plan`), and what the run records of it.
+
+        Args:
+            memory: The run's :class:`NMPCMemory`.
+            x: The measured state (unit quaternion).
+            filter_state: The reference filter's state ``(eta_f, eta_f_dot)`` (12,).
+            r: The reference pose at the sample (6,) [m, rad].
+            filter_constants: The filter's ``A_f``, ``B_f``, ``a_max``.
+            period: The sample period [s].
+            actuators: The run's actuators.
+            pending: The commands issued and not yet applied.
+
+        Returns:
+            ``(u, signals)``: the commands ``[u_T, u_J]`` [N, N m] and ``nmpc_solve_time`` [s],
+            ``nmpc_iterations``, ``nmpc_failed``, ``nmpc_overrun`` (1 or 0).
+        """
+        references = predicted_references(filter_state, r, filter_constants, period, self.gains.horizon)
+        solution = self.plan(memory, x, references, period, actuators, pending)
+        return solution.u, {
+            "nmpc_solve_time": solution.solve_time,
+            "nmpc_iterations": float(solution.iterations),
+            "nmpc_failed": float(bool(solution.status)),
+            "nmpc_overrun": float(solution.solve_time > period),
+        }
+
     def plan(
         self, memory: NMPCMemory, x: np.ndarray, references: np.ndarray, period: float, actuators, pending=()
     ) -> ShootingSolution:
