@@ -34,7 +34,7 @@ named sets (``thesis`` and ``realistic``).
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -71,17 +71,18 @@ class UsmPrediction:
         self.n_u = usm.n_thrusters + usm.n_joints
         self.n_y = 12 + usm.nv
 
-    def step(self, x, u):
+    def step(self, x, u, sensitivities: bool = True):
         """``(x_next, dx_next/dx, dx_next/du)``: one RK4 step from ``x`` with ``u`` [N, N m] held,
-        exactly differentiated."""
+        exactly differentiated (without ``sensitivities``: ``(x_next, None, None)``)."""
         usm, m, gamma = self.usm, self.n_T, self.gamma
         u_T, u_J = u[:m], u[m:]
-        return rk4_step(
-            lambda s: usm.state_derivative_unchecked(s, u_T, u_J, None, gamma),
-            x,
-            self.h,
-            lambda s: usm.state_derivative_jacobian_unchecked(s, u_T, u_J, gamma),
-        )
+
+        def rate(s):
+            return usm.state_derivative_unchecked(s, u_T, u_J, None, gamma)
+
+        if not sensitivities:
+            return rk4_step(rate, x, self.h), None, None
+        return rk4_step(rate, x, self.h, lambda s: usm.state_derivative_jacobian_unchecked(s, u_T, u_J, gamma))
 
     def output(self, x):
         """``(y, dy/dx)`` of :meth:`~usm_dyn.plant.model.UsmModel.ee_tracking_output_unchecked`."""
@@ -238,12 +239,10 @@ class NMPCGains:
 @dataclass
 class NMPCMemory:
     """One run's memory of the NMPC (never shared between runs): the last solution (the next
-    sample's warm start), the last command, and each solve's statistics."""
+    sample's warm start) and the last command; each solve's statistics are the run's records."""
 
     solution: ShootingSolution | None = None
     command: np.ndarray | None = None
-    solve_times: list = field(default_factory=list)
-    iterations: list = field(default_factory=list)
 
 
 class NMPC(Controller):
@@ -361,7 +360,7 @@ class NMPC(Controller):
         """The plan from the measured state ``x`` at one sample.
 
         Args:
-            memory: The run's :class:`NMPCMemory` (updated: the solution, the command, the statistics).
+            memory: The run's :class:`NMPCMemory` (updated: the solution and the command).
             x: The measured state (unit quaternion).
             references: ``[eta_d, eta_d_dot]`` at the horizon's nodes (N + 1, 12) [m, rad; m/s, rad/s]
                 (:func:`predicted_references`).
@@ -379,7 +378,7 @@ class NMPC(Controller):
         u_prev = np.zeros(model.n_u) if memory.command is None else memory.command
         x0 = np.array(x, dtype=float)
         for command in pending:
-            x0 = model.step(x0, np.asarray(command, dtype=float))[0]
+            x0 = model.step(x0, np.asarray(command, dtype=float), sensitivities=False)[0]
         y_ref = np.hstack([references, np.zeros((references.shape[0], self.usm.nv))])
         guess = ms.cold_start(x0, u_prev) if memory.solution is None else ms.shifted(memory.solution.w)
         if g.mode == "ipopt":
@@ -402,8 +401,6 @@ class NMPC(Controller):
                 f"{period * 1e3:.3g} ms (fail_on_overrun); lower the rate or the horizon, or use mode rti"
             )
         memory.solution, memory.command = solution, solution.u
-        memory.solve_times.append(solution.solve_time)
-        memory.iterations.append(solution.iterations)
         return solution
 
 

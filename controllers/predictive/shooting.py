@@ -85,8 +85,9 @@ class PredictionModel(Protocol):
     n_u: int
     n_y: int
 
-    def step(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(F(x, u), dF/dx, dF/du)``: one interval of the fixed-step integrator, exactly differentiated."""
+    def step(self, x: np.ndarray, u: np.ndarray, sensitivities: bool = True) -> tuple:
+        """``(F(x, u), dF/dx, dF/du)``: one interval of the fixed-step integrator, exactly differentiated
+        (without ``sensitivities``: ``(F(x, u), None, None)``, for a shift or a prediction)."""
 
     def output(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(y(x), dy/dx)``: what the cost tracks."""
@@ -299,23 +300,8 @@ class MultipleShooting:
         interval repeats the last input from the last node, through the model (the standard shift
         of a receding horizon: Diehl et al. 2005)."""
         x, inputs = self.states(w), self.inputs(w)
-        x_last = self.model.step(x[-1], inputs[-1])[0]
+        x_last = self.model.step(x[-1], inputs[-1], sensitivities=False)[0]
         return self.assemble(np.vstack([x[1:], x_last]), np.vstack([inputs[1:], inputs[-1]]), inputs[0])
-
-    # -------------------------------------------------------------- the cost
-    def objective(self, w: np.ndarray, y_ref: np.ndarray) -> float:
-        """The cost of ``w`` for the output references ``y_ref`` (N + 1, n_y)."""
-        c, N = self.cost, self.cost.horizon
-        x, inputs = self.states(w), self.inputs(w)
-        previous = np.vstack([w[self.model.n_x : self.ns], inputs[:-1]])
-        total = 0.0
-        for k in range(N + 1):
-            e = self.model.output(x[k])[0] - y_ref[k]
-            total += e @ (c.Q_N if k == N else c.Q) @ e
-            if k < N:
-                d = inputs[k] - previous[k]
-                total += inputs[k] @ c.R @ inputs[k] + d @ c.S @ d
-        return float(total)
 
     # -------------------------------------------------------- Gauss-Newton SQP
     def _qp_step(self, w: np.ndarray, s_hat: np.ndarray, y_ref: np.ndarray):

@@ -34,7 +34,7 @@ class DoubleIntegrator:
         self.A = np.array([[1.0, h], [0.0, 1.0]])
         self.B = np.array([[0.5 * h * h], [h]])
 
-    def step(self, x, u):
+    def step(self, x, u, sensitivities=True):
         return self.A @ x + self.B @ u, self.A, self.B
 
     def output(self, x):
