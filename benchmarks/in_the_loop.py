@@ -16,7 +16,12 @@ plant at RK23's fixed 1 ms step,
   waits for;
 - the SIL program (a C program of its own, file in, CSV out) over 100 s, and
   processor in the loop (QEMU's Cortex-M7) over 15 s, per simulated second,
-  against the SIL run.
+  against the SIL run;
+- continuous control on ``t200`` with the ``qp`` allocation (ID over :data:`T_CONTINUOUS`
+  s, the step included): the Python loop (numpy, scipy's BDF) against the generated
+  actuated loop (``--backend compiled``: CVODES in C, the default, and scipy's BDF over the
+  generated right-hand side), each at the controller's own tolerances, and their largest
+  difference (different integrators, so to those tolerances).
 """
 
 from __future__ import annotations
@@ -39,6 +44,8 @@ T_RATIO = 12.0
 #: The long runs [s], and processor in the loop's [s] (past the step too).
 T_LONG, T_PIL = 100.0, 15.0
 CONTROLLER = "aidc"
+#: Continuous control's horizon [s], and its controller (the issue's measure: ID on t200, the step included).
+T_CONTINUOUS, CONTINUOUS_CONTROLLER = 20.0, "id"
 
 
 def _run(backend: str, t_final: float, controller_on: str = "host"):
@@ -55,6 +62,22 @@ def _run(backend: str, t_final: float, controller_on: str = "host"):
         method="RK23",
         dt_out=0.05,
         controller_on=controller_on,
+    )
+    return result, time.perf_counter() - start
+
+
+def _run_continuous(backend: str, t_final: float, method: str | None = None):
+    from usm_dyn.controllers.loop.actuation import Actuation
+    from usm_dyn.experiments.thesis_motion import thesis_motion
+
+    start = time.perf_counter()
+    result = thesis_motion(
+        CONTINUOUS_CONTROLLER,
+        t_final=t_final,
+        backend=backend,
+        actuation=Actuation("t200", "qp"),
+        dt_out=0.05,
+        method=method,
     )
     return result, time.perf_counter() - start
 
@@ -86,6 +109,31 @@ def measure() -> dict:
     if embedded:
         pil, pil_wall = _run("compiled", T_PIL, "qemu")
         out["pil"] = {"wall_per_simulated_s": pil_wall / T_PIL, "max_state_difference_to_sil": _difference(pil, sil)}
+    _run_continuous("compiled", 0.1)  # the actuated loop's build, outside the timing
+    c_python, c_python_wall = _run_continuous("numpy", T_CONTINUOUS)
+    runs = {
+        "CVODES": _run_continuous("compiled", T_CONTINUOUS),
+        "BDF": _run_continuous("compiled", T_CONTINUOUS, "BDF"),
+    }
+    n = len(c_python.x)
+    out["continuous"] = {
+        "gain_set": c_python.meta["gain_set"],
+        "rtol": c_python.meta["solver"]["rtol"],
+        "python": {
+            "method": c_python.meta["solver"]["method"],
+            "wall_s": c_python_wall,
+            "nfev": c_python.meta["solver"]["nfev"],
+        },
+        "compiled": {
+            method: {
+                "wall_s": wall,
+                "integration_s": r.meta["wall_time_s"],
+                "nfev": r.meta["solver"]["nfev"],
+                "max_position_difference": float(np.abs(c_python.x[:, :3] - r.x[:n, :3]).max()),
+            }
+            for method, (r, wall) in runs.items()
+        },
+    }
     return out
 
 
@@ -132,6 +180,31 @@ def report(m: dict) -> str:
             f"- Processor in the loop against the SIL run over its {T_PIL:g} s: largest state difference "
             f"{m['pil']['max_state_difference_to_sil']:.1e}."
         )
+    c = m.get("continuous")
+    if c is not None:
+        py = c["python"]
+        lines += [
+            "",
+            f"Continuous control: thesis-motion with {CONTINUOUS_CONTROLLER} and its `{c['gain_set']}` gains, `t200`, "
+            f"`qp`, {T_CONTINUOUS:g} s (the step at 10 s included), each loop at the controller's tolerances "
+            f"(rtol {c['rtol']:g}).",
+            "",
+            "| run | wall [s] | integration [s] | evaluations | largest base position difference [m] |",
+            "|---|---:|---:|---:|---:|",
+            f"| Python loop (numpy, scipy's {py['method']}) | {py['wall_s']:.2f} | | {py['nfev']} | |",
+        ]
+        for method, r in c["compiled"].items():
+            where = "in C" if method == "CVODES" else "scipy's, over the generated right-hand side"
+            lines.append(
+                f"| generated actuated loop ({method}, {where}) | {r['wall_s']:.2f} | {r['integration_s']:.2f} | "
+                f"{r['nfev']} | {r['max_position_difference']:.1e} |"
+            )
+        lines.append("")
+        for method, r in c["compiled"].items():
+            lines.append(
+                f"- Compiled ({method}) against Python: **{py['wall_s'] / r['wall_s']:.0f}x** from Python, "
+                f"{py['wall_s'] / r['integration_s']:.0f}x on the integration alone."
+            )
     return "\n".join(lines) + "\n"
 
 

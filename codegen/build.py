@@ -40,7 +40,14 @@ import pinocchio as pin
 
 from usm_dyn.codegen.compiler.cache import BuiltLibrary, cflags, compile_shared, ensure_library
 from usm_dyn.codegen.compiler.toolchain import cache_root
-from usm_dyn.codegen.generators.groups import GROUPS, build_functions, generator_sources, group_name, prefix_of
+from usm_dyn.codegen.generators.groups import (
+    GROUPS,
+    build_functions,
+    generator_sources,
+    group_name,
+    needs_daqp,
+    prefix_of,
+)
 from usm_dyn.errors import CodegenError
 from usm_dyn.plant.model import UsmModel
 from usm_dyn.storage import write_text_atomic
@@ -200,7 +207,15 @@ def _load(path: str):
 
 def _build_into(usm: UsmModel, group: str, folder: Path) -> None:
     manifest = generate(usm, folder, group)
-    compile_shared(folder / manifest["source"], folder / "libusm.so", cflags(group))
+    flags, extra = cflags(group), ()
+    if needs_daqp(group):
+        # casadi's DAQP interface is generated against the DAQP casadi bundles (its headers and
+        # static library, of casadi's version, which the cache key holds); its C leaves some
+        # parameters unused.
+        root = Path(ca.__file__).parent
+        flags = (*flags, f"-I{root / 'include'}", "-Wno-unused-parameter")
+        extra = (str(root / "libdaqpstat.a"),)
+    compile_shared(folder / manifest["source"], folder / "libusm.so", flags, extra)
 
 
 def ensure_built(usm: UsmModel, cache_dir=None, group: str = "model") -> BuiltLibrary:

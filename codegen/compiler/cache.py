@@ -52,9 +52,10 @@ def cflags(group: str) -> tuple[str, ...]:
     return tuple(level if f == "-O2" else f for f in CFLAGS)
 
 
-def compile_shared(src: Path, lib: Path, flags: tuple[str, ...] = CFLAGS) -> None:
-    """Compile ``src`` into the shared library ``lib`` with ``flags`` (default :data:`CFLAGS`)."""
-    cmd = compiler() + list(flags) + ["-fPIC", "-shared", str(src), "-o", str(lib), "-lm"]
+def compile_shared(src: Path, lib: Path, flags: tuple[str, ...] = CFLAGS, libraries: tuple[str, ...] = ()) -> None:
+    """Compile ``src`` into the shared library ``lib`` with ``flags`` (default :data:`CFLAGS`),
+    linked with the static ``libraries`` (paths) and libm."""
+    cmd = compiler() + list(flags) + ["-fPIC", "-shared", str(src), "-o", str(lib), *libraries, "-lm"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
     except (OSError, subprocess.TimeoutExpired) as exc:

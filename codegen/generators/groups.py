@@ -19,7 +19,8 @@ from pathlib import Path
 import casadi as ca
 
 from usm_dyn.codegen.generators.symbolic import SymbolicUsm
-from usm_dyn.controllers.loop.compiled import compose_loop_name
+from usm_dyn.controllers.loop.allocation import ALLOCATION_METHODS
+from usm_dyn.controllers.loop.compiled import compose_loop_name, generated_actuators
 from usm_dyn.controllers.registry import (
     CONTACTS,
     GENERATED_LOOPS,
@@ -121,7 +122,7 @@ def build_functions(usm: UsmModel, only: tuple[str, ...] | None = None) -> list[
             {"Y": sym.dynamics_regressor(x, zr, zrd, cur)},
         ),
         **{loop: functools.partial(_loop, usm, sym, pre, loop, "loop") for loop in ALL_LOOPS},
-        **{loop + "_jacobian": functools.partial(_loop, usm, sym, pre, loop, "jacobian") for loop in ALL_LOOPS},
+        **{loop + "_jacobian": functools.partial(_loop, usm, sym, pre, loop, "jacobian") for loop in JACOBIAN_LOOPS},
         "derivatives": lambda: derivative_functions(sym, pre),  # fd_derivatives and xdot_jacobian
         "steps": lambda: step_functions(sym, pre),  # rk4_step and euler_step
     }
@@ -155,19 +156,46 @@ INTERACTION_LOOPS: dict[str, tuple[str, str | None, str]] = {
 }
 
 
-#: Every generated loop: the motion loops, then the interaction loops.
-ALL_LOOPS: tuple[str, ...] = (*LOOPS, *INTERACTION_LOOPS)
+#: Each of them with spec §9's lagged, limited actuators (continuous control), with the
+#: allocation of (4.3) (``pinv``) or spec §9's QP (``qp``, DAQP's C through casadi), by name ->
+#: ``(motion loop, outer loop key or None, contact key or None, allocation)``.
+ACTUATED_LOOPS: dict[str, tuple[str, str | None, str | None, str]] = {
+    compose_loop_name(loop, outer, contact, method): (loop, outer, contact, method)
+    for method in ALLOCATION_METHODS
+    for loop, outer, contact in [*((loop, None, None) for loop in LOOPS), *INTERACTION_LOOPS.values()]
+}
+
+
+#: Every generated loop: the motion loops, the interaction loops, then the actuated ones.
+ALL_LOOPS: tuple[str, ...] = (*LOOPS, *INTERACTION_LOOPS, *ACTUATED_LOOPS)
+
+
+def needs_daqp(group: str) -> bool:
+    """Whether a group's generated C calls DAQP (a loop that solves spec §9's QP)."""
+    return ACTUATED_LOOPS.get(group, ("",))[-1] == "qp"
+
+
+#: The loops with an exact Jacobian (``<loop>_jacobian``): not those that solve the QP, whose DAQP
+#: call has no derivative.
+JACOBIAN_LOOPS: tuple[str, ...] = tuple(loop for loop in ALL_LOOPS if not needs_daqp(loop))
 
 
 def _loop(usm: UsmModel, sym: SymbolicUsm, prefix: str, loop: str, part: str) -> list[ca.Function]:
     from usm_dyn.codegen.generators.closed_loop import loop_functions
 
-    motion, outer, contact = INTERACTION_LOOPS.get(loop, (loop, None, None))
+    motion, outer, contact, method = ACTUATED_LOOPS.get(loop, (*INTERACTION_LOOPS.get(loop, (loop, None, None)), None))
     cls = MOTION_CONTROLLERS[LOOPS[motion]]
     # The default gains and parameters give the inputs' shapes; their values are inputs.
     outer_loop = None if outer is None else OUTER_LOOPS[outer]()  # with_default_gains
     return loop_functions(
-        sym, cls.with_thesis_gains(usm), prefix, part, outer_loop, None if contact is None else CONTACTS[contact]()
+        sym,
+        cls.with_thesis_gains(usm),
+        prefix,
+        part,
+        outer_loop,
+        None if contact is None else CONTACTS[contact](),
+        None if method is None else generated_actuators(usm.n_thrusters, usm.n_joints),
+        method or "pinv",
     )
 
 
@@ -180,7 +208,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "regressor": ("dynamics_regressor",),
     "steps": ("steps",),
     **{loop: (loop,) for loop in ALL_LOOPS},
-    **{loop + "_jacobian": (loop + "_jacobian",) for loop in ALL_LOOPS},
+    **{loop + "_jacobian": (loop + "_jacobian",) for loop in JACOBIAN_LOOPS},
 }
 
 

@@ -86,19 +86,6 @@ class SilLayout:
         return pack(self.plant_layout, self.plant_parameters)
 
 
-class _PlantTerms(SymbolicTerms):
-    """The plant's symbolic terms with the loop's actuators (spec §9), their numbers symbolic."""
-
-    def __init__(self, sym, layout, plant, inputs, actuators, actuator_p):
-        super().__init__(sym, layout, plant, plant, inputs)
-        self._actuators, self._actuator_p = actuators, actuator_p
-
-    def actuate(self, state, u_T_cmd, u_J_cmd):
-        act, p = self._actuators, self._actuator_p
-        u_T, u_J = act.applied(state, u_T_cmd, u_J_cmd, CASADI, p)
-        return u_T, u_J, act.rates(state, u_T_cmd, u_J_cmd, CASADI, p)
-
-
 def plant_function(sil: SilLayout, name: str) -> ca.Function:
     """``name(xa, u_T_cmd, u_J_cmd, plant_params) -> (xa_dot, u_T, u_J)`` (the module docstring)."""
     loop = sil.step.loop
@@ -112,9 +99,9 @@ def plant_function(sil: SilLayout, name: str) -> ca.Function:
     }
     p = slices(sil.plant_layout, inputs["plant_params"])
     plant = SymbolicModel(sym, p["theta"], p["current"])
-    actuator_p = {k: p[k] for k in loop.actuators.parameters()}
     i = {"theta": p["theta"], "current": p["current"], "gamma": loop.quaternion_gain}
-    E = _PlantTerms(sym, loop.plant.layout, plant, i, loop.actuators, actuator_p)
+    i.update({k: p[k] for k in loop.actuators.parameters()})
+    E = SymbolicTerms(sym, loop.plant.layout, plant, plant, i, loop.actuators)
     xa = inputs["xa"]
     x_raw = xa[: sil.n_x]
     parts = LoopParts(x_raw, None, None, None, CASADI.empty(), CASADI.empty(), xa[sil.n_x :])

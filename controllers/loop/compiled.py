@@ -28,23 +28,41 @@ from usm_dyn.errors import ParameterError
 from usm_dyn.simulation.integrators import forward_difference_jacobian
 
 
-def compose_loop_name(controller_loop: str, outer_key: str | None = None, contact_key: str | None = None) -> str:
+def compose_loop_name(
+    controller_loop: str, outer_key: str | None = None, contact_key: str | None = None, actuated: str | None = None
+) -> str:
     """``aidc_loop`` + ``ic`` + ``valve_wall`` -> ``aidc_ic_valve_wall_loop``:
-    the name of a generated loop from its parts (no parts: the motion loop's own)."""
-    if outer_key is None and contact_key is None:
-        return controller_loop
-    parts = [controller_loop.removesuffix("_loop"), outer_key, contact_key]
+    the name of a generated loop from its parts (no parts: the motion loop's own);
+    ``actuated``: with lagged, limited actuators and that allocation (``"pinv"``:
+    ``aidc_actuated_loop``, ``"qp"``: ``aidc_qp_actuated_loop``)."""
+    tail = {None: None, "pinv": "actuated", "qp": "qp_actuated"}[actuated]
+    parts = [controller_loop.removesuffix("_loop"), outer_key, contact_key, tail]
     return "_".join(p for p in parts if p) + "_loop"
 
 
-def loop_name(controller, outer=None, contact=None) -> str | None:
-    """The generated loop of a controller inside an outer loop, with a contact
-    (None: the controller has none)."""
+def loop_name(controller, outer=None, contact=None, actuators=None, allocation=None) -> str | None:
+    """The generated loop of a controller inside an outer loop, with a contact,
+    and with the run's ``actuators`` and ``allocation`` (an actuated loop unless
+    the actuators are ideal; None: the controller has none)."""
     if controller.loop is None:
         return None
+    actuated = None
+    if actuators is not None and not actuators.ideal:
+        actuated = "pinv" if allocation is None else allocation.method
     return compose_loop_name(
-        controller.loop, None if outer is None else outer.key, None if contact is None else contact.key
+        controller.loop, None if outer is None else outer.key, None if contact is None else contact.key, actuated
     )
+
+
+def generated_actuators(n_thrusters: int, n_joints: int):
+    """The actuators an actuated loop is generated for: lagged thrusters and joint motors
+    with limits and a dead band (spec §9). Their numbers are the loop's inputs; only
+    which lags exist is fixed, so a run's set fits the loop if it lags both (:func:`applies`)."""
+    from usm_dyn.plant.actuators import Actuators
+    from usm_dyn.plant.parameters import ActuatorSet
+
+    spec = ActuatorSet("generated", 1.0, -1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+    return Actuators(spec, n_thrusters, n_joints)
 
 
 def _shapes(values: dict) -> dict:
@@ -88,15 +106,18 @@ def applies(loop) -> bool:
     :attr:`ClosedLoop.compiled <usm_dyn.controllers.loop.closed_loop.ClosedLoop.compiled>`).
     Its laws' parameters must have the shapes of those the loop was generated
     for (the registry's defaults), so that one library serves every gain."""
-    plant = loop.plant
-    if (
-        not hasattr(plant, "library_of")
-        or not loop.actuators.ideal
-        or loop.control_rate is not None
-        or not _law_generated(loop)
+    plant, actuators = loop.plant, loop.actuators
+    if not hasattr(plant, "library_of") or loop.control_rate is not None or not _law_generated(loop):
+        return False
+    # Lagged actuators are generated for both lags; the QP's DAQP call has no derivative, so
+    # its loop has no exact Jacobian (forward differences serve the implicit solvers).
+    if not actuators.ideal and (
+        _shapes(actuators.parameters())
+        != _shapes(generated_actuators(actuators.n_thrusters, actuators.n_joints).parameters())
+        or (loop.allocation.method == "qp" and loop.exact_jacobian)
     ):
         return False
-    if loop_name(loop.controller, loop.outer, loop.contact) not in plant.function_groups():
+    if loop_name(loop.controller, loop.outer, loop.contact, actuators, loop.allocation) not in plant.function_groups():
         return False
     if loop.outer is not None and _shapes(loop.outer.parameters()) != _shapes(
         OUTER_LOOPS[loop.outer.key]().parameters()
@@ -135,7 +156,7 @@ class CompiledLoop:
     def __init__(self, loop, progress: bool = True):
         self.loop = loop
         plant, ctrl = loop.plant, loop.controller
-        self.name = loop_name(ctrl, loop.outer, loop.contact)
+        self.name = loop_name(ctrl, loop.outer, loop.contact, loop.actuators, loop.allocation)
         self._lib = self._library(plant, self.name, progress)
         values = {
             "theta": plant.theta,
@@ -144,6 +165,8 @@ class CompiledLoop:
             "current_model": ctrl.usm.current,
             "pi_model": ctrl.usm.dynamic_parameters(),
             **loop.constants,
+            **loop.actuators.parameters(),
+            "q_s": loop.allocation.slack_weight,
             **ctrl.parameters,
         }
         self._time_names = list(time_inputs(loop, 0.0, loop.contact.new_state() if loop.contact else None))
@@ -239,20 +262,26 @@ class CompiledLoop:
         return forward_difference_jacobian(lambda _t, zk: rhs(zk, *inputs)[0])(t, z)
 
     def signals(self, t: float, z: np.ndarray, contact_state=None) -> dict:
-        """The recorded signals at ``t`` [s], with the ideal actuators' records
-        (the commands are applied as they are; the numpy loop records the same)."""
+        """The recorded signals at ``t`` [s], with the allocation's records as the numpy
+        loop makes them (:meth:`ClosedLoop.record
+        <usm_dyn.controllers.loop.closed_loop.ClosedLoop.record>`): the achieved wrench of
+        the commands clipped to the actuators' limits, its slack, which commands are at a limit."""
         out = dict(zip(self._names, self._bound(t)[1](z, *self._time_inputs(t, contact_state)), strict=True))
         for k in self._scalars:
             out[k] = float(out[k][0])
         sv = np.linalg.svd(out.pop("B_b"), compute_uv=False)
         out["cond_B_b"] = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
-        u_T, u_J = out["u_T"], out["u_J"]
-        achieved = achieved_force(self.loop.plant.thrust_matrix(self.loop.plant_state(z)), u_T, u_J)
+        actuators = self.loop.actuators
+        u_T_cmd, u_J_cmd = out.pop("u_T_cmd", out["u_T"]).copy(), out.pop("u_J_cmd", out["u_J"]).copy()
+        clipped = actuators.clip(u_T_cmd, u_J_cmd) if actuators.limited else (u_T_cmd, u_J_cmd)
+        achieved = achieved_force(self.loop.plant.thrust_matrix(self.loop.plant_state(z)), *clipped)
         out.update(
-            u_T_cmd=u_T.copy(),
-            u_J_cmd=u_J.copy(),
+            u_T_cmd=u_T_cmd,
+            u_J_cmd=u_J_cmd,
             tau_achieved=achieved,
             allocation_slack=achieved[:6] - out["tau_c"][:6],
-            saturated=np.zeros(u_T.size + u_J.size, bool),
+            saturated=actuators.saturated(u_T_cmd, u_J_cmd)
+            if actuators.limited
+            else np.zeros(u_T_cmd.size + u_J_cmd.size, bool),
         )
         return out

@@ -109,7 +109,15 @@ def test_the_documentation_has_commands_and_every_one_is_run_or_excused():
         assert command.startswith(("usm ", "make ", "dask ", "DASK_")), f"{where}: {command}"
 
 
-@pytest.mark.parametrize("where, command", COMMANDS, ids=[f"{w}:{c.split('#')[0].strip()[:60]}" for w, c in COMMANDS])
+def _param(where: str, command: str):
+    """One documented command; those that run the compiled sampled loop share one worker, so that
+    its library (the same for each) is built once rather than waited for by the other worker."""
+    sampled = "--control-rate" in command and "--backend compiled" in command
+    marks = [pytest.mark.xdist_group("documented-sampled-loop")] if sampled else []
+    return pytest.param(where, command, marks=marks, id=f"{where}:{command.split('#')[0].strip()[:60]}")
+
+
+@pytest.mark.parametrize("where, command", [_param(w, c) for w, c in COMMANDS])
 def test_a_documented_command_runs(where, command, tmp_path, monkeypatch, capsys):
     reason = next((why for piece, why in NOT_RUN.items() if piece in command + "  "), None)
     if reason is not None:
@@ -167,3 +175,25 @@ def test_the_documented_python_blocks_run_in_order(tmp_path, monkeypatch):
             ran += 1
     assert ran >= 6
     assert (tmp_path / "run.npz").is_file() and (tmp_path / "sweeps" / "kd" / "results.parquet").is_file()
+
+
+#: A repository file or folder written as code in the documentation: ``usm_dyn/plant/grasp.py``, ``codegen/``.
+_CITED_PATH = re.compile(r"`((?:usm_dyn|controllers|codegen|tests|benchmarks|docs|urdf)/[\w./-]*)`")
+#: ``Name`` ... ``in path.py``: a name the documentation says a module defines.
+_CITED_NAME = re.compile(r"`(\w+)`[^`]{0,60}?\s+in\s+`((?:usm_dyn|controllers|codegen)/[\w/]+\.py)`")
+
+
+@pytest.mark.parametrize("path", DOCUMENTS, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_cited_path_exists_and_defines_the_names_said_to_be_in_it(path):
+    """The README's contributing answers (and the guide's) point at real files and names: moving
+    a module without updating the sentence that says where it is fails here."""
+    text = path.read_text()
+    missing = [p for p in _CITED_PATH.findall(text) if not (ROOT / p).exists() and "*" not in p]
+    assert not missing, f"{path.name} cites paths that do not exist: {missing}"
+    undefined = [
+        (name, module)
+        for name, module in _CITED_NAME.findall(text)
+        if not re.search(rf"^(?:class |def |){name}\b", (ROOT / module).read_text(), re.MULTILINE)
+        and not re.search(rf"^\s+(?:def )?{name}\b", (ROOT / module).read_text(), re.MULTILINE)
+    ]
+    assert not undefined, f"{path.name} says these names are defined where they are not: {undefined}"

@@ -394,9 +394,9 @@ def test_generated_sources_are_reproducible_and_documented(tmp_path):
     assert phi["outputs"] == [{"name": "phi", "rows": usm.nv, "cols": 4}]
 
 
-def _same_at_perturbed_states(num, comp, z0, times, scale, seed, contact_state=None):
+def _same_at_perturbed_states(num, comp, z0, times, scale, seed, contact_state=None, tol=1e-9):
     """The compiled loop's right-hand side and signals equal the numpy loop's
-    (1e-9) at ``z0`` perturbed by ``scale`` normal noise, at each time (with
+    (``tol``) at ``z0`` perturbed by ``scale`` normal noise, at each time (with
     what a run latched, ``contact_state``)."""
     rng = np.random.default_rng(seed)
     L = num.plant.layout
@@ -407,11 +407,11 @@ def _same_at_perturbed_states(num, comp, z0, times, scale, seed, contact_state=N
         z[L.p] /= np.linalg.norm(z[L.p])
         z_dot, _, expected = num.evaluate(t, z, contact_state=contact_state)
         expected.update(num_run.signals(t, z))
-        close(comp_run.rhs(t, z), z_dot, 1e-9)
+        close(comp_run.rhs(t, z), z_dot, tol)
         got = comp_run.signals(t, z)
         assert sorted(got) == sorted(expected)
         for key in expected:
-            close(got[key], expected[key], 1e-9)
+            close(got[key], expected[key], tol)
 
 
 #: The robot of each compiled-loop check: AIDC on thesis (the CLI tests build
@@ -460,6 +460,43 @@ def test_compiled_closed_loop_matches_numpy(name):
     assert sorted(a.signals) == sorted(b.signals)
     for key in b.signals:
         close(a.signals[key], b.signals[key], 1e-9)
+
+
+@pytest.mark.parametrize("allocation, tol", [("pinv", 1e-9), ("qp", 1e-8)])
+def test_the_actuated_loop_equals_the_python_loop_through_the_limits_and_the_lags(allocation, tol):
+    """Continuous control with spec §9's lagged, limited T200s is a generated loop too
+    (``id_actuated_loop``, ``id_qp_actuated_loop``): right-hand side and signals as the Python
+    loop's at perturbed states, and the same run at fixed 1 ms steps, while thrusters' commands
+    pass their limits (the step's first second) and the law's states stop there (conditional
+    integration). The QP's loop calls DAQP's C where the Python loop calls DAQP's binding: to
+    DAQP's own tolerance (1e-8, as the sampled loop's)."""
+    from usm_dyn.controllers.loop.allocation import ThrustAllocation
+    from usm_dyn.plant.actuators import Actuators
+
+    loops = {}
+    for backend in ("numpy", "compiled"):
+        plant = usm_dyn.from_chain(LOOP_ROBOTS["id"], backend=backend)
+        loops[backend] = ClosedLoop(
+            plant,
+            make_controller("id", plant),
+            StepReference(THESIS_TARGET, 0.0),
+            actuators=Actuators.of(plant, "t200"),
+            allocation=ThrustAllocation(method=allocation),
+        )
+    num, comp = loops["numpy"], loops["compiled"]
+    assert comp.compiled and not num.compiled and comp.actuators.n_states > 0
+    x0 = state_with_ee_at(num.plant, thesis_initial_joints(num.plant))
+    z0 = num.initial_state(x0)
+    num.layout.split(z0).actuators[:] = 30.0 * np.random.default_rng(5).standard_normal(comp.actuators.n_states)
+    _same_at_perturbed_states(num, comp, z0, (0.1, 0.7), 0.05, seed=6, tol=tol)
+    runs = {b: loop.run(x0, 0.3, method="RK23", fixed_step=1e-3, dt_out=0.05) for b, loop in loops.items()}
+    a, b = runs["compiled"], runs["numpy"]
+    assert b.signals["saturated"].any()  # the limits were in play
+    assert np.max(np.abs(b.signals["u_T_cmd"] - b.signals["u_T"])) > 1.0  # and the lags
+    close(a.x, b.x, tol)
+    assert sorted(a.signals) == sorted(b.signals)
+    for key in b.signals:
+        close(a.signals[key], b.signals[key], tol)
 
 
 def test_the_generated_complete_aidc_loop_serves_a_controller_with_a_wrong_model():

@@ -13,6 +13,9 @@ from usm_dyn.codegen.embedded_measure import deepest
 from usm_dyn.errors import CodegenError
 from usm_dyn.experiments.embedded import controller_step
 
+#: On one worker, so that each step is generated and compiled once (the module's ``built``).
+pytestmark = pytest.mark.xdist_group("embedded-steps")
+
 #: (controller, outer loop, allocation): every motion law alone, both outer loops, the QP alone and inside one.
 CASES = [
     ("id", None, "pinv"),

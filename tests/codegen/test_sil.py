@@ -13,6 +13,9 @@ from usm_dyn.controllers.loop.reference import StepReference
 from usm_dyn.experiments.thesis_motion import make_controller
 from usm_dyn.plant.poses import state_with_ee_at
 
+#: On one worker, so that the sampled loop's libraries are built and loaded once.
+pytestmark = pytest.mark.xdist_group("sil")
+
 #: A small chain (its libraries build in seconds) with eight thrusters, bent where B_b has full rank
 #: (the generated allocation has no SVD fallback, :func:`~usm_dyn.controllers.loop.allocation.allocate_full_rank`).
 CHAIN, JOINTS = ("LSLSMSL", "yzyzzy"), (0.4, 0.2, 0.3, -0.2, 0.1, 0.3)

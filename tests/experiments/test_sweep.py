@@ -33,6 +33,9 @@ from usm_dyn.experiments.sweep import (
     run_sweep,
 )
 
+#: On one worker, so that the serial reference sweep is run once.
+pytestmark = pytest.mark.xdist_group("sweep")
+
 BIN = Path(sys.executable).parent
 #: 6 samples of 11 s thesis-motion AIDC (compiled, about 0.3 s each; the step
 #: is at 10 s): three drag scalings, the second of them negative, which the

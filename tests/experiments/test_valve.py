@@ -20,6 +20,9 @@ from usm_dyn.controllers.loop.reference import ReferenceFilterGains
 from usm_dyn.errors import ParameterError, VariantError
 from usm_dyn.experiments.thesis_valve import ValveTask, thesis_valve, valve_loop
 
+#: On one worker, so that the module's fixtures (the IC run) are computed once.
+pytestmark = pytest.mark.xdist_group("valve-runs")
+
 #: Compressed timeline: ramp 1-5 s, filter settling in ~3 s, the valve sticks at 2 s.
 FAST = ValveTask(
     ramp_start=1.0,

@@ -396,7 +396,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME",
         help="function group: model (the equations of motion and AIDC), derivatives (exact Jacobians), "
         "regressor (every dynamic parameter), steps (RK4 and semi-implicit Euler), a closed loop "
-        f"({', '.join(LOOPS)}, or one inside an outer loop, e.g. aidc_ic_valve_wall_loop), its exact Jacobian "
+        f"({', '.join(LOOPS)}, or one inside an outer loop, e.g. aidc_ic_valve_wall_loop, or with lagged actuators, "
+        "e.g. aidc_actuated_loop, aidc_qp_actuated_loop), its exact Jacobian "
         "(<loop>_jacobian), or all (default: model)",
     )
     step = cg.add_argument_group(
