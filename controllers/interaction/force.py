@@ -49,14 +49,29 @@ class ForceGains:
             [m/(N s), rad/(N m s)].
         K_I: Integral gain: pose form [m/(N s), rad/(N m s)], rate form
             [m/(N s^2), rad/(N m s^2)].
+        channels: The wrench components ``[f (3), m (3)]`` the law acts in (six booleans;
+            default all, spec §6). In a channel left out the desired pose is the impedance
+            controller's alone: where nothing pushes back (the wall's tangent, a free
+            rotation), the measured wrench there is the sensor's noise, which the law would
+            otherwise integrate into a drifting pose (``--fc-channels contact``,
+            :meth:`~usm_dyn.plant.contact.Contact.wrench_channels`).
     """
 
     K_P: np.ndarray
     K_I: np.ndarray
+    channels: tuple[bool, ...] = (True,) * 6
 
     def __post_init__(self) -> None:
         for name in ("K_P", "K_I"):
             object.__setattr__(self, name, positive_definite(name, getattr(self, name), 6))
+        channels = tuple(self.channels)
+        if len(channels) != 6 or not all(isinstance(c, (bool, np.bool_)) for c in channels) or not any(channels):
+            raise ParameterError(f"force gains channels: expected six booleans, at least one true, got {channels!r}")
+        object.__setattr__(self, "channels", tuple(bool(c) for c in channels))
+
+    def selected(self, K: np.ndarray) -> np.ndarray:
+        """``K`` with the rows of the channels left out at zero."""
+        return np.asarray(self.channels, dtype=float)[:, None] * K
 
     @classmethod
     def thesis(cls) -> "ForceGains":
@@ -208,6 +223,9 @@ class ForceImpedanceControl(ImpedanceControl):
         super().__init__(impedance, command_filter, supervisor)
         self.wrench = wrench
         self.force_gains = gains or self.default_gains()
+        if self.law_name == "position" and not all(self.force_gains.channels):
+            # its desired pose is the law's output itself: a channel left out would have none
+            raise ParameterError("force gains channels: the pose form (5.5) acts in all six; use the rate form")
 
     @classmethod
     @abstractmethod
@@ -230,8 +248,10 @@ class ForceImpedanceControl(ImpedanceControl):
         return self.wrench.piecewise_constant
 
     def law_parameters(self) -> dict:
-        """The impedance gains, and the force gains as ``F_P``, ``F_I``."""
-        return {**super().law_parameters(), "F_P": self.force_gains.K_P, "F_I": self.force_gains.K_I}
+        """The impedance gains, and the force gains as ``F_P``, ``F_I`` (the rows of the channels
+        left out at zero, :meth:`ForceGains.selected`)."""
+        g = self.force_gains
+        return {**super().law_parameters(), "F_P": g.selected(g.K_P), "F_I": g.selected(g.K_I)}
 
     def law_exogenous(self, t: float) -> dict:
         h_d, h_d_dot = self.wrench(t)

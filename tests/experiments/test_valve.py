@@ -11,14 +11,19 @@ thesis used 1e-3): the valve angle agrees with rtol 1e-6 to 4e-5 rad.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
-from usm_dyn.controllers.interaction.force import ConstantWrench
+from usm_dyn.controllers.interaction.force import ConstantWrench, ForceGains, PositionForceControl
 from usm_dyn.controllers.loop.linearization import eigenvalues_at_rest
 from usm_dyn.controllers.loop.reference import ReferenceFilterGains
 from usm_dyn.errors import ParameterError, VariantError
 from usm_dyn.experiments.thesis_valve import ValveTask, thesis_valve, valve_loop
+from usm_dyn.ops import NUMPY
+from usm_dyn.plant.contact import Contact
 
 #: On one worker, so that the module's fixtures (the IC run) are computed once.
 pytestmark = pytest.mark.xdist_group("valve-runs")
@@ -326,3 +331,71 @@ def test_cli_valve_options_reach_the_loop(tmp_path, capsys):
         assert json.loads(str(npz["meta"]))["controller"]["gains"]["projection"]["lower"] == [0.0] * 4
     assert main(["simulate", "thesis-motion", "--controller", "sta", "--projection", "--t-final", "0.1"]) == 2
     assert "--projection: applies to aidc, ic, fc, not" in capsys.readouterr().err
+
+
+def test_the_force_law_left_out_of_the_free_channels_holds_their_pose_against_the_noise():
+    """``fc_channels="contact"`` (the wall's force and the valve's moment): without noise the
+    same run as spec §6's six channels, to the last bit (what the law sees in a free channel is
+    zero); with the sensor's noise the free channels of FC's desired pose stay where they
+    started, where the six-channel law integrates the noise into a drift."""
+    runs = {
+        (channels, noise): thesis_valve(
+            "fc",
+            task=dataclasses.replace(FAST, fc_channels=channels),
+            t_final=1.0,
+            sensor_noise=noise,
+            seed=1,
+            dt_out=0.05,
+            **SOLVER,
+        )
+        for channels, noise in (("all", 0.0), ("contact", 0.0), ("all", 0.5), ("contact", 0.5))
+    }
+    assert np.array_equal(runs["all", 0.0].x, runs["contact", 0.0].x)
+    free = [1, 2, 4, 5]  # y, z, pitch, yaw: nothing pushes back there
+    drift = {
+        channels: np.abs(
+            runs[channels, 0.5].signals["eta_ee_d_star"][:, free]
+            - runs[channels, 0.5].signals["eta_ee_d_star"][0, free]
+        ).max()
+        for channels in ("all", "contact")
+    }
+    assert drift["contact"] < 1e-15 < 1e-4 < drift["all"]
+    assert runs["contact", 0.5].meta["task"]["fc_channels"] == "contact"
+
+
+def test_the_contact_says_where_it_pushes_back():
+    """The channels of :meth:`Contact.wrench_channels` are those in which the contact resists
+    the end-effector's motion: at the grip (or against the wall), moving the end-effector along
+    or about each axis, or at a rate, changes the wrench of spec §6's valve and wall and of
+    spec §12's grasp in those channels only, to first order (central differences of the
+    wrench expressions themselves)."""
+    from usm_dyn.plant.contact import EndEffectorMotion, Wall, thesis_valve_contact
+    from usm_dyn.plant.grasp import Grasp
+
+    def wrench(term, offset, twist, xs):
+        R = Rotation.from_rotvec(offset[3:]).as_matrix()
+        motion = EndEffectorMotion(np.array([0.01, 0.0, 0.0]) + offset[:3], R, twist)
+        inputs = term.time_inputs(0.0, {})  # an engaged grip, a free valve
+        return np.asarray(term.wrench_expression(term.parameters, motion, inputs, NUMPY, xs), dtype=float)
+
+    eps = 1e-6
+    for contact in (thesis_valve_contact(), Contact([Grasp()]), Contact([Wall()])):
+        free, reached = ~contact.wrench_channels(), np.zeros(6)
+        for term in contact.terms:
+            rest = EndEffectorMotion(np.array([0.01, 0.0, 0.0]), np.eye(3), np.zeros(6))
+            xs = term.initial_state(rest) if term.n_states else None
+            for i in range(12):
+                e = np.zeros(12)
+                e[i] = eps
+                change = (wrench(term, e[:6], e[6:], xs) - wrench(term, -e[:6], -e[6:], xs)) / (2 * eps)
+                assert np.abs(change[free]).max() < 1e-6, (term.name, i, change)
+                reached = np.maximum(reached, np.abs(change))
+        assert np.all(reached[~free] > 1.0)  # and each channel said to push back does
+    assert thesis_valve_contact().wrench_channels().tolist() == [True, False, False, True, False, False]
+    assert Contact([Grasp()]).wrench_channels().tolist() == [True, True, True, True, False, False]
+    with pytest.raises(ParameterError, match="six booleans"):
+        ForceGains(K_P=np.ones(6), K_I=np.ones(6), channels=(False,) * 6)
+    with pytest.raises(ParameterError, match="pose form"):
+        PositionForceControl(
+            FAST.desired_wrench(), ForceGains(K_P=np.ones(6), K_I=np.ones(6), channels=(True,) * 3 + (False,) * 3)
+        )

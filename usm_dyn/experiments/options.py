@@ -336,6 +336,19 @@ class RunOptions:
         choices=("rate", "position"),
         vary="fc_law",
     )
+    fc_channels: str | None = option(
+        None,
+        "str",
+        "where the force law acts: in all six channels (spec 6), or only where the contact pushes back (the wall's "
+        "force and the valve's moment; the grip's forces and moment), so that the sensor's noise in a free channel "
+        "does not drift the pose",
+        "controller",
+        default="contact with --grasp realistic, else all",
+        scenarios=("thesis-valve",),
+        controllers=("fc",),
+        choices=("all", "contact"),
+        vary="fc_channels",
+    )
     adapt_valve: bool = option(
         False,
         "bool",

@@ -87,6 +87,12 @@ class ValveTask:
             :mod:`usm_dyn.controllers.interaction.force`.
         fc_gains: Force gains; default the law's own
             (:data:`~usm_dyn.controllers.interaction.force.RATE_FORM_GAINS`, or (5.8)).
+        fc_channels: ``"all"`` (spec §6: the force law in all six channels) or ``"contact"``
+            (only where the contact pushes back, :meth:`~usm_dyn.plant.contact.Contact.wrench_channels`:
+            the wall's force and the valve's moment, the grip's forces and moment; the other
+            channels keep the impedance controller's pose); None: :func:`fc_channels_for` the
+            grasp. Without sensor noise the two are the same run on the ideal valve: what the
+            law sees in a free channel is zero.
     """
 
     target_angle: float = np.pi / 4
@@ -100,10 +106,13 @@ class ValveTask:
     stuck_time: float = 30.0
     fc_law: str = "rate"
     fc_gains: ForceGains | None = None
+    fc_channels: str | None = None
 
     def __post_init__(self) -> None:
         if self.fc_law not in FC_LAWS:
             raise ParameterError(f"fc_law: expected one of {list(FC_LAWS)}, got {self.fc_law!r}")
+        if self.fc_channels is not None and self.fc_channels not in FC_CHANNELS:
+            raise ParameterError(f"fc_channels: expected one of {list(FC_CHANNELS)}, got {self.fc_channels!r}")
         if self.fc_gains is not None and not isinstance(self.fc_gains, ForceGains):
             raise ParameterError(f"fc_gains: expected ForceGains or None, got {type(self.fc_gains).__name__}")
         for name in (
@@ -169,12 +178,24 @@ class ValveTask:
                 "fc_ramp_time",
                 "stuck_time",
                 "fc_law",
+                "fc_channels",
             )
         }
         out["fc_gains"] = {k: getattr(self.force_gains(), k).tolist() for k in ("K_P", "K_I")}
         g = self.reference_filter
         out["reference_filter"] = {"M_d": g.M_d.tolist(), "D_d": g.D_d.tolist(), "G_d": g.G_d.tolist()}
         return out
+
+
+#: ``--fc-channels``: where the force law acts (:class:`ValveTask`).
+FC_CHANNELS = ("all", "contact")
+
+
+def fc_channels_for(task: ValveTask, grasp: str) -> str:
+    """Where FC's force law acts: the task's choice, else ``contact`` on spec §12's realistic
+    grasp (its free rotations would integrate the sensor's noise into a drifting pose; measured
+    in ``docs/contact-loss.md``) and spec §6's ``all`` on the thesis's ideal one."""
+    return task.fc_channels or ("contact" if grasp == "realistic" else "all")
 
 
 def ik_weights(n_joints: int) -> tuple[float, ...]:
@@ -337,6 +358,8 @@ def valve_loop(
         if grasp == "realistic" and task.fc_gains is None and task.fc_law == "rate":
             # spec §6's rule on the grip's stiffness: the wall's gains are 100 times too high for it
             gains = rate_form_gains(valve.k_p, valve.k_mu)
+        if fc_channels_for(task, grasp) == "contact" and contact is not None:
+            gains = dataclasses.replace(gains, channels=tuple(contact.wrench_channels()))
         outer = FC_LAWS[task.fc_law](
             task.desired_wrench(valve), gains, command_filter=command_filter, supervisor=supervisor
         )
@@ -403,6 +426,7 @@ def thesis_valve(
     """
     check_grasp(grasp, grip_fault, with_valve, bool(adapt_valve), t_final, gust, supervised)
     task = task or ValveTask()
+    task = dataclasses.replace(task, fc_channels=fc_channels_for(task, grasp))
     loop, x0 = valve_loop(
         controller,
         task=task,
@@ -495,7 +519,7 @@ class ThesisValve(ClosedLoopScenario):
     def run(self, options, *, progress: bool = False, observers: tuple = ()) -> SimulationResult:
         return thesis_valve(
             options.controller or self.default_controller,
-            task=ValveTask(fc_law=options.fc_law or "rate"),
+            task=ValveTask(fc_law=options.fc_law or "rate", fc_channels=options.fc_channels),
             stuck=options.stuck,
             with_valve=not options.without_valve,
             sensor_noise=options.sensor_noise or 0.0,

@@ -132,6 +132,12 @@ class ContactTerm(ABC):
         inertial frame [kg m^2]; None: none."""
         return None
 
+    def wrench_channels(self) -> np.ndarray:
+        """Which of the six wrench components ``[f (3), m (3)]`` (inertial frame) the term can
+        make non-zero: where the environment pushes back, so that a force law has something to
+        regulate (default all six)."""
+        return np.ones(6, dtype=bool)
+
     @classmethod
     def signals_expression(cls, p: dict, motion: EndEffectorMotion, ops: Ops, xs=None, inputs=None) -> dict:
         """Named values to record (e.g. the valve angle), for numpy or casadi."""
@@ -233,6 +239,10 @@ class Valve(ContactTerm):
             "axis": self._axis.copy(),
             "k_lock": np.array(v.k_lock),
         }
+
+    def wrench_channels(self) -> np.ndarray:
+        """The moment along the valve axis."""
+        return np.concatenate([np.zeros(3, dtype=bool), self._axis != 0])
 
     def locked(self, t: float) -> bool:
         """Whether the shaft is locked at time ``t`` [s]: after the stuck time.
@@ -352,6 +362,10 @@ class Wall(ContactTerm):
         w = self.params
         return {"k": np.array(w.k), "point": np.array(w.point), "normal": np.array(w.normal)}
 
+    def wrench_channels(self) -> np.ndarray:
+        """The force along the wall's normal."""
+        return np.concatenate([np.array(self.params.normal) != 0, np.zeros(3, dtype=bool)])
+
     @staticmethod
     def penetration_expression(p, motion, ops: Ops = NUMPY):
         """How far the end-effector is past the wall [m] (negative: not in contact)."""
@@ -388,6 +402,14 @@ class Contact:
             raise ParameterError(f"contact terms must have distinct names, got {names}")
         self._inertia = sum((term.inertia() for term in self.terms), np.zeros((6, 6)))
         self._has_inertia = bool(np.any(self._inertia))
+
+    def wrench_channels(self) -> np.ndarray:
+        """Which wrench components any term can make non-zero (:meth:`ContactTerm.wrench_channels`;
+        free motion: none)."""
+        out = np.zeros(6, dtype=bool)
+        for term in self.terms:
+            out |= term.wrench_channels()
+        return out
 
     @property
     def key(self) -> str:

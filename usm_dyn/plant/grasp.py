@@ -182,6 +182,11 @@ class Grasp(ContactTerm):
             "handle": self._handle.copy(),
         }
 
+    def wrench_channels(self) -> np.ndarray:
+        """The handle's spring-damper pushes back along every axis; the grip's moment acts
+        about the valve axis (along the twist angle's gradient, which the axis is at rest)."""
+        return np.concatenate([np.ones(3, dtype=bool), self._axis != 0])
+
     # ------------------------------------------------------------ the law
     def input_names(self):
         return ("grip_on", "delta_0", "lock_on", "phi_stick")

@@ -52,7 +52,10 @@ CASES: dict[str, tuple[str, dict]] = {
     "fc_gust": ("fc", {"grasp": "realistic", "gust": True}),
     "ic_noise": ("ic", {"grasp": "realistic", "sensor_noise": 0.5}),
     "fc_noise": ("fc", {"grasp": "realistic", "sensor_noise": 0.5}),
+    "fc_noise_all": ("fc", {"grasp": "realistic", "sensor_noise": 0.5, "fc_channels": "all"}),
+    "fc_ideal_noise": ("fc", {"grasp": "ideal", "sensor_noise": 0.5, "fc_channels": "contact"}),
     "ic_fault_noise": ("ic", {"grasp": "realistic", "grip_fault": True, "sensor_noise": 0.5}),
+    "fc_fault_noise": ("fc", {"grasp": "realistic", "grip_fault": True, "sensor_noise": 0.5}),
     "fc_noise_bare": ("fc", {"grasp": "realistic", "sensor_noise": 0.5, "supervised": False}),
     "ic_fault_bare": ("ic", {"grasp": "realistic", "grip_fault": True, "supervised": False}),
     "fc_fault_bare": ("fc", {"grasp": "realistic", "grip_fault": True, "supervised": False}),
@@ -94,6 +97,7 @@ def row(name: str, controller: str, options: dict, result, wall_s: float) -> dic
         "max_grip_offset_while_open_m": float(S["grip_offset"][window].max()) if window.any() else None,
         "slipping_s": float(np.sum(S["grip_state"] == GRIP_SLIPPING) * dt) if realistic else None,
         "final_relative_roll_rad": float(abs(S["eta_ee"][-1, 3] - S["valve_angle"][-1])),
+        "final_ee_distance_m": float(np.linalg.norm(S["eta_ee"][-1, :3])),
         "openings_s": openings,
         "closings_s": closings,
         "detections": [[float(d[0]), d[1]] for d in detections],
@@ -149,14 +153,16 @@ def figure(name: str, result, out_dir: Path) -> Path:
 
 def measure(names, figures: Path, log=print) -> dict[str, dict]:
     """Run the cases ``names`` (100 s each, compiled), their rows by name; the figures into ``figures``."""
-    from usm_dyn.experiments.thesis_valve import thesis_valve
+    from usm_dyn.experiments.thesis_valve import ValveTask, thesis_valve
 
     rows = {}
     for name in names:
         controller, options = CASES[name]
         start = time.perf_counter()
+        kwargs = dict(options)
+        task = ValveTask(fc_channels=kwargs.pop("fc_channels", None))
         try:
-            result = thesis_valve(controller, backend="compiled", dt_out=0.02, **options)
+            result = thesis_valve(controller, backend="compiled", dt_out=0.02, task=task, **kwargs)
         except Exception as exc:  # noqa: BLE001 - a run that fails is a row that says why
             # the error's first clause: where it stopped (the rest names the state beyond its scale)
             error = str(exc).split(" (its last accepted step)")[0].split("\n")[0]
@@ -246,7 +252,7 @@ def findings(rows: dict[str, dict]) -> list[str]:
                 f"- {c.upper()} on the stuck valve: the moment on the valve peaks at {r['peak_moment_Nm']:.2f} N m "
                 f"(the grip's slip bounds it at 10 N m), slipping for {r['slipping_s']:.1f} s; {detected}."
             )
-    for name in ("ic_fault", "fc_fault", "ic_fault_noise", "ic_fault_bare", "fc_fault_bare"):
+    for name in ("ic_fault", "fc_fault", "ic_fault_noise", "fc_fault_noise", "ic_fault_bare", "fc_fault_bare"):
         c = name[:2]
         if not ok(name):
             if name in rows:
@@ -302,6 +308,18 @@ def findings(rows: dict[str, dict]) -> list[str]:
                 + f" (the true moment peaks at {r['peak_moment_Nm']:.2f} N m, the largest thrust is "
                 f"{r['max_abs_u_T_N']:.1f} N); the valve ends at {r['final_valve_angle_rad']:.4f} rad."
             )
+            six = rows.get(f"{name}_all")
+            if six is not None and "error" not in six:
+                text += (
+                    f" With the force law in all six channels (`{name}_all`, spec §6's) the "
+                    + (
+                        f"supervisor detects {len(six['detections'])} event(s) from {six['detections'][0][0]:.2f} s"
+                        if six["detections"]
+                        else "supervisor detects nothing"
+                    )
+                    + f", the largest thrust is {six['max_abs_u_T_N']:.1f} N and the valve ends at "
+                    f"{six['final_valve_angle_rad']:.4f} rad: the free rotations integrate the noise."
+                )
             bare = rows.get(f"{name}_bare")
             if bare is not None and "error" in bare:
                 text += f" Without the supervisor (`{name}_bare`): {bare['error']}."
@@ -312,6 +330,14 @@ def findings(rows: dict[str, dict]) -> list[str]:
                     f"the valve ends at {bare['final_valve_angle_rad']:.4f} rad."
                 )
             out.append(text)
+    if ok("fc_ideal_noise"):
+        r = rows["fc_ideal_noise"]
+        out.append(
+            f"- FC with sensor noise on the thesis's ideal grasp, the force law where the contact pushes back: the "
+            f"valve ends at {r['final_valve_angle_rad']:.4f} rad, but the largest thrust is {r['max_abs_u_T_N']:.1f} N "
+            f"and the end-effector ends {r['final_ee_distance_m']:.2f} m from the valve: the wall pushes only when "
+            "touched, so off it the force channel along its normal integrates the noise too."
+        )
     walls = [r.get("integration_wall_s", r["wall_s"]) for r in rows.values() if "error" not in r]
     if walls:
         out.append(
@@ -374,11 +400,12 @@ def report(data: dict) -> str:
             "- A run with sensor noise takes minutes, with or without the supervisor and on the ideal grasp too",
             "  (measured: 15 s of IC on the ideal grasp, 34 s of wall, 97 000 evaluations): BDF resolves the noise",
             "  through the sensor's filter and the loops at rtol 1e-6, in steps of about 0.4 ms.",
-            "- FC with sensor noise integrates the noise in its force channels (spec §6's rate form): on the",
-            "  thesis's ideal grasp too its desired pose random-walks (measured there: the end-effector 2.9 m",
-            "  off the valve at 100 s, thrusts to 257 N, the valve still at 0.865 rad), and on the realistic",
-            "  grasp its loop drives the grip's moment towards its limit from about 40 s. A force law for a",
-            "  noisy sensor (a dead band or leakage on the force integral) is still to be chosen by a rule.",
+            "- FC's force law in a channel where nothing pushes back integrates the sensor's noise into the pose",
+            "  (spec §6's rate form acts in all six). On the realistic grasp FC acts where the grip pushes back",
+            "  (its three forces and the moment about the valve axis: `--fc-channels contact`, the default there);",
+            "  on the thesis's ideal grasp the wall is one-sided, so that channel is free whenever the end-effector",
+            "  backs off it (`fc_ideal_noise` above): a noisy sensor there needs a force law that knows when the wall",
+            "  is touched, which spec §6 does not give.",
             "- A stuck valve is outside the supervisor's model (a free viscous valve): its estimate of the valve",
             "  angle drifts while the valve is locked, so a loss on a stuck valve would be held at a wrong angle.",
             "",
