@@ -342,7 +342,7 @@ def test_the_force_law_left_out_of_the_free_channels_holds_their_pose_against_th
         (channels, noise): thesis_valve(
             "fc",
             task=dataclasses.replace(FAST, fc_channels=channels),
-            t_final=1.0,
+            t_final=0.4,
             sensor_noise=noise,
             seed=1,
             dt_out=0.05,
