@@ -27,9 +27,9 @@ joint motors with their dead band and limits (:class:`~usm_dyn.plant.actuators.A
 written against ``ops``), their lagged thrusts and torques states of the loop
 and their numbers inputs; there the signals hold the commands too (``u_T_cmd``, ``u_J_cmd``).
 ``<loop>_qp_actuated_loop`` allocates by spec §9's QP instead, solved by DAQP's
-C through casadi's DAQP interface (a call in the generated C, linked with
-DAQP's sources: :func:`~usm_dyn.codegen.generators.groups.needs_daqp`); it
-has no exact Jacobian.
+C through casadi's DAQP interface (a call in the generated C, linked with the
+DAQP that casadi bundles: :func:`~usm_dyn.codegen.generators.groups.needs_daqp`);
+it has no exact Jacobian.
 
 Inputs, in order: ``z``; the time-dependent inputs
 (:func:`~usm_dyn.controllers.loop.wiring.time_inputs`: ``r``, the outer

@@ -25,6 +25,8 @@ from usm_dyn.controllers.loop.allocation import achieved_force
 from usm_dyn.controllers.loop.wiring import time_inputs
 from usm_dyn.controllers.registry import CONTACTS, OUTER_LOOPS
 from usm_dyn.errors import ParameterError
+from usm_dyn.plant.actuators import Actuators
+from usm_dyn.plant.parameters import ActuatorSet
 from usm_dyn.simulation.integrators import forward_difference_jacobian
 
 
@@ -58,9 +60,6 @@ def generated_actuators(n_thrusters: int, n_joints: int):
     """The actuators an actuated loop is generated for: lagged thrusters and joint motors
     with limits and a dead band (spec §9). Their numbers are the loop's inputs; only
     which lags exist is fixed, so a run's set fits the loop if it lags both (:func:`applies`)."""
-    from usm_dyn.plant.actuators import Actuators
-    from usm_dyn.plant.parameters import ActuatorSet
-
     spec = ActuatorSet("generated", 1.0, -1.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
     return Actuators(spec, n_thrusters, n_joints)
 
