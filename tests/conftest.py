@@ -10,7 +10,23 @@ import pytest
 
 import usm_dyn
 from usm_dyn import cli
+from usm_dyn.controllers.loop.reference import ReferenceFilterGains
+from usm_dyn.experiments.thesis_valve import ValveTask
 from usm_dyn.plant import state
+
+#: thesis-valve on a compressed timeline (tests/experiments/test_valve.py and others): the ramp from
+#: 1 s to 5 s through a critically damped filter of 2 rad/s, FC's moment held for a shorter time at
+#: a larger value, the valve stuck at 2 s; every other parameter spec §6's.
+FAST_VALVE_TASK = ValveTask(
+    ramp_start=1.0,
+    ramp_end=5.0,
+    reference_filter=ReferenceFilterGains(M_d=1.0, D_d=4.0, G_d=4.0),
+    fc_peak_moment=30.0,
+    fc_final_angle=0.3,
+    fc_rise_start=1.0,
+    fc_ramp_time=1.0,
+    stuck_time=2.0,
+)
 
 
 @pytest.fixture(scope="session", autouse=True)

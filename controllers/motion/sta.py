@@ -20,7 +20,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from usm_dyn.controllers.base import Controller, ControlOutput, SolverChoice
+from usm_dyn.controllers.gain_sets import LoopTiming, crossover_rate
 from usm_dyn.plant.parameters import positive_number
+
+#: ``k_s lambda`` of the realistic set: the sliding surface's time constant ``lambda`` is this many
+#: times the inverse-dynamics family's crossover ``1 / k_s`` (:meth:`STAGains.realistic`) [-].
+STA_SURFACE_RATIO = 10.0
 
 
 @dataclass(frozen=True)
@@ -64,6 +69,33 @@ class STAGains:
     def check_for(self, nv: int) -> None:
         """Scalar gains fit any robot."""
 
+    @classmethod
+    def realistic(cls, timing: LoopTiming) -> "STAGains":
+        """The set for a lagged, sampled loop with delay (spec §11; ``docs/embedded-rate.md``).
+
+        Behind a lag ``tau`` the relay terms cycle: the sign integral ``v`` acts with ``beta / 2``
+        on ``s_dot``, so the commanded acceleration ``u_ST / lambda`` chatters by about
+        ``beta tau / lambda``. Hence:
+
+        - ``beta0 = 0`` and ``epsilon = 0.2``: ``beta`` (4.40) keeps only ``2 eps alpha + 4 eps^2``
+          (0.36 at ``alpha = 0.5``, against the thesis's ``>= 19``), which still meets
+          (4.40)'s form with a positive constant;
+        - ``lambda = STA_SURFACE_RATIO / k_s`` with ``k_s`` the family's crossover
+          (:func:`~usm_dyn.controllers.gain_sets.crossover_rate`): the surface's own rate
+          ``1 / lambda`` a tenth of the rate the lag and the dead time allow;
+        - ``alpha0 = 0.5``, ``omega = 0.05 /s`` (alpha grows a tenth as fast as the thesis's),
+          ``alpha_m = 0.1`` (the band the cycle stays within, so that alpha stops growing).
+
+        Measured on thesis-motion (``t200`` + ``qp``, one sample of delay, with ``--reference-limit``;
+        without it the step saturates the thrusters and alpha winds the cycle up): within 1 cm
+        and 0.01 rad after 60 s at 100 Hz and 1 kHz for ratios 9 to 11, not at 8 or 12 (1 kHz);
+        ``docs/embedded-rate.md`` has the runs. Where nothing bounds the gains, the thesis's set.
+        """
+        k = crossover_rate(timing)
+        if k is None:
+            return cls()
+        return cls(lambda_=STA_SURFACE_RATIO / k, epsilon=0.2, alpha0=0.5, omega=0.05, alpha_m=0.1, beta0=0.0)
+
     @property
     def alpha_rate(self) -> float:
         """``omega sqrt(gamma / 2)`` [1/s]."""
@@ -87,6 +119,10 @@ class STA(Controller):
     @classmethod
     def with_thesis_gains(cls, usm):
         return cls(usm, STAGains())
+
+    @classmethod
+    def realistic_gains(cls, usm, timing):
+        return STAGains.realistic(timing)
 
     def initial_state(self) -> np.ndarray:
         nv = self.usm.nv

@@ -57,8 +57,11 @@ def test_the_realistic_set_follows_the_rule_and_the_thesis_set_is_spec_5():
     assert thesis.k_s == 0 and np.allclose(thesis.K_D, 500 * np.eye(14))
     # ideal actuators and continuous control: the realistic set is the thesis's
     assert np.allclose(controller_gains("id", gain_set="realistic").K_D, thesis.K_D)
-    with pytest.raises(ParameterError, match="sta has no realistic set yet"):
-        controller_gains("sta", gain_set="realistic", timing=T200_100HZ)
+    with pytest.raises(ParameterError, match="nrac has no realistic set yet"):
+        controller_gains("nrac", gain_set="realistic", timing=T200_100HZ)
+    # STA's: the surface ten times slower than the crossover, the relay's constant untied (STAGains.realistic)
+    sta = controller_gains("sta", gain_set="realistic", timing=T200_100HZ)
+    assert sta.lambda_ == pytest.approx(10.0 / k) and sta.beta0 == 0.0 and sta.epsilon == 0.2
 
 
 def test_the_sampled_linearisation_at_a_high_rate_is_the_continuous_one():
@@ -151,7 +154,7 @@ def test_the_discrete_projection_never_leaves_the_box_at_any_step():
         (["--gain", "K_Q=3"], "gains of id: unknown ['K_Q']"),
         (["--gain", "k_s=-1"], "k_s [1/s]"),
         (["--gain", "Lambda=1,2,3"], "Lambda: expected a 14x14 matrix"),
-        (["--controller", "sta", "--gains", "realistic"], "sta has no realistic set yet"),
+        (["--controller", "nrac", "--gains", "realistic"], "nrac has no realistic set yet"),
     ],
 )
 def test_the_gains_flags_are_checked_before_the_run(capsys, argv, expected):

@@ -133,7 +133,7 @@ def test_lyapunov_function_is_non_increasing_along_a_valve_run_once_the_valve_is
     the valve's term does not grow. The projection acts: C_d1_hat stays on its
     lower face. (With the box alone the valve is outside the model, and V grows
     by two orders of magnitude as C_dL_hat absorbs the valve: docs/thesis-valve.md.)"""
-    from test_valve import FAST
+    from conftest import FAST_VALVE_TASK as FAST
 
     import usm_dyn
     from usm_dyn.controllers.motion.aidc import ValveAdaptation

@@ -15,11 +15,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import FAST_VALVE_TASK
 from scipy.spatial.transform import Rotation
 
 from usm_dyn.controllers.interaction.force import ConstantWrench, ForceGains, PositionForceControl
 from usm_dyn.controllers.loop.linearization import eigenvalues_at_rest
-from usm_dyn.controllers.loop.reference import ReferenceFilterGains
 from usm_dyn.errors import ParameterError, VariantError
 from usm_dyn.experiments.thesis_valve import ValveTask, thesis_valve, valve_loop
 from usm_dyn.ops import NUMPY
@@ -28,17 +28,8 @@ from usm_dyn.plant.contact import Contact
 #: On one worker, so that the module's fixtures (the IC run) are computed once.
 pytestmark = pytest.mark.xdist_group("valve-runs")
 
-#: Compressed timeline: ramp 1-5 s, filter settling in ~3 s, the valve sticks at 2 s.
-FAST = ValveTask(
-    ramp_start=1.0,
-    ramp_end=5.0,
-    reference_filter=ReferenceFilterGains(M_d=1.0, D_d=4.0, G_d=4.0),
-    fc_peak_moment=30.0,
-    fc_final_angle=0.3,
-    fc_rise_start=1.0,
-    fc_ramp_time=1.0,
-    stuck_time=2.0,
-)
+#: Compressed timeline: ramp 1-5 s, filter settling in ~3 s, the valve sticks at 2 s (conftest's).
+FAST = FAST_VALVE_TASK
 SOLVER = dict(rtol=1e-4, atol=1e-6)
 
 

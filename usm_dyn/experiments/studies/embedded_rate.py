@@ -97,11 +97,12 @@ def measure_spectra(log=print) -> list[dict]:
     return rows
 
 
-def run_row(controller: str, rate: float, gain_set: str | None) -> dict:
-    """One 100 s run on ``t200`` + ``qp`` at ``rate`` with one sample of delay."""
+def run_row(controller: str, rate: float, gain_set: str | None, reference_limit: bool = False) -> dict:
+    """One 100 s run on ``t200`` + ``qp`` at ``rate`` with one sample of delay (with
+    ``reference_limit``, the filtered reference's acceleration limited: ``--reference-limit``)."""
     from usm_dyn.experiments.thesis_motion import THESIS_TARGET, thesis_motion
 
-    row = {"controller": controller, "rate": rate, "set": gain_set}
+    row = {"controller": controller, "rate": rate, "set": gain_set, "reference_limit": reference_limit}
 
     def run(t_final):
         return thesis_motion(
@@ -110,6 +111,7 @@ def run_row(controller: str, rate: float, gain_set: str | None) -> dict:
             backend="compiled",
             actuation=Actuation("t200", "qp", rate, 1),
             gain_set=gain_set,
+            reference_limit=reference_limit,
         )
 
     run(0.1)  # the build (first use of the step's library), outside the timing
@@ -147,11 +149,16 @@ def measure_runs(log=print) -> list[dict]:
     rows = []
     for rate in RATES:
         for controller in RUN_CONTROLLERS:
-            sets = ["thesis"] + (["realistic"] if motion_controller(controller).has_realistic_gains() else [])
-            for gain_set in sets:
-                rows.append(run_row(controller, rate, gain_set))
+            sets = [("thesis", False)]
+            if motion_controller(controller).has_realistic_gains():
+                sets += [("realistic", False), ("realistic", True)]
+            for gain_set, limit in sets:
+                rows.append(run_row(controller, rate, gain_set, limit))
                 r = rows[-1]
-                log(f"{controller} {rate:g} Hz {gain_set}: " + (r.get("failed") or f"{r['final_position_m']:.4f} m"))
+                log(
+                    f"{controller} {rate:g} Hz {gain_set}{' limited' if limit else ''}: "
+                    + (r.get("failed") or f"{r['final_position_m']:.4f} m")
+                )
     return rows
 
 
@@ -418,15 +425,16 @@ def _runs_table(rows: list[dict]) -> list[str]:
         "|---|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
+        name = r["set"] + (", limited reference" if r.get("reference_limit") else "")
         if "failed" in r:
             lines.append(
-                f"| {r['controller']} | {r['rate']:g} | {r['set']} | fails: {r['failed']} | | | | | | | | "
+                f"| {r['controller']} | {r['rate']:g} | {name} | fails: {r['failed']} | | | | | | | | "
                 f"{r['wall_s']:.2f} |"
             )
             continue
         est = "" if r["largest_estimate"] is None else f"{r['largest_estimate']:.3g}"
         lines.append(
-            f"| {r['controller']} | {r['rate']:g} | {r['set']} | {r['final_position_m']:.2e} | "
+            f"| {r['controller']} | {r['rate']:g} | {name} | {r['final_position_m']:.2e} | "
             f"{r['final_angle_rad']:.2e} | {r['held_position_m']:.2e}, {r['held_angle_rad']:.2e} | "
             f"{r['max_u_T_N']:.1f} | {r['max_u_J_Nm']:.1f} | {r['max_slack']:.1e} | {r['time_saturated_s']:.2f} | "
             f"{est} | {r['wall_s']:.2f} ({r['in_c_s']:.2f}) |"
@@ -488,8 +496,9 @@ def report(data: dict) -> str:
         "run in C, `usm_dyn.codegen.sil`). 'final': the end-effector's distance to the target; 'largest",
         f"after {T_HOLD:g} s': the worst after that; slack: the allocation's base wrench not met [N, N m];",
         "largest estimate: of AIDC's drag coefficients or aidc-full's parameters; wall: the call from",
-        "Python, its build done before (in C: the run's own time in the generated driver). A controller without a",
-        "realistic set (sta, nrac: the rule is derived for the inverse-dynamics family) runs its thesis set.",
+        "Python, its build done before (in C: the run's own time in the generated driver). 'limited reference':",
+        "with `--reference-limit` (below). nrac has no realistic set (its law uses no model, so no scalar gain",
+        "gives its modes one rate across inertias three decades apart) and runs its thesis set; sta's is below.",
         "",
         *_runs_table(data["runs"]),
         "",
@@ -513,7 +522,17 @@ def report(data: dict) -> str:
         "",
         *_model_error_lines(data.get("model_error", [])),
         "",
-        "## Why STA has no realistic set yet",
+        "## STA's realistic set, and why the thesis's cannot be one",
+        "",
+        "`STAGains.realistic` (`controllers/motion/sta.py`): `beta0 = 0`, `epsilon = 0.2`, the surface's",
+        "`lambda = 10 / k_s` (a tenth of the rate the lag and the dead time allow), `alpha0 = 0.5`,",
+        "`omega = 0.05 /s`, `alpha_m = 0.1`. Behind a lag `tau` the relay's sign integral moves the commanded",
+        "acceleration `u_ST / lambda` by about `beta tau / lambda`; the thesis's `beta >= 19` makes that tens of",
+        "newtons of thrust, `beta = 2 eps alpha + 4 eps^2` (0.36 at `alpha = 0.5`) a few. It holds the target",
+        "within 1 cm and 0.01 rad after 60 s with `--reference-limit` (the runs above; without it the step",
+        "saturates the thrusters and alpha winds the cycle up), for ratios `k_s lambda` of 9 to 11 at both",
+        "100 Hz and 1 kHz; at 8 and 12 the 1 kHz run fails, so the set has that much margin and no more.",
+        "What follows is why the thesis's set, and sets near it, cannot be made realistic:",
         "",
         "STA's law (thesis 4.39-4.44) is discontinuous: `sgn(s)` in `v_dot` and `|s|^(1/2) sgn(s)` in `u_ST`.",
         "It has no linearisation at `s = 0`, so the eigenvalue rule above does not apply. Behind a lag and a",
