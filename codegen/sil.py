@@ -40,7 +40,7 @@ import numpy as np
 from usm_dyn.codegen.build import _mark_parameters_used, c_work_size, include_guarded, signature
 from usm_dyn.codegen.compiler.cache import cflags, ensure_library
 from usm_dyn.codegen.compiler.toolchain import cache_root, compiler
-from usm_dyn.codegen.embedded import _banner, step_name, write_controller
+from usm_dyn.codegen.embedded import STATUS, _banner, step_name, write_controller
 from usm_dyn.codegen.embedded_measure import compile_objects
 from usm_dyn.codegen.generators.groups import generator_sources
 from usm_dyn.codegen.generators.sil import SilLayout, plant_function, signals_function
@@ -51,6 +51,15 @@ from usm_dyn.version import __version__
 
 #: The run's status codes beyond the step's (``USM_STEP_*``): what ``<step>_sil_run`` returns.
 SIL_STATUS = {"PLANT_NONFINITE": (10, "the plant's state or its rate came out non-finite")}
+
+
+def status_text(status: int) -> str:
+    """``status N: <what it means>`` of a run's status code (the step's :data:`~usm_dyn.codegen.embedded.STATUS`
+    or :data:`SIL_STATUS`)."""
+
+    meaning = {code: text for code, text in (*STATUS.values(), *SIL_STATUS.values())}.get(status, "unknown")
+    return f"status {status}: {meaning}"
+
 
 #: The columns of the SIL program's CSV, before the plant's state and the commands.
 CSV_TIME = "t"
@@ -88,14 +97,15 @@ def _driver(name: str, sil: SilLayout, plant: ca.Function, plant_sz_w: int, work
     step = sil.step
     P = name.upper()
     m, n = step.loop.plant.n_thrusters, step.loop.plant.n_joints
-    nxa, nx = sil.n_xa, sil.n_x
+    nxa, nx, nm = sil.n_xa, sil.n_x, sil.n_meas
     header = f"""#ifndef {P}_SIL_H
 #define {P}_SIL_H
 
 #include "{name}.h"
 
 #define {P}_SIL_NX {nx} /* the plant's state x (spec section 1) */
-#define {P}_SIL_NXA {nxa} /* x, then the lagged actuators' states */
+#define {P}_SIL_NM {nm} /* what the step measures, the first NM of xa: x, then with a contact the sensor's h_m */
+#define {P}_SIL_NXA {nxa} /* x, h_m, the lagged actuators' states, the contact's states */
 #define {P}_SIL_N_PLANT_PARAMS {ControllerStep.size_of(sil.plant_layout)}
 /* Reals of work a run needs beyond its outputs (delay: samples of delay). */
 #define {P}_SIL_WORK(delay) ({work["run"]} + (delay) * {work["run_per_delay"]})
@@ -104,8 +114,8 @@ def _driver(name: str, sil: SilLayout, plant: ca.Function, plant_sz_w: int, work
 /* The sampled closed loop of software in the loop (usm_dyn.codegen.sil): n_samples samples of the step
  * at its rate, each followed by steps_per_sample Bogacki-Shampine steps of the plant under the held,
  * delayed command. Row r of the records is sample k = r * stride (and a last row at k = n_samples):
- *   rec_xa (NXA): the plant and the actuators at the row's time;
- *   rec_meas (NX), rec_state (N_STATE): the measurement and the controller's states of the sample in
+ *   rec_xa (NXA): the robot's states at the row's time;
+ *   rec_meas (NM), rec_state (N_STATE): the measurement and the controller's states of the sample in
  *   force there (the last row: of the last sample);
  *   rec_cmd (m + n): the step's command there; rec_applied (m + n): the delayed command held from there;
  *   rec_u (m + n): what the robot receives there (the last row: under the last held command).
@@ -134,7 +144,7 @@ int {name}_sil_advance(double *xa, const double *u_cmd, int steps_per_sample, do
 #include <string.h>
 
 #define NXA {nxa}
-#define NX {nx}
+#define NM {nm}
 #define NU {m + n}
 #define NS {P}_N_STATE
 
@@ -177,7 +187,7 @@ static void record(long r, const double *xa, const double *meas, const double *s
     double *rec_applied, double *rec_u)
 {{
     memcpy(rec_xa + r * NXA, xa, sizeof(double) * NXA);
-    memcpy(rec_meas + r * NX, meas, sizeof(double) * NX);
+    memcpy(rec_meas + r * NM, meas, sizeof(double) * NM);
     memcpy(rec_state + r * NS, s, sizeof(double) * NS);
     memcpy(rec_cmd + r * NU, cmd, sizeof(double) * NU);
     memcpy(rec_applied + r * NU, held, sizeof(double) * NU);
@@ -234,7 +244,7 @@ int {name}_sil_run(long n_samples, int steps_per_sample, int delay, long stride,
             }}
             record(kk / stride, xa, xa, state, cmd, held, u, rec_xa, rec_meas, rec_state, rec_cmd, rec_applied, rec_u);
         }}
-        memcpy(meas, xa, sizeof(double) * NX);
+        memcpy(meas, xa, sizeof(double) * NM);
         for (j = 0; j < steps_per_sample; j++) {{
             if (rk23(xa, h, held, plant_params, k, u, plant_w)) {{
                 *failed = kk;
@@ -290,7 +300,7 @@ static double *read_doubles(FILE *f, long count)
 int main(int argc, char **argv)
 {{
     static const char *names[6] = {{"xa", "meas", "state", "cmd", "applied", "u"}};
-    const long sizes[6] = {{{P}_SIL_NXA, {P}_SIL_NX, {P}_N_STATE, NU, NU, NU}};
+    const long sizes[6] = {{{P}_SIL_NXA, {P}_SIL_NM, {P}_N_STATE, NU, NU, NU}};
     FILE *in, *out;
     double head[4], *xa0, *state0, *params, *pp, *refs, *work, *rec[6];
     long n, stride, rows, r, failed;
@@ -390,6 +400,7 @@ def _identity(step: ControllerStep) -> dict:
     """What a SIL library depends on (its cache key): the generators' sources, the plant's
     structure and values that are constants of the code, the loop's structure and rate."""
     from usm_dyn.codegen.build import identity
+    from usm_dyn.controllers.loop.compiled import parameter_shapes
 
     loop = step.loop
     act = loop.actuators
@@ -397,12 +408,16 @@ def _identity(step: ControllerStep) -> dict:
         "sil": identity(loop.plant, "model"),
         "model_chain": [loop.controller.usm.chain.links, loop.controller.usm.chain.joint_axes],
         "controller": type(loop.controller).__name__,
-        "law_parameter_shapes": {k: list(np.shape(v)) for k, v in loop.controller.parameters.items()},
+        "law_parameter_shapes": parameter_shapes(loop.controller.parameters),
         "allocation": "qp" if step.qp else "pinv",
         "actuator_states": [act.n_thrusters * (act.spec.thrust_time_constant > 0), act.n_states],
         "rate_hz": step.rate,
         "quaternion_gain": loop.quaternion_gain,
         "ik": [loop.ik.method, loop.ik_at],
+        "outer": None
+        if loop.outer is None
+        else [type(loop.outer).__name__, loop.outer.key, parameter_shapes(loop.outer.parameters())],
+        "contact": None if loop.contact is None else [loop.contact.key, parameter_shapes(loop.contact.parameters())],
     }
 
 
@@ -410,7 +425,7 @@ def write_sil(step: ControllerStep, out_dir, measure: bool = False) -> dict:
     """Write the SIL folder of ``step`` (the module docstring) into ``out_dir``; returns its manifest.
 
     Args:
-        step: A motion loop's controller step (no contact: thesis-motion).
+        step: A controller step whose robot is generated (:func:`~usm_dyn.controllers.loop.compiled.sil_unsupported`).
         out_dir: The folder (created if missing).
         measure: Measure the step's stack (:func:`~usm_dyn.codegen.embedded.write_controller`).
     """
@@ -443,6 +458,7 @@ def write_sil(step: ControllerStep, out_dir, measure: bool = False) -> dict:
         "run": name + "_sil_run",
         "signals": signals.name(),
         "n_x": sil.n_x,
+        "n_meas": sil.n_meas,
         "n_xa": sil.n_xa,
         "plant_layout": [e.__dict__ for e in sil.plant_layout],
         "plant_sz_w": plant_sz_w,
@@ -556,7 +572,8 @@ class SilLibrary:
     @property
     def sizes(self) -> dict:
         s = self.manifest["sizes"]
-        return {**s, "n_x": self.manifest["sil"]["n_x"], "n_xa": self.manifest["sil"]["n_xa"]}
+        sil = self.manifest["sil"]
+        return {**s, "n_x": sil["n_x"], "n_meas": sil["n_meas"], "n_xa": sil["n_xa"]}
 
     def work_size(self, delay: int) -> int:
         """The reals of work of a run with ``delay`` samples of delay (:func:`work_sizes`)."""
@@ -599,7 +616,7 @@ class SilLibrary:
             vec(params, s["n_params"], "params"),
             vec(plant_params, sum(e["rows"] * e["cols"] for e in self.manifest["sil"]["plant_layout"]), "plant_params"),
         ]
-        widths = {"xa": s["n_xa"], "meas": s["n_x"], "state": s["n_state"], "cmd": nu, "applied": nu, "u": nu}
+        widths = {"xa": s["n_xa"], "meas": s["n_meas"], "state": s["n_state"], "cmd": nu, "applied": nu, "u": nu}
         records = {k: np.full((rows, w), np.nan) for k, w in widths.items()}
         failed = ctypes.c_long(-1)
         work = np.zeros(self.work_size(delay))
@@ -619,15 +636,15 @@ class SilLibrary:
         )
         return status, failed.value, records
 
-    def signals(self, x_row, measurement, reference, state, params, plant_params) -> dict:
+    def signals(self, xa_row, applied, measurement, reference, state, params, plant_params) -> dict:
         """The recorded signals of rows (each argument one row per output time), by name, in one
         call of the generated ``<step>_signals`` over every row (casadi's ``map``, in C)."""
-        n = len(x_row)
+        n = len(xa_row)
         if self._signals is None:
             f = ca.external(self.manifest["sil"]["signals"], str(self.library))
             self._signals = f
         f = self._signals.map(n, "serial")
-        args = [np.asarray(a, dtype=float).T for a in (x_row, measurement, reference, state)]
+        args = [np.asarray(a, dtype=float).T for a in (xa_row, applied, measurement, reference, state)]
         args += [np.tile(np.asarray(v, dtype=float)[:, None], (1, n)) for v in (params, plant_params)]
         out = f(*args)
         names = self._signals.name_out()
@@ -697,7 +714,7 @@ class SampledRun:
             )
         sil = SilLayout(step)
         z0 = loop.initial_state(x0)
-        xa0 = np.concatenate([z0[: sil.n_x], z0[loop.layout.size - sil.n_actuators :]])
+        xa0 = sil.robot_state(z0)
         times = np.arange(n_samples) / rate
         return cls(
             step,
@@ -729,7 +746,7 @@ class SampledRun:
         failure = None
         if status != 0:
             rows = max(0, -(-failed // self.stride)) if failed >= 0 else 0
-            failure = (failed / rate, status)
+            failure = (failed / rate, status_text(status))
         t = output_times(self.t_final, self.dt_out)[:rows]
         rec = {k: v[:rows] for k, v in rec.items()}
         x = rec["xa"][:, : sil.n_x].copy()
@@ -740,7 +757,8 @@ class SampledRun:
             return t, x, {}, nfev, failure
         sample_rows = np.minimum(np.arange(rows) * self.stride, self.n_samples - 1)
         sig = lib.signals(
-            rec["xa"][:, : sil.n_x],
+            rec["xa"],
+            rec["applied"],
             rec["meas"],
             self.references[sample_rows],
             rec["state"],
@@ -774,7 +792,8 @@ def native_run(loop, x0, t_final: float, fixed_step: float, dt_out: float, cache
     """A sampled run of ``loop`` in C (the compiled backend's sampled loop), through ctypes.
 
     Args:
-        loop: A :class:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop` with sampled control and no contact.
+        loop: A :class:`~usm_dyn.controllers.loop.closed_loop.ClosedLoop` with sampled control whose robot
+            is generated (:func:`~usm_dyn.controllers.loop.compiled.sil_unsupported`).
         x0: The plant's initial state.
         t_final: Duration [s], a whole number of samples.
         fixed_step: The plant's fixed step [s], a whole fraction of the period.

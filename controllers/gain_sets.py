@@ -41,8 +41,29 @@ adaptation has no linear part at rest, so the eigenvalues do not see it; the
 runs of ``docs/embedded-rate.md`` do (a weight of ``K_thesis r`` winds the
 estimate up at the first saturation).
 
-With no lag and continuous control nothing bounds the gains: ``realistic``
-is then the thesis's set.
+**Interaction** (thesis-valve: AIDC inside IC or FC). The rule above scales
+the derivative gain by the model's inertia, which knows nothing of the valve:
+the gripper's last joint (a few grams of inertia) gets a gain of hundredths of
+a newton metre per rad/s against a valve of ``k_mu = 450 N m s/rad``, and
+does not turn it (measured: the impedance controller's command winds up by
+6 rad while the valve stays at 0). So with a contact the derivative gain also
+carries a share ``gamma`` of the contact's damping seen in the generalised
+velocities, ``K_D = gamma J_w^T D J_w`` at the start
+(:func:`contact_damping_gain`; ``D`` from :meth:`~usm_dyn.plant.contact.Contact.damping`).
+It is constant and positive semidefinite, so (4.22)'s ``V_dot <= -s^T (K_D +
+k_s M) s`` holds. Along the valve the loop is then the gain ``gamma k_mu``
+against the damper ``J s + k_mu``: its magnitude stays below ``gamma`` = 0.3 at
+every frequency, so no delay or hold destabilises it (small gain). The outer
+loops then sit on an inner loop that crosses over at ``k_s``:
+
+- IC (5.2): ``K_I = IMPEDANCE_RATIO k_s I``, ``K_S = K_I / k_s``, ``K_D = K_I / k_s^2``: an integral
+  law below the inner crossover, whose stiffness and damping act from ``k_s`` up (spec §6's
+  ``K_S = 30`` is a loop gain of 30 around an inner loop of gain one, unstable behind any lag).
+- FC (rate form, spec §6): the force channels keep spec §6's rule on the contact's
+  stiffness; the moment channels ``k_mu K_P = 1`` and ``k_mu K_I = k_s / FORCE_RATIO``
+  (spec §6's 4.5 /s is faster than the inner loop).
+
+Measured in ``docs/embedded-rate.md`` (the thesis-valve part, with the eigenvalues at rest).
 """
 
 from __future__ import annotations
@@ -52,6 +73,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from scipy.optimize import brentq
 
 from usm_dyn.errors import ParameterError
@@ -68,6 +90,15 @@ POSE_RATIO = 4.0
 
 #: The thesis's derivative gain as a rate: ``K_D = 500 I`` on a unit inertia [1/s].
 THESIS_RATE = 500.0
+
+#: ``gamma``: the share of a contact's damping the derivative gain carries [-] (:func:`contact_damping_gain`).
+CONTACT_DAMPING_RATIO = 0.3
+
+#: Impedance control's integral gain over the inner crossover ``k_s`` [-].
+IMPEDANCE_RATIO = 0.5
+
+#: ``k_s`` over the force law's moment integral rate ``k_mu K_I`` [-].
+FORCE_RATIO = 3.0
 
 
 @dataclass(frozen=True)
@@ -133,6 +164,26 @@ def crossover_rate(timing: LoopTiming, phase_margin_deg: float = PHASE_MARGIN_DE
     while excess(high) < 0:
         high *= 2
     return brentq(excess, 0.0, high, xtol=1e-12, rtol=1e-12)
+
+
+def contact_damping_gain(usm, x, damping, ratio: float = CONTACT_DAMPING_RATIO) -> np.ndarray:
+    """``gamma J_w(q)^T D J_w(q)`` (nv x nv) [N m s/rad and kin]: the constant derivative gain a
+    contact adds (the module docstring), at the state ``x`` (the run's start).
+
+    Args:
+        usm: The controller's model (its world Jacobian of the end-effector, ``[v; w]`` rows).
+        x: The state where the contact is met (spec §1).
+        damping: ``D`` (6x6) [N s/m, N m s/rad], :meth:`~usm_dyn.plant.contact.Contact.damping`.
+        ratio: ``gamma`` [-], in [0, 1).
+    """
+    D = np.asarray(damping, dtype=float)
+    if D.shape != (6, 6) or not np.all(np.isfinite(D)):
+        raise ParameterError(f"contact damping: expected a finite 6x6 matrix [N s/m, N m s/rad], got shape {D.shape}")
+    if not 0.0 <= ratio < 1.0:
+        raise ParameterError(f"contact damping ratio: expected a number in [0, 1), got {ratio!r}")
+    J = usm.ee_jacobian_world(x)
+    K = ratio * J.T @ (0.5 * (D + D.T)) @ J
+    return 0.5 * (K + K.T)
 
 
 def adaptation_scale(k_s: float) -> float:

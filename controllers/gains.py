@@ -35,7 +35,9 @@ def positive_definite(name: str, value, size: int | None = None, semidefinite: b
     if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12):
         raise ParameterError(f"{name}: expected a symmetric matrix")
     eig = np.linalg.eigvalsh(arr)
-    if eig.min() < 0 or (eig.min() == 0 and not semidefinite):
+    # a semidefinite product such as J^T D J has eigenvalues of -1e-14 by rounding alone
+    floor = -1e-12 * max(1.0, float(np.abs(eig).max())) if semidefinite else 0.0
+    if eig.min() < floor or (eig.min() <= 0 and not semidefinite):
         kind = "semidefinite" if semidefinite else "definite"
         raise ParameterError(f"{name}: expected a positive {kind} matrix, got smallest eigenvalue {eig.min():.6g}")
     return arr

@@ -32,6 +32,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from usm_dyn.controllers.gain_sets import FORCE_RATIO, LoopTiming, crossover_rate
 from usm_dyn.controllers.gains import positive_definite
 from usm_dyn.controllers.interaction.impedance import ImpedanceControl
 from usm_dyn.controllers.interaction.supervisor import ContactSupervisor
@@ -266,22 +267,31 @@ class ForceImpedanceControl(ImpedanceControl):
         return out
 
 
-def rate_form_gains(stiffness: float, k_mu: float) -> ForceGains:
+#: Spec §6's moment integral rate ``k_mu K_I`` of the rate form [1/s].
+MOMENT_INTEGRAL_RATE = 4.5
+
+
+def rate_form_gains(stiffness: float, k_mu: float, timing: LoopTiming | None = None) -> ForceGains:
     """Spec §6's rule for the rate-form gains (``docs/thesis-valve.md`` gives it and its eigenvalues).
 
     Moment channels: ``k_mu K_P = 1`` (the loop gain the sensor and command filter leave a gain
     margin of about 4 above) and ``k_mu K_I = 4.5 /s`` (the ramp of the desired moment tracked
     within 10 %); force channels on a contact of stiffness ``k``: ``k K_I = 1 /s^2``,
-    ``k K_P = 1.4 /s`` (damping 0.7).
+    ``k K_P = 1.4 /s`` (damping 0.7). With a ``timing`` that bounds the gains (the ``realistic``
+    set, :mod:`usm_dyn.controllers.gain_sets`) the moment's integral rate is at most
+    ``k_s / FORCE_RATIO``, below the inner loop's crossover ``k_s``.
 
     Args:
         stiffness: ``k``, what the end-effector pushes against [N/m]: the wall's 20 (spec §6), or
             the realistic grasp's 2000 (spec §12), whose force loop the wall's gains make unstable
             (+26 +- 62j 1/s at rest).
         k_mu: The valve's viscous friction [N m s/rad] (spec §6: 450).
+        timing: The loop's lags, rate and delay (default: none, spec §6's set).
     """
     k, k_mu = positive_number("stiffness [N/m]", stiffness), positive_number("k_mu [N m s/rad]", k_mu)
-    return ForceGains(K_P=(1.4 / k,) * 3 + (1.0 / k_mu,) * 3, K_I=(1.0 / k,) * 3 + (4.5 / k_mu,) * 3)
+    k_s = None if timing is None else crossover_rate(timing)
+    rate = MOMENT_INTEGRAL_RATE if k_s is None else min(MOMENT_INTEGRAL_RATE, k_s / FORCE_RATIO)
+    return ForceGains(K_P=(1.4 / k,) * 3 + (1.0 / k_mu,) * 3, K_I=(1.0 / k,) * 3 + (rate / k_mu,) * 3)
 
 
 #: Rate-form gains of thesis-valve on spec §6's 20 N/m wall (:func:`rate_form_gains`).

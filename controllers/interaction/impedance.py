@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from usm_dyn.controllers.gain_sets import IMPEDANCE_RATIO, LoopTiming, crossover_rate
 from usm_dyn.controllers.gains import positive_definite
 from usm_dyn.controllers.interaction.outer_loop import FilteredPose, InteractionFeedback, OuterLoop
 from usm_dyn.ops import NUMPY, Ops, euler_rate_matrix, rotation_error_vector, rotation_xyz
@@ -46,6 +47,18 @@ class ImpedanceGains:
     def __post_init__(self) -> None:
         for name in ("K_S", "K_D", "K_I"):
             object.__setattr__(self, name, positive_definite(name, getattr(self, name), 6))
+
+    @classmethod
+    def realistic(cls, timing: LoopTiming) -> "ImpedanceGains":
+        """The ``realistic`` set for ``timing`` (:mod:`usm_dyn.controllers.gain_sets`, interaction):
+        ``K_I = IMPEDANCE_RATIO k_s I`` [1/s], ``K_S = K_I / k_s``, ``K_D = K_I / k_s^2`` [s], with
+        ``k_s`` the inner loop's :func:`~usm_dyn.controllers.gain_sets.crossover_rate`; (5.7)
+        where nothing bounds the gains."""
+        k_s = crossover_rate(timing)
+        if k_s is None:
+            return cls()
+        k_i = IMPEDANCE_RATIO * k_s
+        return cls(K_S=(k_i / k_s,) * 6, K_D=(k_i / k_s**2,) * 6, K_I=(k_i,) * 6)
 
 
 def impedance_errors(eta_star, eta_star_dot, motion: EndEffectorMotion, ops: Ops = NUMPY):

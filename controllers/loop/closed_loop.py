@@ -666,7 +666,7 @@ class ClosedLoop:
                 self.plant.layout,
                 t_bad,
                 X[-1] if len(X) else self.plant.layout.check(x0, "x0"),
-                NonFiniteError(f"the compiled sampled loop stopped with status {status}", t_bad),
+                NonFiniteError(f"the compiled sampled loop stopped, {status}", t_bad),
             )
         signals["power"] = self.actuators.power(signals["u_T"], signals["u_J"], X[:, self.plant.layout.zeta][:, 6:])
         signals["energy"] = cumulative_trapezoid(signals["power"], t, initial=0.0)

@@ -64,7 +64,9 @@ def generated_actuators(n_thrusters: int, n_joints: int):
     return Actuators(spec, n_thrusters, n_joints)
 
 
-def _shapes(values: dict) -> dict:
+def parameter_shapes(values: dict) -> dict:
+    """The shapes of named parameters (:func:`~usm_dyn.controllers.base.parameter_shape`): what a
+    generated function fixes of them."""
     return {k: parameter_shape(v) for k, v in values.items()}
 
 
@@ -97,7 +99,7 @@ def _law_generated(loop) -> bool:
     plant, ctrl = loop.plant, loop.controller
     if ctrl.loop is None or loop.ik_at != "desired" or not _same_model(ctrl, plant):
         return False
-    return _shapes(ctrl.parameters) == _shapes(type(ctrl).with_thesis_gains(ctrl.usm).parameters)
+    return parameter_shapes(ctrl.parameters) == parameter_shapes(type(ctrl).with_thesis_gains(ctrl.usm).parameters)
 
 
 def applies(loop) -> bool:
@@ -111,35 +113,50 @@ def applies(loop) -> bool:
     # Lagged actuators are generated for both lags; the QP's DAQP call has no derivative, so
     # its loop has no exact Jacobian (forward differences serve the implicit solvers).
     if not actuators.ideal and (
-        _shapes(actuators.parameters())
-        != _shapes(generated_actuators(actuators.n_thrusters, actuators.n_joints).parameters())
+        parameter_shapes(actuators.parameters())
+        != parameter_shapes(generated_actuators(actuators.n_thrusters, actuators.n_joints).parameters())
         or (loop.allocation.method == "qp" and loop.exact_jacobian)
     ):
         return False
     if loop_name(loop.controller, loop.outer, loop.contact, actuators, loop.allocation) not in plant.function_groups():
         return False
-    if loop.outer is not None and _shapes(loop.outer.parameters()) != _shapes(
+    if loop.outer is not None and parameter_shapes(loop.outer.parameters()) != parameter_shapes(
         OUTER_LOOPS[loop.outer.key]().parameters()
     ):
         return False
-    return loop.contact is None or _shapes(loop.contact.parameters()) == _shapes(
+    return loop.contact is None or parameter_shapes(loop.contact.parameters()) == parameter_shapes(
         CONTACTS[loop.contact.key]().parameters()
     )
 
 
 def sampled_applies(loop) -> bool:
     """Whether ``loop`` runs as the compiled sampled loop, the whole run in C
-    (:mod:`usm_dyn.codegen.sil`): the compiled backend, sampled control, free
-    motion (no contact, no outer loop, no gust) and a generated law; any actuators, either
-    allocation, any delay."""
+    (:mod:`usm_dyn.codegen.sil`): the compiled backend, sampled control, a generated law
+    and a robot that :func:`sil_unsupported` accepts; any actuators, either allocation, any delay."""
     return (
         hasattr(loop.plant, "sampled_run")
         and loop.control_rate is not None
-        and loop.contact is None
-        and loop.outer is None
-        and loop.gust is None
         and _law_generated(loop)
+        and sil_unsupported(loop) is None
     )
+
+
+def sil_unsupported(loop) -> str | None:
+    """Why ``loop``'s robot cannot be generated for software in the loop, or None when it can."""
+    contact = loop.contact
+    if loop.gust is not None:
+        return "a current gust changes the water during the run"
+    if contact is None:
+        return None
+    if contact.switches:
+        return f"the contact {contact.key!r} switches (its events are located by scipy's solvers)"
+    if contact.breakpoints:
+        return f"the contact {contact.key!r} changes at {list(contact.breakpoints)} s (a valve that sticks)"
+    if loop.sensor.noisy:
+        return "the sensor is noisy (its noise is a function of time)"
+    if loop.outer is not None and loop.outer.supervisor is not None:
+        return "the outer loop is supervised (spec §12's supervisor runs with continuous control)"
+    return None
 
 
 class CompiledLoop:

@@ -1,16 +1,22 @@
 """Software in the loop: the generated controller step against the generated robot, in C, equals the
-Python sampled loop (spec §9 actuators, the QP, the hold and a delay of one sample) to 1e-9."""
+Python sampled loop (spec §9 actuators, the QP, the hold and a delay of one sample; free motion and
+an interaction loop) to 1e-9."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
 import usm_dyn
+from usm_dyn.controllers.interaction.impedance import ImpedanceControl
 from usm_dyn.controllers.loop.actuation import Actuation
 from usm_dyn.controllers.loop.closed_loop import ClosedLoop
-from usm_dyn.controllers.loop.reference import StepReference
+from usm_dyn.controllers.loop.compiled import sil_unsupported
+from usm_dyn.controllers.loop.reference import RampReference, StepReference
 from usm_dyn.experiments.thesis_motion import make_controller
+from usm_dyn.plant.contact import thesis_valve_contact
 from usm_dyn.plant.poses import state_with_ee_at
 
 #: On one worker, so that the sampled loop's libraries are built and loaded once.
@@ -80,6 +86,38 @@ def test_the_compiled_sampled_loop_equals_the_python_loop(loop, x0, python_run):
     # plant's state and every other signal to 1e-9.
     qp = {"u_T_cmd", "u_J_cmd", "u_T", "u_J", "tau_c", "tau_achieved", "allocation_slack"}
     assert {k: e for k, e in errors.items() if e >= (1e-8 if k in qp else 1e-9)} == {}
+
+
+def valve_loop_on(backend: str) -> ClosedLoop:
+    """The small chain turning spec §6's valve against its wall under impedance control (5.2), the
+    roll reference ramping from the start, sampled as above."""
+    plant = usm_dyn.from_chain(CHAIN, backend=backend)
+    return ClosedLoop(
+        plant,
+        make_controller("id", plant),
+        RampReference((0.0, 0.0, 0.0, 0.3, 0.0, 0.0), 0.0, 0.3),
+        outer=ImpedanceControl(),
+        contact=thesis_valve_contact(),
+        **Actuation("t200", "qp", RATE, 1).loop_options(plant),
+    )
+
+
+def test_the_compiled_sampled_interaction_loop_equals_the_python_loop(x0):
+    """An outer loop, the valve and the wall, the sensor's filter: the robot's side of the contact
+    and the step's outer loop in C, every recorded signal the Python loop's to 1e-9 (the QP's 1e-8)."""
+    native_loop = valve_loop_on("compiled")
+    assert native_loop.sampled_compiled
+    native = native_loop.run(x0, T_FINAL, method="RK23", fixed_step=STEP, dt_out=DT_OUT)
+    assert native.meta["solver"]["stepping"] == "native"
+    python = valve_loop_on("numpy").run(x0, T_FINAL, method="RK23", fixed_step=STEP, dt_out=DT_OUT)
+    assert np.abs(python.signals["h_ee"][:, 3]).max() > 1.0  # the valve resists the turn
+    assert relative(native.x, python.x) < 1e-9
+    qp = {"u_T_cmd", "u_J_cmd", "u_T", "u_J", "tau_c", "tau_achieved", "allocation_slack"}
+    errors = {k: relative(native.signals[k], v) for k, v in python.signals.items()}
+    assert {k: e for k, e in errors.items() if e >= (1e-8 if k in qp else 1e-9)} == {}
+    # what the C robot does not simulate runs in Python, said before anything is built
+    stuck = dataclasses.replace(native_loop, contact=thesis_valve_contact(stuck_time=0.1))
+    assert not stuck.sampled_compiled and "sticks" in sil_unsupported(stuck)
 
 
 def test_the_sil_program_equals_the_python_loop_and_writes_a_csv_usm_reads(loop, x0, python_run, tmp_path):

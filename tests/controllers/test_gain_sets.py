@@ -9,6 +9,7 @@ box itself (the projection).
 from __future__ import annotations
 
 import cmath
+import dataclasses
 import math
 
 import numpy as np
@@ -24,6 +25,7 @@ from usm_dyn.controllers.loop.step import ControllerStep
 from usm_dyn.controllers.motion.aidc import DRAG_BOX
 from usm_dyn.errors import ParameterError
 from usm_dyn.experiments.thesis_motion import controller_gains, thesis_motion_loop
+from usm_dyn.ops import NUMPY
 
 T200_100HZ = LoopTiming(lag=0.1, rate=100.0, delay_samples=1)
 
@@ -244,3 +246,68 @@ def test_thesis_valve_runs_aidc_with_the_set_of_its_timing(capsys):
         ["simulate", "thesis-valve", "--gains", "fast", "--t-final", "0.1", "--quiet"],
         "thesis-valve --gains: expected one of ['thesis', 'realistic'], got 'fast'",
     )
+
+
+def test_a_contact_damping_is_the_wrench_rate_and_its_gain_the_generalised_force_rate():
+    """The valve's damping is the derivative of its wrench by the end-effector's twist (central
+    differences of thesis (2.49)), and ``gamma J^T D J`` the derivative of the generalised force
+    ``gamma J^T h(J zeta)`` by the velocities (Pinocchio's Jacobian, differenced)."""
+    from usm_dyn.controllers.gain_sets import CONTACT_DAMPING_RATIO, contact_damping_gain
+    from usm_dyn.experiments.thesis_valve import valve_loop
+    from usm_dyn.plant.contact import EndEffectorMotion
+
+    loop, x0 = valve_loop("ic", actuation=Actuation("t200", "qp", 100.0, 1))
+    contact, model = loop.contact, loop.controller.usm
+    motion = EndEffectorMotion.of(loop.plant, x0)
+    p, u = contact.parameters(), contact.time_inputs(0.0, contact.new_state())
+
+    def wrench(twist):
+        return contact.wrench_expression(p, EndEffectorMotion(motion.position, motion.R_ee_to_world, twist), u, NUMPY)
+
+    h = 1e-6
+    D = np.column_stack([(wrench(h * e) - wrench(-h * e)) / (2 * h) for e in np.eye(6)])
+    np.testing.assert_allclose(contact.damping(), D, atol=1e-6)
+    J = model.ee_jacobian_world(x0)
+    K = contact_damping_gain(model, x0, contact.damping())
+    force = [CONTACT_DAMPING_RATIO * J.T @ wrench(J @ (h * e)) for e in np.eye(model.nv)]
+    np.testing.assert_allclose(K, np.column_stack(force) / h, atol=1e-6 * np.abs(K).max())
+    assert np.abs(K).max() > 100.0  # the valve's 450 N m s/rad, not the gripper's grams
+
+
+def test_thesis_valve_realistic_sets_follow_the_interaction_rule():
+    """On t200 at 100 Hz with a delay: AIDC's derivative gain carries the valve's damping, IC's
+    integral is half the inner crossover, FC's moment integral a third of it; the thesis's
+    sets with ideal actuators (gain_sets, interaction)."""
+    from usm_dyn.controllers.gain_sets import contact_damping_gain
+    from usm_dyn.experiments.thesis_valve import valve_loop
+
+    k = crossover_rate(T200_100HZ)
+    ic, x0 = valve_loop("ic", actuation=Actuation("t200", "qp", 100.0, 1))
+    np.testing.assert_allclose(
+        ic.controller.gains.K_D, contact_damping_gain(ic.controller.usm, x0, ic.contact.damping())
+    )
+    g = ic.outer.gains
+    np.testing.assert_allclose(np.diag(g.K_I), k / 2)
+    np.testing.assert_allclose(np.diag(g.K_S), 0.5)
+    np.testing.assert_allclose(np.diag(g.K_D), 0.5 / k)
+    fc, _ = valve_loop("fc", actuation=Actuation("t200", "qp", 100.0, 1))
+    np.testing.assert_allclose(np.diag(fc.outer.force_gains.K_I), [1 / 20] * 3 + [k / 3 / 450] * 3)
+    np.testing.assert_allclose(np.diag(fc.outer.gains.K_I), k / 2)
+    thesis, _ = valve_loop("fc")
+    np.testing.assert_allclose(np.diag(thesis.outer.gains.K_S), [30, 30, 30, 6, 6, 6])
+    np.testing.assert_allclose(np.diag(thesis.outer.force_gains.K_I), [1 / 20] * 3 + [4.5 / 450] * 3)
+
+
+def test_at_100_hz_with_a_delay_impedance_control_is_stable_with_its_realistic_set_only():
+    """thesis-valve IC linearised at rest in contact (t200 + qp, 100 Hz, one sample of delay):
+    spec §6's (5.7) inside the realistic AIDC is unstable (a loop gain of 30 around the inner
+    loop); the realistic IC set is inside the unit circle."""
+    from usm_dyn.controllers.interaction.impedance import ImpedanceControl, ImpedanceGains
+    from usm_dyn.experiments.thesis_valve import valve_loop
+
+    loop, x0 = valve_loop("ic", actuation=Actuation("t200", "qp", 100.0, 1))
+    thesis = dataclasses.replace(
+        loop, outer=ImpedanceControl(ImpedanceGains(), command_filter=loop.outer.command_filter.gains)
+    )
+    radius = {name: sampled_spectrum(lp, x0, 0.0).radius for name, lp in (("realistic", loop), ("thesis", thesis))}
+    assert radius["realistic"] < 1.0 < radius["thesis"]

@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from usm_dyn.api import load
-from usm_dyn.controllers.gain_sets import GAIN_SETS
+from usm_dyn.controllers.gain_sets import GAIN_SETS, contact_damping_gain
 from usm_dyn.controllers.interaction.force import FC_LAWS, ForceGains, WrenchProfile, rate_form_gains
-from usm_dyn.controllers.interaction.impedance import ImpedanceControl
+from usm_dyn.controllers.interaction.impedance import ImpedanceControl, ImpedanceGains
 from usm_dyn.controllers.interaction.outer_loop import CommandFilterGains
 from usm_dyn.controllers.interaction.supervisor import ContactSupervisor, SupervisorParameters
 from usm_dyn.controllers.loop.actuation import Actuation
@@ -304,10 +304,10 @@ def valve_loop(
             thesis's ideal actuators, ``pinv``, continuous control).
         current: Constant water velocity in the inertial frame [m/s] (default
             none, as spec §6); the plant meets it, the controller's model does not know it.
-        gain_set: AIDC's gains: ``thesis`` (spec §6) or ``realistic`` (spec §11's rule for
-            the run's lags, rate and delay); default :func:`valve_gain_set`. The outer
-            loops keep spec §6's gains in both (the runs at 100 Hz on ``t200`` are in
-            ``docs/embedded-rate.md``).
+        gain_set: ``thesis`` (spec §6) or ``realistic`` (spec §11's rule for the run's lags, rate
+            and delay, with the contact's damping in AIDC's derivative gain, and IC's and FC's sets
+            below the inner loop: :mod:`usm_dyn.controllers.gain_sets`); default :func:`valve_gain_set`.
+            FC's force gains given in ``task`` are kept.
         grasp: ``ideal`` (the thesis's grip, which never slips or lets go, and the wall) or
             ``realistic`` (spec §12: the valve as a body, held by a grip that slips and opens,
             :class:`~usm_dyn.plant.grasp.Grasp`).
@@ -339,11 +339,16 @@ def valve_loop(
             raise ParameterError("adapt_valve needs the valve (with_valve=True)")
         adapt_valve = ValveAdaptation.of(contact.term("valve").params)
     timing = (actuation or Actuation()).timing(plant)
-    if valve_gain_set(gain_set, actuation, plant) == "thesis":
+    x0 = state_with_ee_at(plant, thesis_initial_joints(plant))
+    realistic = valve_gain_set(gain_set, actuation, plant) == "realistic"
+    if not realistic:
         gains = AIDCGains.thesis(n, projection=projection)
     else:
         gains = AIDCGains.realistic(n, timing, projection=projection)
+        if contact is not None and gains.k_s > 0:  # the contact's load on the derivative gain (gain_sets)
+            gains = dataclasses.replace(gains, K_D=gains.K_D + contact_damping_gain(model, x0, contact.damping()))
     aidc = AIDC(model, gains, valve=adapt_valve or None)
+    impedance = ImpedanceGains.realistic(timing) if realistic else None
     outer = None
     supervisor = None
     if grasp == "realistic" and supervised is not False:
@@ -351,17 +356,19 @@ def valve_loop(
             SupervisorParameters.for_grasp(contact.terms[0].params, sensor or SensorParameters())
         )
     if controller == "ic":
-        outer = ImpedanceControl(command_filter=command_filter, supervisor=supervisor)
+        outer = ImpedanceControl(impedance, command_filter=command_filter, supervisor=supervisor)
     elif controller == "fc":
         valve = contact.terms[0].params if contact is not None else None  # the valve's, or the grasp's k_mu
         gains = task.force_gains()
-        if grasp == "realistic" and task.fc_gains is None and task.fc_law == "rate":
-            # spec §6's rule on the grip's stiffness: the wall's gains are 100 times too high for it
-            gains = rate_form_gains(valve.k_p, valve.k_mu)
+        if task.fc_gains is None and task.fc_law == "rate" and (grasp == "realistic" or realistic):
+            # spec §6's rule on what the end-effector pushes against (the grip's stiffness is 100
+            # times the wall's), its moment integral below the inner loop for a realistic set
+            stiffness = valve.k_p if grasp == "realistic" else contact.term("wall").params.k
+            gains = rate_form_gains(stiffness, valve.k_mu, timing if realistic else None)
         if fc_channels_for(task, grasp) == "contact" and contact is not None:
             gains = dataclasses.replace(gains, channels=tuple(contact.wrench_channels()))
         outer = FC_LAWS[task.fc_law](
-            task.desired_wrench(valve), gains, command_filter=command_filter, supervisor=supervisor
+            task.desired_wrench(valve), gains, impedance, command_filter=command_filter, supervisor=supervisor
         )
     loop = ClosedLoop(
         plant,
@@ -375,7 +382,7 @@ def valve_loop(
         gust=CurrentGust() if gust else None,
         **(actuation or Actuation()).loop_options(plant),
     )
-    return loop, state_with_ee_at(plant, thesis_initial_joints(plant))
+    return loop, x0
 
 
 def thesis_valve(

@@ -67,6 +67,14 @@ class EndEffectorMotion:
         return cls(M.translation.copy(), M.rotation.copy(), usm.ee_velocity_world(x))
 
 
+def axial_damping(k_mu: float, axis) -> np.ndarray:
+    """``[[0, 0], [0, k_mu a a^T]]`` (6x6): a viscous moment ``k_mu`` [N m s/rad] about the unit
+    ``axis`` ``a``, as a :meth:`ContactTerm.damping`."""
+    out = np.zeros((6, 6))
+    out[3:, 3:] = k_mu * np.outer(axis, axis)
+    return out
+
+
 class ContactTerm(ABC):
     """One part of the end-effector wrench ``h_ee`` (inertial frame).
 
@@ -137,6 +145,13 @@ class ContactTerm(ABC):
         make non-zero: where the environment pushes back, so that a force law has something to
         regulate (default all six)."""
         return np.ones(6, dtype=bool)
+
+    def damping(self) -> np.ndarray:
+        """``D`` (6x6, inertial frame) [N s/m, N m s/rad]: the wrench per end-effector twist
+        ``[v, w]`` with which the term resists a slow motion (default none). A loop's gains
+        must move this load, not only the robot's inertia
+        (:func:`~usm_dyn.controllers.gain_sets.contact_damping_gain`)."""
+        return np.zeros((6, 6))
 
     @classmethod
     def signals_expression(cls, p: dict, motion: EndEffectorMotion, ops: Ops, xs=None, inputs=None) -> dict:
@@ -288,6 +303,10 @@ class Valve(ContactTerm):
         moment = p["k_mu"] * ops.dot(p["axis"], motion.twist_world[3:]) + lock
         return ops.concat([0.0 * p["axis"], moment * p["axis"]])
 
+    def damping(self) -> np.ndarray:
+        """Thesis (2.49)'s viscous friction (:func:`axial_damping`)."""
+        return axial_damping(self.params.k_mu, self._axis)
+
     @classmethod
     def angular_inertia_expression(cls, p, ops):
         """``J_v a a^T``."""
@@ -410,6 +429,10 @@ class Contact:
         for term in self.terms:
             out |= term.wrench_channels()
         return out
+
+    def damping(self) -> np.ndarray:
+        """The sum of the terms' :meth:`~ContactTerm.damping` (6x6) [N s/m, N m s/rad]."""
+        return sum((term.damping() for term in self.terms), np.zeros((6, 6)))
 
     @property
     def key(self) -> str:

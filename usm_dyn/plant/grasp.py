@@ -51,7 +51,7 @@ import numpy as np
 
 from usm_dyn.errors import ParameterError
 from usm_dyn.ops import NUMPY, Ops
-from usm_dyn.plant.contact import ContactTerm, EndEffectorMotion, _unit, twist_rate_gradient, valve_angle
+from usm_dyn.plant.contact import ContactTerm, EndEffectorMotion, _unit, axial_damping, twist_rate_gradient, valve_angle
 from usm_dyn.plant.events import StateEvent, held_condition, latched_at
 from usm_dyn.plant.parameters import point3, positive_number, set_positive_fields
 
@@ -186,6 +186,11 @@ class Grasp(ContactTerm):
         """The handle's spring-damper pushes back along every axis; the grip's moment acts
         about the valve axis (along the twist angle's gradient, which the axis is at rest)."""
         return np.concatenate([np.ones(3, dtype=bool), self._axis != 0])
+
+    def damping(self) -> np.ndarray:
+        """``k_mu a a^T`` in the moment block: the valve's viscosity, which a slow turn meets
+        through the engaged grip (its springs are stiff against it; :func:`~usm_dyn.plant.contact.axial_damping`)."""
+        return axial_damping(self.params.k_mu, self._axis)
 
     # ------------------------------------------------------------ the law
     def input_names(self):

@@ -15,12 +15,13 @@
    filtered reference's acceleration limit (``--reference-limit``): the largest thrust.
 4. **A wrong model.** aidc and aidc-full, realistic, with spec §10's model error.
 5. **STA.** Why it has no realistic set: its chattering at rest and its 100 s runs for a few gains.
-6. **Interaction.** thesis-valve's IC and FC on ``t200`` + ``qp`` at 100 Hz with one sample of delay.
+6. **Interaction.** thesis-valve's IC and FC on ``t200`` + ``qp`` with one sample of delay, at 100 Hz
+   and 1 kHz with their realistic sets, and at 100 Hz the rows that show why the rule has its parts.
 
 ``python -m usm_dyn.experiments.studies.embedded_rate [--out docs/embedded-rate.md] [--part PART]``
 writes the page, ``PART`` one of ``eigen``, ``runs``, ``reference``, ``model-error``, ``sta``, ``valve``
-or ``all`` (the default; a part not measured is kept from the file's JSON sidecar). About 90 min in
-all, 60 of them the two interaction runs.
+or ``all`` (the default; a part not measured is kept from the file's JSON sidecar). About 30 min in
+all; the interaction runs are the compiled sampled loop, a few seconds each.
 """
 
 from __future__ import annotations
@@ -302,14 +303,15 @@ def _sta_table(rows: list[dict]) -> list[str]:
     return lines
 
 
-def valve_row(controller: str, result, wall_s: float) -> dict:
+def valve_row(controller: str, case: str, rate: float, result, wall_s: float) -> dict:
     """One row of the interaction table: :func:`~usm_dyn.experiments.metrics.valve_metrics` of a run."""
     from usm_dyn.experiments.metrics import valve_metrics
 
     m = valve_metrics(controller, result)
     return {
         "controller": controller,
-        "set": result.meta.get("gain_set"),
+        "set": case,
+        "rate_hz": rate,
         "final_valve_angle_rad": m.final_valve_angle_rad,
         "peak_moment_Nm": m.peak_moment_Nm,
         "max_plateau_moment_error_pct": m.max_plateau_moment_error_pct,
@@ -321,23 +323,56 @@ def valve_row(controller: str, result, wall_s: float) -> dict:
     }
 
 
+#: The interaction runs: (label, rate [Hz], variant). ``realistic`` is the rule's sets (the default on
+#: t200 at a rate); the others keep the rows that show what the rule's parts are for.
+VALVE_CASES = (
+    ("realistic", 100.0, None),
+    ("realistic", 1000.0, None),
+    ("thesis", 100.0, "thesis"),
+    ("realistic AIDC, spec §6 outer loop", 100.0, "thesis_outer"),
+    ("realistic, no contact damping", 100.0, "no_damping"),
+)
+
+
+def valve_case_loop(controller: str, rate: float, variant: str | None):
+    """``(loop, x0)`` of one of :data:`VALVE_CASES` on ``t200`` + ``qp`` with one sample of delay."""
+    import dataclasses
+
+    from usm_dyn.controllers.motion.aidc import AIDC
+    from usm_dyn.experiments.thesis_valve import valve_loop
+
+    actuation = Actuation("t200", "qp", rate, 1)
+    loop, x0 = valve_loop(controller, backend="compiled", actuation=actuation, gain_set=variant and "thesis")
+    if variant == "thesis":
+        return loop, x0
+    realistic, _ = valve_loop(controller, backend="compiled", actuation=actuation)
+    if variant == "thesis_outer":
+        return dataclasses.replace(realistic, outer=loop.outer), x0
+    if variant == "no_damping":
+        ctrl = realistic.controller
+        gains = dataclasses.replace(ctrl.gains, K_D=0.0 * ctrl.gains.K_D)
+        return dataclasses.replace(realistic, controller=AIDC(ctrl.usm, gains, valve=ctrl.valve)), x0
+    return realistic, x0
+
+
 def measure_valve(log=print) -> list[dict]:
-    """thesis-valve IC and FC on ``t200`` + ``qp`` at 100 Hz with one sample of delay (the realistic
-    set, its default there). The sampled interaction loop runs in Python: about 30 min each."""
+    """thesis-valve IC and FC on ``t200`` + ``qp`` with one sample of delay, :data:`VALVE_CASES`,
+    each 100 s in the compiled sampled loop (the whole run in C)."""
     from usm_dyn.errors import DivergedError
-    from usm_dyn.experiments.thesis_valve import thesis_valve
 
     rows = []
     for controller in ("ic", "fc"):
-        start = time.perf_counter()
-        try:
-            result = thesis_valve(controller, backend="compiled", actuation=Actuation("t200", "qp", 100.0, 1))
-        except DivergedError as exc:  # a run that fails is a row that says where
-            rows.append({"controller": controller, "set": "realistic", "error": _where_diverged(exc)})
-            log(f"{controller}: {rows[-1]['error']}")
-            continue
-        rows.append(valve_row(controller, result, time.perf_counter() - start))
-        log(f"{controller}: valve {rows[-1]['final_valve_angle_rad']:.4f} rad")
+        for case, rate, variant in VALVE_CASES:
+            loop, x0 = valve_case_loop(controller, rate, variant)
+            start = time.perf_counter()
+            try:
+                result = loop.run(x0, 100.0, method="RK23", fixed_step=loop.sampled_fixed_step, dt_out=0.05)
+            except DivergedError as exc:  # a run that fails is a row that says where
+                rows.append({"controller": controller, "set": case, "rate_hz": rate, "error": _where_diverged(exc)})
+                log(f"{controller} {case} {rate:g} Hz: {rows[-1]['error']}")
+                continue
+            rows.append(valve_row(controller, case, rate, result, time.perf_counter() - start))
+            log(f"{controller} {case} {rate:g} Hz: valve {rows[-1]['final_valve_angle_rad']:.4f} rad")
     return rows
 
 
@@ -351,18 +386,19 @@ def _where_diverged(exc) -> str:
 
 def _valve_table(rows: list[dict]) -> list[str]:
     lines = [
-        "| controller | set | final valve angle [rad] | peak moment [N m] | plateau moment error [%] | "
+        "| controller | gains | rate [Hz] | final valve angle [rad] | peak moment [N m] | plateau moment error [%] | "
         "RMS pose error [m] | max \\|u_T\\| [N] | saturated [s] | largest estimate | wall [s] |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
+        head = f"| {r['controller']} | {r['set']} | {r.get('rate_hz', 100.0):g} |"
         if "error" in r:
-            lines.append(f"| {r['controller']} | {r['set']} | {r['error']} ||||||||")
+            lines.append(f"{head} {r['error']} ||||||||")
             continue
         lines.append(
-            f"| {r['controller']} | {r['set']} | {r['final_valve_angle_rad']:.4f} | {r['peak_moment_Nm']:.2f} | "
+            f"{head} {r['final_valve_angle_rad']:.4f} | {r['peak_moment_Nm']:.2f} | "
             f"{r['max_plateau_moment_error_pct']:.2f} | {r['rms_position_error_m']:.2e} | {r['max_abs_u_T_N']:.1f} | "
-            f"{r['time_saturated_s']:.1f} | {r['largest_estimate']:.3g} | {r['wall_s']:.0f} |"
+            f"{r['time_saturated_s']:.1f} | {r['largest_estimate']:.3g} | {r['wall_s']:.1f} |"
         )
     return lines
 
@@ -562,10 +598,15 @@ def report(data: dict) -> str:
         "",
         "## Interaction at an embedded rate",
         "",
-        "thesis-valve (spec §6, 100 s) on `t200` + `qp` at 100 Hz with one sample of delay: AIDC inside IC and FC",
-        "with its realistic set (the default there), the outer loops with spec §6's gains. Spec §6's results:",
-        "IC within 0.02 rad of pi/4, FC's moment on its command and the valve between 0.80 and 0.90 rad. The",
-        "sampled interaction loop runs in Python (the compiled sampled loop covers free motion only).",
+        "thesis-valve (spec §6, 100 s) on `t200` + `qp` with one sample of delay: AIDC inside IC and FC. The",
+        "realistic sets (`controllers/gain_sets.py`, interaction): AIDC's rule with a share 0.3 of the valve's",
+        "damping in its derivative gain, IC's integral at half the inner crossover `k_s` (`K_S = K_I / k_s`,",
+        "`K_D = K_I / k_s^2`), FC's moment integral at `k_s / 3`. Spec §6's results: IC within 0.02 rad of pi/4",
+        "with a peak moment of 3 to 12 N m, FC's moment within 5 % of its command on the plateau and the valve",
+        "between 0.80 and 0.90 rad. Each run is the compiled sampled loop, the whole run in C (wall times",
+        "from Python, the results' signals included). The eigenvalues of IC's loop at rest in contact (100 Hz,",
+        "one sample of delay): radius 0.9974 with the realistic sets, 1.097 with spec §6's (5.7) inside the",
+        "realistic AIDC (`tests/controllers/test_gain_sets.py`).",
         "",
         *_valve_table(data.get("valve", [])),
         "",
@@ -576,33 +617,32 @@ def report(data: dict) -> str:
 
 def _valve_findings(rows: list[dict]) -> list[str]:
     """Each interaction row against spec §6's results."""
-    out, failed = [], False
+    out = []
     for r in rows:
-        name = r["controller"].upper()
+        name = f"{r['controller'].upper()} ({r['set']}, {r.get('rate_hz', 100.0):g} Hz)"
         if "error" in r:
             out.append(f"- {name} {r['error']}.")
-            failed = True
         elif r["controller"] == "ic":
             miss = abs(r["final_valve_angle_rad"] - math.pi / 4)
-            failed |= miss > 0.02
-            verdict = "within" if miss <= 0.02 else "outside"
+            met = miss <= 0.02 and 3.0 <= r["peak_moment_Nm"] <= 12.0
             out.append(
-                f"- IC ends {miss:.4f} rad from pi/4 ({verdict} spec §6's 0.02 rad), its peak moment "
-                f"{r['peak_moment_Nm']:.2f} N m, a thruster at its limit for {r['time_saturated_s']:.1f} s."
+                f"- {name} ends {miss:.4f} rad from pi/4, its peak moment {r['peak_moment_Nm']:.2f} N m, a thruster "
+                f"at its limit for {r['time_saturated_s']:.1f} s: {'meets' if met else 'misses'} spec §6."
             )
         else:
-            inside = 0.80 <= r["final_valve_angle_rad"] <= 0.90
-            failed |= not inside
+            met = 0.80 <= r["final_valve_angle_rad"] <= 0.90 and r["max_plateau_moment_error_pct"] <= 5.0
             out.append(
-                f"- FC ends at {r['final_valve_angle_rad']:.4f} rad ({'inside' if inside else 'outside'} 0.80 to "
-                f"0.90), its moment within {r['max_plateau_moment_error_pct']:.2f} % of its command on the plateau."
+                f"- {name} ends at {r['final_valve_angle_rad']:.4f} rad, its moment within "
+                f"{r['max_plateau_moment_error_pct']:.2f} % of its command on the plateau: "
+                f"{'meets' if met else 'misses'} spec §6."
             )
-    if failed:
+    if out:
         out += [
             "",
-            "AIDC's realistic set alone does not carry the outer loops' spec §6 gains through the T200's lag and",
-            "100 Hz with a sample of delay: the outer loops (and the valve's stiff coupling) need a rule of their",
-            "own for that loop, which is not derived yet.",
+            "Why the other rows fail: spec §5's AIDC (`K_D = 500 I`) is far beyond a 100 Hz loop with a delay;",
+            "spec §6's IC (`K_S = 30`) is a loop gain of 30 around an inner loop of gain one; without the",
+            "contact's damping the inertia-scaled derivative gain of the gripper's last joint is hundredths of",
+            "a newton metre per rad/s against the valve's 450 N m s/rad, so the valve hardly turns.",
         ]
     return out + [""] if out else []
 
