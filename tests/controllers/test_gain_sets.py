@@ -9,7 +9,6 @@ box itself (the projection).
 from __future__ import annotations
 
 import cmath
-import dataclasses
 import math
 
 import numpy as np
@@ -302,12 +301,7 @@ def test_at_100_hz_with_a_delay_impedance_control_is_stable_with_its_realistic_s
     """thesis-valve IC linearised at rest in contact (t200 + qp, 100 Hz, one sample of delay):
     spec §6's (5.7) inside the realistic AIDC is unstable (a loop gain of 30 around the inner
     loop); the realistic IC set is inside the unit circle."""
-    from usm_dyn.controllers.interaction.impedance import ImpedanceControl, ImpedanceGains
-    from usm_dyn.experiments.thesis_valve import valve_loop
+    from usm_dyn.experiments.studies.embedded_rate import measure_valve_radius
 
-    loop, x0 = valve_loop("ic", actuation=Actuation("t200", "qp", 100.0, 1))
-    thesis = dataclasses.replace(
-        loop, outer=ImpedanceControl(ImpedanceGains(), command_filter=loop.outer.command_filter.gains)
-    )
-    radius = {name: sampled_spectrum(lp, x0, 0.0).radius for name, lp in (("realistic", loop), ("thesis", thesis))}
+    radius = measure_valve_radius()
     assert radius["realistic"] < 1.0 < radius["thesis"]

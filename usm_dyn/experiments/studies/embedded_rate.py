@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from usm_dyn.controllers.gain_sets import LoopTiming, crossover_rate
 from usm_dyn.controllers.loop.actuation import Actuation
 from usm_dyn.controllers.loop.linearization import sampled_spectrum
 from usm_dyn.errors import UsmError
@@ -320,6 +321,7 @@ def valve_row(controller: str, case: str, rate: float, result, wall_s: float) ->
         "time_saturated_s": m.time_saturated_s,
         "largest_estimate": float(np.abs(result.signals["theta_hat"]).max()),
         "wall_s": wall_s,
+        "in_c_s": float(result.meta["wall_time_s"]),
     }
 
 
@@ -364,6 +366,7 @@ def measure_valve(log=print) -> list[dict]:
     for controller in ("ic", "fc"):
         for case, rate, variant in VALVE_CASES:
             loop, x0 = valve_case_loop(controller, rate, variant)
+            loop.run(x0, 0.1, method="RK23", fixed_step=loop.sampled_fixed_step, dt_out=0.05)  # the build, untimed
             start = time.perf_counter()
             try:
                 result = loop.run(x0, 100.0, method="RK23", fixed_step=loop.sampled_fixed_step, dt_out=0.05)
@@ -376,6 +379,31 @@ def measure_valve(log=print) -> list[dict]:
     return rows
 
 
+def measure_valve_radius() -> dict:
+    """The spectral radius of thesis-valve IC's sampled loop linearised at rest in contact (``t200`` +
+    ``qp``, 100 Hz, one sample of delay), by the impedance set inside the realistic AIDC."""
+    import dataclasses
+
+    from usm_dyn.controllers.interaction.impedance import ImpedanceControl, ImpedanceGains
+    from usm_dyn.experiments.thesis_valve import valve_loop
+
+    loop, x0 = valve_loop("ic", actuation=Actuation("t200", "qp", 100.0, 1))
+    thesis = dataclasses.replace(
+        loop, outer=ImpedanceControl(ImpedanceGains(), command_filter=loop.outer.command_filter.gains)
+    )
+    return {name: sampled_spectrum(lp, x0, 0.0).radius for name, lp in (("realistic", loop), ("thesis", thesis))}
+
+
+def _valve_radius_lines(radius: dict) -> list[str]:
+    if not radius:
+        return []
+    return [
+        "IC's sampled loop linearised at rest in contact (100 Hz, one sample of delay) has the spectral radius",
+        f"{radius['realistic']:.4f} with the realistic sets and {radius['thesis']:.4f} with spec §6's (5.7) inside the",
+        "realistic AIDC (`tests/controllers/test_gain_sets.py` checks both sides of 1).",
+    ]
+
+
 def _where_diverged(exc) -> str:
     """``diverged at t = ... s: <what the last accepted step broke>``, from a divergence's message."""
     text = str(exc)
@@ -384,10 +412,31 @@ def _where_diverged(exc) -> str:
     return f"{head}: {cause}" if cause else head
 
 
+def _nrac_lines() -> list[str]:
+    """Why nrac has no realistic set: the span of the inertia its one scalar gain acts across."""
+    from usm_dyn.experiments.thesis_motion import thesis_motion_loop
+
+    loop, x0 = thesis_motion_loop("id")
+    eig = np.linalg.eigvalsh(loop.plant.mass_matrix(x0))
+    k = crossover_rate(LoopTiming(0.1, 100.0, 1))
+    slow = k * eig.min() / eig.max()
+    return [
+        "nrac has no realistic set and runs its thesis set. Thesis (4.75) puts one scalar gain on every",
+        f"component of `s`, and the inertia at the start spans {eig.min():.3g} to {eig.max():.4g}",
+        f"({eig.max() / eig.min():.0f} times): a gain that keeps the lightest mode at the rule's `k_s` ({k:.2f} 1/s",
+        f"at 100 Hz with a delay) leaves the heaviest at {slow:.2g} 1/s (a time constant of {1 / slow:.0f} s), and a",
+        "larger one puts the light modes beyond the loop's crossover. Measured on 2026-12-25 (scans, not",
+        "rerun by this page): none of 54 sets of the thesis's law got within 1.05 m after 60 s (the joints'",
+        "torques at their limits for about 70 s); a",
+        "weighted variant that is not (4.75) (the torque times the inertia at the start, a linear region over",
+        "the transient, no model terms) ended 0.72 to 4.2 m off, saturated for 80 to 100 s.",
+    ]
+
+
 def _valve_table(rows: list[dict]) -> list[str]:
     lines = [
         "| controller | gains | rate [Hz] | final valve angle [rad] | peak moment [N m] | plateau moment error [%] | "
-        "RMS pose error [m] | max \\|u_T\\| [N] | saturated [s] | largest estimate | wall [s] |",
+        "RMS pose error [m] | max \\|u_T\\| [N] | saturated [s] | largest estimate | wall [s] (in C) |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
@@ -398,7 +447,7 @@ def _valve_table(rows: list[dict]) -> list[str]:
         lines.append(
             f"{head} {r['final_valve_angle_rad']:.4f} | {r['peak_moment_Nm']:.2f} | "
             f"{r['max_plateau_moment_error_pct']:.2f} | {r['rms_position_error_m']:.2e} | {r['max_abs_u_T_N']:.1f} | "
-            f"{r['time_saturated_s']:.1f} | {r['largest_estimate']:.3g} | {r['wall_s']:.1f} |"
+            f"{r['time_saturated_s']:.1f} | {r['largest_estimate']:.3g} | {r['wall_s']:.1f} ({r['in_c_s']:.2f}) |"
         )
     return lines
 
@@ -533,8 +582,9 @@ def report(data: dict) -> str:
         f"after {T_HOLD:g} s': the worst after that; slack: the allocation's base wrench not met [N, N m];",
         "largest estimate: of AIDC's drag coefficients or aidc-full's parameters; wall: the call from",
         "Python, its build done before (in C: the run's own time in the generated driver). 'limited reference':",
-        "with `--reference-limit` (below). nrac has no realistic set (its law uses no model, so no scalar gain",
-        "gives its modes one rate across inertias three decades apart) and runs its thesis set; sta's is below.",
+        "with `--reference-limit` (below). sta's realistic set is below.",
+        "",
+        *_nrac_lines(),
         "",
         *_runs_table(data["runs"]),
         "",
@@ -603,10 +653,9 @@ def report(data: dict) -> str:
         "damping in its derivative gain, IC's integral at half the inner crossover `k_s` (`K_S = K_I / k_s`,",
         "`K_D = K_I / k_s^2`), FC's moment integral at `k_s / 3`. Spec §6's results: IC within 0.02 rad of pi/4",
         "with a peak moment of 3 to 12 N m, FC's moment within 5 % of its command on the plateau and the valve",
-        "between 0.80 and 0.90 rad. Each run is the compiled sampled loop, the whole run in C (wall times",
-        "from Python, the results' signals included). The eigenvalues of IC's loop at rest in contact (100 Hz,",
-        "one sample of delay): radius 0.9974 with the realistic sets, 1.097 with spec §6's (5.7) inside the",
-        "realistic AIDC (`tests/controllers/test_gain_sets.py`).",
+        "between 0.80 and 0.90 rad. Each run is the compiled sampled loop, the whole run in C (wall: the call",
+        "from Python with the results' signals, its build done before; in C: the run in the generated driver).",
+        *_valve_radius_lines(data.get("valve_radius", {})),
         "",
         *_valve_table(data.get("valve", [])),
         "",
@@ -668,6 +717,7 @@ def main(argv=None) -> int:
         data["sta"] = measure_sta()
     if args.part in ("valve", "all"):
         data["valve"] = measure_valve()
+        data["valve_radius"] = measure_valve_radius()
     data.update(
         date=datetime.date.today().isoformat(),
         machine=platform.processor() or platform.machine(),
