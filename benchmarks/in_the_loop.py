@@ -17,6 +17,9 @@ plant at RK23's fixed 1 ms step,
 - the SIL program (a C program of its own, file in, CSV out) over 100 s, and
   processor in the loop (QEMU's Cortex-M7) over 15 s, per simulated second,
   against the SIL run;
+- interaction: thesis-valve's FC (AIDC inside it, the realistic sets, the valve and the wall) on the
+  same actuators, rate and delay: the Python sampled loop against the compiled one on
+  :data:`T_VALVE_RATIO` s, and the compiled one over 100 s;
 - continuous control on ``t200`` with the ``qp`` allocation (ID over :data:`T_CONTINUOUS`
   s, the step included): the Python loop (numpy, scipy's BDF) against the generated
   actuated loop (``--backend compiled``: CVODES in C, the default, and scipy's BDF over the
@@ -44,6 +47,8 @@ T_RATIO = 12.0
 #: The long runs [s], and processor in the loop's [s] (past the step too).
 T_LONG, T_PIL = 100.0, 15.0
 CONTROLLER = "aidc"
+#: The Python interaction loop's horizon for the ratio [s]: past the desired moment's rise at 10 s.
+T_VALVE_RATIO = 12.0
 #: Continuous control's horizon [s], and its controller (the issue's measure: ID on t200, the step included).
 T_CONTINUOUS, CONTINUOUS_CONTROLLER = 20.0, "id"
 
@@ -63,6 +68,16 @@ def _run(backend: str, t_final: float, controller_on: str = "host"):
         dt_out=0.05,
         controller_on=controller_on,
     )
+    return result, time.perf_counter() - start
+
+
+def _run_valve(backend: str, t_final: float):
+    from usm_dyn.controllers.loop.actuation import Actuation
+    from usm_dyn.experiments.thesis_valve import valve_loop
+
+    loop, x0 = valve_loop("fc", backend=backend, actuation=Actuation("t200", "qp", 100.0, 1))
+    start = time.perf_counter()
+    result = loop.run(x0, t_final, method="RK23", fixed_step=1e-3, dt_out=0.05)
     return result, time.perf_counter() - start
 
 
@@ -109,6 +124,18 @@ def measure() -> dict:
     if embedded:
         pil, pil_wall = _run("compiled", T_PIL, "qemu")
         out["pil"] = {"wall_per_simulated_s": pil_wall / T_PIL, "max_state_difference_to_sil": _difference(pil, sil)}
+    _run_valve("compiled", 0.1)  # the interaction step's build, outside the timing
+    v_python, v_python_wall = _run_valve("numpy", T_VALVE_RATIO)
+    v_compiled, v_compiled_wall = _run_valve("compiled", T_VALVE_RATIO)
+    v_long, v_long_wall = _run_valve("compiled", T_LONG)
+    out["valve"] = {
+        "gain_set": "realistic",  # valve_loop's default on t200 at a rate (valve_gain_set)
+        "python_wall_s": v_python_wall,
+        "compiled_wall_s": v_compiled_wall,
+        "compiled_in_c_s": v_compiled.meta["wall_time_s"],
+        "max_state_difference": _difference(v_python, v_compiled),
+        "long": {"wall_s": v_long_wall, "in_c_s": v_long.meta["wall_time_s"]},
+    }
     _run_continuous("compiled", 0.1)  # the actuated loop's build, outside the timing
     c_python, c_python_wall = _run_continuous("numpy", T_CONTINUOUS)
     runs = {
@@ -180,6 +207,28 @@ def report(m: dict) -> str:
             f"- Processor in the loop against the SIL run over its {T_PIL:g} s: largest state difference "
             f"{m['pil']['max_state_difference_to_sil']:.1e}."
         )
+    v = m.get("valve")
+    if v is not None:
+        per_s = v["python_wall_s"] / T_VALVE_RATIO
+        lines += [
+            "",
+            f"Interaction: thesis-valve with FC and AIDC inside it, their `{v['gain_set']}` gains, on the same "
+            "actuators, rate and delay (the valve, the wall and the sensor's filter the robot's, in C).",
+            "",
+            "| run | wall [s] | in C [s] | wall per simulated s [s] |",
+            "|---|---:|---:|---:|",
+            f"| {T_VALVE_RATIO:g} s, Python sampled loop (numpy) | {v['python_wall_s']:.1f} | | {per_s:.2f} |",
+            f"| {T_VALVE_RATIO:g} s, compiled sampled loop | {v['compiled_wall_s']:.3f} | {v['compiled_in_c_s']:.3f} | "
+            f"{v['compiled_wall_s'] / T_VALVE_RATIO:.4f} |",
+            f"| {T_LONG:g} s, compiled sampled loop | {v['long']['wall_s']:.2f} | {v['long']['in_c_s']:.2f} | "
+            f"{v['long']['wall_s'] / T_LONG:.4f} |",
+            "",
+            f"- Compiled against Python on the same {T_VALVE_RATIO:g} s: "
+            f"**{v['python_wall_s'] / v['compiled_wall_s']:.0f}x** faster from Python, "
+            f"{v['python_wall_s'] / v['compiled_in_c_s']:.0f}x in C; largest state difference "
+            f"{v['max_state_difference']:.1e}; the {T_LONG:g} s run per simulated second "
+            f"**{per_s / (v['long']['wall_s'] / T_LONG):.0f}x** from Python.",
+        ]
     c = m.get("continuous")
     if c is not None:
         py = c["python"]

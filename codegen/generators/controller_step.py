@@ -60,16 +60,18 @@ def step_symbols(step: ControllerStep) -> tuple[dict, dict, dict]:
     return inputs, meas, named
 
 
-def step_core_function(step: ControllerStep, name: str) -> ca.Function:
-    """``name(measurement, reference, state, params)`` of ``step`` (see the module docstring)."""
+def step_update(step: ControllerStep, inputs: dict, meas: dict, named: dict, terms=SymbolicTerms):
+    """``(E, sample, state_next, signals)``: :func:`~usm_dyn.controllers.loop.wiring.controller_update`
+    of ``step`` on its symbols (:func:`step_symbols`), the controller's model its terms ``E`` (a
+    ``terms`` class)."""
     loop = step.loop
     controller = loop.controller
     sym = SymbolicUsm(controller.usm)
-    inputs, meas, i = step_symbols(step)
+    i = named
     model = SymbolicModel(sym, i["theta_model"], i["current_model"], i["pi_model"])
-    E = _StepTerms(sym, controller.usm.layout, model, model, i)
+    E = terms(sym, controller.usm.layout, model, model, i)
     law_p = {k: i[k] for k in controller.parameters}
-    sample, state_next, _ = controller_update(
+    sample, state_next, signals = controller_update(
         E,
         controller,
         loop.outer,
@@ -82,6 +84,13 @@ def step_core_function(step: ControllerStep, name: str) -> ca.Function:
         law_p,
         1.0 / step.rate,
     )
+    return E, sample, state_next, signals
+
+
+def step_core_function(step: ControllerStep, name: str) -> ca.Function:
+    """``name(measurement, reference, state, params)`` of ``step`` (see the module docstring)."""
+    inputs, meas, i = step_symbols(step)
+    E, sample, state_next, _ = step_update(step, inputs, meas, i, _StepTerms)
     if step.qp:
         u_T, _, _ = allocate_full_rank(E.B, E.tau, CASADI)
         H, f = qp_data(E.B[:6, :], E.tau[:6], i["q_s"], ca.SX.eye(E.B.shape[1]))

@@ -44,11 +44,11 @@ import casadi as ca
 import numpy as np
 
 from usm_dyn.codegen.generators.closed_loop import SymbolicTerms
-from usm_dyn.codegen.generators.controller_step import densified_function, slices, step_symbols
+from usm_dyn.codegen.generators.controller_step import densified_function, slices, step_symbols, step_update
 from usm_dyn.codegen.generators.symbolic import CASADI, SymbolicModel, SymbolicUsm
 from usm_dyn.controllers.loop.compiled import sil_unsupported
 from usm_dyn.controllers.loop.step import ControllerStep, PackedEntry, pack, pack_layout
-from usm_dyn.controllers.loop.wiring import LoopParts, controller_update, plant_side, recorded_extras
+from usm_dyn.controllers.loop.wiring import LoopParts, plant_side, recorded_extras
 from usm_dyn.errors import CodegenError
 
 
@@ -166,23 +166,7 @@ def signals_function(sil: SilLayout, name: str) -> ca.Function:
         "plant_params": ca.SX.sym("plant_params", ControllerStep.size_of(sil.plant_layout)),
     }
     p_plant = slices(sil.plant_layout, inputs["plant_params"])
-    sym_model = SymbolicUsm(controller.usm)
-    model = SymbolicModel(sym_model, i["theta_model"], i["current_model"], i["pi_model"])
-    E = SymbolicTerms(sym_model, controller.usm.layout, model, model, i)
-    law_p = {k: i[k] for k in controller.parameters}
-    _, _, signals = controller_update(
-        E,
-        controller,
-        loop.outer,
-        loop.layout,
-        meas["x"],
-        meas.get("h_m"),
-        inputs["state"],
-        i,
-        i,
-        law_p,
-        1.0 / step.rate,
-    )
+    _, _, _, signals = step_update(step, inputs, meas, i)
     plant_signals: dict = {}
     applied = inputs["applied"]
     _plant_side(sil, inputs["xa_row"], (applied[:m], applied[m:]), p_plant, plant_signals)
