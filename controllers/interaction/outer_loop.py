@@ -201,7 +201,7 @@ class OuterLoop(ABC):
             freeze = self.supervisor.freeze_expression(exo, ops)
             windup = ops.fmax(windup, freeze)
             u = ops.where(freeze, exo["hold"], u)
-            sup_dot = self.supervisor.rates_expression(p, sup, fb.motion, fb.h_m, ops)
+            sup_dot = self.supervisor.rates_expression(p, sup, fb.motion, fb.h_m, ops, ops.where(freeze, 0.0, 1.0))
             signals.update(self.supervisor.signals_expression(sup, exo))
         law_dot = ops.where(windup, 0 * law_dot, law_dot) if self.n_law_states else law_dot
         signals["eta_ee_outer"] = u

@@ -53,8 +53,11 @@ to the valve's angle. After a loss that angle is a model valve's, driven by the 
 moment (two states,
 ``J_v w_hat_dot = -k_mu w_hat + m_m``, ``phi_hat_dot = w_hat``): with the grip open the
 measured moment is zero and the model valve stops where the true one does (in
-``J_v / k_mu`` = 7 ms). After a slip it is the relaxed grip, the end-effector turned back
-by ``m_m / k_g``, so that the controller stops pushing.
+``J_v / k_mu`` = 7 ms). While the grip is believed to hold (the task, resuming), the angle also
+follows the held grip's, the end-effector's roll less the grip's twist ``m_m / k_g``, at
+:data:`GRIP_TRACKING_RATE`: a valve that stops (a stuck valve, whose lock the measured moment
+would otherwise explain as a turning rate) does not carry it away. After a slip it is the
+relaxed grip, the end-effector turned back by ``m_m / k_g``, so that the controller stops pushing.
 
 **Resuming.** From lost or slipping: once the end-effector has stayed within the
 gripper's re-grasp tolerances of the hold pose for ``resume_hold`` [s] (twice the
@@ -112,6 +115,11 @@ MODE_NAMES: dict[int, str] = {
 }
 #: The time constant of the measured wrench's recent level [s] (the loss rule's last condition).
 LEVEL_MEMORY = 0.2
+
+#: The rate at which the model valve's angle follows the held grip's while the grip is believed
+#: to hold (the task, resuming) [1/s]: fast against the task's turn (0.013 rad/s) and the 1 s
+#: approach, so that a valve that stops (a stuck valve) does not carry the estimate away.
+GRIP_TRACKING_RATE = 10.0
 
 
 @dataclass(frozen=True)
@@ -375,16 +383,22 @@ class ContactSupervisor:
         return inputs["mode"] > MODE_LOST - 0.5
 
     @staticmethod
-    def rates_expression(p: dict, xs, motion: EndEffectorMotion, h_m, ops: Ops = NUMPY):
-        """``[h_e_dot (6), y_dot, q_dot, phi_hat_dot, w_hat_dot]`` (the module docstring), for numpy or casadi."""
+    def rates_expression(p: dict, xs, motion: EndEffectorMotion, h_m, ops: Ops = NUMPY, engaged=1.0):
+        """``[h_e_dot (6), y_dot, q_dot, phi_hat_dot, w_hat_dot]`` (the module docstring), for numpy or casadi;
+        ``engaged`` (1 in the task and resuming, 0 while holding) turns on the model valve's tracking
+        of the held grip's angle (:data:`GRIP_TRACKING_RATE`)."""
         tau = p["sup_sensor_time_constant"]
         h_e_dot = (expected_wrench(p, motion, xs[6], ops) - xs[:6]) / tau
         T_g = (p["sup_k_mu"] + p["sup_d_g"]) / p["sup_k_g"]
         y_dot = (ops.dot(p["sup_axis"], motion.twist_world[3:]) - xs[6]) / T_g
         # smooth (a peak detector's max would kink the rate at every noise sample)
         level_dot = (ops.sqrt(ops.dot(h_m, h_m)) - xs[7]) / LEVEL_MEMORY
-        w_hat_dot = (ops.dot(p["sup_axis"], h_m[3:]) - p["sup_k_mu"] * xs[9]) / p["sup_J_v"]
-        return ops.concat([h_e_dot, ops.concat([y_dot, level_dot]), xs[9:10], ops.concat([w_hat_dot])])
+        m_axis = ops.dot(p["sup_axis"], h_m[3:])
+        w_hat_dot = (m_axis - p["sup_k_mu"] * xs[9]) / p["sup_J_v"]
+        # the valve under a holding grip: the end-effector's roll less the grip's twist
+        miss = valve_angle(p["sup_axis"], motion.R_ee_to_world, ops) - m_axis / p["sup_k_g"] - xs[8]
+        phi_hat_dot = xs[9] + engaged * GRIP_TRACKING_RATE * ops.atan2(ops.sin(miss), ops.cos(miss))
+        return ops.concat([h_e_dot, ops.concat([y_dot, level_dot, phi_hat_dot]), ops.concat([w_hat_dot])])
 
     @staticmethod
     def signals_expression(xs, inputs: dict) -> dict:

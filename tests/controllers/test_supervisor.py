@@ -1,6 +1,7 @@
 """The contact supervisor of spec §12 (usm_dyn.controllers.interaction.supervisor): its
 threshold against the sensor's simulated noise, its expected moment against the grasp's own
-dynamics, its detection on a synthetic noisy wrench, and its one-line errors."""
+dynamics, its detection on a synthetic noisy wrench, its model valve on a stuck valve (closed
+form), and its one-line errors."""
 
 import numpy as np
 import pytest
@@ -98,6 +99,37 @@ def test_the_supervisor_detects_a_loss_within_0_2_s_and_never_in_100_s_of_noise(
     assert loss[before].max() < 0 and slip.max() < 0
     detected = t[~before][loss[~before] > 0][0]
     assert detected - t_loss < 0.2
+
+
+def test_on_a_stuck_valve_the_model_valve_stays_at_the_valve_while_the_grip_holds():
+    """The end-effector at rest, turned 0.02 rad against a valve locked at 0: the grip transmits
+    ``k_g 0.02`` (its twist) for 60 s. The model valve (the supervisor's states alone, integrated)
+    stays at the locked angle within the bias ``m / (k_mu GRIP_TRACKING_RATE)`` while the grip holds;
+    without the tracking (the holding modes) the measured moment drives it at ``m / k_mu``."""
+    from usm_dyn.controllers.interaction.supervisor import GRIP_TRACKING_RATE
+
+    sup = ContactSupervisor()
+    p = sup.parameters()
+    k_g, k_mu = float(p["sup_k_g"]), float(p["sup_k_mu"])
+    turn = 0.02
+    c, s_ = np.cos(turn), np.sin(turn)
+    motion = EndEffectorMotion(np.zeros(3), np.array([[1.0, 0.0, 0.0], [0.0, c, -s_], [0.0, s_, c]]), np.zeros(6))
+    h_m = np.array([0.0, 0.0, 0.0, k_g * turn, 0.0, 0.0])
+    x0 = np.concatenate([np.zeros(8), [0.0, 0.0]])
+    final = {}
+    for engaged in (1.0, 0.0):
+        sol = solve_ivp(
+            lambda t, xs: sup.rates_expression(p, xs, motion, h_m, NUMPY, engaged),
+            (0.0, 60.0),
+            x0,
+            rtol=1e-9,
+            atol=1e-12,
+            method="LSODA",
+        )
+        final[engaged] = sol.y[8, -1]
+    bias = k_g * turn / k_mu / GRIP_TRACKING_RATE
+    assert abs(final[1.0]) < 1.05 * bias < 2e-3
+    assert final[0.0] == pytest.approx(60.0 * k_g * turn / k_mu, rel=1e-3)  # the drift the tracking removes
 
 
 def test_the_recent_level_tells_a_grip_that_opens_from_a_moment_that_returns_slowly_to_zero():
