@@ -117,9 +117,11 @@ MODE_NAMES: dict[int, str] = {
 LEVEL_MEMORY = 0.2
 
 #: The rate at which the model valve's angle follows the held grip's while the grip is believed
-#: to hold (the task, resuming) [1/s]: fast against the task's turn (0.013 rad/s) and the 1 s
-#: approach, so that a valve that stops (a stuck valve) does not carry the estimate away.
-GRIP_TRACKING_RATE = 10.0
+#: to hold (the task, resuming) [1/s]. Its bias on a stuck valve is ``m_m / (k_mu rate)`` (0.013 rad
+#: at 6 N m), where the moment-driven model alone drifts without bound; slow against the 0.1 s a
+#: loss takes to detect, in which the end-effector, let go, turns away from the valve (at 10 /s the
+#: estimate followed it beyond the 0.02 rad re-grasp tolerance and the grip never closed again).
+GRIP_TRACKING_RATE = 1.0
 
 
 @dataclass(frozen=True)

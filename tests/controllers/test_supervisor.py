@@ -128,7 +128,7 @@ def test_on_a_stuck_valve_the_model_valve_stays_at_the_valve_while_the_grip_hold
         )
         final[engaged] = sol.y[8, -1]
     bias = k_g * turn / k_mu / GRIP_TRACKING_RATE
-    assert abs(final[1.0]) < 1.05 * bias < 2e-3
+    assert abs(final[1.0]) < 1.05 * bias < 0.02  # within the gripper's re-grasp tolerance
     assert final[0.0] == pytest.approx(60.0 * k_g * turn / k_mu, rel=1e-3)  # the drift the tracking removes
 
 
